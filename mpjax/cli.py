@@ -84,7 +84,11 @@ def cmd_tasks(args: argparse.Namespace) -> int:
     rows = []
     for name in registry.names():
         entry = registry.entry(name)
-        spec = registry.make(name).spec
+        try:
+            spec = registry.make(name).spec
+        except ImportError as err:  # an MJX task on a machine without mujoco
+            print(f"mpjax tasks: skipping {name}: {err}", file=sys.stderr)
+            continue
         rows.append(
             {
                 "name": name,
@@ -278,17 +282,27 @@ def cmd_demo(args: argparse.Namespace) -> int:
         f"({args.episodes} episodes per call), then the balance-push reproduction."
     )
     t0 = time.perf_counter()
-    rows, plots = rollout_study(registry.names(), episodes=args.episodes, seed=args.seed)
+    analytic = [n for n in registry.names() if not n.endswith("-mjx")]
+    rows, plots = rollout_study(analytic, episodes=args.episodes, seed=args.seed)
+    # the MJX twins: random policy only (each MJX program takes ~10-25 s to compile on a CPU)
+    mjx_rows, _ = rollout_study(
+        [n for n in registry.names() if n.endswith("-mjx")],
+        episodes=min(args.episodes, 256),
+        seed=args.seed,
+        policy_names=("random",),
+    )
+    rows += mjx_rows
     from rich.table import Table
 
-    table = Table(title=f"rollout study: {args.episodes} episodes per task and policy, one compiled call each")
+    table = Table(title="rollout study: one compiled call per task and policy")
     table.add_column("task", no_wrap=True)
-    for col in ("policy", "return mean", "return std", "ended", "mean length", "Msteps/s", "1st call s"):
+    for col in ("policy", "episodes", "return mean", "return std", "ended", "mean length", "Msteps/s", "1st call s"):
         table.add_column(col, justify="right")
     for r in rows:
         table.add_row(
             r["task"],
             r["policy"],
+            str(int(r["episodes"])),
             f"{r['return_mean']:.4g}",
             f"{r['return_std']:.3g}",
             f"{100 * r['terminated_rate']:.0f}%",

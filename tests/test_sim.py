@@ -111,6 +111,16 @@ def test_assets_are_the_generated_defaults():
         sim.load_mjcf(entry.asset)  # loads from the file, too
 
 
+def test_observation_choices():
+    xml = BOX_ON_PLANE.replace('mass="2"/>', 'mass="2"/><site name="corner" pos="0.1 0.1 0.1"/>').replace(
+        "</worldbody>", '</worldbody><sensor><framepos objtype="site" objname="corner"/></sensor>'
+    )
+    task = sim.make_mjx_task(xml, observe=("qpos", "qvel", "sensordata", "site_xpos"))
+    state = jax.eval_shape(task.reset, jax.random.PRNGKey(0))
+    assert jax.eval_shape(task.observe, state).shape == (7 + 6 + 3 + 3,)
+    assert task.spec.obs_dim == 19 and task.spec.action_dim == 0 and task.spec.backend == "mjx"
+
+
 def test_bad_input(tmp_path):
     with pytest.raises(FileNotFoundError, match="nowhere.xml"):
         sim.load_mjcf(tmp_path / "nowhere.xml")
