@@ -1,0 +1,740 @@
+"""Discrete dynamic movement primitives (DMPs): three formulations, three solvers, imitation.
+
+Notation (per degree of freedom d = 1 … D; K basis functions; constants are scalars shared
+by all DoFs):
+
+  y, ẏ, ÿ     desired position, velocity, acceleration;  z = τ ẏ (internal state)
+  x           phase, τ ẋ = −α_x x, x(0) = 1  →  x(t) = exp(−α_x t / τ) (used in closed form)
+  g, y₀       goal and start;  τ > 0 temporal scaling;  a amplitude (grasping form only)
+  ψ_i(x)      exp(−h_i (x − c_i)²), i = 1 … K
+  f(x)        x Σ_i ψ_i(x) w_i / Σ_i ψ_i(x)      (thesis Ch. 5 / Ch. 8 appendix forcing term)
+
+Transformation systems, all of the form τ ż = α_z(β_z(g − y) − z) + h(x), τ ẏ = z:
+
+* ``"schaal"``    (thesis Ch. 5, Schaal et al. 2003):   h = f(x)
+* ``"pastor"``    (thesis Ch. 8 appendix, Pastor et al. 2009):
+                  τ ż = α_zβ_z(g − y) − α_z z − α_zβ_z(g − y₀) x + f   →   h = f − α_zβ_z(g − y₀) x
+* ``"amplitude"`` (Kroemer et al. 2010, Eq. 3):  τ² ÿ = α_z(β_z(g − y) − τ ẏ) + a f(x)  →  h = a f
+
+An optional coupling term c (an acceleration, m/s² or rad/s²) is added to ÿ, i.e. to h as τ² c
+(reactive controllers, detractor fields).
+
+Linear-Gaussian policy view (thesis Ch. 5): ÿ = Φ(x) w + k with Φ(x) = a ψ(x) x / (τ² Σψ)
+and k = (α_z(β_z(g − y) − z) + h − a f) / τ² (:func:`features`).
+
+Given the phase, the transformation system is linear with constant coefficients:
+
+  d/dt s = (1/τ) F s + (1/τ) e₂ u(t),   s = [y, z],   F = [[0, 1], [−α_zβ_z, −α_z]],
+  u(t) = α_zβ_z g + h(x(t)) + τ² c(t).
+
+Solvers (``DMPConfig.solver``), all over the time grid t_n = n Δt, n = 0 … N:
+
+* ``"scan"``: ``lax.scan`` over the steps with ``integrator`` = ``"exact"`` (exact
+  discretisation A = exp(F Δt/τ), Γ = ∫₀^Δt exp(F σ/τ) dσ e₂/τ, with u held at its value at
+  the step midpoint: s_{n+1} = A s_n + Γ u(t_n + Δt/2); stable for any Δt, second order in the
+  forcing), ``"euler"`` (semi-implicit Euler, the movement_primitives scheme) or ``"rk4"``.
+* ``"parallel"``: the same exact discretisation solved in O(log N) depth with
+  ``lax.associative_scan`` over the affine maps s ↦ A s + Γ u_n (the GPU path when τ differs
+  per trajectory).
+* ``"linear"``: closed form. The trajectory is linear in θ = [y₀, z₀, α_zβ_z g, a w, −α_zβ_z(g − y₀)]:
+  s_n = B_n(τ) θ, with the response basis B(τ) ∈ ℝ^{(N+1)×2×(K+4)} computed once per τ by an
+  associative scan. Under ``vmap`` with a shared τ the basis is computed once for the whole
+  batch and a rollout costs one pass over the output (the GPU fast path; see
+  :func:`rollout_batch`).
+
+All three agree to float rounding for ``integrator="exact"`` (tests: 1e-5 relative in float32).
+
+Basis functions (**chosen**: the texts fix no centres or widths): ``centers="time"`` puts c_i at
+the phase of equally spaced times, c_i = x_end^{(i−1)/(K−1)} (Ijspeert et al. 2013, the
+grasping spec's proposal, movement_primitives); ``centers="phase"`` spaces them equally in x ∈
+[x_end, 1] (the thesis' "equally spaced in the range of x"). Widths h_i = −ln(overlap)/(c_{i+1} − c_i)²
+(the last copies its neighbour), so neighbouring basis functions cross at ``overlap``.
+
+Presets (:data:`PRESETS`): ``"schaal"`` (α_z = 25, β_z = α_z/4, α_x = −ln 0.01; the Ch. 5 text
+gives no constants), ``"via-point"`` (Pastor, thesis Table 8.2: K = 10, α_s = 1, α_z = 2,
+β_z = 0.9, τ = 0.1), ``"balance-4link"`` (Pastor, Table 8.5: K = 10, α_s = 1, α_z = 5,
+β_z = 5, τ = 1), ``"grasp"`` (amplitude form, the grasping spec's [P] defaults: α_z = 25,
+β_z = 6.25, α_x = 4.6, M = 25, τ = 3 s).
+
+Imitation (:func:`imitate`): g = y(T), y₀ = y(0), ẏ and ÿ by central differences, the target
+f_n = (τ² ÿ_n − α_z(β_z(g − y_n) − τ ẏ_n) − (h − a f)(x_n)) / a, then per-basis locally weighted
+regression (Schaal et al. 2003; Kroemer et al. 2010 §3.2) w_i = Σ ψ_i x f / Σ ψ_i x², or
+global ridge regression on the normalised features, w = (ΦᵀΦ + λI)⁻¹ Φᵀ f.
+
+References: G. Neumann, PhD thesis (TU Graz 2012), Ch. 5 and Ch. 8 appendix; S. Schaal,
+J. Peters, J. Nakanishi, A. Ijspeert (2003); P. Pastor et al. (ICRA 2009); A. Ijspeert et al.
+(Neural Computation 2013); O. Kroemer et al. (RAS 2010), Eq. 3.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mpjax._struct import config_dataclass, pytree_dataclass
+
+FORMULATIONS = ("schaal", "pastor", "amplitude")
+SOLVERS = ("scan", "parallel", "linear")
+INTEGRATORS = ("exact", "euler", "rk4")
+CENTERS = ("time", "phase")
+IMITATION_METHODS = ("lwr", "ridge")
+
+
+@config_dataclass
+class DMPConfig:
+    """Static description of a DMP (sizes, constants, time grid, solver).
+
+    Attributes:
+      n_dims: D, number of degrees of freedom (one transformation system each).
+      n_basis: K, Gaussian basis functions per DoF (≥ 2).
+      formulation: ``"schaal"``, ``"pastor"`` or ``"amplitude"`` (module docstring).
+      alpha_z, beta_z: transformation-system constants.
+      alpha_x: canonical-system constant (α_s of the Pastor form).
+      dt: time step Δt of the output grid, seconds.
+      n_steps: N; a rollout returns N + 1 samples t_n = n Δt including the start.
+      centers: ``"time"`` or ``"phase"`` placement of the basis centres.
+      phase_end: x_end, the phase of the last centre (0 < x_end < 1).
+      overlap: value of a basis function at its neighbour's centre (0 < overlap < 1).
+      integrator: ``"exact"``, ``"euler"`` or ``"rk4"`` (``"scan"`` solver only for the last two).
+      solver: ``"scan"``, ``"parallel"`` or ``"linear"``.
+    """
+
+    n_dims: int
+    n_basis: int
+    formulation: str = "schaal"
+    alpha_z: float = 25.0
+    beta_z: float = 6.25
+    alpha_x: float = -math.log(0.01)
+    dt: float = 0.01
+    n_steps: int = 100
+    centers: str = "time"
+    phase_end: float = 0.01
+    overlap: float = 0.5
+    integrator: str = "exact"
+    solver: str = "scan"
+
+    def __post_init__(self):
+        _check_int("n_dims", self.n_dims, 1)
+        _check_int("n_basis", self.n_basis, 2)
+        _check_int("n_steps", self.n_steps, 1)
+        _check_choice("formulation", self.formulation, FORMULATIONS)
+        _check_choice("solver", self.solver, SOLVERS)
+        _check_choice("integrator", self.integrator, INTEGRATORS)
+        _check_choice("centers", self.centers, CENTERS)
+        for name in ("alpha_z", "beta_z", "alpha_x", "dt"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise ValueError(f"DMPConfig.{name}={value!r} must be a positive finite number")
+        for name in ("phase_end", "overlap"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and 0.0 < value < 1.0):
+                raise ValueError(f"DMPConfig.{name}={value!r} must lie in the open interval (0, 1)")
+        if self.solver != "scan" and self.integrator != "exact":
+            raise ValueError(
+                f"DMPConfig.integrator={self.integrator!r} needs solver='scan'; "
+                f"solver={self.solver!r} uses the exact discretisation (integrator='exact')"
+            )
+
+
+def _check_int(name, value, minimum):
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
+        raise ValueError(f"DMPConfig.{name}={value!r} must be an integer ≥ {minimum}")
+
+
+def _check_choice(name, value, allowed):
+    if value not in allowed:
+        raise ValueError(f"DMPConfig.{name}={value!r} is not known; allowed: {', '.join(allowed)}")
+
+
+@pytree_dataclass
+class DMPParams:
+    """What one may learn, sweep, vmap or differentiate.
+
+    Attributes:
+      weights: (D, K) forcing-term weights w.
+      y0: (D,) start position.
+      goal: (D,) goal g.
+      tau: () temporal scaling τ > 0 (the execution time for the ``"time"``-type phase).
+      amplitude: (D,) amplitude a (used by the ``"amplitude"`` formulation only).
+      yd0: (D,) start velocity ẏ(0).
+    """
+
+    weights: jax.Array
+    y0: jax.Array
+    goal: jax.Array
+    tau: jax.Array
+    amplitude: jax.Array
+    yd0: jax.Array
+
+
+@pytree_dataclass
+class DMPState:
+    """State of one DMP while it is stepped (:func:`step`).
+
+    Attributes:
+      y: (D,) position; z: (D,) internal velocity τ ẏ; t: () time since the start, seconds.
+    """
+
+    y: jax.Array
+    z: jax.Array
+    t: jax.Array
+
+
+@pytree_dataclass
+class DMPTrajectory:
+    """A rollout on the grid t_n = n Δt, n = 0 … N (batched: a leading episode axis).
+
+    Attributes:
+      y: (N + 1, D) positions; yd: (N + 1, D) velocities.
+    """
+
+    y: jax.Array
+    yd: jax.Array
+
+
+PRESETS: dict[str, dict] = {
+    "schaal": dict(formulation="schaal", alpha_z=25.0, beta_z=6.25, alpha_x=-math.log(0.01), tau=1.0),
+    "via-point": dict(formulation="pastor", n_basis=10, alpha_x=1.0, alpha_z=2.0, beta_z=0.9, tau=0.1),
+    "balance-4link": dict(formulation="pastor", n_basis=10, alpha_x=1.0, alpha_z=5.0, beta_z=5.0, tau=1.0),
+    "grasp": dict(formulation="amplitude", n_basis=25, alpha_z=25.0, beta_z=6.25, alpha_x=4.6, tau=3.0),
+}
+
+
+def preset(name: str, n_dims: int, **overrides) -> tuple[DMPConfig, float]:
+    """A :class:`DMPConfig` of the texts' constants and its nominal τ.
+
+    Args:
+      name: one of :data:`PRESETS`.
+      n_dims: D.
+      **overrides: further :class:`DMPConfig` fields (``n_basis``, ``dt``, ``n_steps``, ...).
+
+    Returns:
+      (config, tau).
+    """
+    if name not in PRESETS:
+        raise ValueError(f"DMP preset {name!r} is not known; allowed: {', '.join(PRESETS)}")
+    fields = dict(PRESETS[name])
+    tau = float(overrides.pop("tau", fields.pop("tau")))
+    fields.pop("tau", None)
+    fields.setdefault("n_basis", 10)
+    fields.update(overrides)
+    return DMPConfig(n_dims=n_dims, **fields), tau
+
+
+def default_params(config: DMPConfig, *, tau: float = 1.0, dtype=jnp.float32) -> DMPParams:
+    """Zero weights, start 0, goal 1, unit amplitude, zero start velocity."""
+    d, k = config.n_dims, config.n_basis
+    return DMPParams(
+        weights=jnp.zeros((d, k), dtype),
+        y0=jnp.zeros((d,), dtype),
+        goal=jnp.ones((d,), dtype),
+        tau=jnp.asarray(tau, dtype),
+        amplitude=jnp.ones((d,), dtype),
+        yd0=jnp.zeros((d,), dtype),
+    )
+
+
+def make_params(config: DMPConfig, weights, y0, goal, tau=1.0, amplitude=None, yd0=None) -> DMPParams:
+    """Build validated :class:`DMPParams` (broadcasting scalars to (D,)).
+
+    Raises:
+      ValueError: mismatched shapes or a non-positive ``tau`` (when concrete).
+    """
+    d = config.n_dims
+    weights = jnp.asarray(weights)
+    dtype = weights.dtype if jnp.issubdtype(weights.dtype, jnp.floating) else jnp.float32
+
+    def vec(name, value, default):
+        value = jnp.asarray(default if value is None else value, dtype)
+        if value.ndim == 0:
+            value = jnp.full((d,), value, dtype)
+        if value.shape != (d,):
+            raise ValueError(f"{name} has shape {value.shape}; expected ({d},) for n_dims={d}")
+        return value
+
+    params = DMPParams(
+        weights=weights.astype(dtype),
+        y0=vec("y0", y0, 0.0),
+        goal=vec("goal", goal, 1.0),
+        tau=jnp.asarray(tau, dtype),
+        amplitude=vec("amplitude", amplitude, 1.0),
+        yd0=vec("yd0", yd0, 0.0),
+    )
+    check_params(config, params)
+    return params
+
+
+def check_params(config: DMPConfig, params: DMPParams, batched: bool = False) -> None:
+    """Raise ``ValueError`` for shapes that do not match ``config`` or a concrete τ ≤ 0.
+
+    Args:
+      batched: allow one leading batch axis on every field (then τ may be () or (B,)).
+    """
+    d, k = config.n_dims, config.n_basis
+    lead = 1 if batched else 0
+    expected = {"weights": (d, k), "y0": (d,), "goal": (d,), "amplitude": (d,), "yd0": (d,), "tau": ()}
+    for name, shape in expected.items():
+        value = getattr(params, name)
+        got = tuple(np.shape(value))
+        if got[len(got) - len(shape) :] != shape or len(got) - len(shape) > lead or len(got) < len(shape):
+            raise ValueError(
+                f"DMPParams.{name} has shape {got}; expected {shape}"
+                + (" with an optional leading batch axis" if batched else "")
+                + f" for n_dims={d}, n_basis={k}"
+            )
+    tau = params.tau
+    if not isinstance(tau, jax.core.Tracer):
+        tau = np.asarray(tau)
+        if not np.all(np.isfinite(tau)) or np.any(tau <= 0):
+            raise ValueError(f"DMPParams.tau={tau!r} must be positive and finite")
+
+
+# ---------------------------------------------------------------------------------------------
+# Phase, basis functions, forcing term
+
+
+def basis_centers_widths(config: DMPConfig, dtype=jnp.float32) -> tuple[jax.Array, jax.Array]:
+    """Centres c (K,) and widths h (K,) of the Gaussian basis functions (module docstring)."""
+    k = config.n_basis
+    i = np.arange(k) / (k - 1)
+    c = config.phase_end**i if config.centers == "time" else 1.0 - (1.0 - config.phase_end) * i
+    gaps = np.abs(np.diff(c))
+    h = -math.log(config.overlap) / gaps**2
+    h = np.concatenate([h, h[-1:]])
+    return jnp.asarray(c, dtype), jnp.asarray(h, dtype)
+
+
+def phase(config: DMPConfig, tau, t):
+    """Phase x(t) = exp(−α_x t / τ). t: any shape → same shape."""
+    return jnp.exp(-config.alpha_x * t / tau)
+
+
+def normalized_basis(config: DMPConfig, x: jax.Array) -> jax.Array:
+    """ψ(x) x / Σψ(x): (...,) → (..., K), the regressors of the forcing term (thesis Ch. 5)."""
+    c, h = basis_centers_widths(config, x.dtype)
+    lead = (1,) * x.ndim
+    c, h, x = c.reshape(lead + c.shape), h.reshape(lead + h.shape), x[..., None]
+    psi = jnp.exp(-h * (x - c) ** 2)
+    return psi * x / jnp.sum(psi, axis=-1, keepdims=True)
+
+
+def forcing(config: DMPConfig, weights: jax.Array, x: jax.Array) -> jax.Array:
+    """f(x) = x Σψ w / Σψ per DoF. weights (D, K), x () → (D,)."""
+    return weights @ normalized_basis(config, x)
+
+
+def _pastor(config: DMPConfig) -> float:
+    return 1.0 if config.formulation == "pastor" else 0.0
+
+
+def _scale(config: DMPConfig, params: DMPParams) -> jax.Array:
+    """Multiplier a of f: the amplitude for the grasping form, 1 otherwise. (D,)."""
+    if config.formulation == "amplitude":
+        return params.amplitude
+    return jnp.ones_like(params.amplitude)
+
+
+def _input(config: DMPConfig, params: DMPParams, x, coupling=None) -> jax.Array:
+    """u = α_zβ_z g + h(x) + τ² c, the input of the linear system. (D,)."""
+    ab = config.alpha_z * config.beta_z
+    u = ab * params.goal + _scale(config, params) * forcing(config, params.weights, x)
+    u = u - _pastor(config) * ab * (params.goal - params.y0) * x
+    if coupling is not None:
+        u = u + params.tau**2 * coupling
+    return u
+
+
+def acceleration(config: DMPConfig, params: DMPParams, y, z, x, coupling=None) -> jax.Array:
+    """ÿ = (α_z(β_z(g − y) − z) + h(x)) / τ² + c. y, z (D,), x () → (D,)."""
+    u = _input(config, params, x, coupling)
+    return (u - config.alpha_z * config.beta_z * y - config.alpha_z * z) / params.tau**2
+
+
+def features(config: DMPConfig, params: DMPParams, y, z, x) -> tuple[jax.Array, jax.Array]:
+    """Linear-Gaussian policy view ÿ = Φ(x) w + k (thesis Ch. 5).
+
+    Args:
+      y, z: (D,) position and internal velocity τẏ; x: () phase.
+
+    Returns:
+      (Phi, k): Phi (D, K) with ÿ_d = Phi[d] · w[d] + k[d], and k (D,).
+    """
+    tau2 = params.tau**2
+    phi = normalized_basis(config, x) / tau2
+    scale = _scale(config, params)
+    big_phi = scale[:, None] * phi[None, :]
+    ab = config.alpha_z * config.beta_z
+    k = (ab * (params.goal - y) - config.alpha_z * z - _pastor(config) * ab * (params.goal - params.y0) * x) / tau2
+    return big_phi, k
+
+
+# ---------------------------------------------------------------------------------------------
+# Exact discretisation
+
+
+def discretize(config: DMPConfig, tau) -> tuple[jax.Array, jax.Array]:
+    """Exact zero-order-hold discretisation of the transformation system over Δt.
+
+    Returns:
+      (A, Γ): A (2, 2) = exp(F Δt/τ) and Γ (2,) = ∫₀^Δt exp(F σ/τ) dσ e₂/τ, so that
+      s_{n+1} = A s_n + Γ u for an input u held over the step.
+    """
+    tau = jnp.asarray(tau)
+    dtype = tau.dtype
+    ab, az = config.alpha_z * config.beta_z, config.alpha_z
+    m = jnp.array([[0.0, 1.0, 0.0], [-ab, -az, 1.0], [0.0, 0.0, 0.0]], dtype)
+    e = jax.scipy.linalg.expm(m * (config.dt / tau))
+    return e[:2, :2], e[:2, 2]
+
+
+def _affine_compose(first, second):
+    """(A₁, b₁) then (A₂, b₂) = (A₂A₁, A₂b₁ + b₂). A (..., 2, 2), b (..., 2, P)."""
+    a1, b1 = first
+    a2, b2 = second
+    return a2 @ a1, a2 @ b1 + b2
+
+
+def response_basis(config: DMPConfig, tau) -> jax.Array:
+    """Closed-form response B(τ) of the exact discretisation: s_n = B_n θ.
+
+    θ = [y₀, z₀, α_zβ_z g, a w₁ … a w_K, −α_zβ_z(g − y₀)] (K + 4 entries per DoF; the last
+    only matters for the Pastor form).
+
+    Returns:
+      (N + 1, 2, K + 4).
+    """
+    tau = jnp.asarray(tau)
+    a, gamma = discretize(config, tau)
+    n = config.n_steps
+    x_mid = phase(config, tau, (jnp.arange(n, dtype=tau.dtype) + 0.5) * config.dt)  # (N,)
+    inputs = jnp.concatenate(
+        [jnp.ones((n, 1), tau.dtype), normalized_basis(config, x_mid), x_mid[:, None]], axis=1
+    )  # (N, K + 2): coefficients of α_zβ_z g, a w_i, −α_zβ_z(g − y₀) in u_n
+    b = gamma[None, :, None] * inputs[:, None, :]  # (N, 2, K + 2)
+    a_all = jnp.broadcast_to(a, (n, 2, 2))
+    a_cum, b_cum = jax.lax.associative_scan(_affine_compose, (a_all, b))
+    eye = jnp.eye(2, dtype=tau.dtype)
+    a_pow = jnp.concatenate([eye[None], a_cum], axis=0)  # (N + 1, 2, 2): A^n
+    forced = jnp.concatenate([jnp.zeros((1, 2, inputs.shape[1]), tau.dtype), b_cum], axis=0)
+    return jnp.concatenate([a_pow, forced], axis=2)
+
+
+def _theta(config: DMPConfig, params: DMPParams) -> jax.Array:
+    """θ (D, K + 4) of :func:`response_basis`."""
+    ab = config.alpha_z * config.beta_z
+    scale = _scale(config, params)
+    pastor = _pastor(config) * ab * (params.goal - params.y0)
+    return jnp.concatenate(
+        [
+            params.y0[:, None],
+            (params.tau * params.yd0)[:, None],
+            (ab * params.goal)[:, None],
+            scale[:, None] * params.weights,
+            -pastor[:, None],
+        ],
+        axis=1,
+    )
+
+
+# Up to this many basis columns the combination B θ is an unrolled sum of broadcasts: one
+# elementwise fusion that writes the trajectory once (under vmap a dot_general writes it in
+# its own layout and transposes it afterwards: 1.4x slower for B2a on a 2-core CPU).
+_UNROLL_COLUMNS = 64
+
+
+def combine(basis: jax.Array, theta: jax.Array) -> jax.Array:
+    """Σ_p basis[n, p] θ[d, p] for every DoF: basis (N + 1, P), theta (D, P) → (N + 1, D)."""
+    p = basis.shape[-1]
+    if p > _UNROLL_COLUMNS:
+        return basis @ theta.T
+    out = basis[:, 0:1] * theta[None, :, 0]
+    for j in range(1, p):
+        out = out + basis[:, j : j + 1] * theta[None, :, j]
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Stepping and rollouts
+
+
+def initial_state(config: DMPConfig, params: DMPParams) -> DMPState:
+    """The state at t = 0: y = y₀, z = τ ẏ₀."""
+    return DMPState(y=params.y0, z=params.tau * params.yd0, t=jnp.zeros((), params.y0.dtype))
+
+
+def step(config: DMPConfig, params: DMPParams, state: DMPState, coupling: jax.Array | None = None) -> DMPState:
+    """Advance one step Δt with ``config.integrator``; the coupling c (D,) is held over the step.
+
+    Args:
+      state: current :class:`DMPState`.
+      coupling: optional (D,) acceleration added to ÿ (reactive controllers).
+
+    Returns:
+      The :class:`DMPState` at t + Δt.
+    """
+    dt, tau = config.dt, params.tau
+    y, z, t = state.y, state.z, state.t
+    if config.integrator == "exact":
+        a, gamma = discretize(config, tau)
+        u = _input(config, params, phase(config, tau, t + 0.5 * dt), coupling)
+        y_new = a[0, 0] * y + a[0, 1] * z + gamma[0] * u
+        z_new = a[1, 0] * y + a[1, 1] * z + gamma[1] * u
+    elif config.integrator == "euler":  # semi-implicit: velocity first (movement_primitives)
+        zdot = tau * acceleration(config, params, y, z, phase(config, tau, t), coupling)
+        z_new = z + dt * zdot
+        y_new = y + dt * z_new / tau
+    else:  # rk4 on (y, z) with the phase in closed form
+
+        def deriv(yy, zz, tt):
+            return zz / tau, tau * acceleration(config, params, yy, zz, phase(config, tau, tt), coupling)
+
+        k1y, k1z = deriv(y, z, t)
+        k2y, k2z = deriv(y + 0.5 * dt * k1y, z + 0.5 * dt * k1z, t + 0.5 * dt)
+        k3y, k3z = deriv(y + 0.5 * dt * k2y, z + 0.5 * dt * k2z, t + 0.5 * dt)
+        k4y, k4z = deriv(y + dt * k3y, z + dt * k3z, t + dt)
+        y_new = y + dt / 6.0 * (k1y + 2.0 * k2y + 2.0 * k3y + k4y)
+        z_new = z + dt / 6.0 * (k1z + 2.0 * k2z + 2.0 * k3z + k4z)
+    return DMPState(y=y_new, z=z_new, t=t + dt)
+
+
+def _rollout_scan(config: DMPConfig, params: DMPParams) -> tuple[jax.Array, jax.Array]:
+    def body(state, _):
+        new = step(config, params, state)
+        return new, (new.y, new.z)
+
+    state0 = initial_state(config, params)
+    _, (ys, zs) = jax.lax.scan(body, state0, None, length=config.n_steps)
+    return jnp.concatenate([state0.y[None], ys]), jnp.concatenate([state0.z[None], zs]) / params.tau
+
+
+def _rollout_parallel(config: DMPConfig, params: DMPParams) -> tuple[jax.Array, jax.Array]:
+    tau = params.tau
+    a, gamma = discretize(config, tau)
+    n = config.n_steps
+    x_mid = phase(config, tau, (jnp.arange(n, dtype=tau.dtype) + 0.5) * config.dt)
+    u = jax.vmap(lambda x: _input(config, params, x))(x_mid)  # (N, D)
+    s0 = jnp.stack([params.y0, tau * params.yd0])  # (2, D)
+    b = gamma[None, :, None] * u[:, None, :]  # (N, 2, D)
+    b = b.at[0].add(a @ s0)  # fold the initial state into the first map
+    a_all = jnp.broadcast_to(a, (n, 2, 2))
+    _, s = jax.lax.associative_scan(_affine_compose, (a_all, b))
+    s = jnp.concatenate([s0[None], s], axis=0)  # (N + 1, 2, D)
+    return s[:, 0], s[:, 1] / tau
+
+
+def _rollout_linear(config: DMPConfig, params: DMPParams) -> tuple[jax.Array, jax.Array]:
+    basis, theta = response_basis(config, params.tau), _theta(config, params)
+    # one output at a time, ẏ = z/τ folded into the (small) basis: each trajectory array is
+    # written exactly once
+    return combine(basis[:, 0], theta), combine(basis[:, 1] / params.tau, theta)
+
+
+_SOLVERS = {"scan": _rollout_scan, "parallel": _rollout_parallel, "linear": _rollout_linear}
+
+
+def rollout(config: DMPConfig, params: DMPParams) -> DMPTrajectory:
+    """The desired trajectory of one DMP on t_n = n Δt, n = 0 … N, with ``config.solver``.
+
+    Args:
+      params: single-instance :class:`DMPParams` (weights (D, K)).
+
+    Returns:
+      :class:`DMPTrajectory` with y, yd of shape (N + 1, D).
+    """
+    check_params(config, params)
+    y, yd = _SOLVERS[config.solver](config, params)
+    return DMPTrajectory(y=y, yd=yd)
+
+
+def batch_axes(params: DMPParams) -> DMPParams:
+    """vmap in_axes for batched params: 0 for fields with a leading batch axis, None otherwise."""
+    ranks = {"weights": 2, "y0": 1, "goal": 1, "tau": 0, "amplitude": 1, "yd0": 1}
+    return DMPParams(**{name: (0 if np.ndim(getattr(params, name)) > r else None) for name, r in ranks.items()})
+
+
+def rollout_batch(config: DMPConfig, params: DMPParams) -> DMPTrajectory:
+    """:func:`rollout` of a batch: every field may carry a leading axis B, or be shared.
+
+    A shared τ (shape ()) keeps the solver's τ-dependent work (discretisation, the
+    ``"linear"`` response basis) out of the batch: it is computed once per call.
+
+    Returns:
+      :class:`DMPTrajectory` with y, yd of shape (B, N + 1, D).
+    """
+    check_params(config, params, batched=True)
+    axes = batch_axes(params)
+    if all(a is None for a in jax.tree_util.tree_leaves(axes, is_leaf=lambda v: v is None)):
+        raise ValueError("rollout_batch: no field of params has a batch axis; use rollout for one DMP")
+
+    def one(p):
+        y, yd = _SOLVERS[config.solver](config, p)
+        return DMPTrajectory(y=y, yd=yd)
+
+    return jax.vmap(one, in_axes=(axes,))(params)
+
+
+# ---------------------------------------------------------------------------------------------
+# Imitation
+
+
+def _check_demo(config: DMPConfig, shape: tuple[int, ...], method: str) -> None:
+    if len(shape) != 2 or shape[1] != config.n_dims:
+        raise ValueError(f"demo has shape {shape}; expected (T, {config.n_dims}) for n_dims={config.n_dims}")
+    if shape[0] < max(4, config.n_basis):
+        raise ValueError(
+            f"demo has {shape[0]} samples; at least max(4, n_basis={config.n_basis}) are needed to fit "
+            f"{config.n_basis} basis functions"
+        )
+    if method not in IMITATION_METHODS:
+        raise ValueError(f"method={method!r} is not known; allowed: {', '.join(IMITATION_METHODS)}")
+
+
+def finite_differences(y: jax.Array, dt: float) -> tuple[jax.Array, jax.Array]:
+    """Velocity and acceleration of samples y (T, D), T ≥ 4, by second-order finite differences.
+
+    Central differences inside, second-order one-sided ones at both ends (a first-order start
+    velocity would offset the whole imitated trajectory by O(Δt)).
+    """
+    if y.shape[0] < 4:
+        raise ValueError(f"finite_differences needs at least 4 samples, got {y.shape[0]}")
+    inner_v = (y[2:] - y[:-2]) / (2 * dt)
+    v0 = (-3 * y[0] + 4 * y[1] - y[2]) / (2 * dt)
+    v1 = (3 * y[-1] - 4 * y[-2] + y[-3]) / (2 * dt)
+    inner_a = (y[2:] - 2 * y[1:-1] + y[:-2]) / dt**2
+    a0 = (2 * y[0] - 5 * y[1] + 4 * y[2] - y[3]) / dt**2
+    a1 = (2 * y[-1] - 5 * y[-2] + 4 * y[-3] - y[-4]) / dt**2
+    return (
+        jnp.concatenate([v0[None], inner_v, v1[None]]),
+        jnp.concatenate([a0[None], inner_a, a1[None]]),
+    )
+
+
+def imitate(
+    config: DMPConfig,
+    demo: jax.Array,
+    *,
+    dt: float | None = None,
+    tau=None,
+    method: str = "lwr",
+    regularization: float = 1e-8,
+    amplitude=None,
+) -> DMPParams:
+    """Learn DMP parameters from one demonstrated trajectory.
+
+    Args:
+      demo: (T, D) positions sampled every ``dt`` seconds (T ≥ max(4, K)).
+      dt: sample spacing; default ``config.dt``.
+      tau: τ of the result; default the demo's duration (T − 1) dt.
+      method: ``"lwr"`` (per-basis locally weighted regression) or ``"ridge"``.
+      regularization: λ of the ridge regression (and a floor for the LWR denominators).
+      amplitude: (D,) amplitude a; default 1, or |g − y₀| for the ``"amplitude"`` form
+        (1 where the demo does not move).
+
+    Returns:
+      :class:`DMPParams` with y₀ = demo[0], g = demo[−1], ẏ₀ from the demo.
+
+    For a batch of demos (B, T, D) use :func:`imitate_batch`.
+    """
+    demo = jnp.asarray(demo)
+    _check_demo(config, demo.shape, method)
+    n_samples = demo.shape[0]
+    dt = config.dt if dt is None else float(dt)
+    if not dt > 0:
+        raise ValueError(f"dt={dt!r} must be positive")
+    if not jnp.issubdtype(demo.dtype, jnp.floating):
+        demo = demo.astype(jnp.float32)
+    dtype = demo.dtype
+    tau = jnp.asarray((n_samples - 1) * dt if tau is None else tau, dtype)
+    if not isinstance(tau, jax.core.Tracer) and not float(tau) > 0:
+        raise ValueError(f"tau={float(tau)!r} must be positive")
+
+    y0, goal = demo[0], demo[-1]
+    yd, ydd = finite_differences(demo, dt)
+    if amplitude is None:
+        if config.formulation == "amplitude":
+            span = jnp.abs(goal - y0)
+            amplitude = jnp.where(span > 1e-8, span, 1.0)
+        else:
+            amplitude = jnp.ones_like(y0)
+    amplitude = jnp.broadcast_to(jnp.asarray(amplitude, dtype), y0.shape)
+    params = DMPParams(
+        weights=jnp.zeros((config.n_dims, config.n_basis), dtype),
+        y0=y0,
+        goal=goal,
+        tau=tau,
+        amplitude=amplitude,
+        yd0=yd[0],
+    )
+    scale = _scale(config, params)
+
+    t = jnp.arange(n_samples, dtype=dtype) * dt
+    x = phase(config, tau, t)  # (T,)
+    ab = config.alpha_z * config.beta_z
+    h_rest = -_pastor(config) * ab * (goal - y0)[None, :] * x[:, None]  # (T, D): h − a f
+    f_target = (tau**2 * ydd - config.alpha_z * (config.beta_z * (goal[None, :] - demo) - tau * yd) - h_rest) / scale[
+        None, :
+    ]
+
+    if method == "lwr":  # Schaal et al. 2003: w_i = Σ ψ_i x f / Σ ψ_i x²
+        c, h = basis_centers_widths(config, dtype)
+        psi = jnp.exp(-h[None, :] * (x[:, None] - c[None, :]) ** 2)  # (T, K)
+        num = (psi * x[:, None]).T @ f_target  # (K, D)
+        den = (psi * x[:, None] ** 2).sum(axis=0)  # (K,)
+        weights = (num / jnp.maximum(den, regularization)[:, None]).T
+    else:
+        phi = normalized_basis(config, x)  # (T, K)
+        gram = phi.T @ phi + regularization * jnp.eye(config.n_basis, dtype=dtype)
+        weights = jnp.linalg.solve(gram, phi.T @ f_target).T
+    return params.replace(weights=weights)
+
+
+def imitate_batch(config: DMPConfig, demos: jax.Array, **kwargs) -> DMPParams:
+    """:func:`imitate` for (B, T, D) demonstrations (one compiled call). Returns batched params."""
+    demos = jnp.asarray(demos)
+    if demos.ndim != 3:
+        raise ValueError(f"demos has shape {demos.shape}; expected (B, T, {config.n_dims})")
+    _check_demo(config, demos.shape[1:], kwargs.get("method", "lwr"))
+    return jax.vmap(lambda d: imitate(config, d, **kwargs))(demos)
+
+
+# ---------------------------------------------------------------------------------------------
+# Flat parameter vectors for policy search
+
+VECTOR_FIELDS = ("weights", "y0", "goal", "tau", "amplitude", "yd0")
+
+
+def _check_fields(fields) -> tuple[str, ...]:
+    fields = tuple(fields)
+    bad = [f for f in fields if f not in VECTOR_FIELDS]
+    if bad or not fields or len(set(fields)) != len(fields):
+        raise ValueError(f"fields={fields!r}: each must be one of {', '.join(VECTOR_FIELDS)}, without repeats")
+    return fields
+
+
+def vector_size(config: DMPConfig, fields=("weights",)) -> int:
+    """Length of :func:`to_vector` for ``fields`` (weights: D·K, tau: 1, others: D)."""
+    sizes = {"weights": config.n_dims * config.n_basis, "tau": 1}
+    return sum(sizes.get(f, config.n_dims) for f in _check_fields(fields))
+
+
+def to_vector(params: DMPParams, fields=("weights",)) -> jax.Array:
+    """Concatenate the chosen fields (in the given order, row-major) into a flat (P,) vector."""
+    return jnp.concatenate([jnp.ravel(getattr(params, f)) for f in _check_fields(fields)])
+
+
+def from_vector(config: DMPConfig, vector: jax.Array, template: DMPParams, fields=("weights",)) -> DMPParams:
+    """Inverse of :func:`to_vector`: the chosen fields from ``vector`` (P,), the rest from ``template``."""
+    fields = _check_fields(fields)
+    size = vector_size(config, fields)
+    if vector.shape != (size,):
+        raise ValueError(f"vector has shape {vector.shape}; expected ({size},) for fields={fields}")
+    changes, offset = {}, 0
+    for f in fields:
+        shape = np.shape(getattr(template, f))
+        n = int(np.prod(shape))
+        changes[f] = vector[offset : offset + n].reshape(shape).astype(getattr(template, f).dtype)
+        offset += n
+    return template.replace(**changes)

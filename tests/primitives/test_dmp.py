@@ -1,0 +1,270 @@
+"""DMPs: goal attraction, solver agreement, imitation, gradients, batching, peers, bad input."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mpjax.primitives import dmp
+
+D, K = 3, 10
+Y0 = np.array([0.0, 1.0, 2.0])
+GOAL = np.array([1.0, -1.0, 0.5])
+
+
+def _params(config, seed=0, scale=50.0, dtype=np.float32, yd0=(0.2, 0.0, -0.1)):
+    w = np.random.default_rng(seed).normal(size=(config.n_dims, config.n_basis)) * scale
+    return dmp.make_params(
+        config, w.astype(dtype), Y0.astype(dtype), GOAL.astype(dtype), tau=1.0, amplitude=[1.0, 2.0, 0.5], yd0=yd0
+    )
+
+
+@pytest.fixture(scope="module")
+def rollouts():
+    """float32 rollouts of every formulation with every solver (one compile per pair)."""
+    out = {}
+    for form in dmp.FORMULATIONS:
+        base = dmp.DMPConfig(n_dims=D, n_basis=K, formulation=form, dt=0.01, n_steps=300)
+        p = _params(base)
+        for solver in dmp.SOLVERS:
+            config = base.replace(solver=solver)
+            out[form, solver] = (config, p, jax.jit(dmp.rollout, static_argnums=0)(config, p))
+    return out
+
+
+@pytest.mark.parametrize("form", dmp.FORMULATIONS)
+def test_goal_reached(rollouts, form):
+    config, p, traj = rollouts[form, "scan"]
+    assert traj.y.shape == (config.n_steps + 1, D) and traj.yd.shape == (config.n_steps + 1, D)
+    np.testing.assert_allclose(traj.y[0], Y0)
+    np.testing.assert_allclose(traj.yd[0], p.yd0, atol=1e-6)
+    assert np.max(np.abs(traj.y[-1] - GOAL)) < 1e-3  # t = 3 τ
+    assert np.max(np.abs(traj.yd[-1])) < 1e-2
+
+
+@pytest.mark.parametrize("form", dmp.FORMULATIONS)
+def test_parallel_and_closed_form_equal_scan(rollouts, form):
+    ref = rollouts[form, "scan"][2]
+    span = float(np.max(np.abs(ref.y)))
+    for solver in ("parallel", "linear"):
+        got = rollouts[form, solver][2]
+        np.testing.assert_allclose(got.y, ref.y, rtol=1e-5, atol=1e-5 * span)
+        np.testing.assert_allclose(got.yd, ref.yd, rtol=1e-5, atol=1e-5 * float(np.max(np.abs(ref.yd))))
+
+
+def test_integrators_converge_to_exact(x64):
+    """RK4 and semi-implicit Euler approach the exact discretisation as Δt shrinks."""
+    errors = {}
+    for dt in (0.01, 0.0025):
+        n = round(1.0 / dt)
+        exact = dmp.DMPConfig(n_dims=D, n_basis=K, dt=dt, n_steps=n)
+        p = _params(exact, dtype=np.float64)
+        ref = dmp.rollout(exact, p).y
+        for integ in ("rk4", "euler"):
+            got = dmp.rollout(exact.replace(integrator=integ), p).y
+            errors[integ, dt] = float(np.max(np.abs(got - ref)))
+    # exact (midpoint input) and RK4 are both 2nd order or better in the forcing; Euler is 1st order
+    assert errors["rk4", 0.0025] < errors["rk4", 0.01] / 8
+    assert errors["euler", 0.0025] < errors["euler", 0.01] / 3
+    assert errors["rk4", 0.01] < 1e-3
+
+
+def test_rollout_batch_equals_loop(rollouts):
+    config, p, _ = rollouts["pastor", "linear"]
+    keys = np.random.default_rng(3)
+    weights = jnp.asarray(keys.normal(size=(4, D, K)) * 30, jnp.float32)
+    goals = jnp.asarray(keys.normal(size=(4, D)), jnp.float32)
+    batch = p.replace(weights=weights, goal=goals)  # tau, y0, ... shared
+    single = jax.jit(dmp.rollout, static_argnums=0)
+    for solver in ("linear", "scan"):
+        c = config.replace(solver=solver)
+        out = jax.jit(dmp.rollout_batch, static_argnums=0)(c, batch)
+        assert out.y.shape == (4, config.n_steps + 1, D)
+        for i in range(4):
+            one = single(c, p.replace(weights=weights[i], goal=goals[i]))
+            np.testing.assert_allclose(out.y[i], one.y, rtol=1e-5, atol=1e-5)
+    # per-episode tau is a batched field too
+    taus = jnp.asarray([0.8, 1.0, 1.2, 1.5], jnp.float32)
+    out = dmp.rollout_batch(config.replace(solver="parallel"), batch.replace(tau=taus))
+    one = dmp.rollout(config.replace(solver="parallel"), p.replace(weights=weights[3], goal=goals[3], tau=taus[3]))
+    np.testing.assert_allclose(out.y[3], one.y, rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("form", ["schaal", "pastor", "amplitude"])
+def test_imitation_round_trip(x64, form):
+    # 3 τ, so that the demo ends at rest at its goal (imitate takes g = demo[-1])
+    config = dmp.DMPConfig(n_dims=D, n_basis=K, formulation=form, dt=0.004, n_steps=750, solver="linear")
+    p = _params(config, seed=5, dtype=np.float64, yd0=0.0)
+    if form == "amplitude":
+        p = p.replace(amplitude=jnp.abs(p.goal - p.y0))  # the default amplitude of imitate
+    demo = dmp.rollout(config, p).y
+    span = float(np.max(np.abs(demo)))
+    learned = dmp.imitate(config, demo, tau=1.0, method="ridge", regularization=1e-10)
+    np.testing.assert_allclose(learned.goal, p.goal, atol=1e-3)
+    again = dmp.rollout(config, learned).y
+    assert float(np.max(np.abs(again - demo))) < 1e-3 * span
+    # per-basis LWR is a local approximation of the same fit: close, not exact
+    lwr = dmp.rollout(config, dmp.imitate(config, demo, tau=1.0, method="lwr")).y
+    assert float(np.max(np.abs(lwr - demo))) < 5e-2 * span
+
+
+def test_imitate_batch_and_smooth_demo():
+    config = dmp.DMPConfig(n_dims=2, n_basis=20, dt=0.01, n_steps=100)
+    t = np.linspace(0.0, 1.0, 101)
+    s = 10 * t**3 - 15 * t**4 + 6 * t**5  # minimum jerk from 0 to 1
+    demos = np.stack([np.stack([s, 2 * s**2], axis=1), np.stack([-s, np.sin(3 * s)], axis=1)]).astype(np.float32)
+    learned = dmp.imitate_batch(config, demos, method="ridge")
+    assert learned.weights.shape == (2, 2, 20) and learned.tau.shape == (2,)
+    out = dmp.rollout_batch(config, learned)
+    assert float(np.max(np.abs(out.y - demos))) < 1e-3
+    one = dmp.imitate(config, demos[1], method="ridge")
+    np.testing.assert_allclose(one.weights, learned.weights[1], rtol=1e-4, atol=1e-3)
+    # per-basis LWR: the classic local fit, a few per cent off on this demo
+    lwr = dmp.rollout_batch(config, dmp.imitate_batch(config, demos, method="lwr"))
+    assert float(np.max(np.abs(lwr.y - demos))) < 0.1
+
+
+def test_gradients_match_finite_differences(x64):
+    config = dmp.DMPConfig(n_dims=2, n_basis=5, dt=0.01, n_steps=60, formulation="pastor")
+    w = np.random.default_rng(2).normal(size=(2, 5)) * 20
+    p = dmp.make_params(config, w, [0.0, 0.5], [1.0, -0.5], tau=0.7)
+    target = jnp.linspace(0.0, 1.0, config.n_steps + 1)
+
+    def loss(weights, goal, tau):
+        traj = dmp.rollout(config, p.replace(weights=weights, goal=goal, tau=tau))
+        return jnp.sum((traj.y[:, 0] - target) ** 2) + jnp.sum(traj.yd[:, 1] ** 2) * 1e-3
+
+    grads = jax.grad(loss, argnums=(0, 1, 2))(p.weights, p.goal, p.tau)
+    loss = jax.jit(loss)
+    eps = 1e-6
+    for which, (value, grad) in enumerate(zip((p.weights, p.goal, p.tau), grads, strict=True)):
+        flat = np.asarray(value, np.float64).ravel()
+        fd = np.empty_like(flat)
+        for i in range(flat.size):
+            up, down = flat.copy(), flat.copy()
+            up[i] += eps
+            down[i] -= eps
+            args = [p.weights, p.goal, p.tau]
+            args[which] = jnp.asarray(up.reshape(np.shape(value)))
+            f_up = loss(*args)
+            args[which] = jnp.asarray(down.reshape(np.shape(value)))
+            fd[i] = (f_up - loss(*args)) / (2 * eps)
+        np.testing.assert_allclose(np.ravel(grad), fd, rtol=1e-6, atol=1e-8)
+
+
+@pytest.mark.parametrize("smooth_scaling", [False, True])
+def test_matches_movement_primitives(x64, smooth_scaling):
+    """movement_primitives' DMP (Schaal form; with smooth_scaling the Pastor form).
+
+    Mapping: alpha_y → alpha_z, beta_y → beta_z, execution_time → tau, its canonical alpha
+    −ln 0.01 → alpha_x, centres at the phase of equally spaced times (centers="time",
+    phase_end=0.01), widths from overlap 0.8. Its RK4 and Euler steppers evaluate the forcing
+    term at the phase of the *end* of each step, i.e. one step ahead; stepping our integrators
+    from t = Δt reproduces that to float64 rounding.
+    """
+    pytest.importorskip("pytransform3d")
+    from movement_primitives.dmp import DMP
+
+    dt, tau = 0.01, 1.0
+    rng = np.random.default_rng(7)
+    w = rng.normal(size=(D, K)) * 100
+    form = "pastor" if smooth_scaling else "schaal"
+    for name, integrator in (("rk4", "rk4"), ("euler", "euler")):
+        peer = DMP(n_dims=D, execution_time=tau, dt=dt, n_weights_per_dim=K, int_dt=dt, smooth_scaling=smooth_scaling)
+        peer.configure(start_y=Y0, goal_y=GOAL)
+        peer.set_weights(w.ravel())
+        _, y_peer = peer.open_loop(step_function=name)
+        config = dmp.DMPConfig(
+            n_dims=D, n_basis=K, formulation=form, dt=dt, n_steps=len(y_peer) - 1, overlap=0.8, integrator=integrator
+        )
+        p = dmp.make_params(config, w, Y0, GOAL, tau=tau)
+        state = dmp.initial_state(config, p).replace(t=jnp.asarray(dt))
+        ys = [np.asarray(state.y)]
+        for _ in range(config.n_steps):
+            state = dmp.step(config, p, state)
+            ys.append(np.asarray(state.y))
+        np.testing.assert_allclose(np.stack(ys), y_peer, rtol=1e-10, atol=1e-10)
+        if integrator == "rk4":  # the continuous-time solutions agree to O(Δt) despite the shifted phase
+            ours = dmp.rollout(config.replace(integrator="exact"), p).y
+            assert float(np.max(np.abs(ours - y_peer))) < 4e-2 * float(np.max(np.abs(y_peer)))  # Δt = 0.01
+
+
+def test_features_and_coupling(rollouts):
+    config, p, traj = rollouts["pastor", "scan"]
+    n = 40
+    x = dmp.phase(config, p.tau, n * config.dt)
+    y, z = traj.y[n], p.tau * traj.yd[n]
+    phi, k = dmp.features(config, p, y, z, x)
+    assert phi.shape == (D, K) and k.shape == (D,)
+    np.testing.assert_allclose(
+        jnp.sum(phi * p.weights, axis=1) + k, dmp.acceleration(config, p, y, z, x), rtol=1e-5, atol=1e-4
+    )
+    c = jnp.asarray([1.0, -2.0, 0.5], jnp.float32)
+    np.testing.assert_allclose(
+        dmp.acceleration(config, p, y, z, x, c) - dmp.acceleration(config, p, y, z, x), c, rtol=1e-5, atol=1e-4
+    )
+    # a constant coupling acceleration shifts the attractor: the steady state solves α_zβ_z(g − y) + τ²c = 0
+    state = dmp.initial_state(config, p)
+    run = jax.jit(lambda s: jax.lax.fori_loop(0, 600, lambda _, s: dmp.step(config, p, s, c), s))
+    final = run(state)
+    shift = p.tau**2 * c / (config.alpha_z * config.beta_z)
+    np.testing.assert_allclose(final.y, p.goal + shift, atol=1e-4)
+
+
+def test_vectors_round_trip(rollouts):
+    config, p, _ = rollouts["schaal", "scan"]
+    fields = ("weights", "goal", "tau")
+    v = dmp.to_vector(p, fields)
+    assert v.shape == (dmp.vector_size(config, fields),) == (D * K + D + 1,)
+    back = dmp.from_vector(config, v * 2, p, fields)
+    np.testing.assert_allclose(back.weights, 2 * p.weights)
+    np.testing.assert_allclose(back.tau, 2 * p.tau)
+    np.testing.assert_allclose(back.y0, p.y0)
+    assert dmp.vector_size(config) == D * K
+
+
+def test_presets():
+    config, tau = dmp.preset("balance-4link", 4, dt=0.01, n_steps=500)
+    assert (config.formulation, config.n_basis, config.alpha_z, config.beta_z, config.alpha_x, tau) == (
+        "pastor",
+        10,
+        5.0,
+        5.0,
+        1.0,
+        1.0,
+    )
+    config, tau = dmp.preset("via-point", 1)
+    assert (config.alpha_z, config.beta_z, config.alpha_x, tau) == (2.0, 0.9, 1.0, 0.1)
+    assert dmp.vector_size(config, ("weights",)) + 2 * config.n_dims == 12  # K·D + 2D of Ch. 8
+
+
+def test_bad_input():
+    config = dmp.DMPConfig(n_dims=D, n_basis=K)
+    with pytest.raises(ValueError, match=r"weights has shape \(3, 9\)"):
+        dmp.rollout(config, dmp.default_params(config).replace(weights=jnp.zeros((3, 9))))
+    with pytest.raises(ValueError, match="goal has shape"):
+        dmp.make_params(config, np.zeros((D, K)), 0.0, np.zeros(4))
+    with pytest.raises(ValueError, match="tau"):
+        dmp.make_params(config, np.zeros((D, K)), 0.0, 1.0, tau=0.0)
+    with pytest.raises(ValueError, match="tau"):
+        dmp.rollout(config, dmp.default_params(config, tau=-1.0))
+    with pytest.raises(ValueError, match="at least max"):
+        dmp.imitate(config, np.zeros((5, D)))
+    with pytest.raises(ValueError, match=r"expected \(T, 3\)"):
+        dmp.imitate(config, np.zeros((50, 2)))
+    with pytest.raises(ValueError, match="method"):
+        dmp.imitate(config, np.zeros((50, D)), method="gp")
+    with pytest.raises(ValueError, match="formulation='ijspeert'"):
+        dmp.DMPConfig(n_dims=D, n_basis=K, formulation="ijspeert")
+    with pytest.raises(ValueError, match="needs solver='scan'"):
+        dmp.DMPConfig(n_dims=D, n_basis=K, solver="parallel", integrator="rk4")
+    with pytest.raises(ValueError, match="n_basis=1"):
+        dmp.DMPConfig(n_dims=D, n_basis=1)
+    with pytest.raises(ValueError, match="fields"):
+        dmp.to_vector(dmp.default_params(config), ("weights", "nope"))
+    with pytest.raises(ValueError, match="no field of params has a batch axis"):
+        dmp.rollout_batch(config, dmp.default_params(config))
+    with pytest.raises(ValueError, match="preset"):
+        dmp.preset("walking", 2)
