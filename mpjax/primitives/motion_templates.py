@@ -1,0 +1,1439 @@
+r"""Motion templates: parametrised, temporally extended actions, and their SMDP executor.
+
+A **motion template** m_p (thesis §5.2.3, Ch. 7 §7.2) has a k_p-dimensional parameter space
+W_p ⊆ ℝ^{k_p}, a parametrised policy u_p(s, t; w_p) (t is the time spent in the template)
+and a termination condition c_p(s, t; w_p). At each decision time σ_k an agent picks a
+template from the allowed set A(σ_k) together with its parameters; the template runs until
+c_p fires, which is the next decision time σ_{k+1}. Executing templates is a
+continuous-time semi-MDP (thesis Eqs. 7.1–7.2): a template execution is one SMDP
+transition ⟨s_k, (p, w_p), r_k, d_k, s_{k+1}⟩ with duration d_k, discounted by e^{−β d_k}.
+
+Notation
+--------
+n joints (= the task's action size A), t time since the template started (s), x = t/d the
+template's phase, q, q̇ ∈ ℝⁿ joint positions and velocities, u ∈ ℝⁿ torques, u_t the last
+torque of the previous template, P templates in a library, W the largest k_p, K the
+maximum number of segments of an episode, T the horizon (control steps), Δt the control
+step, β the SMDP discount rate.
+
+Ch. 7 sigmoid torque profiles (thesis Table 7.1; ``torque_templates``)
+-------------------------------------------------------------------
+With 1 − 2/(1 + e^{v}) = tanh(v/2), per joint j:
+
+* m0 (first template): u = a0 (1 − 2/(1 + exp(o0 − o0 t/d0))) = a0 tanh(o0/2 · (1 − x)),
+  from a0 tanh(o0/2) at t = 0 down to 0 at t = d0. Parameters [a (n), o (n), d].
+* m1 (rising half of a positive peak): u = a1 (2/(1 + exp(−6 o1 t/d1)) − 1)
+  = a1 tanh(3 o1 x), from 0 at t = 0 to a1 tanh(3 o1) at t = d1. m3 = −m1 (negative peak).
+  Parameters [a (n), o (n), d].
+* m2 (falling half): u = a2 (1 − 2/(1 + exp(o2 − o2 t/d2))) = a2 tanh(o2/2 · (1 − x)) with the
+  height a2 fixed by u_t, the last torque of the previous template (so the template's
+  state is the task state extended by u_t). m4 = m2 for the negative peak. Parameters
+  [o (n), d].
+* m5 (balancer): u = −K1 q − K2 q̇, K1, K2 ∈ ℝ^{n×n} (1-link: the scalars k1, k2 of Table 7.1).
+  Parameters [K1 row-major, K2 row-major]; runs for a fixed 20 s, then the episode ends.
+
+Parameter counts (§7.8.2): 1-link 3/3/2/3/2/2, 2-link 5/5/3/5/3/8 for m0…m5.
+
+Sequencing (§7.8.1): start with m0; then the peaks in the fixed order m3, m4, m1, m2, m3, …
+or the balancer m5. :func:`allowed_mask` gives A(σ_k) from the previous template.
+
+Ch. 10 velocity profiles (thesis Ch. 10 appendix; ``velocity_templates``)
+----------------------------------------------------------------------
+A desired velocity v_D(t) per joint is integrated to q_D(t) = q(0) + ∫₀ᵗ v_D and tracked by
+u = K_P (q_D − q) + K_D (v_D − q̇) (diagonal gains, 2 per joint), saturated at the torque
+limits. q(0), v(0) are the joint state the template started from.
+
+* m1 (approach a set-point p1): acceleration for t ∈ [0, d1],
+  v_D = −k1 (1 − 2/(1 + exp(−6 c1 t/d1))) + v(0) = v(0) + k1 tanh(3 c1 t/d1);
+  deceleration for t ∈ [d1, d1 + d2], v_D = k̃1 (1 − 2/(1 + exp(−6 c2 (1 − (t − d1)/d2))))
+  = −k̃1 tanh(3 c2 (1 − (t − d1)/d2)), which is 0 at t = d1 + d2. With
+  A = d1/(3c1) ln cosh(3c1), B = d2/(3c2) ln cosh(3c2), T_i = tanh(3 c_i):
+  k̃1 = −(v(0) + k1 T1)/T2 (no velocity jump at d1) and
+  k1 = [p1 − q(0) − v(0) d1 − v(0) B/T2] / [A + T1 B/T2] (q_D(d1 + d2) = p1).
+  d1, d2 are shared by all joints; per joint c1, c2, p1, K_P, K_D: 2 + 5n parameters
+  (12 for the 2-link, 22 for the 4-link), laid out [d1, d2, c1, c2, p1, K_P, K_D].
+* m2 (stabilise at upright): the same acceleration with its own d1, c1 and constant k2,
+  then v_D = k̃2 exp(−c2 (t − d1)) for t > d1, until the episode ends, with
+  k̃2 = v(0) + k2 T1 and k2 = [q* − q(0) − v(0) d1 − v(0)/c2] / [A + T1/c2], so that
+  q_D → q* (the upright posture) as t → ∞. Parameters [d1, c1, c2, K_P, K_D]: 1 + 4n
+  (9 for the 2-link, 17 for the 4-link).
+
+The integrals of tanh are log-cosh terms; :func:`log_cosh` is stable for all arguments.
+
+Choices where the texts are silent or ambiguous
+-----------------------------------------------
+* **m1's exponent** (spec part 3 §5 A1): the literal reading exp(−6 o1 t/d1) is the default
+  (``rise_form="literal"``); ``rise_form="offset"`` is the alternative exp(o1 − 6 t/d1), i.e.
+  u = a1 tanh(3x − o1/2), in which o1 is a time offset (u(0) = −a1 tanh(o1/2)).
+* **m2/m4's height**: the thesis says m2 and m4 "always start with the last torque u_t", and
+  that a2 is "determined by u_t". Literally a2 := u_t gives u(0) = u_t tanh(o2/2) ≠ u_t. The
+  default ``fall_height="continuous"`` takes a2 := u_t / tanh(o2/2), so the first torque is
+  exactly u_t (computed as u_t tanh(o2 (1 − x)/2)/tanh(o2/2), whose limit u_t (1 − x) for
+  o2 → 0 is used near 0); ``fall_height="literal"`` is a2 := u_t.
+* **m4's sign**: "m3 and m4 resemble m1 and m2 except for a negative sign". For m3 the sign
+  multiplies the profile; for m4 it is carried by u_t (< 0 after m3): negating again would
+  make the torque jump from u_t to −u_t, against "start with the last torque". m4 is
+  therefore m2's formula; the two differ in their place in the peak order.
+* u_t is the last *applied* torque (after clipping to the task's bounds); it is 0 before the
+  first template.
+* Phases are clipped, x = clip(t/d, 0, 1), and durations below 10⁻⁶ s count as 10⁻⁶ s, so
+  no parameter value makes a template divide by zero (NaN parameters still give NaN
+  torques, which the executor reports as a non-finite episode).
+* **Allowed set** (spec part 3 §5 A2): A(start) = {m0}; after m0, m2 or m4 (a peak boundary)
+  the next peak template or m5, i.e. m0 → {m3, m5}, m4 → {m1, m5}, m2 → {m3, m5}; after a
+  rising half only its falling half, m3 → {m4}, m1 → {m2}; nothing after m5 (the episode
+  ends). ``balance_mid_peak=True`` also allows m5 after m1 and m3.
+* Templates read q = o[:n], q̇ = o[n:2n] of the task's observation o (mpjax's tasks lay out
+  [q, q̇, …]; the pendulum's angle is wrapped to [−π, π), so m5's set-point 0 is upright).
+* m5's duration is ``balance_duration`` = 20 s, cut by the episode end (the swing-up tasks'
+  horizons are shorter); it is *terminal*: when it completes the episode ends.
+* **Set-point of Ch. 10's m1** (spec part 4 §6 item 4): absolute, q(0) + ∫ v_D = p1 ("drives
+  the robot to a set-point"). m2's target q* is 0 in mpjax's joint coordinates: the 4-link
+  model's arm joint has its offset π built in (q = 0 is the thesis' φ4 = π), so the thesis'
+  "φ_i = 0, φ4 = π" is q* = 0 here; ``VelocityTemplateConfig.target`` overrides it.
+* The velocity constants are evaluated in an equivalent normalised form: with the switch
+  velocity w = v_D(d1) = v(0) + k1 T1, the shapes tanh(z x)/tanh(z) and
+  ln cosh(z x)/(z tanh z) (z = 3c) have the finite limits x and x²/2 for c → 0, so a slope
+  of 0 is allowed (the profile becomes linear); the profiles are even in c. A negative
+  decay rate c2 of m2 is treated as 0 (no decay).
+* Ch. 10's m1 runs d1 + d2 (after which q_D = p1, v_D = 0 are held), m2 until the episode
+  ends; the Ch. 10 library allows m1 then m2 (start → {m1}, m1 → {m2}).
+* Not implemented: Ch. 7's 2-link *balancing* templates (linear controllers, §7.8.3).
+
+Template interface
+------------------
+A template is a hashable config with ``name``, ``n_joints``, ``n_params`` (k_p),
+``terminal`` (its completion ends the episode), ``reads_state``, ``from_vector(w)`` (its
+Params pytree, whose ``to_vector()`` inverts it), ``duration(w)`` (seconds, ∞ for "until the
+episode ends") and ``action(w, t, obs, start_obs, start_action) -> (n,)``. A
+:class:`TemplateLibrary` is a static tuple of templates plus the table of A(σ_k); any
+library runs through the executor.
+
+SMDP executor (:func:`run_episode`, :func:`run_episodes`)
+------------------------------------------------------
+One ``lax.scan`` over the T control steps of a task. Step t of an episode:
+
+1. If a decision is due (first step, or the previous template ended) and fewer than K
+   segments were started: ``choose(params, key, Decision(obs, last_action, prev, allowed,
+   segment, step)) -> (index () int, w (W,))``. The template runs from this step on; its
+   duration in steps is round(d/Δt), at least 1 and at most T. If K segments were already
+   used the episode ends here (``segments_exhausted``). A choice outside A(σ_k) is executed
+   and reported (``Segments.allowed``, ``SMDPEpisode.invalid_choice``).
+2. u = u_p(obs, t_seg; w) with t_seg the time since the template started, clipped to the
+   task's bounds; the task steps, with the rollout engine's done masking
+   (:mod:`mpjax.rollout`: a terminated or non-finite step ends the episode; a non-finite one
+   keeps the last finite state, flags ``nonfinite`` and makes the return −inf).
+3. The segment accumulates r = Σ_j r_j and the SMDP reward r^β = Σ_j e^{−β j Δt} r_j
+   (j the step within the segment; the discounting of Eqs. 7.1–7.2 inside a template).
+4. The segment ends when its duration is reached, the episode terminates or turns
+   non-finite, or at the horizon; a terminal template (m5, Ch. 10's m2) ending ends the
+   episode. Its record: start and next observation, state snapshot and last torque (the
+   extended state [o, u_t]), template index, padded parameters, duration (steps and
+   seconds), r and r^β, done (the episode ended with this segment), terminated (the
+   task's termination fired in it) and truncated (cut at the horizon or by non-finite
+   values before its duration).
+
+The task's terminal reward is added to the last segment (r^β: discounted by e^{−β d} of that
+segment), so the segment rewards sum to the episode return. Keys: the episode key splits
+into reset and run keys; step t uses ``fold_in(run_key, t)`` split into choose and
+environment keys, the rollout engine's stream.
+
+All templates' torques are computed every step and one is selected (``lax.select_n``):
+templates are a handful of elementwise expressions, and ``lax.switch`` under ``vmap`` with a
+batched index evaluates every branch anyway, while on the unbatched CPU path a conditional
+costs more than the few fused operations it would skip. The ``choose`` call, which may be
+expensive (a regression over a data set), sits in a ``lax.cond`` so that unbatched
+episodes evaluate it at decision points only (batched, ``cond`` becomes a select).
+
+References
+----------
+G. Neumann, W. Maass, J. Peters. Learning complex motions by sequencing simpler motion
+templates. ICML 2009 (thesis Ch. 7, Table 7.1). G. Neumann. Variational inference for policy
+search in changing situations. ICML 2011 (thesis Ch. 10 and its appendix "Motion templates
+used for balancing"). G. Neumann, PhD thesis, TU Graz 2012, §5.2.3.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from functools import partial
+from typing import Any, ClassVar
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mpjax._struct import config_dataclass, pytree_dataclass
+from mpjax.rollout import _all_finite, _check, _snapshot, _tree_where
+from mpjax.types import EpisodeEnd, Key, PyTree, Task, Trajectory
+
+START = -1  # "previous template" before the first decision
+M0, M1, M2, M3, M4, M5 = range(6)  # indices of the Ch. 7 torque library
+RISE_FORMS = ("literal", "offset")
+FALL_HEIGHTS = ("continuous", "literal")
+ROLES = ("first", "rise", "fall")
+
+_MIN_DURATION = 1e-6  # s; shorter durations count as this (no division by zero)
+_SERIES_BELOW = 1e-3  # |z| below which tanh/log-cosh ratios use their series
+
+
+def _check_choice(name: str, value: Any, allowed: tuple) -> None:
+    if value not in allowed:
+        raise ValueError(f"{name}={value!r} is not known; allowed: {', '.join(map(str, allowed))}")
+
+
+def _check_positive_int(name: str, value: Any, minimum: int = 1) -> None:
+    if not isinstance(value, int | np.integer) or isinstance(value, bool) or value < minimum:
+        raise ValueError(f"{name}={value!r} must be an integer >= {minimum}")
+
+
+def _check_vector(name: str, w: jax.Array, size: int) -> jax.Array:
+    w = jnp.asarray(w)
+    if w.shape != (size,):
+        raise ValueError(f"{name} must be a parameter vector of shape ({size},); got {w.shape}")
+    return w
+
+
+# ---------------------------------------------------------------------------------------
+# Stable elementary functions
+
+
+def log_cosh(x: jax.Array) -> jax.Array:
+    """ln cosh x, accurate and finite for every x (any shape).
+
+    ln cosh x = ln(1 + 2 sinh²(x/2)) for |x| < 1 (no cancellation near 0) and
+    |x| + ln(1 + e^{−2|x|}) − ln 2 beyond (no overflow of cosh).
+    """
+    x = jnp.asarray(x)
+    ax = jnp.abs(x)
+    small = ax < 1
+    xs = jnp.where(small, x, jnp.zeros_like(x))
+    xl = jnp.where(small, jnp.ones_like(x), ax)
+    near = jnp.log1p(2 * jnp.sinh(0.5 * xs) ** 2)
+    far = xl + jnp.log1p(jnp.exp(-2 * xl)) - math.log(2.0)
+    return jnp.where(small, near, far)
+
+
+def _tanh_ratio(z: jax.Array, y: jax.Array) -> jax.Array:
+    """tanh(z y) / tanh(z), with its limit y (1 + z²(1 − y²)/3) for small |z|."""
+    small = jnp.abs(z) < _SERIES_BELOW
+    zs = jnp.where(small, jnp.ones_like(z), z)
+    direct = jnp.tanh(zs * y) / jnp.tanh(zs)
+    series = y * (1 + z**2 * (1 - y**2) / 3)
+    return jnp.where(small, series, direct)
+
+
+def _log_cosh_ratio(z: jax.Array, y: jax.Array) -> jax.Array:
+    """ln cosh(z y) / (z tanh z) = ∫₀^y tanh(z s)/tanh(z) ds, limit y²/2 for small |z|."""
+    small = jnp.abs(z) < _SERIES_BELOW
+    zs = jnp.where(small, jnp.ones_like(z), z)
+    direct = log_cosh(zs * y) / (zs * jnp.tanh(zs))
+    series = 0.5 * y**2 * (1 + z**2 * (1.0 / 3 - y**2 / 6))
+    return jnp.where(small, series, direct)
+
+
+def _phase(t: jax.Array, d: jax.Array) -> jax.Array:
+    """x = clip(t/d, 0, 1) with d ≥ 10⁻⁶ s."""
+    return jnp.clip(t / jnp.maximum(d, _MIN_DURATION), 0, 1)
+
+
+def _joint_state(obs: jax.Array, n: int) -> tuple[jax.Array, jax.Array]:
+    return obs[:n], obs[n : 2 * n]
+
+
+# ---------------------------------------------------------------------------------------
+# Ch. 7: sigmoid torque profiles (thesis Table 7.1)
+
+
+def first_torque(a: jax.Array, o: jax.Array, d: jax.Array, t: jax.Array) -> jax.Array:
+    """m0: u = a (1 − 2/(1 + exp(o − o t/d))) = a tanh(o/2 · (1 − t/d)) (thesis Table 7.1).
+
+    Args:
+      a: (n,) heights; o: (n,) steepness/offsets; d: () duration (s); t: () time (s).
+
+    Returns:
+      (n,) torques.
+    """
+    return a * jnp.tanh(0.5 * o * (1 - _phase(t, d)))  # Table 7.1, m0
+
+
+def rise_torque(a: jax.Array, o: jax.Array, d: jax.Array, t: jax.Array, form: str = "literal") -> jax.Array:
+    """m1 (m3 = −m1): rising half of a peak (thesis Table 7.1; spec part 3 §5 A1).
+
+    ``form="literal"``: u = a (2/(1 + exp(−6 o t/d)) − 1) = a tanh(3 o t/d);
+    ``form="offset"``: u = a (2/(1 + exp(o − 6 t/d)) − 1) = a tanh(3 t/d − o/2).
+
+    Args:
+      a: (n,) heights; o: (n,); d: () duration (s); t: () time (s); form: see above.
+
+    Returns:
+      (n,) torques.
+    """
+    _check_choice("form", form, RISE_FORMS)
+    x = _phase(t, d)
+    if form == "literal":
+        return a * jnp.tanh(3 * o * x)  # Table 7.1, m1 (literal reading)
+    return a * jnp.tanh(3 * x - 0.5 * o)  # Table 7.1, m1 (time-offset reading)
+
+
+def fall_torque(u_last: jax.Array, o: jax.Array, d: jax.Array, t: jax.Array, height: str = "continuous") -> jax.Array:
+    """m2 (and m4): falling half of a peak, u = a2 tanh(o/2 · (1 − t/d)) (thesis Table 7.1).
+
+    ``height="continuous"``: a2 = u_t / tanh(o/2), so u(0) = u_t exactly (the limit for
+    o → 0 is u_t (1 − t/d)); ``height="literal"``: a2 = u_t.
+
+    Args:
+      u_last: (n,) u_t, the last torque of the previous template; o: (n,); d: () duration
+        (s); t: () time (s); height: see above.
+
+    Returns:
+      (n,) torques.
+    """
+    _check_choice("height", height, FALL_HEIGHTS)
+    y = 1 - _phase(t, d)
+    if height == "continuous":
+        return u_last * _tanh_ratio(0.5 * o, y)  # Table 7.1, m2 with a2 tanh(o2/2) = u_t
+    return u_last * jnp.tanh(0.5 * o * y)  # Table 7.1, m2 with a2 = u_t
+
+
+def balancer_torque(k1: jax.Array, k2: jax.Array, q: jax.Array, qd: jax.Array) -> jax.Array:
+    """m5: u = −K1 q − K2 q̇ (thesis Table 7.1, "−k1 w − k2 w′").
+
+    Args:
+      k1, k2: (n, n) gain matrices; q, qd: (n,) joint positions and velocities.
+
+    Returns:
+      (n,) torques.
+    """
+    return -k1 @ q - k2 @ qd
+
+
+@pytree_dataclass
+class PeakParams:
+    """Parameters of m0, m1, m3: heights ``a`` (n,), offsets ``o`` (n,), duration ``d`` () s."""
+
+    a: jax.Array
+    o: jax.Array
+    d: jax.Array
+
+    def to_vector(self) -> jax.Array:
+        """(2n + 1,) [a, o, d]."""
+        return jnp.concatenate([self.a, self.o, jnp.reshape(self.d, (1,))])
+
+
+@pytree_dataclass
+class FallParams:
+    """Parameters of m2, m4: offsets ``o`` (n,) and duration ``d`` () s (the height is u_t)."""
+
+    o: jax.Array
+    d: jax.Array
+
+    def to_vector(self) -> jax.Array:
+        """(n + 1,) [o, d]."""
+        return jnp.concatenate([self.o, jnp.reshape(self.d, (1,))])
+
+
+@pytree_dataclass
+class GainParams:
+    """Parameters of m5: gain matrices ``k1``, ``k2`` (n, n)."""
+
+    k1: jax.Array
+    k2: jax.Array
+
+    def to_vector(self) -> jax.Array:
+        """(2n²,) [K1 row-major, K2 row-major]."""
+        return jnp.concatenate([self.k1.reshape(-1), self.k2.reshape(-1)])
+
+
+@config_dataclass
+class SigmoidTemplate:
+    """A Ch. 7 half-peak torque template (m0–m4).
+
+    Attributes:
+      name: e.g. ``"m3"``.
+      role: ``"first"`` (m0), ``"rise"`` (m1, m3) or ``"fall"`` (m2, m4).
+      sign: +1 or −1 (m3); multiplies the rising profile (the fall's sign is carried by u_t).
+      n_joints: n.
+      rise_form: ``"literal"`` or ``"offset"`` (see :func:`rise_torque`).
+      fall_height: ``"continuous"`` or ``"literal"`` (see :func:`fall_torque`).
+    """
+
+    name: str
+    role: str
+    sign: float = 1.0
+    n_joints: int = 1
+    rise_form: str = "literal"
+    fall_height: str = "continuous"
+
+    terminal: ClassVar[bool] = False
+    reads_state: ClassVar[bool] = False
+
+    def __post_init__(self):
+        _check_choice("role", self.role, ROLES)
+        _check_choice("sign", self.sign, (1.0, -1.0))
+        _check_positive_int("n_joints", self.n_joints)
+        _check_choice("rise_form", self.rise_form, RISE_FORMS)
+        _check_choice("fall_height", self.fall_height, FALL_HEIGHTS)
+
+    @property
+    def n_params(self) -> int:
+        return self.n_joints + 1 if self.role == "fall" else 2 * self.n_joints + 1
+
+    def from_vector(self, w: jax.Array) -> PeakParams | FallParams:
+        """Params from the flat vector (k_p,) (layout as ``to_vector``)."""
+        w, n = _check_vector(f"{self.name} parameters", w, self.n_params), self.n_joints
+        if self.role == "fall":
+            return FallParams(o=w[:n], d=w[n])
+        return PeakParams(a=w[:n], o=w[n : 2 * n], d=w[2 * n])
+
+    def duration(self, w: jax.Array) -> jax.Array:
+        """() seconds: the parameter d."""
+        return w[self.n_params - 1]
+
+    def action(self, w, t, obs, start_obs, start_action) -> jax.Array:
+        """The template's torque (the executor clips it to the task's bounds).
+
+        Args:
+          w: (k_p,) parameter vector.
+          t: () seconds since the template started.
+          obs: (O,) current observation [q, q̇, …].
+          start_obs: (O,) observation when the template started (q(0), v(0)).
+          start_action: (n,) u_t, the last torque before the template started.
+
+        Returns:
+          (n,) torque.
+        """
+        p = self.from_vector(w)
+        if self.role == "first":
+            return first_torque(p.a, p.o, p.d, t)
+        if self.role == "rise":
+            return self.sign * rise_torque(p.a, p.o, p.d, t, self.rise_form)
+        return fall_torque(start_action, p.o, p.d, t, self.fall_height)
+
+
+@config_dataclass
+class BalancerTemplate:
+    """Ch. 7's m5: the PD balancer u = −K1 q − K2 q̇ for ``balance_duration`` seconds (terminal).
+
+    Attributes:
+      name: ``"m5"``.
+      n_joints: n.
+      balance_duration: seconds it runs (20 s in the thesis), cut by the episode end.
+    """
+
+    name: str = "m5"
+    n_joints: int = 1
+    balance_duration: float = 20.0
+
+    terminal: ClassVar[bool] = True
+    reads_state: ClassVar[bool] = True
+
+    def __post_init__(self):
+        _check_positive_int("n_joints", self.n_joints)
+        if not self.balance_duration > 0:
+            raise ValueError(f"balance_duration={self.balance_duration!r} must be > 0 (seconds)")
+
+    @property
+    def n_params(self) -> int:
+        return 2 * self.n_joints**2
+
+    def from_vector(self, w: jax.Array) -> GainParams:
+        """Params from the flat vector (2n²,) [K1 row-major, K2 row-major]."""
+        w, n = _check_vector(f"{self.name} parameters", w, self.n_params), self.n_joints
+        return GainParams(k1=w[: n * n].reshape(n, n), k2=w[n * n :].reshape(n, n))
+
+    def duration(self, w: jax.Array) -> jax.Array:
+        """() seconds: ``balance_duration``."""
+        return jnp.asarray(self.balance_duration, w.dtype)
+
+    def action(self, w, t, obs, start_obs, start_action) -> jax.Array:
+        """(n,) −K1 q − K2 q̇ from ``obs`` (arguments as :meth:`SigmoidTemplate.action`)."""
+        p = self.from_vector(w)
+        q, qd = _joint_state(obs, self.n_joints)
+        return balancer_torque(p.k1, p.k2, q, qd)
+
+
+# ---------------------------------------------------------------------------------------
+# Ch. 10: velocity profiles tracked by PD control (thesis Ch. 10 appendix)
+
+
+@pytree_dataclass
+class ApproachParams:
+    """Parameters of Ch. 10's m1. ``d1``, ``d2`` () s shared; ``c1``, ``c2``, ``p1``, ``kp``, ``kd`` (n,)."""
+
+    d1: jax.Array
+    d2: jax.Array
+    c1: jax.Array
+    c2: jax.Array
+    p1: jax.Array
+    kp: jax.Array
+    kd: jax.Array
+
+    def to_vector(self) -> jax.Array:
+        """(2 + 5n,) [d1, d2, c1, c2, p1, kp, kd]."""
+        head = jnp.stack([self.d1, self.d2])
+        return jnp.concatenate([head, self.c1, self.c2, self.p1, self.kp, self.kd])
+
+
+@pytree_dataclass
+class StabilizeParams:
+    """Parameters of Ch. 10's m2. ``d1`` () s; ``c1``, ``c2``, ``kp``, ``kd`` (n,)."""
+
+    d1: jax.Array
+    c1: jax.Array
+    c2: jax.Array
+    kp: jax.Array
+    kd: jax.Array
+
+    def to_vector(self) -> jax.Array:
+        """(1 + 4n,) [d1, c1, c2, kp, kd]."""
+        return jnp.concatenate([jnp.reshape(self.d1, (1,)), self.c1, self.c2, self.kp, self.kd])
+
+
+def _acceleration(q0, v0, w, d1, c1, t):
+    """The shared acceleration phase from v(0) to w = v_D(d1): (q_D, v_D) (n,) each, t ≤ d1."""
+    x = _phase(t, d1)
+    z1 = 3 * c1
+    v = v0 + (w - v0) * _tanh_ratio(z1, x)  # = v(0) + k1 tanh(3 c1 t/d1), k1 = (w − v0)/T1
+    q = q0 + v0 * (x * d1) + (w - v0) * d1 * _log_cosh_ratio(z1, x)  # ∫ tanh = ln cosh
+    return q, v
+
+
+def approach_switch_velocity(p: ApproachParams, q0: jax.Array, v0: jax.Array) -> jax.Array:
+    """w = v_D(d1) (n,) of m1, fixed by q(0) + ∫₀^{d1+d2} v_D = p1 (the absolute set-point).
+
+    With A′ = A/T1 = d1 ln cosh(3c1)/(3c1 T1) and B′ = B/T2:
+    (w − v0) A′ + w B′ = p1 − q0 − v0 d1.
+    """
+    d1, d2 = jnp.maximum(p.d1, _MIN_DURATION), jnp.maximum(p.d2, _MIN_DURATION)
+    a_ = d1 * _log_cosh_ratio(3 * p.c1, 1.0)
+    b_ = d2 * _log_cosh_ratio(3 * p.c2, 1.0)
+    return (p.p1 - q0 - v0 * d1 + v0 * a_) / (a_ + b_)
+
+
+def approach_constants(p: ApproachParams, q0: jax.Array, v0: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """The thesis' constants (k1, k̃1) (n,) each of m1: k1 = (w − v0)/tanh(3c1), k̃1 = −w/tanh(3c2).
+
+    (Infinite for a slope c = 0, where the profile is the finite linear limit.)
+    """
+    w = approach_switch_velocity(p, q0, v0)
+    return (w - v0) / jnp.tanh(3 * p.c1), -w / jnp.tanh(3 * p.c2)
+
+
+def approach_profile(p: ApproachParams, q0: jax.Array, v0: jax.Array, t: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Desired position and velocity of Ch. 10's m1 at time t since its start.
+
+    Args:
+      p: :class:`ApproachParams` (d1, d2 (); the rest (n,)).
+      q0, v0: (n,) joint positions and velocities at the start.
+      t: () seconds.
+
+    Returns:
+      ``(q_D (n,), v_D (n,))``; for t ≥ d1 + d2 they stay at (p1, 0).
+    """
+    d1, d2 = jnp.maximum(p.d1, _MIN_DURATION), jnp.maximum(p.d2, _MIN_DURATION)
+    w = approach_switch_velocity(p, q0, v0)
+    q_acc, v_acc = _acceleration(q0, v0, w, d1, p.c1, t)
+    y = 1 - _phase(t - d1, d2)  # 1 − (t − d1)/d2
+    z2 = 3 * p.c2
+    v_dec = w * _tanh_ratio(z2, y)  # = −k̃1 tanh(3 c2 (1 − (t − d1)/d2)), k̃1 = −w/T2
+    q_d1 = q0 + v0 * d1 + (w - v0) * d1 * _log_cosh_ratio(3 * p.c1, 1.0)
+    q_dec = q_d1 + w * d2 * (_log_cosh_ratio(z2, 1.0) - _log_cosh_ratio(z2, y))
+    accelerating = t < d1
+    return jnp.where(accelerating, q_acc, q_dec), jnp.where(accelerating, v_acc, v_dec)
+
+
+def stabilize_switch_velocity(p: StabilizeParams, q0: jax.Array, v0: jax.Array, target: jax.Array) -> jax.Array:
+    """w = v_D(d1) = k̃2 (n,) of m2, fixed by q_D(∞) = q*: (w − v0) A′ + w/c2 = q* − q0 − v0 d1."""
+    d1 = jnp.maximum(p.d1, _MIN_DURATION)
+    c2 = jnp.maximum(p.c2, 0)
+    a_ = d1 * _log_cosh_ratio(3 * p.c1, 1.0)
+    return c2 * (target - q0 - v0 * d1 + v0 * a_) / (1 + c2 * a_)
+
+
+def stabilize_constants(
+    p: StabilizeParams, q0: jax.Array, v0: jax.Array, target: jax.Array
+) -> tuple[jax.Array, jax.Array]:
+    """The thesis' constants (k2, k̃2) (n,) each of m2: k2 = (k̃2 − v0)/tanh(3c1), k̃2 = w."""
+    w = stabilize_switch_velocity(p, q0, v0, target)
+    return (w - v0) / jnp.tanh(3 * p.c1), w
+
+
+def stabilize_profile(
+    p: StabilizeParams, q0: jax.Array, v0: jax.Array, target: jax.Array, t: jax.Array
+) -> tuple[jax.Array, jax.Array]:
+    """Desired position and velocity of Ch. 10's m2 at time t since its start.
+
+    Args:
+      p: :class:`StabilizeParams` (d1 (); the rest (n,)).
+      q0, v0: (n,) joint positions and velocities at the start.
+      target: (n,) q*, the upright posture.
+      t: () seconds.
+
+    Returns:
+      ``(q_D (n,), v_D (n,))``, q_D → q* as t → ∞ for c2 > 0.
+    """
+    d1 = jnp.maximum(p.d1, _MIN_DURATION)
+    c2 = jnp.maximum(p.c2, 0)
+    w = stabilize_switch_velocity(p, q0, v0, target)
+    q_acc, v_acc = _acceleration(q0, v0, w, d1, p.c1, t)
+    s = jnp.maximum(t - d1, 0)
+    decay = jnp.exp(-c2 * s)
+    positive = c2 > 0
+    integral = jnp.where(positive, -jnp.expm1(-c2 * s) / jnp.where(positive, c2, 1), s)  # ∫₀ˢ e^{−c2 s′} ds′
+    q_d1 = q0 + v0 * d1 + (w - v0) * d1 * _log_cosh_ratio(3 * p.c1, 1.0)
+    q_dec = q_d1 + w * integral
+    v_dec = w * decay  # Ch. 10 appendix: v_D = k̃2 exp(−c2 (t − d1))
+    accelerating = t < d1
+    return jnp.where(accelerating, q_acc, q_dec), jnp.where(accelerating, v_acc, v_dec)
+
+
+def track(q_d, v_d, q, qd, kp, kd) -> jax.Array:
+    """u = K_P (q_D − q) + K_D (v_D − q̇) with diagonal gains; all (n,)."""
+    return kp * (q_d - q) + kd * (v_d - qd)
+
+
+@config_dataclass
+class ApproachTemplate:
+    """Ch. 10's m1: drive each joint to the set-point p1 in d1 + d2 seconds, PD-tracked."""
+
+    name: str = "m1"
+    n_joints: int = 2
+
+    terminal: ClassVar[bool] = False
+    reads_state: ClassVar[bool] = True
+
+    def __post_init__(self):
+        _check_positive_int("n_joints", self.n_joints)
+
+    @property
+    def n_params(self) -> int:
+        return 2 + 5 * self.n_joints
+
+    def from_vector(self, w: jax.Array) -> ApproachParams:
+        """Params from the flat vector (2 + 5n,) [d1, d2, c1, c2, p1, kp, kd]."""
+        w, n = _check_vector(f"{self.name} parameters", w, self.n_params), self.n_joints
+        c1, c2, p1, kp, kd = (w[2 + i * n : 2 + (i + 1) * n] for i in range(5))
+        return ApproachParams(d1=w[0], d2=w[1], c1=c1, c2=c2, p1=p1, kp=kp, kd=kd)
+
+    def duration(self, w: jax.Array) -> jax.Array:
+        """() seconds: d1 + d2."""
+        return jnp.maximum(w[0], 0) + jnp.maximum(w[1], 0)
+
+    def action(self, w, t, obs, start_obs, start_action) -> jax.Array:
+        """(n,) PD torque tracking m1's (q_D, v_D) (arguments as :meth:`SigmoidTemplate.action`)."""
+        p = self.from_vector(w)
+        q0, v0 = _joint_state(start_obs, self.n_joints)
+        q_d, v_d = approach_profile(p, q0, v0, t)
+        q, qd = _joint_state(obs, self.n_joints)
+        return track(q_d, v_d, q, qd, p.kp, p.kd)
+
+
+@config_dataclass
+class StabilizeTemplate:
+    """Ch. 10's m2: return to the upright posture ``target`` and stay, PD-tracked (terminal).
+
+    Attributes:
+      name: ``"m2"``.
+      n_joints: n.
+      target: q* (n,) as a tuple, or None for zeros (upright in mpjax's joint coordinates).
+    """
+
+    name: str = "m2"
+    n_joints: int = 2
+    target: tuple[float, ...] | None = None
+
+    terminal: ClassVar[bool] = True
+    reads_state: ClassVar[bool] = True
+
+    def __post_init__(self):
+        _check_positive_int("n_joints", self.n_joints)
+        if self.target is not None and len(self.target) != self.n_joints:
+            raise ValueError(f"target={self.target!r} must have n_joints={self.n_joints} entries (or be None)")
+
+    @property
+    def n_params(self) -> int:
+        return 1 + 4 * self.n_joints
+
+    def from_vector(self, w: jax.Array) -> StabilizeParams:
+        """Params from the flat vector (1 + 4n,) [d1, c1, c2, kp, kd]."""
+        w, n = _check_vector(f"{self.name} parameters", w, self.n_params), self.n_joints
+        c1, c2, kp, kd = (w[1 + i * n : 1 + (i + 1) * n] for i in range(4))
+        return StabilizeParams(d1=w[0], c1=c1, c2=c2, kp=kp, kd=kd)
+
+    def target_array(self, dtype) -> jax.Array:
+        """(n,) q*."""
+        return jnp.zeros((self.n_joints,), dtype) if self.target is None else jnp.asarray(self.target, dtype)
+
+    def duration(self, w: jax.Array) -> jax.Array:
+        """() seconds: ∞, m2 runs until the episode ends."""
+        return jnp.asarray(jnp.inf, w.dtype)
+
+    def action(self, w, t, obs, start_obs, start_action) -> jax.Array:
+        """(n,) PD torque tracking m2's (q_D, v_D) (arguments as :meth:`SigmoidTemplate.action`)."""
+        p = self.from_vector(w)
+        q0, v0 = _joint_state(start_obs, self.n_joints)
+        q_d, v_d = stabilize_profile(p, q0, v0, self.target_array(w.dtype), t)
+        q, qd = _joint_state(obs, self.n_joints)
+        return track(q_d, v_d, q, qd, p.kp, p.kd)
+
+
+def to_vector(params: Any) -> jax.Array:
+    """The flat parameter vector (k_p,) of a template's params (for policy search)."""
+    if not hasattr(params, "to_vector"):
+        raise ValueError(f"params of type {type(params).__name__} are not motion-template parameters")
+    return params.to_vector()
+
+
+def from_vector(template: Any, w: jax.Array) -> Any:
+    """The params of ``template`` from the flat vector ``w`` (k_p,)."""
+    return template.from_vector(w)
+
+
+# ---------------------------------------------------------------------------------------
+# Libraries and the allowed-set rule A(σ_k)
+
+
+@config_dataclass
+class TemplateLibrary:
+    """A static tuple of templates and the allowed-set rule A(σ_k).
+
+    Attributes:
+      templates: P template objects (hashable configs with ``name``, ``n_joints``,
+        ``n_params``, ``terminal``, ``reads_state``, ``duration(w)`` and
+        ``action(w, t, obs, start_obs, start_action)``).
+      allowed: (P + 1) rows of P booleans: row 0 is A at the first decision, row p + 1 the
+        allowed set after template p.
+    """
+
+    templates: tuple
+    allowed: tuple
+
+    def __post_init__(self):
+        if not self.templates:
+            raise ValueError("templates must be a non-empty tuple of motion templates")
+        joints = {tpl.n_joints for tpl in self.templates}
+        if len(joints) != 1:
+            raise ValueError(f"templates must share one n_joints; got {sorted(joints)}")
+        p = len(self.templates)
+        if len(self.allowed) != p + 1 or any(len(row) != p for row in self.allowed):
+            raise ValueError(f"allowed must be {p + 1} rows of {p} booleans (start row, then one per template)")
+
+    @property
+    def n_templates(self) -> int:
+        return len(self.templates)
+
+    @property
+    def n_joints(self) -> int:
+        return self.templates[0].n_joints
+
+    @property
+    def n_params(self) -> int:
+        """W, the size of the padded parameter vector."""
+        return max(tpl.n_params for tpl in self.templates)
+
+    @property
+    def param_sizes(self) -> tuple[int, ...]:
+        return tuple(tpl.n_params for tpl in self.templates)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(tpl.name for tpl in self.templates)
+
+    def index(self, name: str) -> int:
+        """The index of the template called ``name``."""
+        _check_choice("name", name, self.names)
+        return self.names.index(name)
+
+    def pad(self, index: int, w: jax.Array) -> jax.Array:
+        """Template ``index``'s vector (k_p,) padded with zeros to (W,)."""
+        _check_choice("index", index, tuple(range(self.n_templates)))
+        w = _check_vector(f"{self.names[index]} parameters", w, self.templates[index].n_params)
+        return jnp.concatenate([w, jnp.zeros((self.n_params - w.shape[0],), w.dtype)])
+
+    def allowed_mask(self, prev: jax.Array) -> jax.Array:
+        """(P,) bool, A(σ_k) after template ``prev`` () int (``START`` = −1 before the first)."""
+        return allowed_mask(self, prev)
+
+
+def allowed_mask(library: TemplateLibrary, prev: jax.Array) -> jax.Array:
+    """(P,) bool: the templates allowed after template ``prev`` (() int; −1 = first decision).
+
+    Jittable: ``prev`` may be traced; values outside [−1, P) give an empty set.
+    """
+    table = jnp.asarray(np.asarray(library.allowed, bool))
+    prev = jnp.asarray(prev, jnp.int32)
+    inside = (prev >= START) & (prev < library.n_templates)
+    return table[jnp.clip(prev + 1, 0, library.n_templates)] & inside
+
+
+@config_dataclass
+class TorqueTemplateConfig:
+    """The Ch. 7 swing-up library m0–m5.
+
+    Attributes:
+      n_joints: 1 (pendulum) or more (2-link swing-up: per-joint a, o; shared d).
+      rise_form: m1/m3 reading, ``"literal"`` or ``"offset"``.
+      fall_height: m2/m4 height, ``"continuous"`` (a2 tanh(o2/2) = u_t) or ``"literal"`` (a2 = u_t).
+      balance_duration: m5's duration (s).
+      balance_mid_peak: also allow m5 after a rising half (m1, m3).
+    """
+
+    n_joints: int = 1
+    rise_form: str = "literal"
+    fall_height: str = "continuous"
+    balance_duration: float = 20.0
+    balance_mid_peak: bool = False
+
+
+def torque_allowed_table(balance_mid_peak: bool = False) -> tuple[tuple[bool, ...], ...]:
+    """A(σ_k) of the Ch. 7 library as (7, 6) booleans: start → {m0}; m0 → {m3, m5};
+    m3 → {m4}; m4 → {m1, m5}; m1 → {m2}; m2 → {m3, m5}; m5 → {} (thesis §7.5.1)."""
+    nxt = {
+        START: {M0},
+        M0: {M3, M5},
+        M3: {M4} | ({M5} if balance_mid_peak else set()),
+        M4: {M1, M5},
+        M1: {M2} | ({M5} if balance_mid_peak else set()),
+        M2: {M3, M5},
+        M5: set(),
+    }
+    return tuple(tuple(p in nxt[prev] for p in range(6)) for prev in range(START, 6))
+
+
+def torque_templates(config: TorqueTemplateConfig | None = None) -> TemplateLibrary:
+    """The Ch. 7 library (m0, m1, m2, m3, m4, m5 at indices 0–5) and its allowed-set rule
+    (``config``: :class:`TorqueTemplateConfig`, its defaults when None)."""
+    config = TorqueTemplateConfig() if config is None else config
+    _check_positive_int("n_joints", config.n_joints)
+    kw = dict(n_joints=config.n_joints, rise_form=config.rise_form, fall_height=config.fall_height)
+    templates = (
+        SigmoidTemplate("m0", "first", **kw),
+        SigmoidTemplate("m1", "rise", 1.0, **kw),
+        SigmoidTemplate("m2", "fall", **kw),
+        SigmoidTemplate("m3", "rise", -1.0, **kw),
+        SigmoidTemplate("m4", "fall", **kw),
+        BalancerTemplate("m5", config.n_joints, config.balance_duration),
+    )
+    return TemplateLibrary(templates=templates, allowed=torque_allowed_table(config.balance_mid_peak))
+
+
+@config_dataclass
+class VelocityTemplateConfig:
+    """The Ch. 10 balancing library m1 (index 0), m2 (index 1).
+
+    Attributes:
+      n_joints: 2 (``balance-2link``) or 4 (``balance-4link``).
+      target: m2's upright posture q* (n,), None for zeros.
+    """
+
+    n_joints: int = 2
+    target: tuple[float, ...] | None = None
+
+
+def velocity_templates(config: VelocityTemplateConfig | None = None) -> TemplateLibrary:
+    """The Ch. 10 library: m1 (set-point) then m2 (stabilise, until the episode ends)
+    (``config``: :class:`VelocityTemplateConfig`, its defaults when None)."""
+    config = VelocityTemplateConfig() if config is None else config
+    target = None if config.target is None else tuple(float(x) for x in config.target)
+    templates = (ApproachTemplate("m1", config.n_joints), StabilizeTemplate("m2", config.n_joints, target))
+    return TemplateLibrary(templates=templates, allowed=((True, False), (False, True), (False, False)))
+
+
+# ---------------------------------------------------------------------------------------
+# The SMDP executor
+
+
+@config_dataclass
+class ExecutorConfig:
+    """Static settings of the executor.
+
+    Attributes:
+      max_segments: K, the size of the segment record (an episode using more ends early).
+      record: ``"summary"`` or ``"full"`` (also the per-step trajectory).
+      horizon: control steps T; the task's horizon when None.
+    """
+
+    max_segments: int = 16
+    record: str = "summary"
+    horizon: int | None = None
+
+
+@pytree_dataclass
+class Decision:
+    """What ``choose`` sees at a decision time σ_k.
+
+    Attributes:
+      obs: (O,) the task's observation.
+      last_action: (A,) u_t, the last applied torque (zeros before the first step); [obs,
+        last_action] is the extended state of templates that depend on u_t.
+      prev: () int32, the previous template (−1 at the first decision).
+      allowed: (P,) bool, A(σ_k).
+      segment: () int32, k.
+      step: () int32, the control step σ_k/Δt.
+    """
+
+    obs: jax.Array
+    last_action: jax.Array
+    prev: jax.Array
+    allowed: jax.Array
+    segment: jax.Array
+    step: jax.Array
+
+
+@pytree_dataclass
+class Segments:
+    """The K template executions of an episode (batched runs add a leading B axis).
+
+    Attributes:
+      valid: (K,) bool, the segment was executed (the first ``n_segments``).
+      template: (K,) int32 index p.
+      params: (K, W) parameter vector, zero-padded.
+      allowed: (K,) bool, p was in A(σ_k).
+      start_step: (K,) int32 σ_k/Δt.
+      start_obs: (K, O) observation at σ_k.
+      start_action: (K, A) u_t at σ_k (the extension of the state for m2/m4).
+      start_state: (K, ...) the task's state snapshot at σ_k.
+      duration_steps: (K,) int32 executed steps.
+      duration: (K,) seconds, duration_steps · Δt.
+      reward: (K,) Σ_j r_j (+ the terminal reward for the last segment).
+      discounted_reward: (K,) Σ_j e^{−β j Δt} r_j (+ e^{−β d} × terminal reward, last segment).
+      next_obs, next_action, next_state: as ``start_*`` at the segment's end (s′, u_t′).
+      done: (K,) bool, the episode ended with this segment.
+      terminated: (K,) bool, the task's termination fired in this segment.
+      truncated: (K,) bool, cut at the horizon or by non-finite values before its duration.
+    """
+
+    valid: jax.Array
+    template: jax.Array
+    params: jax.Array
+    allowed: jax.Array
+    start_step: jax.Array
+    start_obs: jax.Array
+    start_action: jax.Array
+    start_state: PyTree
+    duration_steps: jax.Array
+    duration: jax.Array
+    reward: jax.Array
+    discounted_reward: jax.Array
+    next_obs: jax.Array
+    next_action: jax.Array
+    next_state: PyTree
+    done: jax.Array
+    terminated: jax.Array
+    truncated: jax.Array
+
+
+@pytree_dataclass
+class SMDPEpisode:
+    """Result of :func:`run_episode` (batched: a leading B axis on every leaf).
+
+    Attributes:
+      segments: :class:`Segments`.
+      n_segments: () int32, executed segments.
+      trajectory: the per-step :class:`~mpjax.types.Trajectory` (time-indexed fields None
+        unless ``record="full"``; extras ``segment`` and ``template`` (T,) int32, −1 after
+        the end) with the episode's return, length, terminated and nonfinite flags.
+      segments_exhausted: () bool, the episode ended because K segments were used.
+      invalid_choice: () bool, some chosen template was outside A(σ_k) (or out of range).
+    """
+
+    segments: Segments
+    n_segments: jax.Array
+    trajectory: Trajectory
+    segments_exhausted: jax.Array
+    invalid_choice: jax.Array
+
+
+@pytree_dataclass
+class Schedule:
+    """Parameters of :func:`fixed_schedule`: ``templates`` (K,) int32 and ``params`` (K, W)."""
+
+    templates: jax.Array
+    params: jax.Array
+
+
+def make_schedule(library: TemplateLibrary, steps: list[tuple[int | str, Any]], dtype=jnp.float32) -> Schedule:
+    """A :class:`Schedule` from ``[(template index or name, params vector or Params), ...]``."""
+    if not steps:
+        raise ValueError("steps must list at least one (template, params) pair")
+    indices, vectors = [], []
+    for template, params in steps:
+        index = library.index(template) if isinstance(template, str) else int(template)
+        w = params.to_vector() if hasattr(params, "to_vector") else jnp.asarray(params, dtype)
+        indices.append(index)
+        vectors.append(library.pad(index, w.astype(dtype)))
+    return Schedule(templates=jnp.asarray(indices, jnp.int32), params=jnp.stack(vectors))
+
+
+def fixed_schedule(params: Schedule, key: Key, decision: Decision) -> tuple[jax.Array, jax.Array]:
+    """An open-loop ``choose``: the k-th decision takes ``params.templates[k]`` with
+    ``params.params[k]`` (the last entry repeats beyond the schedule)."""
+    k = jnp.minimum(decision.segment, params.templates.shape[0] - 1)
+    return params.templates[k], params.params[k]
+
+
+@pytree_dataclass
+class _Carry:
+    state: PyTree
+    last_valid: PyTree
+    done: jax.Array
+    terminated: jax.Array
+    nonfinite: jax.Array
+    length: jax.Array
+    total: jax.Array
+    key: jax.Array
+    need_decision: jax.Array
+    segment: jax.Array
+    prev: jax.Array
+    template: jax.Array
+    params: jax.Array
+    start_obs: jax.Array
+    start_action: jax.Array
+    last_action: jax.Array
+    seg_step: jax.Array
+    seg_len: jax.Array
+    seg_reward: jax.Array
+    seg_discounted: jax.Array
+    exhausted: jax.Array
+    invalid: jax.Array
+    buffers: Segments
+
+
+def _check_library(task: Task, library: Any, config: Any) -> tuple[ExecutorConfig, int]:
+    config = ExecutorConfig() if config is None else config
+    if not isinstance(library, TemplateLibrary):
+        raise ValueError(f"library={library!r} must be a TemplateLibrary (e.g. torque_templates(...))")
+    if not isinstance(config, ExecutorConfig):
+        raise ValueError(f"config={config!r} must be an ExecutorConfig")
+    _check_positive_int("max_segments", config.max_segments)
+    horizon = _check(task, config.record, config.horizon)
+    spec = task.spec
+    if library.n_joints != spec.action_dim:
+        raise ValueError(
+            f"library n_joints={library.n_joints} must equal the action size {spec.action_dim} of task {spec.name!r}"
+        )
+    if any(tpl.reads_state for tpl in library.templates) and spec.obs_dim < 2 * library.n_joints:
+        raise ValueError(
+            f"templates read [q, q̇] = obs[:{2 * library.n_joints}]; task {spec.name!r} has obs_dim={spec.obs_dim}"
+        )
+    return config, horizon
+
+
+def _call_choose(choose, params, key, decision, library: TemplateLibrary, dtype):
+    out = choose(params, key, decision)
+    if not isinstance(out, tuple) or len(out) != 2:
+        raise ValueError("choose must return (template index () int, params vector (W,))")
+    index, w = jnp.asarray(out[0]), jnp.asarray(out[1])
+    if index.shape != () or not jnp.issubdtype(index.dtype, jnp.integer):
+        raise ValueError(f"choose's template index must be a scalar integer; got shape {index.shape}, {index.dtype}")
+    if w.shape != (library.n_params,):
+        raise ValueError(f"choose's params vector must have shape ({library.n_params},) (W, padded); got {w.shape}")
+    return index.astype(jnp.int32), w.astype(dtype)
+
+
+def _empty_segments(task: Task, library: TemplateLibrary, k: int, state: PyTree) -> Segments:
+    dtype = task.action_low.dtype
+    o, a, w = task.spec.obs_dim, task.spec.action_dim, library.n_params
+    zeros = lambda *shape, dt=dtype: jnp.zeros((k, *shape), dt)  # noqa: E731
+    snap = jax.tree.map(lambda x: jnp.zeros((k, *jnp.shape(x)), jnp.asarray(x).dtype), _snapshot(task, state))
+    false = zeros(dt=bool)
+    return Segments(
+        valid=false,
+        template=zeros(dt=jnp.int32),
+        params=zeros(w),
+        allowed=false,
+        start_step=zeros(dt=jnp.int32),
+        start_obs=zeros(o),
+        start_action=zeros(a),
+        start_state=snap,
+        duration_steps=zeros(dt=jnp.int32),
+        duration=zeros(),
+        reward=zeros(),
+        discounted_reward=zeros(),
+        next_obs=zeros(o),
+        next_action=zeros(a),
+        next_state=snap,
+        done=false,
+        terminated=false,
+        truncated=false,
+    )
+
+
+def _init(task: Task, library: TemplateLibrary, k: int, key: Key) -> _Carry:
+    reset_key, run_key = jax.random.split(key)
+    state = task.reset(reset_key)
+    dtype = task.action_low.dtype
+    a, o = task.spec.action_dim, task.spec.obs_dim
+    false, zero = jnp.zeros((), bool), jnp.zeros((), jnp.int32)
+    return _Carry(
+        state=state,
+        last_valid=_snapshot(task, state),
+        done=false,
+        terminated=false,
+        nonfinite=false,
+        length=zero,
+        total=jnp.zeros((), dtype),
+        key=run_key,
+        need_decision=jnp.ones((), bool),
+        segment=zero,
+        prev=jnp.asarray(START, jnp.int32),
+        template=zero,
+        params=jnp.zeros((library.n_params,), dtype),
+        start_obs=jnp.zeros((o,), dtype),
+        start_action=jnp.zeros((a,), dtype),
+        last_action=jnp.zeros((a,), dtype),
+        seg_step=zero,
+        seg_len=jnp.ones((), jnp.int32),
+        seg_reward=jnp.zeros((), dtype),
+        seg_discounted=jnp.zeros((), dtype),
+        exhausted=false,
+        invalid=false,
+        buffers=_empty_segments(task, library, k, state),
+    )
+
+
+def _write(buffers: Segments, index: jax.Array, flag: jax.Array, **values: Any) -> Segments:
+    """Set ``values`` at segment ``index`` where ``flag`` (an out-of-range index is dropped)."""
+    k = buffers.valid.shape[0]
+    at = jnp.where(flag, index, k)
+    new = {
+        name: jax.tree.map(lambda b, v: b.at[at].set(jnp.asarray(v, b.dtype), mode="drop"), getattr(buffers, name), v)
+        for name, v in values.items()
+    }
+    return buffers.replace(**new)
+
+
+def _select(index: jax.Array, values: list[jax.Array]) -> jax.Array:
+    return values[0] if len(values) == 1 else jax.lax.select_n(index, *values)
+
+
+def _duration_steps(library, index, w, dt: float, horizon: int) -> jax.Array:
+    """round(d/Δt) of template ``index``, clipped to [1, T] (NaN → 1)."""
+    durations = [tpl.duration(w[: tpl.n_params]) for tpl in library.templates]
+    d = _select(index, [jnp.asarray(x, w.dtype) for x in durations])
+    steps = jnp.clip(jnp.round(d / dt), 1, horizon)
+    return jnp.where(jnp.isnan(steps), 1, steps).astype(jnp.int32)
+
+
+def _step(task, library, choose, horizon, record, choose_params, beta, carry: _Carry, t: jax.Array):
+    """One control step of one episode. Returns (carry, per-step record or None)."""
+    dtype, dt, k_max = task.action_low.dtype, task.spec.dt, carry.buffers.valid.shape[0]
+    n_tpl = library.n_templates
+    choose_key, env_key = jax.random.split(jax.random.fold_in(carry.key, t))
+    obs = task.observe(carry.state)
+
+    # 1. decision point σ_k
+    wants = ~carry.done & carry.need_decision
+    exhausted = wants & (carry.segment >= k_max)
+    decide = wants & ~exhausted
+    allowed = allowed_mask(library, carry.prev)
+    decision = Decision(
+        obs=obs, last_action=carry.last_action, prev=carry.prev, allowed=allowed, segment=carry.segment, step=t
+    )
+    raw_index, w_new = jax.lax.cond(
+        decide,
+        lambda: _call_choose(choose, choose_params, choose_key, decision, library, dtype),
+        lambda: (carry.template, carry.params),
+    )
+    index = jnp.clip(raw_index, 0, n_tpl - 1)
+    choice_ok = (raw_index == index) & allowed[index]
+    template = jnp.where(decide, index, carry.template)
+    w = jnp.where(decide, w_new, carry.params)
+    start_obs = jnp.where(decide, obs, carry.start_obs)
+    start_action = jnp.where(decide, carry.last_action, carry.start_action)
+    seg_len = jnp.where(decide, _duration_steps(library, index, w_new, dt, horizon), carry.seg_len)
+    seg_step = jnp.where(decide, 0, carry.seg_step)
+    seg_reward = jnp.where(decide, jnp.zeros_like(carry.seg_reward), carry.seg_reward)
+    seg_discounted = jnp.where(decide, jnp.zeros_like(carry.seg_discounted), carry.seg_discounted)
+    buffers = _write(
+        carry.buffers,
+        carry.segment,
+        decide,
+        valid=True,
+        template=index,
+        params=w_new,
+        allowed=choice_ok,
+        start_step=t,
+        start_obs=obs,
+        start_action=carry.last_action,
+        start_state=_snapshot(task, carry.state),
+    )
+
+    # 2. the running template's torque (all templates computed, one selected; see module doc)
+    t_seg = seg_step.astype(dtype) * dt
+    actions = [
+        jnp.asarray(tpl.action(w[: tpl.n_params], t_seg, obs, start_obs, start_action), dtype)
+        for tpl in library.templates
+    ]
+    action = jnp.clip(_select(template, actions), task.action_low, task.action_high).astype(dtype)
+    next_state, reward, terminated = task.step(env_key, carry.state, action)
+
+    # done masking exactly as mpjax.rollout
+    next_snapshot = _snapshot(task, next_state)
+    finite = _all_finite(next_snapshot) & jnp.isfinite(reward)
+    active = ~carry.done & ~exhausted
+    ends_bad = active & ~finite
+    ends_ok = active & finite & terminated
+    keep_old = ~active | ~finite
+    reward = jnp.where(active & finite, reward, jnp.zeros_like(reward))
+    state = _tree_where(keep_old, carry.state, next_state)
+
+    # 3. SMDP reward of the segment: Σ_j e^{−β j Δt} r_j (thesis Eqs. 7.1–7.2)
+    seg_reward = seg_reward + reward
+    seg_discounted = seg_discounted + jnp.exp(-beta * t_seg).astype(dtype) * reward
+    seg_step = seg_step + active.astype(jnp.int32)
+    last_action = jnp.where(active & finite, action, carry.last_action)
+
+    # 4. end of the segment (template termination c_p, task termination, NaN, horizon)
+    complete = seg_step >= seg_len
+    terminal_template = _select(template, [jnp.asarray(tpl.terminal) for tpl in library.templates])
+    ends_by_template = active & finite & complete & terminal_template
+    at_horizon = t == horizon - 1
+    ends = active & (complete | ends_ok | ends_bad | at_horizon)
+    done = carry.done | ends_ok | ends_bad | ends_by_template | exhausted
+    buffers = _write(
+        buffers,
+        carry.segment,
+        ends,
+        duration_steps=seg_step,
+        duration=seg_step.astype(dtype) * dt,
+        reward=seg_reward,
+        discounted_reward=seg_discounted,
+        next_obs=task.observe(state),
+        next_action=last_action,
+        next_state=_snapshot(task, state),
+        done=done | at_horizon,
+        terminated=ends_ok,
+        truncated=~complete & ~ends_ok,
+    )
+    new = _Carry(
+        state=state,
+        last_valid=_tree_where(active & finite & ~terminated, next_snapshot, carry.last_valid),
+        done=done,
+        terminated=carry.terminated | ends_ok,
+        nonfinite=carry.nonfinite | ends_bad,
+        length=carry.length + active.astype(jnp.int32),
+        total=carry.total + reward,
+        key=carry.key,
+        need_decision=(carry.need_decision & ~decide) | ends,
+        segment=carry.segment + ends.astype(jnp.int32),
+        prev=jnp.where(ends, template, carry.prev),
+        template=template,
+        params=w,
+        start_obs=start_obs,
+        start_action=start_action,
+        last_action=last_action,
+        seg_step=seg_step,
+        seg_len=seg_len,
+        seg_reward=seg_reward,
+        seg_discounted=seg_discounted,
+        exhausted=carry.exhausted | exhausted,
+        invalid=carry.invalid | (decide & ~choice_ok),
+        buffers=buffers,
+    )
+    if record == "summary":
+        return new, None
+    running = jnp.where(active, carry.segment, -1)
+    return new, dict(
+        states=_snapshot(task, carry.state),
+        observations=obs,
+        actions=action,
+        rewards=reward,
+        dones=new.done,
+        extras={"segment": running, "template": jnp.where(active, template, -1)},
+    )
+
+
+def _finish(task, carry: _Carry, steps: dict | None, beta, time_axis: int) -> SMDPEpisode:
+    end = EpisodeEnd(
+        final_state=_snapshot(task, carry.state),
+        last_valid_state=carry.last_valid,
+        length=carry.length,
+        terminated=carry.terminated,
+    )
+    terminal = task.terminal_reward(end)
+    nonfinite = carry.nonfinite | ~jnp.isfinite(terminal)
+    terminal = jnp.where(jnp.isfinite(terminal), terminal, jnp.zeros_like(terminal))
+    episode_return = jnp.where(nonfinite, -jnp.inf, carry.total + terminal)
+
+    buf = carry.buffers
+    k_max = buf.valid.shape[0]
+    is_last = jnp.arange(k_max) == carry.segment - 1  # the episode's terminal reward goes to its last segment
+    discount_end = jnp.exp(-beta * buf.duration).astype(buf.duration.dtype)
+    segments = buf.replace(
+        reward=buf.reward + jnp.where(is_last, terminal, 0),
+        discounted_reward=buf.discounted_reward + jnp.where(is_last, discount_end * terminal, 0),
+        done=buf.done | is_last,
+    )
+    if steps is None:
+        steps = dict(states=None, observations=None, actions=None, rewards=None, dones=None, extras={})
+    elif time_axis != 0:
+        steps = jax.tree.map(lambda x: jnp.moveaxis(x, 0, time_axis), steps)
+    trajectory = Trajectory(
+        **steps,
+        episode_return=episode_return,
+        terminal_reward=terminal,
+        length=carry.length,
+        terminated=carry.terminated,
+        nonfinite=nonfinite,
+        final_state=end.final_state,
+    )
+    return SMDPEpisode(
+        segments=segments,
+        n_segments=carry.segment,
+        trajectory=trajectory,
+        segments_exhausted=carry.exhausted,
+        invalid_choice=carry.invalid,
+    )
+
+
+@partial(jax.jit, static_argnames=("library", "choose", "config", "horizon"))
+def _run_one(task, library, choose, choose_params, key, beta, config, horizon):
+    carry = _init(task, library, config.max_segments, key)
+    body = lambda c, t: _step(task, library, choose, horizon, config.record, choose_params, beta, c, t)  # noqa: E731
+    carry, steps = jax.lax.scan(body, carry, jnp.arange(horizon, dtype=jnp.int32))
+    return _finish(task, carry, steps, beta, time_axis=0)
+
+
+@partial(jax.jit, static_argnames=("library", "choose", "config", "horizon", "params_batched"))
+def _run_many(task, library, choose, choose_params, keys, beta, config, horizon, params_batched):
+    carry = jax.vmap(lambda k: _init(task, library, config.max_segments, k))(keys)
+    step = jax.vmap(
+        lambda p, c, t: _step(task, library, choose, horizon, config.record, p, beta, c, t),
+        in_axes=(0 if params_batched else None, 0, None),
+    )
+    body = lambda c, t: step(choose_params, c, t)  # noqa: E731  (vmap inside the scan body)
+    carry, steps = jax.lax.scan(body, carry, jnp.arange(horizon, dtype=jnp.int32))
+    return jax.vmap(lambda c, s: _finish(task, c, s, beta, time_axis=0), in_axes=(0, 1))(carry, steps)
+
+
+Choose = Callable[[PyTree, Key, Decision], tuple[jax.Array, jax.Array]]
+
+
+def run_episode(
+    task: Task,
+    library: TemplateLibrary,
+    choose: Choose,
+    choose_params: PyTree,
+    key: Key,
+    *,
+    beta: float | jax.Array = 0.2,
+    config: ExecutorConfig | None = None,
+) -> SMDPEpisode:
+    """Run one episode of ``task`` as a sequence of motion templates (one compiled scan).
+
+    Args:
+      task: a :class:`~mpjax.types.Task`.
+      library: the static :class:`TemplateLibrary`.
+      choose: ``choose(choose_params, key, decision: Decision) -> (index () int, w (W,))``,
+        a hashable, stable function (static argument), e.g. :func:`fixed_schedule`.
+      choose_params: its parameters (any pytree).
+      key: the episode's PRNG key.
+      beta: SMDP discount rate β (1/s); traced, thesis Ch. 7 uses 0.2.
+      config: :class:`ExecutorConfig` (K, record, horizon); its defaults when None.
+
+    Returns:
+      :class:`SMDPEpisode` with segments (K, ...) and, for ``record="full"``, the (T, ...)
+      per-step trajectory.
+    """
+    config, horizon = _check_library(task, library, config)
+    beta = jnp.asarray(beta, task.action_low.dtype)
+    return _run_one(task, library, choose, choose_params, key, beta, config=config, horizon=horizon)
+
+
+def run_episodes(
+    task: Task,
+    library: TemplateLibrary,
+    choose: Choose,
+    choose_params: PyTree,
+    keys: jax.Array,
+    *,
+    beta: float | jax.Array = 0.2,
+    params_batched: bool = False,
+    config: ExecutorConfig | None = None,
+) -> SMDPEpisode:
+    """Run B episodes in one compiled call (the step is vmapped inside the scan body).
+
+    Args:
+      task, library, choose, beta, config: as in :func:`run_episode`.
+      choose_params: shared by all episodes, or with a leading (B,) axis on every leaf when
+        ``params_batched``.
+      keys: (B,) episode keys (:func:`mpjax.rollout.episode_keys`).
+      params_batched: whether ``choose_params`` carries the episode axis.
+
+    Returns:
+      :class:`SMDPEpisode` with a leading (B,) axis on every leaf.
+    """
+    config, horizon = _check_library(task, library, config)
+    keys = jnp.asarray(keys) if not isinstance(keys, jax.Array) else keys
+    if keys.ndim < 1:
+        raise ValueError(f"keys must have a leading episode axis (B,); got shape {keys.shape}")
+    n = keys.shape[0]
+    if params_batched:
+        sizes = {leaf.shape[0] if jnp.ndim(leaf) else None for leaf in jax.tree.leaves(choose_params)}
+        if sizes != {n}:
+            raise ValueError(f"params_batched=True needs a leading axis of size B={n} on every leaf; got {sizes}")
+    beta = jnp.asarray(beta, task.action_low.dtype)
+    return _run_many(
+        task,
+        library,
+        choose,
+        choose_params,
+        keys,
+        beta,
+        config=config,
+        horizon=horizon,
+        params_batched=params_batched,
+    )
+
+
+__all__ = [
+    "M0",
+    "M1",
+    "M2",
+    "M3",
+    "M4",
+    "M5",
+    "START",
+    "ApproachParams",
+    "ApproachTemplate",
+    "BalancerTemplate",
+    "Decision",
+    "ExecutorConfig",
+    "FallParams",
+    "GainParams",
+    "PeakParams",
+    "SMDPEpisode",
+    "Schedule",
+    "Segments",
+    "SigmoidTemplate",
+    "StabilizeParams",
+    "StabilizeTemplate",
+    "TemplateLibrary",
+    "TorqueTemplateConfig",
+    "VelocityTemplateConfig",
+    "allowed_mask",
+    "approach_constants",
+    "approach_profile",
+    "approach_switch_velocity",
+    "balancer_torque",
+    "fall_torque",
+    "first_torque",
+    "fixed_schedule",
+    "from_vector",
+    "log_cosh",
+    "make_schedule",
+    "rise_torque",
+    "run_episode",
+    "run_episodes",
+    "stabilize_constants",
+    "stabilize_profile",
+    "stabilize_switch_velocity",
+    "to_vector",
+    "torque_allowed_table",
+    "torque_templates",
+    "track",
+    "velocity_templates",
+]

@@ -1,0 +1,511 @@
+"""Motion templates (thesis Ch. 7 Table 7.1, Ch. 10 appendix) and the SMDP executor."""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mpjax.primitives import motion_templates as mt
+from mpjax.types import EpisodeEnd
+from tasks import registry
+
+PENDULUM_HORIZON = 60
+BALANCE_HORIZON = 80
+CONFIG = mt.ExecutorConfig(max_segments=8, record="full")
+BALANCE_CONFIG = mt.ExecutorConfig(max_segments=3, record="full")
+BETA = 0.2
+
+
+# ---------------------------------------------------------------------------------------
+# A plain Python-loop execution of a template schedule (the reference)
+
+
+_JITTED: dict = {}
+
+
+def python_loop(task, library, schedule, key, beta, horizon):
+    # jitted pieces, called one step at a time from Python (eager dispatch would be slow)
+    key_ = (id(task), library)
+    if key_ not in _JITTED:
+        _JITTED[key_] = (task, jax.jit(task.step), [jax.jit(tpl.action) for tpl in library.templates])
+    _, step, actions = _JITTED[key_]
+    reset_key, run_key = jax.random.split(key)
+    state = task.reset(reset_key)
+    last_valid, dt = state, task.spec.dt
+    last_action = jnp.zeros((task.spec.action_dim,), task.action_low.dtype)
+    segments, t, done, terminated, total = [], 0, False, False, 0.0
+    for k in range(schedule.templates.shape[0]):
+        if done or t >= horizon:
+            break
+        p = int(schedule.templates[k])
+        tpl = library.templates[p]
+        w = schedule.params[k][: tpl.n_params]
+        d = float(tpl.duration(w))
+        n = horizon if math.isinf(d) else max(1, min(horizon, round(d / dt)))
+        start_obs, start_action = task.observe(state), last_action
+        seg = dict(template=p, start_obs=np.asarray(start_obs), start_action=np.asarray(start_action), start_step=t)
+        reward = discounted = 0.0
+        j, term = 0, False
+        while j < n and t < horizon:
+            _, env_key = jax.random.split(jax.random.fold_in(run_key, t))
+            a = actions[p](w, j * dt, task.observe(state), start_obs, start_action)
+            a = jnp.clip(a, task.action_low, task.action_high)
+            nxt, r, term = step(env_key, state, a)
+            term = bool(term)
+            reward += float(r)
+            discounted += math.exp(-beta * j * dt) * float(r)
+            last_valid = state if term else nxt
+            state, last_action = nxt, a
+            j, t = j + 1, t + 1
+            if term:
+                done = terminated = True
+                break
+        if tpl.terminal and j == n:
+            done = True
+        total += reward
+        seg.update(
+            steps=j,
+            reward=reward,
+            discounted=discounted,
+            next_obs=np.asarray(task.observe(state)),
+            next_action=np.asarray(last_action),
+            next_x=np.asarray(state.x),
+            terminated=term,
+            truncated=j < n and not term,
+            done=done or t >= horizon,
+        )
+        segments.append(seg)
+    end = EpisodeEnd(
+        final_state=state, last_valid_state=last_valid, length=jnp.int32(t), terminated=jnp.asarray(terminated)
+    )
+    terminal = float(task.terminal_reward(end))
+    segments[-1]["reward"] += terminal
+    segments[-1]["discounted"] += math.exp(-beta * segments[-1]["steps"] * dt) * terminal
+    segments[-1]["done"] = True
+    return segments, total + terminal, t
+
+
+def assert_matches_reference(ep, segments, total, length, dt, atol):
+    s = ep.segments
+    n = len(segments)
+    assert int(ep.n_segments) == n
+    assert int(ep.trajectory.length) == length
+    np.testing.assert_array_equal(np.asarray(s.valid), np.arange(s.valid.shape[0]) < n)
+    np.testing.assert_array_equal(s.template[:n], [g["template"] for g in segments])
+    np.testing.assert_array_equal(s.start_step[:n], [g["start_step"] for g in segments])
+    np.testing.assert_array_equal(s.duration_steps[:n], [g["steps"] for g in segments])
+    np.testing.assert_allclose(s.duration[:n], [g["steps"] * dt for g in segments], rtol=1e-6)
+    np.testing.assert_allclose(s.reward[:n], [g["reward"] for g in segments], rtol=1e-4, atol=atol)
+    np.testing.assert_allclose(s.discounted_reward[:n], [g["discounted"] for g in segments], rtol=1e-4, atol=atol)
+    for name, ref in [("start_obs", "start_obs"), ("start_action", "start_action"), ("next_obs", "next_obs")]:
+        np.testing.assert_allclose(getattr(s, name)[:n], np.stack([g[ref] for g in segments]), rtol=1e-4, atol=1e-3)
+    np.testing.assert_allclose(s.next_action[:n], np.stack([g["next_action"] for g in segments]), rtol=1e-4, atol=1e-3)
+    np.testing.assert_allclose(s.next_state.x[:n], np.stack([g["next_x"] for g in segments]), rtol=1e-4, atol=1e-3)
+    for flag in ("done", "terminated", "truncated"):
+        np.testing.assert_array_equal(getattr(s, flag)[:n], [g[flag] for g in segments], err_msg=flag)
+    assert float(ep.trajectory.episode_return) == pytest.approx(total, rel=1e-4)
+    # the segments' rewards (terminal reward in the last) sum to the episode return
+    assert float(s.reward.sum()) == pytest.approx(float(ep.trajectory.episode_return), rel=1e-5)
+
+
+# ---------------------------------------------------------------------------------------
+# Shared episodes (few compilations)
+
+
+@pytest.fixture(scope="module")
+def pendulum():
+    task = registry.make("pendulum-swingup", horizon=PENDULUM_HORIZON)
+    lib = mt.torque_templates()
+    steps = [
+        ("m0", [2.0, 4.0, 0.4]),
+        ("m3", [4.0, 1.0, 0.5]),
+        ("m4", [3.0, 0.35]),
+        ("m1", [5.0, 1.0, 0.62]),
+        ("m2", [3.0, 0.3]),
+        ("m5", [20.0, 5.0]),
+    ]
+    schedule = mt.make_schedule(lib, steps + [("m5", [0.0, 0.0])] * 2)
+    ep = mt.run_episode(task, lib, mt.fixed_schedule, schedule, jax.random.PRNGKey(0), beta=BETA, config=CONFIG)
+    return task, lib, schedule, ep
+
+
+BALANCE_M1 = mt.ApproachParams(
+    d1=jnp.float32(0.15),
+    d2=jnp.float32(0.2),
+    c1=jnp.array([1.0, 0.5]),
+    c2=jnp.array([0.8, 1.2]),
+    p1=jnp.array([0.2, 0.5]),
+    kp=jnp.array([300.0, 800.0]),
+    kd=jnp.array([40.0, 80.0]),
+)
+BALANCE_M2 = mt.StabilizeParams(
+    d1=jnp.float32(0.2),
+    c1=jnp.array([1.0, 1.0]),
+    c2=jnp.array([2.0, 3.0]),
+    kp=jnp.array([300.0, 800.0]),
+    kd=jnp.array([40.0, 80.0]),
+)
+
+
+@pytest.fixture(scope="module")
+def balance():
+    task = registry.make("balance-2link", horizon=BALANCE_HORIZON)
+    lib = mt.velocity_templates()
+    schedule = mt.make_schedule(lib, [("m1", BALANCE_M1), ("m2", BALANCE_M2), ("m2", BALANCE_M2)])
+    return task, lib, schedule
+
+
+# ---------------------------------------------------------------------------------------
+# Elementary functions and the Table 7.1 profiles
+
+
+def test_log_cosh_is_stable(x64):
+    x = jnp.array([-1000.0, -30.0, -1.0, -0.999, -0.3, -1e-9, 0.0, 1e-5, 0.5, 1.0, 5.0, 700.0, 1e4])
+    got = np.asarray(jax.jit(mt.log_cosh)(x))
+    xn = np.asarray(x)
+    with np.errstate(over="ignore"):
+        ref = np.where(np.abs(xn) < 300, np.log(np.cosh(np.clip(xn, -300, 300))), np.abs(xn) - np.log(2.0))
+    small = np.abs(xn) < 1e-3
+    ref[small] = xn[small] ** 2 / 2 - xn[small] ** 4 / 12  # log(cosh) loses the relative precision there
+    np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-300)
+    grads = jax.jit(jax.vmap(jax.grad(mt.log_cosh)))(x)
+    np.testing.assert_allclose(grads, np.tanh(xn), rtol=1e-12, atol=1e-15)
+    assert np.isfinite(float(mt.log_cosh(jnp.float32(1e30))))
+
+
+def test_table_7_1_forms():
+    a, o, d = jnp.array([2.0, -1.5]), jnp.array([4.0, 1.0]), jnp.float32(0.5)
+    ts = np.linspace(0.0, 0.5, 7)
+    for t in ts:
+        x = t / 0.5
+        # the printed sigmoids, term by term
+        m0 = np.asarray(a) * (1 - 2 / (1 + np.exp(np.asarray(o) - np.asarray(o) / 0.5 * t)))
+        m1 = np.asarray(a) * (2 / (1 + np.exp(-6 * np.asarray(o) / 0.5 * t)) - 1)
+        m1_offset = np.asarray(a) * (2 / (1 + np.exp(np.asarray(o) - 6 * x)) - 1)
+        np.testing.assert_allclose(mt.first_torque(a, o, d, t), m0, rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(mt.rise_torque(a, o, d, t), m1, rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(mt.rise_torque(a, o, d, t, "offset"), m1_offset, rtol=1e-5, atol=1e-6)
+    # stated values at t = 0 and t = d
+    np.testing.assert_allclose(mt.first_torque(a, o, d, 0.0), a * np.tanh(o / 2), rtol=1e-6)
+    np.testing.assert_allclose(mt.first_torque(a, o, d, 0.5), 0.0, atol=1e-7)
+    np.testing.assert_allclose(mt.rise_torque(a, o, d, 0.0), 0.0, atol=1e-7)
+    np.testing.assert_allclose(mt.rise_torque(a, o, d, 0.5), a * np.tanh(3 * o), rtol=1e-6)
+    np.testing.assert_allclose(mt.rise_torque(a, o, d, 0.0, "offset"), -a * np.tanh(o / 2), rtol=1e-6)
+    u_t = jnp.array([3.0, -2.0])
+    np.testing.assert_allclose(mt.fall_torque(u_t, o, d, 0.0), u_t, rtol=1e-6)  # starts at u_t
+    np.testing.assert_allclose(mt.fall_torque(u_t, o, d, 0.5), 0.0, atol=1e-7)
+    np.testing.assert_allclose(mt.fall_torque(u_t, o, d, 0.0, "literal"), u_t * np.tanh(o / 2), rtol=1e-6)
+    # o → 0: the normalised fall tends to the linear ramp u_t (1 − t/d), continuously
+    for o_small in (0.0, 1e-6, 1.9e-3, 2.1e-3):
+        got = mt.fall_torque(u_t, jnp.full((2,), o_small), d, 0.2)
+        np.testing.assert_allclose(got, u_t * 0.6, rtol=1e-5)
+    # sign symmetry m3 = −m1 and m4 = m2's formula (the sign is carried by u_t)
+    lib = mt.torque_templates(mt.TorqueTemplateConfig(n_joints=2))
+    w_rise = jnp.concatenate([a, o, jnp.array([0.5])])
+    obs = jnp.zeros((4,))
+    for t in (0.0, 0.1, 0.45):
+        m1 = lib.templates[mt.M1].action(w_rise, t, obs, obs, u_t)
+        m3 = lib.templates[mt.M3].action(w_rise, t, obs, obs, u_t)
+        np.testing.assert_allclose(m3, -m1, rtol=1e-7)
+        w_fall = jnp.concatenate([o, jnp.array([0.5])])
+        m2 = lib.templates[mt.M2].action(w_fall, t, obs, obs, u_t)
+        np.testing.assert_allclose(lib.templates[mt.M4].action(w_fall, t, obs, obs, -u_t), -m2, rtol=1e-7)
+    # m5: −K1 q − K2 q̇ from the observation [q, q̇]
+    k = jnp.arange(8.0)
+    q, qd = jnp.array([0.1, -0.2]), jnp.array([0.3, 0.4])
+    ref = -k[:4].reshape(2, 2) @ q - k[4:].reshape(2, 2) @ qd
+    np.testing.assert_allclose(lib.templates[mt.M5].action(k, 0.0, jnp.concatenate([q, qd]), obs, u_t), ref, rtol=1e-6)
+
+
+def test_parameter_counts_and_vectors():
+    counts = {
+        (mt.torque_templates(), "torque 1-link"): (3, 3, 2, 3, 2, 2),
+        (mt.torque_templates(mt.TorqueTemplateConfig(n_joints=2)), "torque 2-link"): (5, 5, 3, 5, 3, 8),
+        (mt.velocity_templates(), "velocity 2-link"): (12, 9),  # Ch. 10 appendix
+        (mt.velocity_templates(mt.VelocityTemplateConfig(n_joints=4)), "velocity 4-link"): (22, 17),
+    }
+    for (lib, label), expected in counts.items():
+        assert lib.param_sizes == expected, label
+        assert lib.n_params == max(expected)
+        for tpl in lib.templates:
+            w = jnp.arange(1.0, tpl.n_params + 1)
+            params = mt.from_vector(tpl, w)
+            np.testing.assert_array_equal(mt.to_vector(params), w)
+            with pytest.raises(ValueError, match=rf"shape \({tpl.n_params},\)"):
+                tpl.from_vector(jnp.zeros(tpl.n_params + 1))
+    p = mt.velocity_templates().templates[0].from_vector(jnp.arange(12.0))
+    assert float(p.d1) == 0.0 and float(p.d2) == 1.0
+    np.testing.assert_array_equal(p.c1, [2, 3])
+    np.testing.assert_array_equal(p.kd, [10, 11])
+
+
+def test_allowed_set_rule():
+    lib = mt.torque_templates()
+    table = np.stack([np.asarray(lib.allowed_mask(prev)) for prev in range(-1, 6)])
+    expected = {-1: [0], 0: [3, 5], 3: [4], 4: [1, 5], 1: [2], 2: [3, 5], 5: []}
+    for prev, nxt in expected.items():
+        np.testing.assert_array_equal(np.flatnonzero(table[prev + 1]), nxt, err_msg=f"after {prev}")
+    mid = mt.torque_templates(mt.TorqueTemplateConfig(balance_mid_peak=True))
+    np.testing.assert_array_equal(np.flatnonzero(mid.allowed_mask(mt.M3)), [mt.M4, mt.M5])
+    np.testing.assert_array_equal(np.flatnonzero(mid.allowed_mask(mt.M1)), [mt.M2, mt.M5])
+    jitted = jax.jit(lambda prev: mt.allowed_mask(lib, prev))
+    np.testing.assert_array_equal(jax.vmap(jitted)(jnp.arange(-1, 6)), table)
+    assert not np.any(jitted(7)) and not np.any(jitted(-3))
+    vel = mt.velocity_templates()
+    np.testing.assert_array_equal(np.stack([vel.allowed_mask(p) for p in (-1, 0, 1)]), [[1, 0], [0, 1], [0, 0]])
+
+
+# ---------------------------------------------------------------------------------------
+# Ch. 10 velocity profiles
+
+
+def _cumulative_trapezoid(v, dt):
+    return np.concatenate([np.zeros((1, v.shape[1])), np.cumsum(0.5 * (v[1:] + v[:-1]) * dt, axis=0)])
+
+
+def _profile_at(profile, points, end, dt=1e-5):
+    """Evaluate ``profile`` (t -> (q_D, v_D)) at ``points`` and on a fine grid over [0, end], in one call."""
+    grid = np.arange(0, round(end / dt) + 1) * dt
+    q, v = jax.jit(jax.vmap(profile))(jnp.concatenate([jnp.asarray(points), jnp.asarray(grid)]))
+    k = len(points)
+    return np.asarray(q[:k]), np.asarray(v[:k]), np.asarray(q[k:]), np.asarray(v[k:]), dt
+
+
+def test_velocity_m1_closed_form(x64):
+    p = mt.ApproachParams(
+        d1=jnp.float64(0.3),
+        d2=jnp.float64(0.45),
+        c1=jnp.array([1.0, 0.4]),
+        c2=jnp.array([0.7, 1.5]),
+        p1=jnp.array([0.35, -0.2]),
+        kp=jnp.ones(2),
+        kd=jnp.ones(2),
+    )
+    q0, v0 = np.array([0.05, 0.1]), np.array([0.8, -1.2])
+    end = 0.75
+    ts = np.array([0.0, 0.1, 0.29, 0.31, 0.6, 0.74])
+    points = np.concatenate([[0.0, end, end + 0.5, 0.3 - 1e-9, 0.3 + 1e-9], ts])
+    q, v, q_grid, v_grid, dt = _profile_at(lambda t: mt.approach_profile(p, q0, v0, t), points, end)
+    np.testing.assert_allclose(q[0], q0, atol=1e-14)
+    np.testing.assert_allclose(v[0], v0, atol=1e-14)
+    np.testing.assert_allclose(q[1], p.p1, atol=1e-12)  # q_D(d1 + d2) = p1 (absolute set-point)
+    np.testing.assert_allclose(v[1], 0.0, atol=1e-12)  # v_D(d1 + d2) = 0
+    np.testing.assert_allclose(q[2], p.p1, atol=1e-12)  # held afterwards
+    np.testing.assert_allclose(v[3], v[4], atol=1e-7)  # velocity (and position) continuous at d1
+    np.testing.assert_allclose(q[3], q[4], atol=1e-9)
+    # the constants k1, k̃1 of spec part 4 §4
+    k1, kt1 = (np.asarray(k) for k in mt.approach_constants(p, q0, v0))
+    c1, c2, d1, d2 = np.asarray(p.c1), np.asarray(p.c2), 0.3, 0.45
+    t1, t2 = np.tanh(3 * c1), np.tanh(3 * c2)
+    a_ = d1 / (3 * c1) * np.log(np.cosh(3 * c1))
+    b_ = d2 / (3 * c2) * np.log(np.cosh(3 * c2))
+    k1_ref = (np.asarray(p.p1) - q0 - v0 * d1 - v0 * b_ / t2) / (a_ + t1 * b_ / t2)
+    np.testing.assert_allclose(k1, k1_ref, rtol=1e-12)
+    np.testing.assert_allclose(kt1, -(v0 + k1_ref * t1) / t2, rtol=1e-12)
+    # the printed profiles with these constants
+    tt = ts[:, None]
+    printed = np.where(
+        tt < d1,
+        -k1 * (1 - 2 / (1 + np.exp(-6 / d1 * c1 * tt))) + v0,
+        kt1 * (1 - 2 / (1 + np.exp(-6 * c2 * (1 - (tt - d1) / d2)))),
+    )
+    np.testing.assert_allclose(v[5:], printed, rtol=1e-10, atol=1e-12)
+    # closed-form q_D against numerical integration of v_D
+    np.testing.assert_allclose(q_grid, q0 + _cumulative_trapezoid(v_grid, dt), atol=1e-6)
+    # slopes near 0 (series branch) continue the direct branch; c = 0 is the linear limit
+    profile = jax.jit(mt.approach_profile)
+    near = [profile(p.replace(c1=jnp.full(2, c), c2=jnp.full(2, c)), q0, v0, 0.5) for c in (3.3e-4, 3.4e-4)]
+    np.testing.assert_allclose(near[0][0], near[1][0], atol=1e-7)
+    zero = profile(p.replace(c1=jnp.zeros(2), c2=jnp.zeros(2)), q0, v0, end)
+    np.testing.assert_allclose(zero[0], p.p1, atol=1e-12)
+
+
+def test_velocity_m2_closed_form(x64):
+    p = mt.StabilizeParams(
+        d1=jnp.float64(0.25), c1=jnp.array([0.9, 1.4]), c2=jnp.array([2.0, 0.8]), kp=jnp.ones(2), kd=jnp.ones(2)
+    )
+    q0, v0, target = np.array([0.3, 0.9]), np.array([-0.5, 1.0]), np.array([0.0, np.pi])
+    points = [0.0, 0.25 - 1e-9, 0.25 + 1e-9, 80.0]
+    q, v, q_grid, v_grid, dt = _profile_at(lambda t: mt.stabilize_profile(p, q0, v0, target, t), points, 1.5)
+    np.testing.assert_allclose(q[0], q0, atol=1e-14)
+    np.testing.assert_allclose(v[0], v0, atol=1e-14)
+    np.testing.assert_allclose(v[1], v[2], atol=1e-7)  # continuous at d1
+    np.testing.assert_allclose(q[1], q[2], atol=1e-9)
+    np.testing.assert_allclose(q[3], target, atol=1e-12)  # q_D → q* as t → ∞
+    np.testing.assert_allclose(v[3], 0.0, atol=1e-12)
+    k2, kt2 = (np.asarray(k) for k in mt.stabilize_constants(p, q0, v0, target))
+    c1, c2, d1 = np.asarray(p.c1), np.asarray(p.c2), 0.25
+    t1 = np.tanh(3 * c1)
+    a_ = d1 / (3 * c1) * np.log(np.cosh(3 * c1))
+    k2_ref = (target - q0 - v0 * d1 - v0 / c2) / (a_ + t1 / c2)  # spec part 4 §4.3
+    np.testing.assert_allclose(k2, k2_ref, rtol=1e-12)
+    np.testing.assert_allclose(kt2, v0 + k2_ref * t1, rtol=1e-12)
+    np.testing.assert_allclose(q_grid, q0 + _cumulative_trapezoid(v_grid, dt), atol=1e-6)
+    # no decay (c2 = 0) stays finite
+    q_c0, v_c0 = mt.stabilize_profile(p.replace(c2=jnp.zeros(2)), q0, v0, target, 3.0)
+    assert np.all(np.isfinite(q_c0)) and np.all(np.isfinite(v_c0))
+
+
+def test_tracking_controller():
+    tpl = mt.velocity_templates().templates[0]
+    w = mt.to_vector(BALANCE_M1)
+    start_obs = jnp.array([0.01, -0.02, 0.4, 0.7, 25.0])
+    obs = jnp.array([0.05, 0.03, 0.1, 0.2, 25.0])
+    q_d, v_d = mt.approach_profile(BALANCE_M1, start_obs[:2], start_obs[2:4], 0.1)
+    ref = BALANCE_M1.kp * (q_d - obs[:2]) + BALANCE_M1.kd * (v_d - obs[2:4])
+    np.testing.assert_allclose(tpl.action(w, 0.1, obs, start_obs, jnp.zeros(2)), ref, rtol=1e-6)
+    stab = mt.velocity_templates(mt.VelocityTemplateConfig(target=(0.0, 0.5))).templates[1]
+    q_d, v_d = mt.stabilize_profile(BALANCE_M2, start_obs[:2], start_obs[2:4], jnp.array([0.0, 0.5]), 0.3)
+    ref = BALANCE_M2.kp * (q_d - obs[:2]) + BALANCE_M2.kd * (v_d - obs[2:4])
+    np.testing.assert_allclose(stab.action(mt.to_vector(BALANCE_M2), 0.3, obs, start_obs, jnp.zeros(2)), ref, rtol=1e-6)
+
+
+# ---------------------------------------------------------------------------------------
+# The SMDP executor
+
+
+def test_executor_matches_python_loop_torque_templates(pendulum):
+    task, lib, schedule, ep = pendulum
+    segments, total, length = python_loop(task, lib, schedule, jax.random.PRNGKey(0), BETA, PENDULUM_HORIZON)
+    assert [g["template"] for g in segments] == [0, 3, 4, 1, 2, 5]
+    assert_matches_reference(ep, segments, total, length, task.spec.dt, atol=1e-3)
+    s = ep.segments
+    assert bool(s.truncated[5]) and bool(s.done[5])  # m5 (20 s) cut at the horizon
+    assert not bool(ep.segments_exhausted) and not bool(ep.invalid_choice) and not bool(ep.trajectory.nonfinite)
+    np.testing.assert_array_equal(s.allowed[:6], True)
+    # torque continuity at the rise → fall switches (m3 → m4, m1 → m2): a2 := u_t
+    actions, tpl = np.asarray(ep.trajectory.actions[:, 0]), np.asarray(ep.trajectory.extras["template"])
+    for start in np.asarray(s.start_step)[[2, 4]]:
+        assert actions[start] == pytest.approx(actions[start - 1], rel=1e-6)
+        assert abs(actions[start - 1]) > 3.0
+    np.testing.assert_array_equal(tpl, np.repeat([0, 3, 4, 1, 2, 5], np.asarray(s.duration_steps[:6])))
+    # the extended state of m2/m4: u_t is the previous segment's last torque
+    np.testing.assert_allclose(s.start_action[1:6], s.next_action[:5], rtol=1e-6)
+    np.testing.assert_allclose(s.start_obs[1:6], s.next_obs[:5], rtol=1e-6)
+
+
+def falling_schedule(lib):
+    """m1 towards a hip set-point beyond the hip's valid range (1.6 rad): the robot falls."""
+    m1 = BALANCE_M1.replace(p1=jnp.array([0.2, 2.5]))
+    return mt.make_schedule(lib, [("m1", m1), ("m2", BALANCE_M2), ("m2", BALANCE_M2)])
+
+
+def test_executor_matches_python_loop_velocity_templates(balance):
+    task, lib, schedule = balance
+    for seed, sched, order in [(1, schedule, [0, 1]), (2, falling_schedule(lib), [0])]:
+        key = jax.random.PRNGKey(seed)
+        ep = mt.run_episode(task, lib, mt.fixed_schedule, sched, key, beta=BETA, config=BALANCE_CONFIG)
+        segments, total, length = python_loop(task, lib, sched, key, BETA, BALANCE_HORIZON)
+        assert [g["template"] for g in segments] == order  # m2 runs until the episode ends
+        assert_matches_reference(ep, segments, total, length, task.spec.dt, atol=1e-2)
+        if len(order) == 2:
+            # m1 ran d1 + d2 = 0.35 s; the start state of m2 (q(0), v(0)) is where m1 ended
+            assert int(ep.segments.duration_steps[0]) == 35
+            np.testing.assert_allclose(ep.segments.start_obs[1], ep.segments.next_obs[0])
+            assert bool(ep.segments.truncated[1]) and not bool(ep.trajectory.terminated)
+        else:  # the fall ends m1 early; its terminal reward −2000 (T_f − 5)² is in the last segment
+            assert bool(ep.segments.terminated[0]) and bool(ep.trajectory.terminated)
+            assert int(ep.segments.duration_steps[0]) < 35 and float(ep.trajectory.terminal_reward) < 0
+
+
+def test_vmap_over_episodes_equals_per_episode(balance):
+    task, lib, schedule = balance
+    keys = jax.random.split(jax.random.PRNGKey(7), 3)
+    batch = mt.run_episodes(task, lib, mt.fixed_schedule, schedule, keys, beta=BETA, config=BALANCE_CONFIG)
+    assert batch.segments.reward.shape == (3, 3)
+    assert batch.trajectory.actions.shape == (3, BALANCE_HORIZON, 2)
+    schedules = [schedule, falling_schedule(lib), schedule]
+    stacked = jax.tree.map(lambda *x: jnp.stack(x), *schedules)
+    per_params = mt.run_episodes(
+        task, lib, mt.fixed_schedule, stacked, keys, beta=BETA, params_batched=True, config=BALANCE_CONFIG
+    )
+    for i in range(3):
+        for out, sched in [(batch, schedule), (per_params, schedules[i])]:
+            one = mt.run_episode(task, lib, mt.fixed_schedule, sched, keys[i], beta=BETA, config=BALANCE_CONFIG)
+            for got, want in zip(jax.tree.leaves(out), jax.tree.leaves(one), strict=True):
+                np.testing.assert_allclose(np.asarray(got[i], float), np.asarray(want, float), rtol=2e-5, atol=1e-4)
+    assert bool(per_params.trajectory.terminated[1]) and not bool(batch.trajectory.terminated[1])
+    # segment rewards sum to the episode returns, episode by episode
+    for out in (batch, per_params):
+        np.testing.assert_allclose(out.segments.reward.sum(1), out.trajectory.episode_return, rtol=1e-5)
+
+
+def test_jit_compiles_once(pendulum):
+    task, lib, schedule, _ = pendulum
+    size = mt._run_one._cache_size()
+    other = mt.Schedule(templates=schedule.templates, params=schedule.params * 0.9)
+    mt.run_episode(task, lib, mt.fixed_schedule, other, jax.random.PRNGKey(3), beta=0.5, config=CONFIG)
+    task2 = registry.make("pendulum-swingup", horizon=PENDULUM_HORIZON, c2=0.075)
+    mt.run_episode(task2, lib, mt.fixed_schedule, schedule, jax.random.PRNGKey(4), beta=0.1, config=CONFIG)
+    assert mt._run_one._cache_size() == size
+
+
+def test_nonfinite_parameters_do_not_poison(pendulum):
+    task, lib, schedule, _ = pendulum
+    bad = mt.Schedule(templates=schedule.templates, params=schedule.params.at[1, 0].set(jnp.nan))
+    ep = mt.run_episode(task, lib, mt.fixed_schedule, bad, jax.random.PRNGKey(0), beta=BETA, config=CONFIG)
+    assert bool(ep.trajectory.nonfinite) and float(ep.trajectory.episode_return) == -np.inf
+    assert int(ep.n_segments) == 2 and bool(ep.segments.done[1]) and bool(ep.segments.truncated[1])
+    assert int(ep.trajectory.length) == int(ep.segments.start_step[1]) + 1
+    for leaf in jax.tree.leaves(ep.segments.replace(params=jnp.zeros(()))):
+        assert np.all(np.isfinite(np.asarray(leaf, float))), leaf
+    assert np.all(np.isfinite(ep.trajectory.observations))
+
+
+def test_segments_exhausted_and_invalid_choice(pendulum):
+    task, lib, _, _ = pendulum
+    short = mt.make_schedule(lib, [("m0", [1.0, 2.0, 0.1])] * 8)  # 8 × 2 steps; m0 after m0 is not allowed
+    ep = mt.run_episode(task, lib, mt.fixed_schedule, short, jax.random.PRNGKey(0), beta=BETA, config=CONFIG)
+    assert bool(ep.segments_exhausted) and bool(ep.invalid_choice)
+    assert int(ep.n_segments) == 8 and int(ep.trajectory.length) == 16
+    np.testing.assert_array_equal(ep.segments.allowed, [True] + [False] * 7)
+    np.testing.assert_array_equal(ep.segments.done, [False] * 7 + [True])
+    assert float(ep.segments.reward.sum()) == pytest.approx(float(ep.trajectory.episode_return), rel=1e-5)
+
+
+def test_terminal_template_ends_episode():
+    task = registry.make("pendulum-swingup", horizon=20)
+    lib = mt.torque_templates(mt.TorqueTemplateConfig(balance_duration=0.3))
+    sched = mt.make_schedule(lib, [("m0", [1.0, 3.0, 0.2]), ("m5", [10.0, 2.0]), ("m0", [1.0, 3.0, 0.2])])
+    config = mt.ExecutorConfig(max_segments=3)
+    ep = mt.run_episode(task, lib, mt.fixed_schedule, sched, jax.random.PRNGKey(0), config=config)
+    assert int(ep.n_segments) == 2 and int(ep.trajectory.length) == 4 + 6
+    assert bool(ep.segments.done[1]) and not bool(ep.segments.truncated[1]) and not bool(ep.segments.terminated[1])
+    assert ep.trajectory.actions is None and not bool(ep.segments_exhausted)
+    # discounting inside a segment: Σ_j e^{−β j Δt} r_j with β = 0 equals the plain sum
+    ep0 = mt.run_episode(task, lib, mt.fixed_schedule, sched, jax.random.PRNGKey(0), beta=0.0, config=config)
+    np.testing.assert_allclose(ep0.segments.discounted_reward, ep0.segments.reward, rtol=1e-6)
+    assert np.all(np.asarray(ep.segments.discounted_reward[:2]) > np.asarray(ep.segments.reward[:2]))  # r < 0
+
+
+def bad_shape_choice(params, key, decision):
+    return jnp.int32(0), jnp.zeros(2)
+
+
+def test_value_errors(pendulum):
+    task, lib, schedule, _ = pendulum
+    key = jax.random.PRNGKey(0)
+    with pytest.raises(ValueError, match=r"params vector must have shape \(3,\)"):
+        mt.run_episode(task, lib, bad_shape_choice, None, key, config=mt.ExecutorConfig(max_segments=2))
+    with pytest.raises(ValueError, match="n_joints=2 must equal the action size 1"):
+        mt.run_episode(task, mt.velocity_templates(), mt.fixed_schedule, schedule, key)
+    with pytest.raises(ValueError, match="max_segments=0"):
+        mt.run_episode(task, lib, mt.fixed_schedule, schedule, key, config=mt.ExecutorConfig(max_segments=0))
+    with pytest.raises(ValueError, match="record='all'"):
+        mt.run_episode(task, lib, mt.fixed_schedule, schedule, key, config=mt.ExecutorConfig(record="all"))
+    with pytest.raises(ValueError, match="rise_form='cubic'"):
+        mt.torque_templates(mt.TorqueTemplateConfig(rise_form="cubic"))
+    with pytest.raises(ValueError, match="fall_height='max'"):
+        mt.torque_templates(mt.TorqueTemplateConfig(fall_height="max"))
+    with pytest.raises(ValueError, match="allowed must be 3 rows"):
+        mt.TemplateLibrary(templates=lib.templates[:2], allowed=((True, False),))
+    with pytest.raises(ValueError, match="target=.* must have n_joints=2"):
+        mt.velocity_templates(mt.VelocityTemplateConfig(target=(0.0,)))
+    with pytest.raises(ValueError, match="name='m9'"):
+        lib.index("m9")
+    with pytest.raises(ValueError, match="leading axis of size B=2"):
+        mt.run_episodes(task, lib, mt.fixed_schedule, schedule, jax.random.split(key, 2), params_batched=True)
