@@ -182,7 +182,9 @@ def _throughput_rows(quick: bool, sizes) -> list[dict]:
         for solver in ("linear", "parallel", "scan"):
             config = _config(dims, basis, steps, solver)
             params = _batched_params(config, weights, y0, goal)
-            timing = time_jax(lambda p, config=config: dmp.rollout_batch(config, p), params)
+            # 11 runs: on a small VM a fresh 229 MB output is dominated by first-touch page
+            # faults, whose cost varies from call to call
+            timing = time_jax(lambda p, config=config: dmp.rollout_batch(config, p), params, repeats=11)
             written_gbs = nbytes / timing.median_s / 1e9
             common = dict(
                 solver=solver,
