@@ -4,9 +4,19 @@ import re
 from pathlib import Path
 
 
-def test_readme_library_example_runs(capsys):
+def _blocks():
     text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    block = re.search(r"```python\n(.*?)```", text, re.S).group(1)
-    exec(compile(block, "README.md", "exec"), {})
+    return re.findall(r"```python\n(.*?)```", text, re.S)
+
+
+def test_readme_library_example_runs(capsys):
+    blocks = _blocks()
+    namespace: dict = {}
+    exec(compile(blocks[0], "README.md", "exec"), namespace)
     out = capsys.readouterr().out
     assert "(1024,) (1024, 500, 8)" in out and "return_mean" in out
+    # the movement-primitives example (the MJX one is left to tests/test_sim.py: its compiles are slow)
+    (primitives,) = [b for b in blocks if "mpjax.primitives" in b]
+    exec(compile(primitives, "README.md", "exec"), namespace)
+    out = capsys.readouterr().out
+    assert "(4096, 101, 4) (4096, 101, 4)" in out and "(4,)" in out

@@ -1,5 +1,6 @@
 """Movement primitives: DMPs, motion templates, splines, tracking controllers."""
 
-from mpjax.primitives import motion_templates  # noqa: F401
+from mpjax.primitives import dmp as dmp
+from mpjax.primitives import motion_templates as motion_templates
 from mpjax.primitives import splines as splines
 from mpjax.primitives import tracking as tracking
