@@ -162,17 +162,10 @@ def pd_control(q, qd, y, yd, k_pos, k_vel, torque_limit=None) -> jax.Array:
     Raises:
       ValueError: on mismatched shapes (trace time).
     """
-    q = jnp.asarray(q)
-    if q.ndim != 1:
-        raise ValueError(f"q has shape {q.shape}; expected (n,) joint positions (vmap for batches)")
-    n = q.shape[0]
-    _check_vectors(n, q=q, qd=qd, y=y, yd=yd)
-    _check_gain("k_pos", k_pos, n)
-    _check_gain("k_vel", k_vel, n)
-    u = _apply_gain(k_pos, y - q) + _apply_gain(k_vel, yd - qd)
+    u = desired_acceleration(q, qd, y, yd, k_pos, k_vel)  # the same feedback law, read as torques
     if torque_limit is None:
         return u
-    lim = _limits(torque_limit, n, u.dtype)
+    lim = _limits(torque_limit, u.shape[0], u.dtype)
     return jnp.clip(u, -lim, lim)
 
 
