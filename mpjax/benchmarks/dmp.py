@@ -23,7 +23,8 @@ the bandwidth of a same-sized device copy measured in the same run (``copy_gbs``
 
 B2b — latency. One trajectory of T = 1000 steps for the movement_primitives JOSS-paper
 configurations D ∈ {3, 6, 15, 50} × K ∈ {10, 30, 60}: mpjax's jitted single rollout (the
-``"linear"`` solver; the ``"scan"`` time as an extra column) vs ``rk4-cython`` ``open_loop``.
+``"linear"`` solver; the ``"scan"`` time as an extra column) vs ``rk4-cython`` ``open_loop``
+(CPU runs only: its peer is a CPU library).
 """
 
 from __future__ import annotations
@@ -241,7 +242,8 @@ def _latency_rows(quick: bool) -> list[dict]:
 def run(quick: bool, sizes: tuple[int, ...] | None = None) -> list[dict]:
     t0 = time.perf_counter()
     rows = _throughput_rows(quick, sizes)
-    rows += _latency_rows(quick)
+    if jax.devices()[0].platform == "cpu" or quick:  # B2b's peer and targets are CPU ones
+        rows += _latency_rows(quick)
     for r in rows:
         r.setdefault("benchmark_wall_s", time.perf_counter() - t0)
     return rows

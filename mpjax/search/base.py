@@ -10,8 +10,8 @@ and differentiable) and a ``State`` pytree of iterates, and four pure functions:
     center(state)                              -> (n,) the current solution estimate
 
 ``evaluation`` is what the method learns from: for the episode-based methods (CMA-ES,
-CEM, PGPE, finite differences) the fitness (λ,) of the samples; for the step-based methods
-(REINFORCE, eNAC, PoWER, PI², RWR) a record of the rollouts (their per-step exploration
+CEM, PGPE, finite differences, RWR) the fitness (λ,) of the samples; for the step-based
+methods (REINFORCE, eNAC, PoWER, PI²) a record of the rollouts (their per-step exploration
 noise and rewards, see :mod:`mpjax.search.step_based`). A method is registered as a
 :class:`Method` in :data:`METHODS`, and the drivers :func:`minimize` / :func:`run` run a whole
 search — ask → repair into the bounds → evaluate → tell — as one ``lax.scan``; ``jax.vmap``
