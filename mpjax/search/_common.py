@@ -1,0 +1,133 @@
+"""Shared pieces of the search methods: config validation, optax steps, small numerics.
+
+Private to :mod:`mpjax.search`; the methods' modules document what they use from here.
+
+* ``check_*``: Python-time validation that raises ``ValueError`` naming the argument, its
+  value and what is allowed (DESIGN.md rule 8). Checks of Params values run only when the
+  value is concrete (a traced value under ``jit``/``vmap`` cannot be inspected).
+* :func:`optimizer`: the optax transformation of a gradient method. ``"sgd"`` is the texts'
+  plain step w ← w − α g (thesis Sec. 9.2.1, 9.3.1.1); ``"adam"`` is offered for badly scaled
+  problems. The learning rate may be a traced Params value: the optax state does not depend
+  on it, so ``init`` builds the state and every ``tell`` rebuilds the (stateless) transformation.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+OPTIMIZERS = ("sgd", "adam")
+
+
+def check_int(where: str, name: str, value, minimum: int) -> None:
+    """``ValueError`` unless ``value`` is an integer ≥ ``minimum``."""
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
+        raise ValueError(f"{where}.{name}={value!r} must be an integer ≥ {minimum}")
+
+
+def check_choice(where: str, name: str, value, allowed: tuple) -> None:
+    """``ValueError`` unless ``value`` is one of ``allowed``."""
+    if value not in allowed:
+        raise ValueError(f"{where}.{name}={value!r} is not known; allowed: {', '.join(map(str, allowed))}")
+
+
+def check_bool(where: str, name: str, value) -> None:
+    if not isinstance(value, bool | np.bool_):
+        raise ValueError(f"{where}.{name}={value!r} must be True or False")
+
+
+def _concrete(value) -> np.ndarray | None:
+    if isinstance(value, jax.core.Tracer):
+        return None
+    return np.asarray(value, dtype=np.float64)
+
+
+def check_positive(name: str, value) -> None:
+    """``ValueError`` for a concrete value that is not positive and finite everywhere."""
+    v = _concrete(value)
+    if v is not None and not (np.all(np.isfinite(v)) and np.all(v > 0)):
+        raise ValueError(f"{name}={v.tolist()!r} must be positive and finite")
+
+
+def check_nonnegative(name: str, value) -> None:
+    v = _concrete(value)
+    if v is not None and not (np.all(np.isfinite(v)) and np.all(v >= 0)):
+        raise ValueError(f"{name}={v.tolist()!r} must be finite and ≥ 0")
+
+
+def check_interval(name: str, value, low: float, high: float, *, low_open: bool = True) -> None:
+    """``ValueError`` unless low < value ≤ high (low ≤ value ≤ high with ``low_open=False``)."""
+    v = _concrete(value)
+    if v is None:
+        return
+    ok = np.all(v > low) if low_open else np.all(v >= low)
+    if not (np.all(np.isfinite(v)) and ok and np.all(v <= high)):
+        bracket = "(" if low_open else "["
+        raise ValueError(f"{name}={v.tolist()!r} must lie in {bracket}{low}, {high}]")
+
+
+def check_mean(mean, n: int) -> jax.Array:
+    """The initial mean as a float array of shape (n,), or ``ValueError``."""
+    mean = jnp.asarray(mean)
+    if tuple(mean.shape) != (n,):
+        raise ValueError(f"mean has shape {tuple(mean.shape)}; expected (n={n},)")
+    if not jnp.issubdtype(mean.dtype, jnp.floating):
+        mean = mean.astype(jnp.result_type(float))
+    return mean
+
+
+def float_params(params, dtype):
+    """Cast the floating leaves of a Params pytree to ``dtype`` (the state's)."""
+    return jax.tree.map(
+        lambda v: jnp.asarray(v).astype(dtype) if jnp.issubdtype(jnp.asarray(v).dtype, jnp.floating) else v, params
+    )
+
+
+def scalar(value, dtype=None) -> jax.Array:
+    return jnp.asarray(value, dtype=jnp.result_type(float) if dtype is None else dtype)
+
+
+def default_popsize(n: int) -> int:
+    """4 + ⌊3 ln n⌋ (Hansen's CMA-ES rule), the base of several defaults."""
+    return 4 + int(3 * math.log(n))
+
+
+def optimizer(name: str, learning_rate) -> optax.GradientTransformation:
+    """The optax transformation ``name`` (one of :data:`OPTIMIZERS`) descending a cost gradient."""
+    if name == "sgd":
+        return optax.sgd(learning_rate)
+    return optax.adam(learning_rate)
+
+
+def descend(name: str, learning_rate, grad: jax.Array, opt_state, x: jax.Array):
+    """One optax step on a cost gradient: returns (x_new, opt_state_new, step)."""
+    updates, opt_state = optimizer(name, learning_rate).update(grad, opt_state, x)
+    return x + updates, opt_state, updates
+
+
+def finite_or_zero(x: jax.Array) -> jax.Array:
+    return jnp.where(jnp.isfinite(x), x, jnp.zeros_like(x))
+
+
+def minmax_scale(x: jax.Array, axis: int, mask: jax.Array | None = None) -> tuple[jax.Array, jax.Array]:
+    """(x − min) and (max − min) along ``axis`` over the entries where ``mask`` holds."""
+    if mask is None:
+        mask = jnp.ones(x.shape, bool)
+    lo = jnp.min(jnp.where(mask, x, jnp.inf), axis=axis, keepdims=True)
+    hi = jnp.max(jnp.where(mask, x, -jnp.inf), axis=axis, keepdims=True)
+    lo = jnp.where(jnp.isfinite(lo), lo, 0.0)
+    hi = jnp.where(jnp.isfinite(hi), hi, lo)
+    return jnp.where(mask, x - lo, 0.0), hi - lo
+
+
+def cholesky(cov: jax.Array) -> jax.Array:
+    """Cholesky factor of a PSD (n, n) matrix with a tiny jitter; its diagonal's root if that fails."""
+    n = cov.shape[0]
+    jitter = jnp.finfo(cov.dtype).eps * (jnp.trace(cov) / n) + jnp.finfo(cov.dtype).tiny
+    chol = jnp.linalg.cholesky(cov + jitter * jnp.eye(n, dtype=cov.dtype))
+    # rounding can make a rank-deficient Σ fail the factorisation: fall back to its diagonal
+    return jnp.where(jnp.all(jnp.isfinite(chol)), chol, jnp.diag(jnp.sqrt(jnp.maximum(jnp.diag(cov), 0.0))))
