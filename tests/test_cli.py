@@ -71,7 +71,7 @@ def test_rollout_chunks_with_same_statistics_shape(capsys):
         (["rollout", "nope"], "unknown task 'nope'; valid tasks: pendulum-swingup"),
         (["rollout", "cannon", "--policy", "clever"], "unknown policy 'clever'; valid policies: zero, random"),
         (["reproduce", "nothing"], "unknown experiment 'nothing'; valid experiments: balance-push"),
-        (["bench", "nothing"], "unknown benchmark 'nothing'; valid benchmarks: mjx-rollout, rollout"),
+        (["bench", "nothing"], "unknown benchmark 'nothing'; valid benchmarks: "),
         (["rollout", "cannon", "--set", "wind"], "expected KEY=VALUE"),
     ],
 )

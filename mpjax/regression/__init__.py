@@ -1,0 +1,5 @@
+"""Regression: locally weighted regression, Gaussian processes and their kernels."""
+
+from mpjax.regression import gp as gp
+from mpjax.regression import kernels as kernels
+from mpjax.regression import lwr as lwr
