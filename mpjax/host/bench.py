@@ -255,8 +255,12 @@ MD_COLUMNS = (
     "peer",
     "peer_s",
     "peer_steps_per_s",
+    "queries_per_s",
+    "peer_queries_per_s",
+    "us_per_generation",
     "ratio",
     "overhead_pct",
+    "roofline_fraction_of_peak",
 )
 
 
