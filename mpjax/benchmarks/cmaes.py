@@ -26,6 +26,8 @@ The JAX codes (mpjax's variants and evosax) are timed interleaved
 starts from a fresh optimizer (construction is included; it is negligible next
 to G generations).
 
+B3a runs on the CPU only (its peers are CPU libraries).
+
 B3b — R ∈ {64, 1024} independent runs at n = 70, ``jax.vmap`` over the runs' keys of the same
 ask/tell scan (G generations), rate = R·G generation-runs per second (``steps_per_s``). Peers:
 evosax's scan vmapped over the runs' keys on the same device, and pycma one run at a time,
@@ -236,7 +238,9 @@ def _blas_threads() -> str | None:
 
 def run(quick: bool, sizes: tuple[int, ...] | None = None) -> list[dict]:
     t0 = time.perf_counter()
-    rows = _single_rows(quick) + _batch_rows(quick, sizes)
+    # B3a's targets are single runs against CPU libraries: a GPU run measures B3b only
+    single = _single_rows(quick) if quick or jax.devices()[0].platform == "cpu" else []
+    rows = single + _batch_rows(quick, sizes)
     threads = _blas_threads()
     for r in rows:
         r.setdefault("benchmark_wall_s", time.perf_counter() - t0)
