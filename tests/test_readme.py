@@ -20,3 +20,7 @@ def test_readme_library_example_runs(capsys):
     exec(compile(primitives, "README.md", "exec"), namespace)
     out = capsys.readouterr().out
     assert "(4096, 101, 4) (4096, 101, 4)" in out and "(4,)" in out
+    (search,) = [b for b in blocks if "mpjax.search" in b]
+    exec(compile(search, "README.md", "exec"), namespace)
+    out = capsys.readouterr().out
+    assert "(8,) True" in out and "(1,) True" in out
