@@ -20,7 +20,40 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from mpjax._struct import pytree_dataclass
+
 OPTIMIZERS = ("sgd", "adam")
+
+
+@pytree_dataclass
+class GaussianState:
+    """A full-covariance Gaussian search distribution (CEM, RWR).
+
+    Attributes: mean (n,), cov (n, n) Σ, chol (n, n) its Cholesky factor L, generation () int32 k.
+    """
+
+    mean: jax.Array
+    cov: jax.Array
+    chol: jax.Array
+    generation: jax.Array
+
+
+def isotropic_gaussian(mean: jax.Array, sigma0) -> GaussianState:
+    """The start distribution N(mean, σ₀² I) at generation 0."""
+    sigma0 = jnp.asarray(sigma0, mean.dtype)
+    eye = jnp.eye(mean.shape[0], dtype=mean.dtype)
+    return GaussianState(mean=mean, cov=sigma0**2 * eye, chol=sigma0 * eye, generation=jnp.zeros((), jnp.int32))
+
+
+def sample_gaussian(key, state: GaussianState, popsize: int) -> jax.Array:
+    """λ samples m + L z, z ~ N(0, I): (popsize, n)."""
+    z = jax.random.normal(key, (popsize, state.mean.shape[0]), state.mean.dtype)
+    return state.mean[None, :] + z @ state.chol.T
+
+
+def refit_gaussian(state: GaussianState, mean: jax.Array, cov: jax.Array) -> GaussianState:
+    """The next generation's distribution N(mean, cov) (its factor recomputed)."""
+    return GaussianState(mean=mean, cov=cov, chol=cholesky(cov), generation=state.generation + 1)
 
 
 def check_int(where: str, name: str, value, minimum: int) -> None:

@@ -98,14 +98,7 @@ class Params:
     noise_decay: jax.Array
 
 
-@pytree_dataclass
-class State:
-    """CEM iterate: mean (n,), cov (n, n) Σ, chol (n, n) L, generation () int32 k."""
-
-    mean: jax.Array
-    cov: jax.Array
-    chol: jax.Array
-    generation: jax.Array
+State = _common.GaussianState  # CEM iterate: mean (n,), cov (n, n), chol (n, n), generation ()
 
 
 def default_params(config: Config) -> Params:
@@ -132,17 +125,13 @@ def init(key: Key, mean: jax.Array, config: Config, params: Params) -> State:
     del key
     mean = _common.check_mean(mean, config.n)
     _check_params(params)
-    dtype = mean.dtype
-    sigma0 = jnp.asarray(params.sigma0, dtype)
-    eye = jnp.eye(config.n, dtype=dtype)
-    return State(mean=mean, cov=sigma0**2 * eye, chol=sigma0 * eye, generation=jnp.zeros((), jnp.int32))
+    return _common.isotropic_gaussian(mean, params.sigma0)
 
 
 def ask(key: Key, state: State, config: Config, params: Params) -> tuple[jax.Array, State]:
     """λ samples m + L z, z ~ N(0, I). Returns (samples (λ, n), state unchanged)."""
     del params
-    z = jax.random.normal(key, (config.popsize, config.n), state.mean.dtype)
-    return state.mean[None, :] + z @ state.chol.T, state
+    return _common.sample_gaussian(key, state, config.popsize), state
 
 
 def tell(state: State, samples: jax.Array, fitness: jax.Array, config: Config, params: Params) -> tuple[State, Metrics]:
@@ -174,7 +163,7 @@ def tell(state: State, samples: jax.Array, fitness: jax.Array, config: Config, p
     mean = p.smoothing_mean * m_hat + (1 - p.smoothing_mean) * state.mean
     cov = p.smoothing_cov * cov_hat + (1 - p.smoothing_cov) * state.cov + extra * jnp.eye(config.n, dtype=dtype)
     cov = 0.5 * (cov + cov.T)
-    new = State(mean=mean, cov=cov, chol=_common.cholesky(cov), generation=state.generation + 1)
+    new = _common.refit_gaussian(state, mean, cov)
     metrics = dict(
         sigma=jnp.sqrt(jnp.mean(jnp.diag(cov))),
         elite_cost=clean[order[config.n_elite - 1]],

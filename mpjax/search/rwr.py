@@ -93,14 +93,7 @@ class Params:
     min_variance: jax.Array
 
 
-@pytree_dataclass
-class State:
-    """RWR iterate: mean (n,), cov (n, n), chol (n, n) its Cholesky factor, generation () int32."""
-
-    mean: jax.Array
-    cov: jax.Array
-    chol: jax.Array
-    generation: jax.Array
+State = _common.GaussianState  # RWR iterate: mean (n,), cov (n, n), chol (n, n), generation ()
 
 
 def default_params(config: Config) -> Params:
@@ -122,17 +115,13 @@ def init(key: Key, mean: jax.Array, config: Config, params: Params) -> State:
     _common.check_positive("params.beta", params.beta)
     _common.check_interval("params.smoothing", params.smoothing, 0.0, 1.0)
     _common.check_nonnegative("params.min_variance", params.min_variance)
-    dtype = mean.dtype
-    sigma0 = jnp.asarray(params.sigma0, dtype)
-    eye = jnp.eye(config.n, dtype=dtype)
-    return State(mean=mean, cov=sigma0**2 * eye, chol=sigma0 * eye, generation=jnp.zeros((), jnp.int32))
+    return _common.isotropic_gaussian(mean, params.sigma0)
 
 
 def ask(key: Key, state: State, config: Config, params: Params) -> tuple[jax.Array, State]:
     """λ samples m + L z, z ~ N(0, I). Returns (samples (λ, n), state unchanged)."""
     del params
-    z = jax.random.normal(key, (config.popsize, config.n), state.mean.dtype)
-    return state.mean[None, :] + z @ state.chol.T, state
+    return _common.sample_gaussian(key, state, config.popsize), state
 
 
 def weights(fitness: jax.Array, beta: jax.Array) -> jax.Array:
@@ -174,7 +163,7 @@ def tell(state: State, samples: jax.Array, fitness: jax.Array, config: Config, p
             cov_hat = jnp.diag(jnp.diag(cov_hat))
         cov = p.smoothing * cov_hat + (1 - p.smoothing) * state.cov + p.min_variance * eye
         cov = 0.5 * (cov + cov.T)
-    new = State(mean=mean, cov=cov, chol=_common.cholesky(cov), generation=state.generation + 1)
+    new = _common.refit_gaussian(state, mean, cov)
     metrics = dict(
         sigma=jnp.sqrt(jnp.mean(jnp.diag(cov))),
         effective_samples=1.0 / jnp.sum(d**2),
