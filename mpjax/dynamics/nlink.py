@@ -249,6 +249,22 @@ def derivative(p: ChainParams, x: jax.Array, tau: jax.Array) -> jax.Array:
     return jnp.concatenate([qd, forward_dynamics(p, q, qd, tau)])
 
 
+def bias_forces(p: ChainParams, q: jax.Array, qd: jax.Array) -> jax.Array:
+    """n(q, q̇) of M(q) q̈ + n(q, q̇) = τ: Coriolis/centrifugal + gravity + viscous friction.
+
+    n = b ⊙ q̇ + Sᵀ (C_φ φ̇² − g κ ⊙ sin φ) with C_φ,ab = μ_ab sin(φ_a − φ_b) (module
+    docstring), i.e. exactly −M(q) · forward_dynamics(p, q, q̇, 0), without a linear solve.
+    q, qd: (n,) → (n,).
+    """
+    kappa, mu = _inertia_coefficients(p)
+    phi = absolute_angles(p, q)
+    phid = jnp.cumsum(qd)
+    coriolis = (mu * jnp.sin(phi[:, None] - phi[None, :])) @ (phid**2)
+    absolute = coriolis - p.gravity * kappa * jnp.sin(phi)
+    # Sᵀ x: (Sᵀ x)_j = Σ_{i ≥ j} x_i (joint j moves every link beyond it).
+    return p.friction * qd + jnp.cumsum(absolute[::-1])[::-1]
+
+
 def kinetic_energy(p: ChainParams, q: jax.Array, qd: jax.Array) -> jax.Array:
     """T = ½ q̇ᵀ M(q) q̇ ()."""
     phid = jnp.cumsum(qd)

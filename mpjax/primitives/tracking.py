@@ -213,14 +213,7 @@ def bias_forces(p: nlink.ChainParams, q: jax.Array, qd: jax.Array) -> jax.Array:
       (n,) bias torques.
     """
     _check_vectors(p.n_links, q=q, qd=qd)
-    kappa, mu = nlink._inertia_coefficients(p)
-    phi = nlink.absolute_angles(p, q)
-    phid = jnp.cumsum(qd)
-    coriolis = (mu * jnp.sin(phi[:, None] - phi[None, :])) @ (phid**2)
-    gravity = p.gravity * kappa * jnp.sin(phi)
-    absolute = coriolis - gravity
-    # Sᵀ x: (Sᵀ x)_j = Σ_{i ≥ j} x_i (joint j moves every link beyond it).
-    return p.friction * qd + jnp.cumsum(absolute[::-1])[::-1]
+    return nlink.bias_forces(p, q, qd)
 
 
 def inverse_dynamics(p: nlink.ChainParams, q: jax.Array, qd: jax.Array, qdd: jax.Array) -> jax.Array:
