@@ -61,11 +61,13 @@ class _Carry:
     key: jax.Array
 
 
-def _tree_where(cond: jax.Array, a: PyTree, b: PyTree) -> PyTree:
+def tree_where(cond: jax.Array, a: PyTree, b: PyTree) -> PyTree:
+    """Leafwise ``where(cond, a, b)`` of two pytrees of the same structure (cond a () bool)."""
     return jax.tree.map(lambda x, y: jnp.where(cond, x, y), a, b)
 
 
-def _all_finite(tree: PyTree) -> jax.Array:
+def all_finite(tree: PyTree) -> jax.Array:
+    """() bool: every floating-point leaf of ``tree`` is finite (integer leaves are ignored)."""
     leaves = [jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree) if jnp.issubdtype(x.dtype, jnp.inexact)]
     return jnp.all(jnp.stack(leaves)) if leaves else jnp.ones((), bool)
 
@@ -83,7 +85,7 @@ def _split_policy_output(out: Any, action_dim: int, name: str) -> tuple[jax.Arra
     return action, extras
 
 
-def _snapshot(task: Task, state: PyTree) -> PyTree:
+def snapshot(task: Task, state: PyTree) -> PyTree:
     """What the engine keeps of a state besides the live one: ``task.record_state(state)``
     (e.g. [qpos, qvel] of an ``mjx.Data``) where the task defines it, else the state."""
     return task.record_state(state) if hasattr(task, "record_state") else state
@@ -96,7 +98,7 @@ def _init_carry(task: Task, key: Key) -> _Carry:
     false = jnp.zeros((), bool)
     return _Carry(
         state=state,
-        last_valid=_snapshot(task, state),
+        last_valid=snapshot(task, state),
         done=false,
         terminated=false,
         nonfinite=false,
@@ -116,16 +118,16 @@ def _step(task: Task, policy: Policy, params: PyTree, record: str, carry: _Carry
 
     # Non-finite values anywhere in the physics reach the snapshot's state variables within a
     # step, so checking the snapshot suffices (one reduction instead of one per mjx.Data field).
-    next_snapshot = _snapshot(task, next_state)
-    finite = _all_finite(next_snapshot) & jnp.isfinite(reward)
+    next_snapshot = snapshot(task, next_state)
+    finite = all_finite(next_snapshot) & jnp.isfinite(reward)
     active = ~carry.done
     ends_bad = active & ~finite
     ends_ok = active & finite & terminated
     keep_old = carry.done | ~finite
     reward = jnp.where(active & finite, reward, jnp.zeros_like(reward))
     new = _Carry(
-        state=_tree_where(keep_old, carry.state, next_state),
-        last_valid=_tree_where(active & finite & ~terminated, next_snapshot, carry.last_valid),
+        state=tree_where(keep_old, carry.state, next_state),
+        last_valid=tree_where(active & finite & ~terminated, next_snapshot, carry.last_valid),
         done=carry.done | ends_ok | ends_bad,
         terminated=carry.terminated | ends_ok,
         nonfinite=carry.nonfinite | ends_bad,
@@ -136,7 +138,7 @@ def _step(task: Task, policy: Policy, params: PyTree, record: str, carry: _Carry
     if record == "summary":
         return new, None
     return new, dict(
-        states=_snapshot(task, carry.state),
+        states=snapshot(task, carry.state),
         observations=obs,
         actions=action,
         rewards=reward,
@@ -147,7 +149,7 @@ def _step(task: Task, policy: Policy, params: PyTree, record: str, carry: _Carry
 
 def _finish(task: Task, carry: _Carry, steps: dict | None, time_axis: int) -> Trajectory:
     end = EpisodeEnd(
-        final_state=_snapshot(task, carry.state),
+        final_state=snapshot(task, carry.state),
         last_valid_state=carry.last_valid,
         length=carry.length,
         terminated=carry.terminated,
@@ -172,7 +174,8 @@ def _finish(task: Task, carry: _Carry, steps: dict | None, time_axis: int) -> Tr
     )
 
 
-def _check(task: Any, record: str, horizon: int | None) -> int:
+def check_rollout_args(task: Any, record: str, horizon: int | None) -> int:
+    """Validate a task, record mode and horizon (``ValueError``); returns the horizon to use."""
     if not isinstance(task, Task):
         raise ValueError(f"task={task!r} does not implement the Task protocol (spec, reset, step, observe, ...)")
     if record not in RECORDS:
@@ -244,7 +247,7 @@ def rollout(
     Returns:
       a :class:`~mpjax.types.Trajectory` with time-indexed fields of shape (T, ...).
     """
-    horizon = _check(task, record, horizon)
+    horizon = check_rollout_args(task, record, horizon)
     return _rollout_one(task, policy, params, key, horizon=horizon, record=record)
 
 
@@ -297,7 +300,7 @@ def rollout_batch(
       a :class:`~mpjax.types.Trajectory` whose leaves have a leading (B,) axis
       (time-indexed ones are (B, T, ...)).
     """
-    horizon = _check(task, record, horizon)
+    horizon = check_rollout_args(task, record, horizon)
     n = _check_batch(params, keys, params_batched)
     flat_axes = _flat_task_axes(task, task_axes, n)
     run = partial(
@@ -370,7 +373,7 @@ class CompiledRollout:
         mesh: Mesh | Literal["auto"] | None = "auto",
     ):
         self.task = task
-        self.horizon = _check(task, record, horizon)
+        self.horizon = check_rollout_args(task, record, horizon)
         self.params_batched = params_batched
         self.mesh = mesh
         body = partial(

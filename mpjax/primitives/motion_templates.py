@@ -165,7 +165,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mpjax._struct import config_dataclass, pytree_dataclass
-from mpjax.rollout import _all_finite, _check, _snapshot, _tree_where
+from mpjax.rollout import all_finite, check_rollout_args, snapshot, tree_where
 from mpjax.types import EpisodeEnd, Key, PyTree, Task, Trajectory
 
 START = -1  # "previous template" before the first decision
@@ -1008,7 +1008,7 @@ def _check_library(task: Task, library: Any, config: Any) -> tuple[ExecutorConfi
     if not isinstance(config, ExecutorConfig):
         raise ValueError(f"config={config!r} must be an ExecutorConfig")
     _check_positive_int("max_segments", config.max_segments)
-    horizon = _check(task, config.record, config.horizon)
+    horizon = check_rollout_args(task, config.record, config.horizon)
     spec = task.spec
     if library.n_joints != spec.action_dim:
         raise ValueError(
@@ -1037,7 +1037,7 @@ def _empty_segments(task: Task, library: TemplateLibrary, k: int, state: PyTree)
     dtype = task.action_low.dtype
     o, a, w = task.spec.obs_dim, task.spec.action_dim, library.n_params
     zeros = lambda *shape, dt=dtype: jnp.zeros((k, *shape), dt)  # noqa: E731
-    snap = jax.tree.map(lambda x: jnp.zeros((k, *jnp.shape(x)), jnp.asarray(x).dtype), _snapshot(task, state))
+    snap = jax.tree.map(lambda x: jnp.zeros((k, *jnp.shape(x)), jnp.asarray(x).dtype), snapshot(task, state))
     false = zeros(dt=bool)
     return Segments(
         valid=false,
@@ -1069,7 +1069,7 @@ def _init(task: Task, library: TemplateLibrary, k: int, key: Key) -> _Carry:
     false, zero = jnp.zeros((), bool), jnp.zeros((), jnp.int32)
     return _Carry(
         state=state,
-        last_valid=_snapshot(task, state),
+        last_valid=snapshot(task, state),
         done=false,
         terminated=false,
         nonfinite=false,
@@ -1158,7 +1158,7 @@ def _step(task, library, choose, horizon, record, choose_params, beta, carry: _C
         start_step=t,
         start_obs=obs,
         start_action=carry.last_action,
-        start_state=_snapshot(task, carry.state),
+        start_state=snapshot(task, carry.state),
     )
 
     # 2. the running template's torque (all templates computed, one selected; see module doc)
@@ -1171,14 +1171,14 @@ def _step(task, library, choose, horizon, record, choose_params, beta, carry: _C
     next_state, reward, terminated = task.step(env_key, carry.state, action)
 
     # done masking exactly as mpjax.rollout
-    next_snapshot = _snapshot(task, next_state)
-    finite = _all_finite(next_snapshot) & jnp.isfinite(reward)
+    next_snapshot = snapshot(task, next_state)
+    finite = all_finite(next_snapshot) & jnp.isfinite(reward)
     active = ~carry.done & ~exhausted
     ends_bad = active & ~finite
     ends_ok = active & finite & terminated
     keep_old = ~active | ~finite
     reward = jnp.where(active & finite, reward, jnp.zeros_like(reward))
-    state = _tree_where(keep_old, carry.state, next_state)
+    state = tree_where(keep_old, carry.state, next_state)
 
     # 3. SMDP reward of the segment: Σ_j e^{−β j Δt} r_j (thesis Eqs. 7.1–7.2)
     seg_reward = seg_reward + reward
@@ -1203,14 +1203,14 @@ def _step(task, library, choose, horizon, record, choose_params, beta, carry: _C
         discounted_reward=seg_discounted,
         next_obs=task.observe(state),
         next_action=last_action,
-        next_state=_snapshot(task, state),
+        next_state=snapshot(task, state),
         done=done | at_horizon,
         terminated=ends_ok,
         truncated=~complete & ~ends_ok,
     )
     new = _Carry(
         state=state,
-        last_valid=_tree_where(active & finite & ~terminated, next_snapshot, carry.last_valid),
+        last_valid=tree_where(active & finite & ~terminated, next_snapshot, carry.last_valid),
         done=done,
         terminated=carry.terminated | ends_ok,
         nonfinite=carry.nonfinite | ends_bad,
@@ -1237,7 +1237,7 @@ def _step(task, library, choose, horizon, record, choose_params, beta, carry: _C
         return new, None
     running = jnp.where(active, carry.segment, -1)
     return new, dict(
-        states=_snapshot(task, carry.state),
+        states=snapshot(task, carry.state),
         observations=obs,
         actions=action,
         rewards=reward,
@@ -1248,7 +1248,7 @@ def _step(task, library, choose, horizon, record, choose_params, beta, carry: _C
 
 def _finish(task, carry: _Carry, steps: dict | None, beta, time_axis: int) -> SMDPEpisode:
     end = EpisodeEnd(
-        final_state=_snapshot(task, carry.state),
+        final_state=snapshot(task, carry.state),
         last_valid_state=carry.last_valid,
         length=carry.length,
         terminated=carry.terminated,
