@@ -37,6 +37,13 @@ Parameter counts (§7.8.2): 1-link 3/3/2/3/2/2, 2-link 5/5/3/5/3/8 for m0…m5.
 Sequencing (§7.8.1): start with m0; then the peaks in the fixed order m3, m4, m1, m2, m3, …
 or the balancer m5. :func:`allowed_mask` gives A(σ_k) from the previous template.
 
+Ch. 7 push recovery (§7.8.3, 2-link balancing; ``push_recovery_templates``): m0 holds the
+upright posture with the linear controller u = −K1 q − K2 q̇ (2n² gains; terminal, until the
+episode ends), m1 drives to a set-point p for a duration d, u = K1 (p − q) − K2 q̇ (2n² + n + 1
+= 11 parameters for the 2-link). The agent picks m0 directly (ankle strategy) or m1 then m0
+(ankle-hip strategy). **Chosen:** the set-point controller has the same form as the balancer
+(full gain matrices, no feed-forward), as the parameter count 8 + 2 + 1 implies.
+
 Ch. 10 velocity profiles (thesis Ch. 10 appendix; ``velocity_templates``)
 ----------------------------------------------------------------------
 A desired velocity v_D(t) per joint is integrated to q_D(t) = q(0) + ∫₀ᵗ v_D and tracked by
@@ -454,6 +461,62 @@ class BalancerTemplate:
         return balancer_torque(p.k1, p.k2, q, qd)
 
 
+@pytree_dataclass
+class SetPointParams:
+    """Parameters of Ch. 7 §7.8.3's m1: gains ``k1``, ``k2`` (n, n), set-point ``p`` (n,), duration ``d`` () s."""
+
+    k1: jax.Array
+    k2: jax.Array
+    p: jax.Array
+    d: jax.Array
+
+    def to_vector(self) -> jax.Array:
+        """(2n² + n + 1,) [K1 row-major, K2 row-major, p, d]."""
+        return jnp.concatenate([self.k1.reshape(-1), self.k2.reshape(-1), self.p, self.d[None]])
+
+
+@config_dataclass
+class SetPointTemplate:
+    """Ch. 7 §7.8.3's m1 (push recovery): the linear controller u = K1 (p − q) − K2 q̇ towards a
+    set-point p for a duration d (8 gains + 2 set-points + 1 duration = 11 parameters for the
+    2-link). With p = 0 it is the balancer m0 (:class:`BalancerTemplate`).
+
+    Attributes:
+      name: ``"m1"``.
+      n_joints: n.
+    """
+
+    name: str = "m1"
+    n_joints: int = 2
+
+    terminal: ClassVar[bool] = False
+    reads_state: ClassVar[bool] = True
+
+    def __post_init__(self):
+        _check_positive_int("n_joints", self.n_joints)
+
+    @property
+    def n_params(self) -> int:
+        return 2 * self.n_joints**2 + self.n_joints + 1
+
+    def from_vector(self, w: jax.Array) -> SetPointParams:
+        """Params from the flat vector (2n² + n + 1,) [K1 row-major, K2 row-major, p, d]."""
+        w, n = _check_vector(f"{self.name} parameters", w, self.n_params), self.n_joints
+        return SetPointParams(
+            k1=w[: n * n].reshape(n, n), k2=w[n * n : 2 * n * n].reshape(n, n), p=w[2 * n * n : -1], d=w[-1]
+        )
+
+    def duration(self, w: jax.Array) -> jax.Array:
+        """() seconds: the parameter d."""
+        return self.from_vector(w).d
+
+    def action(self, w, t, obs, start_obs, start_action) -> jax.Array:
+        """(n,) K1 (p − q) − K2 q̇ from ``obs`` (arguments as :meth:`SigmoidTemplate.action`)."""
+        par = self.from_vector(w)
+        q, qd = _joint_state(obs, self.n_joints)
+        return par.k1 @ (par.p - q) - par.k2 @ qd
+
+
 # ---------------------------------------------------------------------------------------
 # Ch. 10: velocity profiles tracked by PD control (thesis Ch. 10 appendix)
 
@@ -817,6 +880,16 @@ def torque_templates(config: TorqueTemplateConfig | None = None) -> TemplateLibr
         BalancerTemplate("m5", config.n_joints, config.balance_duration),
     )
     return TemplateLibrary(templates=templates, allowed=torque_allowed_table(config.balance_mid_peak))
+
+
+def push_recovery_templates(n_joints: int = 2, hold_duration: float = 20.0) -> TemplateLibrary:
+    """Ch. 7 §7.8.3's 2-link balancing library: m0 (index 0), the balancer that holds the upright
+    posture (:class:`BalancerTemplate`, 2n² gains, terminal: it runs until the episode ends or
+    ``hold_duration`` s), and m1 (index 1), a set-point controller with a duration
+    (:class:`SetPointTemplate`). The choices are m0 directly, or m1 then m0: start → {m0, m1},
+    m1 → {m0}, m0 → {}."""
+    templates = (BalancerTemplate("m0", n_joints, hold_duration), SetPointTemplate("m1", n_joints))
+    return TemplateLibrary(templates=templates, allowed=((True, True), (False, False), (True, False)))
 
 
 @config_dataclass

@@ -509,3 +509,32 @@ def test_value_errors(pendulum):
         lib.index("m9")
     with pytest.raises(ValueError, match="leading axis of size B=2"):
         mt.run_episodes(task, lib, mt.fixed_schedule, schedule, jax.random.split(key, 2), params_batched=True)
+
+
+def test_push_recovery_templates(balance):
+    """Ch. 7 §7.8.3: m0 (8 gains, holds upright) directly, or m1 (11 parameters) then m0."""
+    task, _, _ = balance
+    lib = mt.push_recovery_templates()
+    assert lib.names == ("m0", "m1") and lib.param_sizes == (8, 11)
+    np.testing.assert_array_equal(lib.allowed_mask(mt.START), [True, True])
+    np.testing.assert_array_equal(lib.allowed_mask(1), [True, False])
+    np.testing.assert_array_equal(lib.allowed_mask(0), [False, False])
+    k1, k2 = jnp.array([[300.0, 0.0], [0.0, 800.0]]), jnp.array([[40.0, 0.0], [0.0, 80.0]])
+    m1 = mt.SetPointParams(k1=k1, k2=k2, p=jnp.array([0.1, 0.6]), d=jnp.float32(0.25))
+    w = m1.to_vector()
+    np.testing.assert_allclose(lib.templates[1].from_vector(w).p, m1.p)
+    obs = jnp.array([0.05, 0.2, 0.3, -0.1, 25.0])
+    np.testing.assert_allclose(
+        lib.templates[1].action(w, 0.0, obs, obs, jnp.zeros(2)),
+        k1 @ (m1.p - obs[:2]) - k2 @ obs[2:4],
+        rtol=1e-6,
+    )
+    hold = mt.GainParams(k1=k1, k2=k2)
+    sched = mt.make_schedule(lib, [("m1", m1), ("m0", hold), ("m0", hold)])
+    ep = mt.run_episode(task, lib, mt.fixed_schedule, sched, jax.random.PRNGKey(0), beta=BETA, config=BALANCE_CONFIG)
+    seg = ep.segments
+    assert int(seg.template[0]) == 1 and int(seg.duration_steps[0]) == round(0.25 / task.spec.dt)
+    assert int(seg.template[1]) == 0 and bool(seg.done[int(ep.n_segments) - 1])
+    np.testing.assert_allclose(
+        jnp.sum(jnp.where(seg.valid, seg.reward, 0.0)), ep.trajectory.episode_return, rtol=1e-5, atol=1e-3
+    )
