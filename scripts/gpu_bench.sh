@@ -14,7 +14,7 @@ while [ $# -gt 0 ]; do
   spec=$1; shift
   if [ "$spec" = "--" ]; then
     echo "== pytest on the host CPU: $*"
-    JAX_PLATFORMS=cpu timeout 300 python3 -m pytest -q -p no:cacheprovider -x "$@" 2>&1 | tail -15
+    JAX_PLATFORMS=cpu timeout 300 python3 -m pytest -q -p no:cacheprovider "$@" 2>&1 | tail -15
     break
   fi
   head=${spec%%:*}; limit=${spec##*:}; name=${head%%@*}; dest="${OUT:-results/bench}/"; extra=()
