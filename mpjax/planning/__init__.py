@@ -1,0 +1,1 @@
+"""Planners: AICO (approximate inference control) and planning movement primitives (PMP)."""

@@ -1,0 +1,298 @@
+"""AICO (mpjax.planning.aico): LQR equivalence, pendulum swing-up vs iLQR, limits, damping, vmap."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mpjax.dynamics import pendulum
+from mpjax.planning import aico
+from tests.conftest import float64
+
+DT, T_VIA = 0.01, 50
+
+
+def _double_integrator():
+    A = np.array([[1.0, DT], [0.0, 1.0]])
+    B = np.array([[0.5 * DT * DT], [DT]])
+    return A, B
+
+
+def _via_cost(x, u, t):
+    c = 0.005 * jnp.sum(u**2)
+    c = c + jnp.where(t == 30, 1e5 * (x[0] + 0.2) ** 2, 0.0)
+    return c + jnp.where(t == T_VIA, 1e5 * (x[0] - 1.0) ** 2 + 1e4 * x[1] ** 2, 0.0)
+
+
+def _riccati(A, B, Rs, rs, H):
+    """Finite-horizon LQR for Σ xᵀR_t x − 2 r_tᵀx + uᵀHu: gains K_t, offsets k_t (u = k + K x)."""
+    T = len(Rs) - 1
+    P, p = Rs[T].copy(), rs[T].copy()
+    K, k = [None] * T, [None] * T
+    for t in range(T - 1, -1, -1):
+        M = H + B.T @ P @ B
+        K[t] = -np.linalg.solve(M, B.T @ P @ A)
+        k[t] = np.linalg.solve(M, B.T @ p)
+        P, p = Rs[t] + A.T @ P @ A + A.T @ P @ B @ K[t], rs[t] + (A + B @ K[t]).T @ p
+    return np.array(K), np.array(k)
+
+
+def test_lqg_controller_equals_riccati():
+    A, B = _double_integrator()
+    Rs = [np.zeros((2, 2)) for _ in range(T_VIA + 1)]
+    rs = [np.zeros(2) for _ in range(T_VIA + 1)]
+    Rs[30], rs[30] = np.diag([1e5, 0.0]), np.array([-0.2e5, 0.0])
+    Rs[T_VIA], rs[T_VIA] = np.diag([1e5, 1e4]), np.array([1e5, 0.0])
+    K, k = _riccati(A, B, Rs, rs, np.array([[0.005]]))
+    with float64():
+        dyn = lambda x, u: jnp.asarray(A) @ x + jnp.asarray(B) @ u  # noqa: E731
+        params = aico.default_params(2, dtype=jnp.float64)
+        plan = aico.solve(
+            aico.Config(), params, dyn, _via_cost, jnp.zeros(2), jnp.zeros((T_VIA + 1, 2)), jnp.zeros((T_VIA, 1))
+        )
+        gains, offsets = np.asarray(plan.controller.gains), np.asarray(plan.controller.offsets)
+    scale = np.abs(K).max()
+    assert np.abs(gains - K).max() <= 1e-6 * scale
+    assert np.abs(offsets - k).max() <= 1e-6 * np.abs(k).max()
+    assert bool(plan.converged) and int(plan.iterations) == 2  # linear: the second iteration repeats the first
+
+
+def test_forward_messages_propagate_the_gaussian_exactly():
+    """S_{t+1}, s_{t+1} of the corrected Eqs. 8.19–8.21 equal the moment-form propagation."""
+    rng = np.random.default_rng(0)
+    n = 3
+    A = rng.normal(size=(n, n)) + 2 * np.eye(n)
+    Qbar = np.eye(n) * 0.3 + 0.1 * np.ones((n, n))
+    ahat = rng.normal(size=n)
+    R, r = np.diag([0.5, 0.0, 1.0]), rng.normal(size=n)
+    with float64():
+        Sx, sx = aico._forward(
+            jnp.asarray(A)[None],
+            jnp.asarray(Qbar)[None],
+            jnp.asarray(ahat)[None],
+            jnp.asarray(np.stack([R, R])),
+            jnp.asarray(np.stack([r, r])),
+            jnp.zeros(n),
+            1.0,
+        )
+    # Moment form from S̄₀ = S₀ + R, S₀ = I (initial_precision 1), s₀ = 0.
+    Sbar = np.eye(n) + R
+    cov = np.linalg.inv(Sbar)
+    Sigma = A @ cov @ A.T + Qbar
+    mean = A @ cov @ r + ahat
+    np.testing.assert_allclose(np.asarray(Sx[1]), np.linalg.inv(Sigma), rtol=1e-10)
+    np.testing.assert_allclose(np.asarray(sx[1]), np.linalg.inv(Sigma) @ mean, rtol=1e-10)
+
+
+# ---------------------------------------------------------------------------------------
+# Pendulum swing-up: AICO against an iLQR written here
+
+SWING_T, SWING_DT = 100, 0.02
+
+
+def _pendulum_problem():
+    model = pendulum.default_params(jnp.float64)
+
+    def dyn(x, u):  # RK4, zero-order hold
+        f = lambda x: pendulum.derivative(model, x, u)  # noqa: E731
+        k1 = f(x)
+        k2 = f(x + 0.5 * SWING_DT * k1)
+        k3 = f(x + 0.5 * SWING_DT * k2)
+        k4 = f(x + SWING_DT * k3)
+        return x + SWING_DT / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+    def cost(x, u, t):
+        running = 1e-2 * jnp.sum(u**2) + 1e-2 * x[0] ** 2
+        final = 1e3 * x[0] ** 2 + 1e2 * x[1] ** 2
+        return jnp.where(t == SWING_T, final, running)
+
+    return dyn, cost
+
+
+def _ilqr(dyn, cost, x0, us, iterations=200):
+    """Plain iLQR with a backtracking line search (float64 reference)."""
+    T = us.shape[0]
+    ts = jnp.arange(T + 1)
+
+    def roll(x0, us, xs_ref=None, k=None, K=None, alpha=1.0):
+        def step(x, inp):
+            _, u, xr, kk, KK = inp
+            u = u + alpha * kk + KK @ (x - xr)
+            xn = dyn(x, u)
+            return xn, (xn, u)
+
+        xr = jnp.zeros((T, x0.shape[0])) if xs_ref is None else xs_ref[:-1]
+        k = jnp.zeros_like(us) if k is None else k
+        K = jnp.zeros((T, us.shape[1], x0.shape[0])) if K is None else K
+        _, (xs, us) = jax.lax.scan(step, x0, (ts[:-1], us, xr, k, K))
+        return jnp.concatenate([x0[None], xs]), us
+
+    def total(xs, us):
+        ua = jnp.concatenate([us, jnp.zeros_like(us[:1])])
+        return jnp.sum(jax.vmap(cost)(xs, ua, ts))
+
+    @jax.jit
+    def backward(xs, us):
+        ua = jnp.concatenate([us, jnp.zeros_like(us[:1])])
+        fx, fu = jax.vmap(jax.jacfwd(dyn, argnums=(0, 1)))(xs[:-1], us)
+        lx, lu = jax.vmap(jax.grad(cost, argnums=(0, 1)))(xs, ua, ts)
+        lxx = jax.vmap(jax.hessian(cost, 0))(xs, ua, ts)
+        luu = jax.vmap(jax.hessian(cost, 1))(xs, ua, ts)
+
+        def step(carry, inp):
+            Vx, Vxx = carry
+            A, B, qx, qu, qxx, quu = inp
+            Qx, Qu = qx + A.T @ Vx, qu + B.T @ Vx
+            Qxx, Quu, Qux = qxx + A.T @ Vxx @ A, quu + B.T @ Vxx @ B, B.T @ Vxx @ A
+            k, K = -jnp.linalg.solve(Quu, Qu), -jnp.linalg.solve(Quu, Qux)
+            Vx = Qx + K.T @ Quu @ k + K.T @ Qu + Qux.T @ k
+            Vxx = Qxx + K.T @ Quu @ K + K.T @ Qux + Qux.T @ K
+            return (Vx, 0.5 * (Vxx + Vxx.T)), (k, K)
+
+        _, (k, K) = jax.lax.scan(step, (lx[-1], lxx[-1]), (fx, fu, lx[:-1], lu[:-1], lxx[:-1], luu[:-1]), reverse=True)
+        return k, K
+
+    roll_j = jax.jit(roll)
+    xs, us = roll_j(x0, us)
+    J = float(total(xs, us))
+    for _ in range(iterations):
+        k, K = backward(xs, us)
+        for alpha in 0.5 ** np.arange(12):
+            xn, un = roll_j(x0, us, xs, k, K, alpha)
+            Jn = float(total(xn, un))
+            if Jn < J:
+                break
+        if not Jn < J or (J - Jn) < 1e-10 * abs(J):
+            break
+        xs, us, J = xn, un, Jn
+    return J
+
+
+@pytest.fixture(scope="module")
+def swing_up():
+    with float64():
+        dyn, cost = _pendulum_problem()
+        x0 = jnp.array([jnp.pi, 0.0])
+        us0 = jnp.zeros((SWING_T, 1))
+        xs0 = jnp.tile(x0, (SWING_T + 1, 1))
+        reference = _ilqr(dyn, cost, x0, us0)
+        plans = {}
+        solve = jax.jit(lambda p, cfg: aico.solve(cfg, p, dyn, cost, x0, xs0, us0), static_argnums=1)
+        for eta in (1.0, 0.5):
+            params = aico.default_params(2, damping=eta, tolerance=1e-9, dtype=jnp.float64)
+            plans[eta] = solve(params, aico.Config(max_iterations=100, rollout="nonlinear"))
+        # Algorithm 2 as written: the next linearisation point is the rollout of the linearised model.
+        params = aico.default_params(2, damping=0.5, tolerance=1e-9, dtype=jnp.float64)
+        plans["linearized"] = solve(params, aico.Config(max_iterations=150, rollout="linearized"))
+    return dict(reference=reference, plans=plans, dyn=dyn, cost=cost, x0=x0, xs0=xs0, us0=us0)
+
+
+@pytest.mark.parametrize("variant", [1.0, 0.5, "linearized"])
+def test_pendulum_swing_up_matches_ilqr(swing_up, variant):
+    plan = swing_up["plans"][variant]
+    assert bool(plan.converged) and not bool(plan.nonfinite)
+    assert float(plan.cost) == pytest.approx(swing_up["reference"], rel=0.01)
+    assert abs(float(plan.states[-1, 0])) < 0.05  # upright at the end
+
+
+def test_damping_makes_the_cost_monotone(swing_up):
+    costs = np.asarray(swing_up["plans"][0.5].costs)
+    costs = costs[np.isfinite(costs)]
+    assert len(costs) > 3
+    assert np.all(np.diff(costs) <= 1e-6 * np.abs(costs[1:]))
+
+
+def test_torque_limits_are_respected(swing_up):
+    dyn, cost, x0, xs0, us0 = (swing_up[k] for k in ("dyn", "cost", "x0", "xs0", "us0"))
+    free = swing_up["plans"][0.5]
+    limit = 0.6 * float(np.abs(np.asarray(free.controls)).max())  # the free plan exceeds it
+    with float64():
+        limits = aico.make_limits(2, 1, u_low=-limit, u_high=limit, u_weight=1e4, dtype=jnp.float64)
+        params = aico.default_params(2, damping=0.5, tolerance=1e-9, dtype=jnp.float64)
+        cfg = aico.Config(max_iterations=150, rollout="nonlinear")
+        plan = jax.jit(lambda p, lim: aico.solve(cfg, p, dyn, cost, x0, xs0, us0, lim))(params, limits)
+    u = np.asarray(plan.controls)
+    assert np.abs(u).max() <= limit * 1.01  # switched penalty of Eq. 8.17: violations vanish to ~w⁻¹
+    assert float(plan.cost) >= float(free.cost)  # the constrained optimum costs more
+
+
+def _via_problem(goal):
+    A, B = _double_integrator()
+    dyn = lambda x, u: jnp.asarray(A, x.dtype) @ x + jnp.asarray(B, x.dtype) @ u  # noqa: E731
+
+    def cost(x, u, t):
+        c = 0.005 * jnp.sum(u**2) + jnp.where(t == 30, 1e3 * (x[0] - goal) ** 2, 0.0)
+        return c + jnp.where(t == T_VIA, 1e3 * (x[0] - 1.0) ** 2 + 1e2 * x[1] ** 2, 0.0)
+
+    return dyn, cost
+
+
+def _solve_via(goal):
+    dyn, cost = _via_problem(goal)
+    params = aico.default_params(2)
+    return aico.solve(aico.Config(), params, dyn, cost, jnp.zeros(2), jnp.zeros((T_VIA + 1, 2)), jnp.zeros((T_VIA, 1)))
+
+
+def test_vmap_over_cost_parameters_equals_loop_and_compiles_once():
+    goals = jnp.array([-0.3, -0.2, 0.1])
+    batched = jax.jit(jax.vmap(_solve_via))
+    plans = batched(goals)
+    for i, g in enumerate(goals):
+        one = _solve_via(g)
+        np.testing.assert_allclose(
+            np.asarray(plans.controller.offsets[i]), np.asarray(one.controller.offsets), rtol=2e-4, atol=1e-3
+        )
+        np.testing.assert_allclose(np.asarray(plans.states[i, 30, 0]), float(one.states[30, 0]), atol=1e-4)
+    batched(goals + 0.05)
+    assert batched._cache_size() == 1
+
+
+def test_controller_policy_replays_the_plan():
+    plan = _solve_via(-0.2)
+    x, xs = jnp.zeros(2), [jnp.zeros(2)]
+    dyn, _ = _via_problem(-0.2)
+    for t in range(T_VIA):
+        x = dyn(x, aico.controller_policy(plan.controller, x, jnp.asarray(t), None))
+        xs.append(x)
+    np.testing.assert_allclose(np.stack(xs), np.asarray(plan.states), atol=1e-4)
+
+
+def test_belief_is_tightest_at_the_via_point():
+    """With Q → 0 the belief mean (forward × backward × task messages) is the plan itself."""
+    dyn, cost = _via_problem(-0.2)
+    params = aico.default_params(2, planning_noise=1e-8)
+    plan = aico.solve(
+        aico.Config(belief=True), params, dyn, cost, jnp.zeros(2), jnp.zeros((T_VIA + 1, 2)), jnp.zeros((T_VIA, 1))
+    )
+    var = np.asarray(plan.belief_cov[:, 0, 0])
+    assert np.all(np.isfinite(var))
+    assert var[30] < var[20] and var[30] < var[40]
+    np.testing.assert_allclose(np.asarray(plan.belief_mean[:, 0]), np.asarray(plan.states[:, 0]), atol=2e-3)
+
+
+def test_bad_input_raises():
+    with pytest.raises(ValueError, match="max_iterations"):
+        aico.Config(max_iterations=0)
+    with pytest.raises(ValueError, match="rollout"):
+        aico.Config(rollout="exact")
+    with pytest.raises(ValueError, match="damping"):
+        aico.default_params(2, damping=0.0)
+    with pytest.raises(ValueError, match="u_low"):
+        aico.make_limits(2, 1, u_low=1.0, u_high=-1.0)
+    dyn, cost = _via_problem(0.0)
+    with pytest.raises(ValueError, match="states has shape"):
+        aico.solve(aico.Config(), aico.default_params(2), dyn, cost, jnp.zeros(2), jnp.zeros((3, 2)), jnp.zeros((5, 1)))
+
+
+def test_nonfinite_dynamics_keep_the_last_finite_iterate():
+    def dyn(x, u):
+        return jnp.where(jnp.abs(x[0]) > 0.5, jnp.nan, 1.0) * (x + jnp.stack([x[1], u[0]]) * DT)
+
+    _, cost = _via_problem(-0.2)
+    plan = aico.solve(
+        aico.Config(), aico.default_params(2), dyn, cost, jnp.zeros(2), jnp.zeros((T_VIA + 1, 2)), jnp.zeros((T_VIA, 1))
+    )
+    assert bool(plan.nonfinite)
+    assert np.all(np.isfinite(np.asarray(plan.states))) and np.all(np.isfinite(np.asarray(plan.controller.gains)))
