@@ -165,7 +165,10 @@ def device() -> dict[str, Any]:
 
 
 def commit() -> str:
-    """``git rev-parse HEAD`` of the working tree (``+dirty`` if it has changes), or 'unknown'."""
+    """``$MPJAX_COMMIT`` if set (a copied tree, e.g. on the GPU machine, may carry stale git
+    metadata), else ``git rev-parse HEAD`` of the working tree (``+dirty`` if it has changes), or 'unknown'."""
+    if os.environ.get("MPJAX_COMMIT"):
+        return os.environ["MPJAX_COMMIT"]
     root = Path(__file__).resolve().parents[2]
     try:
         sha = subprocess.run(
@@ -301,6 +304,8 @@ def write_markdown(
             "- versions: " + ", ".join(f"{k} {v}" for k, v in ver.items() if v),
             f"- host: {dev.get('host_cpus')} CPU threads ({dev.get('host')})",
         ]
+        if r.get("provenance"):
+            out += [f"- provenance: {r['provenance']}"]
         if r.get("notes"):
             out += ["", r["notes"]]
         out += ["", markdown_table(r)]
