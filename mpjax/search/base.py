@@ -99,7 +99,8 @@ def repair(bounds: Bounds | None, samples: jax.Array) -> tuple[jax.Array, jax.Ar
     """
     if bounds is None:
         return samples, samples, jnp.zeros(samples.shape[:1], samples.dtype)
-    low, high = bounds.low.astype(samples.dtype), bounds.high.astype(samples.dtype)
+    # (1, n) against (λ, n): explicit, so strict rank promotion holds.
+    low, high = bounds.low.astype(samples.dtype)[None], bounds.high.astype(samples.dtype)[None]
     if bounds.mode == "reflect":
         width = high - low
         u = jnp.mod(samples - low, 2 * width)  # periodic reflection: [0, 2w) → [0, w]
