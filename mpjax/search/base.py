@@ -184,6 +184,79 @@ class SearchResult:
     metrics: Metrics
 
 
+@pytree_dataclass
+class SearchCarry:
+    """What a search carries from one generation to the next.
+
+    Attributes:
+      state: the method's State.
+      best_x: (n,) best evaluated sample so far (repaired into the bounds).
+      best_f: () its cost (minimisation sign; +inf before the first generation).
+      evaluations: int32 () samples evaluated so far.
+    """
+
+    state: PyTree
+    best_x: jax.Array
+    best_f: jax.Array
+    evaluations: jax.Array
+
+
+def start(method: Method, key: Key, mean: jax.Array, config: Any, params: PyTree) -> SearchCarry:
+    """The :class:`SearchCarry` before the first generation (``method.init`` at ``mean`` (n,))."""
+    mean = jnp.asarray(mean)
+    return SearchCarry(
+        state=method.init(key, mean, config, params),
+        best_x=mean,
+        best_f=jnp.asarray(jnp.inf, mean.dtype),
+        evaluations=jnp.zeros((), jnp.int32),
+    )
+
+
+def generation(
+    method: Method,
+    evaluate: Callable[[Key, jax.Array], Any],
+    config: Any,
+    params: PyTree,
+    carry: SearchCarry,
+    key: Key,
+    *,
+    bounds: Bounds | None = None,
+    maximize: bool = False,
+) -> tuple[SearchCarry, Metrics]:
+    """One generation: ask → repair → evaluate → tell, and the best-so-far record.
+
+    Jit it (``method``, ``evaluate``, ``config``, ``bounds``, ``maximize`` static) for one
+    compiled call per generation, vmap it over the carries of independent trials, or scan it
+    (:func:`run`). Arguments as in :func:`run`.
+
+    Returns:
+      (next carry, metrics): the method's metrics plus ``best_f``, ``mean_f`` (sign of the
+      objective), ``nonfinite`` and ``evaluations``.
+    """
+    sign = -1.0 if maximize else 1.0
+    ask_key, eval_key = jax.random.split(key)
+    samples, state = method.ask(ask_key, carry.state, config, params)
+    evaluated, told, penalty = repair(bounds, samples)
+    result = evaluate(eval_key, evaluated)
+    if method.evaluation == "fitness":
+        cost = sign * result + penalty
+        clean, nonfinite = sanitize(cost)
+        evaluation = cost
+    else:
+        cost = sign * result.cost + penalty
+        clean, nonfinite = sanitize(cost)
+        evaluation = result.replace(cost=cost)
+    state, metrics = method.tell(state, told, evaluation, config, params)
+    i = jnp.argmin(clean)
+    better = clean[i] < carry.best_f
+    best_x = jnp.where(better, evaluated[i], carry.best_x)
+    best_f = jnp.where(better, clean[i], carry.best_f)
+    evaluations = carry.evaluations + samples.shape[0]
+    metrics = dict(metrics)
+    metrics.update(best_f=sign * best_f, mean_f=sign * jnp.mean(clean), nonfinite=nonfinite, evaluations=evaluations)
+    return SearchCarry(state=state, best_x=best_x, best_f=best_f, evaluations=evaluations), metrics
+
+
 def run(
     method: Method,
     evaluate: Callable[[Key, jax.Array], Any],
@@ -215,41 +288,15 @@ def run(
     """
     if not isinstance(n_generations, int | np.integer) or n_generations < 1:
         raise ValueError(f"n_generations={n_generations!r} must be a positive integer")
-    mean = jnp.asarray(mean)
     sign = -1.0 if maximize else 1.0
     init_key, loop_key = jax.random.split(key)
-    state0 = method.init(init_key, mean, config, params)
+    carry0 = start(method, init_key, mean, config, params)
 
-    def generation(carry, key):
-        state, best_x, best_f, evaluations = carry
-        ask_key, eval_key = jax.random.split(key)
-        samples, state = method.ask(ask_key, state, config, params)
-        evaluated, told, penalty = repair(bounds, samples)
-        result = evaluate(eval_key, evaluated)
-        if method.evaluation == "fitness":
-            cost = sign * result + penalty
-            clean, nonfinite = sanitize(cost)
-            evaluation = cost
-        else:
-            cost = sign * result.cost + penalty
-            clean, nonfinite = sanitize(cost)
-            evaluation = result.replace(cost=cost)
-        state, metrics = method.tell(state, told, evaluation, config, params)
-        i = jnp.argmin(clean)
-        better = clean[i] < best_f
-        best_x = jnp.where(better, evaluated[i], best_x)
-        best_f = jnp.where(better, clean[i], best_f)
-        evaluations = evaluations + samples.shape[0]
-        metrics = dict(metrics)
-        metrics.update(
-            best_f=sign * best_f, mean_f=sign * jnp.mean(clean), nonfinite=nonfinite, evaluations=evaluations
-        )
-        return (state, best_x, best_f, evaluations), metrics
+    def step(carry, key):
+        return generation(method, evaluate, config, params, carry, key, bounds=bounds, maximize=maximize)
 
-    carry0 = (state0, mean, jnp.asarray(jnp.inf, mean.dtype), jnp.zeros((), jnp.int32))
-    keys = jax.random.split(loop_key, n_generations)
-    (state, best_x, best_f, _), metrics = jax.lax.scan(generation, carry0, keys)
-    return SearchResult(state=state, best_x=best_x, best_f=sign * best_f, metrics=metrics)
+    carry, metrics = jax.lax.scan(step, carry0, jax.random.split(loop_key, n_generations))
+    return SearchResult(state=carry.state, best_x=carry.best_x, best_f=sign * carry.best_f, metrics=metrics)
 
 
 def minimize(

@@ -1,0 +1,394 @@
+"""Planning movement primitives (PMP): a learned via-point cost, planned by AICO (thesis Ch. 8).
+
+A PMP does not parametrise a trajectory; it parametrises the **intrinsic cost** of a
+stochastic optimal control problem, and a planner (:mod:`mpjax.planning.aico`) turns it, with
+a dynamics model, into a time-varying linear feedback controller. Policy search (CMA-ES)
+learns the cost parameters θ from the extrinsic cost C(τ) of rollouts (thesis Fig. 8.2).
+
+Notation (n state, m control dimensions, P = n/2 positions; T planning steps of Δt; N phases):
+
+  l(x_t, u_t, t; θ) = (x_t − g[i])ᵀ R[i] (x_t − g[i]) + u_tᵀ H[i] u_t     in phase i          (Eq. 8.3)
+      phase i holds the steps t with Σ_{j<i} d[j] < t Δt ≤ Σ_{j≤i} d[j] (t = 0 belongs to phase 1)
+  R[i] = diag(b^{r[i]}),  H[i] = diag(b^{h[i]})     importance factors in log space, base b
+  at the last step of each phase (the via-point, t = k_i) the state cost is multiplied by 1/Δt
+  relative to the other steps of the phase (see ``state_weighting`` below)
+  θ = [d[1], g[1], r[1], h[1], …, d[N], g[N], r[N], h[N]]                                      (Eq. 8.4)
+  g[i] = [via-point positions (P), 0 (P)]   via-point velocities fixed to zero
+  g[N] = the known final state (not learned); d[N] = T Δt − Σ_{i<N} d[i]
+
+So the learned vector has (N − 1)(1 + P) + N (n + m) entries: 8 for the via-point task
+(n = 2, m = 1) and 29 for the 4-link balancer (n = 8, m = 4) with N = 2 (spec §8.2).
+
+**Chosen** (the texts are silent or inconsistent):
+
+* **How the 1/Δt enters** (``Config.state_weighting``). Read literally, Eq. 8.3 charges R[i]
+  at every step of phase i and R[i]/Δt at its last step. With Table 8.1's "optimal" θ
+  (log₁₀ r[1] = [5, 0], log₁₀ h[1] = −2.3) that reading pulls the point mass to −0.2 with
+  precision 10⁵ at *every* step of the first phase and scores ≈ 4400 (best hand-set r[2], h[2]
+  over a grid; measured), far from the thesis' 1173 for this θ. Reading the state cost as a
+  time integral, R[i]·Δt per in-phase step and R[i] at the via-point step ("multiplied by
+  1/Δt" relative to the others), Table 8.1's θ reproduces the extrinsic cost's own weights:
+  10⁵ on the via-point position and 0.005 = 5·dt·0.1 on u² per step, which is why the thesis
+  calls it optimal for this LQG task. ``"integrated"`` (the default) is that reading; the
+  control cost is charged per step in both (h[1] = 0.005 already holds the extrinsic dt).
+
+* **Log base b = 10.** Eq. 8.3 writes exp, but Table 8.1's optimal log h[1] = −2.3 matches the
+  extrinsic control weight 5·dt·0.1 = 0.005 = 10^{−2.3} and lies inside Table 8.4's bounds
+  [10⁻⁴, 10⁻²] only in base 10 (e^{−2.3} ≈ 0.1 does not); Tables 8.4 and 8.7 give the bounds of
+  r and h in linear scale (spec §5 item 12). ``Config.log_base`` switches.
+* **The search vector** z ∈ [0, 1]^D maps linearly to d and g within their bounds and
+  log-linearly to r and h (CMA searches the log importance factors, normalised to their
+  bounds); CMA's "exploration rate" 0.1 is its initial σ on z (spec §5 item 15).
+* **Phase steps** k_i = round(Σ_{j≤i} d[j] / Δt), clipped to [1, T − 1] for i < N; k_N = T.
+  The cost is piecewise constant in d between steps.
+* **The controls** u_t (t < T) pay the control cost of the phase of step t.
+* **Initial trajectory** for AICO: the straight line in state space x₀ → g[1] at k_1 → … →
+  g[N] at T (Algorithm 2's "direct path from via-point to via-point"), zero controls.
+* 4-link r ordering: Table 8.7 lists the bounds as (angle, velocity) pairs per joint; θ stores
+  r in the state order [q (P), q̇ (P)] with the angle bounds on q and the velocity bounds on q̇.
+
+References: G. Neumann (2012), thesis Ch. 8; E. Rückert, G. Neumann, M. Toussaint, W. Maass
+(2013), Learned graphical models for probabilistic planning provide a new class of movement
+primitives, Frontiers in Computational Neuroscience.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mpjax._struct import config_dataclass, pytree_dataclass
+from mpjax.planning import aico
+
+STATE_WEIGHTINGS = ("integrated", "literal")
+
+
+@config_dataclass
+class Config:
+    """Static sizes of a PMP.
+
+    Attributes:
+      n_state: n (even: positions then velocities).
+      n_control: m.
+      n_steps: T planning steps.
+      dt: Δt of the planner (s).
+      n_phases: N ≥ 1.
+      log_base: base b of the importance factors R = diag(b^r), H = diag(b^h).
+      state_weighting: ``"integrated"`` (in-phase state cost R·Δt, via-point step R) or
+        ``"literal"`` (in-phase R, via-point step R/Δt); module docstring.
+    """
+
+    n_state: int
+    n_control: int
+    n_steps: int
+    dt: float
+    n_phases: int = 2
+    log_base: float = 10.0
+    state_weighting: str = "integrated"
+
+    def __post_init__(self):
+        if self.state_weighting not in STATE_WEIGHTINGS:
+            raise ValueError(
+                f"pmp.Config.state_weighting={self.state_weighting!r} is not known; "
+                f"allowed: {', '.join(STATE_WEIGHTINGS)}"
+            )
+        for name, minimum in (("n_state", 2), ("n_control", 1), ("n_steps", 2), ("n_phases", 1)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < minimum:
+                raise ValueError(f"pmp.Config.{name}={v!r} must be an integer ≥ {minimum}")
+        if self.n_state % 2:
+            raise ValueError(f"pmp.Config.n_state={self.n_state} must be even (positions, then velocities)")
+        if not float(self.dt) > 0:
+            raise ValueError(f"pmp.Config.dt={self.dt!r} must be > 0")
+        if not float(self.log_base) > 1:
+            raise ValueError(f"pmp.Config.log_base={self.log_base!r} must be > 1")
+
+    @property
+    def n_positions(self) -> int:
+        return self.n_state // 2
+
+    @property
+    def n_search(self) -> int:
+        """D, the length of the learned vector θ (Eq. 8.4 without g[N] and d[N])."""
+        n, m, p, N = self.n_state, self.n_control, self.n_positions, self.n_phases
+        return (N - 1) * (1 + p) + N * (n + m)
+
+    @property
+    def duration(self) -> float:
+        return self.n_steps * self.dt
+
+
+@pytree_dataclass
+class Theta:
+    """PMP parameters θ (one PMP; vmap for a population).
+
+    Attributes:
+      durations: (N − 1,) d[1 … N − 1] (s).
+      via_points: (N − 1, P) positions of g[1 … N − 1].
+      log_r: (N, n) log_b of the state precisions r[i].
+      log_h: (N, m) log_b of the control precisions h[i].
+    """
+
+    durations: jax.Array
+    via_points: jax.Array
+    log_r: jax.Array
+    log_h: jax.Array
+
+
+@pytree_dataclass
+class Bounds:
+    """Box of θ: ``low``, ``high`` (:class:`Theta`; r and h as log_b values)."""
+
+    low: Theta
+    high: Theta
+
+
+def _check_theta_shapes(config: Config, theta: Theta) -> None:
+    N, p, n, m = config.n_phases, config.n_positions, config.n_state, config.n_control
+    want = {"durations": (N - 1,), "via_points": (N - 1, p), "log_r": (N, n), "log_h": (N, m)}
+    for name, shape in want.items():
+        got = tuple(np.shape(getattr(theta, name)))
+        if got != shape:
+            raise ValueError(f"Theta.{name} has shape {got}; expected {shape}")
+
+
+def make_theta(config: Config, durations, via_points, log_r, log_h, dtype=jnp.float32) -> Theta:
+    """A :class:`Theta` from array-likes (broadcast to the config's shapes; checks them)."""
+    N, p, n, m = config.n_phases, config.n_positions, config.n_state, config.n_control
+    c = lambda v, shape: jnp.broadcast_to(jnp.asarray(v, dtype), shape)  # noqa: E731
+    theta = Theta(
+        durations=c(durations, (N - 1,)),
+        via_points=c(via_points, (N - 1, p)),
+        log_r=c(log_r, (N, n)),
+        log_h=c(log_h, (N, m)),
+    )
+    _check_theta_shapes(config, theta)
+    return theta
+
+
+def make_bounds(config: Config, duration, via_point, r, h, dtype=jnp.float32) -> Bounds:
+    """Bounds from linear-scale boxes (as the thesis' tables give them).
+
+    Args:
+      duration: (low, high) of each d[i] (s).
+      via_point: (low (P,), high (P,)) of the via-point positions.
+      r: (low (n,), high (n,)) of the state precisions (linear scale, > 0).
+      h: (low (m,), high (m,)) of the control precisions (linear scale, > 0).
+    """
+    log = lambda v: np.log(np.asarray(v, float)) / math.log(config.log_base)  # noqa: E731
+    for name, (lo, hi) in (("duration", duration), ("via_point", via_point), ("r", r), ("h", h)):
+        if np.any(np.asarray(lo, float) > np.asarray(hi, float)):
+            raise ValueError(f"{name} bounds: low={np.asarray(lo).tolist()} > high={np.asarray(hi).tolist()}")
+    for name, (lo, _) in (("r", r), ("h", h)):
+        if np.any(np.asarray(lo, float) <= 0):
+            raise ValueError(f"{name} bounds must be > 0 (linear scale); got low={np.asarray(lo).tolist()}")
+    low = make_theta(config, duration[0], via_point[0], log(r[0]), log(h[0]), dtype)
+    high = make_theta(config, duration[1], via_point[1], log(r[1]), log(h[1]), dtype)
+    return Bounds(low=low, high=high)
+
+
+def via_point_task_bounds(config: Config, dtype=jnp.float32) -> Bounds:
+    """Table 8.4 (1-D via-point task): d ∈ [0.05, 0.4], g ∈ [−2, 2], r ∈ [1, 10⁶] × [10⁻⁶, 10⁴], h ∈ [10⁻⁴, 10⁻²]."""
+    return make_bounds(config, (0.05, 0.4), (-2.0, 2.0), ([1.0, 1e-6], [1e6, 1e4]), (1e-4, 1e-2), dtype)
+
+
+def balance_bounds(config: Config, joint_low, joint_high, dtype=jnp.float32) -> Bounds:
+    """Table 8.7 (4-link balancing): d ∈ [0.1, 4.6]; g within the joint ranges (Table 8.6);
+    r ∈ [10⁻², 10⁴] for angles, [10⁻⁴, 10²] for velocities; h ∈ [10⁻⁹, 10⁻³]."""
+    p = config.n_positions
+    r_low = np.concatenate([np.full(p, 1e-2), np.full(p, 1e-4)])
+    r_high = np.concatenate([np.full(p, 1e4), np.full(p, 1e2)])
+    return make_bounds(config, (0.1, 4.6), (joint_low, joint_high), (r_low, r_high), (1e-9, 1e-3), dtype)
+
+
+# ---------------------------------------------------------------------------------------
+# θ ⇄ the flat normalised search vector z ∈ [0, 1]^D
+
+
+def to_vector(theta: Theta) -> jax.Array:
+    """(D,) [d, g (row-major), r (row-major), h (row-major)] of one θ."""
+    return jnp.concatenate([theta.durations, theta.via_points.ravel(), theta.log_r.ravel(), theta.log_h.ravel()])
+
+
+def from_vector(config: Config, vector: jax.Array) -> Theta:
+    """Inverse of :func:`to_vector`."""
+    if vector.shape != (config.n_search,):
+        raise ValueError(f"vector has shape {vector.shape}; expected ({config.n_search},)")
+    N, p, n, m = config.n_phases, config.n_positions, config.n_state, config.n_control
+    sizes = np.cumsum([N - 1, (N - 1) * p, N * n])
+    d, g, r, h = jnp.split(vector, sizes)
+    return Theta(durations=d, via_points=g.reshape(N - 1, p), log_r=r.reshape(N, n), log_h=h.reshape(N, m))
+
+
+def from_normalized(config: Config, bounds: Bounds, z: jax.Array) -> Theta:
+    """θ = low + z ⊙ (high − low) in the stored scale (linear d, g; log_b r, h), z (D,)."""
+    lo, hi = to_vector(bounds.low), to_vector(bounds.high)
+    return from_vector(config, lo + z.astype(lo.dtype) * (hi - lo))
+
+
+def to_normalized(config: Config, bounds: Bounds, theta: Theta) -> jax.Array:
+    """(D,) z of θ (inverse of :func:`from_normalized`; 0 where a bound is degenerate)."""
+    lo, hi = to_vector(bounds.low), to_vector(bounds.high)
+    width = hi - lo
+    return jnp.where(width > 0, (to_vector(theta) - lo) / jnp.where(width > 0, width, 1.0), 0.0)
+
+
+# ---------------------------------------------------------------------------------------
+# The intrinsic cost and the plan
+
+
+def phase_steps(config: Config, theta: Theta) -> jax.Array:
+    """(N,) int32 k_i, the last step of each phase (the via-point steps; k_N = T)."""
+    ends = jnp.cumsum(theta.durations) / config.dt
+    inner = jnp.clip(jnp.round(ends), 1, config.n_steps - 1).astype(jnp.int32)
+    return jnp.concatenate([inner, jnp.full((1,), config.n_steps, jnp.int32)])
+
+
+def goals(config: Config, theta: Theta, final_state: jax.Array) -> jax.Array:
+    """(N, n) g[i]: via-point positions with zero velocity, then the known final state."""
+    vias = jnp.concatenate([theta.via_points, jnp.zeros_like(theta.via_points)], axis=1)
+    return jnp.concatenate([vias, final_state[None].astype(vias.dtype)], axis=0)
+
+
+def make_cost(config: Config, theta: Theta, final_state: jax.Array):
+    """The intrinsic cost ``l(x (n,), u (m,), t () int32) -> ()`` of Eq. 8.3 for :func:`aico.solve`."""
+    _check_theta_shapes(config, theta)
+    ks = phase_steps(config, theta)
+    g = goals(config, theta, final_state)
+    base = jnp.asarray(config.log_base, theta.log_r.dtype)
+    R, H = base**theta.log_r, base**theta.log_h  # (N, n), (N, m) diagonals
+
+    def cost(x, u, t):
+        i = jnp.minimum(jnp.sum(t > ks), config.n_phases - 1)  # phase of step t
+        e = x - g[i]
+        via = jnp.any(t == ks)
+        # The via-point step weighs 1/Δt times an in-phase step (module docstring).
+        if config.state_weighting == "integrated":
+            scale = jnp.where(via, 1.0, config.dt)
+        else:
+            scale = jnp.where(via, 1.0 / config.dt, 1.0)
+        return scale * jnp.sum(R[i] * e * e) + jnp.sum(H[i] * u * u)
+
+    return cost
+
+
+def initial_trajectory(config: Config, theta: Theta, x0: jax.Array, final_state: jax.Array):
+    """(states (T + 1, n), controls (T, m)): the direct path through the via-points, zero controls."""
+    states = aico.straight_line(x0, goals(config, theta, final_state), phase_steps(config, theta), config.n_steps)
+    return states, jnp.zeros((config.n_steps, config.n_control), x0.dtype)
+
+
+def plan(
+    config: Config,
+    aico_config: aico.Config,
+    aico_params: aico.Params,
+    theta: Theta,
+    dynamics: aico.Dynamics,
+    x0: jax.Array,
+    final_state: jax.Array,
+    limits: aico.Limits | None = None,
+) -> aico.Plan:
+    """AICO's plan (controller u_t = o_t + O_t x_t) for the PMP θ from x₀.
+
+    Args:
+      config: the PMP's sizes; ``aico_config``, ``aico_params``: the planner's settings.
+      theta: one :class:`Theta` (vmap this function over a population).
+      dynamics: the planner's model ``F(x, u) -> x_next`` (the true model, or a learned one).
+      x0: (n,) start state; final_state: (n,) the known g[N].
+      limits: torque / joint limits (the known constraints c_p of Eq. 8.2).
+    """
+    if x0.shape != (config.n_state,) or final_state.shape != (config.n_state,):
+        raise ValueError(f"x0 {x0.shape} and final_state {final_state.shape} must be ({config.n_state},)")
+    states, controls = initial_trajectory(config, theta, x0, final_state)
+    return aico.solve(
+        aico_config, aico_params, dynamics, make_cost(config, theta, final_state), x0, states, controls, limits
+    )
+
+
+# ---------------------------------------------------------------------------------------
+# Policy search over θ: plan every sample with AICO, execute it on the task
+
+
+@pytree_dataclass
+class Problem:
+    """What the planner knows of a task: its start, goal, constraints and model.
+
+    Attributes:
+      x0: (n,) start state of the plan (the post-push state for the balancer).
+      final_state: (n,) g[N].
+      limits: the known constraints (:class:`aico.Limits`) or None.
+      model: a pytree the ``dynamics`` callable of :func:`make_evaluate` receives (e.g. a
+        learned LWR model's data); ``None`` for a fixed model.
+    """
+
+    x0: jax.Array
+    final_state: jax.Array
+    limits: aico.Limits | None
+    model: object = None
+
+
+def make_evaluate(
+    task,
+    config: Config,
+    bounds: Bounds,
+    aico_config: aico.Config,
+    aico_params: aico.Params,
+    dynamics,
+    n_rollouts: int = 1,
+    *,
+    normalized: bool = True,
+    mesh=None,
+):
+    """``evaluate(key, Z (λ, D), problem) -> (costs (λ,), plans)`` for one generation of PMP learning.
+
+    Each sample θ_j is planned with AICO on ``dynamics`` (``F(x, u)`` or, when the problem
+    carries a model, ``F(model, x, u)``), its controller executed ``n_rollouts`` times on the
+    (noisy) task through the rollout engine, and its cost is the mean extrinsic cost −return
+    (+inf where a rollout or the plan is non-finite). All λ plans and λ·n rollouts are one
+    compiled computation (thesis Fig. 8.2: all samples of an iteration use the same model).
+
+    Args:
+      task: the task executed (its dt must be the planner's Δt).
+      config, bounds: the PMP's sizes and the box of θ.
+      aico_config, aico_params: the planner's settings.
+      dynamics: the planner's model (module docstring of :mod:`mpjax.planning.aico`).
+      n_rollouts: rollouts per sample (thesis: 20 for the noisy via-point task, else 1).
+      normalized: samples are z ∈ [0, 1]^D (True) or :func:`to_vector` θ (False).
+      mesh: passed to :func:`mpjax.rollout.rollout_population`.
+    """
+    from mpjax import rollout as ro
+
+    if isinstance(n_rollouts, bool) or not isinstance(n_rollouts, int | np.integer) or n_rollouts < 1:
+        raise ValueError(f"n_rollouts={n_rollouts!r} must be an integer ≥ 1")
+    if abs(float(task.config.dt) - config.dt) > 1e-12:
+        raise ValueError(f"the task's dt={task.config.dt} differs from the planner's dt={config.dt}")
+    if task.config.horizon != config.n_steps:
+        raise ValueError(
+            f"the task's horizon={task.config.horizon} differs from the planner's n_steps={config.n_steps}"
+        )
+
+    def evaluate(key, samples, problem: Problem):
+        if samples.ndim != 2 or samples.shape[1] != config.n_search:
+            raise ValueError(f"samples have shape {tuple(samples.shape)}; expected (λ, {config.n_search})")
+        lam = samples.shape[0]
+        to_theta = (lambda z: from_normalized(config, bounds, z)) if normalized else (lambda v: from_vector(config, v))
+        thetas = jax.vmap(to_theta)(samples)
+        model_dyn = dynamics if problem.model is None else (lambda x, u: dynamics(problem.model, x, u))
+
+        def one(theta):
+            return plan(
+                config, aico_config, aico_params, theta, model_dyn, problem.x0, problem.final_state, problem.limits
+            )
+
+        plans = jax.vmap(one)(thetas)
+        keys = ro.episode_keys(key, lam * n_rollouts)
+        keys = keys.reshape(lam, n_rollouts, *keys.shape[1:])
+        traj = ro.rollout_population(task, aico.controller_policy, plans.controller, keys, record="summary", mesh=mesh)
+        cost = -traj.episode_return.astype(samples.dtype)
+        cost = jnp.where(jnp.isnan(cost), jnp.inf, cost)
+        return jnp.mean(cost, axis=1), plans
+
+    return evaluate

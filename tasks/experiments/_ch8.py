@@ -1,0 +1,159 @@
+"""Shared pieces of the thesis Ch. 8 reproductions: learners, the trial driver, claims.
+
+A **learner** is a policy-search method with its evaluation: one generation (sample λ
+parameter vectors, plan/track each, execute n noisy rollouts of each, compute the costs,
+update) is :func:`mpjax.search.base.generation`, and :func:`learn` runs it for ``trials``
+independent trials at once (``jit(vmap(generation))`` over the trials' carries): **one compiled
+call per generation for all trials**. Generations are grouped in chunks of ``chunk`` per
+host step (a ``lax.scan`` inside the call) and iterated by :mod:`mpjax.host.runloop`, which
+logs every chunk and checkpoints the trials' state, so an interrupted reproduction resumes
+where it stopped (the run config includes the commit: a changed code base starts afresh).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mpjax.host import runloop
+from mpjax.host.bench import commit
+from mpjax.host.report import Claim
+from mpjax.search import base, cmaes, pi2
+
+RUNS = Path("runs") / "reproduce"
+
+
+@dataclasses.dataclass(frozen=True)
+class Learner:
+    """A named policy-search setup.
+
+    Attributes:
+      name: label (``"PMP-CMA"``, ``"DMP-CMA"``, ``"DMP-PI2"``).
+      method: registered search method (``"cmaes"`` or ``"pi2"``).
+      n: search dimension.
+      mean: (n,) initial mean.
+      sigma0: CMA's initial step size (the thesis' exploration rate); unused by PI².
+      evaluate: ``evaluate(key, samples (λ, n))`` as :func:`mpjax.search.base.generation` takes it.
+      bounds: the search box.
+      rollouts_per_sample: episodes behind one evaluation (the thesis' x-axis counts episodes).
+      to_params: maps a search vector to the learned parameters (reporting).
+    """
+
+    name: str
+    method: str
+    n: int
+    mean: Any
+    sigma0: float
+    evaluate: Callable
+    bounds: base.Bounds | None
+    rollouts_per_sample: int = 1
+    popsize: int | None = None
+
+    def setup(self):
+        method = base.METHODS.get(self.method)
+        if self.method == "cmaes":
+            config = cmaes.Config(n=self.n, popsize=self.popsize)
+            params = cmaes.default_params(config, sigma0=self.sigma0)
+        elif self.method == "pi2":
+            config = pi2.Config(n=self.n, popsize=self.popsize)
+            params = pi2.default_params(config)
+        else:
+            raise ValueError(f"learner method {self.method!r} is not known; allowed: cmaes, pi2")
+        return method, config, params
+
+
+def generation_fn(learner: Learner):
+    """``step(carries, keys) -> (carries, metrics)``: one generation of every trial (vmapped)."""
+    method, config, params = learner.setup()
+
+    def one(carry, key):
+        return base.generation(method, learner.evaluate, config, params, carry, key, bounds=learner.bounds)
+
+    return jax.vmap(one)
+
+
+def learn(learner: Learner, trials: int, generations: int, seed: int, tag: str, chunk: int = 10) -> dict:
+    """Run ``trials`` independent trials of ``generations`` generations; resumable.
+
+    Returns:
+      dict with ``episodes`` (G,) episodes per trial after each generation, ``best`` (G, trials)
+      best-so-far cost, ``mean`` (G, trials) the generation's mean cost, ``best_x`` (trials, n),
+      ``center`` (trials, n) the final search mean, ``wall_s``.
+    """
+    method, config, params = learner.setup()
+    step = generation_fn(learner)
+    chunk = max(1, min(chunk, generations))
+    n_chunks = -(-generations // chunk)
+
+    def chunk_step(carry, key):
+        carry, metrics = jax.lax.scan(step, carry, jax.random.split(key, chunk * trials).reshape(chunk, trials, -1))
+        return carry, {k: metrics[k] for k in ("best_f", "mean_f", "evaluations", "nonfinite")}
+
+    keys = jax.random.split(jax.random.PRNGKey(seed), trials)
+    carry0 = jax.vmap(lambda k: base.start(method, k, jnp.asarray(learner.mean), config, params))(keys)
+    run_dir = RUNS / tag / learner.name
+    options = runloop.RunOptions(
+        run_dir=run_dir, iterations=n_chunks, checkpoint_every=5, resume=True, progress=False, cost_key=None
+    )
+    run_config = {
+        "learner": learner.name,
+        "trials": trials,
+        "generations": generations,
+        "seed": seed,
+        "chunk": chunk,
+        "commit": commit(),
+    }
+    import time
+
+    t0 = time.perf_counter()
+    result = runloop.run(jax.jit(chunk_step), carry0, jax.random.PRNGKey(seed + 1), options, config=run_config)
+    wall = time.perf_counter() - t0
+    lines = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines() if line]
+    best = np.concatenate([np.asarray(r["best_f"], float).reshape(chunk, trials) for r in lines])[:generations]
+    mean = np.concatenate([np.asarray(r["mean_f"], float).reshape(chunk, trials) for r in lines])[:generations]
+    evals = np.concatenate([np.asarray(r["evaluations"], float).reshape(chunk, trials)[:, 0] for r in lines])
+    carry = result.state
+    return {
+        "episodes": evals[:generations] * learner.rollouts_per_sample,
+        "best": best,
+        "mean": mean,
+        "best_x": np.asarray(carry.best_x),
+        "center": np.asarray(method.center(carry.state)),
+        "wall_s": wall,
+    }
+
+
+def episodes_to_reach(curve: dict, threshold: float) -> float:
+    """Episodes after which the trials' mean best-so-far cost first is ≤ threshold (inf if never)."""
+    mean_best = np.mean(curve["best"], axis=1)
+    hit = np.nonzero(mean_best <= threshold)[0]
+    return float(curve["episodes"][hit[0]]) if hit.size else float("inf")
+
+
+def ordering(claim_id: str, description: str, paper: str, ours: str, passed: bool) -> Claim:
+    """A qualitative claim (an ordering or a property), checked by the caller."""
+    return Claim(claim_id, description, paper, ours, "ordering / property as stated", bool(passed))
+
+
+def curve_figure(curves: dict[str, dict], title: str):
+    """Learning curves (mean ± std of the best-so-far cost over trials) against episodes, log–log."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for name, c in curves.items():
+        m, s = c["best"].mean(axis=1), c["best"].std(axis=1)
+        ax.plot(c["episodes"], m, label=name)
+        ax.fill_between(c["episodes"], np.maximum(m - s, 1e-3), m + s, alpha=0.2)
+    ax.set(xscale="log", yscale="log", xlabel="episodes", ylabel="cost (best so far)", title=title)
+    ax.legend()
+    return fig

@@ -1,0 +1,505 @@
+"""Reproduction ``pmp-via-point``: thesis Ch. 8, the 1-D via-point task (Figs. 8.3–8.5, Table 8.1).
+
+Claims (thesis §8.8; spec part 3 §4 items 4–6, 8):
+
+* Fig. 8.3 — the "optimal" PMP (hand-set θ of Table 8.1, planned by AICO, exact for this LQG
+  task) scores 1173 ± 596 over 1000 noisy rollouts (σ = 20), an imitation-fitted DMP with
+  optimised gains 1286 ± 556; the PMP's trial-to-trial variance is minimal at the via-point.
+* Fig. 8.4 — learning curves over 15 trials, noise-free and σ = 20 (each evaluation the mean of
+  20 rollouts): PMP-CMA needs about 10× fewer episodes; with noise it ends at 1034 vs DMP-CMA
+  1876; PI²-DMP is worse than CMA-DMP; the best learned policies re-evaluated on 1000 rollouts
+  score PMP 1190 ± 584, DMP 1478 ± 837.
+* Table 8.1 — the learned first via-point with noise: d[1] ≈ 0.29 ± 0.01, g[1] ≈ −0.23 ± 0.05.
+* Fig. 8.5 — goal generalisation: with goals φ_T ∈ {1.5, 1.25, 1, 0.75, 0.5} and the same θ the
+  PMP still passes its via-point, the DMP (new point attractor) does not.
+
+**Chosen** (the texts are silent): Table 8.1 gives only the first phase of the optimal θ; its
+final phase (r[2], h[2]) is chosen by a short CMA search over those three numbers with the
+first phase fixed (mean cost of 200 noisy rollouts, common random numbers). As a second
+reference, AICO planning on the *extrinsic* cost itself gives the exact LQG optimum of this
+task. The imitation DMP imitates the optimal PMP's noise-free trajectory (ridge regression,
+the preset's τ = 0.1, basis centres equally spaced in time — with the learners' phase-spaced
+centres no weights reproduce it) and its gains (k_pos, k_vel) are chosen on a grid over
+[0, 100]² by the mean cost of 200 noisy rollouts. This "best
+available" DMP tracks with the feed-forward ÿ (q̈_des = ÿ + k_pos e + k_vel ė): with the
+thesis' feedback-only law and gains ≤ 100 the tracking lags the fast approach to the goal and
+the final-velocity term 10⁴ φ̇_T² dominates (≈ 8.7·10³; reported beside it). The learned DMPs
+(Fig. 8.4) use the thesis' law without feed-forward. "Episodes to a
+good cost": the episodes after which the trials' mean best-so-far cost is first within 10 %
+of DMP-CMA's final mean cost (a cost both reach). Budgets: 10⁴ episodes without noise and
+2·10⁵ with noise per trial (the thesis' x-axes); PI² gets the same episodes as CMA up to
+2000 updates. ``--quick``: 3 trials and 1/20 of the budgets.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mpjax import rollout as ro
+from mpjax.host.report import Report, within
+from mpjax.planning import aico, pmp
+from mpjax.planning import dmp_baseline as db
+from mpjax.primitives import dmp
+from mpjax.search import base, cmaes
+from tasks import registry
+from tasks.experiments import Experiment, ExperimentArgs, register
+from tasks.experiments._ch8 import Learner, curve_figure, episodes_to_reach, learn, ordering
+
+NAME = "pmp-via-point"
+PAPER = {
+    "optimal_pmp": (1173.0, 596.0),
+    "imitation_dmp": (1286.0, 556.0),
+    "final_pmp_noise": 1034.0,
+    "final_dmp_noise": 1876.0,
+    "best_pmp_1000": (1190.0, 584.0),
+    "best_dmp_1000": (1478.0, 837.0),
+    "d1": 0.29,
+    "g1": -0.23,
+}
+TABLE_8_1 = dict(durations=0.3, via_points=-0.2, log_r1=(5.0, 0.0), log_h1=-2.3)
+GOALS = (1.5, 1.25, 1.0, 0.75, 0.5)
+
+
+def _pmp_setup(task):
+    cfg = pmp.Config(n_state=2, n_control=1, n_steps=task.config.horizon, dt=task.config.dt)
+    bounds = pmp.via_point_task_bounds(cfg)
+    dynamics = lambda x, u: task.advance(task.derivative, x, u)  # noqa: E731  (the true model)
+    return cfg, bounds, dynamics
+
+
+def _problem(goal: float = 1.0) -> pmp.Problem:
+    return pmp.Problem(x0=jnp.zeros(2), final_state=jnp.array([goal, 0.0]), limits=None)
+
+
+def _pmp_learner(task, n_rollouts: int) -> Learner:
+    cfg, bounds, dynamics = _pmp_setup(task)
+    ev = pmp.make_evaluate(task, cfg, bounds, aico.Config(), aico.default_params(2), dynamics, n_rollouts)
+    problem = _problem()
+    return Learner(
+        name="PMP-CMA",
+        method="cmaes",
+        n=cfg.n_search,
+        mean=np.full(cfg.n_search, 0.5, np.float32),
+        sigma0=0.1,  # thesis §8.5: PMP exploration rate 0.1
+        evaluate=lambda k, z: ev(k, z, problem)[0],
+        bounds=base.make_bounds(0.0, 1.0, n=cfg.n_search),
+        rollouts_per_sample=n_rollouts,
+    )
+
+
+def _dmp_learners(task, n_rollouts: int) -> tuple[Learner, Learner]:
+    cfg, params = db.make_setup(task)
+    cma = Learner(
+        name="DMP-CMA",
+        method="cmaes",
+        n=cfg.n_params,
+        mean=np.asarray(db.initial_mean(cfg)),
+        sigma0=db.exploration_rate(task),  # 0.05, the best found (thesis §8.5)
+        evaluate=db.make_evaluate(task, cfg, params, n_rollouts),
+        bounds=db.search_bounds(cfg),
+        rollouts_per_sample=n_rollouts,
+    )
+    pi2_learner = Learner(
+        name="DMP-PI2",
+        method="pi2",
+        n=cfg.n_weights,
+        mean=np.asarray(db.pi2_initial_mean(cfg)),
+        sigma0=0.0,
+        evaluate=db.make_pi2_evaluate(task, cfg, params),
+        bounds=db.weight_bounds(cfg),
+        rollouts_per_sample=1,
+    )
+    return cma, pi2_learner
+
+
+# ---------------------------------------------------------------------------------------
+# Fig. 8.3: the best available policies
+
+
+def _pmp_rollouts(task, theta, key, n, goal=1.0):
+    cfg, _, dynamics = _pmp_setup(task)
+    prob = _problem(goal)
+    plan = pmp.plan(cfg, aico.Config(), aico.default_params(2), theta, dynamics, prob.x0, prob.final_state)
+    traj = ro.rollout_batch(task, aico.controller_policy, plan.controller, ro.episode_keys(key, n), record="full")
+    return plan, traj
+
+
+def _positions(traj) -> np.ndarray:
+    """(B, T + 1) φ_t of a batch of full records (the final state appended)."""
+    phi = np.asarray(traj.observations[..., 0])
+    return np.concatenate([phi, np.asarray(traj.final_state.x[..., :1])], axis=-1)
+
+
+def _final_phase_search(task, key, n_rollouts=200) -> pmp.Theta:
+    """Choose r[2], h[2] of the optimal θ (Table 8.1 fixes the first phase) by CMA on the noisy task
+    (the mean cost of ``n_rollouts`` rollouts with common random numbers)."""
+    cfg, bounds, dynamics = _pmp_setup(task)
+    lo, hi = pmp.to_vector(bounds.low), pmp.to_vector(bounds.high)
+
+    def theta_of(z):
+        r2 = lo[4:6] + z[:2] * (hi[4:6] - lo[4:6])
+        h2 = lo[7:8] + z[2:3] * (hi[7:8] - lo[7:8])
+        return pmp.make_theta(
+            cfg,
+            TABLE_8_1["durations"],
+            TABLE_8_1["via_points"],
+            jnp.stack([jnp.asarray(TABLE_8_1["log_r1"]), r2]),
+            jnp.stack([jnp.asarray([TABLE_8_1["log_h1"]]), h2]),
+        )
+
+    def cost(z):
+        theta = theta_of(z)
+        prob = _problem()
+        plan = pmp.plan(cfg, aico.Config(), aico.default_params(2), theta, dynamics, prob.x0, prob.final_state)
+        traj = ro.rollout_batch(task, aico.controller_policy, plan.controller, ro.episode_keys(key, n_rollouts))
+        return -jnp.mean(traj.episode_return)
+
+    ccfg = cmaes.Config(n=3)
+    result = jax.jit(
+        lambda k: base.minimize(
+            "cmaes",
+            cost,
+            k,
+            jnp.full(3, 0.5),
+            ccfg,
+            cmaes.default_params(ccfg, 0.2),
+            60,
+            bounds=base.make_bounds(0.0, 1.0, n=3),
+        )
+    )(key)
+    return theta_of(result.best_x)
+
+
+def _lqg_optimum(task, key, n):
+    """AICO on the extrinsic cost itself (exact for this LQG task): the optimal controller's score."""
+    p, via_step = task.params, task.config.via_step
+    horizon = task.config.horizon
+
+    def extrinsic(x, u, t):
+        c = p.control_weight * jnp.sum(u**2)
+        c = c + jnp.where(t == via_step, p.via_weight * (x[0] - p.via_goal) ** 2, 0.0)
+        final = p.final_weight * (x[1] ** 2 + p.final_position_factor * (x[0] - p.final_goal) ** 2)
+        return c + jnp.where(t == horizon, final, 0.0)
+
+    dynamics = lambda x, u: task.advance(task.derivative, x, u)  # noqa: E731
+    plan = aico.solve(
+        aico.Config(),
+        aico.default_params(2),
+        dynamics,
+        extrinsic,
+        jnp.zeros(2),
+        jnp.zeros((horizon + 1, 2)),
+        jnp.zeros((horizon, 1)),
+    )
+    traj = ro.rollout_batch(task, aico.controller_policy, plan.controller, ro.episode_keys(key, n))
+    return -np.asarray(traj.episode_return)
+
+
+def _imitation_dmp(task, pmp_positions, key, n_eval=200, feedforward=True):
+    """DMP fitted to the PMP's noise-free trajectory; gains by grid search on the noisy task.
+
+    Time-spaced basis centres: with the phase-spaced ones only two centres cover t > 0.2 s and
+    no weights reproduce the trajectory (see :mod:`mpjax.planning.dmp_baseline`)."""
+    cfg, params = db.make_setup(task, centers="time", feedforward=feedforward)
+    demo = jnp.asarray(pmp_positions)[:, None]  # (T + 1, 1)
+    fitted = dmp.imitate(cfg.dmp, demo, dt=task.config.dt, tau=float(params.dmp.tau), method="ridge")
+    grid = np.linspace(0.0, 100.0, 11)
+    kp, kv = np.meshgrid(grid, grid, indexing="ij")
+    thetas = jax.vmap(lambda a, b: db.join(cfg, fitted.weights, a[None], b[None]))(
+        jnp.asarray(kp.ravel(), jnp.float32), jnp.asarray(kv.ravel(), jnp.float32)
+    )
+    evaluate = jax.jit(db.make_evaluate(task, cfg, params, n_eval, normalized=False))
+    costs = np.asarray(evaluate(key, thetas))
+    best = int(np.argmin(costs))
+    return thetas[best], cfg, params, (float(kp.ravel()[best]), float(kv.ravel()[best]))
+
+
+def _dmp_rollouts(task, cfg, params, theta, key, n):
+    traj = db.rollouts(task, cfg, params, theta, key, n, record="full")
+    return traj
+
+
+# ---------------------------------------------------------------------------------------
+
+
+def run(args: ExperimentArgs) -> Report:
+    quick = args.quick
+    trials = args.trials or (3 if quick else 15)
+    n_eval = 200 if quick else 1000
+    scale = 20 if quick else 1
+    key = jax.random.PRNGKey(args.seed)
+    k_opt, k_dmp, k_eval = jax.random.split(key, 3)
+    noisy = registry.make("via-point")
+    free = registry.make("via-point", control_noise_std=0.0)
+    claims, data, figures = [], {}, {}
+
+    # Fig. 8.3 — the best available policies.
+    theta_opt = _final_phase_search(noisy, k_opt)
+    _, traj_free = _pmp_rollouts(free, theta_opt, k_opt, 1)
+    _, traj_opt = _pmp_rollouts(noisy, theta_opt, k_eval, n_eval)
+    c_opt = -np.asarray(traj_opt.episode_return)
+    c_lqg = _lqg_optimum(noisy, k_eval, n_eval)
+    theta_imit, dcfg, dparams, gains = _imitation_dmp(noisy, _positions(traj_free)[0], k_dmp)
+    traj_imit = _dmp_rollouts(noisy, dcfg, dparams, theta_imit, k_eval, n_eval)
+    c_imit = -np.asarray(traj_imit.episode_return)
+    theta_pd, pcfg, pparams, gains_pd = _imitation_dmp(noisy, _positions(traj_free)[0], k_dmp, feedforward=False)
+    c_imit_pd = -np.asarray(_dmp_rollouts(noisy, pcfg, pparams, theta_pd, k_eval, n_eval).episode_return)
+    var_pmp, var_dmp = _positions(traj_opt).var(axis=0), _positions(traj_imit).var(axis=0)
+    via = noisy.config.via_step
+    claims += [
+        within(
+            "fig8.3-pmp-mean",
+            "optimal PMP (Table 8.1 θ), mean cost over noisy rollouts",
+            PAPER["optimal_pmp"][0],
+            float(c_opt.mean()),
+            rel=0.15,
+        ),
+        within(
+            "fig8.3-dmp-mean",
+            "imitation-fitted DMP with optimised gains, mean cost",
+            PAPER["imitation_dmp"][0],
+            float(c_imit.mean()),
+            rel=0.15,
+        ),
+        ordering(
+            "fig8.3-order",
+            "the optimal PMP beats the best imitation DMP",
+            "1173 < 1286",
+            f"{c_opt.mean():.0f} vs {c_imit.mean():.0f}",
+            c_opt.mean() < c_imit.mean(),
+        ),
+        ordering(
+            "fig8.3-variance",
+            "PMP variance has a local minimum at the via-point (0.3 s)",
+            "minimal at t_v",
+            f"var(0.2 s) {var_pmp[20]:.2e}, var(0.3 s) {var_pmp[via]:.2e}, var(0.4 s) {var_pmp[40]:.2e}",
+            var_pmp[via] < var_pmp[20] and var_pmp[via] < var_pmp[40],
+        ),
+    ]
+    data["fig8_3"] = {
+        "optimal_theta": {k: np.asarray(v).tolist() for k, v in vars(theta_opt).items()},
+        "pmp_cost": [float(c_opt.mean()), float(c_opt.std())],
+        "lqg_optimum_cost": [float(c_lqg.mean()), float(c_lqg.std())],
+        "imitation_dmp_cost": [float(c_imit.mean()), float(c_imit.std())],
+        "imitation_dmp_gains": gains,
+        "imitation_dmp_without_feedforward_cost": [float(c_imit_pd.mean()), float(c_imit_pd.std())],
+        "imitation_dmp_without_feedforward_gains": gains_pd,
+        "variance_pmp": var_pmp.tolist(),
+        "variance_dmp": var_dmp.tolist(),
+    }
+
+    # Fig. 8.4 — learning curves, noise-free and noisy.
+    for setting, task, n_rollouts, budget in (("no-noise", free, 1, 10_000), ("noise", noisy, 20, 200_000)):
+        budget //= scale
+        curves = {}
+        pmp_l = _pmp_learner(task, n_rollouts)
+        dmp_l, pi2_l = _dmp_learners(task, n_rollouts)
+        for learner, popsize in (
+            (pmp_l, cmaes.default_popsize(pmp_l.n)),
+            (dmp_l, cmaes.default_popsize(dmp_l.n)),
+            (pi2_l, 10),
+        ):
+            gens = max(2, min(budget // (popsize * learner.rollouts_per_sample), 2000))
+            curves[learner.name] = learn(
+                learner, trials, gens, args.seed, f"{NAME}-{setting}-{trials}", chunk=20 if gens >= 100 else 1
+            )
+        figures[f"fig8_4_{setting}"] = curve_figure(curves, f"via-point, {setting} ({trials} trials)")
+        finals = {k: c["best"][-1] for k, c in curves.items()}
+        threshold = 1.1 * float(np.mean(finals["DMP-CMA"]))
+        e_pmp, e_dmp = episodes_to_reach(curves["PMP-CMA"], threshold), episodes_to_reach(curves["DMP-CMA"], threshold)
+        speedup = e_dmp / e_pmp if np.isfinite(e_pmp) and e_pmp > 0 else float("nan")
+        data[f"fig8_4_{setting}"] = {
+            name: {
+                "final_mean": float(np.mean(f)),
+                "final_std": float(np.std(f)),
+                "wall_s": curves[name]["wall_s"],
+                "episodes": float(curves[name]["episodes"][-1]),
+            }
+            for name, f in finals.items()
+        } | {"threshold": threshold, "episodes_pmp": e_pmp, "episodes_dmp": e_dmp, "speedup": speedup}
+        claims += [
+            ordering(
+                f"fig8.4-{setting}-speed",
+                "PMP-CMA reaches a good cost about 10× faster than DMP-CMA",
+                "≈ 10×",
+                f"{speedup:.1f}× (episodes {e_pmp:.0f} vs {e_dmp:.0f} to ≤ {threshold:.0f})",
+                speedup >= 3.0,
+            ),
+            ordering(
+                f"fig8.4-{setting}-pi2",
+                "DMP-PI2 ends worse than DMP-CMA",
+                "PI2 worse",
+                f"{np.mean(finals['DMP-PI2']):.0f} vs {np.mean(finals['DMP-CMA']):.0f}",
+                np.mean(finals["DMP-PI2"]) > np.mean(finals["DMP-CMA"]),
+            ),
+        ]
+        if setting == "noise":
+            claims += [
+                within(
+                    "fig8.4-noise-pmp-final",
+                    "final PMP-CMA cost (20-rollout estimate)",
+                    PAPER["final_pmp_noise"],
+                    float(np.mean(finals["PMP-CMA"])),
+                    rel=0.15,
+                ),
+                within(
+                    "fig8.4-noise-dmp-final",
+                    "final DMP-CMA cost (20-rollout estimate)",
+                    PAPER["final_dmp_noise"],
+                    float(np.mean(finals["DMP-CMA"])),
+                    rel=0.25,
+                ),
+            ]
+            noisy_curves = curves
+        else:
+            claims.append(
+                ordering(
+                    "fig8.4-no-noise-final",
+                    "final PMP-CMA and DMP-CMA costs are similar",
+                    "similar",
+                    f"{np.mean(finals['PMP-CMA']):.0f} vs {np.mean(finals['DMP-CMA']):.0f}",
+                    np.mean(finals["PMP-CMA"]) <= 1.5 * np.mean(finals["DMP-CMA"]),
+                )
+            )
+
+    # Best learned policies re-evaluated on 1000 rollouts; Table 8.1.
+    cfg, bounds, _ = _pmp_setup(noisy)
+    pmp_best_f = noisy_curves["PMP-CMA"]["best"][-1]
+    i_best = int(np.argmin(pmp_best_f))
+    theta_best = pmp.from_normalized(cfg, bounds, jnp.asarray(noisy_curves["PMP-CMA"]["best_x"][i_best]))
+    _, traj = _pmp_rollouts(noisy, theta_best, k_eval, n_eval)
+    c_pmp_best = -np.asarray(traj.episode_return)
+    dcfg, dparams = db.make_setup(noisy)
+    j_best = int(np.argmin(noisy_curves["DMP-CMA"]["best"][-1]))
+    theta_dmp = db.from_normalized(dcfg, jnp.asarray(noisy_curves["DMP-CMA"]["best_x"][j_best]))
+    c_dmp_best = -np.asarray(_dmp_rollouts(noisy, dcfg, dparams, theta_dmp, k_eval, n_eval).episode_return)
+    thetas = jax.vmap(lambda z: pmp.from_normalized(cfg, bounds, z))(jnp.asarray(noisy_curves["PMP-CMA"]["best_x"]))
+    d1, g1 = np.asarray(thetas.durations[:, 0]), np.asarray(thetas.via_points[:, 0, 0])
+    claims += [
+        within(
+            "fig8.4-best-pmp",
+            "best learned PMP re-evaluated (mean cost)",
+            PAPER["best_pmp_1000"][0],
+            float(c_pmp_best.mean()),
+            rel=0.15,
+        ),
+        within(
+            "fig8.4-best-dmp",
+            "best learned DMP re-evaluated (mean cost)",
+            PAPER["best_dmp_1000"][0],
+            float(c_dmp_best.mean()),
+            rel=0.25,
+        ),
+        within(
+            "table8.1-d1", "learned d[1] with noise (mean over trials)", PAPER["d1"], float(d1.mean()), abs_tol=0.03
+        ),
+        within("table8.1-g1", "learned g[1] with noise (mean over trials)", PAPER["g1"], float(g1.mean()), abs_tol=0.1),
+    ]
+    data["best_learned"] = {
+        "pmp": [float(c_pmp_best.mean()), float(c_pmp_best.std())],
+        "dmp": [float(c_dmp_best.mean()), float(c_dmp_best.std())],
+        "d1": [float(d1.mean()), float(d1.std())],
+        "g1": [float(g1.mean()), float(g1.std())],
+        "log_r": np.asarray(thetas.log_r).mean(0).tolist(),
+        "log_h": np.asarray(thetas.log_h).mean(0).tolist(),
+    }
+
+    # Fig. 8.5 — goal generalisation with the best learned θ (noise-free mean trajectories).
+    phi_pmp, phi_dmp = [], []
+    for goal in GOALS:
+        _, tr = _pmp_rollouts(free, theta_best, k_eval, 1, goal)
+        phi_pmp.append(_positions(tr)[0])
+        gcfg, gparams = db.make_setup(free, goal=jnp.array([goal]))
+        phi_dmp.append(_positions(_dmp_rollouts(free, gcfg, gparams, theta_dmp, k_eval, 1))[0])
+    phi_pmp, phi_dmp = np.array(phi_pmp), np.array(phi_dmp)
+    g1_best = float(theta_best.via_points[0, 0])
+    dev_pmp = float(np.abs(phi_pmp[:, via] - g1_best).max())
+    dev_dmp = float(np.abs(phi_dmp[:, via] - noisy.params.via_goal).max())
+    claims.append(
+        ordering(
+            "fig8.5-generalisation",
+            "new goals: the PMP keeps passing its via-point, the DMP does not",
+            "PMP passes, DMP misses",
+            f"max |φ(0.3) − via|: PMP {dev_pmp:.3f}, DMP {dev_dmp:.3f}",
+            dev_pmp < dev_dmp,
+        )
+    )
+    data["fig8_5"] = {"goals": list(GOALS), "phi_pmp": phi_pmp.tolist(), "phi_dmp": phi_dmp.tolist()}
+    figures["fig8_3"] = _fig83(var_pmp, var_dmp, _positions(traj_opt)[:100], _positions(traj_imit)[:100])
+    figures["fig8_5"] = _fig85(phi_pmp, phi_dmp)
+    summary = _summary(data, trials, quick)
+    return Report(experiment=NAME, quick=quick, claims=claims, summary_md=summary, figures=figures, data=data)
+
+
+def _summary(data, trials, quick):
+    f3, b = data["fig8_3"], data["best_learned"]
+    lines = [
+        f"Trials: {trials}{' (quick: budgets ÷ 20)' if quick else ''}.",
+        f"Fig. 8.3: optimal PMP {f3['pmp_cost'][0]:.0f} ± {f3['pmp_cost'][1]:.0f} (paper 1173 ± 596); exact LQG "
+        f"optimum (AICO on the extrinsic cost) {f3['lqg_optimum_cost'][0]:.0f} ± {f3['lqg_optimum_cost'][1]:.0f}; "
+        f"imitation DMP {f3['imitation_dmp_cost'][0]:.0f} ± {f3['imitation_dmp_cost'][1]:.0f} (paper 1286 ± 556), "
+        f"gains {f3['imitation_dmp_gains']}; without the feed-forward ÿ "
+        "{:.0f} ± {:.0f}.".format(*f3["imitation_dmp_without_feedforward_cost"]),
+        f"Best learned, re-evaluated: PMP {b['pmp'][0]:.0f} ± {b['pmp'][1]:.0f} (paper 1190 ± 584), "
+        f"DMP {b['dmp'][0]:.0f} ± {b['dmp'][1]:.0f} (paper 1478 ± 837).",
+        f"Table 8.1 (noise): d[1] {b['d1'][0]:.3f} ± {b['d1'][1]:.3f}, g[1] {b['g1'][0]:.3f} ± {b['g1'][1]:.3f}; "
+        f"mean log10 r {np.round(b['log_r'], 2).tolist()}, log10 h {np.round(b['log_h'], 2).tolist()}.",
+        "",
+        "| setting | learner | final cost (mean ± std over trials) | episodes per trial | wall s |",
+        "|---|---|---|---|---|",
+    ]
+    for setting in ("no-noise", "noise"):
+        for name in ("PMP-CMA", "DMP-CMA", "DMP-PI2"):
+            r = data[f"fig8_4_{setting}"][name]
+            lines.append(
+                f"| {setting} | {name} | {r['final_mean']:.0f} ± {r['final_std']:.0f} | {r['episodes']:.0f} | "
+                f"{r['wall_s']:.1f} |"
+            )
+    return "\n".join(lines)
+
+
+def _fig83(var_pmp, var_dmp, phi_pmp, phi_dmp):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = np.arange(len(var_pmp)) * 0.01
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.5))
+    axes[0].plot(t, phi_pmp.T, color="C0", alpha=0.15)
+    axes[0].plot(t, phi_dmp.T, color="C1", alpha=0.15)
+    axes[0].plot([0.3], [-0.2], "kx", ms=10)
+    axes[0].set(xlabel="t (s)", ylabel="φ", title="100 noisy rollouts (blue PMP, orange DMP)")
+    axes[1].plot(t, var_pmp, label="PMP")
+    axes[1].plot(t, var_dmp, label="DMP")
+    axes[1].set(xlabel="t (s)", ylabel="var φ", title="trial-to-trial variance")
+    axes[1].legend()
+    return fig
+
+
+def _fig85(phi_pmp, phi_dmp):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = np.arange(phi_pmp.shape[1]) * 0.01
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.5), sharey=True)
+    for ax, phi, title in ((axes[0], phi_dmp, "DMP (new attractor)"), (axes[1], phi_pmp, "PMP (new final state)")):
+        ax.plot(t, phi.T)
+        ax.plot([0.3], [-0.2], "kx", ms=10)
+        ax.set(xlabel="t (s)", title=title)
+    axes[0].set_ylabel("φ")
+    return fig
+
+
+register(
+    Experiment(
+        name=NAME,
+        description="PMP (AICO + CMA) vs DMP on the 1-D via-point task: Figs. 8.3–8.5, Table 8.1",
+        run=run,
+        source="thesis Ch. 8 §8.8 (Figs. 8.3, 8.4, 8.5; Table 8.1)",
+    )
+)
