@@ -328,21 +328,25 @@ def _backward(A, B, a, R, r, H, h, q):
         V, v = carry
         A_t, B_t, a_t, H_t, h_t, R_next, r_next = inputs
         Vbar, vbar = V + R_next, v + r_next
-        Hinv_Bt = jnp.linalg.solve(H_t, B_t.T)  # Ĥ⁻¹ Bᵀ (m, n)
-        Qbar = Q + B_t @ Hinv_Bt  # Eq. 8.18
-        ahat = a_t + Hinv_Bt.T @ h_t  # â = a + B Ĥ⁻¹ h (Ĥ symmetric)
-        # Controller, Eqs. 8.25–8.26: V* = (I + V̄Q)⁻¹ V̄ and V* V̄⁻¹ v̄ = (I + V̄Q)⁻¹ v̄.
+        Hinv = jnp.linalg.solve(H_t, jnp.concatenate([B_t.T, h_t[:, None]], axis=1))  # Ĥ⁻¹ [Bᵀ, h]
+        Qbar = Q + B_t @ Hinv[:, :n]  # Eq. 8.18
+        ahat = a_t + B_t @ Hinv[:, n]  # â = a + B Ĥ⁻¹ h
+        # Controller, Eqs. 8.25–8.26: V* = (I + V̄Q)⁻¹ V̄ and w* = V* V̄⁻¹ v̄ = (I + V̄Q)⁻¹ v̄.
         G = jnp.linalg.solve(eye + Vbar @ Q, jnp.concatenate([Vbar, vbar[:, None]], axis=1))
         Vstar, wstar = _sym(G[:, :n]), G[:, n]
-        BtV = B_t.T @ Vstar
+        BtV = B_t.T @ Vstar  # (m, n)
         M = _sym(BtV @ B_t + H_t)
-        rhs = jnp.concatenate([(B_t.T @ wstar - BtV @ a_t + h_t)[:, None], -BtV @ A_t], axis=1)
+        rhs = jnp.concatenate([(B_t.T @ wstar - BtV @ a_t + h_t)[:, None], -BtV @ A_t, BtV], axis=1)
         sol = jnp.linalg.solve(M, rhs)
-        o_t, O_t = sol[:, 0], sol[:, 1:]
-        # Backward message, Eqs. 8.22–8.24: (Q̄ + V̄⁻¹)⁻¹ = (I + V̄Q̄)⁻¹ V̄.
-        K = jnp.linalg.solve(eye + Vbar @ Qbar, jnp.concatenate([Vbar, (vbar - Vbar @ ahat)[:, None]], axis=1))
-        V_t = _sym(A_t.T @ K[:, :n] @ A_t)
-        v_t = A_t.T @ K[:, n]
+        o_t, O_t, MinvBtV = sol[:, 0], sol[:, 1 : n + 1], sol[:, n + 1 :]
+        # Backward message, Eqs. 8.22–8.24, through the Woodbury identity with the controller's M:
+        # (Q̄ + V̄⁻¹)⁻¹ = (V*⁻¹ + B Ĥ⁻¹ Bᵀ)⁻¹ = V* − V*B M⁻¹ BᵀV* =: W, and
+        # (Q̄ + V̄⁻¹)⁻¹ V̄⁻¹ v̄ = (I − V*B M⁻¹ Bᵀ) w*. Only the m × m matrix M is inverted (the
+        # Riccati form): the n × n forms (I + V̄Q̄)⁻¹ lose float32 precision when Ĥ is small.
+        W = _sym(Vstar - BtV.T @ MinvBtV)
+        msg = wstar - MinvBtV.T @ (B_t.T @ wstar) - W @ ahat
+        V_t = _sym(A_t.T @ W @ A_t)
+        v_t = A_t.T @ msg
         return (V_t, v_t), (o_t, O_t, Qbar, ahat, V_t, v_t)
 
     zeros = (jnp.zeros((n, n), A.dtype), jnp.zeros((n,), A.dtype))  # V_T = 0, v_T = 0
