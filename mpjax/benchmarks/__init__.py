@@ -1,3 +1,3 @@
 """Registered benchmarks (host side); importing this package registers them all."""
 
-from mpjax.benchmarks import cmaes, dmp, mjx_rollout, regression, rollout  # noqa: F401
+from mpjax.benchmarks import aico, cmaes, dmp, mjx_rollout, regression, rollout  # noqa: F401

@@ -49,7 +49,10 @@ dropped (AICO's control prior is state-independent); the forward messages do not
 controller in Algorithm 2 (the next linearisation point is the controller's rollout), so they
 are computed only with ``Config.belief`` (belief means and covariances of the last iteration).
 ``rollout="nonlinear"`` rolls the controller out on F itself (iLQR-style), not in the thesis.
-At a non-finite iteration the previous iterate is kept and the solve stops (``nonfinite``).
+A non-finite iteration (the linearised rollout of an aggressive controller can overflow) is
+rejected: the previous iterate is kept, η is halved for the following iterations, and after
+ten rejections the solve stops (``nonfinite`` flags that any iteration was rejected;
+not in the thesis, whose η is fixed).
 
 References: M. Toussaint (2009), Robot trajectory optimization using approximate inference,
 ICML; G. Neumann (2012), thesis Ch. 8 and its appendix "Approximate Inference Control"
@@ -213,7 +216,7 @@ class Plan:
       costs: (max_iterations,) L after each iteration (NaN after the stop).
       iterations: int32 () iterations run.
       converged: () bool, the tolerance was met.
-      nonfinite: () bool, an iteration produced non-finite numbers (the last finite iterate is kept).
+      nonfinite: () bool, an iteration produced non-finite numbers (it was rejected, see the module docstring).
       belief_mean: (T + 1, n) belief means of the last iteration (zeros unless ``Config.belief``).
       belief_cov: (T + 1, n, n) belief covariances (zeros unless ``Config.belief``).
     """
@@ -449,22 +452,27 @@ def solve(
         return (k < config.max_iterations) & ~done
 
     def body(carry):
-        k, _, converged, nonfinite, xs, us, oh, Oh, L_prev, history = carry
+        k, _, converged, nonfinite, accepted, scale, xs, us, oh, Oh, L_prev, history = carry
         (A, B, a, *_), o, O = iterate(xs, us)
-        eta = jnp.where(k == 0, 1.0, params.damping)
+        eta = jnp.where(accepted, params.damping, 1.0) * scale
         oh_new, Oh_new = (1 - eta) * oh + eta * o, (1 - eta) * Oh + eta * O
         xs_new, us_new = _rollout(config, dynamics, A, B, a, oh_new, Oh_new, x0)
         L = intrinsic_cost(cost, xs_new, us_new, limits)
         finite = jnp.isfinite(L) & jnp.all(jnp.isfinite(xs_new)) & jnp.all(jnp.isfinite(Oh_new))
         finite = finite & jnp.all(jnp.isfinite(oh_new))
-        conv = (k > 0) & (jnp.abs(L - L_prev) <= params.tolerance * jnp.maximum(jnp.abs(L), 1e-30))
+        conv = accepted & finite & (jnp.abs(L - L_prev) <= params.tolerance * jnp.maximum(jnp.abs(L), 1e-30))
+        # A non-finite iterate is rejected and the step η halved (the solve stops after ten rejections).
+        scale = jnp.where(finite, scale, 0.5 * scale)
+        exhausted = scale < 2.0**-10
         keep = lambda new, old: jnp.where(finite, new, old)  # noqa: E731
         history = history.at[k].set(jnp.where(finite, L, jnp.nan))
         return (
             k + 1,
-            conv | ~finite,
-            converged | (conv & finite),
+            conv | exhausted,
+            converged | conv,
             nonfinite | ~finite,
+            accepted | finite,
+            scale,
             keep(xs_new, xs),
             keep(us_new, us),
             keep(oh_new, oh),
@@ -478,6 +486,8 @@ def solve(
         jnp.zeros((), bool),
         jnp.zeros((), bool),
         jnp.zeros((), bool),
+        jnp.zeros((), bool),
+        jnp.ones((), dtype),
         states,
         controls,
         jnp.zeros((n_steps, m), dtype),
@@ -485,7 +495,7 @@ def solve(
         intrinsic_cost(cost, states, controls, limits),
         jnp.full((config.max_iterations,), jnp.nan, dtype),
     )
-    k, _, converged, nonfinite, xs, us, oh, Oh, L, history = jax.lax.while_loop(cond, body, carry0)
+    k, _, converged, nonfinite, _, _, xs, us, oh, Oh, L, history = jax.lax.while_loop(cond, body, carry0)
     if config.belief:
         (A, _, _, R, r, Qbar, ahat, V, v), _, _ = iterate(xs, us)
         S, s = _forward(A, Qbar, ahat, R, r, x0, params.initial_precision)
