@@ -197,7 +197,7 @@ def _floats(metrics: Metrics) -> dict[str, float]:
     out = {}
     for name, value in jax.device_get(metrics).items():
         arr = np.asarray(value)
-        out[name] = float(arr) if arr.size == 1 else [float(v) for v in arr.ravel()]
+        out[name] = float(arr.reshape(())) if arr.ndim == 0 else [float(v) for v in arr.ravel()]
     return out
 
 

@@ -414,6 +414,7 @@ def solve(
     states: jax.Array,
     controls: jax.Array,
     limits: Limits | None = None,
+    linearization: Callable[[jax.Array, jax.Array], tuple[jax.Array, jax.Array, jax.Array]] | None = None,
 ) -> Plan:
     """Plan with AICO (Algorithm 2) from x₀, starting at the trajectory (states, controls).
 
@@ -428,6 +429,9 @@ def solve(
       states: (T + 1, n) initial linearisation states x̂ (e.g. the direct path through the via-points).
       controls: (T, m) initial linearisation controls û.
       limits: optional :class:`Limits`.
+      linearization: optional ``(xs (T, n), us (T, m)) -> (A (T, n, n), B (T, n, m), a (T, n))``
+        replacing the autodiff Jacobians of ``dynamics`` (e.g. a learned LWR model's local
+        slopes for all T points in one batched fit, thesis §8.4).
 
     Returns:
       :class:`Plan`. Jittable (``config``, ``dynamics`` and ``cost`` static) and vmappable over
@@ -442,7 +446,7 @@ def solve(
     states = states.at[0].set(x0)
 
     def iterate(xs, us):
-        A, B, a = _linearize(dynamics, xs, us)
+        A, B, a = _linearize(dynamics, xs, us) if linearization is None else linearization(xs[:-1], us)
         R, r, H, h = _expand_cost(cost, xs, us, limits)
         o, O, Qbar, ahat, V, v = _backward(A, B, a, R, r, H, h, params.planning_noise)
         return (A, B, a, R, r, Qbar, ahat, V, v), o, O

@@ -158,12 +158,17 @@ def _check_theta_shapes(config: Config, theta: Theta) -> None:
 def make_theta(config: Config, durations, via_points, log_r, log_h, dtype=jnp.float32) -> Theta:
     """A :class:`Theta` from array-likes (broadcast to the config's shapes; checks them)."""
     N, p, n, m = config.n_phases, config.n_positions, config.n_state, config.n_control
-    c = lambda v, shape: jnp.broadcast_to(jnp.asarray(v, dtype), shape)  # noqa: E731
+    def c(v, shape, name):
+        try:
+            return jnp.broadcast_to(jnp.asarray(v, dtype), shape)
+        except (ValueError, TypeError):
+            raise ValueError(f"Theta.{name} has shape {np.shape(v)}; expected {shape} (or broadcastable)") from None
+
     theta = Theta(
-        durations=c(durations, (N - 1,)),
-        via_points=c(via_points, (N - 1, p)),
-        log_r=c(log_r, (N, n)),
-        log_h=c(log_h, (N, m)),
+        durations=c(durations, (N - 1,), "durations"),
+        via_points=c(via_points, (N - 1, p), "via_points"),
+        log_r=c(log_r, (N, n), "log_r"),
+        log_h=c(log_h, (N, m), "log_h"),
     )
     _check_theta_shapes(config, theta)
     return theta
@@ -290,6 +295,7 @@ def plan(
     x0: jax.Array,
     final_state: jax.Array,
     limits: aico.Limits | None = None,
+    linearization=None,
 ) -> aico.Plan:
     """AICO's plan (controller u_t = o_t + O_t x_t) for the PMP θ from x₀.
 
@@ -299,12 +305,21 @@ def plan(
       dynamics: the planner's model ``F(x, u) -> x_next`` (the true model, or a learned one).
       x0: (n,) start state; final_state: (n,) the known g[N].
       limits: torque / joint limits (the known constraints c_p of Eq. 8.2).
+      linearization: optional batched linearisation (see :func:`aico.solve`).
     """
     if x0.shape != (config.n_state,) or final_state.shape != (config.n_state,):
         raise ValueError(f"x0 {x0.shape} and final_state {final_state.shape} must be ({config.n_state},)")
     states, controls = initial_trajectory(config, theta, x0, final_state)
     return aico.solve(
-        aico_config, aico_params, dynamics, make_cost(config, theta, final_state), x0, states, controls, limits
+        aico_config,
+        aico_params,
+        dynamics,
+        make_cost(config, theta, final_state),
+        x0,
+        states,
+        controls,
+        limits,
+        linearization,
     )
 
 
