@@ -279,7 +279,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     console = _console()
     console.print(
         f"[bold]mpjax demo[/]: batched rollouts of every registered task "
-        f"({args.episodes} episodes per call), then the balance-push reproduction."
+        f"({args.episodes} episodes per call), then the quick pmp-via-point reproduction (thesis Ch. 8: "
+        "PMP = AICO + CMA vs DMP; one CMA generation of all trials per compiled call) and balance-push."
     )
     t0 = time.perf_counter()
     analytic = [n for n in registry.names() if not n.endswith("-mjx")]
@@ -314,13 +315,18 @@ def cmd_demo(args: argparse.Namespace) -> int:
     figure = plot_study(plots, out / "rollout_study.png")
     (out / "rollout_study.json").write_text(_dump(rows) + "\n")
     console.print(f"figure: {figure}  table: {out / 'rollout_study.json'}")
-    exp = load_all().get("balance-push")
-    t1 = time.perf_counter()
-    folder, markdown = rep.write(exp.run(ExperimentArgs(quick=True, seed=args.seed)), out, time.perf_counter() - t1)
     from rich.markdown import Markdown
 
-    console.print(Markdown(markdown))
-    console.print(f"[bold]done[/] in {time.perf_counter() - t0:.1f} s; outputs in {out}/ (report in {folder}/)")
+    folders = []
+    for name in ("pmp-via-point", "balance-push"):
+        exp = load_all().get(name)
+        t1 = time.perf_counter()
+        result = exp.run(ExperimentArgs(quick=True, seed=args.seed))
+        folder, markdown = rep.write(result, out, time.perf_counter() - t1)
+        console.print(Markdown(markdown))
+        folders.append(str(folder))
+    reports = ", ".join(folders)
+    console.print(f"[bold]done[/] in {time.perf_counter() - t0:.1f} s; outputs in {out}/ (reports in {reports})")
     return 0
 
 

@@ -1,0 +1,391 @@
+"""Reproduction ``pmp-balance4``: thesis Ch. 8, 4-link humanoid push recovery (Figs. 8.7–8.11).
+
+Claims (thesis §8.8; spec part 3 §4 items 7–9):
+
+* Fig. 8.9 — 20 trials, push 25 N·s, control noise σ = 10 N·m: PMP-CMA finds good policies at
+  least 10× faster than DMP-CMA; final costs PMP 451 ± 212, DMP 993 ± 449; best policies PMP
+  307, DMP 568; DMP-PI² never finds a policy that keeps balance.
+* Fig. 8.10 — arm-target generalisation (the policy learned for φ_T^arm = 0; only the last
+  via-point's arm angle (PMP) or the DMP's attractor changes): PMP valid for all 10 targets
+  {3, 2.5, 2, 1.5, 1, 0.5, 0, −0.2, −0.4, −0.6}, DMP only for about [−0.2, 1].
+* Fig. 8.11 — PMP with a learned LWR model (FIFO 10⁵) starts worse and reaches the known-model
+  cost.
+
+**Chosen** (the texts are silent; see also :mod:`mpjax.planning.pmp`, :mod:`mpjax.planning.aico`):
+
+* Planning on the true model at the task's dt = 10 ms over T = 5 s (500 steps), Algorithm 2 with
+  η = 0.5, tolerance 10⁻³ relative, at most 50 iterations. Torque limits: the switched penalty
+  of Eq. 8.17 with w_u = 10⁻²; joint limits c^q with w_x = 10⁴ on the valid ranges shrunk by
+  0.05 rad (the knee's range starts at −0.05 rad, 0.05 rad from upright: a plan that only
+  touches it falls under noise).
+* CMA starts from a hand-set θ₀: d[1] = 0.5 s, g[1] = (ankle 0, knee 0.2, hip −0.3, arm 0)
+  (a slight crouch), log₁₀ r = 2 for angles and 0 for velocities, log₁₀ h = −5, in both
+  phases; σ₀ = 0.1 on the normalised θ (exploration rate 0.1, §8.5). The DMPs start from w = 0
+  and mid-range gains (:mod:`mpjax.planning.dmp_baseline`).
+* Budget per trial: 3000 episodes (full), 30 (``--quick``, with 2 trials); the thesis' axis is
+  not recoverable (spec §5 item 20). "Episodes to a good cost": first episode count at which
+  the trials' mean best-so-far cost is ≤ 1.1 × DMP-CMA's final mean cost.
+* Model learning: LWR on inputs [x, u] (12-D) predicting ẋ ≈ (x_{t+1} − x_t)/dt from the
+  executed rollouts (commanded, clipped torques; steps before a fall), FIFO of 10⁵ samples
+  (``--quick``: 5000), bandwidths 0.1 rad, 0.5 rad/s and 20 N·m per input (metric D = 1/h²),
+  ridge 10⁻⁶; the planner's model is x + dt·ŷ(x, u), linearised with the local model's slope
+  (the LWR Jacobian, thesis §8.4). The first generation plans with an empty model (ŷ = 0).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mpjax import rollout as ro
+from mpjax.host import runloop
+from mpjax.host.bench import commit
+from mpjax.host.report import Report, within
+from mpjax.planning import aico, pmp
+from mpjax.planning import dmp_baseline as db
+from mpjax.regression import lwr
+from mpjax.search import base, cmaes
+from tasks import registry
+from tasks.experiments import Experiment, ExperimentArgs, register
+from tasks.experiments._ch8 import RUNS, Learner, curve_figure, episodes_to_reach, learn, ordering
+
+NAME = "pmp-balance4"
+PAPER = {"final_pmp": 451.0, "final_dmp": 993.0, "best_pmp": 307.0, "best_dmp": 568.0}
+ARM_TARGETS = (3.0, 2.5, 2.0, 1.5, 1.0, 0.5, 0.0, -0.2, -0.4, -0.6)
+ARM = 3  # chain order: ankle, knee, hip, shoulder
+LIMIT_MARGIN = 0.05
+AICO_CONFIG = aico.Config(max_iterations=50)
+LWR_BANDWIDTH = (0.1, 0.5, 20.0)  # per angle, velocity, torque input
+
+
+def setup(task):
+    """(pmp config, bounds, planner dynamics, problem, aico params) for the 4-link balancer."""
+    chain = task.params.chain
+    cfg = pmp.Config(n_state=8, n_control=4, n_steps=task.config.horizon, dt=task.config.dt)
+    bounds = pmp.balance_bounds(cfg, chain.joint_low, chain.joint_high)
+    dynamics = lambda x, u: task.advance(task.derivative, x, u)  # noqa: E731
+    inf = jnp.full((4,), jnp.inf)
+    limits = aico.make_limits(
+        8,
+        4,
+        u_low=-chain.torque_limit,
+        u_high=chain.torque_limit,
+        u_weight=1e-2,
+        x_low=jnp.concatenate([chain.joint_low + LIMIT_MARGIN, -inf]),
+        x_high=jnp.concatenate([chain.joint_high - LIMIT_MARGIN, inf]),
+        x_weight=1e4,
+    )
+    x0 = task.reset(jax.random.PRNGKey(0)).x  # deterministic: upright with the push's velocity jump
+    problem = pmp.Problem(x0=x0, final_state=jnp.zeros(8), limits=limits)
+    return cfg, bounds, dynamics, problem, aico.default_params(8, damping=0.5, tolerance=1e-3)
+
+
+def initial_theta(cfg) -> pmp.Theta:
+    return pmp.make_theta(cfg, 0.5, [[0.0, 0.2, -0.3, 0.0]], [[2.0] * 4 + [0.0] * 4] * 2, [[-5.0] * 4] * 2)
+
+
+def _pmp_learner(task) -> Learner:
+    cfg, bounds, dynamics, problem, ap = setup(task)
+    ev = pmp.make_evaluate(task, cfg, bounds, AICO_CONFIG, ap, dynamics, 1)
+    return Learner(
+        name="PMP-CMA",
+        method="cmaes",
+        n=cfg.n_search,
+        mean=np.asarray(pmp.to_normalized(cfg, bounds, initial_theta(cfg))),
+        sigma0=0.1,
+        evaluate=lambda k, z: ev(k, z, problem)[0],
+        bounds=base.make_bounds(0.0, 1.0, n=cfg.n_search),
+    )
+
+
+def _dmp_learners(task) -> tuple[Learner, Learner]:
+    cfg, params = db.make_setup(task)
+    cma = Learner(
+        name="DMP-CMA",
+        method="cmaes",
+        n=cfg.n_params,
+        mean=np.asarray(db.initial_mean(cfg)),
+        sigma0=db.exploration_rate(task),
+        evaluate=db.make_evaluate(task, cfg, params, 1),
+        bounds=db.search_bounds(cfg),
+    )
+    pi2_learner = Learner(
+        name="DMP-PI2",
+        method="pi2",
+        n=cfg.n_weights,
+        mean=np.asarray(db.pi2_initial_mean(cfg)),
+        sigma0=0.0,
+        evaluate=db.make_pi2_evaluate(task, cfg, params),
+        bounds=db.weight_bounds(cfg),
+    )
+    return cma, pi2_learner
+
+
+# ---------------------------------------------------------------------------------------
+# PMP with a learned LWR model (Fig. 8.11)
+
+
+def lwr_model(dt: float, config: lwr.LWRConfig, params: lwr.LWRParams):
+    """The learned model F(x, u) = x + dt·ŷ([x, u]) of a buffer, and its batched linearisation.
+
+    Returns ``(dynamics(buffer, x, u), linearization(buffer, xs (T, n), us (T, m)))``; the
+    linearisation takes A = I + dt·J_x, B = dt·J_u from the local models' slopes J at all T
+    points in one batched fit (thesis §8.4), a = F − A x − B u.
+    """
+
+    def dynamics(buffer, x, u):
+        return x + dt * lwr.fit_buffer(config, params, buffer, jnp.concatenate([x, u])[None]).value[0]
+
+    def linearization(buffer, xs, us):
+        n = xs.shape[1]
+        fit = lwr.fit_buffer(config, params, buffer, jnp.concatenate([xs, us], axis=1))
+        A = jnp.eye(n, dtype=xs.dtype)[None] + dt * fit.jacobian[:, :, :n]
+        B = dt * fit.jacobian[:, :, n:]
+        f = xs + dt * fit.value
+        a = f - jnp.einsum("tij,tj->ti", A, xs) - jnp.einsum("tij,tj->ti", B, us)
+        return A, B, a
+
+    return dynamics, linearization
+
+
+def _transitions(traj, dt):
+    """(inputs (N, 12), targets (N, 8), mask (N,)) of a batch of full records (λ, n, T, ...)."""
+    x = traj.states.x  # (λ, n, T, 8), the state before each step
+    x_next = jnp.concatenate([x[..., 1:, :], traj.final_state.x[..., None, :]], axis=-2)
+    u = traj.actions
+    executed = ~traj.dones if traj.dones is not None else jnp.ones(x.shape[:-1], bool)
+    # The last executed step's successor is the final state; a step after the end is masked.
+    inputs = jnp.concatenate([x, u], axis=-1).reshape(-1, 12)
+    targets = ((x_next - x) / dt).reshape(-1, 8)
+    mask = executed.reshape(-1) & jnp.all(jnp.isfinite(targets), axis=-1)
+    return inputs, targets, mask
+
+
+def learn_with_model(task, trials: int, generations: int, seed: int, capacity: int, tag: str) -> dict:
+    """PMP-CMA planning on an LWR model learned online; resumable like :func:`_ch8.learn`."""
+    cfg, bounds, _, problem, ap = setup(task)
+    lcfg = lwr.LWRConfig(n_inputs=12, query_chunk=512, data_chunk=1024)
+    h = np.array([LWR_BANDWIDTH[0]] * 4 + [LWR_BANDWIDTH[1]] * 4 + [LWR_BANDWIDTH[2]] * 4)
+    lparams = lwr.make_params(lcfg, 1.0 / h**2, ridge=1e-6)
+    dynamics, linearization = lwr_model(task.config.dt, lcfg, lparams)
+    method = base.METHODS.get("cmaes")
+    ccfg = cmaes.Config(n=cfg.n_search)
+    cparams = cmaes.default_params(ccfg, sigma0=0.1)
+    box = base.make_bounds(0.0, 1.0, n=cfg.n_search)
+    mean0 = pmp.to_normalized(cfg, bounds, initial_theta(cfg))
+
+    def one(carry, key):
+        search, buffer = carry
+        ask_key, roll_key = jax.random.split(key)
+        samples, state = method.ask(ask_key, search.state, ccfg, cparams)
+        z, told, penalty = base.repair(box, samples)
+        thetas = jax.vmap(lambda v: pmp.from_normalized(cfg, bounds, v))(z)
+        model = lambda x, u: dynamics(buffer, x, u)  # noqa: E731  (all samples share the model)
+        lin = lambda xs, us: linearization(buffer, xs, us)  # noqa: E731
+        plans = jax.vmap(
+            lambda th: pmp.plan(cfg, AICO_CONFIG, ap, th, model, problem.x0, problem.final_state, problem.limits, lin)
+        )(thetas)
+        keys = ro.episode_keys(roll_key, z.shape[0]).reshape(z.shape[0], 1, -1)
+        traj = ro.rollout_population(task, aico.controller_policy, plans.controller, keys, record="full", mesh=None)
+        cost = -traj.episode_return[:, 0] + penalty
+        clean, nonfinite = base.sanitize(cost)
+        state, _ = method.tell(state, told, cost, ccfg, cparams)
+        inputs, targets, mask = _transitions(traj, task.config.dt)
+        buffer = lwr.add_batch(buffer, inputs, targets, mask=mask)
+        i = jnp.argmin(clean)
+        better = clean[i] < search.best_f
+        search = base.SearchCarry(
+            state=state,
+            best_x=jnp.where(better, z[i], search.best_x),
+            best_f=jnp.where(better, clean[i], search.best_f),
+            evaluations=search.evaluations + z.shape[0],
+        )
+        return (search, buffer), {
+            "best_f": search.best_f,
+            "mean_f": jnp.mean(clean),
+            "evaluations": search.evaluations,
+            "nonfinite": nonfinite,
+        }
+
+    step = jax.jit(jax.vmap(one))
+    keys = jax.random.split(jax.random.PRNGKey(seed), trials)
+    search0 = jax.vmap(lambda k: base.start(method, k, mean0, ccfg, cparams))(keys)
+    buffers = jax.vmap(lambda _: lwr.init_buffer(capacity, 12, 8))(jnp.arange(trials))
+    run_dir = RUNS / tag / "PMP-CMA-LWR"
+    options = runloop.RunOptions(
+        run_dir=run_dir, iterations=generations, checkpoint_every=5, resume=True, progress=False, cost_key=None
+    )
+    config = {"trials": trials, "generations": generations, "seed": seed, "capacity": capacity, "commit": commit()}
+    t0 = time.perf_counter()
+
+    def host_step(carry, key):
+        return step(carry, jax.random.split(key, trials))
+
+    runloop.run(host_step, (search0, buffers), jax.random.PRNGKey(seed + 1), options, config=config)
+    lines = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines() if line]
+    best = np.array([r["best_f"] for r in lines], float).reshape(-1, trials)[:generations]
+    evals = np.array([np.asarray(r["evaluations"], float).ravel()[0] for r in lines])[:generations]
+    return {"episodes": evals, "best": best, "wall_s": time.perf_counter() - t0}
+
+
+# ---------------------------------------------------------------------------------------
+
+
+def run(args: ExperimentArgs) -> Report:
+    quick = args.quick
+    trials = args.trials or (2 if quick else 20)
+    budget = 30 if quick else 3000
+    task = registry.make("balance-4link")
+    free = registry.make("balance-4link", control_noise_std=0.0)
+    claims, data, figures = [], {}, {}
+    key = jax.random.PRNGKey(args.seed)
+
+    curves = {}
+    pmp_l = _pmp_learner(task)
+    dmp_l, pi2_l = _dmp_learners(task)
+    for learner, popsize in (
+        (pmp_l, cmaes.default_popsize(pmp_l.n)),
+        (dmp_l, cmaes.default_popsize(dmp_l.n)),
+        (pi2_l, 10),
+    ):
+        gens = max(2, budget // popsize)
+        curves[learner.name] = learn(learner, trials, gens, args.seed, f"{NAME}-{trials}", chunk=5 if gens >= 50 else 1)
+    capacity = 5000 if quick else 100_000
+    gens_model = max(2, budget // cmaes.default_popsize(pmp_l.n))
+    curves["PMP-CMA (LWR model)"] = learn_with_model(task, trials, gens_model, args.seed, capacity, f"{NAME}-{trials}")
+    figures["fig8_9"] = curve_figure({k: v for k, v in curves.items() if "LWR" not in k}, f"4-link, {trials} trials")
+    figures["fig8_11"] = curve_figure(
+        {k: curves[k] for k in ("PMP-CMA", "PMP-CMA (LWR model)")}, f"4-link, model learning ({trials} trials)"
+    )
+    finals = {k: c["best"][-1] for k, c in curves.items()}
+    threshold = 1.1 * float(np.mean(finals["DMP-CMA"]))
+    e_pmp, e_dmp = episodes_to_reach(curves["PMP-CMA"], threshold), episodes_to_reach(curves["DMP-CMA"], threshold)
+    speedup = e_dmp / e_pmp if np.isfinite(e_pmp) and e_pmp > 0 else float("nan")
+    fall_cost = 2e3 * 0.5**2  # a fall 0.5 s before the end already costs 500; a fall near t = 0 ≈ 5·10⁴
+    claims += [
+        within(
+            "fig8.9-pmp-final",
+            "final PMP-CMA cost (mean over trials)",
+            PAPER["final_pmp"],
+            float(np.mean(finals["PMP-CMA"])),
+            rel=0.5,
+        ),
+        within(
+            "fig8.9-dmp-final",
+            "final DMP-CMA cost (mean over trials)",
+            PAPER["final_dmp"],
+            float(np.mean(finals["DMP-CMA"])),
+            rel=0.5,
+        ),
+        within(
+            "fig8.9-pmp-best", "best PMP policy (cost)", PAPER["best_pmp"], float(np.min(finals["PMP-CMA"])), rel=0.5
+        ),
+        within(
+            "fig8.9-dmp-best", "best DMP policy (cost)", PAPER["best_dmp"], float(np.min(finals["DMP-CMA"])), rel=0.5
+        ),
+        ordering(
+            "fig8.9-order",
+            "PMP-CMA ends better than DMP-CMA",
+            "451 < 993",
+            f"{np.mean(finals['PMP-CMA']):.0f} vs {np.mean(finals['DMP-CMA']):.0f}",
+            np.mean(finals["PMP-CMA"]) < np.mean(finals["DMP-CMA"]),
+        ),
+        ordering(
+            "fig8.9-speed",
+            "PMP-CMA finds good policies ≥ 10× faster than DMP-CMA",
+            "≥ 10×",
+            f"{speedup:.1f}× (episodes {e_pmp:.0f} vs {e_dmp:.0f} to ≤ {threshold:.0f})",
+            speedup >= 10,
+        ),
+        ordering(
+            "fig8.9-pi2-falls",
+            "DMP-PI2 never finds a policy that keeps balance",
+            "always falls",
+            f"best final PI2 cost {np.min(finals['DMP-PI2']):.0f} (a fall costs ≥ {fall_cost:.0f})",
+            bool(np.min(finals["DMP-PI2"]) > fall_cost),
+        ),
+        ordering(
+            "fig8.11-model",
+            "PMP with a learned LWR model reaches the known-model cost (within 25 %)",
+            "converges to the same cost",
+            f"{np.mean(finals['PMP-CMA (LWR model)']):.0f} vs {np.mean(finals['PMP-CMA']):.0f}",
+            np.mean(finals["PMP-CMA (LWR model)"]) <= 1.25 * np.mean(finals["PMP-CMA"]),
+        ),
+    ]
+    data["fig8_9"] = {
+        k: {
+            "final_mean": float(np.mean(f)),
+            "final_std": float(np.std(f)),
+            "best": float(np.min(f)),
+            "episodes": float(curves[k]["episodes"][-1]),
+            "wall_s": curves[k]["wall_s"],
+        }
+        for k, f in finals.items()
+    }
+    data["fig8_9"] |= {"threshold": threshold, "episodes_pmp": e_pmp, "episodes_dmp": e_dmp, "speedup": speedup}
+
+    # Fig. 8.10 — arm-target generalisation with the best learned policies (noise-free execution).
+    cfg, bounds, dynamics, problem, ap = setup(task)
+    i_best = int(np.argmin(finals["PMP-CMA"]))
+    theta = pmp.from_normalized(cfg, bounds, jnp.asarray(curves["PMP-CMA"]["best_x"][i_best]))
+    dcfg, _ = db.make_setup(task)
+    j_best = int(np.argmin(finals["DMP-CMA"]))
+    theta_dmp = db.from_normalized(dcfg, jnp.asarray(curves["DMP-CMA"]["best_x"][j_best]))
+    targets = jnp.asarray(ARM_TARGETS)
+
+    @jax.jit
+    def pmp_valid(target):
+        goal = jnp.zeros(8).at[ARM].set(target)
+        plan = pmp.plan(cfg, AICO_CONFIG, ap, theta, dynamics, problem.x0, goal, problem.limits)
+        tr = ro.rollout(free, aico.controller_policy, plan.controller, key)
+        return ~tr.terminated
+
+    valid_pmp = np.array([bool(pmp_valid(t)) for t in targets])
+    valid_dmp = []
+    for t in ARM_TARGETS:
+        gcfg, gparams = db.make_setup(free, goal=jnp.zeros(4).at[ARM].set(t))
+        tr = db.rollouts(free, gcfg, gparams, theta_dmp, key, 1, record="summary")
+        valid_dmp.append(not bool(np.asarray(tr.terminated)[0]))
+    valid_dmp = np.array(valid_dmp)
+    claims.append(
+        ordering(
+            "fig8.10-generalisation",
+            "arm targets kept without falling: PMP all 10, DMP ≈ [−0.2, 1]",
+            "PMP 10/10, DMP ≈ 4/10",
+            f"PMP {valid_pmp.sum()}/10, DMP {valid_dmp.sum()}/10",
+            valid_pmp.sum() > valid_dmp.sum(),
+        )
+    )
+    data["fig8_10"] = {"targets": list(ARM_TARGETS), "pmp_valid": valid_pmp.tolist(), "dmp_valid": valid_dmp.tolist()}
+    lines = [
+        f"Trials: {trials}; {budget} episodes per trial{' (quick)' if quick else ''}.",
+        "",
+        "| learner | final cost (mean ± std) | best | episodes | wall s |",
+        "|---|---|---|---|---|",
+    ]
+    for k, r in data["fig8_9"].items():
+        if isinstance(r, dict):
+            lines.append(
+                f"| {k} | {r['final_mean']:.0f} ± {r['final_std']:.0f} | {r['best']:.0f} | "
+                f"{r['episodes']:.0f} | {r['wall_s']:.1f} |"
+            )
+    lines += [
+        "",
+        f"Arm targets {list(ARM_TARGETS)}: PMP valid {valid_pmp.astype(int).tolist()}, "
+        f"DMP valid {valid_dmp.astype(int).tolist()}.",
+    ]
+    return Report(experiment=NAME, quick=quick, claims=claims, summary_md="\n".join(lines), figures=figures, data=data)
+
+
+register(
+    Experiment(
+        name=NAME,
+        description="PMP (AICO + CMA) vs DMP on 4-link push recovery: Figs. 8.9–8.11",
+        run=run,
+        source="thesis Ch. 8 §8.8 (Figs. 8.7–8.11)",
+    )
+)
