@@ -24,3 +24,7 @@ def test_readme_library_example_runs(capsys):
     exec(compile(search, "README.md", "exec"), namespace)
     out = capsys.readouterr().out
     assert "(8,) True" in out and "(1,) True" in out
+    (planning,) = [b for b in blocks if "mpjax.planning" in b]
+    exec(compile(planning, "README.md", "exec"), namespace)
+    out = capsys.readouterr().out
+    assert "(50, 1, 2) True -0.2" in out

@@ -204,6 +204,7 @@ class SearchCarry:
 def start(method: Method, key: Key, mean: jax.Array, config: Any, params: PyTree) -> SearchCarry:
     """The :class:`SearchCarry` before the first generation (``method.init`` at ``mean`` (n,))."""
     mean = jnp.asarray(mean)
+    mean = jnp.asarray(mean, dtype=mean.dtype)  # not weakly typed: the carry keeps its type, no recompiles
     return SearchCarry(
         state=method.init(key, mean, config, params),
         best_x=mean,

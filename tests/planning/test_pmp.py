@@ -103,3 +103,31 @@ def test_bad_input_raises():
         )
     with pytest.raises(ValueError, match="n_rollouts"):
         pmp.make_evaluate(task, VIA, pmp.via_point_task_bounds(VIA), aico.Config(), aico.default_params(2), None, 0)
+
+
+def test_one_cma_generation_is_one_compiled_call():
+    """sample λ θ → AICO plans → noisy rollouts → costs → CMA update: jitted once, reused every generation."""
+    from mpjax.search import base, cmaes
+
+    task = registry.make("via-point")
+    dynamics = lambda x, u: task.advance(task.derivative, x, u)  # noqa: E731
+    bounds = pmp.via_point_task_bounds(VIA)
+    ev = pmp.make_evaluate(task, VIA, bounds, aico.Config(), aico.default_params(2), dynamics, n_rollouts=3)
+    problem = pmp.Problem(x0=jnp.zeros(2), final_state=jnp.array([1.0, 0.0]), limits=None)
+    method = base.METHODS.get("cmaes")
+    cfg = cmaes.Config(n=VIA.n_search, popsize=6)
+    params = cmaes.default_params(cfg, sigma0=0.1)
+    box = base.make_bounds(0.0, 1.0, n=VIA.n_search)
+
+    def one(carry, key):
+        return base.generation(method, lambda k, z: ev(k, z, problem)[0], cfg, params, carry, key, bounds=box)
+
+    step = jax.jit(jax.vmap(one))  # two trials per call
+    carry = jax.vmap(lambda k: base.start(method, k, jnp.full(VIA.n_search, 0.5), cfg, params))(
+        jax.random.split(jax.random.PRNGKey(0), 2)
+    )
+    for g in range(3):
+        carry, metrics = step(carry, jax.random.split(jax.random.PRNGKey(g + 1), 2))
+    assert step._cache_size() == 1
+    assert np.asarray(metrics["evaluations"]).tolist() == [18, 18]
+    assert np.all(np.isfinite(np.asarray(metrics["best_f"])))
