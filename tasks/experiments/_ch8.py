@@ -143,7 +143,8 @@ def ordering(claim_id: str, description: str, paper: str, ours: str, passed: boo
 
 
 def curve_figure(curves: dict[str, dict], title: str):
-    """Learning curves (mean ± std of the best-so-far cost over trials) against episodes, log–log."""
+    """Learning curves against episodes, log–log: the mean over trials of the best-so-far cost and,
+    shaded, the trials' interquartile range (a ± std band would cross zero on a log axis)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -151,9 +152,9 @@ def curve_figure(curves: dict[str, dict], title: str):
 
     fig, ax = plt.subplots(figsize=(6, 4))
     for name, c in curves.items():
-        m, s = c["best"].mean(axis=1), c["best"].std(axis=1)
-        ax.plot(c["episodes"], m, label=name)
-        ax.fill_between(c["episodes"], np.maximum(m - s, 1e-3), m + s, alpha=0.2)
-    ax.set(xscale="log", yscale="log", xlabel="episodes", ylabel="cost (best so far)", title=title)
+        ax.plot(c["episodes"], c["best"].mean(axis=1), label=name)
+        low, high = np.percentile(c["best"], [25, 75], axis=1)
+        ax.fill_between(c["episodes"], low, high, alpha=0.2)
+    ax.set(xscale="log", yscale="log", xlabel="episodes", ylabel="cost (best so far; mean, IQR)", title=title)
     ax.legend()
     return fig

@@ -422,7 +422,7 @@ def run(args: ExperimentArgs) -> Report:
             "fig8.5-generalisation",
             "new goals: the PMP keeps passing its via-point, the DMP does not",
             "PMP passes, DMP misses",
-            f"max |φ(0.3) − via|: PMP {dev_pmp:.3f}, DMP {dev_dmp:.3f}",
+            f"max distance of φ(0.3) from the via-point: PMP {dev_pmp:.3f}, DMP {dev_dmp:.3f}",
             dev_pmp < dev_dmp,
         )
     )
