@@ -7,7 +7,8 @@ independent trials at once (``jit(vmap(generation))`` over the trials' carries):
 call per generation for all trials**. Generations are grouped in chunks of ``chunk`` per
 host step (a ``lax.scan`` inside the call) and iterated by :mod:`mpjax.host.runloop`, which
 logs every chunk and checkpoints the trials' state, so an interrupted reproduction resumes
-where it stopped (the run config includes the commit: a changed code base starts afresh).
+where it stopped; the run directory is named after the commit, so a changed code base starts
+afresh (a dirty tree counts as its commit).
 """
 
 from __future__ import annotations
@@ -69,6 +70,11 @@ class Learner:
         return method, config, params
 
 
+def run_id() -> str:
+    """The run directory's last part: the commit (a changed code base starts afresh; the same resumes)."""
+    return commit().replace("+", "-")[:18]
+
+
 def generation_fn(learner: Learner):
     """``step(carries, keys) -> (carries, metrics)``: one generation of every trial (vmapped)."""
     method, config, params = learner.setup()
@@ -98,7 +104,7 @@ def learn(learner: Learner, trials: int, generations: int, seed: int, tag: str, 
 
     keys = jax.random.split(jax.random.PRNGKey(seed), trials)
     carry0 = jax.vmap(lambda k: base.start(method, k, jnp.asarray(learner.mean), config, params))(keys)
-    run_dir = RUNS / tag / learner.name
+    run_dir = RUNS / tag / learner.name / run_id()
     options = runloop.RunOptions(
         run_dir=run_dir, iterations=n_chunks, checkpoint_every=5, resume=True, progress=False, cost_key=None
     )

@@ -51,7 +51,7 @@ from mpjax.regression import lwr
 from mpjax.search import base, cmaes
 from tasks import registry
 from tasks.experiments import Experiment, ExperimentArgs, register
-from tasks.experiments._ch8 import RUNS, Learner, curve_figure, episodes_to_reach, learn, ordering
+from tasks.experiments._ch8 import RUNS, Learner, curve_figure, episodes_to_reach, learn, ordering, run_id
 
 NAME = "pmp-balance4"
 PAPER = {"final_pmp": 451.0, "final_dmp": 993.0, "best_pmp": 307.0, "best_dmp": 568.0}
@@ -215,7 +215,7 @@ def learn_with_model(task, trials: int, generations: int, seed: int, capacity: i
     keys = jax.random.split(jax.random.PRNGKey(seed), trials)
     search0 = jax.vmap(lambda k: base.start(method, k, mean0, ccfg, cparams))(keys)
     buffers = jax.vmap(lambda _: lwr.init_buffer(capacity, 12, 8))(jnp.arange(trials))
-    run_dir = RUNS / tag / "PMP-CMA-LWR"
+    run_dir = RUNS / tag / "PMP-CMA-LWR" / run_id()
     options = runloop.RunOptions(
         run_dir=run_dir, iterations=generations, checkpoint_every=5, resume=True, progress=False, cost_key=None
     )
