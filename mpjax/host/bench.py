@@ -255,6 +255,7 @@ MD_COLUMNS = (
     "ours_s",
     "compile_s",
     "steps_per_s",
+    "episodes_per_s",
     "peer",
     "peer_s",
     "peer_steps_per_s",
