@@ -183,7 +183,7 @@ def _peer(setup: Setup, popsize: int, repeats: int):
     base_key = jax.random.PRNGKey(1)
 
     def one(index, z):
-        costs, plans = setup.evaluate(jax.random.fold_in(base_key, index), z[None], setup.problem)
+        costs, plans, _ = setup.evaluate(jax.random.fold_in(base_key, index), z[None], setup.problem)
         return jnp.stack([costs[0], plans.iterations[0].astype(costs.dtype)])  # one read-back per sample
 
     z0 = np.asarray(setup.mean, np.float32)

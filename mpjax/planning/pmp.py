@@ -356,8 +356,10 @@ def make_evaluate(
     *,
     normalized: bool = True,
     mesh=None,
+    record: str = "summary",
+    linearization=None,
 ):
-    """``evaluate(key, Z (λ, D), problem) -> (costs (λ,), plans)`` for one generation of PMP learning.
+    """``evaluate(key, Z (λ, D), problem) -> (costs (λ,), plans, trajectories)`` for one generation of PMP learning.
 
     Each sample θ_j is planned with AICO on ``dynamics`` (``F(x, u)`` or, when the problem
     carries a model, ``F(model, x, u)``), its controller executed ``n_rollouts`` times on the
@@ -373,6 +375,9 @@ def make_evaluate(
       n_rollouts: rollouts per sample (thesis: 20 for the noisy via-point task, else 1).
       normalized: samples are z ∈ [0, 1]^D (True) or :func:`to_vector` θ (False).
       mesh: passed to :func:`mpjax.rollout.rollout_population`.
+      record: the rollouts' record (``"full"`` to learn a model from them); trajectories (λ, n, …).
+      linearization: with a problem that carries a model, ``linearization(model, xs, us)``, the
+        batched linearisation :func:`aico.solve` uses instead of autodiff of ``dynamics``.
     """
     from mpjax import rollout as ro
 
@@ -391,19 +396,31 @@ def make_evaluate(
         lam = samples.shape[0]
         to_theta = (lambda z: from_normalized(config, bounds, z)) if normalized else (lambda v: from_vector(config, v))
         thetas = jax.vmap(to_theta)(samples)
-        model_dyn = dynamics if problem.model is None else (lambda x, u: dynamics(problem.model, x, u))
+        model_dyn, model_lin = dynamics, None
+        if problem.model is not None:
+            model_dyn = lambda x, u: dynamics(problem.model, x, u)  # noqa: E731
+            if linearization is not None:
+                model_lin = lambda xs, us: linearization(problem.model, xs, us)  # noqa: E731
 
         def one(theta):
             return plan(
-                config, aico_config, aico_params, theta, model_dyn, problem.x0, problem.final_state, problem.limits
+                config,
+                aico_config,
+                aico_params,
+                theta,
+                model_dyn,
+                problem.x0,
+                problem.final_state,
+                problem.limits,
+                model_lin,
             )
 
         plans = jax.vmap(one)(thetas)
         keys = ro.episode_keys(key, lam * n_rollouts)
         keys = keys.reshape(lam, n_rollouts, *keys.shape[1:])
-        traj = ro.rollout_population(task, aico.controller_policy, plans.controller, keys, record="summary", mesh=mesh)
+        traj = ro.rollout_population(task, aico.controller_policy, plans.controller, keys, record=record, mesh=mesh)
         cost = -traj.episode_return.astype(samples.dtype)
         cost = jnp.where(jnp.isnan(cost), jnp.inf, cost)
-        return jnp.mean(cost, axis=1), plans
+        return jnp.mean(cost, axis=1), plans, traj
 
     return evaluate

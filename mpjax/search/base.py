@@ -223,15 +223,19 @@ def generation(
     *,
     bounds: Bounds | None = None,
     maximize: bool = False,
-) -> tuple[SearchCarry, Metrics]:
+    has_aux: bool = False,
+) -> tuple[SearchCarry, Metrics] | tuple[SearchCarry, Metrics, Any]:
     """One generation: ask → repair → evaluate → tell, and the best-so-far record.
 
     Jit it (``method``, ``evaluate``, ``config``, ``bounds``, ``maximize`` static) for one
     compiled call per generation, vmap it over the carries of independent trials, or scan it
     (:func:`run`). Arguments as in :func:`run`.
 
+    With ``has_aux=True``, ``evaluate`` returns ``(result, aux)`` and the generation returns
+    ``aux`` as a third output (e.g. the rollouts, to learn a model from them).
+
     Returns:
-      (next carry, metrics): the method's metrics plus ``best_f``, ``mean_f`` (sign of the
+      (next carry, metrics[, aux]): the method's metrics plus ``best_f``, ``mean_f`` (sign of the
       objective), ``nonfinite`` and ``evaluations``.
     """
     sign = -1.0 if maximize else 1.0
@@ -239,6 +243,8 @@ def generation(
     samples, state = method.ask(ask_key, carry.state, config, params)
     evaluated, told, penalty = repair(bounds, samples)
     result = evaluate(eval_key, evaluated)
+    if has_aux:
+        result, aux = result
     if method.evaluation == "fitness":
         cost = sign * result + penalty
         clean, nonfinite = sanitize(cost)
@@ -255,7 +261,8 @@ def generation(
     evaluations = carry.evaluations + samples.shape[0]
     metrics = dict(metrics)
     metrics.update(best_f=sign * best_f, mean_f=sign * jnp.mean(clean), nonfinite=nonfinite, evaluations=evaluations)
-    return SearchCarry(state=state, best_x=best_x, best_f=best_f, evaluations=evaluations), metrics
+    carry = SearchCarry(state=state, best_x=best_x, best_f=best_f, evaluations=evaluations)
+    return (carry, metrics, aux) if has_aux else (carry, metrics)
 
 
 def run(

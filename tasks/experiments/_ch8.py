@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -85,6 +86,38 @@ def generation_fn(learner: Learner):
     return jax.vmap(one)
 
 
+def run_trials(step, carry0, trials: int, generations: int, seed: int, run_dir: Path, run_config: dict, chunk: int):
+    """Iterate ``step(carries, keys (trials, …)) -> (carries, metrics)`` for ``generations`` generations.
+
+    ``chunk`` generations run per host step (a ``lax.scan`` in one call); :mod:`mpjax.host.runloop`
+    logs and checkpoints every chunk and resumes an interrupted run. Returns the final carries and
+    per generation the metrics ``best_f``, ``mean_f`` (G, trials) and ``evaluations`` (G,) (the
+    first trial's; all trials evaluate alike), plus the wall time.
+    """
+    chunk = max(1, min(chunk, generations))
+    n_chunks = -(-generations // chunk)
+
+    def chunk_step(carry, key):
+        carry, metrics = jax.lax.scan(step, carry, jax.random.split(key, chunk * trials).reshape(chunk, trials, -1))
+        return carry, {k: metrics[k] for k in ("best_f", "mean_f", "evaluations", "nonfinite")}
+
+    options = runloop.RunOptions(
+        run_dir=run_dir, iterations=n_chunks, checkpoint_every=5, resume=True, progress=False, cost_key=None
+    )
+    t0 = time.perf_counter()
+    result = runloop.run(
+        jax.jit(chunk_step), carry0, jax.random.PRNGKey(seed + 1), options, config=run_config | {"chunk": chunk}
+    )
+    wall = time.perf_counter() - t0
+    lines = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines() if line]
+
+    def series(name):
+        return np.concatenate([np.asarray(r[name], float).reshape(chunk, trials) for r in lines])[:generations]
+
+    curve = {"best": series("best_f"), "mean": series("mean_f"), "evaluations": series("evaluations")[:, 0]}
+    return result.state, curve | {"wall_s": wall}
+
+
 def learn(learner: Learner, trials: int, generations: int, seed: int, tag: str, chunk: int = 10) -> dict:
     """Run ``trials`` independent trials of ``generations`` generations; resumable.
 
@@ -94,46 +127,34 @@ def learn(learner: Learner, trials: int, generations: int, seed: int, tag: str, 
       ``center`` (trials, n) the final search mean, ``wall_s``.
     """
     method, config, params = learner.setup()
-    step = generation_fn(learner)
-    chunk = max(1, min(chunk, generations))
-    n_chunks = -(-generations // chunk)
-
-    def chunk_step(carry, key):
-        carry, metrics = jax.lax.scan(step, carry, jax.random.split(key, chunk * trials).reshape(chunk, trials, -1))
-        return carry, {k: metrics[k] for k in ("best_f", "mean_f", "evaluations", "nonfinite")}
-
     keys = jax.random.split(jax.random.PRNGKey(seed), trials)
     carry0 = jax.vmap(lambda k: base.start(method, k, jnp.asarray(learner.mean), config, params))(keys)
-    run_dir = RUNS / tag / learner.name / run_id()
-    options = runloop.RunOptions(
-        run_dir=run_dir, iterations=n_chunks, checkpoint_every=5, resume=True, progress=False, cost_key=None
-    )
     run_config = {
         "learner": learner.name,
         "trials": trials,
         "generations": generations,
         "seed": seed,
-        "chunk": chunk,
         "commit": commit(),
     }
-    import time
-
-    t0 = time.perf_counter()
-    result = runloop.run(jax.jit(chunk_step), carry0, jax.random.PRNGKey(seed + 1), options, config=run_config)
-    wall = time.perf_counter() - t0
-    lines = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines() if line]
-    best = np.concatenate([np.asarray(r["best_f"], float).reshape(chunk, trials) for r in lines])[:generations]
-    mean = np.concatenate([np.asarray(r["mean_f"], float).reshape(chunk, trials) for r in lines])[:generations]
-    evals = np.concatenate([np.asarray(r["evaluations"], float).reshape(chunk, trials)[:, 0] for r in lines])
-    carry = result.state
+    run_dir = RUNS / tag / learner.name / run_id()
+    carry, curve = run_trials(generation_fn(learner), carry0, trials, generations, seed, run_dir, run_config, chunk)
     return {
-        "episodes": evals[:generations] * learner.rollouts_per_sample,
-        "best": best,
-        "mean": mean,
+        "episodes": curve["evaluations"] * learner.rollouts_per_sample,
+        "best": curve["best"],
+        "mean": curve["mean"],
         "best_x": np.asarray(carry.best_x),
         "center": np.asarray(method.center(carry.state)),
-        "wall_s": wall,
+        "wall_s": curve["wall_s"],
     }
+
+
+def speedup(curves: dict, fast: str = "PMP-CMA", slow: str = "DMP-CMA") -> tuple[float, float, float, float]:
+    """(threshold, episodes of ``fast``, episodes of ``slow``, their ratio) to a good cost: the
+    threshold is 1.1 × the final mean cost of ``slow`` (a cost both reach); ratio NaN if ``fast`` never does."""
+    threshold = 1.1 * float(np.mean(curves[slow]["best"][-1]))
+    e_fast, e_slow = episodes_to_reach(curves[fast], threshold), episodes_to_reach(curves[slow], threshold)
+    ratio = e_slow / e_fast if np.isfinite(e_fast) and e_fast > 0 else float("nan")
+    return threshold, e_fast, e_slow, ratio
 
 
 def episodes_to_reach(curve: dict, threshold: float) -> float:

@@ -34,15 +34,11 @@ Claims (thesis §8.8; spec part 3 §4 items 7–9):
 
 from __future__ import annotations
 
-import json
-import time
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from mpjax import rollout as ro
-from mpjax.host import runloop
 from mpjax.host.bench import commit
 from mpjax.host.report import Report, within
 from mpjax.planning import aico, pmp
@@ -51,7 +47,8 @@ from mpjax.regression import lwr
 from mpjax.search import base, cmaes
 from tasks import registry
 from tasks.experiments import Experiment, ExperimentArgs, register
-from tasks.experiments._ch8 import RUNS, Learner, curve_figure, episodes_to_reach, learn, ordering, run_id
+from tasks.experiments._ch8 import RUNS, Learner, curve_figure, learn, ordering, run_id, run_trials
+from tasks.experiments._ch8 import speedup as learning_speedup
 
 NAME = "pmp-balance4"
 PAPER = {"final_pmp": 451.0, "final_dmp": 993.0, "best_pmp": 307.0, "best_dmp": 568.0}
@@ -166,12 +163,18 @@ def _transitions(traj, dt):
 
 
 def learn_with_model(task, trials: int, generations: int, seed: int, capacity: int, tag: str) -> dict:
-    """PMP-CMA planning on an LWR model learned online; resumable like :func:`_ch8.learn`."""
+    """PMP-CMA planning on an LWR model learned online; resumable like :func:`_ch8.learn`.
+
+    One generation is :func:`mpjax.search.base.generation` with the rollouts as its auxiliary
+    output: all λ samples plan on the trial's current model, and the executed transitions are
+    then appended to its FIFO buffer.
+    """
     cfg, bounds, _, problem, ap = setup(task)
     lcfg = lwr.LWRConfig(n_inputs=12, query_chunk=512, data_chunk=1024)
     h = np.array([LWR_BANDWIDTH[0]] * 4 + [LWR_BANDWIDTH[1]] * 4 + [LWR_BANDWIDTH[2]] * 4)
     lparams = lwr.make_params(lcfg, 1.0 / h**2, ridge=1e-6)
     dynamics, linearization = lwr_model(task.config.dt, lcfg, lparams)
+    ev = pmp.make_evaluate(task, cfg, bounds, AICO_CONFIG, ap, dynamics, 1, record="full", linearization=linearization)
     method = base.METHODS.get("cmaes")
     ccfg = cmaes.Config(n=cfg.n_search)
     cparams = cmaes.default_params(ccfg, sigma0=0.1)
@@ -180,56 +183,23 @@ def learn_with_model(task, trials: int, generations: int, seed: int, capacity: i
 
     def one(carry, key):
         search, buffer = carry
-        ask_key, roll_key = jax.random.split(key)
-        samples, state = method.ask(ask_key, search.state, ccfg, cparams)
-        z, told, penalty = base.repair(box, samples)
-        thetas = jax.vmap(lambda v: pmp.from_normalized(cfg, bounds, v))(z)
-        model = lambda x, u: dynamics(buffer, x, u)  # noqa: E731  (all samples share the model)
-        lin = lambda xs, us: linearization(buffer, xs, us)  # noqa: E731
-        plans = jax.vmap(
-            lambda th: pmp.plan(cfg, AICO_CONFIG, ap, th, model, problem.x0, problem.final_state, problem.limits, lin)
-        )(thetas)
-        keys = ro.episode_keys(roll_key, z.shape[0]).reshape(z.shape[0], 1, -1)
-        traj = ro.rollout_population(task, aico.controller_policy, plans.controller, keys, record="full", mesh=None)
-        cost = -traj.episode_return[:, 0] + penalty
-        clean, nonfinite = base.sanitize(cost)
-        state, _ = method.tell(state, told, cost, ccfg, cparams)
-        inputs, targets, mask = _transitions(traj, task.config.dt)
-        buffer = lwr.add_batch(buffer, inputs, targets, mask=mask)
-        i = jnp.argmin(clean)
-        better = clean[i] < search.best_f
-        search = base.SearchCarry(
-            state=state,
-            best_x=jnp.where(better, z[i], search.best_x),
-            best_f=jnp.where(better, clean[i], search.best_f),
-            evaluations=search.evaluations + z.shape[0],
-        )
-        return (search, buffer), {
-            "best_f": search.best_f,
-            "mean_f": jnp.mean(clean),
-            "evaluations": search.evaluations,
-            "nonfinite": nonfinite,
-        }
+        with_model = problem.replace(model=buffer)  # all samples of a generation share the model
 
-    step = jax.jit(jax.vmap(one))
+        def evaluate(k, z):
+            costs, _, traj = ev(k, z, with_model)
+            return costs, traj
+
+        search, metrics, traj = base.generation(method, evaluate, ccfg, cparams, search, key, bounds=box, has_aux=True)
+        inputs, targets, mask = _transitions(traj, task.config.dt)
+        return (search, lwr.add_batch(buffer, inputs, targets, mask=mask)), metrics
+
     keys = jax.random.split(jax.random.PRNGKey(seed), trials)
     search0 = jax.vmap(lambda k: base.start(method, k, mean0, ccfg, cparams))(keys)
     buffers = jax.vmap(lambda _: lwr.init_buffer(capacity, 12, 8))(jnp.arange(trials))
     run_dir = RUNS / tag / "PMP-CMA-LWR" / run_id()
-    options = runloop.RunOptions(
-        run_dir=run_dir, iterations=generations, checkpoint_every=5, resume=True, progress=False, cost_key=None
-    )
     config = {"trials": trials, "generations": generations, "seed": seed, "capacity": capacity, "commit": commit()}
-    t0 = time.perf_counter()
-
-    def host_step(carry, key):
-        return step(carry, jax.random.split(key, trials))
-
-    runloop.run(host_step, (search0, buffers), jax.random.PRNGKey(seed + 1), options, config=config)
-    lines = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines() if line]
-    best = np.array([r["best_f"] for r in lines], float).reshape(-1, trials)[:generations]
-    evals = np.array([np.asarray(r["evaluations"], float).ravel()[0] for r in lines])[:generations]
-    return {"episodes": evals, "best": best, "wall_s": time.perf_counter() - t0}
+    _, curve = run_trials(jax.vmap(one), (search0, buffers), trials, generations, seed, run_dir, config, chunk=1)
+    return {"episodes": curve["evaluations"], "best": curve["best"], "wall_s": curve["wall_s"]}
 
 
 # ---------------------------------------------------------------------------------------
@@ -262,9 +232,7 @@ def run(args: ExperimentArgs) -> Report:
         {k: curves[k] for k in ("PMP-CMA", "PMP-CMA (LWR model)")}, f"4-link, model learning ({trials} trials)"
     )
     finals = {k: c["best"][-1] for k, c in curves.items()}
-    threshold = 1.1 * float(np.mean(finals["DMP-CMA"]))
-    e_pmp, e_dmp = episodes_to_reach(curves["PMP-CMA"], threshold), episodes_to_reach(curves["DMP-CMA"], threshold)
-    speedup = e_dmp / e_pmp if np.isfinite(e_pmp) and e_pmp > 0 else float("nan")
+    threshold, e_pmp, e_dmp, speedup = learning_speedup(curves)
     fall_cost = 2e3 * 0.5**2  # a fall 0.5 s before the end already costs 500; a fall near t = 0 ≈ 5·10⁴
     claims += [
         within(

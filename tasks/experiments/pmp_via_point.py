@@ -45,7 +45,8 @@ from mpjax.primitives import dmp
 from mpjax.search import base, cmaes
 from tasks import registry
 from tasks.experiments import Experiment, ExperimentArgs, register
-from tasks.experiments._ch8 import Learner, curve_figure, episodes_to_reach, learn, ordering
+from tasks.experiments._ch8 import Learner, curve_figure, learn, ordering
+from tasks.experiments._ch8 import speedup as learning_speedup
 
 NAME = "pmp-via-point"
 PAPER = {
@@ -216,11 +217,6 @@ def _imitation_dmp(task, pmp_positions, key, n_eval=200, feedforward=True):
     return thetas[best], cfg, params, (float(kp.ravel()[best]), float(kv.ravel()[best]))
 
 
-def _dmp_rollouts(task, cfg, params, theta, key, n):
-    traj = db.rollouts(task, cfg, params, theta, key, n, record="full")
-    return traj
-
-
 # ---------------------------------------------------------------------------------------
 
 
@@ -242,10 +238,10 @@ def run(args: ExperimentArgs) -> Report:
     c_opt = -np.asarray(traj_opt.episode_return)
     c_lqg = _lqg_optimum(noisy, k_eval, n_eval)
     theta_imit, dcfg, dparams, gains = _imitation_dmp(noisy, _positions(traj_free)[0], k_dmp)
-    traj_imit = _dmp_rollouts(noisy, dcfg, dparams, theta_imit, k_eval, n_eval)
+    traj_imit = db.rollouts(noisy, dcfg, dparams, theta_imit, k_eval, n_eval, record="full")
     c_imit = -np.asarray(traj_imit.episode_return)
     theta_pd, pcfg, pparams, gains_pd = _imitation_dmp(noisy, _positions(traj_free)[0], k_dmp, feedforward=False)
-    c_imit_pd = -np.asarray(_dmp_rollouts(noisy, pcfg, pparams, theta_pd, k_eval, n_eval).episode_return)
+    c_imit_pd = -np.asarray(db.rollouts(noisy, pcfg, pparams, theta_pd, k_eval, n_eval, record="full").episode_return)
     var_pmp, var_dmp = _positions(traj_opt).var(axis=0), _positions(traj_imit).var(axis=0)
     via = noisy.config.via_step
     claims += [
@@ -307,9 +303,7 @@ def run(args: ExperimentArgs) -> Report:
             )
         figures[f"fig8_4_{setting}"] = curve_figure(curves, f"via-point, {setting} ({trials} trials)")
         finals = {k: c["best"][-1] for k, c in curves.items()}
-        threshold = 1.1 * float(np.mean(finals["DMP-CMA"]))
-        e_pmp, e_dmp = episodes_to_reach(curves["PMP-CMA"], threshold), episodes_to_reach(curves["DMP-CMA"], threshold)
-        speedup = e_dmp / e_pmp if np.isfinite(e_pmp) and e_pmp > 0 else float("nan")
+        threshold, e_pmp, e_dmp, speedup = learning_speedup(curves)
         data[f"fig8_4_{setting}"] = {
             name: {
                 "final_mean": float(np.mean(f)),
@@ -374,7 +368,7 @@ def run(args: ExperimentArgs) -> Report:
     dcfg, dparams = db.make_setup(noisy)
     j_best = int(np.argmin(noisy_curves["DMP-CMA"]["best"][-1]))
     theta_dmp = db.from_normalized(dcfg, jnp.asarray(noisy_curves["DMP-CMA"]["best_x"][j_best]))
-    c_dmp_best = -np.asarray(_dmp_rollouts(noisy, dcfg, dparams, theta_dmp, k_eval, n_eval).episode_return)
+    c_dmp_best = -np.asarray(db.rollouts(noisy, dcfg, dparams, theta_dmp, k_eval, n_eval, record="full").episode_return)
     thetas = jax.vmap(lambda z: pmp.from_normalized(cfg, bounds, z))(jnp.asarray(noisy_curves["PMP-CMA"]["best_x"]))
     d1, g1 = np.asarray(thetas.durations[:, 0]), np.asarray(thetas.via_points[:, 0, 0])
     claims += [
@@ -412,7 +406,7 @@ def run(args: ExperimentArgs) -> Report:
         _, tr = _pmp_rollouts(free, theta_best, k_eval, 1, goal)
         phi_pmp.append(_positions(tr)[0])
         gcfg, gparams = db.make_setup(free, goal=jnp.array([goal]))
-        phi_dmp.append(_positions(_dmp_rollouts(free, gcfg, gparams, theta_dmp, k_eval, 1))[0])
+        phi_dmp.append(_positions(db.rollouts(free, gcfg, gparams, theta_dmp, k_eval, 1, record="full"))[0])
     phi_pmp, phi_dmp = np.array(phi_pmp), np.array(phi_dmp)
     g1_best = float(theta_best.via_points[0, 0])
     dev_pmp = float(np.abs(phi_pmp[:, via] - g1_best).max())
