@@ -43,7 +43,8 @@ Problems:
   per velocity, log₁₀ h = −5). In float32 some of its plans reject non-finite AICO iterations
   (``nonfinite_plans``; see the ``aico`` benchmark on float32 here). On the CPU one generation
   takes seconds, so it runs with the minimum 5 repeats and only the single-trial row; on a GPU
-  also batched T = 20 (the thesis' 4-link trials).
+  also batched T = 20 (the thesis' 4-link trials), and the peer is timed per sample (λ × the
+  median single-sample call; a whole Python-orchestrated generation there takes minutes).
 
 ``--quick``: via-point only, λ = 4, n = 4 rollouts, batched T = 3. ``--sizes`` replaces the
 batched rows' trial counts T.
@@ -174,8 +175,13 @@ def _plan_stats(setup: Setup, carry, key) -> dict:
     )
 
 
-def _peer(setup: Setup, popsize: int, repeats: int):
-    """pycma ask → one jitted single-sample plan + rollouts call per sample → tell; seconds per generation."""
+def _peer(setup: Setup, popsize: int, repeats: int, per_sample: bool = False):
+    """pycma ask → one jitted single-sample plan + rollouts call per sample → tell; seconds per generation.
+
+    With ``per_sample`` (the 4-link problem on a GPU, where one sample's plan takes seconds and a
+    generation of λ samples minutes) the median of ``repeats`` single-sample calls is timed and the
+    generation time is λ × that (pycma's own ask/tell costs microseconds beside it).
+    """
     try:
         import cma
     except ImportError:
@@ -208,23 +214,37 @@ def _peer(setup: Setup, popsize: int, repeats: int):
         worst = max(finite) + 1.0 if finite else 0.0
         es.tell(X, [c if np.isfinite(c) else worst for c in costs])  # non-finite ranks worst, as base.sanitize
 
-    timing = time_python(generation, repeats=repeats)
+    name = f"pycma {cma.__version__} ask/tell + one jitted plan+rollouts call per sample"
+    if per_sample:
+        X = es.ask()
+
+        def sample():
+            _, its = np.asarray(compiled(np.int32(counter[0]), np.asarray(X[0], np.float32)))
+            counter[0] += 1
+            iterations.append(int(its))
+
+        timing = time_python(sample, repeats=repeats)
+        gen_s = popsize * timing.median_s
+        name += f" (λ × the median single-sample call, {repeats} runs)"
+    else:
+        timing = time_python(generation, repeats=repeats)
+        gen_s = timing.median_s
     return dict(
-        name=f"pycma {cma.__version__} ask/tell + one jitted plan+rollouts call per sample",
-        gen_s=timing.median_s,
+        name=name,
+        gen_s=gen_s,
         runs_s=list(timing.times_s),
         compile_s=compile_s,
         aico_iterations_mean=float(np.mean(iterations)),
     )
 
 
-def _rows(setup: Setup, trial_counts: tuple[int, ...], repeats: int) -> list[dict]:
+def _rows(setup: Setup, trial_counts: tuple[int, ...], repeats: int, peer_per_sample: bool = False) -> list[dict]:
     _, config, _, _ = _search(setup)
     lam, D, n = config.popsize, config.n, setup.rollouts
     gen = _generation_fn(setup)
     key = jax.random.PRNGKey(2)
     common = dict(problem=setup.name, D=D, popsize=lam, rollouts=n)
-    peer = _peer(setup, lam, repeats)
+    peer = _peer(setup, lam, repeats, per_sample=peer_per_sample)
     peer_name = peer["name"] if peer else None
     peer_extra = (
         dict(
@@ -291,7 +311,7 @@ def run(quick: bool, sizes: tuple[int, ...] | None = None) -> list[dict]:
             rows += _rows(via_point(), tuple(sizes or (VIA_TRIALS,)), 7)
             # on a 2-core CPU one 4-link generation takes seconds: single trial, minimum repeats
             balance_trials = () if on_cpu else tuple(sizes or (BALANCE_TRIALS,))
-            rows += _rows(balance_4link(), balance_trials, MIN_REPEATS)
+            rows += _rows(balance_4link(), balance_trials, MIN_REPEATS, peer_per_sample=not on_cpu)
     for r in rows:
         r.setdefault("benchmark_wall_s", time.perf_counter() - t0)
     return rows
