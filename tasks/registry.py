@@ -16,7 +16,7 @@ from __future__ import annotations
 from typing import Any
 
 from mpjax._registry import Registry
-from tasks import acrobot, balance, cannon, mjx_tasks, pendulum, puddle, via_point
+from tasks import acrobot, balance, bandit_1d, cannon, mjx_tasks, pendulum, puddle, via_point
 from tasks.base import TaskEntry
 
 TASKS: Registry[TaskEntry] = Registry("task")
@@ -30,6 +30,7 @@ for _entry in (
     balance.ENTRY_2LINK,
     balance.ENTRY_4LINK,
     cannon.ENTRY,
+    bandit_1d.ENTRY,
 ):
     TASKS.register(_entry.name, _entry)
 # MuJoCo MJX twins of the planar tasks (mujoco is imported only when one is built)
