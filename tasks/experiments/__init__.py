@@ -36,6 +36,12 @@ def register(exp: Experiment) -> Experiment:
 
 def load_all() -> Registry[Experiment]:
     """Import every experiment module (each registers itself) and return the registry."""
-    from tasks.experiments import balance_push, cgb_bandit, pmp_balance4, pmp_via_point  # noqa: F401
+    from tasks.experiments import (  # noqa: F401
+        balance_push,
+        cgb_bandit,
+        lawer,
+        pmp_balance4,
+        pmp_via_point,
+    )
 
     return EXPERIMENTS

@@ -1,0 +1,980 @@
+"""LAWER: fitted Q-iteration by locally advantage-weighted regression (thesis Ch. 4, Algorithm 1).
+
+Notation (N transitions ⟨s_i, a_i, r_i, s'_i, d_i⟩ in a buffer of capacity N; ds, da sizes;
+k = 0 … L−1 the FQI iteration):
+
+  w_i(s)   = exp(−(s_i − s)ᵀ D (s_i − s)),   w_ij = w_i(s_j)         state kernel (no ½ factor)
+  w^a_ij   = exp(−(a_i − a_j)ᵀ D_A (a_i − a_j))                      action kernel
+  φ_i      = γ^{d_i}                                                  discount (γ for MDP steps)
+  Q̃_{k+1}(i) = r_i + φ_i V_k(s'_i)                                    targets (thesis Eq. 4.1)
+  Q_{k+1}(s_i, a_i)  local linear fit in [1, s, a] with W = diag(w_j(s_i) w^a_j(a_i))  (Eq. 4.15)
+  A(i)     = Q_{k+1}(s_i, a_i) − V_k(s_i)                             advantage (old V_k, Algorithm 1)
+  m_A(s_i) = Σ_j w_ij A(j) / Σ_j w_ij                                  (Eq. 4.14)
+  σ²_A(s_i)= Σ_j w_ij (A(j) − m_A(s_j))² / Σ_j w_ij                    (Eq. 4.14 as printed, "literal")
+           = Σ_j w_ij (A(j) − m_A(s_i))² / Σ_j w_ij                    (``variance_form="local_mean"``)
+  Ā(i)     = (A(i) − m_A(s_i)) / σ_A(s_i),   u_i = exp(τ Ā(i))        (Eq. 4.13, Algorithm 1)
+  V_{k+1}(s) = local linear fit in [1, s] of the targets Q̃_{k+1} with U = diag(w_j(s) u_j)  (Eq. 4.16)
+  V_{k+1}(s) ← min(V_{k+1}(s), max_{j: w_j(s) > 0.001} Q̃_{k+1}(j))   upper bound (§4.4.1)
+  π(a|s)   = N(a | μ(s), diag σ²(s)),  μ(s) = local linear fit of the actions with U   (Eq. 4.17)
+  σ²(s)    = (σ²_init α₀ + Σ_j w_j(s) u_j (a_j − μ(s_j))²) / (α₀ + Σ_j w_j(s) u_j)     (Eq. 4.17)
+
+Every local fit is ridge regression (the Ch. 4 footnote): β = (Zᵀ W Z + λI)⁻¹ Zᵀ W y with
+z_j = [1, x̃_j − x̃_q] expanded at the query q, x̃ = √D s (resp. √diag(D, D_A) [s, a]) the
+coordinates in kernel-bandwidth units; the prediction is β₀.
+
+Structure exploited (one FQI run = one data set, L iterations): the kernels and the Q design
+do not change across iterations, so :func:`prepare` computes them once and each iteration
+(:func:`iteration`) is a few kernel–matrix products:
+
+* Q at the data points is a fixed linear map of the targets, Q = H Q̃, H_ij = w^Q_ij g_iᵀz_ij
+  with g_i = (Z_iᵀ W_i Z_i + λI)⁻¹ e₀ (one (1+ds+da)² solve per sample, once).
+* m_A, σ²_A are state-kernel mat-vecs (one each; one with two columns for ``local_mean``).
+* The V fit needs, at the 2N queries {s_i} ∪ {s'_i}, the moments Σ_j w_j(q) u_j [z zᵀ, z Q̃]:
+  one kernel matrix times an (N × P) matrix, P = 1 + 2ds + ds(ds+1)/2 + 1, computed about the
+  data mean and shifted exactly to each query.
+
+Kernel storage (``Config.kernel``):
+
+* ``"dense"`` — the N × N state kernels at {s_i} and {s'_i} and H, stored (3N² floats; 2.7 GB
+  at N = 15000 in float32). Each iteration streams them 1–4 times (Q, m_A, σ_A, V, bound).
+* ``"chunked"`` — nothing of size N²: each kernel product recomputes its kernel in blocks of
+  ``query_chunk`` queries (``lax.map``); Q uses the factorised form Q_i = g_iᵀ Σ_j w^Q_ij z_ij Q̃_j.
+  Memory O(query_chunk · N); for N beyond the dense limit (50000 on a GPU).
+* ``"neighbours"`` — the kernels truncated to the ``n_neighbours`` nearest samples (state
+  distance) of each query, found once per run (chunked top-k); the Q fit uses the same
+  neighbour sets with the product kernel. Storage O(N K (ds + 1)(ds + 2)/2) (the pair design
+  products are stored), iterations O(N K). An approximation: ``Result.truncated_weight``
+  reports the largest state-kernel weight left out (the (K+1)-th neighbour's, over all
+  queries); watch it (≲ 1e-3 is harmless, the bound's own threshold). Exact when K ≥ N.
+  :func:`policy` always uses the full kernel.
+* ``"auto"`` — ``"dense"`` for N ≤ ``dense_max``, else ``"chunked"``.
+
+All three compute the same quantities; dense and chunked agree to rounding.
+
+**Chosen** where the texts are silent (spec part 1 §5):
+
+* τ default 4 (thesis §7.5: "τ was set to 4" for flat LAWER; Ch. 4 gives no value);
+  σ_init default = half the action range ((high − low)/2) — "the bandwidth of the action
+  space"; ridge λ default 1e-6 on every local fit (Q, V and policy), absolute, in units of the
+  summed weights, the slopes measured per kernel bandwidth; the offset is penalised too
+  (expansion at the query, as :mod:`mpjax.regression.lwr`).
+* The upper bound uses the targets Q̃_{k+1}(j) (the vector 𝐐_{k+1} of Eq. 4.15); if no sample
+  has w_j(s) > ``bound_threshold``, the target of the nearest sample bounds.
+* σ_A is floored at 1e-6 (1 + mean_j |A(j)|) (no 0/0 where all neighbours have equal
+  advantages); the exponent τĀ is capped at 50 (u ≤ e⁵⁰, no float32 overflow) and the number
+  of capped weights is reported. u is not normalised (the α₀ prior of Eq. 4.17 depends on its scale).
+* A non-finite V estimate is treated as worst: replaced by the smallest valid target, and counted.
+* Moments are accumulated about the data mean and shifted exactly to each query; the shift's
+  rounding is covered by a jitter 10 ε Σ_j w_j (1 + |x̃_q|²) on the slope diagonal (ε the
+  machine epsilon; 1e-4 of the slope scale at 30 bandwidths from the mean in float32), which
+  keeps an isolated sample's design positive definite. The neighbours mode uses exact pair
+  differences instead (no jitter); :func:`policy` too.
+* The nearest sample (fallback of the upper bound) is the one of smallest D-distance.
+* V_0 = 0 at every FQI run (Algorithm 1); the policy uses the last iteration's u.
+* The policy mean is clipped to the action box; the variance uses μ(s_j) at the data points,
+  computed once at the end of :func:`fit` (``Result.action_mean``).
+* Local forgetting (:func:`forget`; the texts give no rule): the kernel density
+  ρ_i = Σ_j w_ij of every sample is computed; samples with ρ_i above a threshold (default: the
+  median density) are "oversampled"; to bring the data set down to ``max_samples`` the oldest
+  oversampled samples go first, then (only if needed) the oldest of the rest.
+
+References: G. Neumann, PhD thesis (TU Graz 2012), Ch. 4 (Algorithm 1, Eqs. 4.13–4.17 and the
+ridge footnote) and §7.3; G. Neumann, J. Peters, "Fitted Q-iteration by advantage weighted
+regression", NIPS 2009; C. G. Atkeson, A. W. Moore, S. Schaal, "Locally weighted learning",
+AI Review 11 (1997).
+"""
+
+from __future__ import annotations
+
+import math
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+from mpjax._struct import config_dataclass, pytree_dataclass, static_field
+from mpjax.regression.kernels import sq_dist_matrix
+from mpjax.regression.lwr import _shift, _spd_solve
+from mpjax.value import fqi
+from mpjax.value.fqi import Transitions
+
+__all__ = [
+    "Cache",
+    "Config",
+    "Params",
+    "Result",
+    "check_params",
+    "default_params",
+    "density",
+    "fit",
+    "forget",
+    "iteration",
+    "policy",
+    "prepare",
+]
+
+KERNELS = ("auto", "dense", "chunked", "neighbours")
+VARIANCE_FORMS = ("literal", "local_mean")
+EXPONENT_MAX = 50.0  # cap on τĀ: u ≤ e⁵⁰ stays far from float32 overflow in the moment sums
+_HIGHEST = lax.Precision.HIGHEST
+
+
+@config_dataclass
+class Config:
+    """Static switches and sizes of LAWER.
+
+    Attributes:
+      n_iterations: L, FQI iterations per run (pendulum 150, acrobot 100, puddle worlds 50).
+      variance_form: ``"literal"`` (Eq. 4.14 as printed, m_A(s_j)) or ``"local_mean"`` (m_A(s_i)).
+      bound_threshold: kernel weight above which a sample's target bounds V (thesis: 0.001).
+      kernel: ``"auto"``, ``"dense"``, ``"chunked"`` or ``"neighbours"`` (module docstring).
+      dense_max: largest N for which ``"auto"`` picks ``"dense"``.
+      query_chunk: queries per block in the chunked computations.
+      n_neighbours: K, neighbours per query for ``kernel="neighbours"``.
+    """
+
+    n_iterations: int = 150
+    variance_form: str = "literal"
+    bound_threshold: float = 1e-3
+    kernel: str = "auto"
+    dense_max: int = 16384
+    query_chunk: int = 512
+    n_neighbours: int = 256
+
+    def __post_init__(self):
+        for name in ("n_iterations", "dense_max", "query_chunk", "n_neighbours"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+                raise ValueError(f"lawer.Config.{name}={value!r} must be an integer ≥ 1")
+        if self.variance_form not in VARIANCE_FORMS:
+            raise ValueError(
+                f"lawer.Config.variance_form={self.variance_form!r} is not known; allowed: {', '.join(VARIANCE_FORMS)}"
+            )
+        if self.kernel not in KERNELS:
+            raise ValueError(f"lawer.Config.kernel={self.kernel!r} is not known; allowed: {', '.join(KERNELS)}")
+        t = self.bound_threshold
+        if isinstance(t, bool) or not isinstance(t, int | float) or not (0.0 < t < 1.0):
+            raise ValueError(f"lawer.Config.bound_threshold={t!r} must be a number in (0, 1)")
+
+    def mode(self, n: int) -> str:
+        """The kernel storage used for a data set of capacity n (resolves ``"auto"``)."""
+        if self.kernel != "auto":
+            return self.kernel
+        return "dense" if n <= self.dense_max else "chunked"
+
+
+@pytree_dataclass
+class Params:
+    """What one may sweep or vmap (all float arrays).
+
+    Attributes:
+      state_metric: (ds,) diagonal of D (inverse squared bandwidths; pendulum (30, 3)).
+      action_metric: (da,) diagonal of D_A (pendulum (2,)).
+      tau: () greediness τ > 0 of u = exp(τĀ).
+      gamma: () discount γ ∈ (0, 1] per unit of duration (0.99 in all Ch. 4 experiments).
+      ridge: () ridge λ ≥ 0 of every local fit.
+      alpha0: () prior weight α₀ ≥ 0 of σ²_init in Eq. 4.17 (thesis: 3).
+      sigma_init: (da,) σ_init > 0, the prior exploration standard deviation.
+      action_low: (da,) lower action bounds.
+      action_high: (da,) upper action bounds.
+    """
+
+    state_metric: jax.Array
+    action_metric: jax.Array
+    tau: jax.Array
+    gamma: jax.Array
+    ridge: jax.Array
+    alpha0: jax.Array
+    sigma_init: jax.Array
+    action_low: jax.Array
+    action_high: jax.Array
+
+
+@pytree_dataclass
+class Cache:
+    """What one FQI run precomputes once per data set (:func:`prepare`); shapes for N samples.
+
+    Attributes:
+      mode: the resolved kernel storage (static).
+      valid: (N,) bool; factors: (N,) discounts φ_i.
+      xs, xn: (N, ds) states and successors in bandwidth units, √D (s − s̄).
+      xq: (N, ds + da) state-actions in bandwidth units.
+      ws, wn: state kernels at the queries {s_i} and {s'_i}: (N, N) dense, (N, K) neighbours,
+        None chunked.
+      hat: the Q map H: (N, N) dense, (N, K) neighbours, None chunked.
+      idx_s, idx_n: (N, K) int32 neighbour indices (neighbours mode, else None).
+      zs, zn: (N, c, K) pair design products [1, Δ, Δ_a Δ_b] of the neighbours, Δ = x̃_j − x̃_q,
+        c = (ds + 1)(ds + 2)/2 (neighbours mode, else None).
+      g: (N, 1 + ds + da) rows g_i of the Q solve (chunked mode uses them each iteration).
+      row_sum: (N,) Σ_j w_ij at the queries {s_i}.
+      nearest_s, nearest_n: (N,) int32 the sample of largest state weight for each query.
+      truncated_weight: () largest kernel weight left out by the neighbour lists (0 otherwise).
+    """
+
+    valid: jax.Array
+    factors: jax.Array
+    xs: jax.Array
+    xn: jax.Array
+    xq: jax.Array
+    ws: jax.Array | None
+    wn: jax.Array | None
+    hat: jax.Array | None
+    idx_s: jax.Array | None
+    idx_n: jax.Array | None
+    zs: jax.Array | None
+    zn: jax.Array | None
+    g: jax.Array
+    row_sum: jax.Array
+    nearest_s: jax.Array
+    nearest_n: jax.Array
+    truncated_weight: jax.Array
+    mode: str = static_field(default="dense")
+
+
+@pytree_dataclass
+class Result:
+    """The outcome of one LAWER FQI run (:func:`fit`); shapes for N samples.
+
+    Attributes:
+      v_s: (N,) V_L(s_i).
+      v_next: (N,) V_L(s'_i).
+      q_targets: (N,) the last targets Q̃_L(i).
+      q_fit: (N,) Q_L(s_i, a_i).
+      u: (N,) the last advantage weights u_i (0 in invalid rows).
+      action_mean: (N, da) the policy mean μ(s_j) at the data states (unclipped).
+      truncated_weight: () see :class:`Cache`.
+      metrics: dict of (L,) arrays per iteration: ``delta_v`` (mean |V_{k+1}(s_i) − V_k(s_i)|),
+        ``max_delta_v``, ``v_mean``, ``n_nonfinite`` (V estimates replaced as worst),
+        ``n_bounded`` (V estimates lowered by the upper bound), ``n_exp_capped`` (τĀ capped).
+    """
+
+    v_s: jax.Array
+    v_next: jax.Array
+    q_targets: jax.Array
+    q_fit: jax.Array
+    u: jax.Array
+    action_mean: jax.Array
+    truncated_weight: jax.Array
+    metrics: dict
+
+
+# ---------------------------------------------------------------------------------------------
+# Parameters and validation
+
+
+def _concrete(value) -> np.ndarray | None:
+    if isinstance(value, jax.core.Tracer):
+        return None
+    return np.asarray(value)
+
+
+def default_params(
+    config: Config,
+    state_metric,
+    action_metric,
+    action_low,
+    action_high,
+    *,
+    tau: float = 4.0,
+    gamma: float = 0.99,
+    ridge: float = 1e-6,
+    alpha0: float = 3.0,
+    sigma_init=None,
+    dtype=jnp.float32,
+) -> Params:
+    """Validated :class:`Params` with the thesis' constants (α₀ = 3, γ = 0.99) and the module's choices.
+
+    Args:
+      config: the configuration (unused except for validation symmetry).
+      state_metric: (ds,) diagonal of D.
+      action_metric: (da,) diagonal of D_A.
+      action_low, action_high: (da,) action box (scalars are broadcast).
+      tau, gamma, ridge, alpha0: scalars (see :class:`Params`).
+      sigma_init: (da,) or scalar σ_init; default (high − low) / 2.
+      dtype: float dtype of all fields.
+
+    Raises:
+      ValueError: see :func:`check_params`.
+    """
+    del config
+    sm = jnp.asarray(state_metric, dtype)
+    am = jnp.asarray(action_metric, dtype)
+    if sm.ndim != 1 or am.ndim != 1:
+        raise ValueError(
+            f"state_metric {tuple(sm.shape)} and action_metric {tuple(am.shape)} must be 1-D diagonals (ds,), (da,)"
+        )
+    da = am.shape[0]
+    low = jnp.broadcast_to(jnp.asarray(action_low, dtype), (da,))
+    high = jnp.broadcast_to(jnp.asarray(action_high, dtype), (da,))
+    sig = 0.5 * (high - low) if sigma_init is None else jnp.broadcast_to(jnp.asarray(sigma_init, dtype), (da,))
+    params = Params(
+        state_metric=sm,
+        action_metric=am,
+        tau=jnp.asarray(tau, dtype),
+        gamma=jnp.asarray(gamma, dtype),
+        ridge=jnp.asarray(ridge, dtype),
+        alpha0=jnp.asarray(alpha0, dtype),
+        sigma_init=sig,
+        action_low=low,
+        action_high=high,
+    )
+    check_params(params, sm.shape[0], da)
+    return params
+
+
+def check_params(params: Params, ds: int, da: int) -> None:
+    """Raise ``ValueError`` for fields of the wrong shape or (when concrete) out of range.
+
+    τ > 0, γ ∈ (0, 1], λ ≥ 0, α₀ ≥ 0, metrics > 0, σ_init > 0, low < high, all finite.
+    """
+    shapes = {
+        "state_metric": (ds,),
+        "action_metric": (da,),
+        "sigma_init": (da,),
+        "action_low": (da,),
+        "action_high": (da,),
+        "tau": (),
+        "gamma": (),
+        "ridge": (),
+        "alpha0": (),
+    }
+    for name, shape in shapes.items():
+        got = tuple(np.shape(getattr(params, name)))
+        if got != shape:
+            raise ValueError(f"lawer.Params.{name} has shape {got}; expected {shape} (ds={ds}, da={da})")
+    rules = {
+        "state_metric": (lambda v: v > 0, "> 0"),
+        "action_metric": (lambda v: v > 0, "> 0"),
+        "sigma_init": (lambda v: v > 0, "> 0"),
+        "tau": (lambda v: v > 0, "> 0"),
+        "gamma": (lambda v: (v > 0) & (v <= 1), "in (0, 1]"),
+        "ridge": (lambda v: v >= 0, "≥ 0"),
+        "alpha0": (lambda v: v >= 0, "≥ 0"),
+    }
+    for name, (ok, text) in rules.items():
+        v = _concrete(getattr(params, name))
+        if v is not None and not (np.all(np.isfinite(v)) and np.all(ok(v))):
+            raise ValueError(f"lawer.Params.{name}={v!r} must be finite and {text}")
+    low, high = _concrete(params.action_low), _concrete(params.action_high)
+    if low is not None and high is not None and not (np.all(np.isfinite(low + high)) and np.all(low < high)):
+        raise ValueError(f"lawer.Params.action_low={low!r} must be finite and < action_high={high!r}")
+
+
+def _check_data(params: Params, transitions: Transitions) -> None:
+    if not isinstance(transitions, Transitions):
+        raise ValueError(f"transitions is a {type(transitions).__name__}; expected fqi.Transitions")
+    ds, da = transitions.s.shape[1], transitions.a.shape[1]
+    check_params(params, ds, da)
+
+
+# ---------------------------------------------------------------------------------------------
+# Kernel operators: rows are queries, columns the N samples (invalid samples have weight 0)
+
+
+def _sq(q: jax.Array, x: jax.Array) -> jax.Array:
+    """(Mq, N) squared distances in bandwidth units (identity metric)."""
+    return sq_dist_matrix(q, x, jnp.ones((q.shape[1],), q.dtype))
+
+
+def _blocks(config: Config, queries: jax.Array, fn):
+    """Apply fn to blocks of ``query_chunk`` query rows (``lax.map``) and concatenate along rows."""
+    m = queries.shape[0]
+    mq = min(config.query_chunk, m)
+    nb = math.ceil(m / mq)
+    padded = jnp.pad(queries, ((0, nb * mq - m), (0, 0)), mode="edge")
+    out = lax.map(fn, padded.reshape(nb, mq, queries.shape[1]))
+    return jax.tree.map(lambda v: v.reshape((nb * mq, *v.shape[2:]))[:m], out)
+
+
+def _gather(v: jax.Array, idx: jax.Array) -> jax.Array:
+    """v[idx], materialised: an optimisation barrier keeps XLA from re-doing the gather inside
+    every reduction that uses it (measured 5-10x slower on the CPU without it)."""
+    return lax.optimization_barrier(v[idx])
+
+
+def _apply(config, cache: Cache, which: str, cols: jax.Array) -> jax.Array:
+    """Σ_j w_qj cols_j for the state kernel at {s_i} (``which="s"``) or {s'_i} (``"n"``): (N, c)."""
+    w = cache.ws if which == "s" else cache.wn
+    if cache.mode == "dense":
+        return jnp.matmul(w, cols, precision=_HIGHEST)
+    if cache.mode == "neighbours":
+        idx = cache.idx_s if which == "s" else cache.idx_n
+        if cols.shape[1] == 1:
+            return jnp.sum(w * _gather(cols[:, 0], idx), axis=1)[:, None]
+        return jnp.einsum("qk,qkc->qc", w, cols[idx], precision=_HIGHEST)
+    queries = cache.xs if which == "s" else cache.xn
+    vmask = cache.valid.astype(cols.dtype)
+
+    def block(q):
+        return jnp.matmul(jnp.exp(-_sq(q, cache.xs)) * vmask[None, :], cols, precision=_HIGHEST)
+
+    return _blocks(config, queries, block)
+
+
+def _masked_max(config, cache: Cache, which: str, y: jax.Array) -> jax.Array:
+    """max_{j: w_qj > threshold} y_j at each query (−inf where no sample qualifies): (N,)."""
+    thr = config.bound_threshold
+    w = cache.ws if which == "s" else cache.wn
+    if cache.mode == "dense":
+        return jnp.max(jnp.where(w > thr, y[None, :], -jnp.inf), axis=1)
+    if cache.mode == "neighbours":
+        idx = cache.idx_s if which == "s" else cache.idx_n
+        return jnp.max(jnp.where(w > thr, y[idx], -jnp.inf), axis=1)
+    queries = cache.xs if which == "s" else cache.xn
+    limit = -math.log(thr)  # w > thr ⇔ squared distance < −ln thr
+
+    def block(q):
+        near = (_sq(q, cache.xs) < limit) & cache.valid[None, :]
+        return jnp.max(jnp.where(near, y[None, :], -jnp.inf), axis=1)
+
+    return _blocks(config, queries, block)
+
+
+def _apply_hat(config, cache: Cache, y: jax.Array) -> jax.Array:
+    """Q_{k+1}(s_i, a_i) = Σ_j H_ij Q̃_j (thesis Eq. 4.15 at the data points): (N,)."""
+    if cache.mode == "dense":
+        return jnp.matmul(cache.hat, y, precision=_HIGHEST)
+    if cache.mode == "neighbours":
+        return jnp.sum(cache.hat * _gather(y, cache.idx_s), axis=1)
+    # Factorised: Q_i = g_iᵀ Σ_j w^Q_ij [1, x̃_j − x̃_i] Q̃_j.
+    xq = cache.xq
+    vmask = cache.valid.astype(y.dtype)
+    cols = jnp.concatenate([y[:, None], xq * y[:, None]], axis=1)
+
+    def block(q):
+        return jnp.matmul(jnp.exp(-_sq(q, xq)) * vmask[None, :], cols, precision=_HIGHEST)
+
+    m = _blocks(config, xq, block)  # (N, 1 + d)
+    b = jnp.concatenate([m[:, :1], m[:, 1:] - xq * m[:, :1]], axis=1)
+    return jnp.sum(cache.g * b, axis=1)
+
+
+# ---------------------------------------------------------------------------------------------
+# Local linear fits from moments
+
+
+def _moment_columns(x: jax.Array, y: jax.Array, u: jax.Array) -> jax.Array:
+    """Per-sample columns u_j [1, x_j, x_j x_jᵀ (upper), y_j, x_j ⊗ y_j]: (N, P); y (N, k)."""
+    n, d = x.shape
+    iu, ju = np.triu_indices(d + 1)
+    z = jnp.concatenate([jnp.ones((n, 1), x.dtype), x], axis=1)
+    zy = (z[:, :, None] * y[:, None, :]).reshape(n, -1)
+    return u[:, None] * jnp.concatenate([z[:, iu] * z[:, ju], zy], axis=1)
+
+
+def _jitter(a: jax.Array, queries: jax.Array) -> jax.Array:
+    """Add 10 ε a₀₀ (1 + |q|²) to the slope diagonal of moments shifted from the origin to q.
+
+    The shift cancels terms of size |q|² a₀₀; its rounding (a few ε |q|² a₀₀) could make an
+    isolated sample's design indefinite. The jitter is far below the statistical scale of the
+    slope moments (≈ a₀₀ / 2 in bandwidth units) for |q| ≲ 100 bandwidths in float32.
+    """
+    n = a.shape[-1]
+    eps = jnp.finfo(a.dtype).eps
+    scale = 10.0 * eps * a[:, 0, 0] * (1.0 + jnp.sum(queries * queries, axis=1))  # (Q,)
+    diag = jnp.concatenate([jnp.zeros((1,), a.dtype), jnp.ones((n - 1,), a.dtype)])
+    return a + scale[:, None, None] * jnp.diag(diag)[None, :, :]
+
+
+def _solve_moments(m: jax.Array, queries: jax.Array, k: int, ridge) -> tuple[jax.Array, jax.Array]:
+    """Local linear predictions at the queries from moments about the origin.
+
+    Args:
+      m: (Q, P) Σ_j w_qj columns of :func:`_moment_columns`.
+      queries: (Q, d) query coordinates (same units as the moments).
+      k: number of targets.
+      ridge: () λ.
+
+    Returns:
+      (prediction (Q, k), weight sum (Q,)).
+    """
+    q, d = queries.shape
+    n = d + 1
+    iu, ju = np.triu_indices(n)
+    index = np.zeros((n, n), np.int64)
+    index[iu, ju] = index[ju, iu] = np.arange(len(iu))
+    a = m[:, index]  # (Q, n, n)
+    b = m[:, len(iu) :].reshape(q, n, k)
+    a, b = _shift(a, b, -queries)  # expand at the query: z = [1, x − q]
+    a = _jitter(a, queries)
+    eye = jnp.eye(n, dtype=m.dtype)
+    beta = _spd_solve(a + ridge * eye[None, :, :], b)  # ridge footnote of Ch. 4
+    return beta[:, 0, :], a[:, 0, 0]
+
+
+def _pair_index(d: int) -> np.ndarray:
+    """(d+1, d+1) positions of z_a z_b in the pair features [1, dx, dx_a dx_b (a ≤ b)]."""
+    index = np.zeros((d + 1, d + 1), np.int64)
+    index[0, :] = index[:, 0] = np.arange(d + 1)
+    for pos, (i, j) in enumerate(zip(*np.triu_indices(d), strict=True)):
+        index[i + 1, j + 1] = index[j + 1, i + 1] = d + 1 + pos
+    return index
+
+
+def _pair_features(dx: jax.Array) -> jax.Array:
+    """Per-pair design products [1, dx, dx_a dx_b (a ≤ b)] of dx (Q, K, d), laid out (Q, c, K)."""
+    iu, ju = np.triu_indices(dx.shape[2])
+    feats = jnp.concatenate([jnp.ones_like(dx[:, :, :1]), dx, dx[:, :, iu] * dx[:, :, ju]], axis=2)
+    return jnp.swapaxes(feats, 1, 2)
+
+
+def _pair_fit(w: jax.Array, feats: jax.Array, y: jax.Array, ridge) -> jax.Array:
+    """Local linear predictions β₀ from explicit pairs (designs z = [1, dx] expanded at the query).
+
+    Args:
+      w: (Q, K) pair weights.
+      feats: (Q, c, K) :func:`_pair_features` of the pair differences dx = x̃_j − x̃_q.
+      y: (Q, K) pair targets.
+      ridge: () λ.
+
+    Returns:
+      (Q,) predictions.
+    """
+    c = feats.shape[1]
+    d = round((math.sqrt(8 * c + 1) - 3) / 2)  # c = (d + 1)(d + 2) / 2
+    m = jnp.einsum("qk,qck->qc", w, feats, precision=_HIGHEST)  # contiguous K: one dot per feature
+    # All c features, of which the first d + 1 are used: slicing feats costs a copy (measured 2x slower).
+    b = jnp.einsum("qk,qck->qc", w * y, feats, precision=_HIGHEST)[:, : d + 1]
+    a = m[:, _pair_index(d)] + ridge * jnp.eye(d + 1, dtype=w.dtype)[None, :, :]
+    return _spd_solve(a, b[:, :, None])[:, 0, 0]
+
+
+# ---------------------------------------------------------------------------------------------
+# Precomputation
+
+
+def _neighbours(config: Config, queries: jax.Array, data: jax.Array, valid: jax.Array, k: int):
+    """Indices (Q, K) and squared distances (Q, K) of the K nearest valid samples; (K+1)-th distance (Q,)."""
+    big = jnp.asarray(jnp.finfo(data.dtype).max, data.dtype)
+    kk = min(k + 1, data.shape[0])
+
+    def block(q):
+        d2 = jnp.where(valid[None, :], _sq(q, data), big)
+        neg, idx = lax.top_k(-d2, kk)
+        return idx.astype(jnp.int32), -neg
+
+    idx, d2 = _blocks(config, queries, block)
+    if kk > k:
+        return idx[:, :k], d2[:, :k], d2[:, k]
+    return idx, d2, jnp.full((queries.shape[0],), big, data.dtype)
+
+
+@partial(jax.jit, static_argnums=0)
+def prepare(config: Config, params: Params, transitions: Transitions) -> Cache:
+    """Everything of one FQI run that does not change across its L iterations.
+
+    Kernels (or neighbour lists) at the queries {s_i} and {s'_i}, the Q map H (or its rows
+    g_i), kernel row sums, nearest samples and the discounts φ_i = γ^{d_i}.
+
+    Args:
+      config: static configuration (``config.mode(N)`` picks the storage).
+      params: metrics D, D_A, γ, λ.
+      transitions: N transitions (a fixed-capacity buffer; invalid rows are ignored).
+
+    Returns:
+      The :class:`Cache`.
+    """
+    t = transitions
+    n, ds = t.s.shape
+    mode = config.mode(n)
+    dtype = t.r.dtype
+    valid = t.valid
+    vmask = valid.astype(dtype)
+    count = jnp.maximum(jnp.sum(vmask), 1.0)
+    s = jnp.where(valid[:, None], t.s, 0.0)
+    sn = jnp.where(valid[:, None], t.s_next, 0.0)
+    a = jnp.where(valid[:, None], t.a, 0.0)
+    s_mean = jnp.sum(s, axis=0) / count
+    a_mean = jnp.sum(a, axis=0) / count
+    sq_s, sq_a = jnp.sqrt(params.state_metric.astype(dtype)), jnp.sqrt(params.action_metric.astype(dtype))
+    xs = (s - s_mean[None, :]) * sq_s[None, :]
+    xn = jnp.where(valid[:, None], (sn - s_mean[None, :]) * sq_s[None, :], 0.0)
+    xa = (a - a_mean[None, :]) * sq_a[None, :]
+    xq = jnp.concatenate([xs, xa], axis=1)
+    ridge = params.ridge.astype(dtype)
+    factors = fqi.discount_factors(t, gamma=params.gamma.astype(dtype))
+    zero = jnp.zeros((), dtype)
+    ones = vmask[:, None]
+    p = xq.shape[1] + 1
+    e0 = jnp.zeros((n, p, 1), dtype).at[:, 0, 0].set(1.0)
+
+    if mode == "dense":
+        d2s = jnp.where(valid[None, :], _sq(xs, xs), jnp.inf)
+        d2n = jnp.where(valid[None, :], _sq(xn, xs), jnp.inf)
+        ws, wn = jnp.exp(-d2s), jnp.exp(-d2n)
+        wq = ws * jnp.exp(-_sq(xa, xa))  # product kernel of Eq. 4.15
+        a_q, _ = _q_system(
+            jnp.matmul(wq, _moment_columns(xq, jnp.zeros((n, 1), dtype), vmask), precision=_HIGHEST), xq, ridge
+        )
+        g = _spd_solve(a_q, e0)[:, :, 0]  # g_i = (Z_iᵀW_iZ_i + λI)⁻¹ e₀
+        c = g[:, 0] - jnp.sum(g[:, 1:] * xq, axis=1)
+        hat = wq * (c[:, None] + jnp.matmul(g[:, 1:], xq.T, precision=_HIGHEST))
+        row_sum = jnp.sum(ws, axis=1)
+        cache = Cache(
+            valid=valid,
+            factors=factors,
+            xs=xs,
+            xn=xn,
+            xq=xq,
+            ws=ws,
+            wn=wn,
+            hat=hat,
+            idx_s=None,
+            idx_n=None,
+            zs=None,
+            zn=None,
+            g=g,
+            row_sum=row_sum,
+            nearest_s=jnp.argmin(d2s, axis=1).astype(jnp.int32),  # by distance: far weights underflow
+            nearest_n=jnp.argmin(d2n, axis=1).astype(jnp.int32),
+            truncated_weight=zero,
+            mode=mode,
+        )
+    elif mode == "neighbours":
+        k = min(config.n_neighbours, n)
+        idx_s, d2_s, out_s = _neighbours(config, xs, xs, valid, k)
+        idx_n, d2_n, out_n = _neighbours(config, xn, xs, valid, k)
+        ws = jnp.exp(-d2_s) * vmask[idx_s]
+        wn = jnp.exp(-d2_n) * vmask[idx_n]
+        dq = xq[idx_s] - xq[:, None, :]  # (N, K, p − 1) exact pairwise differences
+        wq = ws * jnp.exp(-jnp.sum(jnp.square(dq[:, :, ds:]), axis=2))
+        z = jnp.concatenate([jnp.ones((n, k, 1), dtype), dq], axis=2)
+        a_q = jnp.einsum("qk,qka,qkb->qab", wq, z, z, precision=_HIGHEST) + ridge * jnp.eye(p, dtype=dtype)[None]
+        g = _spd_solve(a_q, e0)[:, :, 0]
+        hat = wq * jnp.einsum("qkp,qp->qk", z, g, precision=_HIGHEST)
+        zs = _pair_features(dq[:, :, :ds])  # (N, c, K), constant over the iterations
+        zn = _pair_features(xs[idx_n] - xn[:, None, :])
+        truncated = jnp.maximum(
+            jnp.max(jnp.where(valid, jnp.exp(-out_s), 0.0)), jnp.max(jnp.where(valid, jnp.exp(-out_n), 0.0))
+        )
+        cache = Cache(
+            valid=valid,
+            factors=factors,
+            xs=xs,
+            xn=xn,
+            xq=xq,
+            ws=ws,
+            wn=wn,
+            hat=hat,
+            idx_s=idx_s,
+            idx_n=idx_n,
+            zs=zs,
+            zn=zn,
+            g=g,
+            row_sum=jnp.sum(ws, axis=1),
+            nearest_s=idx_s[:, 0],
+            nearest_n=idx_n[:, 0],
+            truncated_weight=truncated.astype(dtype),
+            mode=mode,
+        )
+    else:  # chunked
+        cols = _moment_columns(xq, jnp.zeros((n, 1), dtype), vmask)
+
+        def q_block(q):
+            return jnp.matmul(jnp.exp(-_sq(q, xq)) * vmask[None, :], cols, precision=_HIGHEST)
+
+        a_q, _ = _q_system(_blocks(config, xq, q_block), xq, ridge)
+        g = _spd_solve(a_q, e0)[:, :, 0]
+
+        def near_block(q):
+            d2 = jnp.where(valid[None, :], _sq(q, xs), jnp.inf)
+            return jnp.argmin(d2, axis=1).astype(jnp.int32)
+
+        base = Cache(
+            valid=valid,
+            factors=factors,
+            xs=xs,
+            xn=xn,
+            xq=xq,
+            ws=None,
+            wn=None,
+            hat=None,
+            idx_s=None,
+            idx_n=None,
+            zs=None,
+            zn=None,
+            g=g,
+            row_sum=jnp.zeros((n,), dtype),
+            nearest_s=_blocks(config, xs, near_block),
+            nearest_n=_blocks(config, xn, near_block),
+            truncated_weight=zero,
+            mode=mode,
+        )
+        row_sum = _apply(config, base, "s", ones)[:, 0]
+        cache = base.replace(row_sum=row_sum)
+    return cache
+
+
+def _q_system(m: jax.Array, xq: jax.Array, ridge) -> tuple[jax.Array, jax.Array]:
+    """Z_iᵀ W_i Z_i + λI expanded at each sample (from origin moments m (N, P) with k = 1): (N, p, p)."""
+    n, d = xq.shape
+    p = d + 1
+    iu, ju = np.triu_indices(p)
+    index = np.zeros((p, p), np.int64)
+    index[iu, ju] = index[ju, iu] = np.arange(len(iu))
+    a = m[:, index]
+    b = m[:, len(iu) :].reshape(n, p, 1)
+    a, b = _shift(a, b, -xq)
+    return _jitter(a, xq) + ridge * jnp.eye(p, dtype=m.dtype)[None, :, :], b
+
+
+# ---------------------------------------------------------------------------------------------
+# One FQI iteration and the full run
+
+
+def _iteration(config: Config, params: Params, t: Transitions, v_s, v_next, cache: Cache):
+    valid = cache.valid
+    dtype = t.r.dtype
+    vmask = valid.astype(dtype)
+    count = jnp.maximum(jnp.sum(vmask), 1.0)
+    y = fqi.targets(t, v_next, cache.factors)  # Algorithm 1: Q̃_{k+1}(i) = r_i + γ V_k(s'_i)
+    y_s = _gather(y, cache.idx_s) if cache.mode == "neighbours" else None  # shared by Q, V and the bound
+    q = _apply_hat(config, cache, y) if y_s is None else jnp.sum(cache.hat * y_s, axis=1)  # Eq. 4.15 at (s_i, a_i)
+    adv = jnp.where(valid, q - v_s, 0.0)  # Algorithm 1: A(i) = Q_{k+1}(s_i, a_i) − V_k(s_i)
+    rs = jnp.maximum(cache.row_sum, jnp.finfo(dtype).tiny)
+    if config.variance_form == "literal":
+        m = _apply(config, cache, "s", adv[:, None])[:, 0] / rs  # thesis Eq. 4.14, m_A(s_i)
+        dev = jnp.where(valid, jnp.square(adv - m), 0.0)
+        var = _apply(config, cache, "s", dev[:, None])[:, 0] / rs  # Eq. 4.14 as printed: A(j) − m_A(s_j)
+    else:
+        centre = jnp.sum(adv) / count  # global shift: less cancellation in E[A²] − E[A]²
+        ac = jnp.where(valid, adv - centre, 0.0)
+        mom = _apply(config, cache, "s", jnp.stack([ac, ac * ac], axis=1)) / rs[:, None]
+        m = mom[:, 0] + centre
+        var = mom[:, 1] - jnp.square(mom[:, 0])  # Σ_j w_ij (A(j) − m_A(s_i))² / Σ_j w_ij
+    floor = 1e-6 * (1.0 + jnp.sum(jnp.abs(adv)) / count)
+    sd = jnp.maximum(jnp.sqrt(jnp.maximum(var, 0.0)), floor)
+    expo = params.tau.astype(dtype) * (adv - m) / sd  # τĀ(s_i, a_i), thesis Eq. 4.13
+    capped = valid & (expo > EXPONENT_MAX)
+    u = jnp.exp(jnp.minimum(expo, EXPONENT_MAX))
+    u = jnp.where(valid & jnp.isfinite(u), u, 0.0)  # Algorithm 1: u_i = exp(τ(A(i) − m_A(s_i))/σ_A(s_i))
+    cols = None if cache.mode == "neighbours" else _moment_columns(cache.xs, y[:, None], u)
+    ridge = params.ridge.astype(dtype)
+    y_worst = jnp.min(jnp.where(valid, y, jnp.inf))
+    y_worst = jnp.where(jnp.isfinite(y_worst), y_worst, 0.0)
+
+    def value_at(which, queries, nearest):
+        if cache.mode == "neighbours":  # exact pair designs, gathers of u and Q̃ only
+            idx = cache.idx_s if which == "s" else cache.idx_n
+            w, z = (cache.ws, cache.zs) if which == "s" else (cache.wn, cache.zn)
+            y_g = y_s if which == "s" else _gather(y, idx)
+            fit = _pair_fit(lax.optimization_barrier(w * _gather(u, idx)), z, y_g, ridge)  # thesis Eq. 4.16
+            bound = jnp.max(jnp.where(w > config.bound_threshold, y_g, -jnp.inf), axis=1)  # §4.4.1
+        else:
+            fit = _solve_moments(_apply(config, cache, which, cols), queries, 1, ridge)[0][:, 0]  # thesis Eq. 4.16
+            bound = _masked_max(config, cache, which, y)  # §4.4.1: max_{j: w_j(s) > 0.001} Q̃_{k+1}(j)
+        bound = jnp.where(bound > -jnp.inf, bound, y[nearest])
+        bad = ~jnp.isfinite(fit)
+        fit = jnp.where(bad, y_worst, fit)
+        bounded = fit > bound
+        return jnp.where(valid, jnp.minimum(fit, bound), 0.0), bad & valid, bounded & valid
+
+    v_s_new, bad_s, bnd_s = value_at("s", cache.xs, cache.nearest_s)
+    v_n_new, bad_n, bnd_n = value_at("n", cache.xn, cache.nearest_n)
+    delta = jnp.where(valid, jnp.abs(v_s_new - v_s), 0.0)
+    i32 = jnp.int32
+    metrics = {
+        "delta_v": jnp.sum(delta) / count,
+        "max_delta_v": jnp.max(delta),
+        "v_mean": jnp.sum(v_s_new) / count,
+        "n_nonfinite": jnp.sum(bad_s.astype(i32)) + jnp.sum(bad_n.astype(i32)),
+        "n_bounded": jnp.sum(bnd_s.astype(i32)) + jnp.sum(bnd_n.astype(i32)),
+        "n_exp_capped": jnp.sum(capped.astype(i32)),
+    }
+    return v_s_new, v_n_new, u, {"q_targets": y, "q_fit": jnp.where(valid, q, 0.0), "metrics": metrics}
+
+
+@partial(jax.jit, static_argnums=0)
+def _iteration_jit(config, params, t, v_s, v_next, cache):
+    return _iteration(config, params, t, v_s, v_next, cache)
+
+
+def iteration(config: Config, params: Params, transitions: Transitions, v_s, v_next, cache: Cache):
+    """One FQI iteration of Algorithm 1 over all N samples (one jitted call).
+
+    Args:
+      config: static configuration.
+      params: τ, γ, λ, metrics.
+      transitions: the N transitions of :func:`prepare`.
+      v_s: (N,) V_k(s_i).
+      v_next: (N,) V_k(s'_i).
+      cache: :func:`prepare` (config, params, transitions).
+
+    Returns:
+      (v_s (N,) V_{k+1}(s_i), v_next (N,) V_{k+1}(s'_i), u (N,) advantage weights, aux) with aux
+      = {"q_targets": (N,) Q̃_{k+1}, "q_fit": (N,) Q_{k+1}(s_i, a_i), "metrics": dict of () arrays
+      (the keys of :class:`Result`'s metrics)}.
+    """
+    n = transitions.r.shape[0]
+    if np.shape(v_s) != (n,) or np.shape(v_next) != (n,):
+        raise ValueError(f"v_s {np.shape(v_s)} and v_next {np.shape(v_next)} must have shape ({n},)")
+    return _iteration_jit(config, params, transitions, v_s, v_next, cache)
+
+
+@partial(jax.jit, static_argnums=0)
+def _fit(config: Config, params: Params, t: Transitions) -> Result:
+    cache = prepare(config, params, t)
+    n = t.r.shape[0]
+    zeros = jnp.zeros((n,), t.r.dtype)
+
+    def step(carry, _):
+        v_s, v_n, _, _, _ = carry
+        v_s, v_n, u, aux = _iteration(config, params, t, v_s, v_n, cache)
+        return (v_s, v_n, u, aux["q_targets"], aux["q_fit"]), aux["metrics"]
+
+    (v_s, v_n, u, y, q), metrics = lax.scan(step, (zeros, zeros, zeros, zeros, zeros), None, length=config.n_iterations)
+    # Policy mean at the data states (for the variance of Eq. 4.17), same kernel as V.
+    a = jnp.where(t.valid[:, None], t.a, 0.0)
+    mom = _apply(config, cache, "s", _moment_columns(cache.xs, a, u))
+    mu, _ = _solve_moments(mom, cache.xs, a.shape[1], params.ridge.astype(t.r.dtype))  # thesis Eq. 4.17
+    mu = jnp.where(t.valid[:, None], mu, 0.0)
+    return Result(
+        v_s=v_s,
+        v_next=v_n,
+        q_targets=y,
+        q_fit=q,
+        u=u,
+        action_mean=mu,
+        truncated_weight=cache.truncated_weight,
+        metrics=metrics,
+    )
+
+
+def fit(config: Config, params: Params, transitions: Transitions) -> Result:
+    """One LAWER FQI run (Algorithm 1 from V_0 = 0, L iterations in ``lax.scan``): one jitted call.
+
+    Compiles once per (config, capacity, dtype); data sets of the same capacity reuse it.
+
+    Args:
+      config: static configuration (``n_iterations`` = L).
+      params: :class:`Params`.
+      transitions: N transitions (fixed-capacity buffer, ``valid`` marks the used rows).
+
+    Returns:
+      :class:`Result`.
+
+    Raises:
+      ValueError: params that do not fit the transitions or are out of range (τ ≤ 0, …).
+    """
+    _check_data(params, transitions)
+    return _fit(config, params, transitions)
+
+
+# ---------------------------------------------------------------------------------------------
+# Policy and local forgetting
+
+
+def policy(config: Config, params: Params, transitions: Transitions, result: Result, s) -> tuple[jax.Array, jax.Array]:
+    """The Gaussian policy of thesis Eq. 4.17 at one state: mean (clipped to the box) and std.
+
+    μ(s) is the local linear fit of the actions with weights w_j(s) u_j (ridge λ);
+    σ²(s) = (σ²_init α₀ + Σ_j w_j(s) u_j (a_j − μ(s_j))²) / (α₀ + Σ_j w_j(s) u_j) per action
+    dimension, with u and μ(s_j) from ``result``. Greedy evaluation uses the mean. Traceable
+    (use inside ``jit``; ``jax.vmap`` over s for many states); cost O(N (ds + da)²).
+
+    Args:
+      config: static configuration (unused; for a uniform signature).
+      params: :class:`Params` (D, λ, α₀, σ_init, action box).
+      transitions: the N transitions ``result`` was fitted on.
+      result: :func:`fit` output.
+      s: (ds,) state.
+
+    Returns:
+      (mean (da,), std (da,)).
+
+    Raises:
+      ValueError: s not of shape (ds,).
+    """
+    del config
+    t = transitions
+    ds = t.s.shape[1]
+    if np.shape(s) != (ds,):
+        raise ValueError(f"s has shape {np.shape(s)}; expected ({ds},)")
+    dtype = t.r.dtype
+    sq = jnp.sqrt(params.state_metric.astype(dtype))
+    d = jnp.where(t.valid[:, None], (t.s - jnp.asarray(s, dtype)[None, :]) * sq[None, :], 0.0)  # (N, ds)
+    w = jnp.where(t.valid, jnp.exp(-jnp.sum(d * d, axis=1)), 0.0)
+    wu = w * result.u  # U = diag(w_i(s) u_i)
+    z = jnp.concatenate([jnp.ones((d.shape[0], 1), dtype), d], axis=1)  # (N, 1 + ds)
+    a_mat = jnp.einsum("n,na,nb->ab", wu, z, z, precision=_HIGHEST)
+    a_mat = a_mat + params.ridge.astype(dtype) * jnp.eye(ds + 1, dtype=dtype)
+    acts = jnp.where(t.valid[:, None], t.a, 0.0)
+    b = jnp.einsum("n,na,nk->ak", wu, z, acts, precision=_HIGHEST)
+    mean = _spd_solve(a_mat, b)[0]  # thesis Eq. 4.17, μ(s) = s̃ᵀ(SᵀUS + λI)⁻¹SᵀU𝐀
+    total = jnp.sum(wu)
+    resid = jnp.sum(wu[:, None] * jnp.square(acts - result.action_mean), axis=0)
+    alpha0 = params.alpha0.astype(dtype)
+    var = (jnp.square(params.sigma_init.astype(dtype)) * alpha0 + resid) / (alpha0 + total)  # Eq. 4.17
+    mean = jnp.where(jnp.isfinite(mean), mean, 0.5 * (params.action_low + params.action_high))
+    mean = jnp.clip(mean, params.action_low, params.action_high)
+    std = jnp.sqrt(jnp.where(jnp.isfinite(var), var, jnp.square(params.sigma_init)))
+    return mean.astype(dtype), std.astype(dtype)
+
+
+def density(config: Config, params: Params, transitions: Transitions) -> jax.Array:
+    """Kernel density ρ_i = Σ_j w_ij of every sample over the valid samples (0 in invalid rows): (N,).
+
+    Chunked over query blocks (memory O(query_chunk · N)).
+    """
+    return _density(config, params, transitions)
+
+
+@partial(jax.jit, static_argnums=0)
+def _density(config, params, t):
+    sq = jnp.sqrt(params.state_metric.astype(t.s.dtype))
+    x = jnp.where(t.valid[:, None], t.s, 0.0) * sq[None, :]
+    vmask = t.valid.astype(t.s.dtype)
+
+    def block(q):
+        return jnp.matmul(jnp.exp(-_sq(q, x)), vmask, precision=_HIGHEST)
+
+    return jnp.where(t.valid, _blocks(config, x, block), 0.0)
+
+
+def forget(
+    config: Config, params: Params, transitions: Transitions, max_samples, density_threshold=None
+) -> Transitions:
+    """Local forgetting: drop the oldest samples of oversampled regions down to ``max_samples``.
+
+    A valid sample is oversampled when its kernel density ρ_i = Σ_j w_ij (:func:`density`)
+    exceeds ``density_threshold`` (default: the median density of the valid samples). If more
+    than ``max_samples`` samples are valid, the excess is removed, oldest oversampled samples
+    first, then (only if these do not suffice) the oldest other samples. Densities are computed
+    once, before any removal. Jittable (fixed shapes); removed rows become invalid (stamp −1).
+
+    Args:
+      config: static configuration (``query_chunk``).
+      params: :class:`Params` (uses D).
+      transitions: the buffer.
+      max_samples: () int, the largest number of samples to keep.
+      density_threshold: optional () float ρ threshold.
+
+    Returns:
+      The transitions with the forgotten rows marked invalid.
+
+    Raises:
+      ValueError: a concrete max_samples < 0.
+    """
+    ms = _concrete(max_samples)
+    if ms is not None and (ms.shape != () or ms < 0):
+        raise ValueError(f"max_samples={max_samples!r} must be a scalar ≥ 0")
+    return _forget(config, params, transitions, max_samples, density_threshold)
+
+
+@partial(jax.jit, static_argnums=0)
+def _forget(config, params, t, max_samples, density_threshold):
+    rho = _density(config, params, t)
+    if density_threshold is None:
+        threshold = jnp.nanmedian(jnp.where(t.valid, rho, jnp.nan))
+    else:
+        threshold = jnp.asarray(density_threshold, rho.dtype)
+    over = t.valid & (rho > threshold)
+    excess = jnp.maximum(fqi.n_valid(t) - jnp.asarray(max_samples, jnp.int32), 0)
+    # Removal order: oversampled (oldest first), then other valid (oldest first), invalid last.
+    group = jnp.where(over, 0, jnp.where(t.valid, 1, 2))
+    order = jnp.lexsort((t.stamp, group))
+    rank = jnp.zeros_like(t.stamp).at[order].set(jnp.arange(t.stamp.shape[0], dtype=t.stamp.dtype))
+    drop = t.valid & (rank < excess)
+    return t.replace(valid=t.valid & ~drop, stamp=jnp.where(drop, -1, t.stamp))

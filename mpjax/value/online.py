@@ -1,0 +1,530 @@
+"""The online data-collection / FQI / evaluation cycle of thesis Ch. 4 (library side: pure, no I/O).
+
+An FQI learner is a batch method; the thesis runs it online in **cycles** (§4.2, §4.5):
+collect episodes with the current policy, add them to the data set H, restart FQI on H,
+evaluate the greedy policy. Notation (per cycle c = 1 … C):
+
+  E_f, E_r     episodes from the task's fixed start / from random starts, T steps each
+  H_c          data after c collections, N_c = c (E_f + E_r) T transitions
+  π_c          the policy FQI returns on H_c (LAWER: Eq. 4.17; CE methods: CE-greedy + ε)
+  R_c          accumulated (undiscounted) reward of one exploration-free episode of π_c from
+               the fixed start (thesis §4.5: σ(s) = 0, ε = 0)
+
+One run:  H_1 = collect(π_0);  for c = 1 … C: π_c = fit(H_c); R_c = evaluate(π_c);
+H_{c+1} = H_c ∪ collect(π_c).  So a run of C cycles makes C collections (the last one is
+dropped: it would only feed a cycle C+1) and C evaluations.
+
+Episodes per cycle (thesis §4.5; :data:`CYCLE_PRESETS`): pendulum 5 + 5 × 150 steps, acrobot
+25 + 25 × 100, puddle worlds 20 + 20 × 50.
+
+A **method** (:class:`Method`) is what the loop needs of a learner: ``fit(key, H) ->
+solution`` (one FQI run from scratch on the data) and ``act(solution, obs (ds,), key, explore)
+-> (da,)``. JAX methods (LAWER, CE-LWR, CE-Net) are pure and jittable: :func:`cycle` is one
+jittable step ``(state, key) -> (state, metrics)`` on a fixed-capacity data set, so a whole run
+is a ``lax.scan`` and trials can be vmapped. Host methods (CE-Tree: scikit-learn) run the same
+cycle with a host-side rollout (:func:`run_host`).
+
+**Chosen** where the texts are silent (spec part 1 §5):
+
+* The first collection π_0 draws actions uniformly from the action box.
+* Random starts are the task's ``start="random"`` distribution (tasks/*.py).
+* :func:`run` grows the data set's capacity in powers of two of one cycle's data (the buffer
+  is padded with invalid slots), so a run of C cycles compiles ⌈log₂ C⌉ + 1 times and never
+  computes with more than twice the filled slots; :func:`cycle` keeps a fixed capacity (one
+  compilation, the data set of the last cycle throughout).
+* Transitions carry ``valid`` (steps after an episode ended, and the non-finite step of a
+  diverged episode, are invalid) and ``terminal`` (the task's termination fired).
+
+References: G. Neumann, PhD thesis (TU Graz 2012), Ch. 4 §4.2 and §4.5; D. Ernst et al.,
+JMLR 6 (2005) (FQI online use).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+from functools import partial
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mpjax._struct import config_dataclass, pytree_dataclass
+from mpjax.rollout import rollout_batch
+from mpjax.types import Key
+from mpjax.value import ce_fqi, fqi, lawer
+
+# (fixed-start episodes, random-start episodes, steps) per cycle, thesis §4.5
+CYCLE_PRESETS = {
+    "pendulum-swingup": (5, 5, 150),
+    "acrobot-swingup": (25, 25, 100),
+    "puddle-2d": (20, 20, 50),
+    "puddle-3d": (20, 20, 50),
+}
+
+
+@config_dataclass
+class Config:
+    """Static settings of the online loop.
+
+    Attributes:
+      n_cycles: C, data-collection / FQI / evaluation cycles per run (>= 1).
+      n_fixed: E_f, episodes per collection from the fixed start (>= 0).
+      n_random: E_r, episodes per collection from random starts (>= 0; E_f + E_r >= 1).
+      horizon: T, steps per episode (also the evaluation horizon).
+    """
+
+    n_cycles: int
+    n_fixed: int
+    n_random: int
+    horizon: int
+
+    def __post_init__(self):
+        for name, minimum in (("n_cycles", 1), ("n_fixed", 0), ("n_random", 0), ("horizon", 1)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < minimum:
+                raise ValueError(f"Config.{name}={v!r} must be an integer >= {minimum}")
+        if self.n_fixed + self.n_random < 1:
+            raise ValueError(f"n_fixed + n_random = {self.n_fixed + self.n_random} must be >= 1")
+
+    @property
+    def per_cycle(self) -> int:
+        """Transitions per collection, (E_f + E_r) T."""
+        return (self.n_fixed + self.n_random) * self.horizon
+
+    @property
+    def capacity(self) -> int:
+        """Transitions of a full run's data set, C (E_f + E_r) T."""
+        return self.n_cycles * self.per_cycle
+
+
+def preset(task_name: str, n_cycles: int) -> Config:
+    """The thesis' episodes per cycle for a Ch. 4 task (:data:`CYCLE_PRESETS`)."""
+    if task_name not in CYCLE_PRESETS:
+        raise ValueError(f"task_name={task_name!r} has no Ch. 4 preset; allowed: {', '.join(CYCLE_PRESETS)}")
+    n_fixed, n_random, horizon = CYCLE_PRESETS[task_name]
+    return Config(n_cycles=n_cycles, n_fixed=n_fixed, n_random=n_random, horizon=horizon)
+
+
+@dataclasses.dataclass(frozen=True)
+class Method:
+    """A learner as the online loop sees it (hashable: a static argument of the compiled cycle).
+
+    Attributes:
+      name: label.
+      fit: ``fit(params, key, transitions) -> solution``: one FQI run from scratch (pure for
+        JAX methods; the solution is a pytree). ``params`` is the method's Params pytree, a
+        traced argument (sweeping τ or γ does not recompile).
+      act: ``act(params, solution, obs (ds,), key, explore () bool) -> action (da,)`` (JAX methods).
+      host: True for host methods (scikit-learn); they use ``act_batch`` instead of ``act``.
+      act_batch: ``act_batch(params, solution, obs (B, ds), rng, explore (B,) bool) -> (B, da)`` numpy.
+    """
+
+    name: str
+    fit: Callable
+    act: Callable | None = None
+    host: bool = False
+    act_batch: Callable | None = None
+
+    def __post_init__(self):
+        if self.host and self.act_batch is None:
+            raise ValueError(f"method {self.name!r}: a host method needs act_batch")
+        if not self.host and self.act is None:
+            raise ValueError(f"method {self.name!r}: a JAX method needs act")
+
+
+@dataclasses.dataclass(frozen=True)
+class _MethodPolicy:
+    """The rollout policy of a JAX method: params = (method params, solution, explore () bool)."""
+
+    method: Method
+
+    def __call__(self, params, obs, t, key):
+        mparams, solution, explore = params
+        return self.method.act(mparams, solution, obs, key, explore)
+
+
+def _uniform_policy(params, obs, t, key):
+    low, high = params
+    return jax.random.uniform(key, low.shape, low.dtype, low, high)
+
+
+def transitions_from(task, traj):
+    """Flatten a batched :class:`~mpjax.types.Trajectory` (B episodes × T steps) to transitions.
+
+    Returns:
+      :class:`mpjax.value.fqi.Transitions` with N = B T rows: s (N, ds), a (N, da), r (N,),
+      s_next (N, ds), terminal (N,), valid (N,).
+    """
+    obs, actions, rewards, dones = traj.observations, traj.actions, traj.rewards, traj.dones
+    final_obs = jax.vmap(task.observe)(traj.final_state)  # (B, ds)
+    next_obs = jnp.concatenate([obs[:, 1:], final_obs[:, None]], axis=1)
+    done_before = jnp.concatenate([jnp.zeros_like(dones[:, :1]), dones[:, :-1]], axis=1)
+    ends_here = dones & ~done_before
+    valid = ~done_before & ~(ends_here & traj.nonfinite[:, None])
+    terminal = ends_here & traj.terminated[:, None]
+    b, t = rewards.shape
+    flat = lambda x: x.reshape(b * t, *x.shape[2:])  # noqa: E731
+    return fqi.make_transitions(
+        flat(obs), flat(actions), flat(rewards), flat(next_obs), terminal=flat(terminal), valid=flat(valid)
+    )
+
+
+def _episode_keys(key: Key, config: Config):
+    kf, kr = jax.random.split(key)
+    return jax.random.split(kf, max(config.n_fixed, 1)), jax.random.split(kr, max(config.n_random, 1))
+
+
+def collect(task_fixed, task_random, policy, params, key: Key, config: Config):
+    """E_f episodes from the fixed start and E_r from random starts with ``policy``; jittable.
+
+    Returns:
+      the :class:`~mpjax.value.fqi.Transitions` of one collection, N = (E_f + E_r) T rows.
+    """
+    kf, kr = _episode_keys(key, config)
+    parts = []
+    for task, keys, n in ((task_fixed, kf, config.n_fixed), (task_random, kr, config.n_random)):
+        if n:
+            traj = rollout_batch(task, policy, params, keys[:n], horizon=config.horizon, mesh=None)
+            parts.append(transitions_from(task, traj))
+    if len(parts) == 1:
+        return parts[0]
+    return fqi.append(fqi.append(_empty_like(parts[0], config.per_cycle), parts[0]), parts[1])
+
+
+def _empty_like(tr, capacity: int):
+    return fqi.empty_transitions(capacity, tr.s.shape[1], tr.a.shape[1], tr.s.dtype)
+
+
+def collect_uniform(task_fixed, task_random, key: Key, config: Config):
+    """The first collection π_0: actions uniform in the action box (module docstring)."""
+    params = (task_fixed.action_low, task_fixed.action_high)
+    return collect(task_fixed, task_random, _uniform_policy, params, key, config)
+
+
+def evaluate(task_fixed, method: Method, params, solution, key: Key, horizon: int):
+    """One exploration-free episode of a JAX method from the fixed start (thesis §4.5).
+
+    Returns:
+      dict with ``return`` () the undiscounted accumulated reward, ``actions`` (T, da),
+      ``observations`` (T, ds).
+    """
+    traj = rollout_batch(
+        task_fixed,
+        _MethodPolicy(method),
+        (params, solution, jnp.zeros((), bool)),
+        key[None],
+        horizon=horizon,
+        mesh=None,
+    )
+    return {"return": traj.episode_return[0], "actions": traj.actions[0], "observations": traj.observations[0]}
+
+
+@pytree_dataclass
+class State:
+    """Carry of :func:`cycle`: the data set (fixed capacity) and the number of cycles done."""
+
+    data: Any
+    cycles: jax.Array
+
+
+def init(task_fixed, task_random, key: Key, config: Config, capacity: int | None = None) -> State:
+    """H_1 = the uniform-random collection, in a data set of ``capacity`` (default C (E_f + E_r) T)."""
+    capacity = config.capacity if capacity is None else capacity
+    if capacity < config.per_cycle:
+        raise ValueError(f"capacity={capacity} must be >= one collection, {config.per_cycle}")
+    first = collect_uniform(task_fixed, task_random, key, config)
+    return State(fqi.append(_empty_like(first, capacity), first), jnp.ones((), jnp.int32))
+
+
+def cycle(task_fixed, task_random, method: Method, config: Config, params, state: State, key: Key):
+    """One cycle: π_c = fit(H_c), R_c = evaluate(π_c), H_{c+1} = H_c ∪ collect(π_c). Jittable.
+
+    Args:
+      task_fixed: the task with its fixed start.
+      task_random: the same task with random starts.
+      method: a JAX :class:`Method` (static).
+      config: :class:`Config` (static).
+      params: the method's Params pytree.
+      state: :class:`State`.
+      key: PRNG key of this cycle.
+
+    Returns:
+      ``(state, metrics)`` with metrics ``return`` (), ``actions`` (T, da), ``observations``
+      (T, ds), ``n_valid`` () samples FQI saw, ``nonfinite`` () bool (evaluation return not
+      finite).
+    """
+    k_fit, k_eval, k_col = jax.random.split(key, 3)
+    solution = method.fit(params, k_fit, state.data)
+    ev = evaluate(task_fixed, method, params, solution, k_eval, config.horizon)
+    explore = (params, solution, jnp.ones((), bool))
+    new = collect(task_fixed, task_random, _MethodPolicy(method), explore, k_col, config)
+    metrics = ev | {"n_valid": state.data.valid.sum(), "nonfinite": ~jnp.isfinite(ev["return"])}
+    return State(fqi.append(state.data, new), state.cycles + 1), metrics
+
+
+def _grow(data, capacity: int):
+    n = data.s.shape[0]
+    if capacity <= n:
+        return data
+    pad = fqi.empty_transitions(capacity - n, data.s.shape[1], data.a.shape[1], data.s.dtype)
+    return jax.tree.map(lambda a, b: jnp.concatenate([a, b]), data, pad)
+
+
+def _bucket(config: Config, cycles: int) -> int:
+    """Capacity for a data set of ``cycles`` collections: per-cycle × next power of two (≤ C)."""
+    return config.per_cycle * min(config.n_cycles, 1 << max(0, (cycles - 1)).bit_length())
+
+
+def _stack(history: list[dict]) -> dict:
+    return {k: np.stack([np.asarray(h[k]) for h in history]) for k in history[0]}
+
+
+def run(task_fixed, task_random, method: Method, params, config: Config, key: Key, grow: bool = True) -> dict:
+    """A whole learning run of a JAX method on the host loop (growing capacity; module docstring).
+
+    ``grow=False`` keeps the full capacity from the start (one compilation; more compute).
+
+    Returns:
+      dict of numpy arrays over cycles: ``return`` (C,), ``actions`` (C, T, da), ``observations``
+      (C, T, ds), ``n_valid`` (C,), ``nonfinite`` (C,), ``cycle_s`` (C,) wall time per cycle
+      (including compilation).
+    """
+    if method.host:
+        return run_host(task_fixed, task_random, method, params, config, key)
+    bucket = (lambda c: _bucket(config, c)) if grow else (lambda c: config.capacity)
+    k_init, k_run = jax.random.split(key)
+    init_fn, step = _init_jit, _cycle_jit
+    history = []
+    t0 = time.perf_counter()
+    state = init_fn(task_fixed, task_random, k_init, config, bucket(1))
+    for c, k in enumerate(jax.random.split(k_run, config.n_cycles), start=1):
+        state = state.replace(data=_grow(state.data, bucket(c + 1)) if c < config.n_cycles else state.data)
+        state, metrics = step(task_fixed, task_random, method, config, params, state, k)
+        metrics = jax.block_until_ready(metrics)
+        history.append(metrics | {"cycle_s": time.perf_counter() - t0})
+        t0 = time.perf_counter()
+    return _stack(history)
+
+
+def run_scan(task_fixed, task_random, method: Method, params, config: Config, key: Key):
+    """A whole run as one ``lax.scan`` over cycles at full capacity (jittable, vmappable over keys).
+
+    Returns:
+      metrics of :func:`cycle` stacked over cycles (leading axis C).
+    """
+    k_init, k_run = jax.random.split(key)
+    state = init(task_fixed, task_random, k_init, config)
+    body = lambda s, k: cycle(task_fixed, task_random, method, config, params, s, k)  # noqa: E731
+    _, metrics = jax.lax.scan(body, state, jax.random.split(k_run, config.n_cycles))
+    return metrics
+
+
+@partial(jax.jit, static_argnums=(2, 4))
+def _run_scan_batch(task_fixed, task_random, method: Method, params, config: Config, keys):
+    return jax.vmap(lambda k: run_scan(task_fixed, task_random, method, params, config, k))(keys)
+
+
+_init_jit = jax.jit(init, static_argnums=(3, 4))
+_collect_uniform_jit = jax.jit(collect_uniform, static_argnums=3)
+_cycle_jit = jax.jit(cycle, static_argnums=(2, 3))
+
+
+# ---------------------------------------------------------------------------------------------
+# host methods (scikit-learn regressors)
+
+
+@jax.jit
+def _host_reset(task, keys):
+    return jax.vmap(task.reset)(keys)
+
+
+@jax.jit
+def _host_observe(task, state):
+    return jax.vmap(task.observe)(state)
+
+
+@jax.jit
+def _host_step(task, state, action, run_keys, t, done, total):
+    """One masked step t of B episodes (the rollout engine's done / non-finite masking)."""
+    keys = jax.vmap(lambda k: jax.random.split(jax.random.fold_in(k, t))[1])(run_keys)
+    action = jnp.clip(action, task.action_low[None, :], task.action_high[None, :])
+    next_state, reward, terminated = jax.vmap(task.step)(keys, state, action)
+    finite = jnp.isfinite(reward) & jnp.all(jnp.isfinite(jax.vmap(task.observe)(next_state)), axis=-1)
+    active = ~done
+    keep = done | ~finite
+
+    def select(a, b):
+        return jnp.where(keep.reshape(keep.shape + (1,) * (a.ndim - 1)), a, b)
+
+    next_state = jax.tree.map(select, state, next_state)
+    reward = jnp.where(active & finite, reward, 0.0)
+    new_done = done | (active & (terminated | ~finite))
+    return next_state, reward, new_done, total + reward, active & ~finite, active & finite & terminated
+
+
+def _host_rollout(task, act_batch, params, solution, keys, horizon: int, rng, explore):
+    """Roll out B episodes with a host policy ``act_batch`` (obs (B, ds) -> (B, da)); ``explore`` (B,) bool.
+
+    Returns a :class:`~mpjax.types.Trajectory` (states None) with the rollout engine's masking.
+    """
+    from mpjax.types import Trajectory
+
+    b = keys.shape[0]
+    reset_keys, run_keys = jax.vmap(jax.random.split, out_axes=1)(keys)
+    state = _host_reset(task, reset_keys)
+    done = jnp.zeros((b,), bool)
+    total = jnp.zeros((b,), task.action_low.dtype)
+    nonfinite = terminated = jnp.zeros((b,), bool)
+    rec = {"observations": [], "actions": [], "rewards": [], "dones": []}
+    for t in range(horizon):
+        obs = _host_observe(task, state)
+        action = jnp.asarray(act_batch(params, solution, np.asarray(obs), rng, explore), task.action_low.dtype)
+        state, reward, done, total, bad, term = _host_step(task, state, action, run_keys, t, done, total)
+        action = jnp.clip(action, task.action_low[None, :], task.action_high[None, :])
+        nonfinite, terminated = nonfinite | bad, terminated | term
+        for name, v in (("observations", obs), ("actions", action), ("rewards", reward), ("dones", done)):
+            rec[name].append(v)
+    stacked = {k: jnp.stack(v, axis=1) for k, v in rec.items()}
+    return Trajectory(
+        states=None,
+        extras={},
+        episode_return=jnp.where(nonfinite, -jnp.inf, total),
+        terminal_reward=jnp.zeros_like(total),
+        length=jnp.sum(~jnp.concatenate([jnp.zeros((b, 1), bool), stacked["dones"][:, :-1]], 1), 1),
+        terminated=terminated,
+        nonfinite=nonfinite,
+        final_state=state,
+        **stacked,
+    )
+
+
+def run_host(task_fixed, task_random, method: Method, params, config: Config, key: Key) -> dict:
+    """:func:`run` for a host method (CE-Tree): same cycle, host-side rollouts and FQI.
+
+    Per cycle one host rollout batches the evaluation episode (no exploration) with the E_f
+    fixed-start collection episodes (the fixed-start task), and one the E_r random-start ones.
+    The data set holds exactly the filled transitions (no padding: the host regressor's cost
+    follows the valid samples). Returns the same dict as :func:`run`.
+    """
+    k_init, k_run = jax.random.split(key)
+    data = _collect_uniform_jit(task_fixed, task_random, k_init, config)
+    rng = np.random.default_rng(np.asarray(jax.random.key_data(k_run)).ravel())
+    history = []
+    for c, k in enumerate(jax.random.split(k_run, config.n_cycles), start=1):
+        t0 = time.perf_counter()
+        k_fit, k_eval, k_col = jax.random.split(k, 3)
+        solution = method.fit(params, k_fit, data)
+        last = c == config.n_cycles
+        kf, kr = _episode_keys(k_col, config)
+        n_f = 0 if last else config.n_fixed
+        keys = jnp.concatenate([k_eval[None], kf[:n_f]])
+        explore = np.arange(1 + n_f) > 0  # episode 0 evaluates (σ = 0, ε = 0)
+        tr = _host_rollout(task_fixed, method.act_batch, params, solution, keys, config.horizon, rng, explore)
+        ev = {"return": tr.episode_return[0], "actions": tr.actions[0], "observations": tr.observations[0]}
+        metrics = ev | {"n_valid": data.valid.sum(), "nonfinite": ~jnp.isfinite(ev["return"])}
+        if not last:
+            parts = [jax.tree.map(lambda x: x[1:], tr)] if n_f else []
+            if config.n_random:
+                explore_r = np.ones(config.n_random, bool)
+                parts.append(
+                    _host_rollout(
+                        task_random,
+                        method.act_batch,
+                        params,
+                        solution,
+                        kr[: config.n_random],
+                        config.horizon,
+                        rng,
+                        explore_r,
+                    )
+                )
+            for part, task in zip(parts, ([task_fixed] if n_f else []) + [task_random], strict=False):
+                new = transitions_from(task, part)
+                data = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), data, new)
+        history.append(jax.device_get(metrics) | {"cycle_s": time.perf_counter() - t0})
+    return _stack(history)
+
+
+# ---------------------------------------------------------------------------------------------
+# the Ch. 4 learners as methods
+
+
+@pytree_dataclass
+class LawerSolution:
+    """What LAWER's policy needs: the data set and the FQI result (:class:`mpjax.value.lawer.Result`)."""
+
+    data: Any
+    result: Any
+
+
+@dataclasses.dataclass(frozen=True)
+class _LawerFns:
+    config: Any
+
+    def fit(self, params, key, data):
+        return LawerSolution(data, lawer.fit(self.config, params, data))
+
+    def act(self, params, solution, obs, key, explore):
+        mean, std = lawer.policy(self.config, params, solution.data, solution.result, obs)  # thesis Eq. 4.17
+        noise = std * jax.random.normal(key, mean.shape, mean.dtype)
+        return jnp.clip(mean + jnp.where(explore, noise, 0.0), params.action_low, params.action_high)
+
+
+def lawer_method(config, name: str = "LAWER") -> Method:
+    """LAWER (:mod:`mpjax.value.lawer`) as a :class:`Method`; its params are :class:`mpjax.value.lawer.Params`.
+
+    fit = :func:`mpjax.value.lawer.fit`; act = the Gaussian policy of Eq. 4.17 (its mean when not
+    exploring).
+    """
+    fns = _LawerFns(config)
+    return Method(name=name, fit=fns.fit, act=fns.act)
+
+
+@dataclasses.dataclass(frozen=True)
+class _CEFns:
+    config: Any
+
+    def fit(self, params, key, data):
+        return ce_fqi.fit(self.config, params, key, data).model
+
+    def act(self, params, model, obs, key, explore):
+        return ce_fqi.act(self.config, params, model, obs, key, explore)
+
+    def act_batch(self, params, model, obs, rng, explore):
+        return ce_fqi.act_host(self.config, params, model, obs, rng, explore)
+
+
+def ce_method(config, name: str | None = None) -> Method:
+    """A CE-FQI baseline (:mod:`mpjax.value.ce_fqi`) as a :class:`Method` (host for CE-Tree);
+    its params are :class:`mpjax.value.ce_fqi.Params`."""
+    fns = _CEFns(config)
+    label = name or {"tree": "CE-Tree", "lwr": "CE-LWR", "net": "CE-Net"}[config.q.regressor]
+    if config.q.host:
+        return Method(name=label, fit=fns.fit, host=True, act_batch=fns.act_batch)
+    return Method(name=label, fit=fns.fit, act=fns.act)
+
+
+def run_trials(task_fixed, task_random, method: Method, params, config: Config, keys, vmap: bool = False) -> dict:
+    """Independent trials (one per key (n,)): vmapped :func:`run_scan` for JAX methods when ``vmap``
+    (one compiled call for all trials, full capacity), else :func:`run` per trial.
+
+    Returns:
+      dict of numpy arrays with a leading trial axis (n, C, ...); ``wall_s`` (n,) per trial
+      (for a vmapped group: the group's wall time divided by n).
+    """
+    keys = jnp.asarray(keys)
+    if vmap and not method.host:
+        t0 = time.perf_counter()
+        out = _run_scan_batch(task_fixed, task_random, method, params, config, keys)
+        out = jax.device_get(jax.block_until_ready(out))
+        wall = (time.perf_counter() - t0) / keys.shape[0]
+        return {k: np.asarray(v) for k, v in out.items()} | {"wall_s": np.full((keys.shape[0],), wall)}
+    outs = []
+    for k in keys:
+        t0 = time.perf_counter()
+        out = run(task_fixed, task_random, method, params, config, k)
+        outs.append(out | {"wall_s": np.asarray(time.perf_counter() - t0)})
+    return _stack(outs)

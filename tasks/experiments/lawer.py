@@ -1,0 +1,641 @@
+"""Reproduction ``lawer``: thesis Ch. 4 — LAWER vs CE-Tree / CE-LWR / CE-Net (Figs. 4.1–4.3, run times).
+
+Sub-experiments (each also registered on its own, ``mpjax reproduce lawer-<part>``):
+
+* ``pendulum`` — Fig. 4.1: pendulum swing-up at c₂ = 0.005 and 0.025, LAWER vs the three
+  CE-FQI baselines; learned torque profiles from the bottom (swing count, smoothness mean |Δu|).
+* ``tau`` — Fig. 4.2(a): LAWER on the pendulum (c₂ = 0.005) over τ ∈ {1, 2, 4, 8, 16}.
+* ``acrobot`` — Fig. 4.2(b): LAWER vs CE-Tree on the acrobot swing-up.
+* ``puddle`` — Fig. 4.3: LAWER vs CE-Tree on the dynamic puddle worlds, 2-D and 3-D; 3-D
+  force profiles.
+* ``runtime`` — the run-time table (thesis §4.6): one full pendulum learning run (c₂ = 0.005)
+  of LAWER and of CE-Tree in this process, wall time and ratio.
+
+Claims (thesis §4.5–4.6; spec part 1 §3.11 and §4 items 2–8): see :func:`_claims_*`; every
+ordering claim compares trial means of the greedy (exploration-free) evaluation return, the
+accumulated undiscounted reward of one episode from the fixed start after each cycle.
+
+Settings (thesis §4.5): γ = 0.99; pendulum L = 150, D = diag(30, 3), D_A = diag(2), 5 + 5
+episodes × 150 steps per cycle, 10 trials; acrobot L = 100, D = diag(20, 23.6, 10, 10.5),
+D_A = diag(2), 25 + 25 × 100; puddle L = 50, 2-D D = diag(10, 10, 2.5, 2.5), D_A =
+diag(2.5, 2.5), 3-D D = diag(8, 8, 8, 2, 2, 2), D_A = diag(1, 1, 1), 20 + 20 × 50; α₀ = 3;
+CE 10 / 25 / 64 samples, 30 % elite, 3 iterations; CE-Tree 20 trees, K = all inputs, n_min = 2;
+CE-Net 2 × 10, Rprop, 600 epochs; exploration noise N(0, 1) for the CE methods.
+
+**Chosen** (the texts are silent; spec part 1 §5):
+
+* Cycles per run: pendulum 6 (9000 transitions at the end), acrobot 8, puddle worlds 8.
+  The thesis' x-axes were lost; the CE-Tree run time (below) makes longer runs unaffordable
+  on the shared 2-core CPU of this session (its cost grows with the square of the cycles).
+* LAWER's kernels are truncated to the K = 256 nearest samples of each query
+  (``lawer.Config(kernel="neighbours")``, the largest weight left out is reported by
+  ``lawer.Result.truncated_weight``: ≈ 5e-3 on a 12 000-sample pendulum data set): the dense
+  kernels (3 N² floats) cost ≈ 2 s per FQI iteration at N = 12 000 on this CPU, 150
+  iterations per cycle. An approximation the thesis does not make (its kernels are exact).
+* Trials: pendulum 10 (thesis), acrobot and puddle worlds 5.
+* τ = 4 (the thesis' Ch. 7 value; our sweep, the ``tau`` part, shows the range); LAWER ridge
+  λ = 1e-3 (an early version of :mod:`mpjax.value.lawer` gave NaN Q solves with its default
+  1e-6 on the repeated bottom start state in float32; all runs here use 1e-3); CE-LWR the same
+  D, D_A and λ; σ_init = half the action range.
+* The first cycle's data come from uniformly random actions; random starts are the tasks'
+  ``start="random"`` distributions (tasks/*.py); same for all methods.
+* The same number L of FQI iterations for the CE methods as for LAWER on each task.
+* Swing count (Fig. 4.1 c/d): the number of reversals of θ̇ (hysteresis 0.5 rad/s) before the
+  pendulum first comes within 0.3 rad of the top; −1 if it never does. Smoothness: mean |Δu|
+  per step of the greedy torque profile of the last cycle (N·m), trial mean.
+* "Comparable" (LAWER ≈ CE-Tree): final returns within 10 % of each other; "slightly better":
+  LAWER's final mean ≥ CE-LWR's and CE-Net's; "works for a large range of τ": every swept τ
+  within 25 % of the best τ's final return; "CE-Tree faster early": its mean return over the
+  first third of the cycles is higher than LAWER's; "CE-Tree fails in 3-D": its final 3-D return
+  is worse than LAWER's by more than 10 % of |LAWER's|.
+
+Finding (measured in this session, pendulum c₂ = 0.005, 6 cycles of 5 + 5 episodes, τ = 4,
+one trial each, greedy return per cycle): with the thesis' L = 150 FQI iterations our LAWER
+learns a swing-up within 1–4 cycles and then collapses to a near-zero torque at the bottom
+(−480, −433, −1280, −193, −1261, −1408 with seed 0; −354, −1444, −1427, −1178, −1428, −1474
+with seed 1; τ = 8: −550 … −1349; ``variance_form="local_mean"``: −556, −382, −257, −200,
+−1414, −1456). Shorter FQI runs do not collapse as fast: L = 20: −545, −333, −243, −241, −240,
+−235 (better than CE-Tree's −259 after 6 cycles); L = 50: −512 … −198, −758; L = 100: −504,
+−334, −275, −1403, −1476, −1478. The reproduction keeps the thesis' L and reports the miss.
+
+Budgets (measured in this session on a shared 2-core CPU: indicative). One full pendulum trial
+(6 cycles, L = 150): LAWER 42 s incl. compilation (273 s while 4 jobs shared the 2 cores), CE-
+Tree 320 s (964 s shared) — its CE max costs 3 × 10 ensemble predictions per sample and FQI
+iteration, and its cost grows with the square of the cycles. A full ``lawer`` run (4 methods × 2
+c₂ × 10 trials on the pendulum, CE-LWR the slowest; 5 τ × 10 trials; acrobot and puddle worlds 2
+methods × 5 trials) is days of CPU time: run its parts (``mpjax reproduce lawer-<part>``), on
+more cores. Every method's trials checkpoint through :mod:`mpjax.host.runloop` (one iteration =
+one trial, or one vmapped group), so an interrupted run resumes at the next unfinished trial.
+``--quick``: 3 cycles of 2 + 2 episodes, L = 20, 2 trials (vmapped in one call for the JAX
+methods), CE-Tree 1 trial, CE-LWR / CE-Net on the pendulum only, τ ∈ {1, 4, 16}; it took 20 min
+on the loaded machine of this session (target ≤ 3 min unloaded; compilation dominates: ≈ 10
+distinct programs). The tests use ``SMOKE`` (pendulum, one c₂, LAWER and CE-Tree, 2 cycles).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mpjax.host import runloop
+from mpjax.host.bench import commit
+from mpjax.host.report import Claim, Report, within
+from mpjax.value import ce_fqi, lawer, online
+from tasks import registry
+from tasks.experiments import Experiment, ExperimentArgs, register
+from tasks.experiments._ch8 import ordering, run_id
+
+NAME = "lawer"
+PARTS = ("pendulum", "tau", "acrobot", "puddle", "runtime")
+METHODS = ("LAWER", "CE-Tree", "CE-LWR", "CE-Net")
+RUNS = Path("runs") / "reproduce" / NAME
+TAUS = (1.0, 2.0, 4.0, 8.0, 16.0)
+TAU = 4.0
+RIDGE = 1e-3
+NEIGHBOURS = 256  # K of LAWER's truncated kernels (lawer.Config(kernel="neighbours"))
+C2S = (0.005, 0.025)
+# thesis §4.6, seconds on a 3.2 GHz P4 Xeon: (LAWER, CE-Tree)
+PAPER_RUNTIME = {
+    "pendulum": (2780.0, 59900.0),
+    "acrobot": (17600.0, 201900.0),
+    "puddle-2d": (13700.0, 134400.0),
+    "puddle-3d": (24200.0, 212000.0),
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class Setting:
+    """One Ch. 4 task as the thesis sets it up (§4.5)."""
+
+    key: str
+    task: str
+    n_iterations: int
+    state_metric: tuple
+    action_metric: tuple
+    n_cycles: int
+    trials: int
+
+
+SETTINGS = {
+    "pendulum": Setting("pendulum", "pendulum-swingup", 150, (30.0, 3.0), (2.0,), 6, 10),
+    "acrobot": Setting("acrobot", "acrobot-swingup", 100, (20.0, 23.6, 10.0, 10.5), (2.0,), 8, 5),
+    "puddle-2d": Setting("puddle-2d", "puddle-2d", 50, (10.0, 10.0, 2.5, 2.5), (2.5, 2.5), 8, 5),
+    "puddle-3d": Setting("puddle-3d", "puddle-3d", 50, (8.0, 8.0, 8.0, 2.0, 2.0, 2.0), (1.0, 1.0, 1.0), 8, 5),
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class Mode:
+    """Sizes of a run mode (full, quick or the test's smoke)."""
+
+    name: str
+    n_cycles: int | None  # None: the setting's
+    episodes: tuple[int, int] | None  # (fixed, random) per cycle; None: the thesis'
+    n_iterations: int | None  # None: the setting's L
+    trials: int | None  # None: the setting's
+    tree_trials: int | None
+    vmap: bool
+    ce_tasks: tuple[str, ...]  # settings on which CE-LWR / CE-Net run
+    c2s: tuple[float, ...] = C2S  # pendulum torque penalties
+
+    @property
+    def quick(self) -> bool:
+        return self.name != "full"
+
+
+FULL = Mode("full", None, None, None, None, None, False, ("pendulum",))
+QUICK = Mode("quick", 3, (2, 2), 20, 2, 1, True, ("pendulum",))
+SMOKE = Mode("smoke", 2, (1, 1), 3, 1, 1, True, (), (0.005,))  # the test: LAWER and CE-Tree, one c2
+
+
+def _task_pair(setting: Setting, **overrides):
+    start = "default" if setting.task.startswith("puddle") else "bottom"
+    fixed = registry.make(setting.task, start=start, **overrides)
+    rand = registry.make(setting.task, start="random", **overrides)
+    return fixed, rand
+
+
+def _online_config(setting: Setting, mode: Mode, fixed_task) -> online.Config:
+    cfg = online.preset(setting.task, mode.n_cycles or setting.n_cycles)
+    if mode.episodes is not None:
+        cfg = dataclasses.replace(cfg, n_fixed=mode.episodes[0], n_random=mode.episodes[1])
+    return cfg
+
+
+def build(setting: Setting, method: str, mode: Mode, task, tau: float = TAU, per_cycle: int = 1500):
+    """(method, params) for ``method`` on ``setting`` (thesis §4.5 constants, module choices)."""
+    n_it = mode.n_iterations or setting.n_iterations
+    ds, da = task.obs_dim, task.action_dim
+    if method == "LAWER":
+        k = min(NEIGHBOURS, per_cycle)  # the first (smallest) data set must hold K samples
+        config = lawer.Config(n_iterations=n_it, kernel="neighbours", n_neighbours=k)
+        params = lawer.default_params(
+            config, setting.state_metric, setting.action_metric, task.action_low, task.action_high, tau=tau, ridge=RIDGE
+        )
+        return online.lawer_method(config), params
+    regressor = {"CE-Tree": "tree", "CE-LWR": "lwr", "CE-Net": "net"}.get(method)
+    if regressor is None:
+        raise ValueError(f"method={method!r} is not known; allowed: {', '.join(METHODS)}")
+    config = ce_fqi.make_config(regressor, ds, da, n_it)
+    params = ce_fqi.default_params(
+        config,
+        task.action_low,
+        task.action_high,
+        state_metric=setting.state_metric,
+        action_metric=setting.action_metric,
+        ridge=RIDGE,
+    )
+    return online.ce_method(config), params
+
+
+def learn(setting: Setting, method: str, mode: Mode, seed: int, tag: str, trials: int | None = None, **kw) -> dict:
+    """All trials of one method on one setting, checkpointed per trial (group) by runloop; resumable.
+
+    Returns:
+      dict with ``return`` (n, C), ``actions`` (n, C, T, da), ``observations`` (n, C, T, ds),
+      ``wall_s`` (n,) per trial.
+    """
+    task_overrides = kw.pop("task_overrides", {})
+    tau = kw.pop("tau", TAU)
+    fixed, rand = _task_pair(setting, **task_overrides)
+    cfg = _online_config(setting, mode, fixed)
+    m, params = build(setting, method, mode, fixed, tau=tau, per_cycle=cfg.per_cycle)
+    if trials is None:
+        trials = (mode.tree_trials if method == "CE-Tree" else mode.trials) or setting.trials
+    vmap = mode.vmap and not m.host
+    group = trials if vmap else 1
+    c, t, da, ds = cfg.n_cycles, cfg.horizon, fixed.action_dim, fixed.obs_dim
+    state0 = {
+        "return": np.zeros((trials, c), np.float32),
+        "actions": np.zeros((trials, c, t, da), np.float32),
+        "observations": np.zeros((trials, c, t, ds), np.float32),
+        "wall_s": np.zeros((trials,), np.float64),
+        "done": np.zeros((), np.int32),
+    }
+    base = jax.random.PRNGKey(seed)
+
+    def step(state, _key):
+        i = int(state["done"])
+        keys = jnp.stack([jax.random.fold_in(base, j) for j in range(i, i + group)])
+        out = online.run_trials(fixed, rand, m, params, cfg, keys, vmap=vmap)
+        new = {k: np.array(v) for k, v in state.items()}
+        for k in ("return", "actions", "observations", "wall_s"):
+            new[k][i : i + group] = np.asarray(out[k], new[k].dtype)
+        new["done"] = np.asarray(i + group, np.int32)
+        return new, {
+            "trial": i,
+            "final_return": float(np.mean(out["return"][:, -1])),
+            "wall_s": float(out["wall_s"].sum()),
+        }
+
+    run_config = {
+        "setting": setting.key,
+        "method": method,
+        "mode": mode.name,
+        "trials": trials,
+        "seed": seed,
+        "tau": tau,
+        "overrides": {k: float(v) for k, v in task_overrides.items()},
+        "commit": commit(),
+        "cycles": c,
+        "episodes": [cfg.n_fixed, cfg.n_random],
+        "L": mode.n_iterations or setting.n_iterations,
+    }
+    options = runloop.RunOptions(
+        run_dir=RUNS / tag / method / run_id(),
+        iterations=trials // group,
+        checkpoint_every=1,
+        resume=True,
+        progress=False,
+        cost_key=None,
+        steps_key=None,
+    )
+    result = runloop.run(step, state0, jax.random.PRNGKey(seed), options, config=run_config)
+    out = {k: np.asarray(v) for k, v in result.state.items() if k != "done"}
+    out["episodes"] = np.arange(1, c + 1) * (cfg.n_fixed + cfg.n_random)
+    out["dt"] = fixed.config.dt
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# measures
+
+
+def swing_count(obs: np.ndarray, top: float = 0.3, hysteresis: float = 0.5) -> int:
+    """Reversals of θ̇ before |θ| first falls below ``top`` (obs (T, 2) = [wrap θ, θ̇]); −1 if never."""
+    theta, omega = obs[:, 0], obs[:, 1]
+    reached = np.nonzero(np.abs(theta) < top)[0]
+    if reached.size == 0:
+        return -1
+    sign, count = 0, 0
+    for w in omega[: reached[0]]:
+        s = 1 if w > hysteresis else (-1 if w < -hysteresis else 0)
+        if s and sign and s != sign:
+            count += 1
+        sign = s or sign
+    return count
+
+
+def smoothness(actions: np.ndarray) -> float:
+    """mean |Δu| per step and dimension of action profiles (..., T, da)."""
+    return float(np.mean(np.abs(np.diff(actions, axis=-2))))
+
+
+def _final(curve: dict) -> float:
+    return float(np.mean(curve["return"][:, -1]))
+
+
+def _early(curve: dict) -> float:
+    n = max(1, curve["return"].shape[1] // 3)
+    return float(np.mean(curve["return"][:, :n]))
+
+
+# ---------------------------------------------------------------------------------------------
+# parts
+
+
+def _pendulum(mode: Mode, seed: int, trials: int | None, methods=METHODS) -> tuple[list, dict, dict]:
+    setting = SETTINGS["pendulum"]
+    curves = {}
+    for c2 in mode.c2s:
+        for method in methods:
+            if method in ("CE-LWR", "CE-Net") and "pendulum" not in mode.ce_tasks:
+                continue
+            tag = f"{mode.name}/pendulum-c2-{c2}"
+            curves[(c2, method)] = learn(setting, method, mode, seed, tag, trials, task_overrides={"c2": c2})
+    claims = []
+    for c2 in mode.c2s:
+        fin = {m: _final(curves[(c2, m)]) for m in methods if (c2, m) in curves}
+        lw, tr = fin.get("LAWER"), fin.get("CE-Tree")
+        if lw is not None and tr is not None:
+            rel = abs(lw - tr) / max(abs(tr), 1e-9)
+            claims.append(
+                Claim(
+                    f"fig4.1-c2={c2}-lawer~tree",
+                    f"c2={c2}: LAWER's final return comparable to CE-Tree's (relative difference)",
+                    "comparable",
+                    rel,
+                    "≤ 0.10",
+                    rel <= 0.10,
+                )
+            )
+        others = {m: fin[m] for m in ("CE-LWR", "CE-Net") if m in fin}
+        if lw is not None and others:
+            claims.append(
+                ordering(
+                    f"fig4.1-c2={c2}-lawer>=ce-lwr,net",
+                    f"c2={c2}: LAWER slightly better than CE-LWR and CE-Net (final returns)",
+                    "LAWER ≥ CE-LWR, CE-Net",
+                    ", ".join(f"{m} {v:.1f}" for m, v in ({"LAWER": lw} | others).items()),
+                    all(lw >= v for v in others.values()),
+                )
+            )
+        want = 1 if c2 == C2S[0] else 2
+        for m in methods:
+            if (c2, m) not in curves:
+                continue
+            counts = [swing_count(o[-1]) for o in curves[(c2, m)]["observations"]]
+            median = float(np.median(counts))
+            claims.append(
+                within(
+                    f"fig4.1-c2={c2}-{m}-swings",
+                    f"c2={c2}: {m}'s greedy policy swings up with {want} swing(s) (median over trials; −1: none)",
+                    float(want),
+                    median,
+                    abs_tol=0.0,
+                )
+            )
+        smooth = {m: smoothness(curves[(c2, m)]["actions"][:, -1]) for m in methods if (c2, m) in curves}
+        if "LAWER" in smooth and len(smooth) > 1:
+            claims.append(
+                ordering(
+                    f"fig4.1-c2={c2}-smooth",
+                    f"c2={c2}: LAWER's torques smoother than the CE methods' (mean |Δu| per step, N·m)",
+                    "LAWER smooth, CE jerky",
+                    ", ".join(f"{m} {v:.3f}" for m, v in smooth.items()),
+                    all(smooth["LAWER"] < v for m, v in smooth.items() if m != "LAWER"),
+                )
+            )
+    figures = {"fig4_1": _fig_4_1(curves, methods)}
+    data = {f"{m}@c2={c2}": _summary(c) for (c2, m), c in curves.items()}
+    return claims, figures, data
+
+
+def _tau(mode: Mode, seed: int, trials: int | None) -> tuple[list, dict, dict]:
+    setting = SETTINGS["pendulum"]
+    taus = TAUS if not mode.quick else (1.0, 4.0, 16.0)
+    curves = {tau: learn(setting, "LAWER", mode, seed, f"{mode.name}/tau-{tau}", trials, tau=tau) for tau in taus}
+    fin = {tau: _final(c) for tau, c in curves.items()}
+    best = max(fin.values())
+    shortfall = max((best - v) / max(abs(best), 1e-9) for v in fin.values())
+    claims = [
+        Claim(
+            "fig4.2a-tau-range",
+            f"LAWER works for a large range of τ ({', '.join(map(str, taus))}): largest final-return shortfall "
+            "vs the best τ",
+            "works for a large range",
+            shortfall,
+            "≤ 0.25",
+            shortfall <= 0.25,
+        )
+    ]
+    figures = {"fig4_2a": _fig_curves({f"τ={t}": c for t, c in curves.items()}, "pendulum, c2=0.005: τ sweep")}
+    return claims, figures, {f"tau={t}": _summary(c) for t, c in curves.items()}
+
+
+def _acrobot(mode: Mode, seed: int, trials: int | None) -> tuple[list, dict, dict]:
+    setting = SETTINGS["acrobot"]
+    curves = {m: learn(setting, m, mode, seed, f"{mode.name}/acrobot", trials) for m in ("LAWER", "CE-Tree")}
+    lw, tr = curves["LAWER"], curves["CE-Tree"]
+    claims = [
+        ordering(
+            "fig4.2b-acrobot-tree-early",
+            "acrobot: CE-Tree learns faster early (mean return over the first third of the cycles)",
+            "CE-Tree > LAWER early",
+            f"CE-Tree {_early(tr):.1f}, LAWER {_early(lw):.1f}",
+            _early(tr) > _early(lw),
+        ),
+        ordering(
+            "fig4.2b-acrobot-lawer-end",
+            "acrobot: LAWER ends with the better policy (final return)",
+            "LAWER > CE-Tree at the end",
+            f"LAWER {_final(lw):.1f}, CE-Tree {_final(tr):.1f}",
+            _final(lw) > _final(tr),
+        ),
+    ]
+    figures = {"fig4_2b": _fig_curves(curves, "acrobot swing-up")}
+    return claims, figures, {m: _summary(c) for m, c in curves.items()}
+
+
+def _puddle(mode: Mode, seed: int, trials: int | None) -> tuple[list, dict, dict]:
+    curves = {}
+    for k in ("puddle-2d", "puddle-3d"):
+        for m in ("LAWER", "CE-Tree"):
+            curves[(k, m)] = learn(SETTINGS[k], m, mode, seed, f"{mode.name}/{k}", trials)
+    claims = []
+    for k in ("puddle-2d", "puddle-3d"):
+        lw, tr = curves[(k, "LAWER")], curves[(k, "CE-Tree")]
+        claims.append(
+            ordering(
+                f"fig4.3-{k}-tree-early",
+                f"{k}: CE-Tree has an advantage early (mean return over the first third of the cycles)",
+                "CE-Tree > LAWER early",
+                f"CE-Tree {_early(tr):.1f}, LAWER {_early(lw):.1f}",
+                _early(tr) > _early(lw),
+            )
+        )
+    lw3, tr3 = _final(curves[("puddle-3d", "LAWER")]), _final(curves[("puddle-3d", "CE-Tree")])
+    claims.append(
+        ordering(
+            "fig4.3b-3d-tree-fails",
+            "puddle-3d: CE-Tree has problems finding a good policy, LAWER performs well (final returns; "
+            "CE-Tree worse by > 10 % of |LAWER|)",
+            "LAWER ≫ CE-Tree",
+            f"LAWER {lw3:.1f}, CE-Tree {tr3:.1f}",
+            lw3 - tr3 > 0.1 * abs(lw3),
+        )
+    )
+    s_lw = smoothness(curves[("puddle-3d", "LAWER")]["actions"][:, -1])
+    s_tr = smoothness(curves[("puddle-3d", "CE-Tree")]["actions"][:, -1])
+    claims.append(
+        ordering(
+            "fig4.3cd-3d-smooth",
+            "puddle-3d: LAWER's forces smooth, CE-Tree's jerky (mean |Δa| per step, N)",
+            "LAWER smooth, CE-Tree near-random",
+            f"LAWER {s_lw:.3f}, CE-Tree {s_tr:.3f}",
+            s_lw < s_tr,
+        )
+    )
+    figures = {
+        "fig4_3ab": _fig_puddle(curves),
+        "fig4_3cd": _fig_forces({m: curves[("puddle-3d", m)] for m in ("LAWER", "CE-Tree")}),
+    }
+    return claims, figures, {f"{m}@{k}": _summary(c) for (k, m), c in curves.items()}
+
+
+def _runtime(mode: Mode, seed: int, trials: int | None) -> tuple[list, dict, dict]:
+    setting = SETTINGS["pendulum"]
+    walls = {}
+    for m in ("LAWER", "CE-Tree"):
+        c = learn(setting, m, dataclasses.replace(mode, vmap=False), seed, f"{mode.name}/runtime", trials or 1)
+        walls[m] = float(np.mean(c["wall_s"]))
+    ratio = walls["CE-Tree"] / walls["LAWER"]
+    paper_lawer, paper_tree = PAPER_RUNTIME["pendulum"]
+    claims = [
+        Claim(
+            "runtime-pendulum-ratio",
+            "pendulum full run: CE-Tree / LAWER wall time, same process (thesis 59900 s / 2780 s ≈ 21.5)",
+            paper_tree / paper_lawer,
+            ratio,
+            "≥ 10 (an order of magnitude)",
+            ratio >= 10.0,
+        ),
+        Claim(
+            "runtime-pendulum-lawer-100x",
+            "pendulum full LAWER run (incl. compilation) ≥ 100× faster than the thesis' 2780 s",
+            paper_lawer / 100.0,
+            walls["LAWER"],
+            "≤ 27.8 s",
+            walls["LAWER"] <= paper_lawer / 100.0,
+        ),
+    ]
+    data = {"runtime_s": walls, "thesis_s": PAPER_RUNTIME, "mode": mode.name}
+    return claims, {}, data
+
+
+RUNNERS = {"pendulum": _pendulum, "tau": _tau, "acrobot": _acrobot, "puddle": _puddle, "runtime": _runtime}
+
+
+def _summary(curve: dict) -> dict:
+    return {
+        "return_mean": curve["return"].mean(axis=0).tolist(),
+        "return_final": curve["return"][:, -1].tolist(),
+        "episodes": curve["episodes"].tolist(),
+        "wall_s": curve["wall_s"].tolist(),
+        "smoothness": smoothness(curve["actions"][:, -1]),
+    }
+
+
+# ---------------------------------------------------------------------------------------------
+# figures
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _curve(ax, c, label):
+    mean = c["return"].mean(axis=0)
+    n = c["return"].shape[0]
+    half = 1.96 * c["return"].std(axis=0, ddof=1) / np.sqrt(n) if n > 1 else np.zeros_like(mean)
+    ax.plot(c["episodes"], mean, marker="o", ms=3, label=label)
+    ax.fill_between(c["episodes"], mean - half, mean + half, alpha=0.2)  # 95 % CI (thesis' error bars)
+
+
+def _fig_curves(curves: dict, title: str):
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    for name, c in curves.items():
+        _curve(ax, c, str(name))
+    ax.set(xlabel="episodes", ylabel="evaluation return", title=title)
+    ax.legend(fontsize=8)
+    return fig
+
+
+def _fig_4_1(curves: dict, methods) -> object:
+    plt = _plt()
+    fig, axes = plt.subplots(2, 2, figsize=(10, 7))
+    for j, c2 in enumerate(C2S):
+        if not any((c2, m) in curves for m in methods):
+            continue
+        for m in methods:
+            if (c2, m) in curves:
+                _curve(axes[0, j], curves[(c2, m)], m)
+                c = curves[(c2, m)]
+                t = np.arange(c["actions"].shape[2]) * c["dt"]
+                axes[1, j].plot(t, c["actions"][0, -1, :, 0], label=m)
+        axes[0, j].set(xlabel="episodes", ylabel="evaluation return", title=f"({'ab'[j]}) pendulum, c2={c2}")
+        axes[1, j].set(xlabel="t (s)", ylabel="u (N·m)", title=f"({'cd'[j]}) learned torques, c2={c2} (trial 1)")
+        axes[0, j].legend(fontsize=8)
+        axes[1, j].legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def _fig_puddle(curves: dict):
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.5))
+    for j, k in enumerate(("puddle-2d", "puddle-3d")):
+        for m in ("LAWER", "CE-Tree"):
+            _curve(axes[j], curves[(k, m)], m)
+        axes[j].set(xlabel="episodes", ylabel="evaluation return", title=f"({'ab'[j]}) {k}")
+        axes[j].legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def _fig_forces(curves: dict):
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.5), sharey=True)
+    for j, (m, c) in enumerate(curves.items()):
+        t = np.arange(c["actions"].shape[2]) * c["dt"]
+        for d in range(c["actions"].shape[3]):
+            axes[j].plot(t, c["actions"][0, -1, :, d], label=f"a{d + 1}")
+        axes[j].set(xlabel="t (s)", ylabel="force (N)", title=f"({'cd'[j]}) puddle-3d, {m} (trial 1)")
+        axes[j].legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+# ---------------------------------------------------------------------------------------------
+# entry points
+
+
+def run_parts(args: ExperimentArgs, parts=PARTS, mode: Mode | None = None, experiment: str = NAME) -> Report:
+    """Run the selected sub-experiments (``parts`` ⊆ :data:`PARTS`) and collect their claims.
+
+    Raises:
+      ValueError: an unknown part.
+    """
+    parts = tuple(parts)
+    for p in parts:
+        if p not in PARTS:
+            raise ValueError(f"sub-experiment {p!r} is not known; allowed: {', '.join(PARTS)}")
+    mode = mode or (QUICK if args.quick else FULL)
+    claims, figures, data = [], {}, {"mode": mode.name, "parts": list(parts)}
+    t0 = time.perf_counter()
+    for p in parts:
+        c, f, d = RUNNERS[p](mode, args.seed, args.trials)
+        claims += c
+        figures |= f
+        data[p] = d
+    data["wall_s"] = time.perf_counter() - t0
+    n_pass = sum(c.passed for c in claims)
+    summary = (
+        f"Mode `{mode.name}`; parts {', '.join(parts)}; {n_pass}/{len(claims)} claims pass. "
+        "Timings are from a shared 2-core CPU (indicative). The thesis' learning-curve values were "
+        "lost in extraction, so every claim is an ordering or a property, not a number."
+    )
+    return Report(
+        experiment=experiment, quick=mode.quick, claims=claims, summary_md=summary, figures=figures, data=data
+    )
+
+
+def run(args: ExperimentArgs) -> Report:
+    return run_parts(args)
+
+
+def _part_runner(part: str):
+    def run_part(args: ExperimentArgs) -> Report:
+        return run_parts(args, (part,), experiment=f"{NAME}/{part}")
+
+    return run_part
+
+
+register(
+    Experiment(
+        name=NAME,
+        description="LAWER vs CE-Tree / CE-LWR / CE-Net (pendulum, τ sweep, acrobot, puddle worlds, run times)",
+        run=run,
+        source="thesis Ch. 4 §4.5–4.6 (Figs. 4.1–4.3, run-time paragraph)",
+    )
+)
+for _part in PARTS:
+    register(
+        Experiment(
+            name=f"{NAME}-{_part}",
+            description=f"LAWER reproduction, sub-experiment {_part!r} only",
+            run=_part_runner(_part),
+            source="thesis Ch. 4 §4.5–4.6",
+        )
+    )
