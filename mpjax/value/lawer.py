@@ -15,12 +15,14 @@ k = 0 … L−1 the FQI iteration):
   Ā(i)     = (A(i) − m_A(s_i)) / σ_A(s_i),   u_i = exp(τ Ā(i))        (Eq. 4.13, Algorithm 1)
   V_{k+1}(s) = local linear fit in [1, s] of the targets Q̃_{k+1} with U = diag(w_j(s) u_j)  (Eq. 4.16)
   V_{k+1}(s) ← min(V_{k+1}(s), max_{j: w_j(s) > 0.001} Q̃_{k+1}(j))   upper bound (§4.4.1)
+  V_{k+1}(s) ← max(V_{k+1}(s), min_{j: w_j(s) > 0.001} Q̃_{k+1}(j))   optional lower bound (below)
   π(a|s)   = N(a | μ(s), diag σ²(s)),  μ(s) = local linear fit of the actions with U   (Eq. 4.17)
   σ²(s)    = (σ²_init α₀ + Σ_j w_j(s) u_j (a_j − μ(s_j))²) / (α₀ + Σ_j w_j(s) u_j)     (Eq. 4.17)
 
-Every local fit is ridge regression (the Ch. 4 footnote): β = (Zᵀ W Z + λI)⁻¹ Zᵀ W y with
+Every local fit is ridge regression (the Ch. 4 footnote): β = (Zᵀ W Z + Λ)⁻¹ Zᵀ W y with
 z_j = [1, x̃_j − x̃_q] expanded at the query q, x̃ = √D s (resp. √diag(D, D_A) [s, a]) the
-coordinates in kernel-bandwidth units; the prediction is β₀.
+coordinates in kernel-bandwidth units; the prediction is β₀. Λ = λ (Σ_j W_j) diag(0, 1, …, 1)
+(``Config.ridge_form="relative"``, the default) or λI (``"absolute"``); see **Chosen**.
 
 Structure exploited (one FQI run = one data set, L iterations): the kernels and the Q design
 do not change across iterations, so :func:`prepare` computes them once and each iteration
@@ -55,11 +57,38 @@ All three compute the same quantities; dense and chunked agree to rounding.
 
 * τ default 4 (thesis §7.5: "τ was set to 4" for flat LAWER; Ch. 4 gives no value);
   σ_init default = half the action range ((high − low)/2) — "the bandwidth of the action
-  space"; ridge λ default 1e-6 on every local fit (Q, V and policy), absolute, in units of the
-  summed weights, the slopes measured per kernel bandwidth; the offset is penalised too
-  (expansion at the query, as :mod:`mpjax.regression.lwr`).
+  space"; ridge λ default 1e-6 on every local fit (Q, V and policy).
+* Ridge form (the footnote's σI; the thesis gives neither σ nor the coordinates it acts in):
+  **relative** — λ times the fit's summed weights Σ_j W_j, on the slopes only (measured per
+  kernel bandwidth), the offset β₀ (= the prediction, the design being expanded at the query)
+  unpenalised. Reason: u_i = exp(τĀ_i) is unnormalised and spans many decades (e^±20 on the
+  pendulum), so an absolute λI is negligible where one sample's u dominates a neighbourhood
+  (effective sample size ≈ 1: the slopes are then set by rounding and by samples 10⁶ times
+  lighter, and the fit extrapolates to the query), and it pulls β₀ toward 0 — the most
+  optimistic value for rewards ≤ 0 — where Σ_j w_j u_j is small. The relative form is
+  invariant to the scale of u (as the weighted least-squares solution itself), shrinks the
+  slopes to 0 (a local weighted mean) when the weighted samples do not determine them, and
+  adds no bias to the level of V. ``ridge_form="absolute"`` keeps λI (offset included).
+  A neighbourhood with no weight at all (Σ_j W_j = 0) predicts β = 0 (no 0/0); for V the
+  bounds then apply.
 * The upper bound uses the targets Q̃_{k+1}(j) (the vector 𝐐_{k+1} of Eq. 4.15); if no sample
   has w_j(s) > ``bound_threshold``, the target of the nearest sample bounds.
+* **Lower bound** (``Config.lower_bound``, an option, default off as in the thesis, which bounds
+  V from above only):
+  V_{k+1}(s) ≥ min_{j: w_j(s) > 0.001} Q̃_{k+1}(j) (nearest sample's target if none), so V stays
+  within the range of the targets near s and FQI cannot diverge. Reason (measured, pendulum
+  swing-up c₂ = 0.005, 6000 samples, τ = 4, λ = 1e-3, neighbour kernels): with the upper
+  bound alone, a V error at one sample raises its advantage to Ā ≈ 6 (u ≈ e²⁴), that sample
+  then dominates the V fits around it, the local linear model extrapolates to the successor
+  states, V(s') falls below every target, and the error grows each iteration — mean V −75
+  after 30 iterations, −4·10¹⁸ after 150 (the same in float64; a downward divergence, which
+  the upper bound cannot catch), and the greedy policy stops swinging up (return −1187 vs −244
+  after 20 iterations). With the relative ridge alone this data set no longer diverges (V ∈
+  [−994, −2.9] after 150 iterations, return −252), but sparse random data sets still do
+  (``tests/value/test_lawer.py``); with both, V ∈ [−243, −2.9], return −251. Full pendulum
+  runs (6 cycles, L = 150, c₂ = 0.005, final greedy return) were better without the lower bound
+  (seeds 0 / 1: −206 / −299 relative ridge alone, −378 / −404 with the lower bound), so it is
+  off by default; switch it on where V diverges (watch ``Result.metrics["v_mean"]``).
 * σ_A is floored at 1e-6 (1 + mean_j |A(j)|) (no 0/0 where all neighbours have equal
   advantages); the exponent τĀ is capped at 50 (u ≤ e⁵⁰, no float32 overflow) and the number
   of capped weights is reported. u is not normalised (the α₀ prior of Eq. 4.17 depends on its scale).
@@ -117,6 +146,7 @@ __all__ = [
 
 KERNELS = ("auto", "dense", "chunked", "neighbours")
 VARIANCE_FORMS = ("literal", "local_mean")
+RIDGE_FORMS = ("relative", "absolute")
 EXPONENT_MAX = 50.0  # cap on τĀ: u ≤ e⁵⁰ stays far from float32 overflow in the moment sums
 _HIGHEST = lax.Precision.HIGHEST
 
@@ -133,6 +163,10 @@ class Config:
       dense_max: largest N for which ``"auto"`` picks ``"dense"``.
       query_chunk: queries per block in the chunked computations.
       n_neighbours: K, neighbours per query for ``kernel="neighbours"``.
+      ridge_form: ``"relative"`` (λ Σ_j W_j on the slopes only; default) or ``"absolute"`` (λI,
+        offset included) — module docstring.
+      lower_bound: also bound V from below by the smallest target near the query (default False:
+        the thesis' upper bound alone) — module docstring.
     """
 
     n_iterations: int = 150
@@ -142,6 +176,8 @@ class Config:
     dense_max: int = 16384
     query_chunk: int = 512
     n_neighbours: int = 256
+    ridge_form: str = "relative"
+    lower_bound: bool = False
 
     def __post_init__(self):
         for name in ("n_iterations", "dense_max", "query_chunk", "n_neighbours"):
@@ -152,6 +188,12 @@ class Config:
             raise ValueError(
                 f"lawer.Config.variance_form={self.variance_form!r} is not known; allowed: {', '.join(VARIANCE_FORMS)}"
             )
+        if self.ridge_form not in RIDGE_FORMS:
+            raise ValueError(
+                f"lawer.Config.ridge_form={self.ridge_form!r} is not known; allowed: {', '.join(RIDGE_FORMS)}"
+            )
+        if not isinstance(self.lower_bound, bool):
+            raise ValueError(f"lawer.Config.lower_bound={self.lower_bound!r} must be a bool")
         if self.kernel not in KERNELS:
             raise ValueError(f"lawer.Config.kernel={self.kernel!r} is not known; allowed: {', '.join(KERNELS)}")
         t = self.bound_threshold
@@ -247,7 +289,8 @@ class Result:
       truncated_weight: () see :class:`Cache`.
       metrics: dict of (L,) arrays per iteration: ``delta_v`` (mean |V_{k+1}(s_i) − V_k(s_i)|),
         ``max_delta_v``, ``v_mean``, ``n_nonfinite`` (V estimates replaced as worst),
-        ``n_bounded`` (V estimates lowered by the upper bound), ``n_exp_capped`` (τĀ capped).
+        ``n_bounded`` (V estimates lowered by the upper bound), ``n_lower_bounded`` (raised by the
+        lower bound, 0 unless ``Config.lower_bound``), ``n_exp_capped`` (τĀ capped).
     """
 
     v_s: jax.Array
@@ -478,7 +521,24 @@ def _jitter(a: jax.Array, queries: jax.Array) -> jax.Array:
     return a + scale[:, None, None] * jnp.diag(diag)[None, :, :]
 
 
-def _solve_moments(m: jax.Array, queries: jax.Array, k: int, ridge) -> tuple[jax.Array, jax.Array]:
+def _ridge(a: jax.Array, ridge, form: str) -> jax.Array:
+    """The ridge term of a local fit's normal matrix a (..., n, n), design z = [1, x̃ − x̃_q].
+
+    ``"relative"``: λ Σ_j W_j on the slope diagonal only (scale-free in the weights, the offset
+    β₀ = the prediction unpenalised); ``"absolute"``: λ I (offset included).
+    """
+    n = a.shape[-1]
+    lead = (1,) * (a.ndim - 2)
+    eye = jnp.eye(n, dtype=a.dtype).reshape((*lead, n, n))
+    if form == "absolute":
+        return a + ridge * eye
+    slopes = jnp.diag(jnp.concatenate([jnp.zeros((1,), a.dtype), jnp.ones((n - 1,), a.dtype)])).reshape((*lead, n, n))
+    total = a[..., 0:1, 0:1]
+    empty = (total <= 0.0).astype(a.dtype)  # no weight at all: β = 0 instead of 0/0
+    return a + ridge * total * slopes + empty * eye
+
+
+def _solve_moments(m: jax.Array, queries: jax.Array, k: int, ridge, form: str) -> tuple[jax.Array, jax.Array]:
     """Local linear predictions at the queries from moments about the origin.
 
     Args:
@@ -499,8 +559,7 @@ def _solve_moments(m: jax.Array, queries: jax.Array, k: int, ridge) -> tuple[jax
     b = m[:, len(iu) :].reshape(q, n, k)
     a, b = _shift(a, b, -queries)  # expand at the query: z = [1, x − q]
     a = _jitter(a, queries)
-    eye = jnp.eye(n, dtype=m.dtype)
-    beta = _spd_solve(a + ridge * eye[None, :, :], b)  # ridge footnote of Ch. 4
+    beta = _spd_solve(_ridge(a, ridge, form), b)  # ridge footnote of Ch. 4
     return beta[:, 0, :], a[:, 0, 0]
 
 
@@ -520,7 +579,7 @@ def _pair_features(dx: jax.Array) -> jax.Array:
     return jnp.swapaxes(feats, 1, 2)
 
 
-def _pair_fit(w: jax.Array, feats: jax.Array, y: jax.Array, ridge) -> jax.Array:
+def _pair_fit(w: jax.Array, feats: jax.Array, y: jax.Array, ridge, form: str) -> jax.Array:
     """Local linear predictions β₀ from explicit pairs (designs z = [1, dx] expanded at the query).
 
     Args:
@@ -537,7 +596,7 @@ def _pair_fit(w: jax.Array, feats: jax.Array, y: jax.Array, ridge) -> jax.Array:
     m = jnp.einsum("qk,qck->qc", w, feats, precision=_HIGHEST)  # contiguous K: one dot per feature
     # All c features, of which the first d + 1 are used: slicing feats costs a copy (measured 2x slower).
     b = jnp.einsum("qk,qck->qc", w * y, feats, precision=_HIGHEST)[:, : d + 1]
-    a = m[:, _pair_index(d)] + ridge * jnp.eye(d + 1, dtype=w.dtype)[None, :, :]
+    a = _ridge(m[:, _pair_index(d)], ridge, form)
     return _spd_solve(a, b[:, :, None])[:, 0, 0]
 
 
@@ -606,7 +665,10 @@ def prepare(config: Config, params: Params, transitions: Transitions) -> Cache:
         ws, wn = jnp.exp(-d2s), jnp.exp(-d2n)
         wq = ws * jnp.exp(-_sq(xa, xa))  # product kernel of Eq. 4.15
         a_q, _ = _q_system(
-            jnp.matmul(wq, _moment_columns(xq, jnp.zeros((n, 1), dtype), vmask), precision=_HIGHEST), xq, ridge
+            jnp.matmul(wq, _moment_columns(xq, jnp.zeros((n, 1), dtype), vmask), precision=_HIGHEST),
+            xq,
+            ridge,
+            config.ridge_form,
         )
         g = _spd_solve(a_q, e0)[:, :, 0]  # g_i = (Z_iᵀW_iZ_i + λI)⁻¹ e₀
         c = g[:, 0] - jnp.sum(g[:, 1:] * xq, axis=1)
@@ -641,7 +703,7 @@ def prepare(config: Config, params: Params, transitions: Transitions) -> Cache:
         dq = xq[idx_s] - xq[:, None, :]  # (N, K, p − 1) exact pairwise differences
         wq = ws * jnp.exp(-jnp.sum(jnp.square(dq[:, :, ds:]), axis=2))
         z = jnp.concatenate([jnp.ones((n, k, 1), dtype), dq], axis=2)
-        a_q = jnp.einsum("qk,qka,qkb->qab", wq, z, z, precision=_HIGHEST) + ridge * jnp.eye(p, dtype=dtype)[None]
+        a_q = _ridge(jnp.einsum("qk,qka,qkb->qab", wq, z, z, precision=_HIGHEST), ridge, config.ridge_form)
         g = _spd_solve(a_q, e0)[:, :, 0]
         hat = wq * jnp.einsum("qkp,qp->qk", z, g, precision=_HIGHEST)
         zs = _pair_features(dq[:, :, :ds])  # (N, c, K), constant over the iterations
@@ -675,7 +737,7 @@ def prepare(config: Config, params: Params, transitions: Transitions) -> Cache:
         def q_block(q):
             return jnp.matmul(jnp.exp(-_sq(q, xq)) * vmask[None, :], cols, precision=_HIGHEST)
 
-        a_q, _ = _q_system(_blocks(config, xq, q_block), xq, ridge)
+        a_q, _ = _q_system(_blocks(config, xq, q_block), xq, ridge, config.ridge_form)
         g = _spd_solve(a_q, e0)[:, :, 0]
 
         def near_block(q):
@@ -707,7 +769,7 @@ def prepare(config: Config, params: Params, transitions: Transitions) -> Cache:
     return cache
 
 
-def _q_system(m: jax.Array, xq: jax.Array, ridge) -> tuple[jax.Array, jax.Array]:
+def _q_system(m: jax.Array, xq: jax.Array, ridge, form: str) -> tuple[jax.Array, jax.Array]:
     """Z_iᵀ W_i Z_i + λI expanded at each sample (from origin moments m (N, P) with k = 1): (N, p, p)."""
     n, d = xq.shape
     p = d + 1
@@ -717,7 +779,7 @@ def _q_system(m: jax.Array, xq: jax.Array, ridge) -> tuple[jax.Array, jax.Array]
     a = m[:, index]
     b = m[:, len(iu) :].reshape(n, p, 1)
     a, b = _shift(a, b, -xq)
-    return _jitter(a, xq) + ridge * jnp.eye(p, dtype=m.dtype)[None, :, :], b
+    return _ridge(_jitter(a, xq), ridge, form), b
 
 
 # ---------------------------------------------------------------------------------------------
@@ -756,23 +818,34 @@ def _iteration(config: Config, params: Params, t: Transitions, v_s, v_next, cach
     y_worst = jnp.where(jnp.isfinite(y_worst), y_worst, 0.0)
 
     def value_at(which, queries, nearest):
+        low = None
         if cache.mode == "neighbours":  # exact pair designs, gathers of u and Q̃ only
             idx = cache.idx_s if which == "s" else cache.idx_n
             w, z = (cache.ws, cache.zs) if which == "s" else (cache.wn, cache.zn)
             y_g = y_s if which == "s" else _gather(y, idx)
-            fit = _pair_fit(lax.optimization_barrier(w * _gather(u, idx)), z, y_g, ridge)  # thesis Eq. 4.16
-            bound = jnp.max(jnp.where(w > config.bound_threshold, y_g, -jnp.inf), axis=1)  # §4.4.1
+            fit = _pair_fit(lax.optimization_barrier(w * _gather(u, idx)), z, y_g, ridge, config.ridge_form)  # Eq. 4.16
+            near = w > config.bound_threshold
+            bound = jnp.max(jnp.where(near, y_g, -jnp.inf), axis=1)  # §4.4.1
+            if config.lower_bound:
+                low = jnp.min(jnp.where(near, y_g, jnp.inf), axis=1)
         else:
-            fit = _solve_moments(_apply(config, cache, which, cols), queries, 1, ridge)[0][:, 0]  # thesis Eq. 4.16
+            fit = _solve_moments(_apply(config, cache, which, cols), queries, 1, ridge, config.ridge_form)[0][:, 0]
             bound = _masked_max(config, cache, which, y)  # §4.4.1: max_{j: w_j(s) > 0.001} Q̃_{k+1}(j)
+            if config.lower_bound:
+                low = -_masked_max(config, cache, which, -y)
         bound = jnp.where(bound > -jnp.inf, bound, y[nearest])
         bad = ~jnp.isfinite(fit)
         fit = jnp.where(bad, y_worst, fit)
+        lowered = jnp.zeros_like(valid)
+        if low is not None:  # module docstring (**Chosen**): min_{j: w_j(s) > 0.001} Q̃_{k+1}(j) ≤ V
+            low = jnp.where(low < jnp.inf, low, y[nearest])
+            lowered = fit < low
+            fit = jnp.maximum(fit, low)
         bounded = fit > bound
-        return jnp.where(valid, jnp.minimum(fit, bound), 0.0), bad & valid, bounded & valid
+        return jnp.where(valid, jnp.minimum(fit, bound), 0.0), bad & valid, bounded & valid, lowered & valid
 
-    v_s_new, bad_s, bnd_s = value_at("s", cache.xs, cache.nearest_s)
-    v_n_new, bad_n, bnd_n = value_at("n", cache.xn, cache.nearest_n)
+    v_s_new, bad_s, bnd_s, low_s = value_at("s", cache.xs, cache.nearest_s)
+    v_n_new, bad_n, bnd_n, low_n = value_at("n", cache.xn, cache.nearest_n)
     delta = jnp.where(valid, jnp.abs(v_s_new - v_s), 0.0)
     i32 = jnp.int32
     metrics = {
@@ -781,6 +854,7 @@ def _iteration(config: Config, params: Params, t: Transitions, v_s, v_next, cach
         "v_mean": jnp.sum(v_s_new) / count,
         "n_nonfinite": jnp.sum(bad_s.astype(i32)) + jnp.sum(bad_n.astype(i32)),
         "n_bounded": jnp.sum(bnd_s.astype(i32)) + jnp.sum(bnd_n.astype(i32)),
+        "n_lower_bounded": jnp.sum(low_s.astype(i32)) + jnp.sum(low_n.astype(i32)),
         "n_exp_capped": jnp.sum(capped.astype(i32)),
     }
     return v_s_new, v_n_new, u, {"q_targets": y, "q_fit": jnp.where(valid, q, 0.0), "metrics": metrics}
@@ -828,7 +902,7 @@ def _fit(config: Config, params: Params, t: Transitions) -> Result:
     # Policy mean at the data states (for the variance of Eq. 4.17), same kernel as V.
     a = jnp.where(t.valid[:, None], t.a, 0.0)
     mom = _apply(config, cache, "s", _moment_columns(cache.xs, a, u))
-    mu, _ = _solve_moments(mom, cache.xs, a.shape[1], params.ridge.astype(t.r.dtype))  # thesis Eq. 4.17
+    mu, _ = _solve_moments(mom, cache.xs, a.shape[1], params.ridge.astype(t.r.dtype), config.ridge_form)  # Eq. 4.17
     mu = jnp.where(t.valid[:, None], mu, 0.0)
     return Result(
         v_s=v_s,
@@ -887,7 +961,6 @@ def policy(config: Config, params: Params, transitions: Transitions, result: Res
     Raises:
       ValueError: s not of shape (ds,).
     """
-    del config
     t = transitions
     ds = t.s.shape[1]
     if np.shape(s) != (ds,):
@@ -899,7 +972,7 @@ def policy(config: Config, params: Params, transitions: Transitions, result: Res
     wu = w * result.u  # U = diag(w_i(s) u_i)
     z = jnp.concatenate([jnp.ones((d.shape[0], 1), dtype), d], axis=1)  # (N, 1 + ds)
     a_mat = jnp.einsum("n,na,nb->ab", wu, z, z, precision=_HIGHEST)
-    a_mat = a_mat + params.ridge.astype(dtype) * jnp.eye(ds + 1, dtype=dtype)
+    a_mat = _ridge(a_mat, params.ridge.astype(dtype), config.ridge_form)
     acts = jnp.where(t.valid[:, None], t.a, 0.0)
     b = jnp.einsum("n,na,nk->ak", wu, z, acts, precision=_HIGHEST)
     mean = _spd_solve(a_mat, b)[0]  # thesis Eq. 4.17, μ(s) = s̃ᵀ(SᵀUS + λI)⁻¹SᵀU𝐀

@@ -50,13 +50,19 @@ CE-Net 2 × 10, Rprop, 600 epochs; exploration noise N(0, 1) for the CE methods.
   is worse than LAWER's by more than 10 % of |LAWER's|.
 
 Finding (measured in this session, pendulum c₂ = 0.005, 6 cycles of 5 + 5 episodes, τ = 4,
-one trial each, greedy return per cycle): with the thesis' L = 150 FQI iterations our LAWER
-learns a swing-up within 1–4 cycles and then collapses to a near-zero torque at the bottom
-(−480, −433, −1280, −193, −1261, −1408 with seed 0; −354, −1444, −1427, −1178, −1428, −1474
-with seed 1; τ = 8: −550 … −1349; ``variance_form="local_mean"``: −556, −382, −257, −200,
-−1414, −1456). Shorter FQI runs do not collapse as fast: L = 20: −545, −333, −243, −241, −240,
-−235 (better than CE-Tree's −259 after 6 cycles); L = 50: −512 … −198, −758; L = 100: −504,
-−334, −275, −1403, −1476, −1478. The reproduction keeps the thesis' L and reports the miss.
+one trial each, greedy return per cycle): with an absolute ridge λI and the thesis' upper bound
+alone, L = 150 learned a swing-up within 1–4 cycles and then collapsed (−480, −433, −1280,
+−193, −1261, −1408 with seed 0; −354, −1444, −1427, −1178, −1428, −1474 with seed 1; L = 20
+did not: −545 … −235). Cause: a downward divergence of V — a V error at one sample gives it
+Ā ≈ 6 (u ≈ e²⁴), it alone then weights the V fits around it, their local linear models
+extrapolate to the successor states below every target, and the error grows each iteration
+(mean V −4·10¹⁸ after 150 iterations; the upper bound only stops upward errors). Fixed in
+:mod:`mpjax.value.lawer` (**Chosen** there): a ridge relative to the fit's summed weights on
+the slopes only (the default; an optional lower bound V ≥ min of the nearby targets,
+``lawer.Config(lower_bound=True)``, also stops it). L = 150, relative ridge: c₂ = 0.005 seed 0
+−414, −485, −271, −248, −210, −206 (swings 2, 2, 2, 2, 1, 1), seed 1 −637, −258, −258, −248,
+−260, −299; c₂ = 0.025 seed 0 −590, −412, −372, −342, −308, −413 (swings 3, 3, 2, 2, 2, 2).
+With the lower bound as well: c₂ = 0.005 seed 0 … −378, seed 1 … −404; c₂ = 0.025 … −247.
 
 Budgets (measured in this session on a shared 2-core CPU: indicative). One full pendulum trial
 (6 cycles, L = 150): LAWER 42 s incl. compilation (273 s while 4 jobs shared the 2 cores), CE-

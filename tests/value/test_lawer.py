@@ -192,10 +192,36 @@ def test_policy_matches_eq_4_17(x64, small64):
     s, a, u = np.asarray(t.s), np.asarray(t.a), np.asarray(res.u)
     w = np.exp(-np.sum(3.0 * (s - q) ** 2, axis=1)) * u * valid
     z = np.concatenate([np.ones((len(s), 1)), (s - q) * np.sqrt(3.0)], axis=1)
-    beta = np.linalg.solve(z.T @ (w[:, None] * z) + 1e-6 * np.eye(3), z.T @ (w[:, None] * a))
+    ridge = 1e-6 * w.sum() * np.diag([0.0, 1.0, 1.0])  # relative ridge on the slopes (module docstring)
+    beta = np.linalg.solve(z.T @ (w[:, None] * z) + ridge, z.T @ (w[:, None] * a))
     np.testing.assert_allclose(mean, np.clip(beta[0], -1, 1), rtol=1e-9)  # thesis Eq. 4.17, mean
     resid = np.sum(w[:, None] * (a - np.asarray(res.action_mean)) ** 2, axis=0)
     np.testing.assert_allclose(std, np.sqrt((0.7**2 * 3.0 + resid) / (3.0 + w.sum())), rtol=1e-9)  # variance
+
+
+def test_long_fqi_on_sparse_data_stays_within_the_targets():
+    """L = 150 on sparse data (few samples per bandwidth): the upper bound alone with λI lets V
+    diverge downward (local linear extrapolation at the successors); the relative ridge with the
+    lower bound keeps every V within the targets near its query (module docstring)."""
+    t = _small_2d(64, seed=0)
+    params = lawer.default_params(lawer.Config(), [30.0, 30.0], [2.0], -1.0, 1.0, ridge=1e-3)
+    floor = float(np.min(t.r)) * (1 - 0.99**150) / (1 - 0.99)  # the worst 150-step discounted return
+    thesis = lawer.Config(n_iterations=150, kernel="dense", ridge_form="absolute", lower_bound=False)
+    diverged = lawer.fit(thesis, params, t)
+    assert float(np.min(diverged.v_next)) < 10 * floor
+    cfg = lawer.Config(n_iterations=150, kernel="dense", lower_bound=True)
+    res = lawer.fit(cfg, params, t)
+    v, vn, y = np.asarray(res.v_s), np.asarray(res.v_next), np.asarray(res.q_targets)
+    assert floor - 1e-3 <= min(v.min(), vn.min()) and max(v.max(), vn.max()) <= 0.0
+    s, sn = np.asarray(t.s), np.asarray(t.s_next)
+    for q, val in ((s, v), (sn, vn)):
+        w = np.exp(-np.sum(30.0 * (q[:, None, :] - s[None, :, :]) ** 2, axis=2))
+        near = w > 1e-3
+        nearest = np.argmax(w, axis=1)
+        lo = np.where(near.any(1), np.min(np.where(near, y[None, :], np.inf), axis=1), y[nearest])
+        hi = np.where(near.any(1), np.max(np.where(near, y[None, :], -np.inf), axis=1), y[nearest])
+        assert np.all(val >= lo - 1e-3) and np.all(val <= hi + 1e-3)
+    assert int(np.sum(res.metrics["n_lower_bounded"])) > 0 and int(np.sum(res.metrics["n_nonfinite"])) == 0
 
 
 def test_forget_drops_oldest_oversampled_first():
@@ -227,6 +253,8 @@ def test_bad_input_raises():
         lawer.Config(variance_form="mean")
     with pytest.raises(ValueError, match="kernel"):
         lawer.Config(kernel="sparse")
+    with pytest.raises(ValueError, match="ridge_form"):
+        lawer.Config(ridge_form="scaled")
     with pytest.raises(ValueError, match="n_iterations"):
         lawer.Config(n_iterations=0)
     with pytest.raises(ValueError, match="gamma"):
