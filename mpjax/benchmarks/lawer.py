@@ -22,6 +22,9 @@ Rows:
   ``vs_thesis`` = thesis_s / ours_s (target ≥ 100), ``thesis_ratio`` its CE-Tree / LAWER ratio
   (59900 / 2780).
 
+On a GPU the CE-Tree peers (scikit-learn, on the host CPU) are timed for N ≤ 15000 only and the
+CE-Tree full run is left to the CPU run (minutes of host time that a device call cannot spare).
+
 ``quick``: N ∈ {1500, 3000} and a 3-cycle run of 2 + 2 episodes with L = 20.
 """
 
@@ -39,6 +42,7 @@ from mpjax.value import ce_fqi, fqi, lawer, online
 SIZES = (1500, 15000, 50000)
 QUICK_SIZES = (1500, 3000)
 THESIS_LAWER_S, THESIS_TREE_S = 2780.0, 59900.0
+GPU_PEER_MAX_N = 15000  # on a GPU host, the CE-Tree iteration peer is timed up to this N
 D, D_A, RIDGE, TAU = (30.0, 3.0), (2.0,), 1e-3, 4.0
 
 
@@ -62,21 +66,26 @@ def _iteration_rows(sizes, kernels) -> list[dict]:
         zeros = jnp.zeros((n,), jnp.float32)
         v_s, v_n, _, _ = lawer.iteration(config, params, data, zeros, zeros, cache)  # a non-trivial V_k
         it = time_jax(lambda vs, vn, c: lawer.iteration(config, params, data, vs, vn, c)[:2], v_s, v_n, cache)
-        peer = _tree_iteration(data, repeats=5) if kernel == kernels[0] else peer
+        if kernel == kernels[0]:
+            peer = _tree_iteration(data, repeats=5) if (_on_cpu() or n <= GPU_PEER_MAX_N) else None
         rows.append(
             row(
                 f"fqi-iteration N={n} kernel={kernel}",
                 it,
-                peer="CE-Tree FQI iteration (scikit-learn ExtraTrees + CE max)",
-                peer_s=peer.median_s,
+                peer="CE-Tree FQI iteration (scikit-learn ExtraTrees + CE max, host CPU)" if peer else None,
+                peer_s=peer.median_s if peer else None,
                 n=n,
                 kernel=config.mode(n),
                 prepare_s=prep.median_s,
                 prepare_compile_s=prep.compile_s,
-                peer_runs_s=list(peer.times_s),
+                peer_runs_s=list(peer.times_s) if peer else None,
             )
         )
     return rows
+
+
+def _on_cpu() -> bool:
+    return jax.devices()[0].platform == "cpu"
 
 
 def _tree_iteration(data, repeats: int) -> Timing:
@@ -99,22 +108,25 @@ def _full_run_rows(quick: bool) -> list[dict]:
         out = online.run(fixed, rand, method, lparams, cfg, jax.random.PRNGKey(0))
         walls.append(time.perf_counter() - t0)
     ours = Timing(max(walls[0] - walls[1], 0.0), (walls[1],))
-    tree, tparams = exp.build(setting, "CE-Tree", mode, fixed, per_cycle=cfg.per_cycle)
-    t0 = time.perf_counter()
-    peer_out = online.run(fixed, rand, tree, tparams, cfg, jax.random.PRNGKey(0))
-    peer_s = time.perf_counter() - t0
+    peer_s, peer_return = None, None
+    if _on_cpu():  # on a GPU host the CE-Tree run (minutes of scikit-learn) is the CPU JSON's peer
+        tree, tparams = exp.build(setting, "CE-Tree", mode, fixed, per_cycle=cfg.per_cycle)
+        t0 = time.perf_counter()
+        peer_out = online.run(fixed, rand, tree, tparams, cfg, jax.random.PRNGKey(0))
+        peer_s = time.perf_counter() - t0
+        peer_return = float(peer_out["return"][-1])
     return [
         row(
             "full-run pendulum",
             ours,
-            peer="CE-Tree full run (same settings, same process, 1 run)",
+            peer="CE-Tree full run (same settings, same process, 1 run)" if peer_s else None,
             peer_s=peer_s,
             cycles=cfg.n_cycles,
             episodes_per_cycle=cfg.n_fixed + cfg.n_random,
             fqi_iterations=mode.n_iterations or setting.n_iterations,
             lawer_kernel=f"neighbours K={exp.NEIGHBOURS}",
             final_return=float(out["return"][-1]),
-            peer_final_return=float(peer_out["return"][-1]),
+            peer_final_return=peer_return,
             runs="ours: 1 warm run after 1 compiling run; peer: 1 run",
             thesis_s=THESIS_LAWER_S,
             vs_thesis=THESIS_LAWER_S / walls[1],
