@@ -7,14 +7,16 @@ f(x) = mean_i (½ + ½ sin(5 x_i + i)); the GP of :mod:`mpjax.grasping.cgb` with
 Cases: N ∈ {10, 50, 200} for d = 1 and d = 6, and N = 100 for d = 6 (the GPU target case).
 
 Ours: ``jax.jit(cgb.ask)`` in float32 with the default ``Config`` (``bound="posterior"``,
-``step="expand"`` with factors 8 and 64, ``check_every`` = 4, m = 1, tolerance 10⁻⁴, at
+``step="auto"``: for d = 6 ``"newton"`` (Δ, 8Δ and the Newton steps of shifts 10⁻⁴, 10⁻²), for
+d = 1 ``"expand"`` (factors 8 and 64); ``check_every`` = 4, m = 1, tolerance 10⁻⁴, at
 most 200 steps, 3 radii); the compile time is apart, the run time
 is the median of ≥ 5 runs ended by ``block_until_ready``. One decision includes conditioning
 (L⁻¹, Γ and the RKHS norm, O(N³)) and all N ascents, vmapped.
 
 Peer: the same decision in NumPy/SciPy, float64 (:func:`numpy_ask`): the same L⁻¹, the same
 step rule (the posterior bound with the same radius ladder, truncation, box clipping, the
-expanded candidates of ``Config.step="expand"``, acceptance test and stopping rule),
+expanded candidates and, for ``"newton"``, the shifted Newton candidates on the exact Hessian,
+acceptance test and stopping rule),
 vectorised over starts (one NumPy step per iteration for all starts still running). It is the
 honest like-for-like peer: the same algorithm in the array library a NumPy user would write it
 in; ``peer_merit`` (its M(x*)) and ``merit`` (ours, re-evaluated in float64 by the peer's model)
@@ -100,6 +102,32 @@ def numpy_ask(config: cgb.Config, x, t, lengthscale, signal_var, noise_var, expl
         gstd = np.where(std[:, None] > 0, gvar / (2.0 * np.where(std > 0, std, 1.0)[:, None]), 0.0)
         return mean + exploration * std, (gmean + exploration * gstd) * ls, mean
 
+    shifts = np.asarray(config.shifts)
+    newton = config.rule == "newton"
+
+    def hessian(z):  # ∇²_ξ M (S, d, d), the module docstring of mpjax.grasping.cgb
+        delta = (z[:, None, :] - x[None, :, :]) / ls
+        k = signal_var * np.exp(-0.5 * np.sum(delta**2, -1))
+        w = k @ linv.T
+        beta = w @ linv
+        var = np.maximum(signal_var - np.sum(w * w, -1), 0.0)
+        std = np.sqrt(var)
+        jac = np.einsum("ij,sjd->sid", linv, -delta * k[..., None])
+        eye = np.eye(d)
+        ak, bk = alpha * k, beta * k
+        h_mean = np.einsum("sn,sni,snj->sij", ak, delta, delta) - ak.sum(-1)[:, None, None] * eye
+        h_var = -2.0 * (
+            np.einsum("sni,snj->sij", jac, jac)
+            + np.einsum("sn,sni,snj->sij", bk, delta, delta)
+            - bk.sum(-1)[:, None, None] * eye
+        )
+        g_var = 2.0 * np.einsum("snd,sn->sd", delta * k[..., None], beta)
+        safe = np.where(std > 0, std, 1.0)[:, None, None]
+        h_std = np.where(
+            std[:, None, None] > 0, h_var / (2 * safe) - g_var[:, :, None] * g_var[:, None, :] / (4 * safe**3), 0.0
+        )
+        return h_mean + exploration * h_std
+
     z = x.copy()
     merit, grad, _ = posterior(z)
     running = np.ones(n, bool)
@@ -117,7 +145,21 @@ def numpy_ask(config: cgb.Config, x, t, lengthscale, signal_var, noise_var, expl
         length = np.max(np.minimum(gnorm[:, None] / u, radii[None, :]), axis=1)
         lengths = np.minimum(factors[None, :] * length[:, None], config.max_step)  # (S, C), c = 1 first
         scale = np.where(gnorm > 0, 1.0 / np.where(gnorm > 0, gnorm, 1.0), 0.0)
-        cand = np.clip(zr[:, None, :] + ls * (lengths[..., None] * (scale[:, None] * g)[:, None, :]), low, high)
+        step_xi = lengths[..., None] * (scale[:, None] * g)[:, None, :]  # (S, C, d)
+        if newton:  # shifted Newton steps on the free coordinates
+            free = ~(((zr <= low) & (g < 0)) | ((zr >= high) & (g > 0)))
+            h = np.where(free[:, :, None] & free[:, None, :], hessian(zr), 0.0)
+            h = h - np.einsum("si,ij->sij", np.where(free, 0.0, 1.0), np.eye(d))
+            ev, vec = np.linalg.eigh(h)
+            u_k = u[np.arange(len(idx)), np.argmax(np.minimum(gnorm[:, None] / u, radii[None, :]), axis=1)]
+            lam = np.maximum(ev[:, -1], 0.0)[:, None] + shifts[None, :] * u_k[:, None]  # (S, K)
+            coef = np.einsum("sdi,sd->si", vec, np.where(free, g, 0.0))[:, None, :] / (lam[:, :, None] - ev[:, None, :])
+            s_n = np.einsum("ski,sdi->skd", coef, vec) * free[:, None, :]
+            norm = np.linalg.norm(s_n, axis=-1, keepdims=True)
+            s_n = s_n * np.minimum(1.0, config.max_step / np.where(norm > 0, norm, 1.0))
+            s_n = np.where(np.all(np.isfinite(s_n), -1, keepdims=True), s_n, 0.0)
+            step_xi = np.concatenate([step_xi, s_n], axis=1)
+        cand = np.clip(zr[:, None, :] + ls * step_xi, low, high)
         m_c, g_c, _ = posterior(cand.reshape(-1, d))
         m_c, g_c = m_c.reshape(len(idx), -1), g_c.reshape(len(idx), -1, d)
         pick = np.argmax(np.where(np.isfinite(m_c), m_c, -np.inf), axis=1)

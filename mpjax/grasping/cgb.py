@@ -82,8 +82,8 @@ so u ~ 10¹⁰ and the paper's step is ~10⁻¹¹: the ascent never leaves its s
 σ_s² = 0.05 on 5 samples it needs > 2000 steps to converge, the posterior bound ~20.
 ``"superposition"`` stays available as the paper's literal rule (and is tested).
 
-Expanded step (``Config.step="expand"``, the default; **Chosen**, a speed deviation from the
-paper's literal Eq. 2, which stays available as ``step="bound"``). The bound u is 5–10× the true
+Expanded step (``Config.step="expand"``, the default for d = 1; **Chosen**, a speed deviation
+from the paper's literal Eq. 2, which stays available as ``step="bound"``). The bound u is 5–10× the true
 curvature (measured on the benchmark problems), so the guaranteed step alone needs 80–200 steps
 per ascent. Each step therefore also evaluates the merit at the expanded steps along the same
 direction, c·Δ for the static factors c ∈ ``expansions`` (default 8, 64), each truncated to
@@ -103,9 +103,54 @@ about (C + 1)/2 steps of the literal rule. Measured on the benchmark problems (f
 196/200 → 33/118. The factor grid was chosen by (C + 1) × max steps (the vmapped loop runs as
 long as its slowest start) among {2, 4, 8, 16}, {4, 16, 64, 256}, {3, 9, 27, 81}, {8, 64},
 {16, 256}, {4, 32, 256}, {6, 36, 216}, {8, 64, 512}; large factors matter on near-flat saddles,
-where the guaranteed step is far below the curvature limit for tens of steps (the slowest start
-of d = 6, N = 200 keeps taking the largest factor for > 100 steps). That slowest start stays
-sensitive to the grid (99–198 steps across these grids).
+where the guaranteed step is far below the curvature limit for tens of steps. That slowest start
+stays sensitive to the grid (99–198 steps across these grids): it creeps along a ridge (the
+Hessian of M there has eigenvalues −0.62 … −0.10 and one ≈ 0, the gradient along the flat
+direction ~5·10⁻⁴), where any gradient step, whatever its length, zigzags across the ridge.
+A per-start adaptive factor (trust-region style: ×4 when the largest factor wins, ÷4 when Δ
+wins) did not help (d = 6, N = 200: 140 steps; N = 100: 39), nor did conjugate-gradient or
+momentum candidates on the same grid (77–111) or BFGS (84): the ridge needs curvature.
+
+Newton step (``Config.step="newton"``, the default for d ≥ 2 through ``step="auto"``;
+**Chosen**). The step also evaluates shifted Newton steps on the exact Hessian H = ∇²_ξ M
+(whitened units), restricted to the free coordinates F (those not pressed against a box face
+by the gradient: projected Newton; the others are held fixed):
+
+  s_k = (λ_k I − H_F)⁻¹ g_F,  λ_k = max(0, λ_max(H_F)) + ν_k u,  ν_k ∈ ``shifts`` (10⁻⁴, 10⁻²)
+  candidates: Δ, c·Δ (c ∈ ``newton_expansions`` = (8,)), x_n + ℓ ⊙ s_k (‖s_k‖ ≤ m, box-clipped)
+
+(a Levenberg–Marquardt / trust-region path through one d × d eigendecomposition: near a
+maximum λ_max < 0 and ν → 0 is Newton's step, quadratic convergence; on a ridge or saddle the
+step along the flat or convex directions is long, truncated to m). The guaranteed step Δ is
+still a candidate and the best finite merit is taken, so the gain ≥ ½u‖Δ‖² and monotonicity
+hold as for ``"expand"``. The Hessian reuses k, w and β = C⁻¹k of the gradient:
+
+  ∇²μ = Σ_j α_j k_j (δ_jδ_jᵀ − I),  ∇²v = −2 (JᵀJ + Σ_j β_j k_j (δ_jδ_jᵀ − I)),  J = L⁻¹∇_ξ k
+  ∇²σ = ∇²v/(2σ) − ∇v∇vᵀ/(4σ³),  ∇²M = ∇²μ + c ∇²σ,  δ_j = ξ − η_j
+
+(Σ_j a_j δ_jδ_jᵀ is formed as Σa ξξᵀ − ξbᵀ − bξᵀ + Σ_j a_j η_jη_jᵀ, b = Σ_j a_j η_j, with the
+η_jη_jᵀ precomputed in :class:`Model`: one GEMM over the starts instead of tiny per-start
+products). J costs d matrix–vector products with L⁻¹, so a step costs about C + 1 + d of them
+(d = 6: 10 against 4 of ``"expand"``; ~2× the time per step on a CPU). Measured (float32,
+``mpjax.benchmarks.cgb``, mean/max accepted steps, ``"expand"`` → ``"newton"``): d = 6, N = 10:
+19/36 → 7/9; N = 50: 20/46 → 7/11; N = 100: 23/37 → 9/15; N = 200: 33/118 → 9/17; the best
+merit is the same to 10⁻⁷ in every case and the NumPy float64 peer takes the same steps
+(9.3 mean at N = 200). Time per decision on a loaded 2-core CPU (interleaved, min of 15):
+d = 6, N = 200: 379 → 148 ms; N = 100: 27 → 30 ms (fewer steps, each dearer: even); on a GPU,
+where the loop is latency-bound, the iterations drop from 40 to 16 (not measured here). Among
+the candidate sets tried (ν ∈ {10⁻³}, {10⁻²}, {10⁻⁴}, {10⁻⁶, 10⁻³}, {10⁻⁴, 10⁻², 1}, with
+and without 8Δ, 64Δ) this one had the fewest max steps; a single shift or no c·Δ leaves some
+starts at 30–190 steps. Without the JᵀJ term (a cheaper, inexact Hessian) the steps grow back
+to 56/86. For d = 1 it gives no gain: the slow 1-D starts cross several length scales at the
+maximum step m (8–10 steps of length m), which no step rule shortens, so ``"auto"`` keeps
+``"expand"`` there (d = 1, N = 200: 6.4/13 steps either way).
+
+Near-duplicate starts (checked, not done): merging starts closer than ``distinct_radius``
+into one ascent would save nothing here. The ascents are vmapped over all N_max slots with
+fixed shapes, so a merged (frozen) lane still costs its share of every step, and the loop
+length is that of the slowest start, which a duplicate of a faster one does not set. Only
+exact duplicates give identical ascents; near ones end at maxima that differ slightly, and
+the paper ascends from every action.
 
 Fewer stopping tests (``Config.check_every``, default 4; **Chosen**). The ``lax.while_loop`` body
 takes ``check_every`` steps (an unrolled ``fori_loop``) before its stopping test, since every
@@ -128,7 +173,9 @@ the rotation vector of the hand orientation R around a reference R_ref (:func:`p
 Choices where the texts are silent (**Chosen**):
 
 * **Default bound** ``"posterior"`` (above) instead of the paper's superposition.
-* **Default step** ``"expand"`` and ``check_every`` = 4 (above); ``step="bound"`` is Eq. 2 literally.
+* **Default step** ``"auto"``: ``"newton"`` for d ≥ 2, ``"expand"`` for d = 1, and ``check_every``
+  = 4 (above); ``step="expand"`` keeps the static factors for any d, ``step="bound"`` is Eq. 2
+  literally.
 * **Whitened, scalar step.** The ascent and its bounds live in ξ = x/ℓ, where the kernel is
   isotropic: s = g/u with one scalar u (the spec's "safer" scalar form of §2.5), which in x is
   the preconditioned step ℓ² ⊙ ∇_x M / u. ``max_step`` m and ``tolerance`` are in ξ units.
@@ -150,7 +197,8 @@ Choices where the texts are silent (**Chosen**):
   ``State.nonfinite``.
 * **Defaults**: σ_a² = 0.75² (paper), σ_s² = 0.1²/12 (the spec's noise-matched benchmark value),
   ℓ = 0.1 (high − low), prior mean 0 (paper), c = 1 (paper), m = 1, tolerance 10⁻⁴,
-  200 ascent steps (spec §4 [P]), ladder ratio 1/4 with 3 levels, expansions 8 and 64.
+  200 ascent steps (spec §4 [P]), ladder ratio 1/4 with 3 levels, expansions 8 and 64
+  (``"expand"``), shifts 10⁻⁴ and 10⁻² with the expansion 8 (``"newton"``).
 * The GP hyperparameters are those of ``params.gp`` at :func:`init` (they live in
   ``state.gp.params`` afterwards; ``state.replace(gp=gp.refit(config.gp, state.gp, new))``
   changes them, e.g. after :func:`mpjax.regression.gp.fit` on demonstrations, spec §8.1.3).
@@ -207,7 +255,7 @@ _HIGHEST = jax.lax.Precision.HIGHEST
 _P_FLOOR = 1e-12  # ε of p(v), relative to σ_a²
 _GP_FIELDS = ("signal_var", "lengthscale", "noise_var", "mean")
 BOUNDS = ("posterior", "superposition")
-STEPS = ("expand", "bound")
+STEPS = ("auto", "newton", "expand", "bound")
 
 
 # ---------------------------------------------------------------------------------------
@@ -245,10 +293,16 @@ class Config:
         GP's posterior covariance, module docstring) or ``"superposition"`` (the paper's §2.4
         per-Gaussian bound on |∂²M|, with the √v curvature term).
       gp_update: how ``tell`` adds a point to the GP, ``"rank_one"`` or ``"refactor"``.
-      step: the step rule: ``"expand"`` (default; the guaranteed step Δ = g/u and the expanded
-        steps c·Δ, c ∈ ``expansions``, evaluated together, the best that does not decrease the
-        merit taken; module docstring) or ``"bound"`` (the paper's literal Eq. 2, Δ only).
+      step: the step rule: ``"auto"`` (default: ``"newton"`` for d ≥ 2, ``"expand"`` for d = 1;
+        :attr:`rule`), ``"newton"`` (the guaranteed step Δ = g/u, the expanded steps c·Δ,
+        c ∈ ``newton_expansions``, and shifted Newton steps on the exact Hessian of M, evaluated
+        together, the best that does not decrease the merit taken; module docstring),
+        ``"expand"`` (Δ and the expanded steps c·Δ, c ∈ ``expansions``) or ``"bound"`` (the
+        paper's literal Eq. 2, Δ only).
       expansions: the static factors c > 1 of ``"expand"`` (default 8, 64).
+      shifts: the shifts ν > 0 of ``"newton"``, relative to u: the steps (λI − H_F)⁻¹g_F with
+        λ = max(0, λ_max(H_F)) + ν u (default 10⁻⁴, 10⁻²; module docstring).
+      newton_expansions: the factors c > 1 of the steps c·Δ of ``"newton"`` (default 8).
       check_every: ascent steps per ``lax.while_loop`` iteration (≥ 1): the stopping test (one
         device→host sync on a GPU) runs every ``check_every`` steps; starts that stopped are
         frozen by masking, so the result does not depend on it.
@@ -264,9 +318,11 @@ class Config:
     distinct_radius: float = 0.1
     bound: str = "posterior"
     gp_update: str = "rank_one"
-    step: str = "expand"
+    step: str = "auto"
     expansions: tuple[float, ...] = (8.0, 64.0)
     check_every: int = 4
+    shifts: tuple[float, ...] = (1e-4, 1e-2)
+    newton_expansions: tuple[float, ...] = (8.0,)
 
     def __post_init__(self):
         _check_int("n_dims", self.n_dims, 1)
@@ -291,6 +347,21 @@ class Config:
             raise ValueError(
                 f"cgb.Config.expansions={self.expansions!r} must be a tuple of finite numbers > 1 (may be empty)"
             )
+        if not (
+            isinstance(self.shifts, tuple)
+            and all(isinstance(c, int | float) and type(c) is not bool and 0 < c < math.inf for c in self.shifts)
+        ):
+            raise ValueError(f"cgb.Config.shifts={self.shifts!r} must be a tuple of finite numbers > 0 (may be empty)")
+        if not (
+            isinstance(self.newton_expansions, tuple)
+            and all(
+                isinstance(c, int | float) and type(c) is not bool and 1 < c < math.inf for c in self.newton_expansions
+            )
+        ):
+            raise ValueError(
+                f"cgb.Config.newton_expansions={self.newton_expansions!r} must be a tuple of finite numbers > 1 "
+                "(may be empty)"
+            )
         if self.gp_update not in gp_lib.UPDATES:
             raise ValueError(f"cgb.Config.gp_update={self.gp_update!r} is not known; allowed: {gp_lib.UPDATES}")
 
@@ -301,8 +372,21 @@ class Config:
 
     @property
     def factors(self) -> tuple[float, ...]:
-        """The step factors evaluated per ascent step: 1 (the guaranteed step) first."""
-        return (1.0, *self.expansions) if self.step == "expand" else (1.0,)
+        """The step factors of the guaranteed step Δ evaluated per ascent step: 1 (Δ itself) first."""
+        extra = {"expand": self.expansions, "newton": self.newton_expansions, "bound": ()}[self.rule]
+        return (1.0, *extra)
+
+    @property
+    def n_candidates(self) -> int:
+        """C, the candidate points evaluated per ascent step (the guaranteed step first)."""
+        return len(self.factors) + (len(self.shifts) if self.rule == "newton" else 0)
+
+    @property
+    def rule(self) -> str:
+        """The step rule in effect: ``step``, with ``"auto"`` → ``"newton"`` for d ≥ 2 and ``"expand"`` for d = 1."""
+        if self.step == "auto":
+            return "newton" if self.n_dims >= 2 else "expand"
+        return self.step
 
     @property
     def radii(self) -> tuple[float, ...]:
@@ -357,6 +441,7 @@ class Model:
       gp: the GP state (posterior and its gradients).
       lengthscale: (d,) ℓ.
       eta: (N_max, d) whitened data η_j = y_j/ℓ.
+      eta_outer: (N_max, d²) the rows η_j η_jᵀ, flattened (for the Hessian of ``step="newton"``).
       mean_weight: (N_max,) |a_j| = σ_a² |α_j| (0 on unused slots).
       pair_weight: (N_max, N_max) |c_ij| (0 on unused slots).
       pair_offset: (N_max, N_max) ¼ Δ²_ij.
@@ -372,6 +457,7 @@ class Model:
     gp: gp_lib.GPState
     lengthscale: jax.Array
     eta: jax.Array
+    eta_outer: jax.Array
     mean_weight: jax.Array
     pair_weight: jax.Array
     pair_offset: jax.Array
@@ -623,6 +709,7 @@ def model(config: Config, params: Params, state: State) -> Model:
         gp=g,
         lengthscale=p.lengthscale,
         eta=eta,
+        eta_outer=(eta[:, :, None] * eta[:, None, :]).reshape(config.capacity, -1),
         mean_weight=p.signal_var * jnp.abs(g.alpha) * maskf,
         pair_weight=pair,
         pair_offset=0.25 * sq,
@@ -669,24 +756,53 @@ def _merits(mdl: Model, xs):
     return mean + mdl.exploration * std, mean, var, std, diff, k, w
 
 
-def _gradients(mdl: Model, diff, k, w, mean, var, std):
-    """(M, ∇_ξ M, v, ∇_ξ v, μ, σ) at one action from its :func:`_merits` row (diff (N, d), k, w (N,))."""
+def _gradients(mdl: Model, diff, k, w, mean, var, std, hessian: bool = False):
+    """(M, ∇_ξ M, v, ∇_ξ v, μ, σ) at one action from its :func:`_merits` row (diff (N, d), k, w (N,)).
+
+    With ``hessian``, also ∇²_ξ M (d, d) as a seventh entry (module docstring, "Newton step").
+    """
     g = mdl.gp
     beta = jnp.matmul(mdl.linv.T, w, precision=_HIGHEST)  # C⁻¹ k_x
     dk = -(diff / jnp.square(mdl.lengthscale)[None, :]) * k[:, None]  # ∇k = −W(x − y) k (paper §2.4)
     grad_mean = jnp.matmul(dk.T, g.alpha, precision=_HIGHEST)
     grad_var = -2.0 * jnp.matmul(dk.T, beta, precision=_HIGHEST)
     positive = std > 0
-    grad_std = jnp.where(positive, grad_var / (2.0 * jnp.where(positive, std, 1.0)), 0.0)
+    safe_std = jnp.where(positive, std, 1.0)
+    grad_std = jnp.where(positive, grad_var / (2.0 * safe_std), 0.0)
     c = mdl.exploration
     grad = (grad_mean + c * grad_std) * mdl.lengthscale  # ∇_ξ = ℓ ⊙ ∇_x
-    return mean + c * std, grad, var, grad_var * mdl.lengthscale, mean, std
+    grad_var_xi = grad_var * mdl.lengthscale
+    out = (mean + c * std, grad, var, grad_var_xi, mean, std)
+    if not hessian:
+        return out
+    # ∇²_ξ k_j = k_j (δ_j δ_jᵀ − I), δ_j = ξ − η_j; J = L⁻¹ ∇_ξ k (N, d), so ∇_ξ(‖w‖²) = 2 Jᵀw
+    jac = jnp.matmul(mdl.linv, dk * mdl.lengthscale[None, :], precision=_HIGHEST)
+    d = diff.shape[-1]
+    eye = jnp.eye(d, dtype=diff.dtype)
+    xi = diff[0] / mdl.lengthscale + mdl.eta[0]  # ξ (the slot-0 row of δ_j + η_j, for any slot)
+
+    def weighted_outer(a):  # Σ_j a_j δ_j δ_jᵀ = Σa ξξᵀ − ξ bᵀ − b ξᵀ + Σ_j a_j η_j η_jᵀ,  b = Σ_j a_j η_j
+        b = jnp.matmul(a, mdl.eta, precision=_HIGHEST)
+        q = jnp.matmul(a, mdl.eta_outer, precision=_HIGHEST).reshape(d, d)
+        return jnp.sum(a) * jnp.outer(xi, xi) - jnp.outer(xi, b) - jnp.outer(b, xi) + q
+
+    ak, bk = g.alpha * k, beta * k
+    hess_mean = weighted_outer(ak) - jnp.sum(ak) * eye
+    hess_var = -2.0 * (
+        jnp.matmul(jac.T, jac, precision=_HIGHEST) + weighted_outer(bk) - jnp.sum(bk) * eye
+    )  # v = σ_a² − ‖w‖²
+    hess_std = jnp.where(
+        positive,
+        hess_var / (2.0 * safe_std) - jnp.outer(grad_var_xi, grad_var_xi) / (4.0 * safe_std**3),
+        0.0,
+    )  # ∇²√v = ∇²v/(2√v) − ∇v∇vᵀ/(4v^{3/2})
+    return (*out, hess_mean + c * hess_std)
 
 
-def _posterior(mdl: Model, x):
-    """(M, ∇_ξ M, v, ∇_ξ v, μ, σ) at one action x (d,) (paper §2.2, §2.4)."""
+def _posterior(mdl: Model, x, hessian: bool = False):
+    """(M, ∇_ξ M, v, ∇_ξ v, μ, σ) at one action x (d,) (paper §2.2, §2.4); ∇²_ξ M appended with ``hessian``."""
     _, mean, var, std, diff, k, w = _merits(mdl, x[None, :])
-    return _gradients(mdl, diff[0], k[0], w[0], mean[0], var[0], std[0])
+    return _gradients(mdl, diff[0], k[0], w[0], mean[0], var[0], std[0], hessian)
 
 
 def bounds(config: Config, mdl: Model, x, var, grad_var_norm, radius) -> dict:
@@ -735,12 +851,34 @@ def bounds(config: Config, mdl: Model, x, var, grad_var_norm, radius) -> dict:
 # Ascent
 
 
-def _proposal(config: Config, mdl: Model, x, grad, var, grad_var):
-    """The candidate steps from x: row 0 the guaranteed x_{n+1} of paper Eq. 2, then the expanded ones.
+def _newton_steps(config: Config, mdl: Model, x, grad, hess, u):
+    """The shifted Newton steps s_k = (λ_k I − H_F)⁻¹ g_F in ξ (module docstring), each truncated to ‖s_k‖ ≤ m.
+
+    Args:
+      x: (d,) the current action; grad: (d,) ∇_ξ M; hess: (d, d) ∇²_ξ M; u: () the bound of Δ.
+
+    Returns:
+      (K, d) steps in whitened units (0 where not finite), K = ``len(config.shifts)``.
+    """
+    free = ~(((x <= mdl.low) & (grad < 0)) | ((x >= mdl.high) & (grad > 0)))  # not pressed against a face
+    h = jnp.where(free[:, None] & free[None, :], hess, 0.0) - jnp.diag(jnp.where(free, 0.0, 1.0))
+    g = jnp.where(free, grad, 0.0)
+    ev, vec = jnp.linalg.eigh(h)  # H_F = Q Λ Qᵀ (the active block is −I, decoupled, with g = 0 there)
+    lam = jnp.maximum(ev[-1], 0.0) + jnp.asarray(config.shifts, x.dtype) * u  # (K,) λ_k ≥ ν_k u + max(0, λ_max)
+    coef = jnp.matmul(vec.T, g, precision=_HIGHEST)[None, :] / (lam[:, None] - ev[None, :])
+    steps = jnp.matmul(coef, vec.T, precision=_HIGHEST) * free[None, :].astype(x.dtype)  # (K, d)
+    norm = jnp.linalg.norm(steps, axis=-1, keepdims=True)
+    steps = steps * jnp.minimum(1.0, config.max_step / jnp.where(norm > 0, norm, 1.0))
+    return jnp.where(jnp.all(jnp.isfinite(steps), axis=-1, keepdims=True), steps, 0.0)
+
+
+def _proposal(config: Config, mdl: Model, x, post):
+    """The candidate points from x: row 0 the guaranteed x_{n+1} of paper Eq. 2, then the others of ``config.rule``.
 
     Returns:
       (candidates (C, d) inside the box, the u and the radius of the guaranteed step).
     """
+    _, grad, var, grad_var = post[:4]
     radius = jnp.asarray(config.radii, x.dtype)
     b = bounds(config, mdl, x, var, jnp.linalg.norm(grad_var), radius)
     gnorm = jnp.linalg.norm(grad)
@@ -750,8 +888,10 @@ def _proposal(config: Config, mdl: Model, x, grad, var, grad_var):
     factors = jnp.asarray(config.factors, x.dtype)
     lengths = jnp.minimum(factors * length[k], config.max_step)  # c·Δ, still ‖·‖ ≤ m (row 0: Δ itself)
     unit = grad / jnp.where(gnorm > 0, gnorm, 1.0)  # 0 where g = 0
-    step = mdl.lengthscale[None, :] * (lengths[:, None] * unit[None, :])  # s in ξ → ℓ ⊙ s in x
-    cand = jnp.clip(x[None, :] + step, mdl.low[None, :], mdl.high[None, :])
+    step = lengths[:, None] * unit[None, :]  # in ξ
+    if config.rule == "newton":
+        step = jnp.concatenate([step, _newton_steps(config, mdl, x, grad, post[6], b["u"][k])], axis=0)
+    cand = jnp.clip(x[None, :] + mdl.lengthscale[None, :] * step, mdl.low[None, :], mdl.high[None, :])  # ℓ ⊙ s
     return cand, b["u"][k], radius[k]
 
 
@@ -759,16 +899,15 @@ def _advance(config: Config, mdl: Model, x, post):
     """One step of the configured rule from x (with ``post`` = :func:`_posterior` at x), no acceptance test.
 
     The candidate of highest finite merit (the guaranteed step where none is finite), so with
-    ``step="expand"`` the best candidate that does not decrease M whenever one does not.
+    ``step="expand"`` or ``"newton"`` the best candidate that does not decrease M whenever one does not.
 
     Returns:
       (x_new (d,), its posterior tuple, u, radius, the guaranteed candidate (d,), the chosen index).
     """
-    _, grad, var, grad_var, _, _ = post
-    cand, u, radius = _proposal(config, mdl, x, grad, var, grad_var)
+    cand, u, radius = _proposal(config, mdl, x, post)
     merits, mean, v, std, diff, k, w = _merits(mdl, cand)
     j = jnp.argmax(jnp.where(jnp.isfinite(merits), merits, -jnp.inf)) if cand.shape[0] > 1 else 0
-    post_new = _gradients(mdl, diff[j], k[j], w[j], mean[j], v[j], std[j])
+    post_new = _gradients(mdl, diff[j], k[j], w[j], mean[j], v[j], std[j], config.rule == "newton")
     return cand[j], post_new, u, radius, cand[0], j
 
 
@@ -784,20 +923,27 @@ def ascent_step(config: Config, mdl: Model, x) -> tuple[jax.Array, dict]:
       (x_new (d,), info) with () entries ``merit`` M(x), ``merit_new`` M(x_new), ``u`` the
       curvature bound used, ``radius`` its region, ``step`` the whitened ‖x_new − x‖,
       ``gain_bound`` ½ u ‖Δ‖² with Δ the guaranteed (bound) step, a lower bound on
-      M(x_new) − M(x) for both rules (module docstring), and ``factor`` the chosen c (1: Δ).
+      M(x_new) − M(x) for every rule (module docstring), int32 ``candidate`` the chosen row
+      (0: Δ) and ``factor``: the chosen c for the rows c·Δ (1: Δ), and for a Newton row of
+      ``step="newton"`` the ratio ‖x_new − x‖/‖Δ‖ of the whitened step lengths (∞ if Δ = 0).
     """
-    post = _posterior(mdl, x)
+    post = _posterior(mdl, x, config.rule == "newton")
     x_new, post_new, u, radius, guaranteed, j = _advance(config, mdl, x, post)
     ls = mdl.lengthscale
     step1 = jnp.linalg.norm((guaranteed - x) / ls)
+    step = jnp.linalg.norm((x_new - x) / ls)
+    n_factors = len(config.factors)
+    nominal = jnp.asarray(config.factors, x.dtype)[jnp.minimum(j, n_factors - 1)]
+    ratio = jnp.where(step1 > 0, step / jnp.where(step1 > 0, step1, 1.0), jnp.inf)
     return x_new, {
         "merit": post[0],
         "merit_new": post_new[0],
         "u": u,
         "radius": radius,
-        "step": jnp.linalg.norm((x_new - x) / ls),
+        "step": step,
         "gain_bound": 0.5 * u * jnp.square(step1),
-        "factor": jnp.asarray(config.factors, x.dtype)[j],
+        "candidate": jnp.asarray(j, jnp.int32),
+        "factor": jnp.where(j < n_factors, nominal, ratio),
     }
 
 
@@ -817,7 +963,7 @@ def ascend(config: Config, mdl: Model, x0) -> tuple[jax.Array, dict]:
       and int32 ``status`` (0 tolerance, 1 rejected step, 2 step limit).
     """
     x0 = jnp.clip(jnp.asarray(x0, mdl.gp.x.dtype), mdl.low, mdl.high)
-    post0 = _posterior(mdl, x0)
+    post0 = _posterior(mdl, x0, config.rule == "newton")
 
     def cond(carry):
         return carry[3] < 0

@@ -17,7 +17,7 @@ from tests.conftest import float64
 
 D, N = 2, 6
 BOUNDS = ("posterior", "superposition")
-STEPS = ("expand", "bound")
+STEPS = ("newton", "expand", "bound")  # "auto" is "newton" for d = 2
 
 
 def _problem(seed, lengthscale=0.3, noise_var=1e-2, n=N, d=D, dtype=jnp.float64, bound="posterior", **config):
@@ -63,7 +63,9 @@ def test_bounds_are_valid(bound):
             ls = np.asarray(state.gp.params.lengthscale)
             radius = jnp.asarray(cfg.radii)
             for x in np.asarray(state.gp.x)[:3] + rng.normal(0, 0.02, (3, D)):
-                _, _, v0, gv0, _, _ = cgb._posterior(mdl, jnp.asarray(x))
+                _, _, v0, gv0, _, _, h0 = cgb._posterior(mdl, jnp.asarray(x), hessian=True)
+                # the exact Hessian of step="newton" (∇²_ξ M)
+                np.testing.assert_allclose(np.asarray(h0), np.asarray(hess_m(state, (x / ls)[None]))[0], atol=1e-8)
                 b = cgb.bounds(cfg, mdl, jnp.asarray(x), v0, jnp.linalg.norm(gv0), radius)
                 for k, r in enumerate(cfg.radii):
                     dirs = rng.normal(size=(64, D))
@@ -90,7 +92,7 @@ def test_bounds_are_valid(bound):
 _STEP = jax.jit(cgb.ascent_step, static_argnums=0)
 
 
-@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=18, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     seed=st.integers(0, 2**31 - 1),
     lengthscale=st.floats(0.1, 0.6),
@@ -99,8 +101,8 @@ _STEP = jax.jit(cgb.ascent_step, static_argnums=0)
     step=st.sampled_from(STEPS),
 )
 def test_every_step_increases_merit(seed, lengthscale, log_noise, bound, step):
-    """Each step gains at least ½ u ‖Δ‖² ≥ 0 of the guaranteed step Δ (paper §2.5; the expanded rule
-    keeps it), random GPs, no acceptance test."""
+    """Each step gains at least ½ u ‖Δ‖² ≥ 0 of the guaranteed step Δ (paper §2.5; the expanded and
+    the Newton rules keep it: Δ is one of their candidates), random GPs, no acceptance test."""
     with float64():
         cfg, params, state = _problem(seed, lengthscale=lengthscale, noise_var=10.0**log_noise, bound=bound, step=step)
         mdl = cgb.model(cfg, params, state)
@@ -112,7 +114,12 @@ def test_every_step_increases_merit(seed, lengthscale, log_noise, bound, step):
             assert gain >= float(info["gain_bound"]) - 1e-12
             assert np.all((np.asarray(x) >= 0) & (np.asarray(x) <= 1))
             assert float(info["step"]) <= cfg.max_step * (1 + 1e-9)
-            assert float(info["factor"]) in cfg.factors
+            j = int(info["candidate"])
+            assert 0 <= j < cfg.n_candidates
+            if j < len(cfg.factors):
+                assert float(info["factor"]) in cfg.factors
+            else:  # a Newton candidate of step="newton"
+                assert step == "newton" and float(info["factor"]) >= 0
 
 
 @pytest.fixture(scope="module")
@@ -149,8 +156,8 @@ def test_ascent_finds_the_single_maximum(bump):
     assert np.all(np.asarray(found.merit)[~inner] < float(info["merit"]) - 0.5)
     assert float(info["merit"]) >= float(jnp.max(cgb.merit(cfg, params, state, state.gp.x)))
     assert 0.0 < float(info["exploitation"]) < 1.0
-    # the paper's literal step (Eq. 2) reaches the same maximum, in more steps (~17 against ~12 here)
-    assert cfg.step == "expand"
+    # the paper's literal step (Eq. 2) reaches the same maximum, in more steps
+    assert cfg.rule == "newton"
     literal = jax.jit(cgb.maxima, static_argnums=0)(cfg.replace(step="bound"), params, state)
     np.testing.assert_allclose(np.asarray(literal.x)[inner], np.asarray(found.x)[inner], atol=2e-3)
     steps, steps_literal = np.asarray(found.steps)[inner], np.asarray(literal.steps)[inner]
@@ -282,6 +289,8 @@ def test_bad_input():
         dict(step="line"),
         dict(check_every=0),
         dict(expansions=(0.5,)),
+        dict(shifts=(0.0,)),
+        dict(newton_expansions=(1.0,)),
     ):
         with pytest.raises(ValueError, match=next(iter(bad))):
             cgb.Config(n_dims=2, **{"capacity": 4} | bad)
