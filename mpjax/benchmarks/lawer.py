@@ -25,7 +25,8 @@ Rows:
 On a GPU the CE-Tree peers (scikit-learn, on the host CPU) are timed for N ≤ 15000 only and the
 CE-Tree full run is left to the CPU run (minutes of host time that a device call cannot spare).
 
-``quick``: N ∈ {1500, 3000} and a 3-cycle run of 2 + 2 episodes with L = 20.
+``quick``: N ∈ {1500, 3000} and a 3-cycle run of 2 + 2 episodes with L = 20. ``--sizes``: the
+FQI-iteration rows at those N only (no full run), to split the benchmark across device calls.
 """
 
 from __future__ import annotations
@@ -136,12 +137,14 @@ def _full_run_rows(quick: bool) -> list[dict]:
 
 
 def run(quick: bool = False, sizes: tuple[int, ...] | None = None) -> list[dict]:
+    explicit_sizes = sizes is not None  # --sizes: the FQI-iteration rows only (no full run)
     sizes = sizes or (QUICK_SIZES if quick else SIZES)
     for n in sizes:
         if not isinstance(n, int | np.integer) or n < 10:
             raise ValueError(f"sizes={sizes!r}: every N must be an integer >= 10")
     kernels = ("auto",) if quick else ("auto", "neighbours")
-    return _iteration_rows(sizes, kernels) + _full_run_rows(quick)
+    rows = _iteration_rows(sizes, kernels)
+    return rows if explicit_sizes else rows + _full_run_rows(quick)
 
 
 register(
