@@ -73,9 +73,9 @@ methods × 5 trials) is days of CPU time: run its parts (``mpjax reproduce lawer
 more cores. Every method's trials checkpoint through :mod:`mpjax.host.runloop` (one iteration =
 one trial, or one vmapped group), so an interrupted run resumes at the next unfinished trial.
 ``--quick``: 3 cycles of 2 + 2 episodes, L = 20, 2 trials (vmapped in one call for the JAX
-methods), CE-Tree 1 trial, CE-LWR / CE-Net on the pendulum only, τ ∈ {1, 4, 16}; it took 20 min
-on the loaded machine of this session (target ≤ 3 min unloaded; compilation dominates: ≈ 10
-distinct programs). The tests use ``SMOKE`` (pendulum, one c₂, LAWER and CE-Tree, 2 cycles).
+methods), CE-Tree 1 trial, no CE-LWR / CE-Net (full run only), τ ∈ {1, 4, 16} (τ = 4 shares the
+pendulum part's run); compilation dominates (≈ 10 distinct programs). The tests use ``SMOKE``
+(pendulum, one c₂, LAWER and CE-Tree, 2 cycles).
 """
 
 from __future__ import annotations
@@ -155,7 +155,7 @@ class Mode:
 
 
 FULL = Mode("full", None, None, None, None, None, False, ("pendulum",))
-QUICK = Mode("quick", 3, (2, 2), 20, 2, 1, True, ("pendulum",))
+QUICK = Mode("quick", 3, (2, 2), 20, 2, 1, True, ())  # CE-LWR / CE-Net only in the full run
 SMOKE = Mode("smoke", 2, (1, 1), 3, 1, 1, True, (), (0.005,))  # the test: LAWER and CE-Tree, one c2
 
 
@@ -375,7 +375,14 @@ def _pendulum(mode: Mode, seed: int, trials: int | None, methods=METHODS) -> tup
 def _tau(mode: Mode, seed: int, trials: int | None) -> tuple[list, dict, dict]:
     setting = SETTINGS["pendulum"]
     taus = TAUS if not mode.quick else (1.0, 4.0, 16.0)
-    curves = {tau: learn(setting, "LAWER", mode, seed, f"{mode.name}/tau-{tau}", trials, tau=tau) for tau in taus}
+    c2 = C2S[0]
+
+    def tag(tau):  # τ = TAU is the pendulum part's LAWER run at c₂ = 0.005: share its checkpoint
+        return f"{mode.name}/pendulum-c2-{c2}" if tau == TAU and c2 in mode.c2s else f"{mode.name}/tau-{tau}"
+
+    curves = {
+        tau: learn(setting, "LAWER", mode, seed, tag(tau), trials, tau=tau, task_overrides={"c2": c2}) for tau in taus
+    }
     fin = {tau: _final(c) for tau, c in curves.items()}
     best = max(fin.values())
     shortfall = max((best - v) / max(abs(best), 1e-9) for v in fin.values())
