@@ -28,3 +28,7 @@ def test_readme_library_example_runs(capsys):
     exec(compile(planning, "README.md", "exec"), namespace)
     out = capsys.readouterr().out
     assert "(50, 1, 2) True -0.2" in out
+    (grasping,) = [b for b in blocks if "mpjax.grasping" in b]
+    exec(compile(grasping, "README.md", "exec"), namespace)
+    out = capsys.readouterr().out
+    assert "0.7 True" in out
