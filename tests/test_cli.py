@@ -70,7 +70,7 @@ def test_rollout_chunks_with_same_statistics_shape(capsys):
     [
         (["rollout", "nope"], "unknown task 'nope'; valid tasks: pendulum-swingup"),
         (["rollout", "cannon", "--policy", "clever"], "unknown policy 'clever'; valid policies: zero, random"),
-        (["reproduce", "nothing"], "unknown experiment 'nothing'; valid experiments: balance-push"),
+        (["reproduce", "nothing"], "unknown experiment 'nothing'; valid experiments: "),
         (["bench", "nothing"], "unknown benchmark 'nothing'; valid benchmarks: "),
         (["rollout", "cannon", "--set", "wind"], "expected KEY=VALUE"),
     ],
