@@ -7,7 +7,7 @@
     mpjax reproduce --list
     mpjax bench NAME [--quick] [--json FILE] [--write-md]
     mpjax bench --list | --write-md
-    mpjax demo [--out DIR] [--episodes N]                the main job (``make demo``)
+    mpjax demo [--quick] [--all-mjx] [--out DIR] [--episodes N]   the main job (``make demo``)
 
 Unknown task, experiment, benchmark or policy names exit with status 2 and list the valid
 names. User runs write under ``runs/`` by default.
@@ -269,64 +269,147 @@ def cmd_bench(args: argparse.Namespace) -> int:
 # demo
 
 
+DEMO_REPRODUCTIONS = ("pmp-via-point", "balance-push")
+DEMO_QUICK = {"episodes": 8, "mjx_episodes": 4, "trials": 2}
+
+
+def _demo_table(rows: list[dict], title: str):
+    """The rollout study as a rich table that fits 80 columns (the terminal's default width)."""
+    from rich import box
+    from rich.table import Table
+
+    from mpjax.host.study import CONSOLE_COLUMNS, table_cells
+
+    table = Table(
+        title=title, box=box.SIMPLE_HEAD, show_edge=False, pad_edge=False, collapse_padding=True, title_justify="left"
+    )
+    for col in CONSOLE_COLUMNS:
+        table.add_column(col, justify="left" if col in ("task", "policy") else "right", no_wrap=True)
+    for cells in table_cells(rows, CONSOLE_COLUMNS):
+        table.add_row(*cells)
+    return table
+
+
+def _claims_table(name: str, claims: list[dict], wall_s: float, quick: bool):
+    from rich import box
+    from rich.table import Table
+
+    from mpjax.host.study import format_sig
+
+    n_pass = sum(c["pass"] for c in claims)
+    mode = " (quick)" if quick else ""
+    table = Table(
+        title=f"{name}{mode}: {n_pass}/{len(claims)} claims pass, {wall_s:.0f} s",
+        min_width=60,
+        box=box.SIMPLE_HEAD,
+        show_edge=False,
+        pad_edge=False,
+        collapse_padding=True,
+        title_justify="left",
+    )
+    for col in ("claim", "paper", "ours", "pass"):
+        table.add_column(col, justify="left" if col == "claim" else "right", overflow="fold")
+    for c in claims:
+        fmt = lambda v: format_sig(v) if isinstance(v, float) else str(v)  # noqa: E731
+        table.add_row(c["id"], fmt(c["paper"]), fmt(c["ours"]), "yes" if c["pass"] else "MISS")
+    return table
+
+
+def _claims_markdown(name: str, folder: Path, claims: list[dict]) -> str:
+    from mpjax.host.study import format_sig
+
+    fmt = lambda v: format_sig(v) if isinstance(v, float) else str(v)  # noqa: E731
+    lines = [
+        f"### {name}: {sum(c['pass'] for c in claims)}/{len(claims)} claims pass ([report]({folder.name}/report.md))",
+        "",
+        "| claim | description | paper | ours | band | pass |",
+        "|---|---|---|---|---|---|",
+    ]
+    lines += [
+        f"| {c['id']} | {c['description']} | {fmt(c['paper'])} | {fmt(c['ours'])} | {c['band']} | "
+        f"{'yes' if c['pass'] else 'MISS'} |"
+        for c in claims
+    ]
+    return "\n".join(lines)
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from mpjax.host import report as rep
-    from mpjax.host.study import plot_study, rollout_study
+    from mpjax.host.study import markdown_table, plot_study, rollout_study
     from tasks import registry
     from tasks.experiments import ExperimentArgs, load_all
 
+    episodes = DEMO_QUICK["episodes"] if args.quick and args.episodes is None else (args.episodes or 1024)
+    mjx_episodes = DEMO_QUICK["mjx_episodes"] if args.quick else min(episodes, 64)
+    trials = DEMO_QUICK["trials"] if args.quick else None
+    for flag, value in (("--episodes", episodes), ("--n-plot", args.n_plot)):
+        if value < 1:
+            raise CliError(f"{flag}={value} must be >= 1")
+    built = {n: registry.make(n) for n in registry.names()}
+    mjx_names = [n for n, task in built.items() if task.spec.backend == "mjx"]
+    # Each MJX program takes 9-30 s to compile on a 2-core CPU: by default the demo shows one
+    # twin beside its analytic task; --all-mjx shows all of them.
+    shown_mjx = mjx_names if args.all_mjx else mjx_names[:1]
     out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
     console = _console()
     console.print(
-        f"[bold]mpjax demo[/]: batched rollouts of every registered task "
-        f"({args.episodes} episodes per call), then the quick pmp-via-point reproduction (thesis Ch. 8: "
-        "PMP = AICO + CMA vs DMP; one CMA generation of all trials per compiled call) and balance-push."
+        f"[bold]mpjax demo[/]{' --quick' if args.quick else ''}: every registered task rolled out in one "
+        f"compiled call per task ({episodes} episodes; {mjx_episodes} for MJX), then the quick "
+        + " and ".join(DEMO_REPRODUCTIONS)
+        + " reproductions."
     )
     t0 = time.perf_counter()
-    analytic = [n for n in registry.names() if not n.endswith("-mjx")]
-    rows, plots = rollout_study(analytic, episodes=args.episodes, seed=args.seed)
-    # the MJX twins: random policy only (each MJX program takes ~10-25 s to compile on a CPU)
-    mjx_rows, _ = rollout_study(
-        [n for n in registry.names() if n.endswith("-mjx")],
-        episodes=min(args.episodes, 256),
-        seed=args.seed,
-        policy_names=("random",),
+    rows, panels = rollout_study(
+        {n: t for n, t in built.items() if n not in mjx_names}, episodes=episodes, seed=args.seed, n_plot=args.n_plot
+    )
+    mjx_rows, mjx_panels = rollout_study(
+        {n: built[n] for n in shown_mjx}, episodes=mjx_episodes, seed=args.seed, n_plot=args.n_plot
     )
     rows += mjx_rows
-    from rich.table import Table
-
-    table = Table(title="rollout study: one compiled call per task and policy")
-    table.add_column("task", no_wrap=True)
-    for col in ("policy", "episodes", "return mean", "return std", "ended", "mean length", "Msteps/s", "1st call s"):
-        table.add_column(col, justify="right")
-    for r in rows:
-        table.add_row(
-            r["task"],
-            r["policy"],
-            str(int(r["episodes"])),
-            f"{r['return_mean']:.4g}",
-            f"{r['return_std']:.3g}",
-            f"{100 * r['terminated_rate']:.0f}%",
-            f"{r['length_mean']:.1f}/{r['horizon']}",
-            f"{r['steps_per_s'] / 1e6:.3g}",
-            f"{r['compile_s'] + r['run_s']:.2f}",
-        )
-    console.print(table)
-    figure = plot_study(plots, out / "rollout_study.png")
+    panels.update(mjx_panels)
+    skipped = [n for n in mjx_names if n not in shown_mjx]
+    console.print(_demo_table(rows, "rollout study (returns: higher is better)"))
+    if skipped:
+        console.print(f"not shown (MJX compiles are slow; run with --all-mjx): {', '.join(skipped)}")
+    figure = plot_study(panels, out / "rollout_study.png")
     (out / "rollout_study.json").write_text(_dump(rows) + "\n")
-    console.print(f"figure: {figure}  table: {out / 'rollout_study.json'}")
-    from rich.markdown import Markdown
-
-    folders = []
-    for name in ("pmp-via-point", "balance-push"):
-        exp = load_all().get(name)
+    summary = [
+        "# mpjax demo" + (" (quick)" if args.quick else ""),
+        "",
+        f"Rollout study: {episodes} episodes per analytic task and policy, {mjx_episodes} per MJX twin; "
+        "one compilation per task (the zero policy is the random one on the box [0, 0]). "
+        "`compile s` is that task's one compilation; `Msteps/s` counts recorded steps per second of run time.",
+        "",
+        markdown_table(rows),
+        "",
+        "![rollout study](rollout_study.png)",
+        "",
+        "## Reproductions",
+    ]
+    reports = []
+    experiments = load_all()
+    for name in DEMO_REPRODUCTIONS:
         t1 = time.perf_counter()
-        result = exp.run(ExperimentArgs(quick=True, seed=args.seed))
-        folder, markdown = rep.write(result, out, time.perf_counter() - t1)
-        console.print(Markdown(markdown))
-        folders.append(str(folder))
-    reports = ", ".join(folders)
-    console.print(f"[bold]done[/] in {time.perf_counter() - t0:.1f} s; outputs in {out}/ (reports in {reports})")
+        result = experiments.get(name).run(ExperimentArgs(quick=True, trials=trials, seed=args.seed))
+        wall = time.perf_counter() - t1
+        folder, _ = rep.write(result, out, wall)
+        claims = [c.to_json() for c in result.claims]
+        console.print(_claims_table(name, claims, wall, quick=True))
+        summary += ["", _claims_markdown(name, folder, claims)]
+        reports.append(folder / "report.md")
+    summary_path = out / "summary.md"
+    summary_path.write_text("\n".join(summary) + "\n")
+    # the last lines: where everything is (one path per line, so nothing wraps at 80 columns)
+    lines = [f"[bold]done[/] in {time.perf_counter() - t0:.0f} s; outputs in {out}/", f"  summary: {summary_path}"]
+    lines += [f"  report:  {r}" for r in reports]
+    lines.append(f"  figure:  {figure}")
+    for r in reports:
+        pngs = sorted(r.parent.glob("*.png"))
+        if pngs:
+            lines.append(f"  figures: {r.parent}/*.png ({', '.join(p.stem for p in pngs)})")
+    for i, line in enumerate(lines):
+        console.print(line, soft_wrap=True, highlight=False, markup=i == 0)  # paths are not markup
     return 0
 
 
@@ -375,9 +458,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--md", default="BENCHMARKS.md")
     p.set_defaults(func=cmd_bench)
 
-    p = sub.add_parser("demo", help="the main job: rollout study over all tasks + balance-push reproduction")
+    p = sub.add_parser("demo", help="the main job: rollout study over the tasks + two quick reproductions")
     p.add_argument("--out", default=str(DEFAULT_RUNS / "demo"))
-    p.add_argument("--episodes", type=int, default=1024)
+    p.add_argument("--episodes", type=int, default=None, help="episodes per task and policy (default 1024)")
+    p.add_argument("--n-plot", type=int, default=8, help="episodes drawn per trajectory panel")
+    p.add_argument("--all-mjx", action="store_true", help="show every MJX twin (default: the first one)")
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help=f"smoke run: {DEMO_QUICK['episodes']} episodes per task, {DEMO_QUICK['trials']} trials per reproduction",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=cmd_demo)
     return parser

@@ -80,19 +80,28 @@ def test_unknown_names_exit_nonzero_listing_valid_ones(capsys, argv, message):
     assert code == 2 and message in err
 
 
-def test_reproduce_contract(capsys, tmp_path):
-    code, out, _ = run_cli(capsys, "reproduce", "balance-push", "--quick", "--out", str(tmp_path))
-    assert code == 0 and "claims pass" in out
-    folder = tmp_path / "balance-push"
-    results = json.loads((folder / "results.json").read_text())
-    assert {"experiment", "quick", "device", "versions", "wall_time_s", "claims"} <= set(results)
-    assert results["experiment"] == "balance-push" and results["quick"] is True
-    assert len(results["claims"]) == 4
-    for claim in results["claims"]:
-        assert {"id", "description", "paper", "ours", "band", "pass"} <= set(claim)
-        tol = max(0.15 * abs(claim["paper"]), 0.1e-2)
-        assert claim["pass"] == (abs(claim["ours"] - claim["paper"]) <= tol)  # computed, not written
-    assert (folder / "report.md").exists() and (folder / "push_response.png").stat().st_size > 1000
+def test_reproduce_writes_the_report_of_a_registered_experiment(capsys, tmp_path, monkeypatch):
+    """The ``reproduce`` command path; the real reproductions' contracts are checked on the
+    outputs of the demo (tests/test_demo.py) and of their own smoke tests."""
+    from mpjax.host.report import Report, within
+    from tasks.experiments import EXPERIMENTS, Experiment, load_all
+
+    load_all()
+    seen = []
+
+    def run(args):
+        seen.append(args)
+        return Report(experiment="tiny", quick=args.quick, claims=[within("c1", "one claim", 1.0, 1.05, rel=0.1)])
+
+    monkeypatch.setitem(EXPERIMENTS._entries, "tiny", Experiment("tiny", "a test experiment", run, "nowhere"))
+    code, out, _ = run_cli(
+        capsys, "reproduce", "tiny", "--quick", "--trials", "2", "--seed", "3", "--out", str(tmp_path)
+    )
+    assert code == 0 and "1/1 claims pass" in out and f"written to {tmp_path / 'tiny'}/" in out
+    assert seen[0].quick and seen[0].trials == 2 and seen[0].seed == 3
+    results = json.loads((tmp_path / "tiny" / "results.json").read_text())
+    assert results["experiment"] == "tiny" and results["claims"][0]["pass"] is True
+    assert (tmp_path / "tiny" / "report.md").exists() and (tmp_path / "README.md").exists()
 
 
 def test_bench_contract_and_markdown(capsys, tmp_path):

@@ -5,6 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from mpjax.cli import DEMO_QUICK
+from mpjax.host import study
 from mpjax.types import Task
 from tasks import registry
 from tasks.base import TaskState
@@ -25,17 +27,49 @@ def _one_step(task, key):
 CASES = [(n, d) for n in NAMES for d in ("float32", "float64") if not (n.endswith("-mjx") and d == "float64")]
 
 
-@pytest.mark.parametrize("name, dtype", CASES)
-def test_shapes_dtypes_jit_vmap(name, dtype):
-    with float64() if dtype == "float64" else jax.enable_x64(False):
-        task = registry.make(name, dtype=dtype)
-        assert isinstance(task, Task)
-        spec = task.spec
-        assert spec.name == name
+def _check_spec(task, name, dtype):
+    assert isinstance(task, Task)
+    spec = task.spec
+    assert spec.name == name and spec.backend in ("analytic", "mjx")
+    assert task.action_low.shape == task.action_high.shape == (spec.action_dim,)
+    assert task.action_low.dtype == jnp.dtype(dtype)
+    return spec
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_float32_episodes_through_the_demo_program(name):
+    """Every task's float32 episodes, through the one program the demo's rollout study
+    compiles for it (so the demo test reuses this compilation, and the other way round)."""
+    task = registry.make(name)
+    spec = _check_spec(task, name, "float32")
+    n = DEMO_QUICK["mjx_episodes"] if spec.backend == "mjx" else DEMO_QUICK["episodes"]
+    keys = jax.random.split(jax.random.PRNGKey(0), n)
+    _, params = study.study_policy("random", task)
+    compiled, _ = study.compile_full_rollout(task, params, keys)
+    traj = compiled(task, params, keys)
+    T, f32 = spec.horizon, jnp.dtype("float32")
+    assert traj.states.x.shape == (n, T, spec.state_dim) and traj.states.x.dtype == f32
+    assert traj.states.context.shape == (n, T, spec.context_dim)
+    assert traj.observations.shape == (n, T, spec.obs_dim) and traj.observations.dtype == f32
+    assert traj.actions.shape == (n, T, spec.action_dim) and traj.rewards.shape == (n, T)
+    assert traj.rewards.dtype == f32 and traj.dones.dtype == jnp.bool_
+    np.testing.assert_array_equal(traj.states.t[:, 0], np.zeros(n))  # the recorded pre-step states
+    if T > 1:
+        np.testing.assert_array_equal(traj.states.t[:, 1], np.ones(n))
+    assert not bool(traj.nonfinite.any()) and bool(jnp.isfinite(traj.episode_return).all())
+    assert bool(jnp.isfinite(traj.states.x[:, 0]).all())
+    low, high = task.action_low[None, None], task.action_high[None, None]
+    assert bool(((traj.actions >= low) & (traj.actions <= high)).all())
+
+
+@pytest.mark.parametrize("name", [n for n, d in CASES if d == "float64"])
+def test_float64_shapes_dtypes_jit_vmap(name):
+    with float64():
+        task = registry.make(name, dtype="float64")
+        spec = _check_spec(task, name, "float64")
         keys = jax.random.split(jax.random.PRNGKey(0), 3)
         state, obs, nxt, reward, term = jax.jit(jax.vmap(lambda k: _one_step(task, k)))(keys)
-        want = jnp.dtype(dtype)
-        assert spec.backend in ("analytic", "mjx")
+        want = jnp.dtype("float64")
         assert state.x.shape == (3, spec.state_dim) and state.x.dtype == want
         assert state.context.shape == (3, spec.context_dim)
         assert obs.shape == (3, spec.obs_dim) and obs.dtype == want
@@ -44,7 +78,6 @@ def test_shapes_dtypes_jit_vmap(name, dtype):
         assert term.shape == (3,) and term.dtype == jnp.bool_
         np.testing.assert_array_equal(nxt.t, np.ones(3))
         assert bool(jnp.isfinite(nxt.x).all()) and bool(jnp.isfinite(reward).all())
-        assert task.action_low.shape == task.action_high.shape == (spec.action_dim,)
 
 
 @pytest.mark.parametrize("name", NAMES)
