@@ -233,7 +233,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    import mpjax.benchmarks  # noqa: F401  (registers the benchmarks)
+    import benchmarks  # noqa: F401  (registers the benchmarks)
     from mpjax.host import bench
 
     if args.list:

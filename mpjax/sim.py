@@ -39,6 +39,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mpjax._struct import config_dataclass, pytree_dataclass, static_field
+from mpjax.task import TaskState, resolve_dtype
 from mpjax.types import EpisodeEnd, Key, TaskSpec
 
 OBSERVABLES = ("qpos", "qvel", "sensordata", "site_xpos")
@@ -342,8 +343,6 @@ class MjxTask:
 
     def record_state(self, state: MjxState):
         """What a full trajectory stores per step: [qpos, qvel], not the whole ``mjx.Data``."""
-        from tasks.base import TaskState
-
         return TaskState(x=state.x, context=state.context, t=state.t)
 
     # -- physics ------------------------------------------------------------------------
@@ -398,8 +397,6 @@ def make_mjx_task(
     """Build an MJX task from an MJCF file or string; actions are bounded by ``ctrlrange``."""
     config = MjxConfig(name=name, horizon=horizon, frame_skip=frame_skip, observe=tuple(observe), dtype=dtype)
     config.validate()
-    from tasks.base import resolve_dtype
-
     jdtype = resolve_dtype(dtype)
     mj_model = load_mjcf(source)
     low, high = _ctrl_bounds(mj_model)
@@ -446,8 +443,6 @@ class MirrorTask(MjxTask):
 
     def _view(self, state):
         """The analytic task's view of an MJX state (or of its snapshot, already a view)."""
-        from tasks.base import TaskState
-
         return TaskState(x=state.x, context=state.context, t=state.t)
 
     def initial(self, key):

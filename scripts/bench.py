@@ -1,7 +1,7 @@
 """Run a registered benchmark: ``python scripts/bench.py NAME [--quick] [--json FILE] [--write-md]``.
 
 The same as ``mpjax bench``; see ``mpjax/host/bench.py`` for the timing rules and
-``mpjax/benchmarks/`` for the registered benchmarks.
+``benchmarks/`` for the registered benchmarks.
 """
 
 import sys

@@ -20,18 +20,10 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from mpjax._struct import config_dataclass, pytree_dataclass, static_field
 from mpjax.dynamics import acrobot as dyn
-from tasks.base import (
-    AnalyticTask,
-    SwingupConfig,
-    SwingupParams,
-    TaskEntry,
-    config_dataclass,
-    pytree_dataclass,
-    static_field,
-    swingup_params,
-    wrap_angle,
-)
+from mpjax.task import AnalyticTask, TaskEntry
+from tasks.base import SwingupConfig, SwingupParams, swingup_params, wrap_angle
 
 
 @config_dataclass

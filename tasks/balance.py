@@ -41,16 +41,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mpjax._checks import check_choice
+from mpjax._struct import config_dataclass, pytree_dataclass, static_field
 from mpjax.dynamics import nlink
-from tasks.base import (
-    AnalyticTask,
-    TaskConfig,
-    TaskEntry,
-    check_choice,
-    config_dataclass,
-    pytree_dataclass,
-    static_field,
-)
+from mpjax.task import AnalyticTask, TaskConfig, TaskEntry
 
 REWARDS = ("ch10", "ch8")
 

@@ -64,8 +64,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mpjax._struct import config_dataclass, pytree_dataclass, static_field
+from mpjax.task import AnalyticTask, TaskConfig, TaskEntry
 from mpjax.types import Key
-from tasks.base import AnalyticTask, TaskConfig, TaskEntry, config_dataclass, pytree_dataclass, static_field
 
 NOISE_WIDTH = 0.1  # Sec. 4.1: "uniform noise of width 0.1"
 N_FUNCTIONS = 100  # Sec. 4.1: "the same set of 100 randomly generated ... functions"

@@ -18,8 +18,9 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from mpjax._struct import config_dataclass, pytree_dataclass, static_field
 from mpjax.dynamics import cannon as dyn
-from tasks.base import AnalyticTask, TaskConfig, TaskEntry, config_dataclass, pytree_dataclass, static_field
+from mpjax.task import AnalyticTask, TaskConfig, TaskEntry
 
 
 @config_dataclass

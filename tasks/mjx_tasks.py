@@ -24,8 +24,8 @@ import jax.numpy as jnp
 
 from mpjax import sim
 from mpjax._struct import pytree_dataclass
+from mpjax.task import TaskEntry
 from tasks import mjcf
-from tasks.base import TaskEntry
 
 ASSETS = Path(__file__).resolve().parent / "assets"
 

@@ -27,16 +27,10 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from mpjax._checks import check_choice
+from mpjax._struct import config_dataclass, pytree_dataclass, static_field
 from mpjax.dynamics import point_mass
-from tasks.base import (
-    AnalyticTask,
-    TaskConfig,
-    TaskEntry,
-    check_choice,
-    config_dataclass,
-    pytree_dataclass,
-    static_field,
-)
+from mpjax.task import AnalyticTask, TaskConfig, TaskEntry
 
 STARTS = ("default", "random")
 PUDDLE_SEGMENTS = ((0.1, 0.75, 0.45, 0.75), (0.45, 0.4, 0.45, 0.8))  # (x0, y0, x1, y1)

@@ -16,8 +16,8 @@ from __future__ import annotations
 from typing import Any
 
 from mpjax._registry import Registry
+from mpjax.task import TaskEntry
 from tasks import acrobot, balance, bandit_1d, cannon, mjx_tasks, pendulum, puddle, via_point
-from tasks.base import TaskEntry
 
 TASKS: Registry[TaskEntry] = Registry("task")
 

@@ -7,9 +7,9 @@ import pytest
 
 from mpjax.cli import DEMO_QUICK
 from mpjax.host import study
+from mpjax.task import TaskState
 from mpjax.types import Task
 from tasks import registry
-from tasks.base import TaskState
 from tests.conftest import float64
 
 NAMES = registry.names()

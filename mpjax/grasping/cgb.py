@@ -98,7 +98,7 @@ merit never decreases"). It is a coarse line search on a geometric grid. The mer
 candidates need k and L⁻¹k only (one (C, N) × (N, N) product, batched over the starts by vmap);
 the gradient of the chosen one reuses its k and L⁻¹k (one more N × N product), so a step costs
 about (C + 1)/2 steps of the literal rule. Measured on the benchmark problems (float32,
-``mpjax.benchmarks.cgb``, mean/max accepted steps per ascent, literal → expanded): d = 1, N = 50:
+``benchmarks.cgb``, mean/max accepted steps per ascent, literal → expanded): d = 1, N = 50:
 134/200 → 10/19; d = 1, N = 200: 143/200 → 6/13; d = 6, N = 100: 190/200 → 23/37; d = 6, N = 200:
 196/200 → 33/118. The factor grid was chosen by (C + 1) × max steps (the vmapped loop runs as
 long as its slowest start) among {2, 4, 8, 16}, {4, 16, 64, 256}, {3, 9, 27, 81}, {8, 64},
@@ -132,7 +132,7 @@ hold as for ``"expand"``. The Hessian reuses k, w and β = C⁻¹k of the gradie
 η_jη_jᵀ precomputed in :class:`Model`: one GEMM over the starts instead of tiny per-start
 products). J costs d matrix–vector products with L⁻¹, so a step costs about C + 1 + d of them
 (d = 6: 10 against 4 of ``"expand"``; ~2× the time per step on a CPU). Measured (float32,
-``mpjax.benchmarks.cgb``, mean/max accepted steps, ``"expand"`` → ``"newton"``): d = 6, N = 10:
+``benchmarks.cgb``, mean/max accepted steps, ``"expand"`` → ``"newton"``): d = 6, N = 10:
 19/36 → 7/9; N = 50: 20/46 → 7/11; N = 100: 23/37 → 9/15; N = 200: 33/118 → 9/17; the best
 merit is the same to 10⁻⁷ in every case and the NumPy float64 peer takes the same steps
 (9.3 mean at N = 200). Time per decision on a loaded 2-core CPU (interleaved, min of 15):

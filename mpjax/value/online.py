@@ -14,8 +14,8 @@ One run:  H_1 = collect(π_0);  for c = 1 … C: π_c = fit(H_c); R_c = evaluate
 H_{c+1} = H_c ∪ collect(π_c).  So a run of C cycles makes C collections (the last one is
 dropped: it would only feed a cycle C+1) and C evaluations.
 
-Episodes per cycle (thesis §4.5; :data:`CYCLE_PRESETS`): pendulum 5 + 5 × 150 steps, acrobot
-25 + 25 × 100, puddle worlds 20 + 20 × 50.
+Episodes per cycle are the experiment's (thesis §4.5: pendulum 5 + 5 × 150 steps, acrobot
+25 + 25 × 100, puddle worlds 20 + 20 × 50; ``tasks/experiments/lawer.py``).
 
 A **method** (:class:`Method`) is what the loop needs of a learner: ``fit(key, H) ->
 solution`` (one FQI run from scratch on the data) and ``act(solution, obs (ds,), key, explore)
@@ -56,14 +56,6 @@ from mpjax.rollout import rollout_batch
 from mpjax.types import Key
 from mpjax.value import ce_fqi, fqi, lawer
 
-# (fixed-start episodes, random-start episodes, steps) per cycle, thesis §4.5
-CYCLE_PRESETS = {
-    "pendulum-swingup": (5, 5, 150),
-    "acrobot-swingup": (25, 25, 100),
-    "puddle-2d": (20, 20, 50),
-    "puddle-3d": (20, 20, 50),
-}
-
 
 @config_dataclass
 class Config:
@@ -98,14 +90,6 @@ class Config:
     def capacity(self) -> int:
         """Transitions of a full run's data set, C (E_f + E_r) T."""
         return self.n_cycles * self.per_cycle
-
-
-def preset(task_name: str, n_cycles: int) -> Config:
-    """The thesis' episodes per cycle for a Ch. 4 task (:data:`CYCLE_PRESETS`)."""
-    if task_name not in CYCLE_PRESETS:
-        raise ValueError(f"task_name={task_name!r} has no Ch. 4 preset; allowed: {', '.join(CYCLE_PRESETS)}")
-    n_fixed, n_random, horizon = CYCLE_PRESETS[task_name]
-    return Config(n_cycles=n_cycles, n_fixed=n_fixed, n_random=n_random, horizon=horizon)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -125,13 +125,19 @@ class Setting:
     action_metric: tuple
     n_cycles: int
     trials: int
+    cycle_episodes: tuple[int, int]  # episodes per cycle from the fixed start, from random starts
+    horizon: int  # steps per collected episode
 
 
+# Episodes per cycle (thesis §4.5): pendulum 5 + 5 × 150 steps, acrobot 25 + 25 × 100, puddle
+# worlds 20 + 20 × 50.
 SETTINGS = {
-    "pendulum": Setting("pendulum", "pendulum-swingup", 150, (30.0, 3.0), (2.0,), 6, 10),
-    "acrobot": Setting("acrobot", "acrobot-swingup", 100, (20.0, 23.6, 10.0, 10.5), (2.0,), 8, 5),
-    "puddle-2d": Setting("puddle-2d", "puddle-2d", 50, (10.0, 10.0, 2.5, 2.5), (2.5, 2.5), 8, 5),
-    "puddle-3d": Setting("puddle-3d", "puddle-3d", 50, (8.0, 8.0, 8.0, 2.0, 2.0, 2.0), (1.0, 1.0, 1.0), 8, 5),
+    "pendulum": Setting("pendulum", "pendulum-swingup", 150, (30.0, 3.0), (2.0,), 6, 10, (5, 5), 150),
+    "acrobot": Setting("acrobot", "acrobot-swingup", 100, (20.0, 23.6, 10.0, 10.5), (2.0,), 8, 5, (25, 25), 100),
+    "puddle-2d": Setting("puddle-2d", "puddle-2d", 50, (10.0, 10.0, 2.5, 2.5), (2.5, 2.5), 8, 5, (20, 20), 50),
+    "puddle-3d": Setting(
+        "puddle-3d", "puddle-3d", 50, (8.0, 8.0, 8.0, 2.0, 2.0, 2.0), (1.0, 1.0, 1.0), 8, 5, (20, 20), 50
+    ),
 }
 
 
@@ -159,18 +165,21 @@ QUICK = Mode("quick", 3, (2, 2), 20, 2, 1, True, ())  # CE-LWR / CE-Net only in 
 SMOKE = Mode("smoke", 2, (1, 1), 3, 1, 1, True, (), (0.005,))  # the test: LAWER and CE-Tree, one c2
 
 
-def _task_pair(setting: Setting, **overrides):
+def task_pair(setting: Setting, **overrides):
+    """``(fixed, rand)``: the setting's task from its fixed start and from random starts
+    (thesis §4.5: data are collected from both)."""
     start = "default" if setting.task.startswith("puddle") else "bottom"
     fixed = registry.make(setting.task, start=start, **overrides)
     rand = registry.make(setting.task, start="random", **overrides)
     return fixed, rand
 
 
-def _online_config(setting: Setting, mode: Mode, fixed_task) -> online.Config:
-    cfg = online.preset(setting.task, mode.n_cycles or setting.n_cycles)
-    if mode.episodes is not None:
-        cfg = dataclasses.replace(cfg, n_fixed=mode.episodes[0], n_random=mode.episodes[1])
-    return cfg
+def online_config(setting: Setting, mode: Mode) -> online.Config:
+    """The online cycle loop's config of ``setting`` under ``mode`` (cycles, episodes per cycle)."""
+    n_fixed, n_random = setting.cycle_episodes if mode.episodes is None else mode.episodes
+    return online.Config(
+        n_cycles=mode.n_cycles or setting.n_cycles, n_fixed=n_fixed, n_random=n_random, horizon=setting.horizon
+    )
 
 
 def build(setting: Setting, method: str, mode: Mode, task, tau: float = TAU, per_cycle: int = 1500):
@@ -208,8 +217,8 @@ def learn(setting: Setting, method: str, mode: Mode, seed: int, tag: str, trials
     """
     task_overrides = kw.pop("task_overrides", {})
     tau = kw.pop("tau", TAU)
-    fixed, rand = _task_pair(setting, **task_overrides)
-    cfg = _online_config(setting, mode, fixed)
+    fixed, rand = task_pair(setting, **task_overrides)
+    cfg = online_config(setting, mode)
     m, params = build(setting, method, mode, fixed, tau=tau, per_cycle=cfg.per_cycle)
     if trials is None:
         trials = (mode.tree_trials if method == "CE-Tree" else mode.trials) or setting.trials

@@ -10,7 +10,7 @@ from tests.conftest import float64
 crocoddyl = pytest.importorskip("crocoddyl")
 pin = pytest.importorskip("pinocchio")
 
-from mpjax.benchmarks import aico as bench  # noqa: E402
+from benchmarks import aico as bench  # noqa: E402
 
 
 @pytest.fixture(scope="module")

@@ -83,7 +83,6 @@ def test_host_method_ce_tree(tasks):
     [
         (lambda: online.Config(n_cycles=0, n_fixed=1, n_random=1, horizon=5), "n_cycles"),
         (lambda: online.Config(n_cycles=1, n_fixed=0, n_random=0, horizon=5), "n_fixed"),
-        (lambda: online.preset("cartpole", 3), "task_name"),
         (lambda: online.Method(name="x", fit=len), "act"),
         (lambda: online.Method(name="x", fit=len, host=True), "act_batch"),
     ],
@@ -93,7 +92,10 @@ def test_bad_input_raises(build, match):
         build()
 
 
-def test_presets_match_the_thesis():
-    assert online.preset("pendulum-swingup", 10).per_cycle == 1500
-    assert online.preset("acrobot-swingup", 10).per_cycle == 5000
-    assert online.preset("puddle-3d", 10).per_cycle == 2000
+def test_the_lawer_experiment_collects_the_thesis_episodes_per_cycle():
+    from tasks.experiments import lawer as exp
+
+    per_cycle = {k: exp.online_config(s, exp.FULL).per_cycle for k, s in exp.SETTINGS.items()}
+    assert per_cycle == {"pendulum": 1500, "acrobot": 5000, "puddle-2d": 2000, "puddle-3d": 2000}
+    for setting in exp.SETTINGS.values():  # the collected episodes are the task's own horizon
+        assert setting.horizon == exp.task_pair(setting)[0].spec.horizon

@@ -22,7 +22,7 @@ Add rows: adding one point to a GP of capacity N_max = 1000 that holds 999 point
 rank-one Cholesky append (``GPConfig.update="rank_one"``, O(N²)) and by refactorisation
 (``"refactor"``, O(N³)); ``ratio`` = refactor time / append time (> 1: the append is faster).
 
-LWR rows come from :func:`mpjax.benchmarks.regression_lwr.lwr_rows` when that module exists.
+LWR rows come from :func:`benchmarks.regression_lwr.lwr_rows` when that module exists.
 """
 
 from __future__ import annotations
@@ -213,9 +213,9 @@ def run(quick: bool, sizes: tuple[int, ...] | None = None) -> list[dict]:
     rows = _gp_rows(quick, sizes)
     rows += _add_rows(quick)
     try:  # the LWR half lives in its own module (written separately)
-        from mpjax.benchmarks.regression_lwr import lwr_rows
+        from benchmarks.regression_lwr import lwr_rows
     except ImportError as err:
-        if getattr(err, "name", None) != "mpjax.benchmarks.regression_lwr":
+        if getattr(err, "name", None) != "benchmarks.regression_lwr":
             raise
         lwr_rows = None
     if lwr_rows is not None:

@@ -100,8 +100,8 @@ def _full_run_rows(quick: bool) -> list[dict]:
 
     setting = exp.SETTINGS["pendulum"]
     mode = exp.QUICK if quick else exp.FULL
-    fixed, rand = exp._task_pair(setting, c2=0.005)
-    cfg = exp._online_config(setting, mode, fixed)
+    fixed, rand = exp.task_pair(setting, c2=0.005)
+    cfg = exp.online_config(setting, mode)
     method, lparams = exp.build(setting, "LAWER", mode, fixed, per_cycle=cfg.per_cycle)
     walls = []
     for _ in range(2):

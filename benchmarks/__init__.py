@@ -1,0 +1,5 @@
+"""Registered benchmarks (host side); importing this package registers them all."""
+
+import benchmarks.lawer
+import benchmarks.pmp_generation  # noqa: F401
+from benchmarks import aico, cgb, cmaes, dmp, mjx_rollout, regression, rollout  # noqa: F401
