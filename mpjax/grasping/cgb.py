@@ -167,8 +167,8 @@ largest merit; ``info["exploitation"]`` = μ(x*)/M(x*); ``info["converged"]`` is
 convergence criterion μ(x*) > max{M(x_j*) : x_j* another candidate maximum}.
 
 Pose mode (spec §2.1, §8.1 [P]): a grasp is (p, ω) ∈ ℝ⁶ with p the position and ω = log(R_refᵀR)
-the rotation vector of the hand orientation R around a reference R_ref (:func:`pose_to_action`,
-:func:`action_to_pose`, :func:`pose_bounds`); the kernel is Euclidean in ℝ⁶ with separate widths.
+the rotation vector of the hand orientation R around a reference R_ref (the chart of
+:mod:`mpjax.grasping.pose`); the kernel is Euclidean in ℝ⁶ with separate widths.
 
 Choices where the texts are silent (**Chosen**):
 
@@ -203,8 +203,6 @@ Choices where the texts are silent (**Chosen**):
   ``state.gp.params`` afterwards; ``state.replace(gp=gp.refit(config.gp, state.gp, new))``
   changes them, e.g. after :func:`mpjax.regression.gp.fit` on demonstrations, spec §8.1.3).
 * ``ask`` takes a key for the ask/tell convention; CGB is deterministic and does not use it.
-* Pose chart: ω from the sign-canonicalised quaternion (w ≥ 0) of R_refᵀR, so ‖ω‖ ≤ π; the
-  default rotation box [−π/2, π/2]³ keeps ‖ω‖ ≤ √3 π/2 < π, where the chart is one-to-one.
 
 References: O. Kroemer, R. Detry, J. Piater, J. Peters, "Combining active learning and reactive
 control for robot grasping", Robotics and Autonomous Systems 58 (2010) 1105–1116, §2 and
@@ -222,6 +220,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.scipy.linalg import solve_triangular
 
+from mpjax._checks import check_choice, check_float, check_int, concrete
 from mpjax._struct import config_dataclass, pytree_dataclass, static_field
 from mpjax.regression import gp as gp_lib
 
@@ -231,7 +230,6 @@ __all__ = [
     "Model",
     "Params",
     "State",
-    "action_to_pose",
     "ascend",
     "ascent_step",
     "ask",
@@ -242,8 +240,6 @@ __all__ = [
     "maxima",
     "merit",
     "model",
-    "pose_bounds",
-    "pose_to_action",
     "tell",
 ]
 
@@ -260,19 +256,6 @@ STEPS = ("auto", "newton", "expand", "bound")
 
 # ---------------------------------------------------------------------------------------
 # Containers
-
-
-def _check_int(name: str, value, minimum: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
-        raise ValueError(f"cgb.Config.{name}={value!r} must be an integer ≥ {minimum}")
-
-
-def _check_float(name: str, value, low: float, high: float = math.inf, low_open: bool = True) -> None:
-    ok = isinstance(value, int | float | np.floating) and not isinstance(value, bool) and math.isfinite(value)
-    ok = ok and (value > low if low_open else value >= low) and value <= high
-    if not ok:
-        lo = "(" if low_open else "["
-        raise ValueError(f"cgb.Config.{name}={value!r} must be a finite number in {lo}{low}, {high}]")
 
 
 @config_dataclass
@@ -325,21 +308,19 @@ class Config:
     newton_expansions: tuple[float, ...] = (8.0,)
 
     def __post_init__(self):
-        _check_int("n_dims", self.n_dims, 1)
-        _check_int("capacity", self.capacity, 1)
-        _check_int("max_ascent_steps", self.max_ascent_steps, 1)
-        _check_int("radius_levels", self.radius_levels, 1)
-        _check_float("max_step", self.max_step, 0.0)
-        _check_float("tolerance", self.tolerance, 0.0, low_open=False)
-        _check_float("radius_ratio", self.radius_ratio, 0.0, 1.0)
+        check_int("cgb.Config.n_dims", self.n_dims, 1)
+        check_int("cgb.Config.capacity", self.capacity, 1)
+        check_int("cgb.Config.max_ascent_steps", self.max_ascent_steps, 1)
+        check_int("cgb.Config.radius_levels", self.radius_levels, 1)
+        check_float("cgb.Config.max_step", self.max_step, 0.0)
+        check_float("cgb.Config.tolerance", self.tolerance, 0.0, low_open=False)
+        check_float("cgb.Config.radius_ratio", self.radius_ratio, 0.0, 1.0)
         if self.radius_ratio == 1.0:
             raise ValueError(f"cgb.Config.radius_ratio={self.radius_ratio!r} must be in (0, 1)")
-        _check_float("distinct_radius", self.distinct_radius, 0.0)
-        if self.bound not in BOUNDS:
-            raise ValueError(f"cgb.Config.bound={self.bound!r} is not known; allowed: {BOUNDS}")
-        if self.step not in STEPS:
-            raise ValueError(f"cgb.Config.step={self.step!r} is not known; allowed: {STEPS}")
-        _check_int("check_every", self.check_every, 1)
+        check_float("cgb.Config.distinct_radius", self.distinct_radius, 0.0)
+        check_choice("cgb.Config.bound", self.bound, BOUNDS)
+        check_choice("cgb.Config.step", self.step, STEPS)
+        check_int("cgb.Config.check_every", self.check_every, 1)
         if not (
             isinstance(self.expansions, tuple)
             and all(isinstance(c, int | float) and type(c) is not bool and 1 < c < math.inf for c in self.expansions)
@@ -362,8 +343,7 @@ class Config:
                 f"cgb.Config.newton_expansions={self.newton_expansions!r} must be a tuple of finite numbers > 1 "
                 "(may be empty)"
             )
-        if self.gp_update not in gp_lib.UPDATES:
-            raise ValueError(f"cgb.Config.gp_update={self.gp_update!r} is not known; allowed: {gp_lib.UPDATES}")
+        check_choice("cgb.Config.gp_update", self.gp_update, gp_lib.UPDATES)
 
     @property
     def gp(self) -> gp_lib.GPConfig:
@@ -496,19 +476,12 @@ class Maxima:
 # Validation
 
 
-def _concrete(value):
-    try:
-        return np.asarray(value)
-    except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
-        return None
-
-
 def _check_box(params: Params, d: int) -> None:
     for name in ("low", "high"):
         shape = jnp.shape(getattr(params, name))
         if shape != (d,):
             raise ValueError(f"params.{name} has shape {shape}; allowed: ({d},), one bound per action dimension")
-    lo, hi = _concrete(params.low), _concrete(params.high)
+    lo, hi = concrete(params.low), concrete(params.high)
     if (
         lo is not None
         and hi is not None
@@ -519,7 +492,7 @@ def _check_box(params: Params, d: int) -> None:
 
 def _check_in_box(name: str, x, params: Params) -> None:
     """ValueError if a concrete ``x`` (..., d) leaves the box (by more than 10⁻⁶ of its width)."""
-    xv, lo, hi = _concrete(x), _concrete(params.low), _concrete(params.high)
+    xv, lo, hi = concrete(x), concrete(params.low), concrete(params.high)
     if xv is None or lo is None or hi is None:
         return
     slack = 1e-6 * (hi - lo)
@@ -1071,7 +1044,7 @@ def ask(key, config: Config, params: Params, state: State) -> tuple[jax.Array, d
     """
     del key
     _check_state(config, state)
-    count = _concrete(state.gp.count)
+    count = concrete(state.gp.count)
     if state.min_count < 1 and (count is None or int(count) < 1):
         raise ValueError(
             f"cgb.ask: the state has no data (count={count if count is None else int(count)}, min_count="
@@ -1108,123 +1081,3 @@ def ask(key, config: Config, params: Params, state: State) -> tuple[jax.Array, d
         "nonfinite_rewards": state.nonfinite,
     }
     return action, info
-
-
-# ---------------------------------------------------------------------------------------
-# Pose mode (spec §2.1, §8.1.4 [P])
-
-
-def _hat(w):
-    z = jnp.zeros_like(w[..., 0])
-    return jnp.stack(
-        [
-            jnp.stack([z, -w[..., 2], w[..., 1]], -1),
-            jnp.stack([w[..., 2], z, -w[..., 0]], -1),
-            jnp.stack([-w[..., 1], w[..., 0], z], -1),
-        ],
-        -2,
-    )
-
-
-def _exp_so3(w):
-    """Rodrigues: exp([ω]×) for ω (3,), with the series near θ = 0."""
-    theta2 = jnp.dot(w, w)
-    small = theta2 < 1e-8
-    t2 = jnp.where(small, 1.0, theta2)
-    t = jnp.sqrt(t2)
-    a = jnp.where(small, 1.0 - theta2 / 6.0, jnp.sin(t) / t)
-    b = jnp.where(small, 0.5 - theta2 / 24.0, (1.0 - jnp.cos(t)) / t2)
-    k = _hat(w)
-    return jnp.eye(3, dtype=w.dtype) + a * k + b * jnp.matmul(k, k, precision=_HIGHEST)
-
-
-def _quaternion(r):
-    """(w, x, y, z) of a rotation matrix, Shepperd's method without branches, w ≥ 0."""
-    r00, r11, r22 = r[0, 0], r[1, 1], r[2, 2]
-    tr = r00 + r11 + r22
-    cands = jnp.stack(
-        [
-            jnp.stack([1.0 + tr, r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]]),
-            jnp.stack([r[2, 1] - r[1, 2], 1.0 + r00 - r11 - r22, r[0, 1] + r[1, 0], r[0, 2] + r[2, 0]]),
-            jnp.stack([r[0, 2] - r[2, 0], r[0, 1] + r[1, 0], 1.0 - r00 + r11 - r22, r[1, 2] + r[2, 1]]),
-            jnp.stack([r[1, 0] - r[0, 1], r[0, 2] + r[2, 0], r[1, 2] + r[2, 1], 1.0 - r00 - r11 + r22]),
-        ]
-    )
-    pivot = jnp.stack([tr, r00, r11, r22])
-    i = jnp.argmax(pivot)
-    q = cands[i]
-    q = q / jnp.linalg.norm(q)
-    return jnp.where(q[0] < 0, -q, q)  # canonical sign (spec §2.1)
-
-
-def _log_so3(r):
-    """ω = log(R) with ‖ω‖ ≤ π, from the canonical quaternion (robust near 0 and π)."""
-    q = _quaternion(r)
-    w, v = q[0], q[1:]
-    s = jnp.linalg.norm(v)
-    small = s < 1e-6
-    s_safe = jnp.where(small, 1.0, s)
-    factor = jnp.where(
-        small,
-        2.0 / jnp.maximum(w, 1e-30) * (1.0 - jnp.square(s) / (3.0 * jnp.square(w))),
-        2.0 * jnp.arctan2(s_safe, w) / s_safe,
-    )
-    return factor * v
-
-
-def pose_to_action(position, rotation, reference) -> jax.Array:
-    """Grasp pose → action (p, ω), ω = log(R_refᵀ R) (spec §2.1 [P]).
-
-    Args:
-      position: (3,) hand position p in the object frame (metres).
-      rotation: (3, 3) hand orientation R in the object frame.
-      reference: (3, 3) reference orientation R_ref (e.g. the mean demonstrated orientation).
-
-    Returns:
-      (6,) [p, ω] with ‖ω‖ ≤ π.
-    """
-    position, rotation, reference = jnp.asarray(position), jnp.asarray(rotation), jnp.asarray(reference)
-    if position.shape != (3,) or rotation.shape != (3, 3) or reference.shape != (3, 3):
-        raise ValueError(
-            f"position, rotation, reference have shapes {position.shape}, {rotation.shape}, "
-            f"{reference.shape}; allowed: (3,), (3, 3), (3, 3)"
-        )
-    rel = jnp.matmul(reference.T, rotation, precision=_HIGHEST)
-    return jnp.concatenate([position, _log_so3(rel).astype(position.dtype)])
-
-
-def action_to_pose(action, reference) -> tuple[jax.Array, jax.Array]:
-    """Action (p, ω) → grasp pose (p, R_ref exp([ω]×)) (spec §2.1 [P]).
-
-    Args:
-      action: (6,) [p, ω].
-      reference: (3, 3) R_ref.
-
-    Returns:
-      (position (3,), rotation (3, 3)).
-    """
-    action, reference = jnp.asarray(action), jnp.asarray(reference)
-    if action.shape != (6,) or reference.shape != (3, 3):
-        raise ValueError(f"action, reference have shapes {action.shape}, {reference.shape}; allowed: (6,), (3, 3)")
-    return action[:3], jnp.matmul(reference, _exp_so3(action[3:]), precision=_HIGHEST)
-
-
-def pose_bounds(position_low, position_high, max_angle=math.pi / 2) -> tuple[np.ndarray, np.ndarray]:
-    """The 6-D action box of grasp poses: a position box and |ω_i| ≤ max_angle (spec §8.1.5).
-
-    Args:
-      position_low, position_high: (3,) the position box (e.g. the object's bounding box
-        inflated by 5 cm, spec §8.1.5).
-      max_angle: bound of each rotation-vector component, 0 < max_angle ≤ π/√3 (so that
-        ‖ω‖ ≤ π on the whole box and the chart stays one-to-one); default π/2.
-
-    Returns:
-      (low (6,), high (6,)) NumPy float64 arrays for :func:`default_params`.
-    """
-    lo, hi = np.asarray(position_low, np.float64), np.asarray(position_high, np.float64)
-    if lo.shape != (3,) or hi.shape != (3,) or not np.all(lo < hi):
-        raise ValueError(f"position_low={lo!r}, position_high={hi!r} must be (3,) with low < high")
-    a = float(max_angle)
-    if not (0 < a <= math.pi / math.sqrt(3)):
-        raise ValueError(f"max_angle={max_angle!r} must be in (0, π/√3 ≈ 1.814]")
-    return np.concatenate([lo, np.full(3, -a)]), np.concatenate([hi, np.full(3, a)])

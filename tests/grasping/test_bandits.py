@@ -1,4 +1,4 @@
-"""The continuum-armed bandit baselines (UCBC, CAB1, Zooming) of mpjax.grasping.bandits."""
+"""The continuum-armed bandit baselines of mpjax.grasping (ucbc, cab1, zooming) and their handle, bandits."""
 
 import jax
 import jax.numpy as jnp
@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from mpjax.grasping import bandits as bd
+from mpjax.grasping import cab1, ucbc, zooming
 
 PEAK = 0.7
 # exploration constants in the range the cgb-bandit reproduction tunes them to
@@ -75,12 +76,12 @@ def test_ucbc_plays_uniformly_in_its_interval_and_credits_it(runs):
 
 def test_cab1_doubles_its_phases_with_a_denser_grid(runs):
     _, trace = runs["cab1"]
-    config = bd.CAB1Config()
-    params = bd.cab1_default_params(config, **TUNED["cab1"])
+    config = cab1.Config()
+    params = cab1.default_params(config, **TUNED["cab1"])
     phase = trace["phase"]
     starts = [int(np.argmax(phase == k)) for k in range(1, int(phase.max()) + 1)]
     np.testing.assert_array_equal(starts, 16 * (2 ** np.arange(1, len(starts) + 1) - 1))  # L_k = 16·2^k
-    k = np.asarray([int(bd.cab1_n_arms(config, params, p)[0]) for p in range(int(phase.max()) + 1)])
+    k = np.asarray([int(cab1.n_arms(config, params, p)[0]) for p in range(int(phase.max()) + 1)])
     length = 16.0 * 2.0 ** np.arange(len(k))
     np.testing.assert_array_equal(k, np.ceil(2.0 * (length / np.log(length)) ** (1 / 3)))
     np.testing.assert_array_equal(trace["n_arms"], k[phase])
@@ -92,14 +93,14 @@ def test_zooming_activation_is_exact_and_zooms_in(runs):
     _, trace = runs["zooming"]
     n_arms = trace["n_arms"]
     assert n_arms[0] == 1 and n_arms.max() >= 4  # arms are added where the confidence radii shrink
-    config = bd.ZoomingConfig(capacity=16)
-    params = bd.zooming_default_params(config, radius_constant=0.05)
+    config = zooming.Config(capacity=16)
+    params = zooming.default_params(config, radius_constant=0.05)
     rng = np.random.default_rng(0)
     grid = np.linspace(0.0, 1.0, 20001)
-    activate = jax.jit(lambda s: bd._activate(config, params, s))
+    activate = jax.jit(lambda s: zooming._activate(config, params, s))
     for trial in range(6):
         n = int(rng.integers(1, 12))
-        state = bd.zooming_init(config, params)
+        state = zooming.init(config, params)
         active = np.arange(16) < n
         state = state.replace(
             position=jnp.asarray(np.where(active, rng.uniform(size=16), 0.0), jnp.float32),
@@ -108,7 +109,7 @@ def test_zooming_activation_is_exact_and_zooms_in(runs):
             phase=jnp.asarray(trial % 3, jnp.int32),
         )
         new = activate(state)
-        pos, radius = np.asarray(state.position)[:n], np.asarray(bd.zooming_radius(params, state))[:n]
+        pos, radius = np.asarray(state.position)[:n], np.asarray(zooming.radius(params, state))[:n]
         covered = (np.abs(grid[:, None] - pos[None, :]) <= radius[None, :]).any(axis=1)
         nearest = np.abs(grid[:, None] - pos[None, :]).min(axis=1)
         if covered.all():
@@ -146,31 +147,31 @@ def test_scan_equals_python_loop_and_no_recompile():
 
 
 def test_nonfinite_reward_is_worst_and_counted():
-    config = bd.UCBCConfig(n_intervals=4)
-    params = bd.ucbc_default_params(config)
-    state = bd.ucbc_tell(config, params, bd.ucbc_init(config, params), jnp.array([0.3]), jnp.array(jnp.nan))
+    config = ucbc.Config(n_intervals=4)
+    params = ucbc.default_params(config)
+    state = ucbc.tell(config, params, ucbc.init(config, params), jnp.array([0.3]), jnp.array(jnp.nan))
     assert int(state.nonfinite) == 1 and int(state.counts[1]) == 1 and float(state.sums[1]) == 0.0
 
 
 def test_bad_input_is_a_value_error():
     with pytest.raises(ValueError, match="bandit 'ucb' is not known; allowed: ucbc, cab1, zooming"):
         bd.get("ucb")
-    with pytest.raises(ValueError, match=r"UCBCConfig.n_intervals=0 must be an integer >= 1"):
-        bd.UCBCConfig(n_intervals=0)
-    with pytest.raises(ValueError, match=r"ZoomingConfig.capacity=1.5"):
-        bd.ZoomingConfig(capacity=1.5)
-    with pytest.raises(ValueError, match=r"UCBCParams.exploration=-1.0 must be > 0"):
-        bd.ucbc_default_params(bd.UCBCConfig(), exploration=-1.0)
+    with pytest.raises(ValueError, match=r"ucbc.Config.n_intervals=0 must be an integer >= 1"):
+        ucbc.Config(n_intervals=0)
+    with pytest.raises(ValueError, match=r"zooming.Config.capacity=1.5"):
+        zooming.Config(capacity=1.5)
+    with pytest.raises(ValueError, match=r"ucbc.Params.exploration=-1.0 must be > 0"):
+        ucbc.default_params(ucbc.Config(), exploration=-1.0)
     with pytest.raises(ValueError, match=r"low=1.0 must be < high=0.0"):
-        bd.cab1_default_params(bd.CAB1Config(), low=1.0, high=0.0)
+        cab1.default_params(cab1.Config(), low=1.0, high=0.0)
     with pytest.raises(ValueError, match=r"first_phase=1 must be >= 2"):
-        bd.zooming_default_params(bd.ZoomingConfig(), first_phase=1)
-    config = bd.UCBCConfig()
-    params = bd.ucbc_default_params(config)
-    state = bd.ucbc_init(config, params)
+        zooming.default_params(zooming.Config(), first_phase=1)
+    config = ucbc.Config()
+    params = ucbc.default_params(config)
+    state = ucbc.init(config, params)
     with pytest.raises(ValueError, match=r"action must have shape \(1,\); got \(2,\)"):
-        bd.ucbc_tell(config, params, state, jnp.zeros(2), jnp.zeros(()))
+        ucbc.tell(config, params, state, jnp.zeros(2), jnp.zeros(()))
     with pytest.raises(ValueError, match=r"reward must be a scalar \(\); got shape \(1,\)"):
-        bd.ucbc_tell(config, params, state, jnp.zeros(1), jnp.zeros(1))
+        ucbc.tell(config, params, state, jnp.zeros(1), jnp.zeros(1))
     with pytest.raises(ValueError, match="n_trials=0"):
         bd.simulate(jax.random.PRNGKey(0), None, None, state, None, 0)
