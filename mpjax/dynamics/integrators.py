@@ -20,6 +20,8 @@ from collections.abc import Callable
 import jax
 import jax.numpy as jnp
 
+from mpjax._checks import check_choice, check_int, check_positive
+
 Derivative = Callable[[jax.Array, jax.Array], jax.Array]
 
 INTEGRATORS = ("euler", "semi_implicit_euler", "rk4")
@@ -56,12 +58,9 @@ _STEPS = {
 
 def check_integrator(method: str, substeps: int, dt: float) -> None:
     """Raise ``ValueError`` for an unknown method, substeps < 1 or dt <= 0."""
-    if method not in _STEPS:
-        raise ValueError(f"integrator={method!r} is not known; allowed: {', '.join(INTEGRATORS)}")
-    if not isinstance(substeps, int) or substeps < 1:
-        raise ValueError(f"substeps={substeps!r} must be an integer >= 1")
-    if not dt > 0:
-        raise ValueError(f"dt={dt!r} must be > 0")
+    check_choice("integrator", method, INTEGRATORS)
+    check_int("substeps", substeps, 1)
+    check_positive("dt", dt)
 
 
 def integrate(

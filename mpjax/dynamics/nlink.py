@@ -40,8 +40,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mpjax._linalg import spd_solve
 from mpjax._struct import pytree_dataclass
-from mpjax.dynamics._linalg import spd_solve
 
 
 @pytree_dataclass

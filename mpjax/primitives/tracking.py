@@ -78,9 +78,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mpjax._linalg import spd_solve
 from mpjax._struct import config_dataclass
 from mpjax.dynamics import nlink
-from mpjax.dynamics._linalg import spd_solve
 
 CONSTRAINED_ID_METHODS = ("gradient", "newton")
 _NEWTON_STEP_SIZES = 10  # candidate step lengths 2⁻ʲ, j = 0 … 9, of the projected Newton step

@@ -87,6 +87,7 @@ import numpy as np
 import optax
 from jax.scipy.linalg import solve_triangular
 
+from mpjax._checks import check_choice, check_float, check_int, check_nonnegative, check_positive, concrete
 from mpjax._struct import config_dataclass, pytree_dataclass
 from mpjax.regression import kernels
 
@@ -137,9 +138,7 @@ class GPConfig:
 
     def __post_init__(self):
         for name in ("n_dims", "capacity"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
-                raise ValueError(f"GPConfig.{name}={value!r} must be an integer ≥ 1")
+            check_int(f"GPConfig.{name}", getattr(self, name), 1)
         jit = self.jitters
         if (
             not isinstance(jit, tuple)
@@ -148,8 +147,7 @@ class GPConfig:
             or any(b < a for a, b in itertools.pairwise(jit))
         ):
             raise ValueError(f"GPConfig.jitters={jit!r} must be a non-empty tuple of non-decreasing finite floats ≥ 0")
-        if self.update not in UPDATES:
-            raise ValueError(f"GPConfig.update={self.update!r} is not known; allowed: {', '.join(UPDATES)}")
+        check_choice("GPConfig.update", self.update, UPDATES)
 
 
 @pytree_dataclass
@@ -248,11 +246,8 @@ class FitConfig:
     noise_var_bounds: tuple[float, float] | None = None
 
     def __post_init__(self):
-        if isinstance(self.steps, bool) or not isinstance(self.steps, int | np.integer) or self.steps < 1:
-            raise ValueError(f"FitConfig.steps={self.steps!r} must be an integer ≥ 1")
-        lr = self.learning_rate
-        if not (isinstance(lr, int | float) and math.isfinite(lr) and lr > 0):
-            raise ValueError(f"FitConfig.learning_rate={lr!r} must be a positive finite number")
+        check_int("FitConfig.steps", self.steps, 1)
+        check_float("FitConfig.learning_rate", self.learning_rate, 0.0)
         for name in ("signal_var_bounds", "lengthscale_bounds", "noise_var_bounds"):
             b = getattr(self, name)
             if b is None:
@@ -270,13 +265,6 @@ class FitConfig:
 # Validation
 
 
-def _concrete(value):
-    try:
-        return np.asarray(value)
-    except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
-        return None
-
-
 def _check_params(params: GPParams, d: int) -> None:
     for name in ("signal_var", "noise_var", "mean"):
         shape = jnp.shape(getattr(params, name))
@@ -284,16 +272,12 @@ def _check_params(params: GPParams, d: int) -> None:
             raise ValueError(f"GPParams.{name} has shape {shape}; allowed: () (a scalar)")
     if jnp.shape(params.lengthscale) != (d,):
         raise ValueError(f"GPParams.lengthscale has shape {jnp.shape(params.lengthscale)}; allowed: ({d},)")
-    checks = (
-        ("signal_var", lambda v: v > 0, "> 0"),
-        ("lengthscale", lambda v: v > 0, "> 0"),
-        ("noise_var", lambda v: v >= 0, "≥ 0"),
-        ("mean", lambda v: True, "finite"),
-    )
-    for name, ok, allowed in checks:
-        value = _concrete(getattr(params, name))
-        if value is not None and not (np.all(np.isfinite(value)) and np.all(ok(value))):
-            raise ValueError(f"GPParams.{name}={value!r} must be finite and {allowed}")
+    check_positive("GPParams.signal_var", params.signal_var)
+    check_positive("GPParams.lengthscale", params.lengthscale)
+    check_nonnegative("GPParams.noise_var", params.noise_var)
+    mean = concrete(params.mean)
+    if mean is not None and not np.all(np.isfinite(mean)):
+        raise ValueError(f"GPParams.mean={mean.tolist()!r} must be finite")
 
 
 def _check_query(state: GPState, xq, ndim: int, name: str) -> jax.Array:
@@ -306,7 +290,7 @@ def _check_query(state: GPState, xq, ndim: int, name: str) -> jax.Array:
 
 
 def _check_count(count, capacity: int, name: str, limit: int | None = None) -> None:
-    value = _concrete(count)
+    value = concrete(count)
     limit = capacity if limit is None else limit
     if value is not None and not (value.shape == () and 0 <= int(value) <= limit):
         raise ValueError(f"{name}={value!r} must be a scalar integer in [0, {limit}] (capacity N_max={capacity})")
@@ -547,7 +531,7 @@ def add(config: GPConfig, state: GPState, x, y) -> GPState:
         raise ValueError(f"x has shape {x.shape}; allowed: ({d},), the GP's input dimension")
     if y.shape != ():
         raise ValueError(f"y has shape {y.shape}; allowed: () (one target)")
-    value = _concrete(state.count)
+    value = concrete(state.count)
     if value is not None and int(value) >= cap:
         raise ValueError(f"state.count={int(value)}: the capacity N_max={cap} is exceeded by adding a point")
     dtype = state.x.dtype

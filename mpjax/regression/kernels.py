@@ -52,6 +52,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mpjax._checks import concrete
+
 __all__ = [
     "gaussian",
     "gaussian_grad",
@@ -74,14 +76,6 @@ DIRECT_MAX_DIM = 2  # diagonal metrics up to this d: per-dimension differences i
 # Validation
 
 
-def _concrete(value):
-    """A NumPy copy of ``value`` if it is concrete, else None (a tracer)."""
-    try:
-        return np.asarray(value)
-    except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
-        return None
-
-
 def check_metric(metric, d: int, name: str = "metric") -> jax.Array:
     """Validate a (d,) diagonal or (d, d) full metric and return it as an array.
 
@@ -98,7 +92,7 @@ def check_metric(metric, d: int, name: str = "metric") -> jax.Array:
         raise ValueError(
             f"{name} has shape {metric.shape}; allowed: ({d},) for a diagonal metric or ({d}, {d}) for a full one"
         )
-    value = _concrete(metric)
+    value = concrete(metric)
     if value is not None:
         if value.ndim == 1 and np.any(value < 0):
             raise ValueError(f"{name}={value!r} has negative entries; a diagonal metric must be ≥ 0")

@@ -38,7 +38,7 @@ processed in chunks of ``query_chunk`` (``lax.map``), data in chunks of ``data_c
 the moments ZᵀWZ (upper triangle) and ZᵀWY are accumulated with one matrix product
 W · F, F_i = [z_i ⊗ z_i (upper triangle), z_i ⊗ y_i]. Nothing of size N × M exists. Per query the
 (d+1)×(d+1) normal equations are solved by an unrolled, batch-vectorised Cholesky
-factorisation.
+factorisation (:func:`mpjax._linalg.spd_solve_batched`).
 
 Choices where the texts are silent (**chosen**):
 
@@ -85,11 +85,13 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from mpjax._checks import check_choice, check_float, check_int, check_nonnegative, concrete
+from mpjax._linalg import BATCHED_UNROLL_MAX, map_chunks, spd_solve_batched
 from mpjax._struct import config_dataclass, pytree_dataclass
 
 MODELS = ("linear", "constant")
 CENTERINGS = ("query", "origin")
-UNROLL_MAX = 16  # largest d + 1 solved by the unrolled Cholesky; larger systems use LAPACK
+UNROLL_MAX = BATCHED_UNROLL_MAX  # largest d + 1 solved by the unrolled Cholesky; larger systems use LAPACK
 _HIGHEST = lax.Precision.HIGHEST
 
 
@@ -112,14 +114,10 @@ class LWRConfig:
     data_chunk: int = 1024
 
     def __post_init__(self):
-        for name, minimum in (("n_inputs", 1), ("query_chunk", 1), ("data_chunk", 1)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
-                raise ValueError(f"LWRConfig.{name}={value!r} must be an integer ≥ {minimum}")
+        for name in ("n_inputs", "query_chunk", "data_chunk"):
+            check_int(f"LWRConfig.{name}", getattr(self, name), 1)
         for name, allowed in (("model", MODELS), ("centering", CENTERINGS)):
-            value = getattr(self, name)
-            if value not in allowed:
-                raise ValueError(f"LWRConfig.{name}={value!r} is not known; allowed: {', '.join(allowed)}")
+            check_choice(f"LWRConfig.{name}", getattr(self, name), allowed)
 
 
 @pytree_dataclass
@@ -174,8 +172,7 @@ class Buffer:
 
 def default_params(config: LWRConfig, *, bandwidth: float = 1.0, ridge: float = 1e-6, dtype=jnp.float32) -> LWRParams:
     """Isotropic diagonal metric D = I / bandwidth² and ridge λ (module docstring)."""
-    if not (isinstance(bandwidth, int | float) and math.isfinite(bandwidth) and bandwidth > 0):
-        raise ValueError(f"bandwidth={bandwidth!r} must be a positive finite number")
+    check_float("bandwidth", bandwidth, 0.0)
     return make_params(config, jnp.full((config.n_inputs,), 1.0 / bandwidth**2, dtype), ridge)
 
 
@@ -195,12 +192,6 @@ def make_params(config: LWRConfig, metric, ridge=1e-6) -> LWRParams:
     return params
 
 
-def _concrete(value) -> np.ndarray | None:
-    if isinstance(value, jax.core.Tracer):
-        return None
-    return np.asarray(value)
-
-
 def check_params(config: LWRConfig, params: LWRParams) -> None:
     """Raise ``ValueError`` for a metric or ridge that does not fit ``config`` (values when concrete)."""
     d = config.n_inputs
@@ -211,7 +202,7 @@ def check_params(config: LWRConfig, params: LWRParams) -> None:
         )
     if np.shape(params.ridge) != ():
         raise ValueError(f"LWRParams.ridge has shape {np.shape(params.ridge)}; expected () (a scalar)")
-    metric = _concrete(params.metric)
+    metric = concrete(params.metric)
     if metric is not None:
         if not np.all(np.isfinite(metric)):
             raise ValueError(f"LWRParams.metric={metric!r} must be finite")
@@ -223,15 +214,13 @@ def check_params(config: LWRConfig, params: LWRParams) -> None:
                 raise ValueError(f"LWRParams.metric={metric!r} must be symmetric")
             if np.linalg.eigvalsh(m).min() <= 0:
                 raise ValueError(f"LWRParams.metric={metric!r} must be positive definite")
-    ridge = _concrete(params.ridge)
-    if ridge is not None and not (np.isfinite(ridge) and ridge >= 0):
-        raise ValueError(f"LWRParams.ridge={ridge!r} must be finite and ≥ 0")
+    check_nonnegative("LWRParams.ridge", params.ridge)
 
 
 def _check_weights(name: str, weights, n: int) -> None:
     if np.shape(weights) != (n,):
         raise ValueError(f"{name} has shape {np.shape(weights)}; expected ({n},), one weight per sample")
-    value = _concrete(weights)
+    value = concrete(weights)
     if value is not None and np.any(value < 0):
         raise ValueError(f"{name} has negative entries (min {np.nanmin(value)!r}); weights must be ≥ 0")
 
@@ -256,70 +245,6 @@ def _check_data(config: LWRConfig, params: LWRParams, x, y, queries, weights) ->
 # Core
 
 
-def _factor(a: jax.Array):
-    """Cholesky factor of a batch of SPD matrices a: (..., n, n); NaN where not positive definite.
-
-    For n ≤ ``UNROLL_MAX`` an unrolled factorisation over the static n, returned as nested lists
-    of (...,) arrays (elementwise over the batch: one fused pass instead of one LAPACK call per
-    matrix on the CPU); else LAPACK's (``jax.scipy.linalg.cho_factor``).
-    """
-    n = a.shape[-1]
-    if n > UNROLL_MAX:
-        return jax.scipy.linalg.cho_factor(a, lower=True)
-    chol = [[None] * n for _ in range(n)]
-    for j in range(n):
-        s = a[..., j, j]
-        for m in range(j):
-            s = s - chol[j][m] * chol[j][m]
-        diag = jnp.sqrt(s)
-        chol[j][j] = diag
-        for i in range(j + 1, n):
-            s = a[..., i, j]
-            for m in range(j):
-                s = s - chol[i][m] * chol[j][m]
-            chol[i][j] = s / diag
-    return chol
-
-
-def _solve_factored(chol, b: jax.Array) -> jax.Array:
-    """Solve L Lᵀ X = B with the factor of :func:`_factor`; b: (..., n, k) → (..., n, k)."""
-    if isinstance(chol, tuple):
-        return jax.scipy.linalg.cho_solve(chol, b)
-    n = len(chol)
-    fwd = [None] * n
-    for i in range(n):
-        s = b[..., i, :]
-        for m in range(i):
-            s = s - chol[i][m][..., None] * fwd[m]
-        fwd[i] = s / chol[i][i][..., None]
-    sol = [None] * n
-    for i in reversed(range(n)):
-        s = fwd[i]
-        for m in range(i + 1, n):
-            s = s - chol[m][i][..., None] * sol[m]
-        sol[i] = s / chol[i][i][..., None]
-    return jnp.stack(sol, axis=-2)
-
-
-@jax.custom_jvp
-def _spd_solve(a: jax.Array, b: jax.Array) -> jax.Array:
-    """Solve A X = B for a batch of SPD matrices, a: (..., n, n), b: (..., n, k) → (..., n, k).
-
-    Differentiated implicitly (dX = A⁻¹(dB − dA X), reusing the factor) instead of through the
-    factorisation: a smaller graph for :func:`full_jacobian` and parameter gradients.
-    """
-    return _solve_factored(_factor(a), b)
-
-
-@_spd_solve.defjvp
-def _spd_solve_jvp(primals, tangents):
-    a, b = primals
-    da, db = tangents
-    chol = _factor(a)
-    x = _solve_factored(chol, b)
-    return x, _solve_factored(chol, db - jnp.matmul(da, x, precision=_HIGHEST))
-
-
 def _metric_apply(metric: jax.Array, v: jax.Array) -> jax.Array:
     """v D for rows v: (..., d) → (..., d)."""
     if metric.ndim == 1:
@@ -337,10 +262,19 @@ def _centre_spread(points: jax.Array, mask: jax.Array, metric: jax.Array):
     return lax.stop_gradient(centre), lax.stop_gradient(spread)
 
 
-def _shift(a: jax.Array, b: jax.Array, s: jax.Array):
+def shift_moments(a: jax.Array, b: jax.Array, s: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Moments about c → moments about e for z' = T z, T = [[1, 0], [s, I]], s = c − e (per query).
 
-    a: (Mq, n, n) Σ w z zᵀ, b: (Mq, n, k) Σ w z yᵀ, s: (Mq, d) → (a', b') = (T a Tᵀ, T b).
+    The normal-equation moments of the local linear model with design z = [1, (x − c)ᵀ]ᵀ,
+    re-expanded exactly at another point e (the moments' first row/column is the offset's).
+
+    Args:
+      a: (Mq, n, n) Σ_i w_i z_i z_iᵀ, n = d + 1.
+      b: (Mq, n, k) Σ_i w_i z_i y_iᵀ.
+      s: (Mq, d) c − e per query.
+
+    Returns:
+      (a', b') = (T a Tᵀ, T b) with the shapes of (a, b).
     """
     a00, ax0, axx = a[:, 0, 0], a[:, 1:, 0], a[:, 1:, 1:]
     ax0_new = ax0 + s * a00[:, None]
@@ -394,7 +328,7 @@ def _fit_chunk(config: LWRConfig, params: LWRParams, data, queries: jax.Array):
         acc = jnp.matmul(w, feats, precision=_HIGHEST)  # (Mq, P) moments about c
         a, b = acc[:, index], acc[:, len(iu) :].reshape(mq, n, k)
         if linear:
-            a, b = _shift(a, b, c[None, :] - expansion)
+            a, b = shift_moments(a, b, c[None, :] - expansion)
         return (carry[0] + a, carry[1] + b), None
 
     init = (jnp.zeros((mq, n, n), dtype), jnp.zeros((mq, n, k), dtype))
@@ -404,7 +338,8 @@ def _fit_chunk(config: LWRConfig, params: LWRParams, data, queries: jax.Array):
         value = b[:, 0, :] / (weight_sum + params.ridge)[:, None]  # Nadaraya–Watson with ridge
         return value, jnp.zeros((mq, k, d), dtype), weight_sum
     eye = jnp.eye(n, dtype=dtype)
-    beta = _spd_solve(a + params.ridge * eye[None, :, :], b)  # thesis Eq. 4.16 with the ridge footnote
+    # thesis Eq. 4.16 with the ridge footnote
+    beta = spd_solve_batched(a + params.ridge * eye[None, :, :], b, UNROLL_MAX)
     offset = queries - expansion  # zero for centering="query"
     value = beta[:, 0, :] + jnp.einsum("md,mdk->mk", offset, beta[:, 1:, :], precision=_HIGHEST)
     return value, jnp.swapaxes(beta[:, 1:, :], 1, 2), weight_sum
@@ -440,23 +375,13 @@ def _prepare(config, params, x, y, queries, weights):
     return params, data, queries
 
 
-def _map_queries(config: LWRConfig, queries: jax.Array, fn):
-    """Apply fn to query chunks of (≤) ``query_chunk`` rows (``lax.map``) and concatenate."""
-    m = queries.shape[0]
-    mq = min(config.query_chunk, m)
-    chunks = math.ceil(m / mq)
-    padded = jnp.pad(queries, ((0, chunks * mq - m), (0, 0)), mode="edge")
-    out = lax.map(fn, padded.reshape(chunks, mq, queries.shape[1]))
-    return jax.tree.map(lambda v: v.reshape((chunks * mq, *v.shape[2:]))[:m], out)
-
-
 @partial(jax.jit, static_argnums=(0, 6))
 def _compute(config: LWRConfig, params: LWRParams, x, y, queries, weights, what: str):
     """The jitted body of :func:`fit` (``what="fit"``) and :func:`full_jacobian` (``"full"``)."""
     vector_y, single = np.ndim(y) == 1, np.ndim(queries) == 1
     params, data, queries = _prepare(config, params, x, y, queries, weights)
     if what == "fit":
-        out = LocalFit(*_map_queries(config, queries, lambda q: _fit_chunk(config, params, data, q)))
+        out = LocalFit(*map_chunks(lambda q: _fit_chunk(config, params, data, q), queries, config.query_chunk))
         if vector_y:
             out = LocalFit(value=out.value[:, 0], jacobian=out.jacobian[:, 0, :], weight_sum=out.weight_sum)
     else:
@@ -468,7 +393,7 @@ def _compute(config: LWRConfig, params: LWRParams, x, y, queries, weights, what:
 
             return jax.jacfwd(value)(jnp.zeros((d,), q.dtype))  # (Mq, k, d)
 
-        out = _map_queries(config, queries, chunk)
+        out = map_chunks(chunk, queries, config.query_chunk)
         out = out[:, 0, :] if vector_y else out
     return jax.tree.map(lambda v: v[0], out) if single else out
 
@@ -533,8 +458,7 @@ def full_jacobian(config: LWRConfig, params: LWRParams, x, y, queries, weights=N
 def init_buffer(capacity: int, n_inputs: int, n_outputs: int, dtype=jnp.float32) -> Buffer:
     """An empty FIFO buffer of ``capacity`` samples (x: (C, d), y: (C, k), all weights 0)."""
     for name, value in (("capacity", capacity), ("n_inputs", n_inputs), ("n_outputs", n_outputs)):
-        if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
-            raise ValueError(f"{name}={value!r} must be an integer ≥ 1")
+        check_int(name, value, 1)
     return Buffer(
         x=jnp.zeros((capacity, n_inputs), dtype),
         y=jnp.zeros((capacity, n_outputs), dtype),

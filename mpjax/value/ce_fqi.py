@@ -52,7 +52,6 @@ L. Wehenkel, "Tree-based batch mode reinforcement learning", JMLR 6 (2005); M. R
 from __future__ import annotations
 
 import itertools
-import math
 from collections.abc import Callable
 from functools import partial
 from typing import Any
@@ -62,6 +61,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from mpjax._checks import check_choice, check_int, check_interval, check_nonnegative
 from mpjax._struct import config_dataclass, pytree_dataclass
 from mpjax.regression import lwr
 from mpjax.types import Key
@@ -73,8 +73,7 @@ REGRESSORS = ("tree", "lwr", "net")
 
 def ce_samples(action_dim: int) -> int:
     """n_CE of thesis §4.5: 10 / 25 / 64 samples for 1 / 2 / 3-D actions (4^da above, chosen)."""
-    if isinstance(action_dim, bool) or not isinstance(action_dim, int | np.integer) or action_dim < 1:
-        raise ValueError(f"action_dim={action_dim!r} must be an integer >= 1")
+    check_int("action_dim", action_dim, 1)
     return CE_SAMPLES.get(int(action_dim), 4 ** int(action_dim))
 
 
@@ -96,12 +95,11 @@ class CEConfig:
 
     def __post_init__(self):
         ce_samples(self.action_dim)
-        if self.n_samples is not None and (not isinstance(self.n_samples, int) or self.n_samples < 2):
-            raise ValueError(f"CEConfig.n_samples={self.n_samples!r} must be None or an integer >= 2")
+        if self.n_samples is not None:
+            check_int("CEConfig.n_samples", self.n_samples, 2)
         if not (0.0 < self.elite_fraction < 1.0):
             raise ValueError(f"CEConfig.elite_fraction={self.elite_fraction!r} must lie in (0, 1)")
-        if not isinstance(self.n_iterations, int) or self.n_iterations < 1:
-            raise ValueError(f"CEConfig.n_iterations={self.n_iterations!r} must be an integer >= 1")
+        check_int("CEConfig.n_iterations", self.n_iterations, 1)
 
     @property
     def samples(self) -> int:
@@ -211,12 +209,9 @@ class QConfig:
     lwr_chunk: int = 1024
 
     def __post_init__(self):
-        if self.regressor not in REGRESSORS:
-            raise ValueError(f"QConfig.regressor={self.regressor!r} is not known; allowed: {', '.join(REGRESSORS)}")
+        check_choice("QConfig.regressor", self.regressor, REGRESSORS)
         for name in ("state_dim", "action_dim", "n_trees", "min_samples_split", "epochs", "lwr_chunk"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ValueError(f"QConfig.{name}={v!r} must be an integer >= 1")
+            check_int(f"QConfig.{name}", getattr(self, name), 1)
         if not self.hidden or any(not isinstance(h, int) or h < 1 for h in self.hidden):
             raise ValueError(f"QConfig.hidden={self.hidden!r} must be a non-empty tuple of integers >= 1")
 
@@ -259,8 +254,7 @@ def default_q_params(config: QConfig, state_metric=None, action_metric=None, rid
             f"state_metric / action_metric must have shapes ({config.state_dim},) / ({config.action_dim},); "
             f"got {sm.shape} / {am.shape}"
         )
-    if ridge < 0 or not math.isfinite(ridge):
-        raise ValueError(f"ridge={ridge!r} must be a finite number >= 0")
+    check_nonnegative("ridge", ridge)
     return QParams(sm, am, jnp.asarray(ridge, dtype), jnp.asarray(0.1, dtype))
 
 
@@ -389,8 +383,7 @@ class Config:
     n_iterations: int
 
     def __post_init__(self):
-        if not isinstance(self.n_iterations, int) or self.n_iterations < 1:
-            raise ValueError(f"n_iterations={self.n_iterations!r} must be an integer >= 1")
+        check_int("n_iterations", self.n_iterations, 1)
         if self.q.action_dim != self.ce.action_dim:
             raise ValueError(f"q.action_dim={self.q.action_dim} and ce.action_dim={self.ce.action_dim} differ")
 
@@ -436,10 +429,8 @@ def default_params(
     da = config.q.action_dim
     if low.shape != (da,) or high.shape != (da,) or not bool(jnp.all(high > low)):
         raise ValueError(f"action_low / action_high must have shape ({da},) with high > low; got {low} / {high}")
-    if not (0.0 < gamma <= 1.0):
-        raise ValueError(f"gamma={gamma!r} must lie in (0, 1]")
-    if noise_std < 0:
-        raise ValueError(f"noise_std={noise_std!r} must be >= 0")
+    check_interval("gamma", gamma, 0.0, 1.0)
+    check_nonnegative("noise_std", noise_std)
     q = default_q_params(config.q, state_metric, action_metric, ridge, dtype)
     return Params(q, jnp.asarray(gamma, dtype), low, high, jnp.asarray(noise_std, dtype))
 

@@ -41,7 +41,6 @@ M. Riedmiller, "Neural fitted Q iteration", ECML 2005.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from typing import Any
 
@@ -50,6 +49,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from mpjax._checks import check_int, check_interval, check_nonnegative
 from mpjax._struct import pytree_dataclass
 
 __all__ = [
@@ -170,8 +170,7 @@ def empty_transitions(capacity: int, ds: int, da: int, dtype=jnp.float32) -> Tra
       ValueError: capacity, ds or da not an integer ≥ 1.
     """
     for name, value in (("capacity", capacity), ("ds", ds), ("da", da)):
-        if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
-            raise ValueError(f"{name}={value!r} must be an integer ≥ 1")
+        check_int(name, value, 1)
     return Transitions(
         s=jnp.zeros((capacity, ds), dtype),
         a=jnp.zeros((capacity, da), dtype),
@@ -269,11 +268,9 @@ def discount_factors(transitions: Transitions, gamma=None, beta=None) -> jax.Arr
         raise ValueError(f"give exactly one of gamma={gamma!r} and beta={beta!r}")
     d = transitions.duration
     if gamma is not None:
-        if not isinstance(gamma, jax.core.Tracer) and not (0.0 < float(gamma) <= 1.0):
-            raise ValueError(f"gamma={gamma!r} must be in (0, 1]")
+        check_interval("gamma", gamma, 0.0, 1.0)
         return jnp.power(jnp.asarray(gamma, d.dtype), d)  # γ^{d_i}
-    if not isinstance(beta, jax.core.Tracer) and not (math.isfinite(float(beta)) and float(beta) >= 0.0):
-        raise ValueError(f"beta={beta!r} must be finite and ≥ 0")
+    check_nonnegative("beta", beta)
     return jnp.exp(-jnp.asarray(beta, d.dtype) * d)  # thesis Eq. 7.4
 
 
@@ -338,8 +335,7 @@ def fitted_q_iteration(
     Raises:
       ValueError: n_iterations not an integer ≥ 1, factors / init not of shape (N,).
     """
-    if isinstance(n_iterations, bool) or not isinstance(n_iterations, int | np.integer) or n_iterations < 1:
-        raise ValueError(f"n_iterations={n_iterations!r} must be an integer ≥ 1")
+    check_int("n_iterations", n_iterations, 1)
     n = transitions.r.shape[0]
     if _shape(factors) != (n,):
         raise ValueError(f"factors has shape {_shape(factors)}; expected ({n},)")

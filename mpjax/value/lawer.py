@@ -123,9 +123,19 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from mpjax._checks import (
+    check_bool,
+    check_choice,
+    check_int,
+    check_interval,
+    check_nonnegative,
+    check_positive,
+    concrete,
+)
+from mpjax._linalg import map_chunks, spd_solve_batched
 from mpjax._struct import config_dataclass, pytree_dataclass, static_field
 from mpjax.regression.kernels import sq_dist_matrix
-from mpjax.regression.lwr import _shift, _spd_solve
+from mpjax.regression.lwr import shift_moments
 from mpjax.value import fqi
 from mpjax.value.fqi import Transitions
 
@@ -181,21 +191,11 @@ class Config:
 
     def __post_init__(self):
         for name in ("n_iterations", "dense_max", "query_chunk", "n_neighbours"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
-                raise ValueError(f"lawer.Config.{name}={value!r} must be an integer ≥ 1")
-        if self.variance_form not in VARIANCE_FORMS:
-            raise ValueError(
-                f"lawer.Config.variance_form={self.variance_form!r} is not known; allowed: {', '.join(VARIANCE_FORMS)}"
-            )
-        if self.ridge_form not in RIDGE_FORMS:
-            raise ValueError(
-                f"lawer.Config.ridge_form={self.ridge_form!r} is not known; allowed: {', '.join(RIDGE_FORMS)}"
-            )
-        if not isinstance(self.lower_bound, bool):
-            raise ValueError(f"lawer.Config.lower_bound={self.lower_bound!r} must be a bool")
-        if self.kernel not in KERNELS:
-            raise ValueError(f"lawer.Config.kernel={self.kernel!r} is not known; allowed: {', '.join(KERNELS)}")
+            check_int(f"lawer.Config.{name}", getattr(self, name), 1)
+        check_choice("lawer.Config.variance_form", self.variance_form, VARIANCE_FORMS)
+        check_choice("lawer.Config.ridge_form", self.ridge_form, RIDGE_FORMS)
+        check_bool("lawer.Config.lower_bound", self.lower_bound)
+        check_choice("lawer.Config.kernel", self.kernel, KERNELS)
         t = self.bound_threshold
         if isinstance(t, bool) or not isinstance(t, int | float) or not (0.0 < t < 1.0):
             raise ValueError(f"lawer.Config.bound_threshold={t!r} must be a number in (0, 1)")
@@ -307,12 +307,6 @@ class Result:
 # Parameters and validation
 
 
-def _concrete(value) -> np.ndarray | None:
-    if isinstance(value, jax.core.Tracer):
-        return None
-    return np.asarray(value)
-
-
 def default_params(
     config: Config,
     state_metric,
@@ -387,20 +381,12 @@ def check_params(params: Params, ds: int, da: int) -> None:
         got = tuple(np.shape(getattr(params, name)))
         if got != shape:
             raise ValueError(f"lawer.Params.{name} has shape {got}; expected {shape} (ds={ds}, da={da})")
-    rules = {
-        "state_metric": (lambda v: v > 0, "> 0"),
-        "action_metric": (lambda v: v > 0, "> 0"),
-        "sigma_init": (lambda v: v > 0, "> 0"),
-        "tau": (lambda v: v > 0, "> 0"),
-        "gamma": (lambda v: (v > 0) & (v <= 1), "in (0, 1]"),
-        "ridge": (lambda v: v >= 0, "≥ 0"),
-        "alpha0": (lambda v: v >= 0, "≥ 0"),
-    }
-    for name, (ok, text) in rules.items():
-        v = _concrete(getattr(params, name))
-        if v is not None and not (np.all(np.isfinite(v)) and np.all(ok(v))):
-            raise ValueError(f"lawer.Params.{name}={v!r} must be finite and {text}")
-    low, high = _concrete(params.action_low), _concrete(params.action_high)
+    for name in ("state_metric", "action_metric", "sigma_init", "tau"):
+        check_positive(f"lawer.Params.{name}", getattr(params, name))
+    check_interval("lawer.Params.gamma", params.gamma, 0.0, 1.0)
+    for name in ("ridge", "alpha0"):
+        check_nonnegative(f"lawer.Params.{name}", getattr(params, name))
+    low, high = concrete(params.action_low), concrete(params.action_high)
     if low is not None and high is not None and not (np.all(np.isfinite(low + high)) and np.all(low < high)):
         raise ValueError(f"lawer.Params.action_low={low!r} must be finite and < action_high={high!r}")
 
@@ -419,16 +405,6 @@ def _check_data(params: Params, transitions: Transitions) -> None:
 def _sq(q: jax.Array, x: jax.Array) -> jax.Array:
     """(Mq, N) squared distances in bandwidth units (identity metric)."""
     return sq_dist_matrix(q, x, jnp.ones((q.shape[1],), q.dtype))
-
-
-def _blocks(config: Config, queries: jax.Array, fn):
-    """Apply fn to blocks of ``query_chunk`` query rows (``lax.map``) and concatenate along rows."""
-    m = queries.shape[0]
-    mq = min(config.query_chunk, m)
-    nb = math.ceil(m / mq)
-    padded = jnp.pad(queries, ((0, nb * mq - m), (0, 0)), mode="edge")
-    out = lax.map(fn, padded.reshape(nb, mq, queries.shape[1]))
-    return jax.tree.map(lambda v: v.reshape((nb * mq, *v.shape[2:]))[:m], out)
 
 
 def _gather(v: jax.Array, idx: jax.Array) -> jax.Array:
@@ -453,7 +429,7 @@ def _apply(config, cache: Cache, which: str, cols: jax.Array) -> jax.Array:
     def block(q):
         return jnp.matmul(jnp.exp(-_sq(q, cache.xs)) * vmask[None, :], cols, precision=_HIGHEST)
 
-    return _blocks(config, queries, block)
+    return map_chunks(block, queries, config.query_chunk)
 
 
 def _masked_max(config, cache: Cache, which: str, y: jax.Array) -> jax.Array:
@@ -472,7 +448,7 @@ def _masked_max(config, cache: Cache, which: str, y: jax.Array) -> jax.Array:
         near = (_sq(q, cache.xs) < limit) & cache.valid[None, :]
         return jnp.max(jnp.where(near, y[None, :], -jnp.inf), axis=1)
 
-    return _blocks(config, queries, block)
+    return map_chunks(block, queries, config.query_chunk)
 
 
 def _apply_hat(config, cache: Cache, y: jax.Array) -> jax.Array:
@@ -489,7 +465,7 @@ def _apply_hat(config, cache: Cache, y: jax.Array) -> jax.Array:
     def block(q):
         return jnp.matmul(jnp.exp(-_sq(q, xq)) * vmask[None, :], cols, precision=_HIGHEST)
 
-    m = _blocks(config, xq, block)  # (N, 1 + d)
+    m = map_chunks(block, xq, config.query_chunk)  # (N, 1 + d)
     b = jnp.concatenate([m[:, :1], m[:, 1:] - xq * m[:, :1]], axis=1)
     return jnp.sum(cache.g * b, axis=1)
 
@@ -557,9 +533,9 @@ def _solve_moments(m: jax.Array, queries: jax.Array, k: int, ridge, form: str) -
     index[iu, ju] = index[ju, iu] = np.arange(len(iu))
     a = m[:, index]  # (Q, n, n)
     b = m[:, len(iu) :].reshape(q, n, k)
-    a, b = _shift(a, b, -queries)  # expand at the query: z = [1, x − q]
+    a, b = shift_moments(a, b, -queries)  # expand at the query: z = [1, x − q]
     a = _jitter(a, queries)
-    beta = _spd_solve(_ridge(a, ridge, form), b)  # ridge footnote of Ch. 4
+    beta = spd_solve_batched(_ridge(a, ridge, form), b)  # ridge footnote of Ch. 4
     return beta[:, 0, :], a[:, 0, 0]
 
 
@@ -597,7 +573,7 @@ def _pair_fit(w: jax.Array, feats: jax.Array, y: jax.Array, ridge, form: str) ->
     # All c features, of which the first d + 1 are used: slicing feats costs a copy (measured 2x slower).
     b = jnp.einsum("qk,qck->qc", w * y, feats, precision=_HIGHEST)[:, : d + 1]
     a = _ridge(m[:, _pair_index(d)], ridge, form)
-    return _spd_solve(a, b[:, :, None])[:, 0, 0]
+    return spd_solve_batched(a, b[:, :, None])[:, 0, 0]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -614,7 +590,7 @@ def _neighbours(config: Config, queries: jax.Array, data: jax.Array, valid: jax.
         neg, idx = lax.top_k(-d2, kk)
         return idx.astype(jnp.int32), -neg
 
-    idx, d2 = _blocks(config, queries, block)
+    idx, d2 = map_chunks(block, queries, config.query_chunk)
     if kk > k:
         return idx[:, :k], d2[:, :k], d2[:, k]
     return idx, d2, jnp.full((queries.shape[0],), big, data.dtype)
@@ -670,7 +646,7 @@ def prepare(config: Config, params: Params, transitions: Transitions) -> Cache:
             ridge,
             config.ridge_form,
         )
-        g = _spd_solve(a_q, e0)[:, :, 0]  # g_i = (Z_iᵀW_iZ_i + λI)⁻¹ e₀
+        g = spd_solve_batched(a_q, e0)[:, :, 0]  # g_i = (Z_iᵀW_iZ_i + λI)⁻¹ e₀
         c = g[:, 0] - jnp.sum(g[:, 1:] * xq, axis=1)
         hat = wq * (c[:, None] + jnp.matmul(g[:, 1:], xq.T, precision=_HIGHEST))
         row_sum = jnp.sum(ws, axis=1)
@@ -704,7 +680,7 @@ def prepare(config: Config, params: Params, transitions: Transitions) -> Cache:
         wq = ws * jnp.exp(-jnp.sum(jnp.square(dq[:, :, ds:]), axis=2))
         z = jnp.concatenate([jnp.ones((n, k, 1), dtype), dq], axis=2)
         a_q = _ridge(jnp.einsum("qk,qka,qkb->qab", wq, z, z, precision=_HIGHEST), ridge, config.ridge_form)
-        g = _spd_solve(a_q, e0)[:, :, 0]
+        g = spd_solve_batched(a_q, e0)[:, :, 0]
         hat = wq * jnp.einsum("qkp,qp->qk", z, g, precision=_HIGHEST)
         zs = _pair_features(dq[:, :, :ds])  # (N, c, K), constant over the iterations
         zn = _pair_features(xs[idx_n] - xn[:, None, :])
@@ -737,8 +713,8 @@ def prepare(config: Config, params: Params, transitions: Transitions) -> Cache:
         def q_block(q):
             return jnp.matmul(jnp.exp(-_sq(q, xq)) * vmask[None, :], cols, precision=_HIGHEST)
 
-        a_q, _ = _q_system(_blocks(config, xq, q_block), xq, ridge, config.ridge_form)
-        g = _spd_solve(a_q, e0)[:, :, 0]
+        a_q, _ = _q_system(map_chunks(q_block, xq, config.query_chunk), xq, ridge, config.ridge_form)
+        g = spd_solve_batched(a_q, e0)[:, :, 0]
 
         def near_block(q):
             d2 = jnp.where(valid[None, :], _sq(q, xs), jnp.inf)
@@ -759,8 +735,8 @@ def prepare(config: Config, params: Params, transitions: Transitions) -> Cache:
             zn=None,
             g=g,
             row_sum=jnp.zeros((n,), dtype),
-            nearest_s=_blocks(config, xs, near_block),
-            nearest_n=_blocks(config, xn, near_block),
+            nearest_s=map_chunks(near_block, xs, config.query_chunk),
+            nearest_n=map_chunks(near_block, xn, config.query_chunk),
             truncated_weight=zero,
             mode=mode,
         )
@@ -778,7 +754,7 @@ def _q_system(m: jax.Array, xq: jax.Array, ridge, form: str) -> tuple[jax.Array,
     index[iu, ju] = index[ju, iu] = np.arange(len(iu))
     a = m[:, index]
     b = m[:, len(iu) :].reshape(n, p, 1)
-    a, b = _shift(a, b, -xq)
+    a, b = shift_moments(a, b, -xq)
     return _ridge(_jitter(a, xq), ridge, form), b
 
 
@@ -975,7 +951,7 @@ def policy(config: Config, params: Params, transitions: Transitions, result: Res
     a_mat = _ridge(a_mat, params.ridge.astype(dtype), config.ridge_form)
     acts = jnp.where(t.valid[:, None], t.a, 0.0)
     b = jnp.einsum("n,na,nk->ak", wu, z, acts, precision=_HIGHEST)
-    mean = _spd_solve(a_mat, b)[0]  # thesis Eq. 4.17, μ(s) = s̃ᵀ(SᵀUS + λI)⁻¹SᵀU𝐀
+    mean = spd_solve_batched(a_mat, b)[0]  # thesis Eq. 4.17, μ(s) = s̃ᵀ(SᵀUS + λI)⁻¹SᵀU𝐀
     total = jnp.sum(wu)
     resid = jnp.sum(wu[:, None] * jnp.square(acts - result.action_mean), axis=0)
     alpha0 = params.alpha0.astype(dtype)
@@ -1003,7 +979,7 @@ def _density(config, params, t):
     def block(q):
         return jnp.matmul(jnp.exp(-_sq(q, x)), vmask, precision=_HIGHEST)
 
-    return jnp.where(t.valid, _blocks(config, x, block), 0.0)
+    return jnp.where(t.valid, map_chunks(block, x, config.query_chunk), 0.0)
 
 
 def forget(
@@ -1030,7 +1006,7 @@ def forget(
     Raises:
       ValueError: a concrete max_samples < 0.
     """
-    ms = _concrete(max_samples)
+    ms = concrete(max_samples)
     if ms is not None and (ms.shape != () or ms < 0):
         raise ValueError(f"max_samples={max_samples!r} must be a scalar ≥ 0")
     return _forget(config, params, transitions, max_samples, density_threshold)

@@ -3,8 +3,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from mpjax._linalg import spd_solve
 from mpjax.dynamics import nlink
-from mpjax.dynamics._linalg import spd_solve
 from mpjax.dynamics.integrators import integrate
 from tests.conftest import float64
 
