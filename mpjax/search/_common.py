@@ -20,6 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from mpjax._linalg import jittered_cholesky as cholesky
 from mpjax._struct import pytree_dataclass
 
 OPTIMIZERS = ("sgd", "adam")
@@ -54,6 +55,17 @@ def sample_gaussian(key, state: GaussianState, popsize: int) -> jax.Array:
 def refit_gaussian(state: GaussianState, mean: jax.Array, cov: jax.Array) -> GaussianState:
     """The next generation's distribution N(mean, cov) (its factor recomputed)."""
     return GaussianState(mean=mean, cov=cov, chol=cholesky(cov), generation=state.generation + 1)
+
+
+def gaussian_spread(state: GaussianState) -> jax.Array:
+    """(n,) √diag Σ, the search scale of each coordinate (the ``tolx`` stopping test)."""
+    return jnp.sqrt(jnp.diag(state.cov))
+
+
+def gaussian_condition(state: GaussianState) -> jax.Array:
+    """() condition number of Σ (the ``max_condition`` stopping test)."""
+    eig = jnp.linalg.eigvalsh(state.cov)
+    return jnp.max(eig) / jnp.maximum(jnp.min(eig), jnp.finfo(eig.dtype).tiny)
 
 
 def check_int(where: str, name: str, value, minimum: int) -> None:
@@ -155,12 +167,3 @@ def minmax_scale(x: jax.Array, axis: int, mask: jax.Array | None = None) -> tupl
     lo = jnp.where(jnp.isfinite(lo), lo, 0.0)
     hi = jnp.where(jnp.isfinite(hi), hi, lo)
     return jnp.where(mask, x - lo, 0.0), hi - lo
-
-
-def cholesky(cov: jax.Array) -> jax.Array:
-    """Cholesky factor of a PSD (n, n) matrix with a tiny jitter; its diagonal's root if that fails."""
-    n = cov.shape[0]
-    jitter = jnp.finfo(cov.dtype).eps * (jnp.trace(cov) / n) + jnp.finfo(cov.dtype).tiny
-    chol = jnp.linalg.cholesky(cov + jitter * jnp.eye(n, dtype=cov.dtype))
-    # rounding can make a rank-deficient Σ fail the factorisation: fall back to its diagonal
-    return jnp.where(jnp.all(jnp.isfinite(chol)), chol, jnp.diag(jnp.sqrt(jnp.maximum(jnp.diag(cov), 0.0))))

@@ -1,21 +1,35 @@
 """The policy-search protocol: ask/tell methods, box bounds, fitness hygiene, one-scan drivers.
 
 Every method of :mod:`mpjax.search` is a module with a frozen ``Config`` (static sizes and
-switches), a ``Params`` pytree of hyperparameters (``default_params(config)``; vmappable
-and differentiable) and a ``State`` pytree of iterates, and four pure functions:
+switches, at least ``n`` and ``popsize``), a ``Params`` pytree of hyperparameters
+(``default_params(config, **overrides)``; vmappable and differentiable) and a ``State``
+pytree of iterates (at least ``mean`` (n,) and ``generation`` () int32), and four pure
+functions:
 
     init(key, mean, config, params)            -> State
     ask(key, state, config, params)            -> (samples (λ, n), State)
     tell(state, samples, evaluation, config, params) -> (State, Metrics)
     center(state)                              -> (n,) the current solution estimate
 
-``evaluation`` is what the method learns from: for the episode-based methods (CMA-ES,
-CEM, PGPE, finite differences, RWR) the fitness (λ,) of the samples; for the step-based
-methods (REINFORCE, eNAC, PoWER, PI²) a record of the rollouts (their per-step exploration
-noise and rewards, see :mod:`mpjax.search.step_based`). A method is registered as a
-:class:`Method` in :data:`METHODS`, and the drivers :func:`minimize` / :func:`run` run a whole
-search — ask → repair into the bounds → evaluate → tell — as one ``lax.scan``; ``jax.vmap``
-over the key (and mean, params) gives many independent runs in one call.
+``evaluation`` is what the method learns from (:class:`Evaluation`): for the episode-based
+methods (CMA-ES, CEM, PGPE, finite differences, RWR) the fitness (λ,) of the samples; for the
+step-based methods (REINFORCE, eNAC, PoWER, PI²) a record of the rollouts (their per-step
+exploration noise and rewards, see :mod:`mpjax.search.step_based`).
+
+**The base owns the protocol; a method owns only its maths.** A method module registers a
+:class:`Method` with its ``start`` (the initial State from a validated mean), ``ask``, ``update``
+and ``center``; :meth:`Method.init` and :meth:`Method.tell` (which the module re-exports as
+its ``init``/``tell``) do what every method needs around them: the shape checks of mean,
+samples and evaluation, the cast of samples, costs and Params to the state's dtype, the
+non-finite hygiene (:func:`sanitize`, reported as metric ``nonfinite``) and the
+``generation`` counter. ``update(state, samples, told, config, params)`` receives a
+:class:`Fitness` (fitness methods) or the method's prepared rollout record.
+
+Methods are registered in :data:`METHODS`, and the drivers :func:`minimize` / :func:`run` run
+a whole search — ask → repair into the bounds → evaluate → tell, with best-so-far tracking
+and optional stopping rules (:mod:`mpjax.search.stopping`) — as one ``lax.scan``;
+``jax.vmap`` over the key (and mean, params) gives many independent runs in one call.
+:func:`run_to_target` runs until a target cost and returns the evaluations it used.
 
 Conventions (**chosen**, one for the whole project):
 
@@ -37,6 +51,7 @@ Conventions (**chosen**, one for the whole project):
 from __future__ import annotations
 
 import dataclasses
+import enum
 from collections.abc import Callable
 from typing import Any
 
@@ -45,7 +60,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from mpjax._registry import Registry
-from mpjax._struct import pytree_dataclass, static_field
+from mpjax._struct import field_names, pytree_dataclass, static_field
+from mpjax.search import _common
+from mpjax.search import stopping as stop_rules
 from mpjax.types import Key, Metrics, PyTree
 
 BOUND_MODES = ("clip", "penalty", "reflect")
@@ -146,18 +163,117 @@ def check_sigma(sigma, name: str = "sigma0") -> None:
         raise ValueError(f"{name}={value!r} must be positive and finite")
 
 
+class Evaluation(enum.StrEnum):
+    """What a method's ``tell`` learns from."""
+
+    FITNESS = "fitness"  # the costs (λ,) of the samples
+    ROLLOUTS = "rollouts"  # a step-based record of the rollouts, with a ``cost`` field (λ,)
+
+
+@pytree_dataclass
+class Fitness:
+    """What a fitness method's ``update`` receives besides the samples.
+
+    Attributes:
+      raw: (λ,) the costs as given, in the state's dtype (may hold non-finite values).
+      clean: (λ,) the same with non-finite costs replaced by the worst (:func:`sanitize`).
+    """
+
+    raw: jax.Array
+    clean: jax.Array
+
+
+def params_with(params: PyTree, **values: Any) -> PyTree:
+    """``params`` with the named fields replaced, each cast to that field's dtype.
+
+    What every method's ``default_params(config, **overrides)`` applies to its defaults, so
+    ``cmaes.default_params(config, sigma0=0.3)`` and ``pgpe.default_params(config,
+    lr_mean=0.1)`` read alike.
+
+    Raises:
+      ValueError: a name that is not a field of ``params``.
+    """
+    names = field_names(params)
+    unknown = [k for k in values if k not in names]
+    if unknown:
+        raise ValueError(f"{type(params).__name__} has no field(s) {unknown}; fields: {', '.join(names)}")
+    cast = {k: jnp.asarray(v, dtype=jnp.asarray(getattr(params, k)).dtype) for k, v in values.items()}
+    return params.replace(**cast) if cast else params
+
+
 @dataclasses.dataclass(frozen=True)
 class Method:
-    """A registered search method: its module's functions and config/params constructors."""
+    """A registered search method: its module's maths, and the protocol the base adds.
+
+    Attributes:
+      name: registry name.
+      config: the Config class (``config(n=..., popsize=..., ...)``).
+      default_params: ``default_params(config, **overrides) -> Params``.
+      start: ``start(key, mean (n,), config, params) -> State`` for a validated mean.
+      ask: ``ask(key, state, config, params) -> (samples (λ, n), state)``.
+      update: ``update(state, samples (λ, n), told, config, params) -> (state, metrics)`` with
+        samples and Params cast to the state's dtype and ``told`` a :class:`Fitness` or, for
+        rollout methods, what ``prepare`` made of the record.
+      center: ``center(state) -> (n,)``.
+      evaluation: an :class:`Evaluation`.
+      prepare: rollout methods only: ``prepare(record, config, dtype) -> told`` (validated
+        and sanitised; its ``nonfinite`` field is reported).
+      spread: optional ``spread(state) -> (n,)`` per-coordinate search scale (the ``tolx``
+        stopping test).
+      condition: optional ``condition(state) -> ()`` condition number of the search
+        covariance (the ``max_condition`` stopping test).
+    """
 
     name: str
-    config: Callable[..., Any]  # Config(n=..., popsize=..., ...)
-    default_params: Callable[[Any], PyTree]
-    init: Callable[..., PyTree]
+    config: Callable[..., Any]
+    default_params: Callable[..., PyTree]
+    start: Callable[..., PyTree]
     ask: Callable[..., tuple[jax.Array, PyTree]]
-    tell: Callable[..., tuple[PyTree, Metrics]]
+    update: Callable[..., tuple[PyTree, Metrics]]
     center: Callable[[PyTree], jax.Array]
-    evaluation: str = "fitness"  # "fitness" (λ,) or "rollouts" (a step-based record)
+    evaluation: Evaluation = Evaluation.FITNESS
+    prepare: Callable[..., Any] | None = None
+    spread: Callable[[PyTree], jax.Array] | None = None
+    condition: Callable[[PyTree], jax.Array] | None = None
+
+    def __post_init__(self):
+        object.__setattr__(self, "evaluation", Evaluation(self.evaluation))
+        if (self.evaluation is Evaluation.ROLLOUTS) != (self.prepare is not None):
+            raise ValueError(f"method {self.name!r}: a rollout method needs prepare, a fitness method has none")
+
+    def init(self, key: Key, mean: jax.Array, config: Any, params: PyTree) -> PyTree:
+        """The initial State at ``mean`` (n,) (its float dtype is the state's).
+
+        Raises:
+          ValueError: ``mean`` not of shape (n,), or the method's own checks of ``params``.
+        """
+        return self.start(key, _common.check_mean(mean, config.n), config, params)
+
+    def tell(self, state: PyTree, samples: jax.Array, evaluation: Any, config: Any, params: PyTree):
+        """One update from the samples (λ, n) and their evaluation (costs (λ,) or a record).
+
+        Non-finite costs rank worst (:func:`sanitize`); the samples need not come from ``ask``
+        (repaired or injected samples are fine).
+
+        Returns:
+          (state with ``generation`` advanced, metrics of the method plus ``nonfinite``).
+
+        Raises:
+          ValueError: samples not (λ, n), fitness not (λ,), or a record of other sizes.
+        """
+        check_samples(samples, config.popsize, config.n)
+        dtype = state.mean.dtype
+        p = _common.float_params(params, dtype)
+        if self.evaluation is Evaluation.FITNESS:
+            check_fitness(evaluation, config.popsize)
+            raw = evaluation.astype(dtype)
+            clean, nonfinite = sanitize(raw)
+            told = Fitness(raw=raw, clean=clean)
+        else:
+            told = self.prepare(evaluation, config, dtype)
+            nonfinite = told.nonfinite
+        new, metrics = self.update(state, samples.astype(dtype), told, config, p)
+        return new.replace(generation=state.generation + 1), {**metrics, "nonfinite": nonfinite}
 
 
 METHODS: Registry[Method] = Registry("search method")
@@ -199,17 +315,29 @@ class SearchCarry:
     best_x: jax.Array
     best_f: jax.Array
     evaluations: jax.Array
+    stop: stop_rules.StopState | None = None
 
 
-def start(method: Method, key: Key, mean: jax.Array, config: Any, params: PyTree) -> SearchCarry:
-    """The :class:`SearchCarry` before the first generation (``method.init`` at ``mean`` (n,))."""
+def start(
+    method: Method,
+    key: Key,
+    mean: jax.Array,
+    config: Any,
+    params: PyTree,
+    stopping: stop_rules.Stopping | None = None,
+) -> SearchCarry:
+    """The :class:`SearchCarry` before the first generation (``method.init`` at ``mean`` (n,));
+    with ``stopping``, it also carries the stopping rules' record."""
     mean = jnp.asarray(mean)
     mean = jnp.asarray(mean, dtype=mean.dtype)  # not weakly typed: the carry keeps its type, no recompiles
+    if stopping is not None:
+        stop_rules.check(stopping, method)
     return SearchCarry(
         state=method.init(key, mean, config, params),
         best_x=mean,
         best_f=jnp.asarray(jnp.inf, mean.dtype),
         evaluations=jnp.zeros((), jnp.int32),
+        stop=None if stopping is None else stop_rules.init(stopping, config, mean.dtype),
     )
 
 
@@ -224,15 +352,20 @@ def generation(
     bounds: Bounds | None = None,
     maximize: bool = False,
     has_aux: bool = False,
+    stopping: stop_rules.Stopping | None = None,
 ) -> tuple[SearchCarry, Metrics] | tuple[SearchCarry, Metrics, Any]:
     """One generation: ask → repair → evaluate → tell, and the best-so-far record.
 
-    Jit it (``method``, ``evaluate``, ``config``, ``bounds``, ``maximize`` static) for one
-    compiled call per generation, vmap it over the carries of independent trials, or scan it
-    (:func:`run`). Arguments as in :func:`run`.
+    Jit it (``method``, ``evaluate``, ``config``, ``bounds``, ``maximize``, ``stopping``
+    static) for one compiled call per generation, vmap it over the carries of independent
+    trials, or scan it (:func:`run`). Arguments as in :func:`run`.
 
     With ``has_aux=True``, ``evaluate`` returns ``(result, aux)`` and the generation returns
     ``aux`` as a third output (e.g. the rollouts, to learn a model from them).
+
+    With ``stopping`` (the carry must come from :func:`start` with the same rules), a carry
+    that has stopped is returned unchanged (the generation's work is discarded), and the
+    metrics add ``stopped`` and ``stop_reason``.
 
     Returns:
       (next carry, metrics[, aux]): the method's metrics plus ``best_f``, ``mean_f`` (sign of the
@@ -245,7 +378,7 @@ def generation(
     result = evaluate(eval_key, evaluated)
     if has_aux:
         result, aux = result
-    if method.evaluation == "fitness":
+    if method.evaluation is Evaluation.FITNESS:
         cost = sign * result + penalty
         clean, nonfinite = sanitize(cost)
         evaluation = cost
@@ -261,8 +394,21 @@ def generation(
     evaluations = carry.evaluations + samples.shape[0]
     metrics = dict(metrics)
     metrics.update(best_f=sign * best_f, mean_f=sign * jnp.mean(clean), nonfinite=nonfinite, evaluations=evaluations)
-    carry = SearchCarry(state=state, best_x=best_x, best_f=best_f, evaluations=evaluations)
-    return (carry, metrics, aux) if has_aux else (carry, metrics)
+    new = SearchCarry(state=state, best_x=best_x, best_f=best_f, evaluations=evaluations, stop=carry.stop)
+    if stopping is not None:
+        if carry.stop is None:
+            raise ValueError("stopping rules need a carry from start(..., stopping=...)")
+        record = stop_rules.update(stopping, method, carry.stop, state, clean, better, best_f, evaluations, sign)
+        new = new.replace(stop=record)
+        frozen = carry.stop.stopped
+        new = jax.tree.map(lambda old, fresh: jnp.where(frozen, old, fresh), carry, new)
+        metrics.update(
+            best_f=sign * new.best_f,
+            evaluations=new.evaluations,
+            stopped=new.stop.stopped.astype(jnp.int32),
+            stop_reason=new.stop.reason,
+        )
+    return (new, metrics, aux) if has_aux else (new, metrics)
 
 
 def run(
@@ -276,6 +422,7 @@ def run(
     *,
     bounds: Bounds | None = None,
     maximize: bool = False,
+    stopping: stop_rules.Stopping | None = None,
 ) -> SearchResult:
     """Run ``n_generations`` of ask → repair → evaluate → tell in one ``lax.scan``.
 
@@ -287,9 +434,12 @@ def run(
       key: PRNG key of the whole run.
       mean: (n,) initial mean / parameters.
       config, params: the method's Config and Params.
-      n_generations: static number of generations G.
+      n_generations: static number of generations G (the most, with ``stopping``).
       bounds: optional :class:`Bounds`.
       maximize: treat the objective as a reward (negated into a cost).
+      stopping: optional :class:`~mpjax.search.stopping.Stopping` rules; after a stop the
+        remaining generations leave the result unchanged (metrics ``stopped``/``stop_reason``
+        say when and why).
 
     Returns:
       :class:`SearchResult`.
@@ -298,13 +448,22 @@ def run(
         raise ValueError(f"n_generations={n_generations!r} must be a positive integer")
     sign = -1.0 if maximize else 1.0
     init_key, loop_key = jax.random.split(key)
-    carry0 = start(method, init_key, mean, config, params)
+    carry0 = start(method, init_key, mean, config, params, stopping)
 
     def step(carry, key):
-        return generation(method, evaluate, config, params, carry, key, bounds=bounds, maximize=maximize)
+        return generation(
+            method, evaluate, config, params, carry, key, bounds=bounds, maximize=maximize, stopping=stopping
+        )
 
     carry, metrics = jax.lax.scan(step, carry0, jax.random.split(loop_key, n_generations))
     return SearchResult(state=carry.state, best_x=carry.best_x, best_f=sign * carry.best_f, metrics=metrics)
+
+
+def _method_and_params(method: Method | str, config: Any, params: PyTree | None) -> tuple[Method, PyTree]:
+    method = METHODS.get(method) if isinstance(method, str) else method
+    if method.evaluation is not Evaluation.FITNESS:
+        raise ValueError(f"this driver needs a fitness method; {method.name!r} learns from rollouts (use run)")
+    return method, method.default_params(config) if params is None else params
 
 
 def minimize(
@@ -319,6 +478,7 @@ def minimize(
     bounds: Bounds | None = None,
     maximize: bool = False,
     batched: bool = False,
+    stopping: stop_rules.Stopping | None = None,
 ) -> SearchResult:
     """Minimise (or maximise) a deterministic objective with a fitness method, in one scan.
 
@@ -327,13 +487,109 @@ def minimize(
       objective: ``f(x (n,)) -> ()`` (vmapped over the population), or with ``batched=True``
         ``f(X (λ, n)) -> (λ,)``.
       params: the method's Params; default ``method.default_params(config)``.
+      stopping: optional stopping rules (as in :func:`run`).
 
     Returns:
       :class:`SearchResult` (jit it, or vmap it over keys for independent runs).
     """
-    method = METHODS.get(method) if isinstance(method, str) else method
-    if method.evaluation != "fitness":
-        raise ValueError(f"minimize needs a fitness method; {method.name!r} learns from rollouts (use run)")
-    params = method.default_params(config) if params is None else params
+    method, params = _method_and_params(method, config, params)
     f = objective if batched else jax.vmap(objective)
-    return run(method, lambda key, x: f(x), key, mean, config, params, n_generations, bounds=bounds, maximize=maximize)
+    return run(
+        method,
+        lambda key, x: f(x),
+        key,
+        mean,
+        config,
+        params,
+        n_generations,
+        bounds=bounds,
+        maximize=maximize,
+        stopping=stopping,
+    )
+
+
+@pytree_dataclass
+class TargetResult:
+    """What :func:`run_to_target` returns.
+
+    Attributes:
+      reached: () bool, whether the best objective value reached ``target_f``.
+      evaluations: () int32 samples evaluated until then (all of them if not reached).
+      generations: () int32 generations run.
+      best_x: (n,) best evaluated sample; best_f: () its objective value (objective's sign).
+      stop_reason: () int32 index into :data:`mpjax.search.stopping.REASONS`.
+      state: the method's final State.
+    """
+
+    reached: jax.Array
+    evaluations: jax.Array
+    generations: jax.Array
+    best_x: jax.Array
+    best_f: jax.Array
+    stop_reason: jax.Array
+    state: PyTree
+
+
+def run_to_target(
+    method: Method | str,
+    objective: Callable[[jax.Array], jax.Array],
+    key: Key,
+    mean: jax.Array,
+    config: Any,
+    target_f: float,
+    params: PyTree | None = None,
+    *,
+    max_generations: int = 1000,
+    bounds: Bounds | None = None,
+    maximize: bool = False,
+    batched: bool = False,
+    stopping: stop_rules.Stopping | None = None,
+) -> TargetResult:
+    """Run a fitness method until its best objective value reaches ``target_f`` (or another
+    stopping rule fires, or ``max_generations`` pass), in one ``lax.while_loop``.
+
+    The measure of "evaluations to reach f" that benchmarks compare (pycma's, evosax's):
+    generations after the stop are not computed. Arguments as in :func:`minimize`;
+    ``stopping`` adds further rules (its ``target_f`` is replaced by this one).
+
+    Returns:
+      :class:`TargetResult` (jit it, or vmap it over keys for a distribution of run lengths).
+    """
+    if not isinstance(max_generations, int | np.integer) or max_generations < 1:
+        raise ValueError(f"max_generations={max_generations!r} must be a positive integer")
+    method, params = _method_and_params(method, config, params)
+    rules = dataclasses.replace(stopping or stop_rules.Stopping(), target_f=float(target_f))
+    f = objective if batched else jax.vmap(objective)
+    sign = -1.0 if maximize else 1.0
+    init_key, loop_key = jax.random.split(key)
+    carry0 = start(method, init_key, mean, config, params, rules)
+
+    def cond(loop):
+        g, carry = loop
+        return (g < max_generations) & ~carry.stop.stopped
+
+    def body(loop):
+        g, carry = loop
+        carry, _ = generation(
+            method,
+            lambda k, x: f(x),
+            config,
+            params,
+            carry,
+            jax.random.fold_in(loop_key, g),
+            bounds=bounds,
+            maximize=maximize,
+            stopping=rules,
+        )
+        return g + 1, carry
+
+    g, carry = jax.lax.while_loop(cond, body, (jnp.zeros((), jnp.int32), carry0))
+    return TargetResult(
+        reached=carry.stop.reason == stop_rules.REASONS.index("target_f"),
+        evaluations=carry.evaluations,
+        generations=g,
+        best_x=carry.best_x,
+        best_f=sign * carry.best_f,
+        stop_reason=carry.stop.reason,
+        state=carry.state,
+    )

@@ -101,11 +101,14 @@ class Params:
 State = _common.GaussianState  # CEM iterate: mean (n,), cov (n, n), chol (n, n), generation ()
 
 
-def default_params(config: Config) -> Params:
-    """σ₀ = 1, β_m = 1, β_Σ = 0.3, z₀ = 0, γ = 0.9 (module docstring)."""
+def default_params(config: Config, **overrides) -> Params:
+    """σ₀ = 1, β_m = 1, β_Σ = 0.3, z₀ = 0, γ = 0.9 (module docstring); ``overrides`` replace fields."""
     del config
     f = _common.scalar
-    return Params(sigma0=f(1.0), smoothing_mean=f(1.0), smoothing_cov=f(0.3), extra_noise=f(0.0), noise_decay=f(0.9))
+    defaults = Params(
+        sigma0=f(1.0), smoothing_mean=f(1.0), smoothing_cov=f(0.3), extra_noise=f(0.0), noise_decay=f(0.9)
+    )
+    return base.params_with(defaults, **overrides)
 
 
 def _check_params(params: Params) -> None:
@@ -116,14 +119,13 @@ def _check_params(params: Params) -> None:
     _common.check_interval("params.noise_decay", params.noise_decay, 0.0, 1.0, low_open=False)
 
 
-def init(key: Key, mean: jax.Array, config: Config, params: Params) -> State:
+def start(key: Key, mean: jax.Array, config: Config, params: Params) -> State:
     """m = ``mean`` (n,), Σ = σ₀² I.
 
     Raises:
-      ValueError: ``mean`` not (n,) or a concrete hyperparameter out of range.
+      ValueError: a concrete hyperparameter out of range.
     """
     del key
-    mean = _common.check_mean(mean, config.n)
     _check_params(params)
     return _common.isotropic_gaussian(mean, params.sigma0)
 
@@ -134,26 +136,19 @@ def ask(key: Key, state: State, config: Config, params: Params) -> tuple[jax.Arr
     return _common.sample_gaussian(key, state, config.popsize), state
 
 
-def tell(state: State, samples: jax.Array, fitness: jax.Array, config: Config, params: Params) -> tuple[State, Metrics]:
+def update(state: State, samples: jax.Array, told: base.Fitness, config: Config, p: Params) -> tuple[State, Metrics]:
     """Refit mean and covariance to the elites (module docstring).
 
     Args:
-      samples: (λ, n); fitness: (λ,) costs (non-finite → worst).
+      samples: (λ, n); told: the costs (λ,) (``clean``: non-finite → worst).
 
     Returns:
-      (state, metrics ``sigma`` (√ mean diag Σ), ``elite_cost`` (worst elite cost),
-      ``nonfinite``).
-
-    Raises:
-      ValueError: samples not (λ, n) or fitness not (λ,).
+      (state, metrics ``sigma`` (√ mean diag Σ), ``elite_cost`` (worst elite cost)).
     """
-    base.check_samples(samples, config.popsize, config.n)
-    base.check_fitness(fitness, config.popsize)
     dtype = state.mean.dtype
-    p = _common.float_params(params, dtype)
-    clean, nonfinite = base.sanitize(fitness.astype(dtype))
+    clean = told.clean
     order = jnp.argsort(clean, stable=True)
-    elite = samples.astype(dtype)[order[: config.n_elite]]
+    elite = samples[order[: config.n_elite]]
     m_hat = jnp.mean(elite, axis=0)
     centered = elite - m_hat[None, :]
     cov_hat = centered.T @ centered / config.n_elite
@@ -167,7 +162,6 @@ def tell(state: State, samples: jax.Array, fitness: jax.Array, config: Config, p
     metrics = dict(
         sigma=jnp.sqrt(jnp.mean(jnp.diag(cov))),
         elite_cost=clean[order[config.n_elite - 1]],
-        nonfinite=nonfinite,
     )
     return new, metrics
 
@@ -182,10 +176,13 @@ METHOD = base.register(
         name=NAME,
         config=Config,
         default_params=default_params,
-        init=init,
+        start=start,
         ask=ask,
-        tell=tell,
+        update=update,
         center=center,
-        evaluation="fitness",
+        evaluation=base.Evaluation.FITNESS,
+        spread=_common.gaussian_spread,
+        condition=_common.gaussian_condition,
     )
 )
+init, tell = METHOD.init, METHOD.tell

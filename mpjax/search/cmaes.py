@@ -258,17 +258,17 @@ def default_constants(config: Config) -> dict[str, np.ndarray]:
     )
 
 
-def default_params(config: Config, sigma0: float = 1.0) -> Params:
-    """Default :class:`Params` (pycma's constants, computed in float64, stored in JAX's float dtype).
+def default_params(config: Config, **overrides) -> Params:
+    """Default :class:`Params` (pycma's constants, computed in float64, stored in JAX's float
+    dtype; σ₀ = 1); ``overrides`` replace fields, e.g. ``default_params(config, sigma0=0.3)``.
 
     Raises:
-      ValueError: ``sigma0`` not positive and finite.
+      ValueError: an unknown field, or ``sigma0`` not positive and finite.
     """
-    base.check_sigma(sigma0, "sigma0")
     c = default_constants(config)
     f = lambda v: jnp.asarray(v, dtype=jnp.result_type(float))  # noqa: E731
-    return Params(
-        sigma0=f(sigma0),
+    defaults = Params(
+        sigma0=f(1.0),
         weights=f(c["weights"]),
         mueff=f(c["mueff"]),
         c_m=f(c["c_m"]),
@@ -283,24 +283,22 @@ def default_params(config: Config, sigma0: float = 1.0) -> Params:
         max_condition=f(1e14),
         eigen_gap=jnp.asarray(c["eigen_gap"], jnp.int32),
     )
+    params = base.params_with(defaults, **overrides)
+    base.check_sigma(params.sigma0, "sigma0")
+    return params
 
 
-def init(key: Key, mean: jax.Array, config: Config, params: Params) -> State:
+def start(key: Key, mean: jax.Array, config: Config, params: Params) -> State:
     """Initial state: m = ``mean``, σ = ``params.sigma0``, C = B = I, D = 1, zero paths.
 
     Args:
       key: unused (the protocol's signature; CMA-ES starts deterministically).
-      mean: (n,) initial mean; its float dtype is the state's dtype.
+      mean: (n,) initial mean (validated by the base); its float dtype is the state's dtype.
 
     Raises:
-      ValueError: ``mean`` not of shape (n,), or a concrete ``params.sigma0`` ≤ 0 / non-finite.
+      ValueError: a concrete ``params.sigma0`` ≤ 0 / non-finite.
     """
     del key
-    mean = jnp.asarray(mean)
-    if tuple(mean.shape) != (config.n,):
-        raise ValueError(f"mean has shape {tuple(mean.shape)}; expected (n={config.n},)")
-    if not jnp.issubdtype(mean.dtype, jnp.floating):
-        mean = mean.astype(jnp.result_type(float))
     base.check_sigma(params.sigma0, "params.sigma0")
     dtype, n = mean.dtype, config.n
     zeros = jnp.zeros((n,), dtype)
@@ -337,32 +335,26 @@ def _decompose(C: jax.Array, max_condition: jax.Array) -> tuple[jax.Array, jax.A
     return B, jnp.sqrt(jnp.maximum(d2, floor))
 
 
-def tell(state: State, samples: jax.Array, fitness: jax.Array, config: Config, params: Params) -> tuple[State, Metrics]:
+def update(state: State, samples: jax.Array, told: base.Fitness, config: Config, p: Params) -> tuple[State, Metrics]:
     """One CMA-ES generation from the samples (λ, n) and their costs (λ,) (module docstring).
 
-    Non-finite costs rank worst. The samples need not come from :func:`ask` (repaired or
-    injected samples are fine); y_k = (x_k − m)/σ is recomputed from them.
+    Non-finite costs rank worst (``told.clean``). The samples need not come from :func:`ask`
+    (repaired or injected samples are fine); y_k = (x_k − m)/σ is recomputed from them.
 
     Returns:
       (new state, metrics): ``sigma`` (new σ), ``hsig`` (0/1), ``condition`` (condition
-      number of C from the current D), ``nonfinite`` (number of non-finite costs),
-      ``rejected`` (1 when a non-finite update was discarded), ``eigen_updated`` (0/1).
-
-    Raises:
-      ValueError: samples not (λ, n) or fitness not (λ,).
+      number of C from the current D), ``rejected`` (1 when a non-finite update was
+      discarded), ``eigen_updated`` (0/1).
     """
     lam, n = config.popsize, config.n
-    base.check_samples(samples, lam, n)
-    base.check_fitness(fitness, lam)
     dt = state.mean.dtype
-    p = jax.tree.map(lambda v: v if jnp.issubdtype(v.dtype, jnp.integer) else v.astype(dt), params)
     m, sigma, B, D = state.mean, state.sigma, state.B, state.D
-    clean, nonfinite = base.sanitize(fitness)
+    clean = told.clean
 
     order = jnp.argsort(clean, stable=True)
     w = jnp.zeros((lam,), dt).at[order].set(p.weights)  # each sample's weight by its rank
     w_pos = jnp.maximum(w, 0.0)
-    y = (samples.astype(dt) - m[None, :]) / sigma  # y_k ~ N(0, C)
+    y = (samples - m[None, :]) / sigma  # y_k ~ N(0, C)
     u = (y @ B) / D[None, :]  # rows D⁻¹ Bᵀ y_k: C^{−1/2} y_k in the eigenbasis
 
     y_w = w_pos @ y  # Eq. 41
@@ -419,7 +411,6 @@ def tell(state: State, samples: jax.Array, fitness: jax.Array, config: Config, p
         "sigma": new.sigma,
         "hsig": h,
         "condition": (jnp.max(new.D) / jnp.min(new.D)) ** 2,
-        "nonfinite": nonfinite,
         "rejected": (~ok).astype(jnp.int32),
         "eigen_updated": (due & ok).astype(jnp.int32),
     }
@@ -431,15 +422,28 @@ def center(state: State) -> jax.Array:
     return state.mean
 
 
+def spread(state: State) -> jax.Array:
+    """(n,) σ · max(|p_c|, √diag C), pycma's ``tolx`` measure of each coordinate's scale."""
+    return state.sigma * jnp.maximum(jnp.abs(state.p_c), jnp.sqrt(jnp.diag(state.C)))
+
+
+def condition(state: State) -> jax.Array:
+    """() the condition number of C from the current D (pycma ``tolconditioncov``)."""
+    return (jnp.max(state.D) / jnp.min(state.D)) ** 2
+
+
 METHOD = base.register(
     base.Method(
         name=NAME,
         config=Config,
         default_params=default_params,
-        init=init,
+        start=start,
         ask=ask,
-        tell=tell,
+        update=update,
         center=center,
-        evaluation="fitness",
+        evaluation=base.Evaluation.FITNESS,
+        spread=spread,
+        condition=condition,
     )
 )
+init, tell = METHOD.init, METHOD.tell

@@ -86,20 +86,19 @@ class State:
     generation: jax.Array
 
 
-def default_params(config: Config) -> Params:
+def default_params(config: Config, **overrides) -> Params:
     """α = 0.5, ρ = 10⁻⁶."""
     del config
-    return Params(learning_rate=_common.scalar(0.5), ridge=_common.scalar(1e-6))
+    return base.params_with(Params(learning_rate=_common.scalar(0.5), ridge=_common.scalar(1e-6)), **overrides)
 
 
-def init(key: Key, mean: jax.Array, config: Config, params: Params) -> State:
+def start(key: Key, mean: jax.Array, config: Config, params: Params) -> State:
     """w = ``mean`` (P,).
 
     Raises:
       ValueError: ``mean`` not (P,), a concrete α that is not positive or a negative ρ.
     """
     del key
-    mean = _common.check_mean(mean, config.n)
     _common.check_positive("params.learning_rate", params.learning_rate)
     _common.check_nonnegative("params.ridge", params.ridge)
     return State(
@@ -125,32 +124,25 @@ def natural_gradient(psi: jax.Array, cost: jax.Array, ridge: jax.Array) -> tuple
     return coef[:-1], coef[-1]
 
 
-def tell(
-    state: State, samples: jax.Array, evaluation: step_based.StepRollouts, config: Config, params: Params
+def update(
+    state: State, samples: jax.Array, prep: step_based.Prepared, config: Config, p: Params
 ) -> tuple[State, Metrics]:
     """One eNAC step from the rollout record (module docstring).
 
     Args:
       samples: (E, P) the w of each rollout (checked for shape only).
-      evaluation: :class:`~mpjax.search.step_based.StepRollouts` of the E rollouts.
+      prep: the E rollouts' record, validated and sanitised (:func:`~mpjax.search.step_based.prepare`).
 
     Returns:
       (state, metrics ``grad_norm`` (‖g‖), ``value`` (v, in units of the regressed costs),
-      ``cost_mean`` (sanitised), ``nonfinite``).
-
-    Raises:
-      ValueError: samples not (E, P) or a record of other sizes.
+      ``cost_mean`` (sanitised)).
     """
-    base.check_samples(samples, config.popsize, config.n)
-    dtype = state.mean.dtype
-    p = _common.float_params(params, dtype)
-    prep = step_based.prepare(evaluation, config.popsize, config.n, dtype)
     cost, _ = centered_costs(prep.cost - jnp.mean(prep.cost), config.normalize)
     g, v = natural_gradient(episode_gradients(prep), cost, p.ridge)
     g = _common.finite_or_zero(g)
     mean, opt_state, _ = _common.descend(config.optimizer, p.learning_rate, g, state.opt_state, state.mean)
-    new = State(mean=mean, opt_state=opt_state, generation=state.generation + 1)
-    metrics = dict(grad_norm=jnp.linalg.norm(g), value=v, cost_mean=jnp.mean(prep.cost), nonfinite=prep.nonfinite)
+    new = State(mean=mean, opt_state=opt_state, generation=state.generation)  # advanced by base.Method.tell
+    metrics = dict(grad_norm=jnp.linalg.norm(g), value=v, cost_mean=jnp.mean(prep.cost))
     return new, metrics
 
 
@@ -164,10 +156,12 @@ METHOD = base.register(
         name=NAME,
         config=Config,
         default_params=default_params,
-        init=init,
+        start=start,
         ask=ask,
-        tell=tell,
+        update=update,
         center=center,
-        evaluation="rollouts",
+        evaluation=base.Evaluation.ROLLOUTS,
+        prepare=step_based.prepare_for,
     )
 )
+init, tell = METHOD.init, METHOD.tell

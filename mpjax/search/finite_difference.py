@@ -101,20 +101,19 @@ class State:
     generation: jax.Array
 
 
-def default_params(config: Config) -> Params:
+def default_params(config: Config, **overrides) -> Params:
     """δ = 0.1, α = 0.1."""
     del config
-    return Params(delta=_common.scalar(0.1), learning_rate=_common.scalar(0.1))
+    return base.params_with(Params(delta=_common.scalar(0.1), learning_rate=_common.scalar(0.1)), **overrides)
 
 
-def init(key: Key, mean: jax.Array, config: Config, params: Params) -> State:
+def start(key: Key, mean: jax.Array, config: Config, params: Params) -> State:
     """w = ``mean`` (n,).
 
     Raises:
       ValueError: ``mean`` not (n,), or a concrete δ or α that is not positive.
     """
     del key
-    mean = _common.check_mean(mean, config.n)
     _common.check_positive("params.delta", params.delta)
     _common.check_positive("params.learning_rate", params.learning_rate)
     return State(
@@ -154,29 +153,20 @@ def gradient(samples: jax.Array, fitness: jax.Array) -> jax.Array:
     return jnp.where(finite[0], g_centre, g_intercept)
 
 
-def tell(state: State, samples: jax.Array, fitness: jax.Array, config: Config, params: Params) -> tuple[State, Metrics]:
+def update(state: State, samples: jax.Array, told: base.Fitness, config: Config, p: Params) -> tuple[State, Metrics]:
     """Least-squares gradient and one descent step (module docstring).
 
     Args:
-      samples: (λ, n), row 0 the centre; fitness: (λ,) costs (non-finite → worst).
+      samples: (λ, n), row 0 the centre; told: the costs (λ,) (the gradient uses the raw
+        ones; non-finite entries make it non-finite, and it is then zeroed).
 
     Returns:
-      (state, metrics ``grad_norm``, ``center_cost`` (the centre's sanitised cost),
-      ``nonfinite``).
-
-    Raises:
-      ValueError: samples not (λ, n) or fitness not (λ,).
+      (state, metrics ``grad_norm``, ``center_cost`` (the centre's sanitised cost)).
     """
-    base.check_samples(samples, config.popsize, config.n)
-    base.check_fitness(fitness, config.popsize)
-    dtype = state.mean.dtype
-    p = _common.float_params(params, dtype)
-    fitness = fitness.astype(dtype)
-    clean, nonfinite = base.sanitize(fitness)
-    grad = _common.finite_or_zero(gradient(samples.astype(dtype), fitness))
+    grad = _common.finite_or_zero(gradient(samples, told.raw))
     mean, opt_state, _ = _common.descend(config.optimizer, p.learning_rate, grad, state.opt_state, state.mean)
-    new = State(mean=mean, opt_state=opt_state, generation=state.generation + 1)
-    return new, dict(grad_norm=jnp.linalg.norm(grad), center_cost=clean[0], nonfinite=nonfinite)
+    new = State(mean=mean, opt_state=opt_state, generation=state.generation)  # advanced by base.Method.tell
+    return new, dict(grad_norm=jnp.linalg.norm(grad), center_cost=told.clean[0])
 
 
 def center(state: State) -> jax.Array:
@@ -189,10 +179,11 @@ METHOD = base.register(
         name=NAME,
         config=Config,
         default_params=default_params,
-        init=init,
+        start=start,
         ask=ask,
-        tell=tell,
+        update=update,
         center=center,
-        evaluation="fitness",
+        evaluation=base.Evaluation.FITNESS,
     )
 )
+init, tell = METHOD.init, METHOD.tell

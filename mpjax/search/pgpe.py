@@ -128,21 +128,22 @@ class State:
     generation: jax.Array
 
 
-def default_params(config: Config) -> Params:
-    """σ₀ = 1, α_μ = 1, α_σ = 0.2, baseline decay 0.9, σ_min = 10⁻⁸ (module docstring)."""
+def default_params(config: Config, **overrides) -> Params:
+    """σ₀ = 1, α_μ = 1, α_σ = 0.2, baseline decay 0.9, σ_min = 10⁻⁸ (module docstring); ``overrides`` replace fields."""
     del config
     f = _common.scalar
-    return Params(sigma0=f(1.0), lr_mean=f(1.0), lr_sigma=f(0.2), baseline_decay=f(0.9), sigma_min=f(1e-8))
+    return base.params_with(
+        Params(sigma0=f(1.0), lr_mean=f(1.0), lr_sigma=f(0.2), baseline_decay=f(0.9), sigma_min=f(1e-8)), **overrides
+    )
 
 
-def init(key: Key, mean: jax.Array, config: Config, params: Params) -> State:
+def start(key: Key, mean: jax.Array, config: Config, params: Params) -> State:
     """μ = ``mean`` (n,), σ = σ₀.
 
     Raises:
       ValueError: ``mean`` not (n,), σ₀ not () or (n,), or a concrete hyperparameter out of range.
     """
     del key
-    mean = _common.check_mean(mean, config.n)
     base.check_sigma(params.sigma0, "params.sigma0")
     if jnp.ndim(params.sigma0) not in (0, 1) or (jnp.ndim(params.sigma0) == 1 and params.sigma0.shape != mean.shape):
         raise ValueError(f"params.sigma0 has shape {jnp.shape(params.sigma0)}; expected () or (n={config.n},)")
@@ -176,25 +177,20 @@ def ask(key: Key, state: State, config: Config, params: Params) -> tuple[jax.Arr
     return jnp.concatenate([state.mean[None, :] + eps, state.mean[None, :] - eps]), state
 
 
-def tell(state: State, samples: jax.Array, fitness: jax.Array, config: Config, params: Params) -> tuple[State, Metrics]:
+def update(state: State, samples: jax.Array, told: base.Fitness, config: Config, p: Params) -> tuple[State, Metrics]:
     """One symmetric PGPE step (module docstring).
 
     Args:
-      samples: (λ, n) in the layout of :func:`ask`; fitness: (λ,) costs (non-finite → worst).
+      samples: (λ, n) in the layout of :func:`ask`; told: the costs (λ,) (``clean``:
+        non-finite → worst).
 
     Returns:
-      (state, metrics ``sigma`` (mean σ), ``baseline``, ``step_mean`` (‖Δμ step‖), ``nonfinite``).
-
-    Raises:
-      ValueError: samples not (λ, n) or fitness not (λ,).
+      (state, metrics ``sigma`` (mean σ), ``baseline``, ``step_mean`` (‖Δμ step‖)).
     """
-    base.check_samples(samples, config.popsize, config.n)
-    base.check_fitness(fitness, config.popsize)
     dtype = state.mean.dtype
-    p = _common.float_params(params, dtype)
-    clean, nonfinite = base.sanitize(fitness.astype(dtype))
+    clean = told.clean
     h = config.pairs
-    x = samples.astype(dtype)
+    x = samples
     eps = 0.5 * (x[:h] - x[h:])  # (P, n)
     c_plus, c_minus = clean[:h], clean[h:]
     c_bar = 0.5 * (c_plus + c_minus)
@@ -222,9 +218,9 @@ def tell(state: State, samples: jax.Array, fitness: jax.Array, config: Config, p
         best=best,
         opt_mean=opt_mean,
         opt_sigma=opt_sigma,
-        generation=state.generation + 1,
+        generation=state.generation,  # advanced by base.Method.tell
     )
-    metrics = dict(sigma=jnp.mean(sigma), baseline=baseline, step_mean=jnp.linalg.norm(step_mu), nonfinite=nonfinite)
+    metrics = dict(sigma=jnp.mean(sigma), baseline=baseline, step_mean=jnp.linalg.norm(step_mu))
     return new, metrics
 
 
@@ -238,10 +234,12 @@ METHOD = base.register(
         name=NAME,
         config=Config,
         default_params=default_params,
-        init=init,
+        start=start,
         ask=ask,
-        tell=tell,
+        update=update,
         center=center,
-        evaluation="fitness",
+        evaluation=base.Evaluation.FITNESS,
+        spread=lambda state: state.sigma,
     )
 )
+init, tell = METHOD.init, METHOD.tell

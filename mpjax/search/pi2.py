@@ -85,20 +85,19 @@ class State:
     generation: jax.Array
 
 
-def default_params(config: Config) -> Params:
+def default_params(config: Config, **overrides) -> Params:
     """h = 10."""
     del config
-    return Params(h=_common.scalar(10.0))
+    return base.params_with(Params(h=_common.scalar(10.0)), **overrides)
 
 
-def init(key: Key, mean: jax.Array, config: Config, params: Params) -> State:
+def start(key: Key, mean: jax.Array, config: Config, params: Params) -> State:
     """w = ``mean`` (P,).
 
     Raises:
       ValueError: ``mean`` not (P,) or a concrete h that is not positive.
     """
     del key
-    mean = _common.check_mean(mean, config.n)
     _common.check_positive("params.h", params.h)
     return State(mean=mean, generation=jnp.zeros((), jnp.int32))
 
@@ -125,25 +124,19 @@ def project(features: jax.Array, noise: jax.Array) -> jax.Array:
     return features.T @ jnp.linalg.solve(gram + step_based.jitter(gram), features @ noise)
 
 
-def tell(
-    state: State, samples: jax.Array, evaluation: step_based.StepRollouts, config: Config, params: Params
+def update(
+    state: State, samples: jax.Array, prep: step_based.Prepared, config: Config, p: Params
 ) -> tuple[State, Metrics]:
     """One PI² update (module docstring).
 
     Args:
       samples: (E, P) the w of each rollout (checked for shape only).
-      evaluation: :class:`~mpjax.search.step_based.StepRollouts` of the E rollouts.
+      prep: the E rollouts' record, validated and sanitised (:func:`~mpjax.search.step_based.prepare`).
 
     Returns:
-      (state, metrics ``step_norm`` (‖δw‖), ``cost_mean`` (sanitised), ``nonfinite``).
-
-    Raises:
-      ValueError: samples not (E, P) or a record of other sizes.
+      (state, metrics ``step_norm`` (‖δw‖), ``cost_mean`` (sanitised)).
     """
-    base.check_samples(samples, config.popsize, config.n)
     dtype = state.mean.dtype
-    p = _common.float_params(params, dtype)
-    prep = step_based.prepare(evaluation, config.popsize, config.n, dtype)
     prob = probabilities(prep.cost_to_go, prep.mask, p.h)  # (E, T)
     eps = jax.vmap(jax.vmap(project))(prep.features, prep.noise) if config.projection else prep.noise  # M_{i,t} ε_{i,t}
     dw_t = jnp.einsum("et,etp->tp", prob, eps)  # (T, P)
@@ -156,8 +149,8 @@ def tell(
     den = jnp.sum(tw, axis=0)
     dw = jnp.where(den > 0, jnp.sum(tw * dw_t, axis=0) / jnp.where(den > 0, den, 1.0), 0.0)
     dw = _common.finite_or_zero(dw)
-    new = State(mean=state.mean + dw, generation=state.generation + 1)
-    return new, dict(step_norm=jnp.linalg.norm(dw), cost_mean=jnp.mean(prep.cost), nonfinite=prep.nonfinite)
+    new = State(mean=state.mean + dw, generation=state.generation)  # advanced by base.Method.tell
+    return new, dict(step_norm=jnp.linalg.norm(dw), cost_mean=jnp.mean(prep.cost))
 
 
 def center(state: State) -> jax.Array:
@@ -170,10 +163,12 @@ METHOD = base.register(
         name=NAME,
         config=Config,
         default_params=default_params,
-        init=init,
+        start=start,
         ask=ask,
-        tell=tell,
+        update=update,
         center=center,
-        evaluation="rollouts",
+        evaluation=base.Evaluation.ROLLOUTS,
+        prepare=step_based.prepare_for,
     )
 )
+init, tell = METHOD.init, METHOD.tell

@@ -115,20 +115,19 @@ class State:
     generation: jax.Array
 
 
-def default_params(config: Config) -> Params:
+def default_params(config: Config, **overrides) -> Params:
     """β = 10."""
     del config
-    return Params(beta=_common.scalar(10.0))
+    return base.params_with(Params(beta=_common.scalar(10.0)), **overrides)
 
 
-def init(key: Key, mean: jax.Array, config: Config, params: Params) -> State:
+def start(key: Key, mean: jax.Array, config: Config, params: Params) -> State:
     """w = ``mean`` (P,), an empty buffer.
 
     Raises:
       ValueError: ``mean`` not (P,) or a concrete β that is not positive.
     """
     del key
-    mean = _common.check_mean(mean, config.n)
     _common.check_positive("params.beta", params.beta)
     dtype = mean.dtype
     b, t, p = config.n_best, config.horizon, config.n
@@ -157,26 +156,21 @@ def transformed_rewards(cost_to_go: jax.Array, mask: jax.Array, beta: jax.Array)
     return jnp.where(m, jnp.exp(-beta * shifted / scale), 0.0)
 
 
-def tell(
-    state: State, samples: jax.Array, evaluation: step_based.StepRollouts, config: Config, params: Params
+def update(
+    state: State, samples: jax.Array, prep: step_based.Prepared, config: Config, p: Params
 ) -> tuple[State, Metrics]:
     """One PoWER update with importance sampling (module docstring).
 
     Args:
       samples: (E, P) the w of each rollout (θ_{i,t} = samples_i + noise_{i,t}).
-      evaluation: :class:`~mpjax.search.step_based.StepRollouts` with T = ``config.horizon``.
+      prep: the E rollouts' record (T = ``config.horizon``), validated and sanitised
+        (:func:`~mpjax.search.step_based.prepare`).
 
     Returns:
       (state, metrics ``step_norm`` (‖Δw‖), ``buffer_best`` (best kept cost), ``cost_mean``
-      (sanitised, this iteration), ``nonfinite``).
-
-    Raises:
-      ValueError: samples not (E, P) or a record of other sizes.
+      (sanitised, this iteration)).
     """
-    base.check_samples(samples, config.popsize, config.n)
     dtype = state.mean.dtype
-    p = _common.float_params(params, dtype)
-    prep = step_based.prepare(evaluation, config.popsize, config.n, dtype, horizon=config.horizon)
     buf = state.buffer
     theta_new = samples.astype(dtype)[:, None, :] + prep.noise
     theta = jnp.concatenate([buf.theta, theta_new])
@@ -199,12 +193,11 @@ def tell(
     weighted = jnp.einsum("bt,btp->p", q, kept.theta) / jnp.where(total > 0, total, 1.0)
     mean = jnp.where(total > 0, weighted, state.mean)  # PoWER with W = I (thesis Sec. 9.2.2)
     mean = jnp.where(jnp.all(jnp.isfinite(mean)), mean, state.mean)
-    new = State(mean=mean, buffer=kept, generation=state.generation + 1)
+    new = State(mean=mean, buffer=kept, generation=state.generation)  # advanced by base.Method.tell
     metrics = dict(
         step_norm=jnp.linalg.norm(mean - state.mean),
         buffer_best=kept.cost[0],
         cost_mean=jnp.mean(prep.cost),
-        nonfinite=prep.nonfinite,
     )
     return new, metrics
 
@@ -219,10 +212,12 @@ METHOD = base.register(
         name=NAME,
         config=Config,
         default_params=default_params,
-        init=init,
+        start=start,
         ask=ask,
-        tell=tell,
+        update=update,
         center=center,
-        evaluation="rollouts",
+        evaluation=base.Evaluation.ROLLOUTS,
+        prepare=step_based.prepare_for,
     )
 )
+init, tell = METHOD.init, METHOD.tell

@@ -92,20 +92,19 @@ class State:
     generation: jax.Array
 
 
-def default_params(config: Config) -> Params:
+def default_params(config: Config, **overrides) -> Params:
     """α = 0.05."""
     del config
-    return Params(learning_rate=_common.scalar(0.05))
+    return base.params_with(Params(learning_rate=_common.scalar(0.05)), **overrides)
 
 
-def init(key: Key, mean: jax.Array, config: Config, params: Params) -> State:
+def start(key: Key, mean: jax.Array, config: Config, params: Params) -> State:
     """w = ``mean`` (P,).
 
     Raises:
       ValueError: ``mean`` not (P,) or a concrete α that is not positive.
     """
     del key
-    mean = _common.check_mean(mean, config.n)
     _common.check_positive("params.learning_rate", params.learning_rate)
     return State(
         mean=mean,
@@ -147,30 +146,23 @@ def gradient(psi: jax.Array, cost: jax.Array, baseline: str) -> jax.Array:
     return jnp.mean((cost[:, None] - b[None, :]) * psi, axis=0)  # thesis Sec. 9.2.1
 
 
-def tell(
-    state: State, samples: jax.Array, evaluation: step_based.StepRollouts, config: Config, params: Params
+def update(
+    state: State, samples: jax.Array, prep: step_based.Prepared, config: Config, p: Params
 ) -> tuple[State, Metrics]:
     """One REINFORCE step from the rollout record (module docstring).
 
     Args:
       samples: (E, P) the w of each rollout (checked for shape only).
-      evaluation: :class:`~mpjax.search.step_based.StepRollouts` of the E rollouts.
+      prep: the E rollouts' record, validated and sanitised (:func:`~mpjax.search.step_based.prepare`).
 
     Returns:
-      (state, metrics ``grad_norm``, ``cost_mean`` (sanitised), ``nonfinite``).
-
-    Raises:
-      ValueError: samples not (E, P) or a record of other sizes.
+      (state, metrics ``grad_norm``, ``cost_mean`` (sanitised)).
     """
-    base.check_samples(samples, config.popsize, config.n)
-    dtype = state.mean.dtype
-    p = _common.float_params(params, dtype)
-    prep = step_based.prepare(evaluation, config.popsize, config.n, dtype)
     cost, _ = centered_costs(prep.cost, config.normalize)
     grad = _common.finite_or_zero(gradient(episode_gradients(prep), cost, config.baseline))
     mean, opt_state, _ = _common.descend(config.optimizer, p.learning_rate, grad, state.opt_state, state.mean)
-    new = State(mean=mean, opt_state=opt_state, generation=state.generation + 1)
-    return new, dict(grad_norm=jnp.linalg.norm(grad), cost_mean=jnp.mean(prep.cost), nonfinite=prep.nonfinite)
+    new = State(mean=mean, opt_state=opt_state, generation=state.generation)  # advanced by base.Method.tell
+    return new, dict(grad_norm=jnp.linalg.norm(grad), cost_mean=jnp.mean(prep.cost))
 
 
 def center(state: State) -> jax.Array:
@@ -183,10 +175,12 @@ METHOD = base.register(
         name=NAME,
         config=Config,
         default_params=default_params,
-        init=init,
+        start=start,
         ask=ask,
-        tell=tell,
+        update=update,
         center=center,
-        evaluation="rollouts",
+        evaluation=base.Evaluation.ROLLOUTS,
+        prepare=step_based.prepare_for,
     )
 )
+init, tell = METHOD.init, METHOD.tell

@@ -96,21 +96,20 @@ class Params:
 State = _common.GaussianState  # RWR iterate: mean (n,), cov (n, n), chol (n, n), generation ()
 
 
-def default_params(config: Config) -> Params:
-    """σ₀ = 1, β = 10, β_Σ = 0.5, ε = 0 (module docstring)."""
+def default_params(config: Config, **overrides) -> Params:
+    """σ₀ = 1, β = 10, β_Σ = 0.5, ε = 0 (module docstring); ``overrides`` replace fields."""
     del config
     f = _common.scalar
-    return Params(sigma0=f(1.0), beta=f(10.0), smoothing=f(0.5), min_variance=f(0.0))
+    return base.params_with(Params(sigma0=f(1.0), beta=f(10.0), smoothing=f(0.5), min_variance=f(0.0)), **overrides)
 
 
-def init(key: Key, mean: jax.Array, config: Config, params: Params) -> State:
+def start(key: Key, mean: jax.Array, config: Config, params: Params) -> State:
     """m = ``mean`` (n,), Σ = σ₀² I.
 
     Raises:
-      ValueError: ``mean`` not (n,) or a concrete hyperparameter out of range.
+      ValueError: a concrete hyperparameter out of range.
     """
     del key
-    mean = _common.check_mean(mean, config.n)
     base.check_sigma(params.sigma0, "params.sigma0")
     _common.check_positive("params.beta", params.beta)
     _common.check_interval("params.smoothing", params.smoothing, 0.0, 1.0)
@@ -132,26 +131,19 @@ def weights(fitness: jax.Array, beta: jax.Array) -> jax.Array:
     return d / jnp.sum(d)
 
 
-def tell(state: State, samples: jax.Array, fitness: jax.Array, config: Config, params: Params) -> tuple[State, Metrics]:
+def update(state: State, samples: jax.Array, told: base.Fitness, config: Config, p: Params) -> tuple[State, Metrics]:
     """The weighted ML fit (module docstring).
 
     Args:
-      samples: (λ, n); fitness: (λ,) costs (non-finite → worst).
+      samples: (λ, n); told: the costs (λ,) (``clean``: non-finite → worst).
 
     Returns:
       (state, metrics ``sigma`` (√ mean diag Σ), ``effective_samples`` (1/Σ d̃_i² of the
-      normalised weights), ``nonfinite``).
-
-    Raises:
-      ValueError: samples not (λ, n) or fitness not (λ,).
+      normalised weights)).
     """
-    base.check_samples(samples, config.popsize, config.n)
-    base.check_fitness(fitness, config.popsize)
     dtype = state.mean.dtype
-    p = _common.float_params(params, dtype)
-    clean, nonfinite = base.sanitize(fitness.astype(dtype))
-    d = weights(clean, p.beta)
-    x = samples.astype(dtype)
+    d = weights(told.clean, p.beta)
+    x = samples
     mean = d @ x  # weighted ML mean (M-projection, thesis Sec. 10.3.1)
     eye = jnp.eye(config.n, dtype=dtype)
     if config.covariance == "fixed":
@@ -167,7 +159,6 @@ def tell(state: State, samples: jax.Array, fitness: jax.Array, config: Config, p
     metrics = dict(
         sigma=jnp.sqrt(jnp.mean(jnp.diag(cov))),
         effective_samples=1.0 / jnp.sum(d**2),
-        nonfinite=nonfinite,
     )
     return new, metrics
 
@@ -182,10 +173,13 @@ METHOD = base.register(
         name=NAME,
         config=Config,
         default_params=default_params,
-        init=init,
+        start=start,
         ask=ask,
-        tell=tell,
+        update=update,
         center=center,
-        evaluation="fitness",
+        evaluation=base.Evaluation.FITNESS,
+        spread=_common.gaussian_spread,
+        condition=_common.gaussian_condition,
     )
 )
+init, tell = METHOD.init, METHOD.tell

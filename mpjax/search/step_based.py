@@ -462,6 +462,12 @@ def prepare(record: StepRollouts, popsize: int, n: int, dtype, horizon: int | No
     )
 
 
+def prepare_for(record: StepRollouts, config: Any, dtype) -> Prepared:
+    """:func:`prepare` for a method whose Config has ``popsize`` (E) and ``n`` (P): what
+    :class:`mpjax.search.base.Method` calls as ``prepare`` (PoWER also checks its horizon)."""
+    return prepare(record, config.popsize, config.n, dtype, horizon=getattr(config, "horizon", None))
+
+
 def replicate(state_mean: jax.Array, popsize: int) -> jax.Array:
     """The step-based ``ask``: the current mean w, once per episode, (E, P)."""
     return jnp.broadcast_to(state_mean, (popsize, state_mean.shape[0]))
@@ -486,5 +492,6 @@ __all__ = [
     "make_evaluate",
     "make_fitness",
     "prepare",
+    "prepare_for",
     "replicate",
 ]

@@ -24,10 +24,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mpjax._struct import field_names
 from mpjax.host import runloop
 from mpjax.host.bench import commit
 from mpjax.host.report import Claim
-from mpjax.search import base, cmaes, pi2
+from mpjax.search import base
 
 RUNS = Path("runs") / "reproduce"
 
@@ -59,15 +60,13 @@ class Learner:
     popsize: int | None = None
 
     def setup(self):
+        """``(method, config, params)`` from the search registry; ``sigma0`` sets the Params
+        field of that name where the method has one (CMA-ES), and is unused otherwise (PI²)."""
         method = base.METHODS.get(self.method)
-        if self.method == "cmaes":
-            config = cmaes.Config(n=self.n, popsize=self.popsize)
-            params = cmaes.default_params(config, sigma0=self.sigma0)
-        elif self.method == "pi2":
-            config = pi2.Config(n=self.n, popsize=self.popsize)
-            params = pi2.default_params(config)
-        else:
-            raise ValueError(f"learner method {self.method!r} is not known; allowed: cmaes, pi2")
+        config = method.config(n=self.n, popsize=self.popsize)
+        params = method.default_params(config)
+        if "sigma0" in field_names(params):
+            params = base.params_with(params, sigma0=self.sigma0)
         return method, config, params
 
 

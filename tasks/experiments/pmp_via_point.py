@@ -165,7 +165,7 @@ def _final_phase_search(task, key, n_rollouts=200) -> pmp.Theta:
             k,
             jnp.full(3, 0.5),
             ccfg,
-            cmaes.default_params(ccfg, 0.2),
+            cmaes.default_params(ccfg, sigma0=0.2),
             60,
             bounds=base.make_bounds(0.0, 1.0, n=3),
         )

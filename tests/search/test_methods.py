@@ -206,11 +206,12 @@ def _evaluate(name, problem, s):
 def _own_count(method):
     """The method with its tell's ``nonfinite`` kept as ``method_nonfinite`` (the driver overwrites ``nonfinite``)."""
 
-    def tell(*args):
-        state, metrics = method.tell(*args)
-        return state, {**metrics, "method_nonfinite": metrics["nonfinite"]}
+    class Counting(type(method)):
+        def tell(self, *args):
+            state, metrics = super().tell(*args)
+            return state, {**metrics, "method_nonfinite": metrics["nonfinite"]}
 
-    return dataclasses.replace(method, tell=tell)
+    return Counting(**{f.name: getattr(method, f.name) for f in dataclasses.fields(method)})
 
 
 def _run_fn(name, problem):
