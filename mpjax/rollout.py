@@ -3,11 +3,25 @@
 Notation: B episodes, T steps (the task's horizon unless given), O observation size,
 A action size.
 
-A **policy** is a pure function ``policy(params, observation (O,), t () int32, key) ->
-action (A,)`` or ``-> (action, extras)`` with ``extras`` a dict of arrays to record (e.g.
-exploration noise ε_t for step-based policy search). It must be hashable and stable (a
-module-level function, not a fresh lambda per call) because it is a static argument of the
-compiled rollout.
+A **policy** is either
+
+* a pure function ``policy(params, observation (O,), t () int32, key) -> action (A,)`` or
+  ``-> (action, extras)`` with ``extras`` a dict of arrays to record (e.g. exploration noise
+  ε_t for step-based policy search), or
+* a **stateful policy** (:class:`StatefulPolicy`: any object with ``init`` and ``act``) for
+  controllers with internal state — an SMDP motion-template executor, a tracked DMP, a
+  reactive controller:
+
+      init(key, params, observation (O,)) -> policy_state
+      act(params, policy_state, observation (O,), t () int32, key)
+          -> (action (A,), policy_state, extras: dict)
+
+  The engine carries ``policy_state`` through the episode and masks it like the task
+  state: it is frozen once the episode has ended and kept when a step is non-finite.
+
+Either kind must be hashable and stable (a module-level function or a frozen dataclass
+instance, not a fresh lambda per call) because it is a static argument of the compiled
+rollout.
 
 Semantics of one step t (per episode):
 
@@ -22,7 +36,8 @@ Semantics of one step t (per episode):
 4. After T steps, ``task.terminal_reward(EpisodeEnd(...))`` is added to the return.
 
 Keys: the episode key is split into a reset key and a run key; step t uses
-``fold_in(run_key, t)`` split into policy and environment keys, so an episode's random
+``fold_in(run_key, t)`` split into policy and environment keys (a stateful policy's ``init``
+gets ``fold_in(run_key, 2³¹ − 1)``, which no step uses), so an episode's random
 numbers do not depend on batching or sharding (its floats agree to rounding: XLA:CPU may
 vectorise sin/cos differently for another per-device batch size). Batched rollouts vmap the
 step **inside** the scan body (the CPU rule of DESIGN.md: few, large ops per step), and
@@ -33,7 +48,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from functools import partial
-from typing import Any, Literal
+from typing import Any, Literal, Protocol, runtime_checkable
 
 import jax
 import jax.numpy as jnp
@@ -43,10 +58,24 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from mpjax._struct import pytree_dataclass
 from mpjax.types import EpisodeEnd, Key, Metrics, PyTree, Task, Trajectory
 
-Policy = Callable[..., Any]
 Record = Literal["full", "summary"]
 RECORDS = ("full", "summary")
 EPISODE_AXIS = "episodes"
+_INIT_FOLD = 2**31 - 1  # fold_in data of a stateful policy's init key (steps use 0 … T−1)
+
+
+@runtime_checkable
+class StatefulPolicy(Protocol):
+    """A policy with internal state that the rollout engine carries (module docstring)."""
+
+    def init(self, key: Key, params: PyTree, observation: jax.Array) -> PyTree: ...
+
+    def act(
+        self, params: PyTree, policy_state: PyTree, observation: jax.Array, t: jax.Array, key: Key
+    ) -> tuple[jax.Array, PyTree, dict]: ...
+
+
+Policy = Callable[..., Any] | StatefulPolicy
 
 
 @pytree_dataclass
@@ -59,6 +88,12 @@ class _Carry:
     length: jax.Array
     total: jax.Array
     key: jax.Array
+    policy_state: PyTree = None  # a stateful policy's state; None for a plain policy
+
+
+def is_stateful(policy: Any) -> bool:
+    """Whether ``policy`` is a :class:`StatefulPolicy` (has ``init`` and ``act``)."""
+    return isinstance(policy, StatefulPolicy)
 
 
 def tree_where(cond: jax.Array, a: PyTree, b: PyTree) -> PyTree:
@@ -91,11 +126,14 @@ def snapshot(task: Task, state: PyTree) -> PyTree:
     return task.record_state(state) if hasattr(task, "record_state") else state
 
 
-def _init_carry(task: Task, key: Key) -> _Carry:
+def _init_carry(task: Task, policy: Policy, params: PyTree, key: Key) -> _Carry:
     reset_key, run_key = jax.random.split(key)
     state = task.reset(reset_key)
     dtype = task.action_low.dtype
     false = jnp.zeros((), bool)
+    policy_state = None
+    if is_stateful(policy):
+        policy_state = policy.init(jax.random.fold_in(run_key, _INIT_FOLD), params, task.observe(state))
     return _Carry(
         state=state,
         last_valid=snapshot(task, state),
@@ -105,14 +143,28 @@ def _init_carry(task: Task, key: Key) -> _Carry:
         length=jnp.zeros((), jnp.int32),
         total=jnp.zeros((), dtype),
         key=run_key,
+        policy_state=policy_state,
     )
+
+
+def _act(policy: Policy, params: PyTree, carry: _Carry, obs: jax.Array, t: jax.Array, key: Key, task: Task):
+    """(action, next policy state, extras) of either kind of policy."""
+    if is_stateful(policy):
+        out = policy.act(params, carry.policy_state, obs, t, key)
+        if not (isinstance(out, tuple) and len(out) == 3 and isinstance(out[2], dict)):
+            raise ValueError("a stateful policy's act must return (action, policy_state, extras: dict)")
+        action, policy_state, extras = out
+        action, _ = _split_policy_output(action, task.spec.action_dim, task.spec.name)
+        return action, policy_state, extras
+    action, extras = _split_policy_output(policy(params, obs, t, key), task.spec.action_dim, task.spec.name)
+    return action, None, extras
 
 
 def _step(task: Task, policy: Policy, params: PyTree, record: str, carry: _Carry, t: jax.Array):
     """One masked step of one episode. Returns (carry, per-step record or None)."""
     policy_key, env_key = jax.random.split(jax.random.fold_in(carry.key, t))
     obs = task.observe(carry.state)
-    action, extras = _split_policy_output(policy(params, obs, t, policy_key), task.spec.action_dim, task.spec.name)
+    action, policy_state, extras = _act(policy, params, carry, obs, t, policy_key, task)
     action = jnp.clip(action, task.action_low, task.action_high).astype(task.action_low.dtype)
     next_state, reward, terminated = task.step(env_key, carry.state, action)
 
@@ -134,6 +186,7 @@ def _step(task: Task, policy: Policy, params: PyTree, record: str, carry: _Carry
         length=carry.length + active.astype(jnp.int32),
         total=carry.total + reward,
         key=carry.key,
+        policy_state=None if policy_state is None else tree_where(keep_old, carry.policy_state, policy_state),
     )
     if record == "summary":
         return new, None
@@ -188,7 +241,7 @@ def check_rollout_args(task: Any, record: str, horizon: int | None) -> int:
 
 @partial(jax.jit, static_argnames=("policy", "horizon", "record"))
 def _rollout_one(task, policy, params, key, horizon, record):
-    carry = _init_carry(task, key)
+    carry = _init_carry(task, policy, params, key)
     body = lambda c, t: _step(task, policy, params, record, c, t)  # noqa: E731
     carry, steps = jax.lax.scan(body, carry, jnp.arange(horizon, dtype=jnp.int32))
     return _finish(task, carry, steps, time_axis=0)
@@ -198,7 +251,8 @@ def _rollout_one(task, policy, params, key, horizon, record):
 def _rollout_many(task, policy, params, keys, horizon, record, params_batched, task_axes=None):
     # task_axes: None (one task for all episodes) or the task's flattened in_axes (0 / None)
     axes = None if task_axes is None else jax.tree.unflatten(jax.tree.structure(task), task_axes)
-    carry = jax.vmap(_init_carry, in_axes=(axes, 0))(task, keys)
+    init = lambda tk, p, k: _init_carry(tk, policy, p, k)  # noqa: E731
+    carry = jax.vmap(init, in_axes=(axes, 0 if params_batched else None, 0))(task, params, keys)
     step = jax.vmap(
         lambda tk, p, c, t: _step(tk, policy, p, record, c, t),
         in_axes=(axes, 0 if params_batched else None, 0, None),
@@ -238,7 +292,8 @@ def rollout(
 
     Args:
       task: a :class:`~mpjax.types.Task` (e.g. ``tasks.registry.make("pendulum-swingup")``).
-      policy: ``policy(params, obs (O,), t, key) -> action (A,)`` or ``(action, extras)``.
+      policy: ``policy(params, obs (O,), t, key) -> action (A,)`` or ``(action, extras)``, or
+        a :class:`StatefulPolicy` (module docstring).
       params: the policy's parameters (any pytree).
       key: PRNG key of the episode (reset, policy and control noise).
       horizon: number of steps; the task's horizon by default.

@@ -209,3 +209,83 @@ def test_sharded_equals_unsharded_on_four_devices():
     proc = subprocess.run([sys.executable, "-c", SHARDED_SCRIPT], capture_output=True, text=True, env=env, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "OK" in proc.stdout
+
+
+# --- stateful policies ----------------------------------------------------------------------
+
+import dataclasses  # noqa: E402
+
+
+@dataclasses.dataclass(frozen=True)
+class IntegralPolicy:
+    """A PI controller on the first n observations (the joint angles): u = −kp q − ki Σ q dt,
+    the integral its policy state; init starts the integral at the first observation (so init
+    sees the reset state)."""
+
+    dt: float
+    n: int
+
+    def init(self, key, params, obs):
+        del key, params
+        return {"integral": obs[: self.n] * self.dt, "steps": jnp.zeros((), jnp.int32)}
+
+    def act(self, params, policy_state, obs, t, key):
+        kp, ki = params
+        integral = policy_state["integral"]
+        action = -kp * obs[: self.n] - ki * integral
+        new = {"integral": integral + obs[: self.n] * self.dt, "steps": policy_state["steps"] + 1}
+        return action, new, {"integral": integral}
+
+
+def _integral_reference(task, policy, params, key):
+    """The stateful semantics as a Python loop (frozen after the end, like the task state)."""
+    reset_key, run_key = jax.random.split(key)
+    state = task.reset(reset_key)
+    pstate = policy.init(jax.random.fold_in(run_key, 2**31 - 1), params, task.observe(state))
+    done, total, actions, integrals = False, 0.0, [], []
+    for t in range(task.spec.horizon):
+        policy_key, env_key = jax.random.split(jax.random.fold_in(run_key, t))
+        action, new_pstate, extras = policy.act(params, pstate, task.observe(state), jnp.int32(t), policy_key)
+        actions.append(jnp.clip(action, task.action_low, task.action_high))
+        integrals.append(extras["integral"])
+        if done:
+            continue
+        nxt, reward, terminated = task.step(env_key, state, actions[-1])
+        total += float(reward)
+        state, pstate, done = nxt, new_pstate, bool(terminated)
+    return np.asarray(actions), total, np.asarray(integrals)
+
+
+def test_stateful_policy_carries_and_freezes_its_state():
+    task = registry.make("balance-2link", horizon=120)  # falls within the horizon: tests freezing
+    policy = IntegralPolicy(dt=task.spec.dt, n=2)
+    params = (jnp.float32(-200.0), jnp.float32(5.0))  # positive feedback: it falls early
+    key = jax.random.PRNGKey(3)
+    traj = ro.rollout(task, policy, params, key)
+    actions, total, integrals = _integral_reference(task, policy, params, key)
+    assert int(traj.length) < 120  # it fell: the policy state must stop with the episode
+    np.testing.assert_allclose(traj.actions, actions, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(traj.extras["integral"], integrals, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(np.sum(traj.rewards), total, rtol=1e-5)  # the return adds the terminal reward
+    frozen = integrals[int(traj.length) :]
+    assert np.all(frozen == frozen[0])  # unchanged after the end
+    # batched and batched-params runs agree with the single episode
+    keys = jnp.stack([key, jax.random.PRNGKey(4)])
+    batch = ro.rollout_batch(task, policy, params, keys)
+    np.testing.assert_allclose(batch.actions[0], traj.actions, rtol=1e-6, atol=1e-6)
+    per_episode = jax.tree.map(lambda x: jnp.stack([x, x]), params)
+    again = ro.rollout_batch(task, policy, per_episode, keys, params_batched=True, record="summary")
+    np.testing.assert_allclose(again.episode_return, batch.episode_return, rtol=1e-6)
+
+
+def test_stateful_policy_with_a_bad_act_is_a_value_error():
+    @dataclasses.dataclass(frozen=True)
+    class TwoOutputs:
+        def init(self, key, params, obs):
+            return jnp.zeros(())
+
+        def act(self, params, policy_state, obs, t, key):
+            return jnp.zeros(1), policy_state
+
+    with pytest.raises(ValueError, match=r"must return \(action, policy_state, extras: dict\)"):
+        ro.rollout(registry.make("pendulum-swingup", horizon=3), TwoOutputs(), None, jax.random.PRNGKey(0))
