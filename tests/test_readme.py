@@ -23,7 +23,7 @@ def test_readme_library_example_runs(capsys):
     (search,) = [b for b in blocks if "mpjax.search" in b]
     exec(compile(search, "README.md", "exec"), namespace)
     out = capsys.readouterr().out
-    assert "(8,) True" in out and "(1,) True" in out
+    assert "(8,) True" in out and "(1,) True" in out and "reached: True True" in out
     (planning,) = [b for b in blocks if "mpjax.planning" in b]
     exec(compile(planning, "README.md", "exec"), namespace)
     out = capsys.readouterr().out
