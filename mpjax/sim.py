@@ -39,8 +39,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from mpjax._struct import config_dataclass, pytree_dataclass, static_field
-from mpjax.task import TaskState, resolve_dtype
-from mpjax.types import EpisodeEnd, Key, TaskSpec
+from mpjax.task import TaskBase, TaskState, resolve_dtype
+from mpjax.types import EpisodeEnd, Key
 
 OBSERVABLES = ("qpos", "qvel", "sensordata", "site_xpos")
 
@@ -261,10 +261,11 @@ class MjxState:
 
 
 @pytree_dataclass
-class MjxTask:
+class MjxTask(TaskBase):
     """An MJX-backed task (generic). Subclass and override :meth:`initial`, :meth:`outcome`
     (and :meth:`terminal_reward`) to define a task; the defaults start from the model's
-    ``qpos0`` at rest and pay no reward.
+    ``qpos0`` at rest and pay no reward. ``spec`` and ``check_action`` come from
+    :class:`mpjax.task.TaskBase`, shared with the analytic tasks.
     """
 
     config: MjxConfig = static_field()
@@ -299,19 +300,6 @@ class MjxTask:
     @property
     def dt(self) -> float:
         return float(self.model.opt.timestep) * self.config.frame_skip
-
-    @property
-    def spec(self) -> TaskSpec:
-        return TaskSpec(
-            name=self.name,
-            state_dim=self.state_dim,
-            obs_dim=self.obs_dim,
-            action_dim=self.action_dim,
-            context_dim=self.context_dim,
-            dt=self.dt,
-            horizon=self.config.horizon,
-            backend=self.backend,
-        )
 
     @property
     def dtype(self):
@@ -365,13 +353,6 @@ class MjxTask:
 
     def outcome(self, state: MjxState, u: jax.Array, next_state: MjxState):
         return jnp.zeros((), self.dtype), jnp.zeros((), bool)
-
-    def check_action(self, action: Any) -> None:
-        shape = getattr(action, "shape", None)
-        if shape != (self.action_dim,):
-            raise ValueError(
-                f"action for task {self.name!r} must have shape ({self.action_dim},) (the model's nu); got {shape}"
-            )
 
     # -- randomisation ------------------------------------------------------------------
     def randomized(self, fields: dict[str, Any]):

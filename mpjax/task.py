@@ -95,7 +95,44 @@ class TaskState:
     t: jax.Array
 
 
-class AnalyticTask:
+class TaskBase:
+    """What every task implementation shares (analytic tasks here, MJX tasks in
+    :mod:`mpjax.sim`): the :class:`~mpjax.types.TaskSpec` from its sizes, and the trace-time
+    check of an action.
+
+    A subclass provides ``name``, ``backend``, ``state_dim``, ``obs_dim``, ``action_dim``,
+    ``context_dim``, ``dt`` and a ``config`` with ``horizon``.
+    """
+
+    name: ClassVar[str] = ""
+    backend: ClassVar[str] = "analytic"
+
+    @property
+    def spec(self) -> TaskSpec:
+        return TaskSpec(
+            name=self.name,
+            state_dim=self.state_dim,
+            obs_dim=self.obs_dim,
+            action_dim=self.action_dim,
+            context_dim=self.context_dim,
+            dt=self.dt,
+            horizon=self.config.horizon,
+            backend=self.backend,
+        )
+
+    def check_action(self, action: Any) -> None:
+        """Trace-time check of the action's shape (A,) and kind (floating point)."""
+        shape = getattr(action, "shape", None)
+        if shape != (self.action_dim,):
+            raise ValueError(
+                f"action for task {self.name!r} must have shape ({self.action_dim},); got "
+                f"{shape if shape is not None else type(action).__name__}"
+            )
+        if not jnp.issubdtype(action.dtype, jnp.floating):
+            raise ValueError(f"action for task {self.name!r} must be floating point; got {action.dtype}")
+
+
+class AnalyticTask(TaskBase):
     """Base class of the analytic tasks (subclasses are ``@pytree_dataclass``es).
 
     Subclasses set ``name``, ``state_dim``, ``action_dim``, ``context_dim`` (class attributes
@@ -105,8 +142,6 @@ class AnalyticTask:
     ``action_low`` and ``action_high`` arrays of shape (A,).
     """
 
-    name: ClassVar[str] = ""
-    backend: ClassVar[str] = "analytic"
     config: Any
     params: Any
 
@@ -120,17 +155,8 @@ class AnalyticTask:
         return self.state_dim + self.context_dim
 
     @property
-    def spec(self) -> TaskSpec:
-        return TaskSpec(
-            name=self.name,
-            state_dim=self.state_dim,
-            obs_dim=self.obs_dim,
-            action_dim=self.action_dim,
-            context_dim=self.context_dim,
-            dt=self.config.dt,
-            horizon=self.config.horizon,
-            backend=self.backend,
-        )
+    def dt(self) -> float:
+        return self.config.dt
 
     @property
     def dtype(self):
@@ -218,17 +244,6 @@ class AnalyticTask:
         """Integrate ẋ = derivative(x, u) over one control step with the config's integrator."""
         cfg = self.config
         return integrate(derivative, x, u, cfg.dt, cfg.integrator, cfg.substeps)
-
-    def check_action(self, action: Any) -> None:
-        """Trace-time check of the action's shape and kind."""
-        shape = getattr(action, "shape", None)
-        if shape != (self.action_dim,):
-            raise ValueError(
-                f"action for task {self.name!r} must have shape ({self.action_dim},); got "
-                f"{shape if shape is not None else type(action).__name__}"
-            )
-        if not jnp.issubdtype(action.dtype, jnp.floating):
-            raise ValueError(f"action for task {self.name!r} must be floating point; got {action.dtype}")
 
     def zeros_context(self) -> jax.Array:
         return jnp.zeros((self.context_dim,), self.dtype)
@@ -328,6 +343,7 @@ def build_task(entry: TaskEntry, overrides: dict[str, Any]):
 __all__ = [
     "DTYPES",
     "AnalyticTask",
+    "TaskBase",
     "TaskConfig",
     "TaskEntry",
     "TaskState",

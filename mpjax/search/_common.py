@@ -17,9 +17,9 @@ import math
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 import optax
 
+from mpjax import _checks
 from mpjax._linalg import jittered_cholesky as cholesky
 from mpjax._struct import pytree_dataclass
 
@@ -69,50 +69,23 @@ def gaussian_condition(state: GaussianState) -> jax.Array:
 
 
 def check_int(where: str, name: str, value, minimum: int) -> None:
-    """``ValueError`` unless ``value`` is an integer ≥ ``minimum``."""
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
-        raise ValueError(f"{where}.{name}={value!r} must be an integer ≥ {minimum}")
+    """``ValueError`` unless ``value`` is an integer ≥ ``minimum`` (message ``where.name=...``)."""
+    _checks.check_int(f"{where}.{name}", value, minimum)
 
 
 def check_choice(where: str, name: str, value, allowed: tuple) -> None:
     """``ValueError`` unless ``value`` is one of ``allowed``."""
-    if value not in allowed:
-        raise ValueError(f"{where}.{name}={value!r} is not known; allowed: {', '.join(map(str, allowed))}")
+    _checks.check_choice(f"{where}.{name}", value, allowed)
 
 
 def check_bool(where: str, name: str, value) -> None:
-    if not isinstance(value, bool | np.bool_):
-        raise ValueError(f"{where}.{name}={value!r} must be True or False")
+    _checks.check_bool(f"{where}.{name}", value)
 
 
-def _concrete(value) -> np.ndarray | None:
-    if isinstance(value, jax.core.Tracer):
-        return None
-    return np.asarray(value, dtype=np.float64)
-
-
-def check_positive(name: str, value) -> None:
-    """``ValueError`` for a concrete value that is not positive and finite everywhere."""
-    v = _concrete(value)
-    if v is not None and not (np.all(np.isfinite(v)) and np.all(v > 0)):
-        raise ValueError(f"{name}={v.tolist()!r} must be positive and finite")
-
-
-def check_nonnegative(name: str, value) -> None:
-    v = _concrete(value)
-    if v is not None and not (np.all(np.isfinite(v)) and np.all(v >= 0)):
-        raise ValueError(f"{name}={v.tolist()!r} must be finite and ≥ 0")
-
-
-def check_interval(name: str, value, low: float, high: float, *, low_open: bool = True) -> None:
-    """``ValueError`` unless low < value ≤ high (low ≤ value ≤ high with ``low_open=False``)."""
-    v = _concrete(value)
-    if v is None:
-        return
-    ok = np.all(v > low) if low_open else np.all(v >= low)
-    if not (np.all(np.isfinite(v)) and ok and np.all(v <= high)):
-        bracket = "(" if low_open else "["
-        raise ValueError(f"{name}={v.tolist()!r} must lie in {bracket}{low}, {high}]")
+# checks of (possibly traced) Params values: skipped under jit/vmap
+check_positive = _checks.check_positive
+check_nonnegative = _checks.check_nonnegative
+check_interval = _checks.check_interval
 
 
 def check_mean(mean, n: int) -> jax.Array:
