@@ -274,6 +274,7 @@ class MjxTask(TaskBase):
     action_high: jax.Array = None
 
     backend = "mjx"
+    action_size_note = " (the model's nu)"
 
     # -- sizes --------------------------------------------------------------------------
     @property

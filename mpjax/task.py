@@ -106,6 +106,7 @@ class TaskBase:
 
     name: ClassVar[str] = ""
     backend: ClassVar[str] = "analytic"
+    action_size_note: ClassVar[str] = ""  # what A is, for the error message (MJX: the model's nu)
 
     @property
     def spec(self) -> TaskSpec:
@@ -125,7 +126,7 @@ class TaskBase:
         shape = getattr(action, "shape", None)
         if shape != (self.action_dim,):
             raise ValueError(
-                f"action for task {self.name!r} must have shape ({self.action_dim},); got "
+                f"action for task {self.name!r} must have shape ({self.action_dim},){self.action_size_note}; got "
                 f"{shape if shape is not None else type(action).__name__}"
             )
         if not jnp.issubdtype(action.dtype, jnp.floating):
