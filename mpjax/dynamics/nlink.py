@@ -75,12 +75,17 @@ def make_chain(
     joint_low=None,
     joint_high=None,
     gravity: float = 9.81,
-    dtype=jnp.float32,
+    dtype=None,
 ) -> ChainParams:
     """Build and validate :class:`ChainParams` from per-link sequences.
 
     Defaults: centre of mass mid-link, uniform-rod inertia m l²/12, no offset, no friction,
     unlimited torques and joints.
+
+    Args:
+      dtype: float dtype of every field; default: JAX's default float, float64 under
+        ``jax_enable_x64`` (resolved at call time). The chain's functions require states of
+        this dtype (see :func:`check_state_dtype`).
 
     Raises:
       ValueError: on mismatched lengths, non-positive masses/lengths, negative inertia or
@@ -119,6 +124,7 @@ def make_chain(
         raise ValueError(f"torque_limit={torque_limit.tolist()} must be > 0")
     if np.any(joint_low >= joint_high):
         raise ValueError(f"joint_low={joint_low.tolist()} must be < joint_high={joint_high.tolist()} per joint")
+    dtype = jnp.result_type(float) if dtype is None else dtype
     c = lambda v: jnp.asarray(v, dtype)  # noqa: E731
     return ChainParams(
         length=c(length),
@@ -134,12 +140,42 @@ def make_chain(
     )
 
 
+def _float_dtype(value):
+    """The canonical float dtype of an array (None for Python scalars, weak types, ints)."""
+    dtype = getattr(value, "dtype", None)
+    if dtype is None or getattr(value, "weak_type", False):
+        return None
+    dtype = jax.dtypes.canonicalize_dtype(dtype)
+    return dtype if jnp.issubdtype(dtype, jnp.floating) else None
+
+
+def check_state_dtype(p: ChainParams, *states) -> None:
+    """Raise ``ValueError`` when a state array's float dtype differs from the chain's.
+
+    A Python-level (trace-time) comparison with no runtime cost. Mixing would silently
+    promote: a float32 chain with a float64 state computes in float32 precision but returns
+    float64 (errors ~1e-5 relative instead of ~1e-16). Python scalars, weakly typed and
+    integer arrays are accepted (they take the chain's dtype).
+    """
+    chain = _float_dtype(p.mass)
+    if chain is None:
+        return
+    for state in states:
+        got = _float_dtype(state)
+        if got is not None and got != chain:
+            raise ValueError(
+                f"chain dtype {chain.name} != state dtype {got.name}; build the chain with "
+                f"make_chain(..., dtype=jnp.{got.name}) (or a preset's dtype=) or cast the state"
+            )
+
+
 # ---------------------------------------------------------------------------------------
 # Kinematics
 
 
 def absolute_angles(p: ChainParams, q: jax.Array) -> jax.Array:
     """φ = S (q + o). q: (n,) -> (n,)."""
+    check_state_dtype(p, q)
     return jnp.cumsum(q + p.offset)
 
 
@@ -150,23 +186,27 @@ def _direction(phi: jax.Array) -> jax.Array:
 
 def joint_positions(p: ChainParams, q: jax.Array) -> jax.Array:
     """Positions of the pivot, every joint and the chain's end. q: (n,) -> (n+1, 2)."""
+    check_state_dtype(p, q)
     segments = p.length[:, None] * _direction(absolute_angles(p, q))
     return jnp.concatenate([jnp.zeros((1, 2), q.dtype), jnp.cumsum(segments, axis=0)], axis=0)
 
 
 def com_positions(p: ChainParams, q: jax.Array) -> jax.Array:
     """Centre of mass of every link. q: (n,) -> (n, 2)."""
+    check_state_dtype(p, q)
     joints = joint_positions(p, q)[:-1]
     return joints + p.com[:, None] * _direction(absolute_angles(p, q))
 
 
 def center_of_mass(p: ChainParams, q: jax.Array) -> jax.Array:
     """Whole-body centre of mass. q: (n,) -> (2,)."""
+    check_state_dtype(p, q)
     return (p.mass[:, None] * com_positions(p, q)).sum(0) / p.mass.sum()
 
 
 def point_position(p: ChainParams, q: jax.Array, link: int, distance) -> jax.Array:
     """Point on ``link`` at ``distance`` from its joint along the link. -> (2,)."""
+    check_state_dtype(p, q)
     joints = joint_positions(p, q)
     return joints[link] + distance * _direction(absolute_angles(p, q))[link]
 
@@ -177,6 +217,7 @@ def point_jacobian(p: ChainParams, q: jax.Array, link: int, distance) -> jax.Arr
     In absolute angles column a is l_a u'(φ_a) for a < link, distance·u'(φ_link) for
     a = link and 0 beyond, with u'(φ) = (−cos φ, −sin φ); ∂φ/∂q = S.
     """
+    check_state_dtype(p, q)
     n = p.n_links
     phi = absolute_angles(p, q)
     du = jnp.stack([-jnp.cos(phi), -jnp.sin(phi)], axis=0)  # (2, n)
@@ -205,12 +246,14 @@ def _inertia_coefficients(p: ChainParams) -> tuple[jax.Array, jax.Array]:
 
 def mass_matrix_absolute(p: ChainParams, phi: jax.Array) -> jax.Array:
     """M_φ(φ)_ab = μ_ab cos(φ_a − φ_b). phi: (n,) -> (n, n)."""
+    check_state_dtype(p, phi)
     _, mu = _inertia_coefficients(p)
     return mu * jnp.cos(phi[:, None] - phi[None, :])
 
 
 def mass_matrix(p: ChainParams, q: jax.Array) -> jax.Array:
     """Joint-space mass matrix M(q) = Sᵀ M_φ S. q: (n,) -> (n, n)."""
+    check_state_dtype(p, q)
     s = jnp.tril(jnp.ones((p.n_links, p.n_links), q.dtype))
     return s.T @ mass_matrix_absolute(p, absolute_angles(p, q)) @ s
 
@@ -231,6 +274,7 @@ def forward_dynamics(p: ChainParams, q: jax.Array, qd: jax.Array, tau: jax.Array
     Torques are used as given; clipping to ``torque_limit`` is the caller's choice
     (see :func:`clip_torque`).
     """
+    check_state_dtype(p, q, qd)
     kappa, mu = _inertia_coefficients(p)
     phi = absolute_angles(p, q)
     phid = jnp.cumsum(qd)
@@ -244,6 +288,7 @@ def forward_dynamics(p: ChainParams, q: jax.Array, qd: jax.Array, tau: jax.Array
 
 def derivative(p: ChainParams, x: jax.Array, tau: jax.Array) -> jax.Array:
     """ẋ for x = [q, q̇] (2n,), τ (n,) -> (2n,)."""
+    check_state_dtype(p, x)
     n = p.n_links
     q, qd = x[:n], x[n:]
     return jnp.concatenate([qd, forward_dynamics(p, q, qd, tau)])
@@ -256,6 +301,7 @@ def bias_forces(p: ChainParams, q: jax.Array, qd: jax.Array) -> jax.Array:
     docstring), i.e. exactly −M(q) · forward_dynamics(p, q, q̇, 0), without a linear solve.
     q, qd: (n,) → (n,).
     """
+    check_state_dtype(p, q, qd)
     kappa, mu = _inertia_coefficients(p)
     phi = absolute_angles(p, q)
     phid = jnp.cumsum(qd)
@@ -267,17 +313,20 @@ def bias_forces(p: ChainParams, q: jax.Array, qd: jax.Array) -> jax.Array:
 
 def kinetic_energy(p: ChainParams, q: jax.Array, qd: jax.Array) -> jax.Array:
     """T = ½ q̇ᵀ M(q) q̇ ()."""
+    check_state_dtype(p, q, qd)
     phid = jnp.cumsum(qd)
     return 0.5 * phid @ mass_matrix_absolute(p, absolute_angles(p, q)) @ phid
 
 
 def potential_energy(p: ChainParams, q: jax.Array) -> jax.Array:
     """V = g Σ m_i y_i of the centres of mass ()."""
+    check_state_dtype(p, q)
     return p.gravity * (p.mass * com_positions(p, q)[:, 1]).sum()
 
 
 def energy(p: ChainParams, x: jax.Array) -> jax.Array:
     """Total mechanical energy of x = [q, q̇] ()."""
+    check_state_dtype(p, x)
     n = p.n_links
     return kinetic_energy(p, x[:n], x[n:]) + potential_energy(p, x[:n])
 
@@ -289,6 +338,7 @@ def clip_torque(p: ChainParams, tau: jax.Array) -> jax.Array:
 
 def within_joint_limits(p: ChainParams, q: jax.Array) -> jax.Array:
     """() bool: every joint inside [joint_low, joint_high]."""
+    check_state_dtype(p, q)
     return jnp.all((q >= p.joint_low) & (q <= p.joint_high))
 
 
@@ -298,6 +348,7 @@ def within_joint_limits(p: ChainParams, q: jax.Array) -> jax.Array:
 
 def generalized_impulse(p: ChainParams, q: jax.Array, link: int, distance, impulse) -> jax.Array:
     """Jᵀ F: the joint-space impulse of a Cartesian impulse F (2,) at a link point. -> (n,)."""
+    check_state_dtype(p, q)
     return point_jacobian(p, q, link, distance).T @ jnp.asarray(impulse, q.dtype)
 
 
@@ -306,12 +357,14 @@ def velocity_jump(p: ChainParams, q: jax.Array, joint_impulse: jax.Array) -> jax
 
     Solved in absolute coordinates: Δφ̇ = M_φ⁻¹ S⁻ᵀ (JᵀF), Δq̇ = S⁻¹ Δφ̇.
     """
+    check_state_dtype(p, q)
     m_abs = mass_matrix_absolute(p, absolute_angles(p, q))
     return _to_joint_rates(spd_solve(m_abs, _to_absolute_forces(joint_impulse)))
 
 
 def push_velocity_jump(p: ChainParams, q: jax.Array, link: int, distance, impulse) -> jax.Array:
     """Δq̇ (n,) caused by an impulse F (2,) (N·s) at ``distance`` along ``link``."""
+    check_state_dtype(p, q)
     return velocity_jump(p, q, generalized_impulse(p, q, link, distance, impulse))
 
 
@@ -319,7 +372,7 @@ def push_velocity_jump(p: ChainParams, q: jax.Array, link: int, distance, impuls
 # Presets of the thesis
 
 
-def two_link_balancer(dtype=jnp.float32) -> ChainParams:
+def two_link_balancer(dtype=None) -> ChainParams:
     """2-link humanoid balancer, ankle (link 0) and hip (link 1). Thesis Ch. 7 and Ch. 10.
 
     Given: l_i = 1 m, m_i = 35 kg, hip ±500 N·m, ankle ±70 N·m (Ch. 7); valid ranges
@@ -328,6 +381,9 @@ def two_link_balancer(dtype=jnp.float32) -> ChainParams:
     uniform-rod inertia m l²/12, g = 9.81, no friction. The texts count forward lean and hip
     flexion as positive; with this module's counter-clockwise-positive angles that is a
     robot facing −x, so a push "from behind" is an impulse along −x.
+
+    dtype: float dtype of the chain; default: JAX's default float, float64 under
+    ``jax_enable_x64``.
     """
     return make_chain(
         length=[1.0, 1.0],
@@ -346,7 +402,7 @@ FOUR_LINK_COM = (0.255816, 0.215506, 0.528209, 0.70224)
 FOUR_LINK_INERTIA = (0.176257, 0.139747, 4.27959, 2.15495)
 
 
-def four_link_balancer(dtype=jnp.float32) -> ChainParams:
+def four_link_balancer(dtype=None) -> ChainParams:
     """4-link humanoid balancer: ankle, knee, hip, shoulder (links 0–3). Thesis Ch. 8/10.
 
     Given (Ch. 8, after Atkeson & Stephens 2007): 70 kg and 2 m in total; torque limits
@@ -362,6 +418,9 @@ def four_link_balancer(dtype=jnp.float32) -> ChainParams:
     (hip flexion negative, knee flexion positive, arm raised positive) are this module's
     counter-clockwise-positive angles for a robot facing +x; a push "from behind" is an
     impulse along +x at the shoulder (the end of link 2). g = 9.81, no friction.
+
+    dtype: float dtype of the chain; default: JAX's default float, float64 under
+    ``jax_enable_x64``.
     """
     return make_chain(
         length=FOUR_LINK_LENGTH,

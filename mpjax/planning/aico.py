@@ -117,8 +117,12 @@ class Params:
     initial_precision: jax.Array
 
 
-def default_params(n_state: int, *, damping=1.0, tolerance=1e-4, planning_noise=0.0, dtype=jnp.float32) -> Params:
-    """Params with the defaults of the module docstring; ``planning_noise`` scalar or (n,)."""
+def default_params(n_state: int, *, damping=1.0, tolerance=1e-4, planning_noise=0.0, dtype=None) -> Params:
+    """Params with the defaults of the module docstring; ``planning_noise`` scalar or (n,).
+
+    dtype: float dtype of every field; default: JAX's default float, float64 under
+    ``jax_enable_x64`` (resolved at call time).
+    """
     if not 0.0 < float(damping) <= 1.0:
         raise ValueError(f"damping={damping!r} must be in (0, 1]")
     if float(tolerance) < 0:
@@ -126,6 +130,7 @@ def default_params(n_state: int, *, damping=1.0, tolerance=1e-4, planning_noise=
     q = np.broadcast_to(np.asarray(planning_noise, float), (n_state,))
     if np.any(q < 0):
         raise ValueError(f"planning_noise={planning_noise!r} must be ≥ 0")
+    dtype = jnp.result_type(float) if dtype is None else dtype
     return Params(
         damping=jnp.asarray(damping, dtype),
         tolerance=jnp.asarray(tolerance, dtype),
@@ -163,9 +168,13 @@ def make_limits(
     x_low=None,
     x_high=None,
     x_weight=1e3,
-    dtype=jnp.float32,
+    dtype=None,
 ) -> Limits:
-    """A :class:`Limits` with ±inf where a bound is not given; checks shapes and order."""
+    """A :class:`Limits` with ±inf where a bound is not given; checks shapes and order.
+
+    dtype: float dtype of every field; default: JAX's default float, float64 under
+    ``jax_enable_x64`` (resolved at call time).
+    """
 
     def vec(name, v, n, fill):
         a = np.full((n,), fill, float) if v is None else np.broadcast_to(np.asarray(v, float), (n,)).copy()
@@ -182,6 +191,7 @@ def make_limits(
     for name, w in (("u_weight", u_weight), ("x_weight", x_weight)):
         if not float(w) >= 0:
             raise ValueError(f"{name}={w!r} must be ≥ 0")
+    dtype = jnp.result_type(float) if dtype is None else dtype
     c = lambda v: jnp.asarray(v, dtype)  # noqa: E731
     return Limits(c(ul), c(uh), c(u_weight), c(xl), c(xh), c(x_weight))
 

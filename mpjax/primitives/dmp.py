@@ -224,9 +224,14 @@ def preset(name: str, n_dims: int, **overrides) -> tuple[DMPConfig, float]:
     return DMPConfig(n_dims=n_dims, **fields), tau
 
 
-def default_params(config: DMPConfig, *, tau: float = 1.0, dtype=jnp.float32) -> DMPParams:
-    """Zero weights, start 0, goal 1, unit amplitude, zero start velocity."""
+def default_params(config: DMPConfig, *, tau: float = 1.0, dtype=None) -> DMPParams:
+    """Zero weights, start 0, goal 1, unit amplitude, zero start velocity.
+
+    dtype: float dtype of every field; default: JAX's default float, float64 under
+    ``jax_enable_x64`` (resolved at call time).
+    """
     d, k = config.n_dims, config.n_basis
+    dtype = jnp.result_type(float) if dtype is None else dtype
     return DMPParams(
         weights=jnp.zeros((d, k), dtype),
         y0=jnp.zeros((d,), dtype),
@@ -240,12 +245,15 @@ def default_params(config: DMPConfig, *, tau: float = 1.0, dtype=jnp.float32) ->
 def make_params(config: DMPConfig, weights, y0, goal, tau=1.0, amplitude=None, yd0=None) -> DMPParams:
     """Build validated :class:`DMPParams` (broadcasting scalars to (D,)).
 
+    The dtype is that of ``weights`` if floating, else JAX's default float (float64 under
+    ``jax_enable_x64``).
+
     Raises:
       ValueError: mismatched shapes or a non-positive ``tau`` (when concrete).
     """
     d = config.n_dims
     weights = jnp.asarray(weights)
-    dtype = weights.dtype if jnp.issubdtype(weights.dtype, jnp.floating) else jnp.float32
+    dtype = weights.dtype if jnp.issubdtype(weights.dtype, jnp.floating) else jnp.result_type(float)
 
     def vec(name, value, default):
         value = jnp.asarray(default if value is None else value, dtype)
@@ -296,8 +304,12 @@ def check_params(config: DMPConfig, params: DMPParams, batched: bool = False) ->
 # Phase, basis functions, forcing term
 
 
-def basis_centers_widths(config: DMPConfig, dtype=jnp.float32) -> tuple[jax.Array, jax.Array]:
-    """Centres c (K,) and widths h (K,) of the Gaussian basis functions (module docstring)."""
+def basis_centers_widths(config: DMPConfig, dtype=None) -> tuple[jax.Array, jax.Array]:
+    """Centres c (K,) and widths h (K,) of the Gaussian basis functions (module docstring).
+
+    dtype: default: JAX's default float, float64 under ``jax_enable_x64``.
+    """
+    dtype = jnp.result_type(float) if dtype is None else dtype
     k = config.n_basis
     i = np.arange(k) / (k - 1)
     c = config.phase_end**i if config.centers == "time" else 1.0 - (1.0 - config.phase_end) * i
@@ -645,7 +657,7 @@ def imitate(
     if not dt > 0:
         raise ValueError(f"dt={dt!r} must be positive")
     if not jnp.issubdtype(demo.dtype, jnp.floating):
-        demo = demo.astype(jnp.float32)
+        demo = demo.astype(jnp.result_type(float))  # integer demo: JAX's default float
     dtype = demo.dtype
     tau = jnp.asarray((n_samples - 1) * dt if tau is None else tau, dtype)
     if not isinstance(tau, jax.core.Tracer) and not float(tau) > 0:

@@ -319,7 +319,7 @@ def default_params(
     ridge: float = 1e-6,
     alpha0: float = 3.0,
     sigma_init=None,
-    dtype=jnp.float32,
+    dtype=None,
 ) -> Params:
     """Validated :class:`Params` with the thesis' constants (α₀ = 3, γ = 0.99) and the module's choices.
 
@@ -330,12 +330,14 @@ def default_params(
       action_low, action_high: (da,) action box (scalars are broadcast).
       tau, gamma, ridge, alpha0: scalars (see :class:`Params`).
       sigma_init: (da,) or scalar σ_init; default (high − low) / 2.
-      dtype: float dtype of all fields.
+      dtype: float dtype of all fields; default: JAX's default float, float64 under
+        ``jax_enable_x64`` (resolved at call time).
 
     Raises:
       ValueError: see :func:`check_params`.
     """
     del config
+    dtype = jnp.result_type(float) if dtype is None else dtype
     sm = jnp.asarray(state_metric, dtype)
     am = jnp.asarray(action_metric, dtype)
     if sm.ndim != 1 or am.ndim != 1:

@@ -172,3 +172,34 @@ def test_float32_and_float64_dtypes():
     with float64():
         p = nlink.four_link_balancer(jnp.float64)
         assert nlink.derivative(p, jnp.zeros(8), jnp.zeros(4)).dtype == jnp.float64
+
+
+def test_default_dtype_follows_x64_and_mixed_dtypes_raise():
+    """Defaults are JAX's default float; a chain refuses a state of the other precision."""
+    for build in (lambda **kw: nlink.make_chain([1.0, 1.0], [1.0, 2.0], **kw), nlink.two_link_balancer):
+        assert build().mass.dtype == jnp.float32
+        assert build(dtype=jnp.float32).gravity.dtype == jnp.float32
+        with float64():
+            assert build().mass.dtype == jnp.float64
+            assert build().gravity.dtype == jnp.float64
+            assert build(dtype=jnp.float32).mass.dtype == jnp.float32  # explicit dtype wins
+    with float64():
+        assert nlink.four_link_balancer().length.dtype == jnp.float64
+        p32, p64 = nlink.four_link_balancer(jnp.float32), nlink.four_link_balancer()
+        x32, x64, tau = jnp.zeros(8, jnp.float32), jnp.zeros(8, jnp.float64), jnp.zeros(4)
+        assert nlink.derivative(p64, x64, tau).dtype == jnp.float64
+        assert nlink.derivative(p32, x32, tau.astype(jnp.float32)).dtype == jnp.float32
+        calls = [
+            lambda p, x: nlink.derivative(p, x, tau),
+            lambda p, x: nlink.forward_dynamics(p, x[:4], x[4:], tau),
+            lambda p, x: nlink.energy(p, x),
+            lambda p, x: nlink.mass_matrix(p, x[:4]),
+            lambda p, x: nlink.bias_forces(p, x[:4], x[4:]),
+            lambda p, x: nlink.joint_positions(p, x[:4]),
+            lambda p, x: nlink.push_velocity_jump(p, x[:4], 2, 0.5, jnp.array([1.0, 0.0])),
+        ]
+        for call in calls:
+            with pytest.raises(ValueError, match="chain dtype float32 != state dtype float64"):
+                call(p32, x64)
+            with pytest.raises(ValueError, match="chain dtype float64 != state dtype float32"):
+                jax.jit(call)(p64, x32)  # at trace time

@@ -296,3 +296,12 @@ def test_nonfinite_dynamics_keep_the_last_finite_iterate():
     )
     assert bool(plan.nonfinite)
     assert np.all(np.isfinite(np.asarray(plan.states))) and np.all(np.isfinite(np.asarray(plan.controller.gains)))
+
+
+def test_default_dtype_follows_x64():
+    """default_params / make_limits default to JAX's default float; an explicit dtype wins."""
+    for make in (lambda **kw: aico.default_params(2, **kw), lambda **kw: aico.make_limits(2, 1, **kw)):
+        assert all(leaf.dtype == jnp.float32 for leaf in jax.tree_util.tree_leaves(make()))
+        with float64():
+            assert all(leaf.dtype == jnp.float64 for leaf in jax.tree_util.tree_leaves(make()))
+            assert all(leaf.dtype == jnp.float32 for leaf in jax.tree_util.tree_leaves(make(dtype=jnp.float32)))

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from mpjax.primitives import dmp
+from tests.conftest import float64
 
 D, K = 3, 10
 Y0 = np.array([0.0, 1.0, 2.0])
@@ -268,3 +269,16 @@ def test_bad_input():
         dmp.rollout_batch(config, dmp.default_params(config))
     with pytest.raises(ValueError, match="preset"):
         dmp.preset("walking", 2)
+
+
+def test_default_dtype_follows_x64():
+    """default_params (and integer inputs) take JAX's default float; an explicit dtype wins."""
+    config = dmp.DMPConfig(n_dims=D, n_basis=K)
+    leaves = lambda p: jax.tree_util.tree_leaves(p)  # noqa: E731
+    assert all(leaf.dtype == jnp.float32 for leaf in leaves(dmp.default_params(config)))
+    assert dmp.make_params(config, np.zeros((D, K), int), 0.0, 1.0).weights.dtype == jnp.float32
+    with float64():
+        assert all(leaf.dtype == jnp.float64 for leaf in leaves(dmp.default_params(config)))
+        assert all(leaf.dtype == jnp.float32 for leaf in leaves(dmp.default_params(config, dtype=jnp.float32)))
+        assert dmp.make_params(config, np.zeros((D, K), int), 0.0, 1.0).weights.dtype == jnp.float64
+        assert dmp.basis_centers_widths(config)[0].dtype == jnp.float64

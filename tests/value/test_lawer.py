@@ -267,3 +267,12 @@ def test_bad_input_raises():
         lawer.fit(cfg, _params(cfg).replace(tau=jnp.asarray(0.0)), t)
     with pytest.raises(ValueError, match="r has shape"):
         fqi.make_transitions(np.zeros((4, 2)), np.zeros((4, 1)), np.zeros(5), np.zeros((4, 2)))
+
+
+def test_default_dtype_follows_x64():
+    """default_params defaults to JAX's default float; an explicit dtype wins."""
+    make = lambda **kw: lawer.default_params(lawer.Config(), [3.0, 3.0], [2.0], -1.0, 1.0, **kw)  # noqa: E731
+    assert all(leaf.dtype == jnp.float32 for leaf in jax.tree_util.tree_leaves(make()))
+    with float64():
+        assert all(leaf.dtype == jnp.float64 for leaf in jax.tree_util.tree_leaves(make()))
+        assert all(leaf.dtype == jnp.float32 for leaf in jax.tree_util.tree_leaves(make(dtype=jnp.float32)))
