@@ -83,15 +83,17 @@ def test_unknown_names_exit_nonzero_listing_valid_ones(capsys, argv, message):
 def test_reproduce_writes_the_report_of_a_registered_experiment(capsys, tmp_path, monkeypatch):
     """The ``reproduce`` command path; the real reproductions' contracts are checked on the
     outputs of the demo (tests/test_demo.py) and of their own smoke tests."""
-    from mpjax.host.report import Report, within
+    from mpjax.host.claims import ClaimSpec, Within, evaluate
+    from mpjax.host.report import Report
     from tasks.experiments import EXPERIMENTS, Experiment, load_all
 
     load_all()
     seen = []
+    claims = [ClaimSpec("c1", "one claim", 1.0, Within(rel=0.1), ours="x")]
 
     def run(args):
         seen.append(args)
-        return Report(experiment="tiny", quick=args.quick, claims=[within("c1", "one claim", 1.0, 1.05, rel=0.1)])
+        return Report(experiment="tiny", quick=args.quick, claims=evaluate(claims, {"x": 1.05}))
 
     monkeypatch.setitem(EXPERIMENTS._entries, "tiny", Experiment("tiny", "a test experiment", run, "nowhere"))
     code, out, _ = run_cli(

@@ -94,6 +94,8 @@ def test_eval_only_and_config_mismatch(tmp_path):
     assert evaluated.history == [] and evaluated.iteration == 10
     assert evaluated.eval_metrics == pytest.approx(result.eval_metrics)
     assert json.loads((tmp_path / "r" / "eval.json").read_text())["iteration"] == 10
+    resumed = _run_in_process(tmp_path / "r", 15, resume=True)  # history: the log's 10 iterations, then 5 new
+    assert [r["iteration"] for r in resumed.history] == list(range(15)) and resumed.history[:10] == result.history
     with pytest.raises(ValueError, match="config"):
         _run_in_process(tmp_path / "r", 20, resume=True, config={**job.CONFIG, "decay": 0.5})
     with pytest.raises(FileNotFoundError):

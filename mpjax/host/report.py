@@ -7,51 +7,23 @@ figures. ``results.json`` is
      "claims": [{"id", "description", "paper", "ours", "band", "pass"}], ...}
 
 with one claim per number or ordering the seed reports; ``pass`` is computed from ``ours``
-and the band, never written by hand.
+and the band, never written by hand: an experiment declares its claims as a table and
+:func:`mpjax.host.claims.evaluate` judges it (:class:`Claim` lives there).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import os
 from pathlib import Path
 from typing import Any
 
 from mpjax.host.bench import commit, device, versions
-from mpjax.host.jsonio import dumps, json_safe
+from mpjax.host.claims import Claim, cell, markdown_table
+from mpjax.host.jsonio import dumps
 
-
-@dataclasses.dataclass(frozen=True)
-class Claim:
-    """One checkable statement of a seed text and what we measured for it."""
-
-    id: str
-    description: str
-    paper: Any
-    ours: Any
-    band: str
-    passed: bool
-
-    def to_json(self) -> dict:
-        return {
-            "id": self.id,
-            "description": self.description,
-            "paper": json_safe(self.paper),
-            "ours": json_safe(self.ours),
-            "band": self.band,
-            "pass": bool(self.passed),
-        }
-
-
-def within(claim_id: str, description: str, paper: float, ours: float, rel: float = 0.0, abs_tol: float = 0.0) -> Claim:
-    """A numeric claim that passes when |ours − paper| <= max(rel·|paper|, abs_tol)."""
-    tol = max(rel * abs(paper), abs_tol)
-    parts = (f"±{rel:.0%} relative" if rel else "", f"±{abs_tol:g} absolute" if abs_tol else "")
-    band = " or ".join(b for b in parts if b)
-    passed = math.isfinite(ours) and abs(ours - paper) <= tol
-    return Claim(claim_id, description, paper, ours, f"{band} (tolerance {tol:.3g})", passed)
+__all__ = ["Claim", "Report", "write", "write_index"]
 
 
 @dataclasses.dataclass
@@ -91,14 +63,8 @@ def write(report: Report, out_dir: str | os.PathLike, wall_time_s: float) -> tup
         f"{n_pass}/{len(claims)} claims pass. Device: {results['device']['kind']}; "
         f"jax {results['versions']['jax']}; commit `{results['commit']}`; {wall_time_s:.1f} s.",
         "",
-        "| claim | description | paper | ours | band | pass |",
-        "|---|---|---|---|---|---|",
+        *markdown_table(report.claims),
     ]
-    for c in claims:
-        lines.append(
-            f"| {c['id']} | {c['description']} | {_md(c['paper'])} | {_md(c['ours'])} | {c['band']} | "
-            f"{'✅' if c['pass'] else '❌ miss'} |"
-        )
     if report.summary_md:
         lines += ["", report.summary_md.strip()]
     for name in report.figures:
@@ -129,15 +95,7 @@ def write_index(out_dir: str | os.PathLike) -> Path:
         for i, c in enumerate(claims):
             head = (name, mode, f"{n_pass}/{len(claims)}") if i == 0 else ("", "", "")
             mark = "✅" if c["pass"] else "❌ miss"
-            lines.append(f"| {' | '.join(head)} | {c['id']} | {_md(c['paper'])} | {_md(c['ours'])} | {mark} |")
+            lines.append(f"| {' | '.join(head)} | {c['id']} | {cell(c['paper'])} | {cell(c['ours'])} | {mark} |")
     index = out_dir / "README.md"
     index.write_text("\n".join(lines) + "\n")
     return index
-
-
-def _md(v: Any) -> str:
-    if isinstance(v, float):
-        return f"{v:.4g}"
-    if isinstance(v, list | tuple):
-        return "[" + ", ".join(_md(x) for x in v) + "]"
-    return str(v)

@@ -10,7 +10,8 @@ is the one place that iterates them on the host:
   renames it when complete, so a kill mid-write never corrupts the last good checkpoint;
 * ``resume=True`` continues from the latest checkpoint **bit-identically** on the same
   device (the state, key and iteration are restored exactly, and the metrics log is cut
-  back to the checkpoint);
+  back to the checkpoint); the returned history still holds every iteration's metrics
+  (those before the checkpoint read back from the log);
 * ``eval_only=True`` loads the latest checkpoint and only evaluates it.
 
 Example::
@@ -80,8 +81,9 @@ class RunOptions:
 
 @dataclasses.dataclass
 class RunResult:
-    """What :func:`run` returns: the final state and key, the iteration reached, the
-    metrics of the iterations run in this call, and the evaluation metrics (if any)."""
+    """What :func:`run` returns: the final state and key, the iteration reached, the metrics
+    of iterations 0 … iteration − 1 (a resumed run's earlier ones from its log; none with
+    ``eval_only``), and the evaluation metrics (if any)."""
 
     state: PyTree
     key: Key
@@ -201,14 +203,23 @@ def _floats(metrics: Metrics) -> dict[str, float]:
     return out
 
 
-def _truncate_log(path: Path, iteration: int) -> None:
-    """Keep only the log lines of iterations < ``iteration`` (those the checkpoint covers)."""
+def _truncate_log(path: Path, iteration: int) -> list[dict]:
+    """Keep only the log lines of iterations < ``iteration`` (those the checkpoint covers);
+    returns their records as :func:`run` records them (non-finite values back to floats)."""
     if not path.exists():
-        return
+        return []
     kept = [line for line in path.read_text().splitlines() if line and json.loads(line)["iteration"] < iteration]
     tmp = path.with_suffix(".tmp")
     tmp.write_text("".join(line + "\n" for line in kept))
     tmp.replace(path)
+    return [{k: _from_json(v) for k, v in json.loads(line).items()} for line in kept]
+
+
+def _from_json(value: Any) -> Any:
+    """Undo :mod:`mpjax.host.jsonio`'s strings for non-finite floats ("inf", "-inf", "nan")."""
+    if isinstance(value, list):
+        return [_from_json(v) for v in value]
+    return float(value) if value in ("inf", "-inf", "nan") else value
 
 
 # ---------------------------------------------------------------------------------------
@@ -262,10 +273,9 @@ def run(
             return RunResult(state, key, iteration, [], eval_metrics)
         if not options.resume:
             log_path.unlink(missing_ok=True)
-        _truncate_log(log_path, iteration)
+        history: list[dict[str, float]] = _truncate_log(log_path, iteration)
         (run_dir / "config.json").write_text(json.dumps(config, indent=2, sort_keys=True))
 
-        history: list[dict[str, float]] = []
         with _Progress(options, start=iteration) as bar, log_path.open("a") as log:
             while iteration < options.iterations:
                 key, sub = jax.random.split(key)

@@ -8,8 +8,12 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 from mpjax._registry import Registry
+
+if TYPE_CHECKING:
+    from mpjax.host.report import Report
 
 
 @dataclasses.dataclass(frozen=True)
@@ -23,7 +27,7 @@ class ExperimentArgs:
 class Experiment:
     name: str
     description: str
-    run: Callable[[ExperimentArgs], object]
+    run: Callable[[ExperimentArgs], Report]
     source: str  # where in the seeds the claims come from
 
 

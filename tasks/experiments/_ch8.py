@@ -1,4 +1,4 @@
-"""Shared pieces of the thesis Ch. 8 reproductions: learners, the trial driver, claims.
+"""Shared pieces of the thesis Ch. 8 reproductions: learners, the trial driver, learning curves.
 
 A **learner** is a policy-search method with its evaluation: one generation (sample λ
 parameter vectors, plan/track each, execute n noisy rollouts of each, compute the costs,
@@ -8,13 +8,13 @@ call per generation for all trials**. Generations are grouped in chunks of ``chu
 host step (a ``lax.scan`` inside the call) and iterated by :mod:`mpjax.host.runloop`, which
 logs every chunk and checkpoints the trials' state, so an interrupted reproduction resumes
 where it stopped; the run directory is named after the commit, so a changed code base starts
-afresh (a dirty tree counts as its commit).
+afresh (a dirty tree counts as its commit). The learning curves are the metrics the run loop
+returns (a resumed run's earlier chunks included).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -27,7 +27,6 @@ import numpy as np
 from mpjax._struct import field_names
 from mpjax.host import runloop
 from mpjax.host.bench import commit
-from mpjax.host.report import Claim
 from mpjax.search import base
 
 RUNS = Path("runs") / "reproduce"
@@ -85,13 +84,19 @@ def generation_fn(learner: Learner):
     return jax.vmap(one)
 
 
-def run_trials(step, carry0, trials: int, generations: int, seed: int, run_dir: Path, run_config: dict, chunk: int):
+def run_trials(
+    step: Callable, carry0: Any, trials: int, generations: int, seed: int, run_dir: Path, run_config: dict, chunk: int
+) -> tuple[Any, dict]:
     """Iterate ``step(carries, keys (trials, …)) -> (carries, metrics)`` for ``generations`` generations.
 
     ``chunk`` generations run per host step (a ``lax.scan`` in one call); :mod:`mpjax.host.runloop`
     logs and checkpoints every chunk and resumes an interrupted run. Returns the final carries and
     per generation the metrics ``best_f``, ``mean_f`` (G, trials) and ``evaluations`` (G,) (the
-    first trial's; all trials evaluate alike), plus the wall time.
+    first trial's; all trials evaluate alike), plus the wall time; the curves are the metrics
+    the run loop returns.
+
+    Raises:
+      RuntimeError: a resumed run whose metrics log lacks chunks its checkpoint covers.
     """
     chunk = max(1, min(chunk, generations))
     n_chunks = -(-generations // chunk)
@@ -108,10 +113,15 @@ def run_trials(step, carry0, trials: int, generations: int, seed: int, run_dir: 
         jax.jit(chunk_step), carry0, jax.random.PRNGKey(seed + 1), options, config=run_config | {"chunk": chunk}
     )
     wall = time.perf_counter() - t0
-    lines = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines() if line]
+    if len(result.history) != n_chunks:  # a resumed run whose log lost lines its checkpoint covers
+        raise RuntimeError(
+            f"{run_dir}: the run loop returned metrics of {len(result.history)} chunks for {n_chunks}; "
+            "its metrics.jsonl is incomplete: delete the run directory to start afresh"
+        )
 
     def series(name):
-        return np.concatenate([np.asarray(r[name], float).reshape(chunk, trials) for r in lines])[:generations]
+        chunks = [np.asarray(r[name], float).reshape(chunk, trials) for r in result.history]
+        return np.concatenate(chunks)[:generations]
 
     curve = {"best": series("best_f"), "mean": series("mean_f"), "evaluations": series("evaluations")[:, 0]}
     return result.state, curve | {"wall_s": wall}
@@ -161,11 +171,6 @@ def episodes_to_reach(curve: dict, threshold: float) -> float:
     mean_best = np.mean(curve["best"], axis=1)
     hit = np.nonzero(mean_best <= threshold)[0]
     return float(curve["episodes"][hit[0]]) if hit.size else float("inf")
-
-
-def ordering(claim_id: str, description: str, paper: str, ours: str, passed: bool) -> Claim:
-    """A qualitative claim (an ordering or a property), checked by the caller."""
-    return Claim(claim_id, description, paper, ours, "ordering / property as stated", bool(passed))
 
 
 def curve_figure(curves: dict[str, dict], title: str):

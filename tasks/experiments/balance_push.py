@@ -21,7 +21,8 @@ import numpy as np
 
 from mpjax.dynamics import nlink
 from mpjax.dynamics.integrators import integrate
-from mpjax.host.report import Report, within
+from mpjax.host.claims import ClaimSpec, Within, evaluate, table
+from mpjax.host.report import Report
 from tasks import registry
 from tasks.experiments import Experiment, ExperimentArgs, register
 
@@ -30,23 +31,37 @@ CHAIN_INDEX = {"ankle": 0, "knee": 1, "hip": 2, "arm": 3}
 FORCE = 25.0  # N·s, all Ch. 8 experiments
 
 
+# Table 8.6, one claim per joint: ours is the model's jump per N·s (results["jump"][joint]).
+CLAIMS = table(
+    ClaimSpec(
+        f"table8.6-{joint}",
+        f"{joint} velocity jump per N·s of a shoulder push (Table 8.6)",
+        paper,
+        Within(rel=0.15, abs=0.1e-2),
+        ours=("jump", joint),
+    )
+    for joint, paper in PAPER_PER_NS.items()
+)
+
+
 def run(args: ExperimentArgs) -> Report:
     task = registry.make("balance-4link", push_low=FORCE, push_high=FORCE, control_noise_std=0.0)
     state = task.reset(jax.random.PRNGKey(args.seed))
     jump = np.asarray(state.x[4:]) / FORCE  # per N·s, chain order
-    claims = [
-        within(
-            f"table8.6-{joint}",
-            f"{joint} velocity jump per N·s of a shoulder push (Table 8.6)",
-            paper,
-            float(jump[CHAIN_INDEX[joint]]),
-            rel=0.15,
-            abs_tol=0.1e-2,
-        )
-        for joint, paper in PAPER_PER_NS.items()
-    ]
+    results = {"jump": {joint: float(jump[CHAIN_INDEX[joint]]) for joint in PAPER_PER_NS}}
+    return Report(
+        experiment="balance-push",
+        quick=args.quick,
+        claims=evaluate(CLAIMS, results),
+        summary_md=_summary(task, jump),
+        figures={"push_response": _figure(task, jump)},
+        data={"jump_per_ns_chain_order": jump.tolist(), "force": FORCE},
+    )
+
+
+def _summary(task, jump: np.ndarray) -> str:
     p = task.params.chain
-    summary = "\n".join(
+    return "\n".join(
         [
             "Model (chain order ankle, knee, hip, shoulder; `mpjax.dynamics.nlink.four_link_balancer`):",
             "",
@@ -65,14 +80,6 @@ def run(args: ExperimentArgs) -> Report:
             )
             + " rad/s.",
         ]
-    )
-    return Report(
-        experiment="balance-push",
-        quick=args.quick,
-        claims=claims,
-        summary_md=summary,
-        figures={"push_response": _figure(task, jump)},
-        data={"jump_per_ns_chain_order": jump.tolist(), "force": FORCE},
     )
 
 

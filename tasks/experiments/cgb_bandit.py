@@ -62,7 +62,6 @@ optimum); the trial counts within ±5 trials. The ordering claims carry the comp
 
 from __future__ import annotations
 
-import itertools
 import time
 
 import jax
@@ -70,10 +69,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from mpjax.grasping import bandits, cgb
-from mpjax.host.report import Report, within
+from mpjax.host.claims import REST, AtLeast, ClaimSpec, Holds, Ordering, Within, evaluate, table
+from mpjax.host.report import Report
 from tasks import bandit_1d
 from tasks.experiments import Experiment, ExperimentArgs, register
-from tasks.experiments._ch8 import ordering
 
 NAME = "cgb-bandit"
 PAPER = {"CGB": 0.9122, "UCBC": 0.6419, "Zooming": 0.6065, "CAB1": 0.4987, "exploit_trial": 33, "converge_trial": 37}
@@ -89,6 +88,71 @@ GRIDS = {  # the references' constants first (UCB1: c = 2; KSU: c_r = 8), then s
     "zooming": {"radius_constant": (8.0, 2.0, 0.5, 0.2, 0.1, 0.05, 0.02, 0.01)},
 }
 ORDER = ("CGB", "UCBC", "Zooming", "CAB1")
+MAX_REWARD = bandit_1d.max_expected_reward()  # the dashed line of Fig. 8: 0.9875
+
+# The claims, read from the reported data (:func:`run`): ``first50``, ``mean1000`` and
+# ``last100_of_1000`` map each policy to its mean expected reward; ``cgb`` holds CGB's statistics.
+CLAIMS = table(
+    (
+        ClaimSpec(
+            f"table1-{k.lower()}",
+            f"{k}: mean expected reward, first 50 trials",
+            PAPER[k],
+            Within(abs=tol),
+            ours=("first50", k),
+        )
+        for k, tol in (("CGB", 0.05), ("UCBC", 0.10), ("Zooming", 0.10), ("CAB1", 0.10))
+    ),
+    ClaimSpec(
+        "table1-order",
+        "first-50 mean reward: CGB > UCBC > Zooming > CAB1",
+        "0.9122 > 0.6419 > 0.6065 > 0.4987",
+        Ordering(ORDER),
+        ours="first50",
+        shown=lambda r: " > ".join(
+            f"{k} {r['first50'][k]:.4f}" for k in sorted(r["first50"], key=lambda k: -r["first50"][k])
+        ),
+    ),
+    ClaimSpec(
+        "sec4.1.2-exploitation",
+        "CGB: trial of first μ/M ≥ 97.5 % (mean over functions)",
+        PAPER["exploit_trial"],
+        Within(abs=5),
+        ours=("cgb", "exploit_first_mean"),
+    ),
+    ClaimSpec(
+        "sec4.1.2-convergence",
+        "CGB: trial of first μ(x*) > merit of the other maxima (mean over functions)",
+        PAPER["converge_trial"],
+        Within(abs=5),
+        ours=("cgb", "converged_first_mean"),
+    ),
+    ClaimSpec(
+        "sec4.1.2-zooming-best-1000",
+        "over 1000 trials Zooming is the best baseline (mean expected reward)",
+        "Zooming best",
+        Ordering(("Zooming", REST), fmt=".4f"),
+        ours="mean1000",
+    ),
+    ClaimSpec(
+        "fig8-baselines-below-cgb",
+        "after 1000 trials (last 100) every baseline is below CGB at trials 51–55",
+        f"below CGB (max possible {MAX_REWARD:.4f})",
+        Ordering(("CGB", REST)),
+        ours=lambda r: r["last100_of_1000"] | {"CGB": r["cgb"]["trials51_55"]},
+        shown=lambda r: (
+            ", ".join(f"{k} {v:.4f}" for k, v in r["last100_of_1000"].items()) + f"; CGB {r['cgb']['trials51_55']:.4f}"
+        ),
+    ),
+    ClaimSpec(
+        "sec4.1.2-two-peaks",
+        "on several two-peak functions CGB converges onto both near-optimal peaks",
+        "several",
+        Holds(AtLeast(2)),
+        ours=("cgb", "converged_onto_both"),
+        shown="{cgb[converged_onto_both]} of {cgb[two_peak_functions]} two-peak functions (of {n_functions})",
+    ),
+)
 
 
 # ---------------------------------------------------------------------------------------
@@ -270,29 +334,48 @@ def run(args: ExperimentArgs) -> Report:
     fns_tune = bandit_1d.sample_functions(k_tune_fns, n_fns, task_config)
     data: dict = {"n_functions": n_fns, "baseline_repeats": n_repeats}
 
-    curves, tuned, tuning = _run_baselines(task_config, fns_tune, fns, k_base, n_repeats)
-    data["tuned"], data["tuning"] = tuned, tuning
-
+    curves, data["tuned"], data["tuning"] = _run_baselines(task_config, fns_tune, fns, k_base, n_repeats)
     t0 = time.perf_counter()
     trace = jax.tree_util.tree_map(np.asarray, _cgb_study(task_config, GP_NOISE_VAR)(fns, k_cgb))
     data["cgb_wall_s"] = time.perf_counter() - t0
     curves["CGB"] = trace["expected"]  # (F, 55)
+    data |= _reward_means(curves)
+    data["cgb"] = _cgb_statistics(task_config, fns, trace, data["first50"]["CGB"])
+    if not quick:  # sensitivity: the spec's noise-matched GP noise variance
+        data["cgb_noise_matched"] = _noise_matched(task_config, fns, k_cgb)
+    data["baseline_mean_curves"] = {k: curves[k].mean(axis=0).tolist() for k in ("UCBC", "CAB1", "Zooming")}
+    return Report(
+        experiment=NAME,
+        quick=quick,
+        claims=evaluate(CLAIMS, data),
+        summary_md=_summary(data, quick),
+        figures={"fig8_reward": _figure(curves, data["cgb"], MAX_REWARD)},
+        data=data,
+    )
+
+
+def _reward_means(curves: dict) -> dict:
+    """Mean expected rewards per policy: over the first 50 trials, over 1000 and the last 100 of them."""
+    baselines = ("UCBC", "CAB1", "Zooming")
+    return {
+        "first50": {k: float(c[:, :TABLE_TRIALS].mean()) for k, c in curves.items()},
+        "mean1000": {k: float(curves[k].mean()) for k in baselines},
+        "last100_of_1000": {k: float(curves[k][:, -100:].mean()) for k in baselines},
+    }
+
+
+def _cgb_statistics(task_config, fns, trace: dict, first50: float) -> dict:
+    """CGB's rewards, exploitation and convergence trials, two-peak functions (trace: (F, …) per trial)."""
+    rewards = trace["expected"]  # (F, 55)
     exploit_first = _first_trial(trace["exploitation"] >= EXPLOIT)
     conv_first, conv_stays = _first_trial(trace["converged"]), _stays(trace["converged"])
     mean_exploit = trace["exploitation"].mean(axis=0)
     crossing = int(np.argmax(mean_exploit >= EXPLOIT)) + N_INIT + 1 if (mean_exploit >= EXPLOIT).any() else None
     n_two, n_both = _two_peaks(task_config, fns, trace["action"])
-
-    first50 = {k: float(c[:, :TABLE_TRIALS].mean()) for k, c in curves.items()}
-    mean1000 = {k: float(curves[k].mean()) for k in ("UCBC", "CAB1", "Zooming")}
-    final = {k: float(curves[k][:, -100:].mean()) for k in ("UCBC", "CAB1", "Zooming")}
-    cgb_final = float(curves["CGB"][:, -5:].mean())
-    best = bandit_1d.max_expected_reward()
-    data["first50"], data["mean1000"], data["last100_of_1000"] = first50, mean1000, final
-    data["cgb"] = {
-        "first50": first50["CGB"],
-        "mean55": float(curves["CGB"].mean()),
-        "trials51_55": cgb_final,
+    return {
+        "first50": first50,
+        "mean55": float(rewards.mean()),
+        "trials51_55": float(rewards[:, -5:].mean()),
         "exploit_first_mean": float(exploit_first.mean()),
         "exploit_first_median": float(np.median(exploit_first)),
         "exploit_never": int(np.sum(exploit_first > CGB_TRIALS)),
@@ -306,72 +389,21 @@ def run(args: ExperimentArgs) -> Report:
         "converged_onto_both": n_both,
         "gp_noise_var": GP_NOISE_VAR,
         "decision_time_s": _decision_time(task_config, jax.tree_util.tree_map(lambda a: a[0], fns), GP_NOISE_VAR),
-        "mean_curve": curves["CGB"].mean(axis=0).tolist(),
+        "mean_curve": rewards.mean(axis=0).tolist(),
         "mean_exploitation": mean_exploit.tolist(),
         "fraction_converged": trace["converged"].mean(axis=0).tolist(),
     }
-    if not quick:  # sensitivity: the spec's noise-matched GP noise variance
-        alt = jax.tree_util.tree_map(np.asarray, _cgb_study(task_config, bandit_1d.NOISE_WIDTH**2 / 12)(fns, k_cgb))
-        ex_alt = _first_trial(alt["exploitation"] >= EXPLOIT)
-        data["cgb_noise_matched"] = {
-            "gp_noise_var": bandit_1d.NOISE_WIDTH**2 / 12,
-            "first50": float(alt["expected"][:, :TABLE_TRIALS].mean()),
-            "exploit_first_mean": float(ex_alt.mean()),
-            "converged_first_mean": float(_first_trial(alt["converged"]).mean()),
-        }
-    data["baseline_mean_curves"] = {k: curves[k].mean(axis=0).tolist() for k in ("UCBC", "CAB1", "Zooming")}
 
-    claims = [
-        within(f"table1-{k.lower()}", f"{k}: mean expected reward, first 50 trials", PAPER[k], first50[k], abs_tol=tol)
-        for k, tol in (("CGB", 0.05), ("UCBC", 0.10), ("Zooming", 0.10), ("CAB1", 0.10))
-    ]
-    claims += [
-        ordering(
-            "table1-order",
-            "first-50 mean reward: CGB > UCBC > Zooming > CAB1",
-            "0.9122 > 0.6419 > 0.6065 > 0.4987",
-            " > ".join(f"{k} {first50[k]:.4f}" for k in sorted(first50, key=lambda k: -first50[k])),
-            all(first50[a] > first50[b] for a, b in itertools.pairwise(ORDER)),
-        ),
-        within(
-            "sec4.1.2-exploitation",
-            "CGB: trial of first μ/M ≥ 97.5 % (mean over functions)",
-            PAPER["exploit_trial"],
-            float(exploit_first.mean()),
-            abs_tol=5,
-        ),
-        within(
-            "sec4.1.2-convergence",
-            "CGB: trial of first μ(x*) > merit of the other maxima (mean over functions)",
-            PAPER["converge_trial"],
-            float(conv_first.mean()),
-            abs_tol=5,
-        ),
-        ordering(
-            "sec4.1.2-zooming-best-1000",
-            "over 1000 trials Zooming is the best baseline (mean expected reward)",
-            "Zooming best",
-            ", ".join(f"{k} {v:.4f}" for k, v in mean1000.items()),
-            mean1000["Zooming"] > max(mean1000["UCBC"], mean1000["CAB1"]),
-        ),
-        ordering(
-            "fig8-baselines-below-cgb",
-            "after 1000 trials (last 100) every baseline is below CGB at trials 51–55",
-            f"below CGB (max possible {best:.4f})",
-            ", ".join(f"{k} {v:.4f}" for k, v in final.items()) + f"; CGB {cgb_final:.4f}",
-            all(v < cgb_final for v in final.values()),
-        ),
-        ordering(
-            "sec4.1.2-two-peaks",
-            "on several two-peak functions CGB converges onto both near-optimal peaks",
-            "several",
-            f"{n_both} of {n_two} two-peak functions (of {n_fns})",
-            n_both >= 2,
-        ),
-    ]
-    figures = {"fig8_reward": _figure(curves, data["cgb"], best)}
-    summary = _summary(data, quick)
-    return Report(experiment=NAME, quick=quick, claims=claims, summary_md=summary, figures=figures, data=data)
+
+def _noise_matched(task_config, fns, key) -> dict:
+    """CGB with the noise-matched GP noise variance w²/12 (full run only; data, no claim)."""
+    alt = jax.tree_util.tree_map(np.asarray, _cgb_study(task_config, bandit_1d.NOISE_WIDTH**2 / 12)(fns, key))
+    return {
+        "gp_noise_var": bandit_1d.NOISE_WIDTH**2 / 12,
+        "first50": float(alt["expected"][:, :TABLE_TRIALS].mean()),
+        "exploit_first_mean": float(_first_trial(alt["exploitation"] >= EXPLOIT).mean()),
+        "converged_first_mean": float(_first_trial(alt["converged"]).mean()),
+    }
 
 
 def _summary(data: dict, quick: bool) -> str:

@@ -11,9 +11,10 @@ Sub-experiments (each also registered on its own, ``mpjax reproduce lawer-<part>
 * ``runtime`` — the run-time table (thesis §4.6): one full pendulum learning run (c₂ = 0.005)
   of LAWER and of CE-Tree in this process, wall time and ratio.
 
-Claims (thesis §4.5–4.6; spec part 1 §3.11 and §4 items 2–8): see :func:`_claims_*`; every
-ordering claim compares trial means of the greedy (exploration-free) evaluation return, the
-accumulated undiscounted reward of one episode from the fixed start after each cycle.
+Claims (thesis §4.5–4.6; spec part 1 §3.11 and §4 items 2–8): the tables :data:`CLAIMS`, one
+per part, judged against the part's results; every ordering claim compares trial means of the
+greedy (exploration-free) evaluation return, the accumulated undiscounted reward of one
+episode from the fixed start after each cycle.
 
 Settings (thesis §4.5): γ = 0.99; pendulum L = 150, D = diag(30, 3), D_A = diag(2), 5 + 5
 episodes × 150 steps per cycle, 10 trials; acrobot L = 100, D = diag(20, 23.6, 10, 10.5),
@@ -82,6 +83,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import jax
@@ -90,11 +92,12 @@ import numpy as np
 
 from mpjax.host import runloop
 from mpjax.host.bench import commit
-from mpjax.host.report import Claim, Report, within
+from mpjax.host.claims import REST, AtLeast, AtMost, ClaimSpec, Holds, Ordering, Within, evaluate, table
+from mpjax.host.report import Report
 from mpjax.value import ce_fqi, lawer, online
 from tasks import registry
 from tasks.experiments import Experiment, ExperimentArgs, register
-from tasks.experiments._ch8 import ordering, run_id
+from tasks.experiments._ch8 import run_id
 
 NAME = "lawer"
 PARTS = ("pendulum", "tau", "acrobot", "puddle", "runtime")
@@ -311,77 +314,168 @@ def _early(curve: dict) -> float:
 
 
 # ---------------------------------------------------------------------------------------------
-# parts
+# claims: one table per part, read from the part's results (see each part's function)
 
 
-def _pendulum(mode: Mode, seed: int, trials: int | None, methods=METHODS) -> tuple[list, dict, dict]:
+def _relative_difference(a: float, b: float) -> float:
+    """|a − b| / |b| (b floored at 1e-9): "comparable" returns."""
+    return abs(a - b) / max(abs(b), 1e-9)
+
+
+def _ran(c2: float, *methods: str) -> Callable[[dict], bool]:
+    """``when`` of a pendulum claim: the c₂ and every one of ``methods`` ran in this mode."""
+    return lambda r: c2 in r and all(m in r[c2]["final"] for m in methods)
+
+
+def _pendulum_claims(c2: float) -> tuple[ClaimSpec, ...]:
+    want = 1 if c2 == C2S[0] else 2  # swings up with one swing at the low torque penalty, two at the high
+    return (
+        ClaimSpec(
+            f"fig4.1-c2={c2}-lawer~tree",
+            f"c2={c2}: LAWER's final return comparable to CE-Tree's (relative difference)",
+            "comparable",
+            AtMost(0.10, fmt=".2f"),
+            ours=lambda r: _relative_difference(r[c2]["final"]["LAWER"], r[c2]["final"]["CE-Tree"]),
+            when=_ran(c2, "LAWER", "CE-Tree"),
+        ),
+        ClaimSpec(
+            f"fig4.1-c2={c2}-lawer>=ce-lwr,net",
+            f"c2={c2}: LAWER slightly better than CE-LWR and CE-Net (final returns)",
+            "LAWER ≥ CE-LWR, CE-Net",
+            Ordering(("LAWER", REST), ">=", fmt=".1f"),
+            ours=lambda r: {m: v for m, v in r[c2]["final"].items() if m in ("LAWER", "CE-LWR", "CE-Net")},
+            when=lambda r: _ran(c2, "LAWER")(r) and not {"CE-LWR", "CE-Net"}.isdisjoint(r[c2]["final"]),
+        ),
+        *(
+            ClaimSpec(
+                f"fig4.1-c2={c2}-{m}-swings",
+                f"c2={c2}: {m}'s greedy policy swings up with {want} swing(s) (median over trials; −1: none)",
+                float(want),
+                Within(),
+                ours=(c2, "swings", m),
+                when=_ran(c2, m),
+            )
+            for m in METHODS
+        ),
+        ClaimSpec(
+            f"fig4.1-c2={c2}-smooth",
+            f"c2={c2}: LAWER's torques smoother than the CE methods' (mean |Δu| per step, N·m)",
+            "LAWER smooth, CE jerky",
+            Ordering(("LAWER", REST), "<", fmt=".3f"),
+            ours=(c2, "smooth"),
+            when=lambda r: _ran(c2, "LAWER")(r) and len(r[c2]["smooth"]) > 1,
+        ),
+    )
+
+
+CLAIMS = {
+    # results: {c2: {"final" | "swings" | "smooth": {method: value}}} for the c₂ values and methods run
+    "pendulum": table(_pendulum_claims(c2) for c2 in C2S),
+    # results: {"taus": the swept τ, "shortfall": the largest final-return shortfall vs the best τ}
+    "tau": table(
+        ClaimSpec(
+            "fig4.2a-tau-range",
+            lambda r: (
+                f"LAWER works for a large range of τ ({', '.join(map(str, r['taus']))}): largest final-return "
+                "shortfall vs the best τ"
+            ),
+            "works for a large range",
+            AtMost(0.25, fmt=".2f"),
+            ours="shortfall",
+        )
+    ),
+    # results: {"early" | "final": {method: mean return}}, in the order each claim prints them
+    "acrobot": table(
+        ClaimSpec(
+            "fig4.2b-acrobot-tree-early",
+            "acrobot: CE-Tree learns faster early (mean return over the first third of the cycles)",
+            "CE-Tree > LAWER early",
+            Ordering(("CE-Tree", "LAWER"), fmt=".1f"),
+            ours="early",
+        ),
+        ClaimSpec(
+            "fig4.2b-acrobot-lawer-end",
+            "acrobot: LAWER ends with the better policy (final return)",
+            "LAWER > CE-Tree at the end",
+            Ordering(("LAWER", "CE-Tree"), fmt=".1f"),
+            ours="final",
+        ),
+    ),
+    # results: {world: {"early" | "final" | "smooth": {method: value}}}
+    "puddle": table(
+        (
+            ClaimSpec(
+                f"fig4.3-{k}-tree-early",
+                f"{k}: CE-Tree has an advantage early (mean return over the first third of the cycles)",
+                "CE-Tree > LAWER early",
+                Ordering(("CE-Tree", "LAWER"), fmt=".1f"),
+                ours=(k, "early"),
+            )
+            for k in ("puddle-2d", "puddle-3d")
+        ),
+        ClaimSpec(
+            "fig4.3b-3d-tree-fails",
+            "puddle-3d: CE-Tree has problems finding a good policy, LAWER performs well (final returns; "
+            "CE-Tree worse by > 10 % of |LAWER|)",
+            "LAWER ≫ CE-Tree",
+            Holds(lambda v: v["LAWER"] - v["CE-Tree"] > 0.1 * abs(v["LAWER"]), fmt=".1f"),
+            ours=("puddle-3d", "final"),
+        ),
+        ClaimSpec(
+            "fig4.3cd-3d-smooth",
+            "puddle-3d: LAWER's forces smooth, CE-Tree's jerky (mean |Δa| per step, N)",
+            "LAWER smooth, CE-Tree near-random",
+            Ordering(("LAWER", "CE-Tree"), "<", fmt=".3f"),
+            ours=("puddle-3d", "smooth"),
+        ),
+    ),
+    # results: {"runtime_s": {method: mean wall time of a trial}, "ratio": CE-Tree / LAWER}
+    "runtime": table(
+        ClaimSpec(
+            "runtime-pendulum-ratio",
+            "pendulum full run: CE-Tree / LAWER wall time, same process (thesis 59900 s / 2780 s ≈ 21.5)",
+            PAPER_RUNTIME["pendulum"][1] / PAPER_RUNTIME["pendulum"][0],
+            AtLeast(10.0, note="an order of magnitude"),
+            ours="ratio",
+        ),
+        ClaimSpec(
+            "runtime-pendulum-lawer-100x",
+            "pendulum full LAWER run (incl. compilation) ≥ 100× faster than the thesis' 2780 s",
+            PAPER_RUNTIME["pendulum"][0] / 100.0,
+            AtMost(PAPER_RUNTIME["pendulum"][0] / 100.0, unit="s"),
+            ours=("runtime_s", "LAWER"),
+        ),
+    ),
+}
+
+
+# ---------------------------------------------------------------------------------------------
+# parts: each runs its learners and returns (results for its claims, figures, data)
+
+
+def _pendulum(mode: Mode, seed: int, trials: int | None) -> tuple[dict, dict, dict]:
     setting = SETTINGS["pendulum"]
     curves = {}
     for c2 in mode.c2s:
-        for method in methods:
+        for method in METHODS:
             if method in ("CE-LWR", "CE-Net") and "pendulum" not in mode.ce_tasks:
                 continue
             tag = f"{mode.name}/pendulum-c2-{c2}"
             curves[(c2, method)] = learn(setting, method, mode, seed, tag, trials, task_overrides={"c2": c2})
-    claims = []
+    results = {}
     for c2 in mode.c2s:
-        fin = {m: _final(curves[(c2, m)]) for m in methods if (c2, m) in curves}
-        lw, tr = fin.get("LAWER"), fin.get("CE-Tree")
-        if lw is not None and tr is not None:
-            rel = abs(lw - tr) / max(abs(tr), 1e-9)
-            claims.append(
-                Claim(
-                    f"fig4.1-c2={c2}-lawer~tree",
-                    f"c2={c2}: LAWER's final return comparable to CE-Tree's (relative difference)",
-                    "comparable",
-                    rel,
-                    "≤ 0.10",
-                    rel <= 0.10,
-                )
-            )
-        others = {m: fin[m] for m in ("CE-LWR", "CE-Net") if m in fin}
-        if lw is not None and others:
-            claims.append(
-                ordering(
-                    f"fig4.1-c2={c2}-lawer>=ce-lwr,net",
-                    f"c2={c2}: LAWER slightly better than CE-LWR and CE-Net (final returns)",
-                    "LAWER ≥ CE-LWR, CE-Net",
-                    ", ".join(f"{m} {v:.1f}" for m, v in ({"LAWER": lw} | others).items()),
-                    all(lw >= v for v in others.values()),
-                )
-            )
-        want = 1 if c2 == C2S[0] else 2
-        for m in methods:
-            if (c2, m) not in curves:
-                continue
-            counts = [swing_count(o[-1]) for o in curves[(c2, m)]["observations"]]
-            median = float(np.median(counts))
-            claims.append(
-                within(
-                    f"fig4.1-c2={c2}-{m}-swings",
-                    f"c2={c2}: {m}'s greedy policy swings up with {want} swing(s) (median over trials; −1: none)",
-                    float(want),
-                    median,
-                    abs_tol=0.0,
-                )
-            )
-        smooth = {m: smoothness(curves[(c2, m)]["actions"][:, -1]) for m in methods if (c2, m) in curves}
-        if "LAWER" in smooth and len(smooth) > 1:
-            claims.append(
-                ordering(
-                    f"fig4.1-c2={c2}-smooth",
-                    f"c2={c2}: LAWER's torques smoother than the CE methods' (mean |Δu| per step, N·m)",
-                    "LAWER smooth, CE jerky",
-                    ", ".join(f"{m} {v:.3f}" for m, v in smooth.items()),
-                    all(smooth["LAWER"] < v for m, v in smooth.items() if m != "LAWER"),
-                )
-            )
-    figures = {"fig4_1": _fig_4_1(curves, methods)}
+        ran = {m: curves[(c2, m)] for m in METHODS if (c2, m) in curves}
+        results[c2] = {
+            "final": {m: _final(c) for m, c in ran.items()},
+            "swings": {m: float(np.median([swing_count(o[-1]) for o in c["observations"]])) for m, c in ran.items()},
+            "smooth": {m: smoothness(c["actions"][:, -1]) for m, c in ran.items()},
+        }
+    figures = {"fig4_1": _fig_4_1(curves, METHODS)}
     data = {f"{m}@c2={c2}": _summary(c) for (c2, m), c in curves.items()}
-    return claims, figures, data
+    return results, figures, data
 
 
-def _tau(mode: Mode, seed: int, trials: int | None) -> tuple[list, dict, dict]:
+def _tau(mode: Mode, seed: int, trials: int | None) -> tuple[dict, dict, dict]:
     setting = SETTINGS["pendulum"]
     taus = TAUS if not mode.quick else (1.0, 4.0, 16.0)
     c2 = C2S[0]
@@ -394,120 +488,52 @@ def _tau(mode: Mode, seed: int, trials: int | None) -> tuple[list, dict, dict]:
     }
     fin = {tau: _final(c) for tau, c in curves.items()}
     best = max(fin.values())
-    shortfall = max((best - v) / max(abs(best), 1e-9) for v in fin.values())
-    claims = [
-        Claim(
-            "fig4.2a-tau-range",
-            f"LAWER works for a large range of τ ({', '.join(map(str, taus))}): largest final-return shortfall "
-            "vs the best τ",
-            "works for a large range",
-            shortfall,
-            "≤ 0.25",
-            shortfall <= 0.25,
-        )
-    ]
+    results = {"taus": taus, "shortfall": max((best - v) / max(abs(best), 1e-9) for v in fin.values())}
     figures = {"fig4_2a": _fig_curves({f"τ={t}": c for t, c in curves.items()}, "pendulum, c2=0.005: τ sweep")}
-    return claims, figures, {f"tau={t}": _summary(c) for t, c in curves.items()}
+    return results, figures, {f"tau={t}": _summary(c) for t, c in curves.items()}
 
 
-def _acrobot(mode: Mode, seed: int, trials: int | None) -> tuple[list, dict, dict]:
+def _acrobot(mode: Mode, seed: int, trials: int | None) -> tuple[dict, dict, dict]:
     setting = SETTINGS["acrobot"]
     curves = {m: learn(setting, m, mode, seed, f"{mode.name}/acrobot", trials) for m in ("LAWER", "CE-Tree")}
     lw, tr = curves["LAWER"], curves["CE-Tree"]
-    claims = [
-        ordering(
-            "fig4.2b-acrobot-tree-early",
-            "acrobot: CE-Tree learns faster early (mean return over the first third of the cycles)",
-            "CE-Tree > LAWER early",
-            f"CE-Tree {_early(tr):.1f}, LAWER {_early(lw):.1f}",
-            _early(tr) > _early(lw),
-        ),
-        ordering(
-            "fig4.2b-acrobot-lawer-end",
-            "acrobot: LAWER ends with the better policy (final return)",
-            "LAWER > CE-Tree at the end",
-            f"LAWER {_final(lw):.1f}, CE-Tree {_final(tr):.1f}",
-            _final(lw) > _final(tr),
-        ),
-    ]
+    results = {
+        "early": {"CE-Tree": _early(tr), "LAWER": _early(lw)},
+        "final": {"LAWER": _final(lw), "CE-Tree": _final(tr)},
+    }
     figures = {"fig4_2b": _fig_curves(curves, "acrobot swing-up")}
-    return claims, figures, {m: _summary(c) for m, c in curves.items()}
+    return results, figures, {m: _summary(c) for m, c in curves.items()}
 
 
-def _puddle(mode: Mode, seed: int, trials: int | None) -> tuple[list, dict, dict]:
+def _puddle(mode: Mode, seed: int, trials: int | None) -> tuple[dict, dict, dict]:
     curves = {}
     for k in ("puddle-2d", "puddle-3d"):
         for m in ("LAWER", "CE-Tree"):
             curves[(k, m)] = learn(SETTINGS[k], m, mode, seed, f"{mode.name}/{k}", trials)
-    claims = []
+    results = {}
     for k in ("puddle-2d", "puddle-3d"):
         lw, tr = curves[(k, "LAWER")], curves[(k, "CE-Tree")]
-        claims.append(
-            ordering(
-                f"fig4.3-{k}-tree-early",
-                f"{k}: CE-Tree has an advantage early (mean return over the first third of the cycles)",
-                "CE-Tree > LAWER early",
-                f"CE-Tree {_early(tr):.1f}, LAWER {_early(lw):.1f}",
-                _early(tr) > _early(lw),
-            )
-        )
-    lw3, tr3 = _final(curves[("puddle-3d", "LAWER")]), _final(curves[("puddle-3d", "CE-Tree")])
-    claims.append(
-        ordering(
-            "fig4.3b-3d-tree-fails",
-            "puddle-3d: CE-Tree has problems finding a good policy, LAWER performs well (final returns; "
-            "CE-Tree worse by > 10 % of |LAWER|)",
-            "LAWER ≫ CE-Tree",
-            f"LAWER {lw3:.1f}, CE-Tree {tr3:.1f}",
-            lw3 - tr3 > 0.1 * abs(lw3),
-        )
-    )
-    s_lw = smoothness(curves[("puddle-3d", "LAWER")]["actions"][:, -1])
-    s_tr = smoothness(curves[("puddle-3d", "CE-Tree")]["actions"][:, -1])
-    claims.append(
-        ordering(
-            "fig4.3cd-3d-smooth",
-            "puddle-3d: LAWER's forces smooth, CE-Tree's jerky (mean |Δa| per step, N)",
-            "LAWER smooth, CE-Tree near-random",
-            f"LAWER {s_lw:.3f}, CE-Tree {s_tr:.3f}",
-            s_lw < s_tr,
-        )
-    )
+        results[k] = {
+            "early": {"CE-Tree": _early(tr), "LAWER": _early(lw)},
+            "final": {"LAWER": _final(lw), "CE-Tree": _final(tr)},
+            "smooth": {"LAWER": smoothness(lw["actions"][:, -1]), "CE-Tree": smoothness(tr["actions"][:, -1])},
+        }
     figures = {
         "fig4_3ab": _fig_puddle(curves),
         "fig4_3cd": _fig_forces({m: curves[("puddle-3d", m)] for m in ("LAWER", "CE-Tree")}),
     }
-    return claims, figures, {f"{m}@{k}": _summary(c) for (k, m), c in curves.items()}
+    return results, figures, {f"{m}@{k}": _summary(c) for (k, m), c in curves.items()}
 
 
-def _runtime(mode: Mode, seed: int, trials: int | None) -> tuple[list, dict, dict]:
+def _runtime(mode: Mode, seed: int, trials: int | None) -> tuple[dict, dict, dict]:
     setting = SETTINGS["pendulum"]
     walls = {}
     for m in ("LAWER", "CE-Tree"):
         c = learn(setting, m, dataclasses.replace(mode, vmap=False), seed, f"{mode.name}/runtime", trials or 1)
         walls[m] = float(np.mean(c["wall_s"]))
-    ratio = walls["CE-Tree"] / walls["LAWER"]
-    paper_lawer, paper_tree = PAPER_RUNTIME["pendulum"]
-    claims = [
-        Claim(
-            "runtime-pendulum-ratio",
-            "pendulum full run: CE-Tree / LAWER wall time, same process (thesis 59900 s / 2780 s ≈ 21.5)",
-            paper_tree / paper_lawer,
-            ratio,
-            "≥ 10 (an order of magnitude)",
-            ratio >= 10.0,
-        ),
-        Claim(
-            "runtime-pendulum-lawer-100x",
-            "pendulum full LAWER run (incl. compilation) ≥ 100× faster than the thesis' 2780 s",
-            paper_lawer / 100.0,
-            walls["LAWER"],
-            "≤ 27.8 s",
-            walls["LAWER"] <= paper_lawer / 100.0,
-        ),
-    ]
+    results = {"runtime_s": walls, "ratio": walls["CE-Tree"] / walls["LAWER"]}
     data = {"runtime_s": walls, "thesis_s": PAPER_RUNTIME, "mode": mode.name}
-    return claims, {}, data
+    return results, {}, data
 
 
 RUNNERS = {"pendulum": _pendulum, "tau": _tau, "acrobot": _acrobot, "puddle": _puddle, "runtime": _runtime}
@@ -603,7 +629,9 @@ def _fig_forces(curves: dict):
 # entry points
 
 
-def run_parts(args: ExperimentArgs, parts=PARTS, mode: Mode | None = None, experiment: str = NAME) -> Report:
+def run_parts(
+    args: ExperimentArgs, parts: Iterable[str] = PARTS, mode: Mode | None = None, experiment: str = NAME
+) -> Report:
     """Run the selected sub-experiments (``parts`` ⊆ :data:`PARTS`) and collect their claims.
 
     Raises:
@@ -617,8 +645,8 @@ def run_parts(args: ExperimentArgs, parts=PARTS, mode: Mode | None = None, exper
     claims, figures, data = [], {}, {"mode": mode.name, "parts": list(parts)}
     t0 = time.perf_counter()
     for p in parts:
-        c, f, d = RUNNERS[p](mode, args.seed, args.trials)
-        claims += c
+        results, f, d = RUNNERS[p](mode, args.seed, args.trials)
+        claims += evaluate(CLAIMS[p], results)
         figures |= f
         data[p] = d
     data["wall_s"] = time.perf_counter() - t0

@@ -40,14 +40,15 @@ import numpy as np
 
 from mpjax import rollout as ro
 from mpjax.host.bench import commit
-from mpjax.host.report import Report, within
+from mpjax.host.claims import AtLeast, ClaimSpec, Holds, Ordering, Within, evaluate, table
+from mpjax.host.report import Report
 from mpjax.planning import aico, pmp
 from mpjax.planning import dmp_baseline as db
 from mpjax.regression import lwr
 from mpjax.search import base, cmaes
 from tasks import registry
 from tasks.experiments import Experiment, ExperimentArgs, register
-from tasks.experiments._ch8 import RUNS, Learner, curve_figure, learn, ordering, run_id, run_trials
+from tasks.experiments._ch8 import RUNS, Learner, curve_figure, learn, run_id, run_trials
 from tasks.experiments._ch8 import speedup as learning_speedup
 
 NAME = "pmp-balance4"
@@ -57,6 +58,82 @@ ARM = 3  # chain order: ankle, knee, hip, shoulder
 LIMIT_MARGIN = 0.05
 AICO_CONFIG = aico.Config(max_iterations=50)
 LWR_BANDWIDTH = (0.1, 0.5, 20.0)  # per angle, velocity, torque input
+FALL_COST = 2e3 * 0.5**2  # a fall 0.5 s before the end already costs 500; a fall near t = 0 ≈ 5·10⁴
+
+# The claims, read from the results of :func:`run`: ``fig8_9`` as reported (per learner
+# ``final_mean`` and ``best``; ``speedup``, ``episodes_pmp``, ``episodes_dmp``, ``threshold``) and
+# ``valid``, the arm targets each method keeps (Fig. 8.10).
+CLAIMS = table(
+    ClaimSpec(
+        "fig8.9-pmp-final",
+        "final PMP-CMA cost (mean over trials)",
+        PAPER["final_pmp"],
+        Within(rel=0.5),
+        ours=("fig8_9", "PMP-CMA", "final_mean"),
+    ),
+    ClaimSpec(
+        "fig8.9-dmp-final",
+        "final DMP-CMA cost (mean over trials)",
+        PAPER["final_dmp"],
+        Within(rel=0.5),
+        ours=("fig8_9", "DMP-CMA", "final_mean"),
+    ),
+    ClaimSpec(
+        "fig8.9-pmp-best",
+        "best PMP policy (cost)",
+        PAPER["best_pmp"],
+        Within(rel=0.5),
+        ours=("fig8_9", "PMP-CMA", "best"),
+    ),
+    ClaimSpec(
+        "fig8.9-dmp-best",
+        "best DMP policy (cost)",
+        PAPER["best_dmp"],
+        Within(rel=0.5),
+        ours=("fig8_9", "DMP-CMA", "best"),
+    ),
+    ClaimSpec(
+        "fig8.9-order",
+        "PMP-CMA ends better than DMP-CMA",
+        "451 < 993",
+        Ordering(("PMP-CMA", "DMP-CMA"), "<"),
+        ours=lambda r: {k: r["fig8_9"][k]["final_mean"] for k in ("PMP-CMA", "DMP-CMA")},
+        shown="{fig8_9[PMP-CMA][final_mean]:.0f} vs {fig8_9[DMP-CMA][final_mean]:.0f}",
+    ),
+    ClaimSpec(
+        "fig8.9-speed",
+        "PMP-CMA finds good policies ≥ 10× faster than DMP-CMA",
+        "≥ 10×",
+        Holds(AtLeast(10)),
+        ours=("fig8_9", "speedup"),
+        shown="{fig8_9[speedup]:.1f}× (episodes {fig8_9[episodes_pmp]:.0f} vs {fig8_9[episodes_dmp]:.0f} "
+        "to ≤ {fig8_9[threshold]:.0f})",
+    ),
+    ClaimSpec(
+        "fig8.9-pi2-falls",
+        "DMP-PI2 never finds a policy that keeps balance",
+        "always falls",
+        Holds(AtLeast(FALL_COST, strict=True)),
+        ours=("fig8_9", "DMP-PI2", "best"),
+        shown=lambda r: f"best final PI2 cost {r['fig8_9']['DMP-PI2']['best']:.0f} (a fall costs ≥ {FALL_COST:.0f})",
+    ),
+    ClaimSpec(
+        "fig8.11-model",
+        "PMP with a learned LWR model reaches the known-model cost (within 25 %)",
+        "converges to the same cost",
+        Ordering(("PMP-CMA (LWR model)", "PMP-CMA"), "<=", factor=1.25),
+        ours=lambda r: {k: r["fig8_9"][k]["final_mean"] for k in ("PMP-CMA (LWR model)", "PMP-CMA")},
+        shown="{fig8_9[PMP-CMA (LWR model)][final_mean]:.0f} vs {fig8_9[PMP-CMA][final_mean]:.0f}",
+    ),
+    ClaimSpec(
+        "fig8.10-generalisation",
+        "arm targets kept without falling: PMP all 10, DMP ≈ [−0.2, 1]",
+        "PMP 10/10, DMP ≈ 4/10",
+        Ordering(("PMP", "DMP")),
+        ours="valid",
+        shown="PMP {valid[PMP]}/10, DMP {valid[DMP]}/10",
+    ),
+)
 
 
 def setup(task):
@@ -211,9 +288,30 @@ def run(args: ExperimentArgs) -> Report:
     budget = 30 if quick else 3000
     task = registry.make("balance-4link")
     free = registry.make("balance-4link", control_noise_std=0.0)
-    claims, data, figures = [], {}, {}
-    key = jax.random.PRNGKey(args.seed)
+    curves = _learning_curves(task, trials, budget, args.seed, quick)
+    finals = {k: c["best"][-1] for k, c in curves.items()}  # (trials,) final best-so-far costs
+    data = {"fig8_9": _fig89_data(curves, finals)}
+    valid_pmp, valid_dmp = _generalisation(task, free, curves, finals, jax.random.PRNGKey(args.seed))
+    data["fig8_10"] = {"targets": list(ARM_TARGETS), "pmp_valid": valid_pmp.tolist(), "dmp_valid": valid_dmp.tolist()}
+    results = data | {"valid": {"PMP": int(valid_pmp.sum()), "DMP": int(valid_dmp.sum())}}
+    figures = {
+        "fig8_9": curve_figure({k: v for k, v in curves.items() if "LWR" not in k}, f"4-link, {trials} trials"),
+        "fig8_11": curve_figure(
+            {k: curves[k] for k in ("PMP-CMA", "PMP-CMA (LWR model)")}, f"4-link, model learning ({trials} trials)"
+        ),
+    }
+    return Report(
+        experiment=NAME,
+        quick=quick,
+        claims=evaluate(CLAIMS, results),
+        summary_md=_summary(data, trials, budget, quick),
+        figures=figures,
+        data=data,
+    )
 
+
+def _learning_curves(task, trials: int, budget: int, seed: int, quick: bool) -> dict[str, dict]:
+    """Fig. 8.9 and 8.11: the three learners and PMP-CMA on a learned model, ``budget`` episodes per trial."""
     curves = {}
     pmp_l = _pmp_learner(task)
     dmp_l, pi2_l = _dmp_learners(task)
@@ -223,68 +321,16 @@ def run(args: ExperimentArgs) -> Report:
         (pi2_l, 10),
     ):
         gens = max(2, budget // popsize)
-        curves[learner.name] = learn(learner, trials, gens, args.seed, f"{NAME}-{trials}", chunk=5 if gens >= 50 else 1)
+        curves[learner.name] = learn(learner, trials, gens, seed, f"{NAME}-{trials}", chunk=5 if gens >= 50 else 1)
     capacity = 5000 if quick else 100_000
     gens_model = max(2, budget // cmaes.default_popsize(pmp_l.n))
-    curves["PMP-CMA (LWR model)"] = learn_with_model(task, trials, gens_model, args.seed, capacity, f"{NAME}-{trials}")
-    figures["fig8_9"] = curve_figure({k: v for k, v in curves.items() if "LWR" not in k}, f"4-link, {trials} trials")
-    figures["fig8_11"] = curve_figure(
-        {k: curves[k] for k in ("PMP-CMA", "PMP-CMA (LWR model)")}, f"4-link, model learning ({trials} trials)"
-    )
-    finals = {k: c["best"][-1] for k, c in curves.items()}
-    threshold, e_pmp, e_dmp, speedup = learning_speedup(curves)
-    fall_cost = 2e3 * 0.5**2  # a fall 0.5 s before the end already costs 500; a fall near t = 0 ≈ 5·10⁴
-    claims += [
-        within(
-            "fig8.9-pmp-final",
-            "final PMP-CMA cost (mean over trials)",
-            PAPER["final_pmp"],
-            float(np.mean(finals["PMP-CMA"])),
-            rel=0.5,
-        ),
-        within(
-            "fig8.9-dmp-final",
-            "final DMP-CMA cost (mean over trials)",
-            PAPER["final_dmp"],
-            float(np.mean(finals["DMP-CMA"])),
-            rel=0.5,
-        ),
-        within(
-            "fig8.9-pmp-best", "best PMP policy (cost)", PAPER["best_pmp"], float(np.min(finals["PMP-CMA"])), rel=0.5
-        ),
-        within(
-            "fig8.9-dmp-best", "best DMP policy (cost)", PAPER["best_dmp"], float(np.min(finals["DMP-CMA"])), rel=0.5
-        ),
-        ordering(
-            "fig8.9-order",
-            "PMP-CMA ends better than DMP-CMA",
-            "451 < 993",
-            f"{np.mean(finals['PMP-CMA']):.0f} vs {np.mean(finals['DMP-CMA']):.0f}",
-            np.mean(finals["PMP-CMA"]) < np.mean(finals["DMP-CMA"]),
-        ),
-        ordering(
-            "fig8.9-speed",
-            "PMP-CMA finds good policies ≥ 10× faster than DMP-CMA",
-            "≥ 10×",
-            f"{speedup:.1f}× (episodes {e_pmp:.0f} vs {e_dmp:.0f} to ≤ {threshold:.0f})",
-            speedup >= 10,
-        ),
-        ordering(
-            "fig8.9-pi2-falls",
-            "DMP-PI2 never finds a policy that keeps balance",
-            "always falls",
-            f"best final PI2 cost {np.min(finals['DMP-PI2']):.0f} (a fall costs ≥ {fall_cost:.0f})",
-            bool(np.min(finals["DMP-PI2"]) > fall_cost),
-        ),
-        ordering(
-            "fig8.11-model",
-            "PMP with a learned LWR model reaches the known-model cost (within 25 %)",
-            "converges to the same cost",
-            f"{np.mean(finals['PMP-CMA (LWR model)']):.0f} vs {np.mean(finals['PMP-CMA']):.0f}",
-            np.mean(finals["PMP-CMA (LWR model)"]) <= 1.25 * np.mean(finals["PMP-CMA"]),
-        ),
-    ]
-    data["fig8_9"] = {
+    curves["PMP-CMA (LWR model)"] = learn_with_model(task, trials, gens_model, seed, capacity, f"{NAME}-{trials}")
+    return curves
+
+
+def _fig89_data(curves: dict, finals: dict) -> dict:
+    """Per learner the final costs' mean, std and best, the episodes and wall time; the speed-up."""
+    out = {
         k: {
             "final_mean": float(np.mean(f)),
             "final_std": float(np.std(f)),
@@ -294,9 +340,13 @@ def run(args: ExperimentArgs) -> Report:
         }
         for k, f in finals.items()
     }
-    data["fig8_9"] |= {"threshold": threshold, "episodes_pmp": e_pmp, "episodes_dmp": e_dmp, "speedup": speedup}
+    threshold, e_pmp, e_dmp, speedup = learning_speedup(curves)
+    return out | {"threshold": threshold, "episodes_pmp": e_pmp, "episodes_dmp": e_dmp, "speedup": speedup}
 
-    # Fig. 8.10 — arm-target generalisation with the best learned policies (noise-free execution).
+
+def _generalisation(task, free, curves: dict, finals: dict, key) -> tuple[np.ndarray, np.ndarray]:
+    """Fig. 8.10: (10,) whether the best PMP and the best DMP keep balance for each arm target
+    (noise-free execution; only the final arm angle, resp. the DMP's attractor, changes)."""
     cfg, bounds, dynamics, problem, ap = setup(task)
     i_best = int(np.argmin(finals["PMP-CMA"]))
     theta = pmp.from_normalized(cfg, bounds, jnp.asarray(curves["PMP-CMA"]["best_x"][i_best]))
@@ -318,17 +368,10 @@ def run(args: ExperimentArgs) -> Report:
         gcfg, gparams = db.make_setup(free, goal=jnp.zeros(4).at[ARM].set(t))
         tr = db.rollouts(free, gcfg, gparams, theta_dmp, key, 1, record="summary")
         valid_dmp.append(not bool(np.asarray(tr.terminated)[0]))
-    valid_dmp = np.array(valid_dmp)
-    claims.append(
-        ordering(
-            "fig8.10-generalisation",
-            "arm targets kept without falling: PMP all 10, DMP ≈ [−0.2, 1]",
-            "PMP 10/10, DMP ≈ 4/10",
-            f"PMP {valid_pmp.sum()}/10, DMP {valid_dmp.sum()}/10",
-            valid_pmp.sum() > valid_dmp.sum(),
-        )
-    )
-    data["fig8_10"] = {"targets": list(ARM_TARGETS), "pmp_valid": valid_pmp.tolist(), "dmp_valid": valid_dmp.tolist()}
+    return valid_pmp, np.array(valid_dmp)
+
+
+def _summary(data: dict, trials: int, budget: int, quick: bool) -> str:
     lines = [
         f"Trials: {trials}; {budget} episodes per trial{' (quick)' if quick else ''}.",
         "",
@@ -341,12 +384,13 @@ def run(args: ExperimentArgs) -> Report:
                 f"| {k} | {r['final_mean']:.0f} ± {r['final_std']:.0f} | {r['best']:.0f} | "
                 f"{r['episodes']:.0f} | {r['wall_s']:.1f} |"
             )
+    f10 = data["fig8_10"]
     lines += [
         "",
-        f"Arm targets {list(ARM_TARGETS)}: PMP valid {valid_pmp.astype(int).tolist()}, "
-        f"DMP valid {valid_dmp.astype(int).tolist()}.",
+        f"Arm targets {list(ARM_TARGETS)}: PMP valid {np.asarray(f10['pmp_valid']).astype(int).tolist()}, "
+        f"DMP valid {np.asarray(f10['dmp_valid']).astype(int).tolist()}.",
     ]
-    return Report(experiment=NAME, quick=quick, claims=claims, summary_md="\n".join(lines), figures=figures, data=data)
+    return "\n".join(lines)
 
 
 register(

@@ -38,14 +38,15 @@ import jax.numpy as jnp
 import numpy as np
 
 from mpjax import rollout as ro
-from mpjax.host.report import Report, within
+from mpjax.host.claims import AtLeast, ClaimSpec, Holds, Ordering, Within, evaluate, table
+from mpjax.host.report import Report
 from mpjax.planning import aico, pmp
 from mpjax.planning import dmp_baseline as db
 from mpjax.primitives import dmp
 from mpjax.search import base, cmaes
 from tasks import registry
 from tasks.experiments import Experiment, ExperimentArgs, register
-from tasks.experiments._ch8 import Learner, curve_figure, learn, ordering
+from tasks.experiments._ch8 import Learner, curve_figure, learn
 from tasks.experiments._ch8 import speedup as learning_speedup
 
 NAME = "pmp-via-point"
@@ -61,6 +62,129 @@ PAPER = {
 }
 TABLE_8_1 = dict(durations=0.3, via_points=-0.2, log_r1=(5.0, 0.0), log_h1=-2.3)
 GOALS = (1.5, 1.25, 1.0, 0.75, 0.5)
+
+
+def _learning_claims(setting: str) -> tuple[ClaimSpec, ...]:
+    """Fig. 8.4's claims of one setting ("no-noise" or "noise"), read from ``results["fig8_4_<setting>"]``."""
+    key = f"fig8_4_{setting}"
+    return (
+        ClaimSpec(
+            f"fig8.4-{setting}-speed",
+            "PMP-CMA reaches a good cost about 10× faster than DMP-CMA",
+            "≈ 10×",
+            Holds(AtLeast(3.0)),
+            ours=(key, "speedup"),
+            shown=lambda r: (
+                f"{r[key]['speedup']:.1f}× (episodes {r[key]['episodes_pmp']:.0f} vs "
+                f"{r[key]['episodes_dmp']:.0f} to ≤ {r[key]['threshold']:.0f})"
+            ),
+        ),
+        ClaimSpec(
+            f"fig8.4-{setting}-pi2",
+            "DMP-PI2 ends worse than DMP-CMA",
+            "PI2 worse",
+            Ordering(("DMP-PI2", "DMP-CMA")),
+            ours=lambda r: {k: r[key][k]["final_mean"] for k in ("DMP-PI2", "DMP-CMA")},
+            shown=lambda r: f"{r[key]['DMP-PI2']['final_mean']:.0f} vs {r[key]['DMP-CMA']['final_mean']:.0f}",
+        ),
+    )
+
+
+# The claims, read from the results of :func:`run`: the reported data (``fig8_3``,
+# ``fig8_4_<setting>``, ``best_learned``) and ``variance`` (var φ at 0.2, 0.3, 0.4 s of the optimal
+# PMP) and ``deviation`` (max |φ(0.3) − via-point| over the new goals, PMP and DMP).
+CLAIMS = table(
+    ClaimSpec(
+        "fig8.3-pmp-mean",
+        "optimal PMP (Table 8.1 θ), mean cost over noisy rollouts",
+        PAPER["optimal_pmp"][0],
+        Within(rel=0.15),
+        ours=("fig8_3", "pmp_cost", 0),
+    ),
+    ClaimSpec(
+        "fig8.3-dmp-mean",
+        "imitation-fitted DMP with optimised gains, mean cost",
+        PAPER["imitation_dmp"][0],
+        Within(rel=0.15),
+        ours=("fig8_3", "imitation_dmp_cost", 0),
+    ),
+    ClaimSpec(
+        "fig8.3-order",
+        "the optimal PMP beats the best imitation DMP",
+        "1173 < 1286",
+        Ordering(("PMP", "DMP"), "<"),
+        ours=lambda r: {"PMP": r["fig8_3"]["pmp_cost"][0], "DMP": r["fig8_3"]["imitation_dmp_cost"][0]},
+        shown="{fig8_3[pmp_cost][0]:.0f} vs {fig8_3[imitation_dmp_cost][0]:.0f}",
+    ),
+    ClaimSpec(
+        "fig8.3-variance",
+        "PMP variance has a local minimum at the via-point (0.3 s)",
+        "minimal at t_v",
+        Ordering((("0.2 s", "0.4 s"), "0.3 s")),
+        ours="variance",
+        shown="var(0.2 s) {variance[0.2 s]:.2e}, var(0.3 s) {variance[0.3 s]:.2e}, var(0.4 s) {variance[0.4 s]:.2e}",
+    ),
+    _learning_claims("no-noise"),
+    ClaimSpec(
+        "fig8.4-no-noise-final",
+        "final PMP-CMA and DMP-CMA costs are similar",
+        "similar",
+        Ordering(("PMP-CMA", "DMP-CMA"), "<=", factor=1.5),
+        ours=lambda r: {k: r["fig8_4_no-noise"][k]["final_mean"] for k in ("PMP-CMA", "DMP-CMA")},
+        shown="{fig8_4_no-noise[PMP-CMA][final_mean]:.0f} vs {fig8_4_no-noise[DMP-CMA][final_mean]:.0f}",
+    ),
+    _learning_claims("noise"),
+    ClaimSpec(
+        "fig8.4-noise-pmp-final",
+        "final PMP-CMA cost (20-rollout estimate)",
+        PAPER["final_pmp_noise"],
+        Within(rel=0.15),
+        ours=("fig8_4_noise", "PMP-CMA", "final_mean"),
+    ),
+    ClaimSpec(
+        "fig8.4-noise-dmp-final",
+        "final DMP-CMA cost (20-rollout estimate)",
+        PAPER["final_dmp_noise"],
+        Within(rel=0.25),
+        ours=("fig8_4_noise", "DMP-CMA", "final_mean"),
+    ),
+    ClaimSpec(
+        "fig8.4-best-pmp",
+        "best learned PMP re-evaluated (mean cost)",
+        PAPER["best_pmp_1000"][0],
+        Within(rel=0.15),
+        ours=("best_learned", "pmp", 0),
+    ),
+    ClaimSpec(
+        "fig8.4-best-dmp",
+        "best learned DMP re-evaluated (mean cost)",
+        PAPER["best_dmp_1000"][0],
+        Within(rel=0.25),
+        ours=("best_learned", "dmp", 0),
+    ),
+    ClaimSpec(
+        "table8.1-d1",
+        "learned d[1] with noise (mean over trials)",
+        PAPER["d1"],
+        Within(abs=0.03),
+        ours=("best_learned", "d1", 0),
+    ),
+    ClaimSpec(
+        "table8.1-g1",
+        "learned g[1] with noise (mean over trials)",
+        PAPER["g1"],
+        Within(abs=0.1),
+        ours=("best_learned", "g1", 0),
+    ),
+    ClaimSpec(
+        "fig8.5-generalisation",
+        "new goals: the PMP keeps passing its via-point, the DMP does not",
+        "PMP passes, DMP misses",
+        Ordering(("PMP", "DMP"), "<"),
+        ours="deviation",
+        shown="max distance of φ(0.3) from the via-point: PMP {deviation[PMP]:.3f}, DMP {deviation[DMP]:.3f}",
+    ),
+)
 
 
 def _pmp_setup(task):
@@ -229,9 +353,41 @@ def run(args: ExperimentArgs) -> Report:
     k_opt, k_dmp, k_eval = jax.random.split(key, 3)
     noisy = registry.make("via-point")
     free = registry.make("via-point", control_noise_std=0.0)
-    claims, data, figures = [], {}, {}
+    via = noisy.config.via_step
 
-    # Fig. 8.3 — the best available policies.
+    data = {}
+    data["fig8_3"], (phi_opt, phi_imit) = _best_available(noisy, free, k_opt, k_dmp, k_eval, n_eval)
+    curves, figures = {}, {}
+    for setting, task, n_rollouts, budget in (("no-noise", free, 1, 10_000), ("noise", noisy, 20, 200_000)):
+        curves[setting] = _learning_curves(task, n_rollouts, budget // scale, trials, args.seed, setting)
+        figures[f"fig8_4_{setting}"] = curve_figure(curves[setting], f"via-point, {setting} ({trials} trials)")
+        data[f"fig8_4_{setting}"] = _learning_data(curves[setting])
+    data["best_learned"], theta_best, theta_dmp = _best_learned(noisy, curves["noise"], k_eval, n_eval)
+    phi_pmp, phi_dmp = _goal_generalisation(free, theta_best, theta_dmp, k_eval)
+    data["fig8_5"] = {"goals": list(GOALS), "phi_pmp": phi_pmp.tolist(), "phi_dmp": phi_dmp.tolist()}
+
+    var_pmp = np.asarray(data["fig8_3"]["variance_pmp"])
+    results = data | {
+        "variance": {"0.2 s": var_pmp[20], "0.3 s": var_pmp[via], "0.4 s": var_pmp[40]},
+        "deviation": {  # of φ(0.3 s) from the via-point over the new goals: the PMP's own g[1], the task's
+            "PMP": float(np.abs(phi_pmp[:, via] - float(theta_best.via_points[0, 0])).max()),
+            "DMP": float(np.abs(phi_dmp[:, via] - noisy.params.via_goal).max()),
+        },
+    }
+    figures["fig8_3"] = _fig83(data["fig8_3"]["variance_pmp"], data["fig8_3"]["variance_dmp"], phi_opt, phi_imit)
+    figures["fig8_5"] = _fig85(phi_pmp, phi_dmp)
+    summary = _summary(data, trials, quick)
+    return Report(
+        experiment=NAME, quick=quick, claims=evaluate(CLAIMS, results), summary_md=summary, figures=figures, data=data
+    )
+
+
+def _best_available(noisy, free, k_opt, k_dmp, k_eval, n_eval: int) -> tuple[dict, tuple[np.ndarray, np.ndarray]]:
+    """Fig. 8.3: the optimal PMP, the exact LQG optimum and the imitation DMPs on ``n_eval`` noisy rollouts.
+
+    Returns:
+      the reported data and the first 100 rollouts' positions (100, T + 1) of the PMP and the DMP.
+    """
     theta_opt = _final_phase_search(noisy, k_opt)
     _, traj_free = _pmp_rollouts(free, theta_opt, k_opt, 1)
     _, traj_opt = _pmp_rollouts(noisy, theta_opt, k_eval, n_eval)
@@ -242,39 +398,8 @@ def run(args: ExperimentArgs) -> Report:
     c_imit = -np.asarray(traj_imit.episode_return)
     theta_pd, pcfg, pparams, gains_pd = _imitation_dmp(noisy, _positions(traj_free)[0], k_dmp, feedforward=False)
     c_imit_pd = -np.asarray(db.rollouts(noisy, pcfg, pparams, theta_pd, k_eval, n_eval, record="full").episode_return)
-    var_pmp, var_dmp = _positions(traj_opt).var(axis=0), _positions(traj_imit).var(axis=0)
-    via = noisy.config.via_step
-    claims += [
-        within(
-            "fig8.3-pmp-mean",
-            "optimal PMP (Table 8.1 θ), mean cost over noisy rollouts",
-            PAPER["optimal_pmp"][0],
-            float(c_opt.mean()),
-            rel=0.15,
-        ),
-        within(
-            "fig8.3-dmp-mean",
-            "imitation-fitted DMP with optimised gains, mean cost",
-            PAPER["imitation_dmp"][0],
-            float(c_imit.mean()),
-            rel=0.15,
-        ),
-        ordering(
-            "fig8.3-order",
-            "the optimal PMP beats the best imitation DMP",
-            "1173 < 1286",
-            f"{c_opt.mean():.0f} vs {c_imit.mean():.0f}",
-            c_opt.mean() < c_imit.mean(),
-        ),
-        ordering(
-            "fig8.3-variance",
-            "PMP variance has a local minimum at the via-point (0.3 s)",
-            "minimal at t_v",
-            f"var(0.2 s) {var_pmp[20]:.2e}, var(0.3 s) {var_pmp[via]:.2e}, var(0.4 s) {var_pmp[40]:.2e}",
-            var_pmp[via] < var_pmp[20] and var_pmp[via] < var_pmp[40],
-        ),
-    ]
-    data["fig8_3"] = {
+    phi_opt, phi_imit = _positions(traj_opt), _positions(traj_imit)
+    data = {
         "optimal_theta": {k: np.asarray(v).tolist() for k, v in vars(theta_opt).items()},
         "pmp_cost": [float(c_opt.mean()), float(c_opt.std())],
         "lqg_optimum_cost": [float(c_lqg.mean()), float(c_lqg.std())],
@@ -282,116 +407,62 @@ def run(args: ExperimentArgs) -> Report:
         "imitation_dmp_gains": gains,
         "imitation_dmp_without_feedforward_cost": [float(c_imit_pd.mean()), float(c_imit_pd.std())],
         "imitation_dmp_without_feedforward_gains": gains_pd,
-        "variance_pmp": var_pmp.tolist(),
-        "variance_dmp": var_dmp.tolist(),
+        "variance_pmp": phi_opt.var(axis=0).tolist(),
+        "variance_dmp": phi_imit.var(axis=0).tolist(),
     }
+    return data, (phi_opt[:100], phi_imit[:100])
 
-    # Fig. 8.4 — learning curves, noise-free and noisy.
-    for setting, task, n_rollouts, budget in (("no-noise", free, 1, 10_000), ("noise", noisy, 20, 200_000)):
-        budget //= scale
-        curves = {}
-        pmp_l = _pmp_learner(task, n_rollouts)
-        dmp_l, pi2_l = _dmp_learners(task, n_rollouts)
-        for learner, popsize in (
-            (pmp_l, cmaes.default_popsize(pmp_l.n)),
-            (dmp_l, cmaes.default_popsize(dmp_l.n)),
-            (pi2_l, 10),
-        ):
-            gens = max(2, min(budget // (popsize * learner.rollouts_per_sample), 2000))
-            curves[learner.name] = learn(
-                learner, trials, gens, args.seed, f"{NAME}-{setting}-{trials}", chunk=20 if gens >= 100 else 1
-            )
-        figures[f"fig8_4_{setting}"] = curve_figure(curves, f"via-point, {setting} ({trials} trials)")
-        finals = {k: c["best"][-1] for k, c in curves.items()}
-        threshold, e_pmp, e_dmp, speedup = learning_speedup(curves)
-        data[f"fig8_4_{setting}"] = {
-            name: {
-                "final_mean": float(np.mean(f)),
-                "final_std": float(np.std(f)),
-                "wall_s": curves[name]["wall_s"],
-                "episodes": float(curves[name]["episodes"][-1]),
-            }
-            for name, f in finals.items()
-        } | {"threshold": threshold, "episodes_pmp": e_pmp, "episodes_dmp": e_dmp, "speedup": speedup}
-        claims += [
-            ordering(
-                f"fig8.4-{setting}-speed",
-                "PMP-CMA reaches a good cost about 10× faster than DMP-CMA",
-                "≈ 10×",
-                f"{speedup:.1f}× (episodes {e_pmp:.0f} vs {e_dmp:.0f} to ≤ {threshold:.0f})",
-                speedup >= 3.0,
-            ),
-            ordering(
-                f"fig8.4-{setting}-pi2",
-                "DMP-PI2 ends worse than DMP-CMA",
-                "PI2 worse",
-                f"{np.mean(finals['DMP-PI2']):.0f} vs {np.mean(finals['DMP-CMA']):.0f}",
-                np.mean(finals["DMP-PI2"]) > np.mean(finals["DMP-CMA"]),
-            ),
-        ]
-        if setting == "noise":
-            claims += [
-                within(
-                    "fig8.4-noise-pmp-final",
-                    "final PMP-CMA cost (20-rollout estimate)",
-                    PAPER["final_pmp_noise"],
-                    float(np.mean(finals["PMP-CMA"])),
-                    rel=0.15,
-                ),
-                within(
-                    "fig8.4-noise-dmp-final",
-                    "final DMP-CMA cost (20-rollout estimate)",
-                    PAPER["final_dmp_noise"],
-                    float(np.mean(finals["DMP-CMA"])),
-                    rel=0.25,
-                ),
-            ]
-            noisy_curves = curves
-        else:
-            claims.append(
-                ordering(
-                    "fig8.4-no-noise-final",
-                    "final PMP-CMA and DMP-CMA costs are similar",
-                    "similar",
-                    f"{np.mean(finals['PMP-CMA']):.0f} vs {np.mean(finals['DMP-CMA']):.0f}",
-                    np.mean(finals["PMP-CMA"]) <= 1.5 * np.mean(finals["DMP-CMA"]),
-                )
-            )
 
-    # Best learned policies re-evaluated on 1000 rollouts; Table 8.1.
+def _learning_curves(task, n_rollouts: int, budget: int, trials: int, seed: int, setting: str) -> dict[str, dict]:
+    """Fig. 8.4: PMP-CMA, DMP-CMA and DMP-PI² for ``budget`` episodes per trial (PI² at most 2000 updates)."""
+    curves = {}
+    pmp_l = _pmp_learner(task, n_rollouts)
+    dmp_l, pi2_l = _dmp_learners(task, n_rollouts)
+    for learner, popsize in (
+        (pmp_l, cmaes.default_popsize(pmp_l.n)),
+        (dmp_l, cmaes.default_popsize(dmp_l.n)),
+        (pi2_l, 10),
+    ):
+        gens = max(2, min(budget // (popsize * learner.rollouts_per_sample), 2000))
+        curves[learner.name] = learn(
+            learner, trials, gens, seed, f"{NAME}-{setting}-{trials}", chunk=20 if gens >= 100 else 1
+        )
+    return curves
+
+
+def _learning_data(curves: dict) -> dict:
+    """Per learner the final costs' mean and std over trials, wall time and episodes; the speed-up."""
+    finals = {k: c["best"][-1] for k, c in curves.items()}
+    threshold, e_pmp, e_dmp, speedup = learning_speedup(curves)
+    return {
+        name: {
+            "final_mean": float(np.mean(f)),
+            "final_std": float(np.std(f)),
+            "wall_s": curves[name]["wall_s"],
+            "episodes": float(curves[name]["episodes"][-1]),
+        }
+        for name, f in finals.items()
+    } | {"threshold": threshold, "episodes_pmp": e_pmp, "episodes_dmp": e_dmp, "speedup": speedup}
+
+
+def _best_learned(noisy, curves: dict, key, n_eval: int) -> tuple[dict, pmp.Theta, object]:
+    """The best learned PMP and DMP (noise) re-evaluated on ``n_eval`` rollouts; Table 8.1's d[1], g[1].
+
+    Returns:
+      the reported data, the best PMP's θ and the best DMP's parameters.
+    """
     cfg, bounds, _ = _pmp_setup(noisy)
-    pmp_best_f = noisy_curves["PMP-CMA"]["best"][-1]
-    i_best = int(np.argmin(pmp_best_f))
-    theta_best = pmp.from_normalized(cfg, bounds, jnp.asarray(noisy_curves["PMP-CMA"]["best_x"][i_best]))
-    _, traj = _pmp_rollouts(noisy, theta_best, k_eval, n_eval)
+    i_best = int(np.argmin(curves["PMP-CMA"]["best"][-1]))
+    theta_best = pmp.from_normalized(cfg, bounds, jnp.asarray(curves["PMP-CMA"]["best_x"][i_best]))
+    _, traj = _pmp_rollouts(noisy, theta_best, key, n_eval)
     c_pmp_best = -np.asarray(traj.episode_return)
     dcfg, dparams = db.make_setup(noisy)
-    j_best = int(np.argmin(noisy_curves["DMP-CMA"]["best"][-1]))
-    theta_dmp = db.from_normalized(dcfg, jnp.asarray(noisy_curves["DMP-CMA"]["best_x"][j_best]))
-    c_dmp_best = -np.asarray(db.rollouts(noisy, dcfg, dparams, theta_dmp, k_eval, n_eval, record="full").episode_return)
-    thetas = jax.vmap(lambda z: pmp.from_normalized(cfg, bounds, z))(jnp.asarray(noisy_curves["PMP-CMA"]["best_x"]))
+    j_best = int(np.argmin(curves["DMP-CMA"]["best"][-1]))
+    theta_dmp = db.from_normalized(dcfg, jnp.asarray(curves["DMP-CMA"]["best_x"][j_best]))
+    c_dmp_best = -np.asarray(db.rollouts(noisy, dcfg, dparams, theta_dmp, key, n_eval, record="full").episode_return)
+    thetas = jax.vmap(lambda z: pmp.from_normalized(cfg, bounds, z))(jnp.asarray(curves["PMP-CMA"]["best_x"]))
     d1, g1 = np.asarray(thetas.durations[:, 0]), np.asarray(thetas.via_points[:, 0, 0])
-    claims += [
-        within(
-            "fig8.4-best-pmp",
-            "best learned PMP re-evaluated (mean cost)",
-            PAPER["best_pmp_1000"][0],
-            float(c_pmp_best.mean()),
-            rel=0.15,
-        ),
-        within(
-            "fig8.4-best-dmp",
-            "best learned DMP re-evaluated (mean cost)",
-            PAPER["best_dmp_1000"][0],
-            float(c_dmp_best.mean()),
-            rel=0.25,
-        ),
-        within(
-            "table8.1-d1", "learned d[1] with noise (mean over trials)", PAPER["d1"], float(d1.mean()), abs_tol=0.03
-        ),
-        within("table8.1-g1", "learned g[1] with noise (mean over trials)", PAPER["g1"], float(g1.mean()), abs_tol=0.1),
-    ]
-    data["best_learned"] = {
+    data = {
         "pmp": [float(c_pmp_best.mean()), float(c_pmp_best.std())],
         "dmp": [float(c_dmp_best.mean()), float(c_dmp_best.std())],
         "d1": [float(d1.mean()), float(d1.std())],
@@ -399,32 +470,18 @@ def run(args: ExperimentArgs) -> Report:
         "log_r": np.asarray(thetas.log_r).mean(0).tolist(),
         "log_h": np.asarray(thetas.log_h).mean(0).tolist(),
     }
+    return data, theta_best, theta_dmp
 
-    # Fig. 8.5 — goal generalisation with the best learned θ (noise-free mean trajectories).
+
+def _goal_generalisation(free, theta_best, theta_dmp, key) -> tuple[np.ndarray, np.ndarray]:
+    """Fig. 8.5: (goals, T + 1) noise-free positions of the PMP (new final state) and the DMP (new attractor)."""
     phi_pmp, phi_dmp = [], []
     for goal in GOALS:
-        _, tr = _pmp_rollouts(free, theta_best, k_eval, 1, goal)
+        _, tr = _pmp_rollouts(free, theta_best, key, 1, goal)
         phi_pmp.append(_positions(tr)[0])
         gcfg, gparams = db.make_setup(free, goal=jnp.array([goal]))
-        phi_dmp.append(_positions(db.rollouts(free, gcfg, gparams, theta_dmp, k_eval, 1, record="full"))[0])
-    phi_pmp, phi_dmp = np.array(phi_pmp), np.array(phi_dmp)
-    g1_best = float(theta_best.via_points[0, 0])
-    dev_pmp = float(np.abs(phi_pmp[:, via] - g1_best).max())
-    dev_dmp = float(np.abs(phi_dmp[:, via] - noisy.params.via_goal).max())
-    claims.append(
-        ordering(
-            "fig8.5-generalisation",
-            "new goals: the PMP keeps passing its via-point, the DMP does not",
-            "PMP passes, DMP misses",
-            f"max distance of φ(0.3) from the via-point: PMP {dev_pmp:.3f}, DMP {dev_dmp:.3f}",
-            dev_pmp < dev_dmp,
-        )
-    )
-    data["fig8_5"] = {"goals": list(GOALS), "phi_pmp": phi_pmp.tolist(), "phi_dmp": phi_dmp.tolist()}
-    figures["fig8_3"] = _fig83(var_pmp, var_dmp, _positions(traj_opt)[:100], _positions(traj_imit)[:100])
-    figures["fig8_5"] = _fig85(phi_pmp, phi_dmp)
-    summary = _summary(data, trials, quick)
-    return Report(experiment=NAME, quick=quick, claims=claims, summary_md=summary, figures=figures, data=data)
+        phi_dmp.append(_positions(db.rollouts(free, gcfg, gparams, theta_dmp, key, 1, record="full"))[0])
+    return np.array(phi_pmp), np.array(phi_dmp)
 
 
 def _summary(data, trials, quick):
