@@ -21,6 +21,7 @@ demo: $(STAMP)
 test: $(STAMP)
 	JAX_PLATFORMS=cpu $(BIN)/python -m pytest -q
 	$(BIN)/ruff check .
+	$(BIN)/mypy  # mpjax/, basic checking ([tool.mypy] in pyproject.toml)
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
@@ -29,4 +30,4 @@ bench: $(STAMP)
 	JAX_PLATFORMS=cpu $(BIN)/mpjax bench rollout --json results/bench/rollout-cpu.json
 
 clean:
-	rm -rf $(VENV) runs .pytest_cache .ruff_cache
+	rm -rf $(VENV) runs .pytest_cache .ruff_cache .mypy_cache

@@ -26,10 +26,13 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from functools import partial
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 from jax import lax
+
+from mpjax.types import PyTree
 
 SPD_UNROLL_MAX = 8  # largest n that spd_solve unrolls; larger systems use jnp.linalg.solve
 BATCHED_UNROLL_MAX = 16  # default largest n that spd_solve_batched unrolls; larger use LAPACK
@@ -40,11 +43,16 @@ _HIGHEST = lax.Precision.HIGHEST
 # Unrolled Cholesky factorisation and substitutions (elementwise over any leading batch axes)
 
 
-def _unrolled_cholesky(a: jax.Array) -> list[list]:
+# The unrolled factor: ``chol[i][j]`` (i ≥ j) are (...,) arrays; the entries above the diagonal
+# are never read (left None).
+_Unrolled = list[list[Any]]
+
+
+def _unrolled_cholesky(a: jax.Array) -> _Unrolled:
     """Lower Cholesky factor of a: (..., n, n) as nested lists ``chol[i][j]`` (i ≥ j) of (...,)
     arrays; NaN where a is not positive definite."""
     n = a.shape[-1]
-    chol = [[None] * n for _ in range(n)]
+    chol: _Unrolled = [[None] * n for _ in range(n)]
     for j in range(n):
         s = a[..., j, j]
         for m in range(j):
@@ -59,19 +67,19 @@ def _unrolled_cholesky(a: jax.Array) -> list[list]:
     return chol
 
 
-def _unrolled_substitute(chol: list[list], row: Callable, expand: Callable) -> list:
+def _unrolled_substitute(chol: _Unrolled, row: Callable, expand: Callable) -> list[jax.Array]:
     """Rows of the solution of L Lᵀ x = b: forward substitution L y = b, then back Lᵀ x = y.
 
     ``row(i)`` is the i-th row of b; ``expand`` broadcasts an entry of L against a row.
     """
     n = len(chol)
-    fwd = [None] * n
+    fwd: list[Any] = [None] * n
     for i in range(n):
         s = row(i)
         for m in range(i):
             s = s - expand(chol[i][m]) * fwd[m]
         fwd[i] = s / expand(chol[i][i])
-    sol = [None] * n
+    sol: list[Any] = [None] * n
     for i in reversed(range(n)):
         s = fwd[i]
         for m in range(i + 1, n):
@@ -175,7 +183,7 @@ def jittered_cholesky(cov: jax.Array) -> jax.Array:
 # Chunked mapping
 
 
-def map_chunks(fn: Callable, rows: jax.Array, chunk: int):
+def map_chunks(fn: Callable[[jax.Array], PyTree], rows: jax.Array, chunk: int) -> PyTree:
     """Apply ``fn`` to chunks of ``chunk`` rows (``lax.map``) and concatenate its outputs.
 
     The last chunk is padded to full size by repeating the last row (its padded outputs are

@@ -17,23 +17,23 @@ from collections.abc import Callable
 import jax
 import jax.numpy as jnp
 
-from mpjax.types import Task
+from mpjax.types import Key, PyTree, Task
 
 UNBOUNDED_RANGE = 1.0  # random actions of unbounded dimensions are drawn from ±this
 
 
-def constant(params, obs, t, key):
+def constant(params: jax.Array, obs: jax.Array, t: jax.Array, key: Key) -> jax.Array:
     """a_t = params (A,)."""
     return params
 
 
-def uniform_random(params, obs, t, key):
+def uniform_random(params: tuple[jax.Array, jax.Array], obs: jax.Array, t: jax.Array, key: Key) -> jax.Array:
     """a_t ~ U[low, high] with ``params = (low (A,), high (A,))``."""
     low, high = params
     return jax.random.uniform(key, low.shape, low.dtype, low, high)
 
 
-def linear(params, obs, t, key):
+def linear(params: tuple[jax.Array, jax.Array], obs: jax.Array, t: jax.Array, key: Key) -> jax.Array:
     """a_t = K o_t + k with ``params = (K (A, O), k (A,))``."""
     gain, offset = params
     return gain @ obs + offset
@@ -50,13 +50,13 @@ def uniform_params(task: Task, unbounded_range: float = UNBOUNDED_RANGE) -> tupl
     return low.astype(task.action_low.dtype), high.astype(task.action_low.dtype)
 
 
-BUILTIN: dict[str, tuple[Callable, Callable[[Task], object]]] = {
+BUILTIN: dict[str, tuple[Callable, Callable[[Task], PyTree]]] = {
     "zero": (constant, zero_params),
     "random": (uniform_random, uniform_params),
 }
 
 
-def builtin(name: str, task: Task):
+def builtin(name: str, task: Task) -> tuple[Callable, PyTree]:
     """``(policy, params)`` of a built-in policy for ``task``; ValueError if unknown."""
     if name not in BUILTIN:
         raise ValueError(f"unknown policy {name!r}; valid policies: {', '.join(BUILTIN)}")

@@ -28,62 +28,74 @@ GPUs otherwise multiplies in TF32).
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import functools
 import io
 import os
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from types import ModuleType
+from typing import Any, TypeVar, cast
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import DTypeLike
 
 from mpjax._struct import config_dataclass, pytree_dataclass, static_field
 from mpjax.task import TaskBase, TaskState, resolve_dtype
-from mpjax.types import EpisodeEnd, Key
+from mpjax.types import EpisodeEnd, Key, PyTree
 
 OBSERVABLES = ("qpos", "qvel", "sensordata", "site_xpos")
 
+# MuJoCo ships no type information: ``mjx.Model``, ``mjx.Data`` and ``mujoco.MjModel`` are
+# ``Any`` to the type checker; the names below say which one a function takes.
+MjxModel = Any
+MjxData = Any
+MjModel = Any
+
+_F = TypeVar("_F", bound=Callable[..., Any])
+
 
 @functools.cache
-def mjx():
+def mjx() -> ModuleType:
     """``mujoco.mjx``, imported once with its warp notices (printed to stdout) silenced."""
     with contextlib.redirect_stdout(io.StringIO()):
         from mujoco import mjx as module
     return module
 
 
-def _mjx_numerics(fn):
+def _mjx_numerics(fn: _F) -> _F:
     """Run ``fn`` with NumPy rank promotion allowed: MJX relies on implicit broadcasting,
     which strict callers (this project's tests) otherwise turn into errors."""
 
     @functools.wraps(fn)
-    def wrapped(*args, **kwargs):
+    def wrapped(*args: Any, **kwargs: Any) -> Any:
         with jax.numpy_rank_promotion("allow"):
             return fn(*args, **kwargs)
 
-    return wrapped
+    return cast(_F, wrapped)  # functools.wraps keeps fn's signature
 
 
 @_mjx_numerics
-def step(model, data):
+def step(model: MjxModel, data: MjxData) -> MjxData:
     """``mjx.step``: one physics step."""
     return mjx().step(model, data)
 
 
 @_mjx_numerics
-def forward(model, data):
+def forward(model: MjxModel, data: MjxData) -> MjxData:
     """``mjx.forward``: kinematics, mass matrix, forces and accelerations of ``data``."""
     return mjx().forward(model, data)
 
 
 @_mjx_numerics
-def make_data(model):
+def make_data(model: MjxModel) -> MjxData:
     """``mjx.make_data``: a fresh ``mjx.Data`` at ``qpos0``."""
     return mjx().make_data(model)
 
 
-def load_mjcf(source: str | os.PathLike):
+def load_mjcf(source: str | os.PathLike) -> MjModel:
     """Load an MJCF model from a file path or an XML string.
 
     Raises:
@@ -107,7 +119,7 @@ def load_mjcf(source: str | os.PathLike):
         raise ValueError(f"could not load MJCF file {path}: {err}") from None
 
 
-def put_model(mj_model):
+def put_model(mj_model: MjModel) -> MjxModel:
     """``mjx.Model`` (pure JAX implementation) of a ``mujoco.MjModel``."""
     return mjx().put_model(mj_model, impl="jax")
 
@@ -117,7 +129,7 @@ def put_model(mj_model):
 
 
 @_mjx_numerics
-def push_velocity_jump(model, data, body_id: int, point: jax.Array, impulse: jax.Array) -> jax.Array:
+def push_velocity_jump(model: MjxModel, data: MjxData, body_id: int, point: jax.Array, impulse: jax.Array) -> jax.Array:
     """Δq̇ (nv,) of an impulse (3,) N·s at a world point (3,) on body ``body_id``.
 
     Δq̇ = M(q)⁻¹ J_p(q)ᵀ F, with M and J_p evaluated on ``data`` (which must have been
@@ -128,13 +140,13 @@ def push_velocity_jump(model, data, body_id: int, point: jax.Array, impulse: jax
     return jnp.linalg.solve(m.full_m(model, data), jacp @ impulse)
 
 
-def body_point(data, body_id: int, local_point: jax.Array) -> jax.Array:
+def body_point(data: MjxData, body_id: int, local_point: jax.Array) -> jax.Array:
     """World position (3,) of a point given in the frame of body ``body_id``."""
     return data.xpos[body_id] + data.xmat[body_id] @ local_point
 
 
 @_mjx_numerics
-def contacts(model, data) -> dict[str, jax.Array]:
+def contacts(model: MjxModel, data: MjxData) -> dict[str, jax.Array]:
     """The contacts of ``data`` (after collision detection).
 
     Returns a dict of arrays over MJX's fixed contact slots (ncon,): ``geom1``, ``geom2``
@@ -155,7 +167,7 @@ def contacts(model, data) -> dict[str, jax.Array]:
     return {"geom1": contact.geom1, "geom2": contact.geom2, "active": active, "dist": contact.dist, "force": force}
 
 
-def geoms_touch(model, data, geom_a: int, geom_b: int) -> jax.Array:
+def geoms_touch(model: MjxModel, data: MjxData, geom_a: int, geom_b: int) -> jax.Array:
     """() bool: an active contact between the two geoms (either order)."""
     c = contacts(model, data)
     pair = ((c["geom1"] == geom_a) & (c["geom2"] == geom_b)) | ((c["geom1"] == geom_b) & (c["geom2"] == geom_a))
@@ -166,7 +178,7 @@ def geoms_touch(model, data, geom_a: int, geom_b: int) -> jax.Array:
 # Domain randomisation
 
 
-def _get_field(obj: Any, dotted: str):
+def _get_field(obj: Any, dotted: str) -> Any:
     for part in dotted.split("."):
         if not hasattr(obj, part):
             raise ValueError(f"mjx.Model has no field {dotted!r}")
@@ -174,14 +186,14 @@ def _get_field(obj: Any, dotted: str):
     return obj
 
 
-def _set_field(obj: Any, dotted: str, value: Any):
+def _set_field(obj: Any, dotted: str, value: Any) -> Any:
     head, _, rest = dotted.partition(".")
     if not rest:
         return obj.replace(**{head: value})
     return obj.replace(**{head: _set_field(getattr(obj, head), rest, value)})
 
 
-def randomize(model, fields: dict[str, Any]):
+def randomize(model: MjxModel, fields: dict[str, Any]) -> tuple[MjxModel, PyTree]:
     """Batch the named fields of an ``mjx.Model``; every other field stays shared.
 
     Args:
@@ -269,9 +281,9 @@ class MjxTask(TaskBase):
     """
 
     config: MjxConfig = static_field()
-    model: Any = None  # mjx.Model
-    action_low: jax.Array = None  # (nu,) = the actuators' ctrlrange
-    action_high: jax.Array = None
+    model: MjxModel
+    action_low: jax.Array  # (nu,) = the actuators' ctrlrange
+    action_high: jax.Array
 
     backend = "mjx"
     action_size_note = " (the model's nu)"
@@ -303,7 +315,7 @@ class MjxTask(TaskBase):
         return float(self.model.opt.timestep) * self.config.frame_skip
 
     @property
-    def dtype(self):
+    def dtype(self) -> DTypeLike:
         return self.action_low.dtype
 
     # -- the protocol -------------------------------------------------------------------
@@ -313,7 +325,7 @@ class MjxTask(TaskBase):
         data = forward(self.model, data)
         return MjxState(data=data, context=context, t=jnp.zeros((), jnp.int32))
 
-    def step(self, key: Key, state: MjxState, action: jax.Array):
+    def step(self, key: Key, state: MjxState, action: jax.Array) -> tuple[MjxState, jax.Array, jax.Array]:
         """Clip, apply for ``frame_skip`` physics steps, then score. Returns
         ``(next_state, reward (), terminated () bool)``."""
         self.check_action(action)
@@ -330,18 +342,18 @@ class MjxTask(TaskBase):
     def terminal_reward(self, end: EpisodeEnd) -> jax.Array:
         return jnp.zeros((), self.dtype)
 
-    def record_state(self, state: MjxState):
+    def record_state(self, state: MjxState) -> TaskState:
         """What a full trajectory stores per step: [qpos, qvel], not the whole ``mjx.Data``."""
         return TaskState(x=state.x, context=state.context, t=state.t)
 
     # -- physics ------------------------------------------------------------------------
-    def physics(self, data, ctrl: jax.Array):
+    def physics(self, data: MjxData, ctrl: jax.Array) -> MjxData:
         """``frame_skip`` calls of ``mjx.step`` with ``ctrl`` held."""
         data = data.replace(ctrl=ctrl)
         return jax.lax.fori_loop(0, self.config.frame_skip, lambda _, d: step(self.model, d), data)
 
     # -- hooks --------------------------------------------------------------------------
-    def initial(self, key: Key):
+    def initial(self, key: Key) -> tuple[jax.Array, jax.Array, jax.Array]:
         """``(qpos (nq,), qvel (nv,), context (C,))``: the model's qpos0 at rest."""
         return (
             jnp.asarray(self.model.qpos0, self.dtype),
@@ -352,30 +364,30 @@ class MjxTask(TaskBase):
     def applied_control(self, key: Key, u: jax.Array) -> jax.Array:
         return u
 
-    def outcome(self, state: MjxState, u: jax.Array, next_state: MjxState):
+    def outcome(self, state: MjxState, u: jax.Array, next_state: MjxState) -> tuple[jax.Array, jax.Array]:
         return jnp.zeros((), self.dtype), jnp.zeros((), bool)
 
     # -- randomisation ------------------------------------------------------------------
-    def randomized(self, fields: dict[str, Any]):
+    def randomized(self, fields: dict[str, Any]) -> tuple[MjxTask, PyTree]:
         """``(task, task_axes)`` with the named model fields batched (see :func:`randomize`);
         pass both to ``rollout_batch(task, ..., task_axes=task_axes)``."""
         model, model_axes = randomize(self.model, fields)
-        task = self.replace(model=model)
-        axes = jax.tree.map(lambda _: None, self).replace(model=model_axes)
+        task = dataclasses.replace(self, model=model)
+        axes = dataclasses.replace(jax.tree.map(lambda _: None, self), model=model_axes)
         return task, axes
 
 
 def make_mjx_task(
-    source,
+    source: str | os.PathLike,
     *,
     name: str = "mjx-task",
     horizon: int = 100,
     frame_skip: int = 1,
     observe: tuple[str, ...] = ("qpos", "qvel"),
     dtype: str = "float32",
-    cls: type = MjxTask,
-    **fields,
-):
+    cls: type[MjxTask] = MjxTask,
+    **fields: Any,
+) -> MjxTask:
     """Build an MJX task from an MJCF file or string; actions are bounded by ``ctrlrange``."""
     config = MjxConfig(name=name, horizon=horizon, frame_skip=frame_skip, observe=tuple(observe), dtype=dtype)
     config.validate()
@@ -391,7 +403,7 @@ def make_mjx_task(
     )
 
 
-def _ctrl_bounds(mj_model) -> tuple[np.ndarray, np.ndarray]:
+def _ctrl_bounds(mj_model: MjModel) -> tuple[np.ndarray, np.ndarray]:
     limited = np.asarray(mj_model.actuator_ctrllimited, bool)
     rng = np.asarray(mj_model.actuator_ctrlrange, np.float64).reshape(-1, 2)
     low = np.where(limited, rng[:, 0], -np.inf)
@@ -423,30 +435,30 @@ class MirrorTask(MjxTask):
     def dt(self) -> float:
         return self.base.spec.dt
 
-    def _view(self, state):
+    def _view(self, state: MjxState | TaskState) -> TaskState:
         """The analytic task's view of an MJX state (or of its snapshot, already a view)."""
         return TaskState(x=state.x, context=state.context, t=state.t)
 
-    def initial(self, key):
+    def initial(self, key: Key) -> tuple[jax.Array, jax.Array, jax.Array]:
         x0, context = self.base.initial(key)
         nq = self.model.nq
         return x0[:nq], x0[nq:], context
 
-    def applied_control(self, key, u):
+    def applied_control(self, key: Key, u: jax.Array) -> jax.Array:
         return self.base.applied_control(key, u)
 
-    def physics(self, data, ctrl):
+    def physics(self, data: MjxData, ctrl: jax.Array) -> MjxData:
         data = super().physics(data, ctrl)
         x = self.base.constrain(jnp.concatenate([data.qpos, data.qvel], axis=-1))
         return data.replace(qvel=x[self.model.nq :])
 
-    def outcome(self, state, u, next_state):
+    def outcome(self, state: MjxState, u: jax.Array, next_state: MjxState) -> tuple[jax.Array, jax.Array]:
         return self.base.outcome(self._view(state), u, next_state.x)
 
-    def observe(self, state):
+    def observe(self, state: MjxState) -> jax.Array:
         return self.base.observe(self._view(state))
 
-    def terminal_reward(self, end):
+    def terminal_reward(self, end: EpisodeEnd) -> jax.Array:
         view = EpisodeEnd(
             final_state=self._view(end.final_state),
             last_valid_state=self._view(end.last_valid_state),

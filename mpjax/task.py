@@ -35,24 +35,26 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import DTypeLike
 
 from mpjax._checks import check_choice
 from mpjax._struct import config_dataclass, field_names, pytree_dataclass
 from mpjax.dynamics.integrators import check_integrator, integrate
-from mpjax.types import EpisodeEnd, Key, TaskSpec
+from mpjax.types import EpisodeEnd, Key, PyTree, TaskSpec
 
 DTYPES = {"float32": jnp.float32, "float64": jnp.float64}
 
 
-def resolve_dtype(name: str):
+def resolve_dtype(name: str) -> DTypeLike:
     """The jnp dtype for ``"float32"``/``"float64"``; float64 needs ``jax_enable_x64``."""
     check_choice("dtype", name, tuple(DTYPES))
-    if name == "float64" and not jax.config.jax_enable_x64:
+    # jax's Config sets its flags as attributes at import time; its type has no jax_enable_x64
+    if name == "float64" and not jax.config.jax_enable_x64:  # type: ignore[attr-defined]
         raise ValueError("dtype='float64' needs 64-bit JAX: set JAX_ENABLE_X64=1 or use `with jax.enable_x64(True):`")
     return DTYPES[name]
 
@@ -82,7 +84,7 @@ class TaskConfig:
         resolve_dtype(self.dtype)
 
     @property
-    def jnp_dtype(self):
+    def jnp_dtype(self) -> DTypeLike:
         return resolve_dtype(self.dtype)
 
 
@@ -104,9 +106,28 @@ class TaskBase:
     ``context_dim``, ``dt`` and a ``config`` with ``horizon``.
     """
 
-    name: ClassVar[str] = ""
     backend: ClassVar[str] = "analytic"
     action_size_note: ClassVar[str] = ""  # what A is, for the error message (MJX: the model's nu)
+
+    if TYPE_CHECKING:
+        # What a subclass provides. Declared read-only, so that either a class attribute
+        # (``state_dim = 4``) or a property (sizes read from a model) implements it.
+        config: Any
+
+        @property
+        def name(self) -> str: ...
+        @property
+        def state_dim(self) -> int: ...
+        @property
+        def obs_dim(self) -> int: ...
+        @property
+        def action_dim(self) -> int: ...
+        @property
+        def context_dim(self) -> int: ...
+        @property
+        def dt(self) -> float: ...
+    else:
+        name = ""
 
     @property
     def spec(self) -> TaskSpec:
@@ -160,7 +181,7 @@ class AnalyticTask(TaskBase):
         return self.config.dt
 
     @property
-    def dtype(self):
+    def dtype(self) -> DTypeLike:
         return self.config.jnp_dtype
 
     @property
@@ -177,7 +198,7 @@ class AnalyticTask(TaskBase):
         x, context = self.initial(key)
         return TaskState(x=x, context=context, t=jnp.zeros((), jnp.int32))
 
-    def step(self, key: Key, state: TaskState, action: jax.Array):
+    def step(self, key: Key, state: TaskState, action: jax.Array) -> tuple[TaskState, jax.Array, jax.Array]:
         """Advance one control step.
 
         Args:
@@ -207,7 +228,7 @@ class AnalyticTask(TaskBase):
         """Return ``(x0 (S,), context (C,))``."""
         raise NotImplementedError
 
-    def transition(self, key: Key, state: TaskState, u: jax.Array):
+    def transition(self, key: Key, state: TaskState, u: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
         """Return ``(x_next (S,), reward (), terminated ())`` for the clipped action u.
 
         The default composes the hooks below, which another physics backend (MJX) reuses:
@@ -241,7 +262,7 @@ class AnalyticTask(TaskBase):
         """Raise ``ValueError`` for inconsistent params (called by :func:`build_task`)."""
 
     # -- helpers ----------------------------------------------------------------------
-    def advance(self, derivative, x: jax.Array, u: jax.Array) -> jax.Array:
+    def advance(self, derivative: Callable[[jax.Array, jax.Array], jax.Array], x: jax.Array, u: jax.Array) -> jax.Array:
         """Integrate ẋ = derivative(x, u) over one control step with the config's integrator."""
         cfg = self.config
         return integrate(derivative, x, u, cfg.dt, cfg.integrator, cfg.substeps)
@@ -250,7 +271,7 @@ class AnalyticTask(TaskBase):
         return jnp.zeros((self.context_dim,), self.dtype)
 
 
-def check_bounds(name: str, low, high) -> None:
+def check_bounds(name: str, low: jax.typing.ArrayLike, high: jax.typing.ArrayLike) -> None:
     """``ValueError`` unless low < high elementwise (both named in the message)."""
     low_np, high_np = np.asarray(low), np.asarray(high)
     if low_np.shape != high_np.shape:
@@ -274,11 +295,11 @@ class TaskEntry:
     description: str
     config_defaults: dict[str, Any] = dataclasses.field(default_factory=dict)
 
-    def default_config(self):
+    def default_config(self) -> Any:
         """The task's static seed constants (horizon, dt, integrator, switches)."""
         return self.config_cls(**self.config_defaults)
 
-    def build(self, **overrides: Any):
+    def build(self, **overrides: Any) -> Any:
         return build_task(self, overrides)
 
     def constants(self, **overrides: Any) -> dict[str, Any]:
@@ -298,23 +319,23 @@ def _flatten_params(params: Any, prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def _override_params(params: Any, key: str, value: Any, dtype, path: str):
+def _override_params(params: Any, key: str, value: Any, dtype: DTypeLike, path: str) -> PyTree:
     head, _, rest = key.partition(".")
-    if not dataclasses.is_dataclass(params) or head not in field_names(params):
-        valid = field_names(params) if dataclasses.is_dataclass(params) else ()
+    valid = field_names(params) if dataclasses.is_dataclass(params) else ()
+    if head not in valid:
         raise ValueError(f"unknown parameter {path!r}; valid here: {', '.join(valid)}")
     current = getattr(params, head)
     if rest:
-        return params.replace(**{head: _override_params(current, rest, value, dtype, path)})
+        return dataclasses.replace(params, **{head: _override_params(current, rest, value, dtype, path)})
     new = jnp.asarray(value, dtype if jnp.issubdtype(jnp.asarray(current).dtype, jnp.floating) else None)
     if new.shape != jnp.shape(current):
         new = jnp.broadcast_to(new, jnp.shape(current)) if new.ndim == 0 else new
     if new.shape != jnp.shape(current):
         raise ValueError(f"parameter {path!r} must have shape {jnp.shape(current)}; got {new.shape}")
-    return params.replace(**{head: new})
+    return dataclasses.replace(params, **{head: new})
 
 
-def build_task(entry: TaskEntry, overrides: dict[str, Any]):
+def build_task(entry: TaskEntry, overrides: dict[str, Any]) -> Any:
     """Build ``entry``'s task with config and parameter overrides.
 
     Keys naming a config field (``horizon``, ``dt``, ``integrator``, ``dtype``, task

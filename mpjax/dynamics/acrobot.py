@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+from jax.typing import DTypeLike
 
 from mpjax._struct import pytree_dataclass
 
@@ -46,7 +47,7 @@ class AcrobotParams:
     gravity: jax.Array
 
 
-def default_params(dtype=jnp.float32) -> AcrobotParams:
+def default_params(dtype: DTypeLike = jnp.float32) -> AcrobotParams:
     """Thesis constants (m = 1, l = 0.5) with uniform-rod l_c and I; g = 9.8."""
     m, l = 1.0, 0.5
     c = lambda v: jnp.asarray(v, dtype)  # noqa: E731

@@ -20,22 +20,28 @@ import jax
 import jax.numpy as jnp
 
 
-def derivative(mass, gravity, wind, x: jax.Array) -> jax.Array:
+def derivative(mass: jax.Array | float, gravity: jax.Array | float, wind: jax.Array | float, x: jax.Array) -> jax.Array:
     """ẋ for x = [p_x, p_y, v_x, v_y] (4,) -> (4,)."""
     return jnp.stack([x[2], x[3], wind / mass, -gravity * jnp.ones_like(x[3])])
 
 
-def flight_time(alpha, speed, gravity):
+def flight_time(alpha: jax.Array | float, speed: jax.Array | float, gravity: jax.Array | float) -> jax.Array:
     """Time until the ball returns to height 0 ()."""
     return 2.0 * speed * jnp.sin(alpha) / gravity
 
 
-def impact_distance(alpha, speed, wind, mass, gravity):
+def impact_distance(
+    alpha: jax.Array | float,
+    speed: jax.Array | float,
+    wind: jax.Array | float,
+    mass: jax.Array | float,
+    gravity: jax.Array | float,
+) -> jax.Array:
     """Closed-form x_impact () for launch angle α and speed v."""
     t = flight_time(alpha, speed, gravity)
     return speed * jnp.cos(alpha) * t + 0.5 * (wind / mass) * t**2
 
 
-def time_to_ground(y, vy, gravity):
+def time_to_ground(y: jax.Array | float, vy: jax.Array | float, gravity: jax.Array | float) -> jax.Array:
     """Smallest τ >= 0 with y + vy τ − ½ g τ² = 0, for y >= 0 ()."""
     return (vy + jnp.sqrt(jnp.maximum(vy**2 + 2.0 * gravity * y, 0.0))) / gravity

@@ -39,6 +39,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
+import numpy.typing as npt
+from jax.typing import DTypeLike
 
 from mpjax._linalg import spd_solve
 from mpjax._struct import pytree_dataclass
@@ -65,17 +67,17 @@ class ChainParams:
 
 
 def make_chain(
-    length,
-    mass,
-    com=None,
-    inertia=None,
-    offset=None,
-    friction=None,
-    torque_limit=None,
-    joint_low=None,
-    joint_high=None,
+    length: npt.ArrayLike,
+    mass: npt.ArrayLike,
+    com: npt.ArrayLike | None = None,
+    inertia: npt.ArrayLike | None = None,
+    offset: npt.ArrayLike | None = None,
+    friction: npt.ArrayLike | None = None,
+    torque_limit: npt.ArrayLike | None = None,
+    joint_low: npt.ArrayLike | None = None,
+    joint_high: npt.ArrayLike | None = None,
     gravity: float = 9.81,
-    dtype=None,
+    dtype: DTypeLike | None = None,
 ) -> ChainParams:
     """Build and validate :class:`ChainParams` from per-link sequences.
 
@@ -97,7 +99,7 @@ def make_chain(
     if length.ndim != 1 or n < 1:
         raise ValueError(f"length={length.tolist()} must be a non-empty 1-D sequence")
 
-    def per_link(name, value, default):
+    def per_link(name: str, value: npt.ArrayLike | None, default: npt.ArrayLike) -> np.ndarray:
         arr = np.asarray(default if value is None else value, np.float64)
         if arr.ndim > 1 or (arr.ndim == 1 and arr.shape[0] != n):
             raise ValueError(f"{name}={arr.tolist()} must have {n} entries (one per link) or be a scalar")
@@ -140,7 +142,7 @@ def make_chain(
     )
 
 
-def _float_dtype(value):
+def _float_dtype(value: object) -> np.dtype | None:
     """The canonical float dtype of an array (None for Python scalars, weak types, ints)."""
     dtype = getattr(value, "dtype", None)
     if dtype is None or getattr(value, "weak_type", False):
@@ -149,7 +151,7 @@ def _float_dtype(value):
     return dtype if jnp.issubdtype(dtype, jnp.floating) else None
 
 
-def check_state_dtype(p: ChainParams, *states) -> None:
+def check_state_dtype(p: ChainParams, *states: object) -> None:
     """Raise ``ValueError`` when a state array's float dtype differs from the chain's.
 
     A Python-level (trace-time) comparison with no runtime cost. Mixing would silently
@@ -204,14 +206,14 @@ def center_of_mass(p: ChainParams, q: jax.Array) -> jax.Array:
     return (p.mass[:, None] * com_positions(p, q)).sum(0) / p.mass.sum()
 
 
-def point_position(p: ChainParams, q: jax.Array, link: int, distance) -> jax.Array:
+def point_position(p: ChainParams, q: jax.Array, link: int, distance: jax.Array | float) -> jax.Array:
     """Point on ``link`` at ``distance`` from its joint along the link. -> (2,)."""
     check_state_dtype(p, q)
     joints = joint_positions(p, q)
     return joints[link] + distance * _direction(absolute_angles(p, q))[link]
 
 
-def point_jacobian(p: ChainParams, q: jax.Array, link: int, distance) -> jax.Array:
+def point_jacobian(p: ChainParams, q: jax.Array, link: int, distance: jax.Array | float) -> jax.Array:
     """∂p/∂q of the point of :func:`point_position`. -> (2, n).
 
     In absolute angles column a is l_a u'(φ_a) for a < link, distance·u'(φ_link) for
@@ -346,7 +348,9 @@ def within_joint_limits(p: ChainParams, q: jax.Array) -> jax.Array:
 # Impulse pushes
 
 
-def generalized_impulse(p: ChainParams, q: jax.Array, link: int, distance, impulse) -> jax.Array:
+def generalized_impulse(
+    p: ChainParams, q: jax.Array, link: int, distance: jax.Array | float, impulse: npt.ArrayLike
+) -> jax.Array:
     """Jᵀ F: the joint-space impulse of a Cartesian impulse F (2,) at a link point. -> (n,)."""
     check_state_dtype(p, q)
     return point_jacobian(p, q, link, distance).T @ jnp.asarray(impulse, q.dtype)
@@ -362,7 +366,9 @@ def velocity_jump(p: ChainParams, q: jax.Array, joint_impulse: jax.Array) -> jax
     return _to_joint_rates(spd_solve(m_abs, _to_absolute_forces(joint_impulse)))
 
 
-def push_velocity_jump(p: ChainParams, q: jax.Array, link: int, distance, impulse) -> jax.Array:
+def push_velocity_jump(
+    p: ChainParams, q: jax.Array, link: int, distance: jax.Array | float, impulse: npt.ArrayLike
+) -> jax.Array:
     """Δq̇ (n,) caused by an impulse F (2,) (N·s) at ``distance`` along ``link``."""
     check_state_dtype(p, q)
     return velocity_jump(p, q, generalized_impulse(p, q, link, distance, impulse))
@@ -372,7 +378,7 @@ def push_velocity_jump(p: ChainParams, q: jax.Array, link: int, distance, impuls
 # Presets of the thesis
 
 
-def two_link_balancer(dtype=None) -> ChainParams:
+def two_link_balancer(dtype: DTypeLike | None = None) -> ChainParams:
     """2-link humanoid balancer, ankle (link 0) and hip (link 1). Thesis Ch. 7 and Ch. 10.
 
     Given: l_i = 1 m, m_i = 35 kg, hip ±500 N·m, ankle ±70 N·m (Ch. 7); valid ranges
@@ -402,7 +408,7 @@ FOUR_LINK_COM = (0.255816, 0.215506, 0.528209, 0.70224)
 FOUR_LINK_INERTIA = (0.176257, 0.139747, 4.27959, 2.15495)
 
 
-def four_link_balancer(dtype=None) -> ChainParams:
+def four_link_balancer(dtype: DTypeLike | None = None) -> ChainParams:
     """4-link humanoid balancer: ankle, knee, hip, shoulder (links 0–3). Thesis Ch. 8/10.
 
     Given (Ch. 8, after Atkeson & Stephens 2007): 70 kg and 2 m in total; torque limits

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+from jax.typing import DTypeLike
 
 from mpjax._struct import pytree_dataclass
 
@@ -30,7 +31,7 @@ class PendulumParams:
     gravity: jax.Array
 
 
-def default_params(dtype=jnp.float32) -> PendulumParams:
+def default_params(dtype: DTypeLike = jnp.float32) -> PendulumParams:
     """m = 1 kg, l = 1 m (thesis Ch. 4), g = 9.81 m/s² (not given in the thesis)."""
     return PendulumParams(
         mass=jnp.asarray(1.0, dtype), length=jnp.asarray(1.0, dtype), gravity=jnp.asarray(9.81, dtype)

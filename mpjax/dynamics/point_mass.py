@@ -23,7 +23,13 @@ def derivative(mass: jax.Array, x: jax.Array, u: jax.Array) -> jax.Array:
 
 
 def box_step(
-    x: jax.Array, u: jax.Array, dt: float, mass: jax.Array, pos_low, pos_high, vel_limit
+    x: jax.Array,
+    u: jax.Array,
+    dt: float,
+    mass: jax.Array,
+    pos_low: jax.Array | float,
+    pos_high: jax.Array | float,
+    vel_limit: jax.Array | float,
 ) -> tuple[jax.Array, jax.Array]:
     """Semi-implicit Euler step with velocity clipping and a stopping boundary.
 

@@ -24,38 +24,79 @@ References:
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any, Protocol, TypeVar
+
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import ArrayLike, DTypeLike
 
 from mpjax._checks import concrete
 from mpjax.types import Key
+
+T = TypeVar("T")
+
+
+# What the helpers below read of the learners' (frozen) Params and State: read-only attributes.
+class Box(Protocol):
+    """Params with an arm interval [low, high]."""
+
+    @property
+    def low(self) -> jax.Array: ...
+    @property
+    def high(self) -> jax.Array: ...
+
+
+class PhasedParams(Box, Protocol):
+    """Params of a phased learner (CAB1, Zooming): the arm interval and L_0 () int32."""
+
+    @property
+    def first_phase(self) -> jax.Array: ...
+
+
+class PhasedState(Protocol):
+    """State of a phased learner: per-arm ``counts``/``sums`` and the pull and phase counters."""
+
+    @property
+    def counts(self) -> jax.Array: ...
+    @property
+    def sums(self) -> jax.Array: ...
+    @property
+    def t(self) -> jax.Array: ...
+    @property
+    def phase(self) -> jax.Array: ...
+    @property
+    def phase_t(self) -> jax.Array: ...
+    @property
+    def nonfinite(self) -> jax.Array: ...
+
 
 # ---------------------------------------------------------------------------------------
 # validation
 
 
-def check_int(name: str, value, minimum: int) -> None:
+def check_int(name: str, value: Any, minimum: int) -> None:
     """``ValueError`` unless ``value`` is an integer (not a bool) >= ``minimum``."""
     if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
         raise ValueError(f"{name}={value!r} must be an integer >= {minimum}")
 
 
-def check_positive(name: str, value) -> None:
+def check_positive(name: str, value: ArrayLike) -> None:
     """``ValueError`` for a concrete value that is not > 0 everywhere."""
     v = concrete(value)
     if v is not None and not np.all(v > 0):
         raise ValueError(f"{name}={v.tolist()!r} must be > 0")
 
 
-def check_box(owner: str, low, high) -> None:
+def check_box(owner: str, low: ArrayLike, high: ArrayLike) -> None:
     """``ValueError`` for a concrete arm interval without low < high."""
     lo, hi = concrete(low), concrete(high)
     if lo is not None and hi is not None and not np.all(lo < hi):
         raise ValueError(f"{owner}: low={lo.tolist()!r} must be < high={hi.tolist()!r}")
 
 
-def check_phase(owner: str, value) -> None:
+def check_phase(owner: str, value: ArrayLike) -> None:
     """``ValueError`` for a concrete first phase length L_0 < 2."""
     if concrete(value) is not None and not np.all(np.asarray(value) >= 2):
         raise ValueError(
@@ -63,7 +104,7 @@ def check_phase(owner: str, value) -> None:
         )
 
 
-def action(action) -> jax.Array:
+def action(action: Any) -> jax.Array:
     """The arm x () of an action (1,), or ``ValueError``."""
     shape = getattr(action, "shape", None)
     if shape != (1,):
@@ -73,7 +114,7 @@ def action(action) -> jax.Array:
     return action[0]
 
 
-def reward(reward) -> jax.Array:
+def reward(reward: ArrayLike) -> jax.Array:
     """The reward as a () array, or ``ValueError``."""
     shape = jnp.shape(reward)
     if shape != ():
@@ -85,7 +126,15 @@ def reward(reward) -> jax.Array:
 # construction
 
 
-def make_params(cls, owner: str, low, high, dtype, first_phase=None, **positive):
+def make_params(
+    cls: Callable[..., T],
+    owner: str,
+    low: ArrayLike,
+    high: ArrayLike,
+    dtype: DTypeLike,
+    first_phase: ArrayLike | None = None,
+    **positive: ArrayLike,
+) -> T:
     """``cls(**positive, first_phase=…, low=…, high=…)``, checked: every ``positive`` constant
     > 0 (cast to ``dtype``), ``first_phase`` L_0 >= 2 (int32; omitted when None) and low < high."""
     for name, value in positive.items():
@@ -98,7 +147,7 @@ def make_params(cls, owner: str, low, high, dtype, first_phase=None, **positive)
     return cls(**{name: c(value) for name, value in positive.items()}, **phase, low=c(low), high=c(high))
 
 
-def init_phase(owner: str, capacity: int, params) -> dict:
+def init_phase(owner: str, capacity: int, params: PhasedParams) -> dict:
     """The fields of a phased learner (CAB1, Zooming) before its first pull: phase 0, no pulls.
 
     Returns:
@@ -123,7 +172,7 @@ def init_phase(owner: str, capacity: int, params) -> dict:
 # numerics
 
 
-def sanitise(reward, dtype) -> tuple[jax.Array, jax.Array]:
+def sanitise(reward: jax.Array, dtype: DTypeLike) -> tuple[jax.Array, jax.Array]:
     """(reward with non-finite → 0 (worst), 1 if it was non-finite) — NaN/inf never enter the means."""
     bad = ~jnp.isfinite(reward)
     return jnp.where(bad, 0.0, reward).astype(dtype), bad.astype(jnp.int32)
@@ -136,24 +185,26 @@ def random_argmax(key: Key, values: jax.Array, mask: jax.Array) -> jax.Array:
     return jnp.argmax(jnp.where(best, jax.random.gumbel(key, v.shape, jnp.float32), -jnp.inf))
 
 
-def ucb1(sums: jax.Array, counts: jax.Array, t: jax.Array, exploration) -> jax.Array:
+def ucb1(sums: jax.Array, counts: jax.Array, t: jax.Array, exploration: jax.Array | float) -> jax.Array:
     """UCB1 indices (U1): μ_j + √(c ln t / n_j), +∞ where n_j = 0 (Auer et al. 2002, Fig. 1)."""
     n = jnp.maximum(counts, 1).astype(sums.dtype)
     log_t = jnp.log(jnp.maximum(t, 1).astype(sums.dtype))
     return jnp.where(counts > 0, sums / n + jnp.sqrt(exploration * log_t / n), jnp.inf)  # Eq. U1
 
 
-def unit(params, x) -> jax.Array:
+def unit(params: Box, x: jax.Array) -> jax.Array:
     """x mapped to [0, 1] of the arm box."""
     return (x - params.low) / (params.high - params.low)
 
 
-def phase_length(first_phase, phase) -> jax.Array:
+def phase_length(first_phase: jax.Array, phase: jax.Array) -> jax.Array:
     """L_k = L_0 2^k, the length of phase k (doubling trick)."""
     return first_phase * jnp.left_shift(jnp.ones((), jnp.int32), phase)
 
 
-def credit_phase(params, state, arm, r, bad) -> tuple[jax.Array, dict]:
+def credit_phase(
+    params: PhasedParams, state: PhasedState, arm: jax.Array, r: jax.Array, bad: jax.Array
+) -> tuple[jax.Array, dict]:
     """Credit reward ``r`` to ``arm`` and count the pull; at the end of a phase (phase_t = L_k,
     the doubling trick) clear the counts and sums and start phase k + 1.
 

@@ -43,8 +43,11 @@ References:
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
+from jax.typing import ArrayLike, DTypeLike
 
 from mpjax._struct import config_dataclass, pytree_dataclass
 from mpjax.grasping import _bandit_common as common
@@ -65,7 +68,7 @@ class Config:
 
     capacity: int = 128
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         common.check_int("cab1.Config.capacity", self.capacity, 1)
 
 
@@ -102,12 +105,12 @@ class State:
 
 def default_params(
     config: Config,
-    low=0.0,
-    high=1.0,
+    low: ArrayLike = 0.0,
+    high: ArrayLike = 1.0,
     exploration: float = 2.0,
     arm_scale: float = 1.0,
     first_phase: int = 16,
-    dtype=jnp.float32,
+    dtype: DTypeLike = jnp.float32,
 ) -> Params:
     """CAB1 constants: UCB1's c = 2, Kleinberg's K = ⌈(L / ln L)^{1/3}⌉ (a = 1), L_0 = 16."""
     del config
@@ -116,7 +119,7 @@ def default_params(
     )
 
 
-def n_arms(config: Config, params: Params, phase) -> tuple[jax.Array, jax.Array]:
+def n_arms(config: Config, params: Params, phase: jax.Array) -> tuple[jax.Array, jax.Array]:
     """``(K_k () int32, capped () bool)``: Kleinberg's ⌈a (L_k / ln L_k)^{1/3}⌉, capped at ``capacity``."""
     length = common.phase_length(params.first_phase, phase).astype(params.arm_scale.dtype)
     k = jnp.ceil(params.arm_scale * (length / jnp.log(length)) ** (1.0 / 3.0))
@@ -143,11 +146,11 @@ def ask(key: Key, config: Config, params: Params, state: State) -> tuple[jax.Arr
     return x[None].astype(state.sums.dtype), info
 
 
-def tell(config: Config, params: Params, state: State, action, reward) -> State:
+def tell(config: Config, params: Params, state: State, action: jax.Array, reward: ArrayLike) -> State:
     """Credit the nearest grid point; at the end of a phase restart with a denser grid."""
     x, r = common.action(action), common.reward(reward)
     r, bad = common.sanitise(r, state.sums.dtype)
     k, _ = n_arms(config, params, state.phase)
     arm = jnp.clip(jnp.floor(common.unit(params, x) * k).astype(jnp.int32), 0, k - 1)
     _, fields = common.credit_phase(params, state, arm, r, bad)
-    return state.replace(**fields)
+    return dataclasses.replace(state, **fields)

@@ -213,16 +213,20 @@ analysis of the multiarmed bandit problem" (2002) (UCB).
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.scipy.linalg import solve_triangular
+from jax.typing import ArrayLike, DTypeLike
 
 from mpjax._checks import check_choice, check_float, check_int, concrete
 from mpjax._struct import config_dataclass, pytree_dataclass, static_field
 from mpjax.regression import gp as gp_lib
+from mpjax.types import Key
 
 __all__ = [
     "Config",
@@ -307,7 +311,7 @@ class Config:
     shifts: tuple[float, ...] = (1e-4, 1e-2)
     newton_expansions: tuple[float, ...] = (8.0,)
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         check_int("cgb.Config.n_dims", self.n_dims, 1)
         check_int("cgb.Config.capacity", self.capacity, 1)
         check_int("cgb.Config.max_ascent_steps", self.max_ascent_steps, 1)
@@ -509,7 +513,9 @@ def _check_state(config: Config, state: State) -> None:
         )
 
 
-def default_params(config: Config, low, high, dtype=None, **overrides) -> Params:
+def default_params(
+    config: Config, low: ArrayLike, high: ArrayLike, dtype: DTypeLike | None = None, **overrides: Any
+) -> Params:
     """CGB parameters with the paper's and the spec's defaults.
 
     Args:
@@ -568,7 +574,7 @@ def _sanitize_rewards(params: Params, y):
     return jnp.where(finite, y, params.nonfinite_reward), jnp.sum(~finite).astype(jnp.int32)
 
 
-def init(config: Config, params: Params, x_init=None, y_init=None) -> State:
+def init(config: Config, params: Params, x_init: ArrayLike | None = None, y_init: ArrayLike | None = None) -> State:
     """A CGB state, empty or holding initial (e.g. demonstrated) actions with their rewards.
 
     Algorithm 1's "store N initial points in Y and t" (paper §2.6: data with rewards enter the
@@ -598,7 +604,7 @@ def init(config: Config, params: Params, x_init=None, y_init=None) -> State:
     return State(gp=state, nonfinite=bad, min_count=int(x_init.shape[0]))
 
 
-def tell(config: Config, params: Params, state: State, action, reward) -> State:
+def tell(config: Config, params: Params, state: State, action: ArrayLike, reward: ArrayLike) -> State:
     """Add one tried action and its reward to the GP (a rank-one update, O(N_max²)).
 
     Jittable; a concrete action outside the box raises ``ValueError``. Inside ``jit`` a full
@@ -622,8 +628,8 @@ def tell(config: Config, params: Params, state: State, action, reward) -> State:
         raise ValueError(f"reward has shape {reward.shape}; allowed: () (one reward)")
     _check_in_box("action", action, params)
     r, bad = _sanitize_rewards(params, reward.astype(state.gp.y.dtype))
-    return state.replace(
-        gp=gp_lib.add(config.gp, state.gp, action.astype(state.gp.x.dtype), r), nonfinite=state.nonfinite + bad
+    return dataclasses.replace(
+        state, gp=gp_lib.add(config.gp, state.gp, action.astype(state.gp.x.dtype), r), nonfinite=state.nonfinite + bad
     )
 
 
@@ -631,7 +637,7 @@ def tell(config: Config, params: Params, state: State, action, reward) -> State:
 # Merit, model, bounds
 
 
-def merit(config: Config, params: Params, state: State, x) -> jax.Array:
+def merit(config: Config, params: Params, state: State, x: ArrayLike) -> jax.Array:
     """M(x) = μ(x) + c σ(x) (paper §2.3) at a batch of actions.
 
     Args:
@@ -778,7 +784,9 @@ def _posterior(mdl: Model, x, hessian: bool = False):
     return _gradients(mdl, diff[0], k[0], w[0], mean[0], var[0], std[0], hessian)
 
 
-def bounds(config: Config, mdl: Model, x, var, grad_var_norm, radius) -> dict:
+def bounds(
+    config: Config, mdl: Model, x: jax.Array, var: jax.Array, grad_var_norm: jax.Array, radius: jax.Array
+) -> dict:
     """Curvature bounds of the ascent step on the whitened ball of radius r around x.
 
     ``config.bound == "superposition"`` (paper §2.4, module docstring): ``q_mean`` ≥ ‖∇²_ξ μ‖,
@@ -884,7 +892,7 @@ def _advance(config: Config, mdl: Model, x, post):
     return cand[j], post_new, u, radius, cand[0], j
 
 
-def ascent_step(config: Config, mdl: Model, x) -> tuple[jax.Array, dict]:
+def ascent_step(config: Config, mdl: Model, x: jax.Array) -> tuple[jax.Array, dict]:
     """One ascent step from x of the configured rule, without the acceptance test (for tests and diagnostics).
 
     Args:
@@ -920,7 +928,7 @@ def ascent_step(config: Config, mdl: Model, x) -> tuple[jax.Array, dict]:
     }
 
 
-def ascend(config: Config, mdl: Model, x0) -> tuple[jax.Array, dict]:
+def ascend(config: Config, mdl: Model, x0: jax.Array) -> tuple[jax.Array, dict]:
     """Monotone ascent of M from one start (paper Alg. 1 inner loop), a ``lax.while_loop``.
 
     Each iteration takes ``config.check_every`` steps (unrolled) before the stopping test; a
@@ -1022,7 +1030,7 @@ def converged(config: Config, params: Params, state: State, found: Maxima) -> tu
     return found.valid[best] & (found.mean[best] > merit_others), merit_others
 
 
-def ask(key, config: Config, params: Params, state: State) -> tuple[jax.Array, dict]:
+def ask(key: Key, config: Config, params: Params, state: State) -> tuple[jax.Array, dict]:
     """The next action: the best local maximum of M over ascents from all tried actions (paper Alg. 1).
 
     Jittable. Raises ``ValueError`` at trace time if the state may be empty (no initial data

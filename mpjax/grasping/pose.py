@@ -30,6 +30,8 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
+import numpy.typing as npt
+from jax.typing import ArrayLike
 
 __all__ = ["action_to_pose", "pose_bounds", "pose_to_action"]
 
@@ -94,7 +96,7 @@ def _log_so3(r):
     return factor * v
 
 
-def pose_to_action(position, rotation, reference) -> jax.Array:
+def pose_to_action(position: ArrayLike, rotation: ArrayLike, reference: ArrayLike) -> jax.Array:
     """Grasp pose → action (p, ω), ω = log(R_refᵀ R) (spec §2.1 [P]).
 
     Args:
@@ -115,7 +117,7 @@ def pose_to_action(position, rotation, reference) -> jax.Array:
     return jnp.concatenate([position, _log_so3(rel).astype(position.dtype)])
 
 
-def action_to_pose(action, reference) -> tuple[jax.Array, jax.Array]:
+def action_to_pose(action: ArrayLike, reference: ArrayLike) -> tuple[jax.Array, jax.Array]:
     """Action (p, ω) → grasp pose (p, R_ref exp([ω]×)) (spec §2.1 [P]).
 
     Args:
@@ -131,7 +133,9 @@ def action_to_pose(action, reference) -> tuple[jax.Array, jax.Array]:
     return action[:3], jnp.matmul(reference, _exp_so3(action[3:]), precision=_HIGHEST)
 
 
-def pose_bounds(position_low, position_high, max_angle=math.pi / 2) -> tuple[np.ndarray, np.ndarray]:
+def pose_bounds(
+    position_low: npt.ArrayLike, position_high: npt.ArrayLike, max_angle: float = math.pi / 2
+) -> tuple[np.ndarray, np.ndarray]:
     """The 6-D action box of grasp poses: a position box and |ω_i| ≤ max_angle (spec §8.1.5).
 
     Args:

@@ -37,8 +37,11 @@ References:
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
+from jax.typing import ArrayLike, DTypeLike
 
 from mpjax._struct import config_dataclass, pytree_dataclass
 from mpjax.grasping import _bandit_common as common
@@ -59,7 +62,7 @@ class Config:
 
     n_intervals: int = 10
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         common.check_int("ucbc.Config.n_intervals", self.n_intervals, 1)
 
 
@@ -88,7 +91,13 @@ class State:
     nonfinite: jax.Array
 
 
-def default_params(config: Config, low=0.0, high=1.0, exploration: float = 2.0, dtype=jnp.float32) -> Params:
+def default_params(
+    config: Config,
+    low: ArrayLike = 0.0,
+    high: ArrayLike = 1.0,
+    exploration: float = 2.0,
+    dtype: DTypeLike = jnp.float32,
+) -> Params:
     """UCBC constants: UCB1's c = 2 and the arm interval [low, high]."""
     del config
     return common.make_params(Params, "ucbc.Params", low, high, dtype, exploration=exploration)
@@ -124,13 +133,14 @@ def ask(key: Key, config: Config, params: Params, state: State) -> tuple[jax.Arr
     return jnp.clip(x, params.low, params.high)[None], info
 
 
-def tell(config: Config, params: Params, state: State, action, reward) -> State:
+def tell(config: Config, params: Params, state: State, action: jax.Array, reward: ArrayLike) -> State:
     """Credit ``reward`` () to the interval containing ``action`` (1,)."""
     x, r = common.action(action), common.reward(reward)
     r, bad = common.sanitise(r, state.sums.dtype)
     k = config.n_intervals
     arm = jnp.clip(jnp.floor(common.unit(params, x) * k).astype(jnp.int32), 0, k - 1)
-    return state.replace(
+    return dataclasses.replace(
+        state,
         counts=state.counts.at[arm].add(1),
         sums=state.sums.at[arm].add(r),
         t=state.t + 1,

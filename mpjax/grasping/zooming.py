@@ -46,8 +46,11 @@ References:
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
+from jax.typing import ArrayLike, DTypeLike
 
 from mpjax._struct import config_dataclass, pytree_dataclass
 from mpjax.grasping import _bandit_common as common
@@ -68,7 +71,7 @@ class Config:
 
     capacity: int = 128
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         common.check_int("zooming.Config.capacity", self.capacity, 1)
 
 
@@ -110,12 +113,12 @@ class State:
 
 def default_params(
     config: Config,
-    low=0.0,
-    high=1.0,
+    low: ArrayLike = 0.0,
+    high: ArrayLike = 1.0,
     radius_constant: float = 8.0,
     lipschitz: float = 1.0,
     first_phase: int = 2,
-    dtype=jnp.float32,
+    dtype: DTypeLike = jnp.float32,
 ) -> Params:
     """Zooming constants of KSU 2008: r = √(8 i / (2 + n)), phases of length 2^i from i = 1."""
     del config
@@ -164,7 +167,8 @@ def _activate(config: Config, params: Params, state: State) -> State:
     can = want & jnp.any(free)
     slot = jnp.argmax(free)
     x = params.low + x_unit * (params.high - params.low)
-    return state.replace(
+    return dataclasses.replace(
+        state,
         position=jnp.where(can, state.position.at[slot].set(x), state.position),
         active=jnp.where(can, state.active.at[slot].set(True), state.active),
         capped=state.capped | (want & ~can),
@@ -202,11 +206,11 @@ def ask(key: Key, config: Config, params: Params, state: State) -> tuple[jax.Arr
     return state.position[arm][None], info
 
 
-def tell(config: Config, params: Params, state: State, action, reward) -> State:
+def tell(config: Config, params: Params, state: State, action: jax.Array, reward: ArrayLike) -> State:
     """Credit the nearest active arm; restart at the end of a phase; then the activation rule."""
     x, r = common.action(action), common.reward(reward)
     r, bad = common.sanitise(r, state.sums.dtype)
     arm = jnp.argmin(jnp.where(state.active, jnp.abs(state.position - x), jnp.inf))
     done, fields = common.credit_phase(params, state, arm, r, bad)
-    state = state.replace(**fields, active=state.active & ~done, capped=state.capped & ~done)
+    state = dataclasses.replace(state, **fields, active=state.active & ~done, capped=state.capped & ~done)
     return _activate(config, params, state)

@@ -58,7 +58,9 @@ def _block(out: Any) -> Any:
     return jax.block_until_ready(out)
 
 
-def time_jax(fn: Callable, *args: Any, repeats: int = MIN_REPEATS, static_argnames=(), **kwargs: Any) -> Timing:
+def time_jax(
+    fn: Callable, *args: Any, repeats: int = MIN_REPEATS, static_argnames: tuple[str, ...] = (), **kwargs: Any
+) -> Timing:
     """Time ``fn(*args, **kwargs)`` compiled with ``jax.jit``.
 
     Compiles once (timed), runs once to warm up, then ``repeats`` (>= 5) timed runs.
@@ -146,7 +148,11 @@ def versions() -> dict[str, str | None]:
     """Versions of Python and the packages a benchmark's numbers depend on."""
     import jaxlib
 
-    out = {"python": platform.python_version(), "jax": jax.__version__, "jaxlib": jaxlib.__version__}
+    out: dict[str, str | None] = {
+        "python": platform.python_version(),
+        "jax": jax.__version__,
+        "jaxlib": jaxlib.__version__,
+    }
     for dist in ("numpy", "mujoco", "mujoco-mjx", "brax", "optax", "gymnasium"):
         out[dist] = _version(dist)
     return out

@@ -66,8 +66,11 @@ from collections.abc import Callable
 import jax
 import jax.numpy as jnp
 import numpy as np
+import numpy.typing as npt
+from jax.typing import DTypeLike
 
 from mpjax._struct import config_dataclass, pytree_dataclass
+from mpjax.types import Key
 
 ROLLOUTS = ("linearized", "nonlinear")
 
@@ -90,7 +93,7 @@ class Config:
     rollout: str = "linearized"
     belief: bool = False
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         it = self.max_iterations
         if isinstance(it, bool) or not isinstance(it, int | np.integer) or it < 1:
             raise ValueError(f"aico.Config.max_iterations={it!r} must be an integer ≥ 1")
@@ -117,7 +120,14 @@ class Params:
     initial_precision: jax.Array
 
 
-def default_params(n_state: int, *, damping=1.0, tolerance=1e-4, planning_noise=0.0, dtype=None) -> Params:
+def default_params(
+    n_state: int,
+    *,
+    damping: float = 1.0,
+    tolerance: float = 1e-4,
+    planning_noise: npt.ArrayLike = 0.0,
+    dtype: DTypeLike | None = None,
+) -> Params:
     """Params with the defaults of the module docstring; ``planning_noise`` scalar or (n,).
 
     dtype: float dtype of every field; default: JAX's default float, float64 under
@@ -162,13 +172,13 @@ def make_limits(
     n_state: int,
     n_control: int,
     *,
-    u_low=None,
-    u_high=None,
-    u_weight=1e3,
-    x_low=None,
-    x_high=None,
-    x_weight=1e3,
-    dtype=None,
+    u_low: npt.ArrayLike | None = None,
+    u_high: npt.ArrayLike | None = None,
+    u_weight: float = 1e3,
+    x_low: npt.ArrayLike | None = None,
+    x_high: npt.ArrayLike | None = None,
+    x_weight: float = 1e3,
+    dtype: DTypeLike | None = None,
 ) -> Limits:
     """A :class:`Limits` with ±inf where a bound is not given; checks shapes and order.
 
@@ -532,7 +542,7 @@ def solve(
     )
 
 
-def controller_policy(controller: Controller, obs: jax.Array, t: jax.Array, key) -> jax.Array:
+def controller_policy(controller: Controller, obs: jax.Array, t: jax.Array, key: Key) -> jax.Array:
     """Rollout-engine policy u_t = o_t + O_t x_t, x_t the first n entries of the observation."""
     n = controller.gains.shape[-1]
     return controller(obs[:n], t)

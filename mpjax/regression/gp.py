@@ -77,6 +77,7 @@ reactive control for robot grasping", RAS 58 (2010), §2.2–2.4 (spec grasping_
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import itertools
 import math
@@ -86,6 +87,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 from jax.scipy.linalg import solve_triangular
+from jax.typing import ArrayLike, DTypeLike
 
 from mpjax._checks import check_choice, check_float, check_int, check_nonnegative, check_positive, concrete
 from mpjax._struct import config_dataclass, pytree_dataclass
@@ -136,7 +138,7 @@ class GPConfig:
     jitters: tuple[float, ...] = JITTERS
     update: str = "rank_one"
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for name in ("n_dims", "capacity"):
             check_int(f"GPConfig.{name}", getattr(self, name), 1)
         jit = self.jitters
@@ -245,7 +247,7 @@ class FitConfig:
     lengthscale_bounds: tuple[float, float] | None = None
     noise_var_bounds: tuple[float, float] | None = None
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         check_int("FitConfig.steps", self.steps, 1)
         check_float("FitConfig.learning_rate", self.learning_rate, 0.0)
         for name in ("signal_var_bounds", "lengthscale_bounds", "noise_var_bounds"):
@@ -280,7 +282,7 @@ def _check_params(params: GPParams, d: int) -> None:
         raise ValueError(f"GPParams.mean={mean.tolist()!r} must be finite")
 
 
-def _check_query(state: GPState, xq, ndim: int, name: str) -> jax.Array:
+def _check_query(state: GPState, xq: ArrayLike, ndim: int, name: str) -> jax.Array:
     xq = jnp.asarray(xq)
     d = state.x.shape[-1]
     want = "(d,)" if ndim == 1 else "(Q, d)"
@@ -289,7 +291,7 @@ def _check_query(state: GPState, xq, ndim: int, name: str) -> jax.Array:
     return xq
 
 
-def _check_count(count, capacity: int, name: str, limit: int | None = None) -> None:
+def _check_count(count: ArrayLike, capacity: int, name: str, limit: int | None = None) -> None:
     value = concrete(count)
     limit = capacity if limit is None else limit
     if value is not None and not (value.shape == () and 0 <= int(value) <= limit):
@@ -302,11 +304,11 @@ def _check_count(count, capacity: int, name: str, limit: int | None = None) -> N
 
 def make_params(
     n_dims: int,
-    signal_var=SIGMA_A**2,
-    lengthscale=1.0,
-    noise_var=NOISE_VAR,
-    mean=0.0,
-    dtype=None,
+    signal_var: ArrayLike = SIGMA_A**2,
+    lengthscale: ArrayLike = 1.0,
+    noise_var: ArrayLike = NOISE_VAR,
+    mean: ArrayLike = 0.0,
+    dtype: DTypeLike | None = None,
 ) -> GPParams:
     """Build and validate :class:`GPParams`.
 
@@ -453,7 +455,9 @@ def init(config: GPConfig, params: GPParams) -> GPState:
     )
 
 
-def condition(config: GPConfig, params: GPParams, x, y, count=None) -> GPState:
+def condition(
+    config: GPConfig, params: GPParams, x: ArrayLike, y: ArrayLike, count: ArrayLike | None = None
+) -> GPState:
     """Condition the GP on data: build C, factor it with jitter escalation, solve for α.
 
     Differentiable with respect to ``params`` (and the data).
@@ -508,7 +512,7 @@ def refit(config: GPConfig, state: GPState, params: GPParams | None = None) -> G
     return condition(config, params, state.x, state.y, state.count)
 
 
-def add(config: GPConfig, state: GPState, x, y) -> GPState:
+def add(config: GPConfig, state: GPState, x: ArrayLike, y: ArrayLike) -> GPState:
     """Add one data point, by a rank-one Cholesky append or a refactorisation (``config.update``).
 
     Shapes never change, so a jitted ``add`` never recompiles. Inside ``jit`` a full state
@@ -575,7 +579,8 @@ def _append(config: GPConfig, state: GPState, x, y) -> GPState:
     # Solving with the old factor (not the updated one) spares XLA a second copy of it.
     a_new = jnp.where(full, 0.0, z_new / delta)
     alpha = state.alpha - _ltsolve(state.chol, l) * a_new + jnp.where(slot, a_new, 0.0)
-    return state.replace(
+    return dataclasses.replace(
+        state,
         x=state.x.at[slot_n].set(jnp.where(full, state.x[slot_n], x)),
         y=state.y.at[slot_n].set(jnp.where(full, state.y[slot_n], y)),
         count=jnp.where(full, n, n + 1),
@@ -604,7 +609,7 @@ def log_marginal_likelihood(state: GPState) -> jax.Array:
     return -0.5 * jnp.dot(state.white, state.white) - logdet - 0.5 * n * math.log(2 * math.pi)
 
 
-def predict(state: GPState, xq, include_noise: bool = False) -> tuple[jax.Array, jax.Array]:
+def predict(state: GPState, xq: ArrayLike, include_noise: bool = False) -> tuple[jax.Array, jax.Array]:
     """Posterior mean and variance at a batch of queries (RW Eqs. 2.25–2.26).
 
     Under ``jit``, the variance's O(N_max² Q) triangular solve is dropped when only the mean
@@ -630,7 +635,7 @@ def predict(state: GPState, xq, include_noise: bool = False) -> tuple[jax.Array,
     return mean, var
 
 
-def posterior(state: GPState, x, include_noise: bool = False) -> Posterior:
+def posterior(state: GPState, x: ArrayLike, include_noise: bool = False) -> Posterior:
     """μ, v, σ at one query and their closed-form gradients (grasping §2.4).
 
     Vmap over x for many queries; the factor is shared.
@@ -663,7 +668,7 @@ def posterior(state: GPState, x, include_noise: bool = False) -> Posterior:
     return Posterior(mean=mean, var=var, std=std, grad_mean=grad_mean, grad_var=grad_var, grad_std=grad_std)
 
 
-def ucb(state: GPState, x, c=1.0) -> tuple[jax.Array, jax.Array]:
+def ucb(state: GPState, x: ArrayLike, c: jax.Array | float = 1.0) -> tuple[jax.Array, jax.Array]:
     """Upper confidence bound M(x) = μ(x) + c σ(x) and its gradient (grasping §2.3: c = 1).
 
     Args:
@@ -714,7 +719,7 @@ def _from_theta(theta: dict, params: GPParams) -> GPParams:
     for name, _, _, log in _FIELDS:
         if name in theta:
             changes[name] = jnp.exp(theta[name]) if log else theta[name]
-    return params.replace(**changes)
+    return dataclasses.replace(params, **changes)
 
 
 def fit(config: GPConfig, fit_config: FitConfig, state: GPState) -> tuple[GPState, dict]:

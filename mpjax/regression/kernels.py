@@ -51,6 +51,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import ArrayLike
 
 from mpjax._checks import concrete
 
@@ -76,7 +77,7 @@ DIRECT_MAX_DIM = 2  # diagonal metrics up to this d: per-dimension differences i
 # Validation
 
 
-def check_metric(metric, d: int, name: str = "metric") -> jax.Array:
+def check_metric(metric: ArrayLike, d: int, name: str = "metric") -> jax.Array:
     """Validate a (d,) diagonal or (d, d) full metric and return it as an array.
 
     Args:
@@ -104,14 +105,14 @@ def check_metric(metric, d: int, name: str = "metric") -> jax.Array:
     return metric
 
 
-def _check_vectors(x, y, names=("x", "y")) -> tuple[jax.Array, jax.Array]:
+def _check_vectors(x: ArrayLike, y: ArrayLike, names: tuple[str, str] = ("x", "y")) -> tuple[jax.Array, jax.Array]:
     x, y = jnp.asarray(x), jnp.asarray(y)
     if x.ndim != 1 or y.ndim != 1 or x.shape != y.shape:
         raise ValueError(f"{names[0]} and {names[1]} have shapes {x.shape} and {y.shape}; both must be (d,) with one d")
     return x, y
 
 
-def _check_sets(x, y, names=("X", "Y")) -> tuple[jax.Array, jax.Array]:
+def _check_sets(x: ArrayLike, y: ArrayLike, names: tuple[str, str] = ("X", "Y")) -> tuple[jax.Array, jax.Array]:
     x, y = jnp.asarray(x), jnp.asarray(y)
     if x.ndim != 2 or y.ndim != 2 or x.shape[1] != y.shape[1]:
         raise ValueError(
@@ -135,7 +136,7 @@ def _apply(metric: jax.Array, v: jax.Array) -> jax.Array:
 # Distances
 
 
-def sq_dist(x, y, metric) -> jax.Array:
+def sq_dist(x: ArrayLike, y: ArrayLike, metric: ArrayLike) -> jax.Array:
     """Squared Mahalanobis distance q_M(x, y) = (x − y)ᵀ M (x − y).
 
     Args:
@@ -151,7 +152,7 @@ def sq_dist(x, y, metric) -> jax.Array:
     return jnp.sum(delta * _apply(metric, delta))
 
 
-def sq_dist_matrix(X, Y, metric) -> jax.Array:
+def sq_dist_matrix(X: ArrayLike, Y: ArrayLike, metric: ArrayLike) -> jax.Array:
     """Pairwise squared Mahalanobis distances, by the norm expansion (module docstring).
 
     Args:
@@ -185,7 +186,7 @@ def sq_dist_matrix(X, Y, metric) -> jax.Array:
 # Thesis convention: exp(−Δᵀ D Δ)
 
 
-def gaussian(x, y, metric) -> jax.Array:
+def gaussian(x: ArrayLike, y: ArrayLike, metric: ArrayLike) -> jax.Array:
     """Thesis-convention Gaussian kernel w(x, y) = exp(−(x − y)ᵀ D (x − y)) (thesis Ch. 4, LAWER).
 
     Args:
@@ -199,7 +200,7 @@ def gaussian(x, y, metric) -> jax.Array:
     return jnp.exp(-sq_dist(x, y, metric))
 
 
-def gaussian_grad(x, y, metric) -> jax.Array:
+def gaussian_grad(x: ArrayLike, y: ArrayLike, metric: ArrayLike) -> jax.Array:
     """Gradient of :func:`gaussian` with respect to the query x: −2 S (x − y) w(x, y).
 
     Args:
@@ -217,7 +218,7 @@ def gaussian_grad(x, y, metric) -> jax.Array:
     return -2.0 * s_delta * jnp.exp(-jnp.sum(delta * s_delta))
 
 
-def gaussian_matrix(X, Y, metric) -> jax.Array:
+def gaussian_matrix(X: ArrayLike, Y: ArrayLike, metric: ArrayLike) -> jax.Array:
     """Pairwise thesis-convention kernel matrix exp(−q_D(X_n, Y_m)).
 
     Args:
@@ -235,7 +236,7 @@ def gaussian_matrix(X, Y, metric) -> jax.Array:
 # Grasping-paper convention: σ² exp(−½ Δᵀ W Δ)
 
 
-def rbf(x, y, metric, variance=1.0) -> jax.Array:
+def rbf(x: ArrayLike, y: ArrayLike, metric: ArrayLike, variance: jax.Array | float = 1.0) -> jax.Array:
     """Grasping-paper kernel k(x, y) = σ_a² exp(−½ (x − y)ᵀ W (x − y)) (grasping §2.2).
 
     Args:
@@ -250,7 +251,7 @@ def rbf(x, y, metric, variance=1.0) -> jax.Array:
     return variance * jnp.exp(-0.5 * sq_dist(x, y, metric))
 
 
-def rbf_grad(x, y, metric, variance=1.0) -> jax.Array:
+def rbf_grad(x: ArrayLike, y: ArrayLike, metric: ArrayLike, variance: jax.Array | float = 1.0) -> jax.Array:
     """Gradient of :func:`rbf` with respect to the query: −W (x − y) k(x, y) (grasping §2.4).
 
     Args:
@@ -269,7 +270,7 @@ def rbf_grad(x, y, metric, variance=1.0) -> jax.Array:
     return -s_delta * (variance * jnp.exp(-0.5 * jnp.sum(delta * s_delta)))
 
 
-def rbf_matrix(X, Y, metric, variance=1.0) -> jax.Array:
+def rbf_matrix(X: ArrayLike, Y: ArrayLike, metric: ArrayLike, variance: jax.Array | float = 1.0) -> jax.Array:
     """Pairwise grasping-convention kernel matrix σ² exp(−½ q_W(X_n, Y_m)).
 
     Args:
@@ -288,7 +289,9 @@ def rbf_matrix(X, Y, metric, variance=1.0) -> jax.Array:
 # Products of a state kernel and an action kernel (thesis convention)
 
 
-def product(s, s_i, a, a_i, state_metric, action_metric) -> jax.Array:
+def product(
+    s: ArrayLike, s_i: ArrayLike, a: ArrayLike, a_i: ArrayLike, state_metric: ArrayLike, action_metric: ArrayLike
+) -> jax.Array:
     """State × action kernel w(s, s_i) w^a(a, a_i) = exp(−Δ_sᵀ D Δ_s − Δ_aᵀ D_A Δ_a) (thesis Eq. 4.15).
 
     For the grasping convention use ``rbf(s, s_i, W_s, σ²) * rbf(a, a_i, W_a)``.
@@ -305,7 +308,9 @@ def product(s, s_i, a, a_i, state_metric, action_metric) -> jax.Array:
     return jnp.exp(-sq_dist(s, s_i, state_metric) - sq_dist(a, a_i, action_metric))
 
 
-def product_grad(s, s_i, a, a_i, state_metric, action_metric) -> tuple[jax.Array, jax.Array]:
+def product_grad(
+    s: ArrayLike, s_i: ArrayLike, a: ArrayLike, a_i: ArrayLike, state_metric: ArrayLike, action_metric: ArrayLike
+) -> tuple[jax.Array, jax.Array]:
     """Gradient of :func:`product` with respect to the query (s, a).
 
     Args:
@@ -324,7 +329,9 @@ def product_grad(s, s_i, a, a_i, state_metric, action_metric) -> tuple[jax.Array
     return -2.0 * sds * w, -2.0 * sda * w
 
 
-def product_matrix(S, A, S2, A2, state_metric, action_metric) -> jax.Array:
+def product_matrix(
+    S: ArrayLike, A: ArrayLike, S2: ArrayLike, A2: ArrayLike, state_metric: ArrayLike, action_metric: ArrayLike
+) -> jax.Array:
     """Pairwise state × action kernel matrix between (S, A) and (S2, A2).
 
     Args:

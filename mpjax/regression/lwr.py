@@ -84,6 +84,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
+from jax.typing import ArrayLike, DTypeLike
 
 from mpjax._checks import check_choice, check_float, check_int, check_nonnegative, concrete
 from mpjax._linalg import BATCHED_UNROLL_MAX, map_chunks, spd_solve_batched
@@ -113,7 +114,7 @@ class LWRConfig:
     query_chunk: int = 1024
     data_chunk: int = 1024
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for name in ("n_inputs", "query_chunk", "data_chunk"):
             check_int(f"LWRConfig.{name}", getattr(self, name), 1)
         for name, allowed in (("model", MODELS), ("centering", CENTERINGS)):
@@ -170,13 +171,15 @@ class Buffer:
 # Parameters and validation
 
 
-def default_params(config: LWRConfig, *, bandwidth: float = 1.0, ridge: float = 1e-6, dtype=jnp.float32) -> LWRParams:
+def default_params(
+    config: LWRConfig, *, bandwidth: float = 1.0, ridge: float = 1e-6, dtype: DTypeLike = jnp.float32
+) -> LWRParams:
     """Isotropic diagonal metric D = I / bandwidth² and ridge λ (module docstring)."""
     check_float("bandwidth", bandwidth, 0.0)
     return make_params(config, jnp.full((config.n_inputs,), 1.0 / bandwidth**2, dtype), ridge)
 
 
-def make_params(config: LWRConfig, metric, ridge=1e-6) -> LWRParams:
+def make_params(config: LWRConfig, metric: ArrayLike, ridge: ArrayLike = 1e-6) -> LWRParams:
     """Build validated :class:`LWRParams`; a scalar metric means D = metric · I (diagonal).
 
     Raises:
@@ -217,7 +220,7 @@ def check_params(config: LWRConfig, params: LWRParams) -> None:
     check_nonnegative("LWRParams.ridge", params.ridge)
 
 
-def _check_weights(name: str, weights, n: int) -> None:
+def _check_weights(name: str, weights: ArrayLike, n: int) -> None:
     if np.shape(weights) != (n,):
         raise ValueError(f"{name} has shape {np.shape(weights)}; expected ({n},), one weight per sample")
     value = concrete(weights)
@@ -225,7 +228,9 @@ def _check_weights(name: str, weights, n: int) -> None:
         raise ValueError(f"{name} has negative entries (min {np.nanmin(value)!r}); weights must be ≥ 0")
 
 
-def _check_data(config: LWRConfig, params: LWRParams, x, y, queries, weights) -> None:
+def _check_data(
+    config: LWRConfig, params: LWRParams, x: ArrayLike, y: ArrayLike, queries: ArrayLike, weights: ArrayLike | None
+) -> None:
     check_params(config, params)
     d = config.n_inputs
     xs, ys, qs = np.shape(x), np.shape(y), np.shape(queries)
@@ -398,7 +403,14 @@ def _compute(config: LWRConfig, params: LWRParams, x, y, queries, weights, what:
     return jax.tree.map(lambda v: v[0], out) if single else out
 
 
-def fit(config: LWRConfig, params: LWRParams, x, y, queries, weights=None) -> LocalFit:
+def fit(
+    config: LWRConfig,
+    params: LWRParams,
+    x: ArrayLike,
+    y: ArrayLike,
+    queries: ArrayLike,
+    weights: ArrayLike | None = None,
+) -> LocalFit:
     """Local models at a batch of queries: prediction, local-model slope and kernel mass.
 
     Memory is O(query_chunk × data_chunk + N (d + k) + M (d + 1) k); no N × M array is formed.
@@ -425,17 +437,38 @@ def fit(config: LWRConfig, params: LWRParams, x, y, queries, weights=None) -> Lo
     return _compute(config, params, x, y, queries, weights, "fit")
 
 
-def predict(config: LWRConfig, params: LWRParams, x, y, queries, weights=None) -> jax.Array:
+def predict(
+    config: LWRConfig,
+    params: LWRParams,
+    x: ArrayLike,
+    y: ArrayLike,
+    queries: ArrayLike,
+    weights: ArrayLike | None = None,
+) -> jax.Array:
     """Predictions ŷ(q): (M, k) (or (M,), (k,), () — see :func:`fit`)."""
     return fit(config, params, x, y, queries, weights).value
 
 
-def jacobian(config: LWRConfig, params: LWRParams, x, y, queries, weights=None) -> jax.Array:
+def jacobian(
+    config: LWRConfig,
+    params: LWRParams,
+    x: ArrayLike,
+    y: ArrayLike,
+    queries: ArrayLike,
+    weights: ArrayLike | None = None,
+) -> jax.Array:
     """Slope of the local linear model at each query, J = β_xᵀ: (M, k, d) (see :func:`fit`)."""
     return fit(config, params, x, y, queries, weights).jacobian
 
 
-def full_jacobian(config: LWRConfig, params: LWRParams, x, y, queries, weights=None) -> jax.Array:
+def full_jacobian(
+    config: LWRConfig,
+    params: LWRParams,
+    x: ArrayLike,
+    y: ArrayLike,
+    queries: ArrayLike,
+    weights: ArrayLike | None = None,
+) -> jax.Array:
     """Full derivative of the prediction dŷ/dq, including the dependence of w_i(q) on q.
 
     Forward-mode AD through the chunked fit: one shared tangent direction per input
@@ -455,7 +488,7 @@ def full_jacobian(config: LWRConfig, params: LWRParams, x, y, queries, weights=N
 # FIFO data buffer (thesis §8.4)
 
 
-def init_buffer(capacity: int, n_inputs: int, n_outputs: int, dtype=jnp.float32) -> Buffer:
+def init_buffer(capacity: int, n_inputs: int, n_outputs: int, dtype: DTypeLike = jnp.float32) -> Buffer:
     """An empty FIFO buffer of ``capacity`` samples (x: (C, d), y: (C, k), all weights 0)."""
     for name, value in (("capacity", capacity), ("n_inputs", n_inputs), ("n_outputs", n_outputs)):
         check_int(name, value, 1)
@@ -468,7 +501,9 @@ def init_buffer(capacity: int, n_inputs: int, n_outputs: int, dtype=jnp.float32)
     )
 
 
-def add_batch(buffer: Buffer, x, y, weights=None, mask=None) -> Buffer:
+def add_batch(
+    buffer: Buffer, x: ArrayLike, y: ArrayLike, weights: ArrayLike | None = None, mask: ArrayLike | None = None
+) -> Buffer:
     """Append B samples in order, overwriting the oldest once full (jittable, fixed shapes).
 
     Args:
@@ -518,7 +553,7 @@ def _add_batch(buffer: Buffer, x, y, weights, mask) -> Buffer:
     )
 
 
-def add(buffer: Buffer, x, y, weight=1.0) -> Buffer:
+def add(buffer: Buffer, x: ArrayLike, y: ArrayLike, weight: ArrayLike = 1.0) -> Buffer:
     """Append one sample x: (d,), y: (k,) with a scalar weight (see :func:`add_batch`)."""
     if np.ndim(x) != 1 or np.ndim(y) != 1:
         raise ValueError(f"x and y have shapes {np.shape(x)}, {np.shape(y)}; expected (d,) and (k,) for one sample")
@@ -528,11 +563,11 @@ def add(buffer: Buffer, x, y, weight=1.0) -> Buffer:
     return add_batch(buffer, x, y, jnp.reshape(jnp.asarray(weight, buffer.weight.dtype), (1,)))
 
 
-def fit_buffer(config: LWRConfig, params: LWRParams, buffer: Buffer, queries) -> LocalFit:
+def fit_buffer(config: LWRConfig, params: LWRParams, buffer: Buffer, queries: ArrayLike) -> LocalFit:
     """:func:`fit` on the samples a buffer holds (empty slots have weight 0 and are ignored)."""
     return fit(config, params, buffer.x, buffer.y, queries, buffer.weight)
 
 
-def predict_buffer(config: LWRConfig, params: LWRParams, buffer: Buffer, queries) -> jax.Array:
+def predict_buffer(config: LWRConfig, params: LWRParams, buffer: Buffer, queries: ArrayLike) -> jax.Array:
     """:func:`predict` on the samples a buffer holds: (M, k)."""
     return fit_buffer(config, params, buffer, queries).value

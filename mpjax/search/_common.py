@@ -14,14 +14,17 @@ Private to :mod:`mpjax.search`; the methods' modules document what they use from
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import optax
+from jax.typing import ArrayLike, DTypeLike
 
 from mpjax import _checks
 from mpjax._linalg import jittered_cholesky as cholesky
 from mpjax._struct import pytree_dataclass
+from mpjax.types import Key, PyTree
 
 OPTIMIZERS = ("sgd", "adam")
 
@@ -39,14 +42,14 @@ class GaussianState:
     generation: jax.Array
 
 
-def isotropic_gaussian(mean: jax.Array, sigma0) -> GaussianState:
+def isotropic_gaussian(mean: jax.Array, sigma0: ArrayLike) -> GaussianState:
     """The start distribution N(mean, σ₀² I) at generation 0."""
     sigma0 = jnp.asarray(sigma0, mean.dtype)
     eye = jnp.eye(mean.shape[0], dtype=mean.dtype)
     return GaussianState(mean=mean, cov=sigma0**2 * eye, chol=sigma0 * eye, generation=jnp.zeros((), jnp.int32))
 
 
-def sample_gaussian(key, state: GaussianState, popsize: int) -> jax.Array:
+def sample_gaussian(key: Key, state: GaussianState, popsize: int) -> jax.Array:
     """λ samples m + L z, z ~ N(0, I): (popsize, n)."""
     z = jax.random.normal(key, (popsize, state.mean.shape[0]), state.mean.dtype)
     return state.mean[None, :] + z @ state.chol.T
@@ -68,17 +71,17 @@ def gaussian_condition(state: GaussianState) -> jax.Array:
     return jnp.max(eig) / jnp.maximum(jnp.min(eig), jnp.finfo(eig.dtype).tiny)
 
 
-def check_int(where: str, name: str, value, minimum: int) -> None:
+def check_int(where: str, name: str, value: Any, minimum: int) -> None:
     """``ValueError`` unless ``value`` is an integer ≥ ``minimum`` (message ``where.name=...``)."""
     _checks.check_int(f"{where}.{name}", value, minimum)
 
 
-def check_choice(where: str, name: str, value, allowed: tuple) -> None:
+def check_choice(where: str, name: str, value: Any, allowed: tuple) -> None:
     """``ValueError`` unless ``value`` is one of ``allowed``."""
     _checks.check_choice(f"{where}.{name}", value, allowed)
 
 
-def check_bool(where: str, name: str, value) -> None:
+def check_bool(where: str, name: str, value: Any) -> None:
     _checks.check_bool(f"{where}.{name}", value)
 
 
@@ -88,7 +91,7 @@ check_nonnegative = _checks.check_nonnegative
 check_interval = _checks.check_interval
 
 
-def check_mean(mean, n: int) -> jax.Array:
+def check_mean(mean: ArrayLike, n: int) -> jax.Array:
     """The initial mean as a float array of shape (n,), or ``ValueError``."""
     mean = jnp.asarray(mean)
     if tuple(mean.shape) != (n,):
@@ -98,14 +101,14 @@ def check_mean(mean, n: int) -> jax.Array:
     return mean
 
 
-def float_params(params, dtype):
+def float_params(params: PyTree, dtype: DTypeLike) -> PyTree:
     """Cast the floating leaves of a Params pytree to ``dtype`` (the state's)."""
     return jax.tree.map(
         lambda v: jnp.asarray(v).astype(dtype) if jnp.issubdtype(jnp.asarray(v).dtype, jnp.floating) else v, params
     )
 
 
-def scalar(value, dtype=None) -> jax.Array:
+def scalar(value: ArrayLike, dtype: DTypeLike | None = None) -> jax.Array:
     return jnp.asarray(value, dtype=jnp.result_type(float) if dtype is None else dtype)
 
 
@@ -114,14 +117,16 @@ def default_popsize(n: int) -> int:
     return 4 + int(3 * math.log(n))
 
 
-def optimizer(name: str, learning_rate) -> optax.GradientTransformation:
+def optimizer(name: str, learning_rate: jax.Array | float) -> optax.GradientTransformation:
     """The optax transformation ``name`` (one of :data:`OPTIMIZERS`) descending a cost gradient."""
     if name == "sgd":
         return optax.sgd(learning_rate)
     return optax.adam(learning_rate)
 
 
-def descend(name: str, learning_rate, grad: jax.Array, opt_state, x: jax.Array):
+def descend(
+    name: str, learning_rate: jax.Array | float, grad: jax.Array, opt_state: PyTree, x: jax.Array
+) -> tuple[jax.Array, PyTree, jax.Array]:
     """One optax step on a cost gradient: returns (x_new, opt_state_new, step)."""
     updates, opt_state = optimizer(name, learning_rate).update(grad, opt_state, x)
     return x + updates, opt_state, updates

@@ -58,6 +58,8 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+import numpy.typing as npt
+from jax.typing import ArrayLike
 
 from mpjax._registry import Registry
 from mpjax._struct import field_names, pytree_dataclass, static_field
@@ -78,7 +80,9 @@ class Bounds:
     penalty_weight: float = static_field(default=1e3)
 
 
-def make_bounds(low, high, mode: str = "clip", penalty_weight: float = 1e3, n: int | None = None) -> Bounds:
+def make_bounds(
+    low: npt.ArrayLike, high: npt.ArrayLike, mode: str = "clip", penalty_weight: float = 1e3, n: int | None = None
+) -> Bounds:
     """Validated :class:`Bounds`; scalars broadcast to (n,) when ``n`` is given.
 
     Raises:
@@ -154,7 +158,7 @@ def check_fitness(fitness: jax.Array, popsize: int) -> None:
         raise ValueError(f"fitness has shape {tuple(fitness.shape)}; expected (popsize={popsize},)")
 
 
-def check_sigma(sigma, name: str = "sigma0") -> None:
+def check_sigma(sigma: ArrayLike, name: str = "sigma0") -> None:
     """Raise ``ValueError`` for a concrete step size that is not positive and finite."""
     if isinstance(sigma, jax.core.Tracer):
         return
@@ -198,7 +202,7 @@ def params_with(params: PyTree, **values: Any) -> PyTree:
     if unknown:
         raise ValueError(f"{type(params).__name__} has no field(s) {unknown}; fields: {', '.join(names)}")
     cast = {k: jnp.asarray(v, dtype=jnp.asarray(getattr(params, k)).dtype) for k, v in values.items()}
-    return params.replace(**cast) if cast else params
+    return dataclasses.replace(params, **cast) if cast else params
 
 
 @dataclasses.dataclass(frozen=True)
@@ -236,7 +240,7 @@ class Method:
     spread: Callable[[PyTree], jax.Array] | None = None
     condition: Callable[[PyTree], jax.Array] | None = None
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         object.__setattr__(self, "evaluation", Evaluation(self.evaluation))
         if (self.evaluation is Evaluation.ROLLOUTS) != (self.prepare is not None):
             raise ValueError(f"method {self.name!r}: a rollout method needs prepare, a fitness method has none")
@@ -249,7 +253,9 @@ class Method:
         """
         return self.start(key, _common.check_mean(mean, config.n), config, params)
 
-    def tell(self, state: PyTree, samples: jax.Array, evaluation: Any, config: Any, params: PyTree):
+    def tell(
+        self, state: PyTree, samples: jax.Array, evaluation: Any, config: Any, params: PyTree
+    ) -> tuple[PyTree, Metrics]:
         """One update from the samples (λ, n) and their evaluation (costs (λ,) or a record).
 
         Non-finite costs rank worst (:func:`sanitize`); the samples need not come from ``ask``
@@ -264,7 +270,7 @@ class Method:
         check_samples(samples, config.popsize, config.n)
         dtype = state.mean.dtype
         p = _common.float_params(params, dtype)
-        if self.evaluation is Evaluation.FITNESS:
+        if self.prepare is None:  # a fitness method (__post_init__ pairs prepare with rollout methods)
             check_fitness(evaluation, config.popsize)
             raw = evaluation.astype(dtype)
             clean, nonfinite = sanitize(raw)
@@ -396,11 +402,10 @@ def generation(
     metrics.update(best_f=sign * best_f, mean_f=sign * jnp.mean(clean), nonfinite=nonfinite, evaluations=evaluations)
     new = SearchCarry(state=state, best_x=best_x, best_f=best_f, evaluations=evaluations, stop=carry.stop)
     if stopping is not None:
-        if carry.stop is None:
-            raise ValueError("stopping rules need a carry from start(..., stopping=...)")
-        record = stop_rules.update(stopping, method, carry.stop, state, clean, better, best_f, evaluations, sign)
-        new = new.replace(stop=record)
-        frozen = carry.stop.stopped
+        stop = _stop_record(carry)
+        record = stop_rules.update(stopping, method, stop, state, clean, better, best_f, evaluations, sign)
+        new = dataclasses.replace(new, stop=record)
+        frozen = stop.stopped
         new = jax.tree.map(lambda old, fresh: jnp.where(frozen, old, fresh), carry, new)
         metrics.update(
             best_f=sign * new.best_f,
@@ -409,6 +414,13 @@ def generation(
             stop_reason=new.stop.reason,
         )
     return (new, metrics, aux) if has_aux else (new, metrics)
+
+
+def _stop_record(carry: SearchCarry) -> stop_rules.StopState:
+    """The stopping rules' record of a carry, which :func:`start` made with ``stopping``."""
+    if carry.stop is None:
+        raise ValueError("stopping rules need a carry from start(..., stopping=...)")
+    return carry.stop
 
 
 def run(
@@ -584,12 +596,13 @@ def run_to_target(
         return g + 1, carry
 
     g, carry = jax.lax.while_loop(cond, body, (jnp.zeros((), jnp.int32), carry0))
+    stop = _stop_record(carry)
     return TargetResult(
-        reached=carry.stop.reason == stop_rules.REASONS.index("target_f"),
+        reached=stop.reason == stop_rules.REASONS.index("target_f"),
         evaluations=carry.evaluations,
         generations=g,
         best_x=carry.best_x,
         best_f=sign * carry.best_f,
-        stop_reason=carry.stop.reason,
+        stop_reason=stop.reason,
         state=carry.state,
     )

@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+from jax.typing import ArrayLike
 
 from mpjax._struct import config_dataclass, pytree_dataclass
 from mpjax.search import _common, base
@@ -60,11 +61,12 @@ class Config:
     """
 
     n: int
-    popsize: int | None = None
+    # None asks for the default λ, which __post_init__ resolves: the attribute is always an int
+    popsize: int = None  # type: ignore[assignment]
     elite_fraction: float = 0.25
     diagonal: bool = False
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         _common.check_int("cem.Config", "n", self.n, 1)
         if self.popsize is None:
             object.__setattr__(self, "popsize", 4 * _common.default_popsize(int(self.n)))
@@ -101,7 +103,7 @@ class Params:
 State = _common.GaussianState  # CEM iterate: mean (n,), cov (n, n), chol (n, n), generation ()
 
 
-def default_params(config: Config, **overrides) -> Params:
+def default_params(config: Config, **overrides: ArrayLike) -> Params:
     """σ₀ = 1, β_m = 1, β_Σ = 0.3, z₀ = 0, γ = 0.9 (module docstring); ``overrides`` replace fields."""
     del config
     f = _common.scalar

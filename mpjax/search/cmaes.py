@@ -91,6 +91,7 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import ArrayLike
 
 from mpjax._struct import config_dataclass, pytree_dataclass
 from mpjax.search import base
@@ -123,11 +124,12 @@ class Config:
     """
 
     n: int
-    popsize: int | None = None
+    # None asks for the default λ, which __post_init__ resolves: the attribute is always an int
+    popsize: int = None  # type: ignore[assignment]
     active: bool = True
     lazy_eigen: bool | None = None
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         _check_int("n", self.n, 1)
         if self.popsize is None:
             object.__setattr__(self, "popsize", default_popsize(int(self.n)))
@@ -258,7 +260,7 @@ def default_constants(config: Config) -> dict[str, np.ndarray]:
     )
 
 
-def default_params(config: Config, **overrides) -> Params:
+def default_params(config: Config, **overrides: ArrayLike) -> Params:
     """Default :class:`Params` (pycma's constants, computed in float64, stored in JAX's float
     dtype; σ₀ = 1); ``overrides`` replace fields, e.g. ``default_params(config, sigma0=0.3)``.
 

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+from jax.typing import ArrayLike
 
 from mpjax._struct import config_dataclass, pytree_dataclass
 from mpjax.search import _common, base, step_based
@@ -54,11 +55,12 @@ class Config:
     """
 
     n: int
-    popsize: int | None = None
+    # None asks for the default λ, which __post_init__ resolves: the attribute is always an int
+    popsize: int = None  # type: ignore[assignment]
     normalize: bool = True
     optimizer: str = "sgd"
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         _common.check_int("enac.Config", "n", self.n, 1)
         if self.popsize is None:
             object.__setattr__(self, "popsize", 2 * (int(self.n) + 1))
@@ -86,7 +88,7 @@ class State:
     generation: jax.Array
 
 
-def default_params(config: Config, **overrides) -> Params:
+def default_params(config: Config, **overrides: ArrayLike) -> Params:
     """α = 0.5, ρ = 10⁻⁶."""
     del config
     return base.params_with(Params(learning_rate=_common.scalar(0.5), ridge=_common.scalar(1e-6)), **overrides)

@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+from jax.typing import ArrayLike
 
 from mpjax._struct import config_dataclass, pytree_dataclass
 from mpjax.search import _common, base
@@ -59,11 +60,12 @@ class Config:
     """
 
     n: int
-    popsize: int | None = None
+    # None asks for the default λ, which __post_init__ resolves: the attribute is always an int
+    popsize: int = None  # type: ignore[assignment]
     perturbation: str = "sign"
     optimizer: str = "sgd"
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         _common.check_int("finite_difference.Config", "n", self.n, 1)
         if self.popsize is None:
             object.__setattr__(self, "popsize", 2 * int(self.n) + 1)
@@ -101,7 +103,7 @@ class State:
     generation: jax.Array
 
 
-def default_params(config: Config, **overrides) -> Params:
+def default_params(config: Config, **overrides: ArrayLike) -> Params:
     """δ = 0.1, α = 0.1."""
     del config
     return base.params_with(Params(delta=_common.scalar(0.1), learning_rate=_common.scalar(0.1)), **overrides)

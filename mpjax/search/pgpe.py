@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+from jax.typing import ArrayLike
 
 from mpjax._struct import config_dataclass, pytree_dataclass
 from mpjax.search import _common, base
@@ -67,11 +68,12 @@ class Config:
     """
 
     n: int
-    popsize: int | None = None
+    # None asks for the default λ, which __post_init__ resolves: the attribute is always an int
+    popsize: int = None  # type: ignore[assignment]
     normalize: bool = True
     optimizer: str = "sgd"
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         _common.check_int("pgpe.Config", "n", self.n, 1)
         if self.popsize is None:
             d = _common.default_popsize(int(self.n))
@@ -128,7 +130,7 @@ class State:
     generation: jax.Array
 
 
-def default_params(config: Config, **overrides) -> Params:
+def default_params(config: Config, **overrides: ArrayLike) -> Params:
     """σ₀ = 1, α_μ = 1, α_σ = 0.2, baseline decay 0.9, σ_min = 10⁻⁸ (module docstring); ``overrides`` replace fields."""
     del config
     f = _common.scalar

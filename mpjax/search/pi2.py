@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+from jax.typing import ArrayLike
 
 from mpjax._struct import config_dataclass, pytree_dataclass
 from mpjax.search import _common, base, step_based
@@ -57,10 +58,11 @@ class Config:
     """
 
     n: int
-    popsize: int | None = None
+    # None asks for the default λ, which __post_init__ resolves: the attribute is always an int
+    popsize: int = None  # type: ignore[assignment]
     projection: bool = True
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         _common.check_int("pi2.Config", "n", self.n, 1)
         if self.popsize is None:
             object.__setattr__(self, "popsize", 10)
@@ -85,7 +87,7 @@ class State:
     generation: jax.Array
 
 
-def default_params(config: Config, **overrides) -> Params:
+def default_params(config: Config, **overrides: ArrayLike) -> Params:
     """h = 10."""
     del config
     return base.params_with(Params(h=_common.scalar(10.0)), **overrides)

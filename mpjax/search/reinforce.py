@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+from jax.typing import ArrayLike
 
 from mpjax._struct import config_dataclass, pytree_dataclass
 from mpjax.search import _common, base, step_based
@@ -59,12 +60,13 @@ class Config:
     """
 
     n: int
-    popsize: int | None = None
+    # None asks for the default λ, which __post_init__ resolves: the attribute is always an int
+    popsize: int = None  # type: ignore[assignment]
     baseline: str = "optimal"
     normalize: bool = True
     optimizer: str = "sgd"
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         _common.check_int("reinforce.Config", "n", self.n, 1)
         if self.popsize is None:
             object.__setattr__(self, "popsize", max(10, _common.default_popsize(int(self.n))))
@@ -92,7 +94,7 @@ class State:
     generation: jax.Array
 
 
-def default_params(config: Config, **overrides) -> Params:
+def default_params(config: Config, **overrides: ArrayLike) -> Params:
     """α = 0.05."""
     del config
     return base.params_with(Params(learning_rate=_common.scalar(0.05)), **overrides)

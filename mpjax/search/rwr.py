@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+from jax.typing import ArrayLike
 
 from mpjax._struct import config_dataclass, pytree_dataclass
 from mpjax.search import _common, base
@@ -63,10 +64,11 @@ class Config:
     """
 
     n: int
-    popsize: int | None = None
+    # None asks for the default λ, which __post_init__ resolves: the attribute is always an int
+    popsize: int = None  # type: ignore[assignment]
     covariance: str = "full"
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         _common.check_int("rwr.Config", "n", self.n, 1)
         if self.popsize is None:
             object.__setattr__(self, "popsize", 4 * _common.default_popsize(int(self.n)))
@@ -96,7 +98,7 @@ class Params:
 State = _common.GaussianState  # RWR iterate: mean (n,), cov (n, n), chol (n, n), generation ()
 
 
-def default_params(config: Config, **overrides) -> Params:
+def default_params(config: Config, **overrides: ArrayLike) -> Params:
     """σ₀ = 1, β = 10, β_Σ = 0.5, ε = 0 (module docstring); ``overrides`` replace fields."""
     del config
     f = _common.scalar

@@ -65,11 +65,13 @@ J. Buchli, S. Schaal (2010), A generalized path integral control approach to RL.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from typing import Any
 
 import jax
 import jax.numpy as jnp
+from jax.typing import ArrayLike, DTypeLike
 
 from mpjax import rollout as ro
 from mpjax._struct import config_dataclass, pytree_dataclass
@@ -155,7 +157,7 @@ class DMPFeatures:
         dtype = obs.dtype
         y, yd = obs[:d], obs[d : 2 * d]
         time = t.astype(dtype) * cfg.dt
-        x = dmp.phase(cfg, aux.tau, time)
+        x = dmp.forcing_phase(cfg, aux.tau, time)  # the phase the rollout's forcing term sees
         phi, k = dmp.features(cfg, aux, y, aux.tau * yd, x)  # ÿ = Φ w + k (thesis Ch. 5)
         block = jnp.eye(d, dtype=dtype)[:, :, None] * phi[:, None, :]  # (D, D, K), δ_{dd'} Φ_d
         return block.reshape(d, d * cfg.n_basis), k
@@ -188,7 +190,7 @@ class LinearGaussianPolicy:
     noise: str = "action"
     hold: str = "step"
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         _common.check_choice("LinearGaussianPolicy", "noise", self.noise, NOISE_MODELS)
         _common.check_choice("LinearGaussianPolicy", "hold", self.hold, HOLDS)
         if self.hold == "episode" and self.noise == "action":
@@ -197,7 +199,9 @@ class LinearGaussianPolicy:
                 "episode has no per-step Gaussian likelihood (use hold='step' for action noise)"
             )
 
-    def __call__(self, params: PolicyParams, obs: jax.Array, t: jax.Array, key: Key):
+    def __call__(
+        self, params: PolicyParams, obs: jax.Array, t: jax.Array, key: Key
+    ) -> jax.Array | tuple[jax.Array, dict[str, jax.Array]]:
         feats, offset = self.features(params.aux, obs, t)
         w = params.weights.astype(feats.dtype)
         a_dim, p_dim = feats.shape
@@ -295,7 +299,7 @@ def make_evaluate(
     task: Task,
     policy: LinearGaussianPolicy,
     aux: PyTree,
-    sigma,
+    sigma: ArrayLike,
     *,
     horizon: int | None = None,
     mesh: Any = None,
@@ -357,7 +361,7 @@ def make_fitness(
     (the key only drives the task's own randomness), cost = −return (+inf when non-finite).
     """
     _check_policy(task, policy)
-    policy = policy.replace(noise="none", hold="step")
+    policy = dataclasses.replace(policy, noise="none", hold="step")
 
     def fitness(key: Key, samples: jax.Array) -> jax.Array:
         lam = samples.shape[0]
@@ -423,16 +427,17 @@ def check_record(record: Any, popsize: int, n: int, horizon: int | None = None) 
     }
     for name, shape in expected.items():
         got = tuple(getattr(record, name).shape)
+        want: object = shape
         if name == "features":
             ok = len(got) == 4 and got[:2] == (popsize, t) and got[3] == n
-            shape = f"(popsize={popsize}, T={t}, A, n={n})"
+            want = f"(popsize={popsize}, T={t}, A, n={n})"
         else:
             ok = got == shape
         if not ok:
-            raise ValueError(f"StepRollouts.{name} has shape {got}; expected {shape}")
+            raise ValueError(f"StepRollouts.{name} has shape {got}; expected {want}")
 
 
-def prepare(record: StepRollouts, popsize: int, n: int, dtype, horizon: int | None = None) -> Prepared:
+def prepare(record: StepRollouts, popsize: int, n: int, dtype: DTypeLike, horizon: int | None = None) -> Prepared:
     """Validate and sanitise a record (module docstring); returns :class:`Prepared`."""
     check_record(record, popsize, n, horizon)
     cost, nonfinite = base.sanitize(record.cost.astype(dtype))
@@ -462,7 +467,7 @@ def prepare(record: StepRollouts, popsize: int, n: int, dtype, horizon: int | No
     )
 
 
-def prepare_for(record: StepRollouts, config: Any, dtype) -> Prepared:
+def prepare_for(record: StepRollouts, config: Any, dtype: DTypeLike) -> Prepared:
     """:func:`prepare` for a method whose Config has ``popsize`` (E) and ``n`` (P): what
     :class:`mpjax.search.base.Method` calls as ``prepare`` (PoWER also checks its horizon)."""
     return prepare(record, config.popsize, config.n, dtype, horizon=getattr(config, "horizon", None))
@@ -473,7 +478,7 @@ def replicate(state_mean: jax.Array, popsize: int) -> jax.Array:
     return jnp.broadcast_to(state_mean, (popsize, state_mean.shape[0]))
 
 
-def check_popsize(where: str, popsize, minimum: int = 2) -> None:
+def check_popsize(where: str, popsize: Any, minimum: int = 2) -> None:
     _common.check_int(where, "popsize", popsize, minimum)
 
 

@@ -37,6 +37,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+from jax.typing import DTypeLike
 
 from mpjax._checks import check_float, check_int
 from mpjax._struct import config_dataclass, pytree_dataclass
@@ -65,7 +66,7 @@ class Stopping:
     tolstagnation: int | None = None
     max_condition: float | None = None
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if self.max_evaluations is not None:
             check_int("Stopping.max_evaluations", self.max_evaluations, 1)
         if self.target_f is not None:
@@ -118,7 +119,7 @@ def check(stopping: Stopping, method: Any) -> None:
         raise ValueError(f"Stopping.max_condition needs a method with a covariance; {method.name!r} has none")
 
 
-def init(stopping: Stopping, config: Any, dtype) -> StopState:
+def init(stopping: Stopping, config: Any, dtype: DTypeLike) -> StopState:
     """The record before the first generation."""
     zero = jnp.zeros((), jnp.int32)
     return StopState(

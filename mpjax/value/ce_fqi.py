@@ -59,13 +59,19 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+import numpy.typing as npt
 import optax
+from jax.typing import ArrayLike, DTypeLike
 
 from mpjax._checks import check_choice, check_int, check_interval, check_nonnegative
 from mpjax._struct import config_dataclass, pytree_dataclass
 from mpjax.regression import lwr
 from mpjax.types import Key
 from mpjax.value import fqi
+
+# A fitted Q-function: an :class:`LWRQ`, a :class:`NetQ` or, for ``regressor="tree"``, a
+# scikit-learn ``ExtraTreesRegressor`` (untyped, hence Any).
+QModel = Any
 
 CE_SAMPLES = {1: 10, 2: 25, 3: 64}  # thesis §4.5
 REGRESSORS = ("tree", "lwr", "net")
@@ -93,7 +99,7 @@ class CEConfig:
     elite_fraction: float = 0.3
     n_iterations: int = 3
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         ce_samples(self.action_dim)
         if self.n_samples is not None:
             check_int("CEConfig.n_samples", self.n_samples, 2)
@@ -115,7 +121,8 @@ def _ce(xp, q_fn, uniform, normal, s, low, high, config: CEConfig):
     m, da, n, e = s.shape[0], config.action_dim, config.samples, config.elites
     best_q = xp.full((m,), -xp.inf, dtype=s.dtype)
     best_a = xp.broadcast_to((low + high) / 2, (m, da)).astype(s.dtype)
-    mean = std = None
+    mean: Any = None  # the elites' statistics, from the first iteration on (xp arrays)
+    std: Any = None
     lo, hi = low[None, None, :], high[None, None, :]  # explicit ranks (no implicit promotion)
     for t in range(config.n_iterations):
         if t == 0:
@@ -148,7 +155,9 @@ def _check_ce(config: CEConfig, s, low, high):
             raise ValueError(f"{name} must have shape ({config.action_dim},); got {v.shape}")
 
 
-def ce_max(key: Key, q_fn: Callable, s: jax.Array, low: jax.Array, high: jax.Array, config: CEConfig):
+def ce_max(
+    key: Key, q_fn: Callable, s: jax.Array | np.ndarray, low: jax.Array, high: jax.Array, config: CEConfig
+) -> tuple[jax.Array, jax.Array]:
     """max_a Q(s, a) over the box [low, high] by cross-entropy optimisation (JAX, jittable).
 
     Args:
@@ -170,7 +179,14 @@ def ce_max(key: Key, q_fn: Callable, s: jax.Array, low: jax.Array, high: jax.Arr
     return _ce(jnp, q_fn, uniform, normal, s, low, high, config)
 
 
-def ce_max_host(rng: np.random.Generator, q_fn: Callable, s, low, high, config: CEConfig):
+def ce_max_host(
+    rng: np.random.Generator,
+    q_fn: Callable,
+    s: npt.ArrayLike,
+    low: npt.ArrayLike,
+    high: npt.ArrayLike,
+    config: CEConfig,
+) -> tuple[np.ndarray, np.ndarray]:
     """:func:`ce_max` in numpy for host regressors (scikit-learn); ``rng`` a numpy Generator."""
     s = np.asarray(s)
     low, high = np.asarray(low, s.dtype), np.asarray(high, s.dtype)
@@ -208,7 +224,7 @@ class QConfig:
     epochs: int = 600
     lwr_chunk: int = 1024
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         check_choice("QConfig.regressor", self.regressor, REGRESSORS)
         for name in ("state_dim", "action_dim", "n_trees", "min_samples_split", "epochs", "lwr_chunk"):
             check_int(f"QConfig.{name}", getattr(self, name), 1)
@@ -245,7 +261,13 @@ class QParams:
     rprop_step: jax.Array
 
 
-def default_q_params(config: QConfig, state_metric=None, action_metric=None, ridge=1e-4, dtype=jnp.float32) -> QParams:
+def default_q_params(
+    config: QConfig,
+    state_metric: ArrayLike | None = None,
+    action_metric: ArrayLike | None = None,
+    ridge: float = 1e-4,
+    dtype: DTypeLike = jnp.float32,
+) -> QParams:
     """Params with D, D_A (default identity), ridge λ = 1e-4 and Δ₀ = 0.1."""
     sm = jnp.ones((config.state_dim,), dtype) if state_metric is None else jnp.asarray(state_metric, dtype)
     am = jnp.ones((config.action_dim,), dtype) if action_metric is None else jnp.asarray(action_metric, dtype)
@@ -327,7 +349,7 @@ def fit_net(config: QConfig, params: QParams, key: Key, x: jax.Array, y: jax.Arr
     return NetQ(layers, x_mean, x_std, y_mean, y_std)
 
 
-def fit_tree(config: QConfig, seed: int, x, y, valid):
+def fit_tree(config: QConfig, seed: int, x: npt.ArrayLike, y: npt.ArrayLike, valid: npt.ArrayLike) -> QModel:
     """Fit the CE-Tree ensemble (scikit-learn ``ExtraTreesRegressor``) on the valid rows (host)."""
     from sklearn.ensemble import ExtraTreesRegressor
 
@@ -342,7 +364,7 @@ def fit_tree(config: QConfig, seed: int, x, y, valid):
     return model.fit(np.asarray(x)[valid], np.asarray(y)[valid])
 
 
-def q_value(config: QConfig, params: QParams, model, s, a):
+def q_value(config: QConfig, params: QParams, model: QModel, s: ArrayLike, a: ArrayLike) -> jax.Array | np.ndarray:
     """Q(s, a) of a fitted model: s (K, ds), a (K, da) -> (K,). Numpy for trees, JAX otherwise."""
     if config.regressor == "tree":
         return model.predict(np.concatenate([np.asarray(s), np.asarray(a)], axis=1).astype(np.float32))
@@ -354,7 +376,7 @@ def q_value(config: QConfig, params: QParams, model, s, a):
     return _mlp(model.layers, (x - model.x_mean[None, :]) / model.x_std[None, :]) * model.y_std + model.y_mean
 
 
-def fit_q(config: QConfig, params: QParams, key: Key, x, y, valid):
+def fit_q(config: QConfig, params: QParams, key: Key, x: jax.Array, y: jax.Array, valid: jax.Array) -> QModel:
     """Regress Q on (x (N, ds+da), y (N,)) over the ``valid`` (N,) rows (thesis Eq. 4.2)."""
     if config.regressor == "tree":
         seed = int(np.asarray(jax.random.randint(key, (), 0, 2**31 - 1)))
@@ -382,7 +404,7 @@ class Config:
     ce: CEConfig
     n_iterations: int
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         check_int("n_iterations", self.n_iterations, 1)
         if self.q.action_dim != self.ce.action_dim:
             raise ValueError(f"q.action_dim={self.q.action_dim} and ce.action_dim={self.ce.action_dim} differ")
@@ -407,22 +429,22 @@ class Params:
     noise_std: jax.Array
 
 
-def make_config(regressor: str, state_dim: int, action_dim: int, n_iterations: int, **q_overrides) -> Config:
+def make_config(regressor: str, state_dim: int, action_dim: int, n_iterations: int, **q_overrides: Any) -> Config:
     """A :class:`Config` with the thesis' CE settings for ``action_dim``."""
     return Config(QConfig(regressor, state_dim, action_dim, **q_overrides), CEConfig(action_dim), n_iterations)
 
 
 def default_params(
     config: Config,
-    action_low,
-    action_high,
+    action_low: ArrayLike,
+    action_high: ArrayLike,
     *,
-    state_metric=None,
-    action_metric=None,
+    state_metric: ArrayLike | None = None,
+    action_metric: ArrayLike | None = None,
     ridge: float = 1e-4,
     gamma: float = 0.99,
     noise_std: float = 1.0,
-    dtype=jnp.float32,
+    dtype: DTypeLike = jnp.float32,
 ) -> Params:
     """Params with γ = 0.99 and ε ~ N(0, 1) (thesis §4.5); LWR metrics as LAWER's."""
     low, high = jnp.asarray(action_low, dtype), jnp.asarray(action_high, dtype)
@@ -435,7 +457,9 @@ def default_params(
     return Params(q, jnp.asarray(gamma, dtype), low, high, jnp.asarray(noise_std, dtype))
 
 
-def greedy_value(config: Config, params: Params, key: Key, model, s):
+def greedy_value(
+    config: Config, params: Params, key: Key, model: QModel, s: jax.Array | np.ndarray
+) -> tuple[jax.Array, jax.Array] | tuple[np.ndarray, np.ndarray]:
     """max_a' Q(s, a') of a fitted model at s (M, ds) by the CE max -> ((M, da), (M,))."""
     q_fn = partial(q_value, config.q, params.q, model)
     if config.q.host:
@@ -444,7 +468,7 @@ def greedy_value(config: Config, params: Params, key: Key, model, s):
     return ce_max(key, q_fn, s, params.action_low, params.action_high, config.ce)
 
 
-def act(config: Config, params: Params, model, s, key: Key, explore):
+def act(config: Config, params: Params, model: QModel, s: jax.Array, key: Key, explore: ArrayLike) -> jax.Array:
     """The CE-greedy action at one state s (ds,) plus ε ~ N(0, noise_std²) when ``explore`` (thesis §4.5).
 
     JAX regressors only (jittable; ``explore`` a () bool). Returns (da,) clipped to the bounds.
@@ -455,24 +479,27 @@ def act(config: Config, params: Params, model, s, key: Key, explore):
     return jnp.clip(a[0] + jnp.where(explore, noise, 0.0), params.action_low, params.action_high)
 
 
-def act_host(config: Config, params: Params, model, s, rng: np.random.Generator, explore: bool):
+def act_host(
+    config: Config, params: Params, model: QModel, s: npt.ArrayLike, rng: np.random.Generator, explore: npt.ArrayLike
+) -> np.ndarray:
     """:func:`act` for a batch of states s (B, ds) on the host (CE-Tree) -> (B, da); ``explore`` bool or (B,)."""
     s = np.asarray(s, np.float32)
     low, high = np.asarray(params.action_low), np.asarray(params.action_high)
     q_fn = partial(q_value, config.q, params.q, model)
     a, _ = ce_max_host(rng, q_fn, s, low, high, config.ce)
-    explore = np.broadcast_to(np.asarray(explore, bool), (s.shape[0],))
-    a = a + np.where(explore[:, None], float(params.noise_std) * rng.standard_normal(a.shape), 0.0)
+    explore_rows = np.broadcast_to(np.asarray(explore, bool), (s.shape[0],))
+    a = a + np.where(explore_rows[:, None], float(params.noise_std) * rng.standard_normal(a.shape), 0.0)
     return np.clip(a, low, high).astype(np.float32)
 
 
-def fit(config: Config, params: Params, key: Key, transitions):
+def fit(config: Config, params: Params, key: Key, transitions: fqi.Transitions) -> fqi.FQIResult:
     """One CE-FQI run from Q_0 = 0 on ``transitions`` (an :class:`mpjax.value.fqi.Transitions`).
 
     JAX regressors run as one ``lax.scan`` (jittable); the tree regressor as a host loop.
 
     Returns:
-      the final Q model (a :class:`LWRQ`, :class:`NetQ` or scikit-learn ensemble).
+      :class:`mpjax.value.fqi.FQIResult`; its ``model`` is the final Q model (a :class:`LWRQ`,
+      :class:`NetQ` or scikit-learn ensemble).
     """
     k_fit, k_ce = jax.random.split(key)
     factors = fqi.discount_factors(transitions, gamma=params.gamma)

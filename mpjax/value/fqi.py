@@ -48,6 +48,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
+from jax.typing import ArrayLike, DTypeLike
 
 from mpjax._checks import check_int, check_interval, check_nonnegative
 from mpjax._struct import pytree_dataclass
@@ -116,7 +117,15 @@ def _shape(x) -> tuple:
     return tuple(np.shape(x))
 
 
-def make_transitions(s, a, r, s_next, duration=None, terminal=None, valid=None) -> Transitions:
+def make_transitions(
+    s: ArrayLike,
+    a: ArrayLike,
+    r: ArrayLike,
+    s_next: ArrayLike,
+    duration: ArrayLike | None = None,
+    terminal: ArrayLike | None = None,
+    valid: ArrayLike | None = None,
+) -> Transitions:
     """Build a validated :class:`Transitions` from arrays (stamps 0 … N−1 in row order).
 
     Args:
@@ -163,7 +172,7 @@ def make_transitions(s, a, r, s_next, duration=None, terminal=None, valid=None) 
     )
 
 
-def empty_transitions(capacity: int, ds: int, da: int, dtype=jnp.float32) -> Transitions:
+def empty_transitions(capacity: int, ds: int, da: int, dtype: DTypeLike = jnp.float32) -> Transitions:
     """An empty buffer of ``capacity`` rows (all ``valid = False``, stamps −1).
 
     Raises:
@@ -247,7 +256,9 @@ def _append(buf: Transitions, batch: Transitions) -> Transitions:
 # Targets
 
 
-def discount_factors(transitions: Transitions, gamma=None, beta=None) -> jax.Array:
+def discount_factors(
+    transitions: Transitions, gamma: ArrayLike | None = None, beta: ArrayLike | None = None
+) -> jax.Array:
     """Per-transition discount φ_i: γ^{d_i} (give ``gamma``) or exp(−β d_i) (give ``beta``).
 
     For an MDP (d_i = 1) γ^{d_i} = γ; for an SMDP both forms agree for γ = exp(−β)
@@ -274,7 +285,7 @@ def discount_factors(transitions: Transitions, gamma=None, beta=None) -> jax.Arr
     return jnp.exp(-jnp.asarray(beta, d.dtype) * d)  # thesis Eq. 7.4
 
 
-def targets(transitions: Transitions, v_next, factors) -> jax.Array:
+def targets(transitions: Transitions, v_next: jax.Array, factors: jax.Array) -> jax.Array:
     """FQI targets Q̃(i) = r_i + φ_i (1 − t_i) V(s'_i) (thesis Eq. 4.1 / 7.4); 0 in invalid rows.
 
     Args:
@@ -310,8 +321,8 @@ def fitted_q_iteration(
     greedy_value: Callable,
     transitions: Transitions,
     n_iterations: int,
-    factors,
-    init=None,
+    factors: jax.Array,
+    init: ArrayLike | None = None,
     host: bool = False,
 ) -> FQIResult:
     """Generic FQI (thesis Eqs. 4.1/4.2): L rounds of target computation, regression and max.
@@ -377,7 +388,7 @@ def _fqi_host(fit_q, greedy_value, transitions, n_iterations, factors, x, v0) ->
     phi, x, s_next = np.asarray(factors), np.asarray(x), np.asarray(transitions.s_next)
     v = np.asarray(v0).copy()
     count = max(int(valid.sum()), 1)
-    hist = {"delta_v": [], "max_delta_v": [], "n_nonfinite": []}
+    hist: dict[str, list[Any]] = {"delta_v": [], "max_delta_v": [], "n_nonfinite": []}
     model, y = None, None
     for _ in range(n_iterations):
         y = np.where(valid, r + np.where(term, 0.0, phi * v), 0.0).astype(r.dtype)  # thesis Eq. 4.1
