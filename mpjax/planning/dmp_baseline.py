@@ -42,7 +42,9 @@ Design (**chosen** where the texts are silent; spec §5 items 15–17):
   α_s, K are the presets of Tables 8.2 and 8.5.
 * **Basis functions.** Centres equally spaced in the range of the phase over the movement,
   s ∈ [exp(−α_s T Δt / τ), 1] (the thesis: "equally spaced in the range of s"), widths such that
-  neighbours cross at 0.5 (σ_i² is not given). With both presets s(T) = e⁻⁵, so the last centres
+  neighbours cross at 0.5 (:data:`OVERLAP`; σ_i² is not given; :func:`make_setup` passes it
+  unless ``overlap=`` is given, :class:`~mpjax.primitives.dmp.DMPConfig` defaults to
+  movement_primitives' 0.8). With both presets s(T) = e⁻⁵, so the last centres
   sit where s ≈ 0 and need large weights (thesis §8.8 on PI²). ``centers="time"`` (equally
   spaced in time) is offered: on the via-point task only two phase-spaced centres cover
   t > 0.2 s, so imitating a spline through the via-point fits it to 0.12 at best (ridge) against
@@ -92,10 +94,12 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import ArrayLike
 
 from mpjax import rollout as ro
 from mpjax._struct import config_dataclass, pytree_dataclass
 from mpjax.dynamics import nlink
+from mpjax.params import Box, Layout, layout, make_box
 from mpjax.primitives import dmp, tracking
 from mpjax.search import base, step_based
 from mpjax.types import Key, Task
@@ -107,6 +111,7 @@ EXPLORATION_RATE = {"via-point": 0.05, "balance-4link": 0.1}  # thesis §8.5, CM
 WEIGHT_BOUND = 100.0  # Table 8.3: w ∈ [−100, 100]
 GAIN_BOUNDS = (0.0, 100.0)  # Table 8.3: k_pos, k_vel ∈ [0, 100]
 PI2_GAINS = (100.0, 20.0)  # k_pos, k_vel held fixed for PI² (module docstring)
+OVERLAP = 0.5  # neighbouring basis functions cross at 0.5 (module docstring, "Basis functions")
 
 
 @config_dataclass
@@ -298,6 +303,7 @@ def make_setup(
     tau = float(fields.pop("tau", dmp.PRESETS.get(name, {}).get("tau", 1.0)))
     alpha_x = float(fields.get("alpha_x", dmp.PRESETS.get(name, {}).get("alpha_x", 1.0)))
     fields.setdefault("phase_end", math.exp(-alpha_x * horizon * spec.dt / tau))  # s at the end
+    fields.setdefault("overlap", OVERLAP)  # not DMPConfig's default 0.8 (module docstring)
     fields.update(dt=spec.dt, n_steps=horizon, solver=fields.get("solver", "linear"), centers=centers)
     dmp_config, tau = dmp.preset(name, d, tau=tau, **fields)
     dtype = task.action_low.dtype
@@ -339,49 +345,59 @@ def search_bounds(config: BaselineConfig, mode: str = "clip") -> base.Bounds:
     return base.make_bounds(0.0, 1.0, mode=mode, n=config.n_params)
 
 
+def theta_box(config: BaselineConfig, dtype: Any = jnp.float32) -> Box:
+    """The box of θ = [w, k_pos, k_vel] (Table 8.3, :func:`bounds`) as a :class:`~mpjax.params.Box` of ``dtype``."""
+    low, high = bounds(config)
+    return make_box(low, high, dtype=dtype)
+
+
+def theta_layout(config: BaselineConfig, dtype: Any = jnp.float32) -> Layout:
+    """The :class:`~mpjax.params.Layout` of θ: (weights (D, K), k_pos (D,), k_vel (D,)), KD + 2D entries."""
+    d, k = config.n_dims, config.n_basis
+    return layout(tuple(jax.ShapeDtypeStruct(s, dtype) for s in ((d, k), (d,), (d,))))
+
+
 def _check_last(name: str, x: jax.Array, n: int) -> None:
     if x.ndim < 1 or x.shape[-1] != n:
         raise ValueError(f"{name} has shape {tuple(x.shape)}; expected (..., {n}) (n = KD + 2D)")
 
 
-def from_normalized(config: BaselineConfig, z) -> jax.Array:
+def _float_dtype(x: jax.Array) -> Any:
+    return x.dtype if jnp.issubdtype(x.dtype, jnp.floating) else jnp.float32
+
+
+def from_normalized(config: BaselineConfig, z: ArrayLike) -> jax.Array:
     """θ = low + z ⊙ (high − low) for z (..., n) → (..., n). No clipping (the drivers repair z)."""
     z = jnp.asarray(z)
     _check_last("z", z, config.n_params)
-    dtype = z.dtype if jnp.issubdtype(z.dtype, jnp.floating) else jnp.float32
-    low, high = (jnp.asarray(b, dtype) for b in bounds(config))
-    lead = (1,) * (z.ndim - 1)
-    return low.reshape(lead + low.shape) + z.astype(dtype) * (high - low).reshape(lead + low.shape)
+    return theta_box(config, _float_dtype(z)).from_unit(z)
 
 
-def to_normalized(config: BaselineConfig, theta) -> jax.Array:
+def to_normalized(config: BaselineConfig, theta: ArrayLike) -> jax.Array:
     """z = (θ − low) / (high − low) for θ (..., n) → (..., n), the inverse of :func:`from_normalized`."""
     theta = jnp.asarray(theta)
     _check_last("theta", theta, config.n_params)
-    dtype = theta.dtype if jnp.issubdtype(theta.dtype, jnp.floating) else jnp.float32
-    low, high = (jnp.asarray(b, dtype) for b in bounds(config))
-    lead = (1,) * (theta.ndim - 1)
-    return (theta.astype(dtype) - low.reshape(lead + low.shape)) / (high - low).reshape(lead + low.shape)
+    dtype = _float_dtype(theta)
+    return theta_box(config, dtype).to_unit(theta.astype(dtype))
 
 
 def split(config: BaselineConfig, theta: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """θ (n,) → (weights (D, K), k_pos (D,), k_vel (D,))."""
+    """θ (n,) → (weights (D, K), k_pos (D,), k_vel (D,)) (:func:`theta_layout`)."""
     theta = jnp.asarray(theta)
     if theta.shape != (config.n_params,):
         raise ValueError(f"theta has shape {tuple(theta.shape)}; expected ({config.n_params},) = (KD + 2D,)")
-    nw, d = config.n_weights, config.n_dims
-    return theta[:nw].reshape(d, config.n_basis), theta[nw : nw + d], theta[nw + d :]
+    return theta_layout(config, theta.dtype).unravel(theta)
 
 
-def join(config: BaselineConfig, weights, k_pos, k_vel) -> jax.Array:
-    """(weights (D, K), k_pos () or (D,), k_vel () or (D,)) → θ (n,)."""
+def join(config: BaselineConfig, weights: ArrayLike, k_pos: ArrayLike, k_vel: ArrayLike) -> jax.Array:
+    """(weights (D, K), k_pos () or (D,), k_vel () or (D,)) → θ (n,) (:func:`theta_layout`)."""
     d = config.n_dims
     weights = jnp.asarray(weights)
     if weights.shape != (d, config.n_basis):
         raise ValueError(f"weights has shape {tuple(weights.shape)}; expected ({d}, {config.n_basis})")
-    dtype = weights.dtype if jnp.issubdtype(weights.dtype, jnp.floating) else jnp.float32
+    dtype = _float_dtype(weights)
     gains = [jnp.broadcast_to(jnp.asarray(k, dtype), (d,)) for k in (k_pos, k_vel)]
-    return jnp.concatenate([weights.astype(dtype).reshape(-1), *gains])
+    return theta_layout(config, dtype).ravel((weights.astype(dtype), *gains))
 
 
 def initial_mean(config: BaselineConfig, dtype=jnp.float32) -> jax.Array:
@@ -410,7 +426,7 @@ def desired_trajectory(
     if not config.feedforward:
         return traj.y, traj.yd, None
     t = jnp.arange(c.n_steps + 1, dtype=traj.y.dtype) * c.dt
-    x = dmp.phase(c, p.tau, t)
+    x = dmp.forcing_phase(c, p.tau, t)
     ydd = jax.vmap(lambda y, yd, xn: dmp.acceleration(c, p, y, p.tau * yd, xn))(traj.y, traj.yd, x)
     return traj.y, traj.yd, ydd
 
@@ -732,6 +748,7 @@ def weight_bounds(config: BaselineConfig, mode: str = "clip") -> base.Bounds:
 __all__ = [
     "CONTROLLERS",
     "EXPLORATION_RATE",
+    "OVERLAP",
     "PI2_GAINS",
     "BaselineConfig",
     "BaselineParams",
@@ -762,6 +779,8 @@ __all__ = [
     "start_posture",
     "step_aux",
     "task_goal",
+    "theta_box",
+    "theta_layout",
     "to_normalized",
     "weight_bounds",
 ]

@@ -38,7 +38,9 @@ So the learned vector has (N − 1)(1 + P) + N (n + m) entries: 8 for the via-po
   r and h in linear scale (spec §5 item 12). ``Config.log_base`` switches.
 * **The search vector** z ∈ [0, 1]^D maps linearly to d and g within their bounds and
   log-linearly to r and h (CMA searches the log importance factors, normalised to their
-  bounds); CMA's "exploration rate" 0.1 is its initial σ on z (spec §5 item 15).
+  bounds); CMA's "exploration rate" 0.1 is its initial σ on z (spec §5 item 15). θ is stored
+  with r and h as log_b values, so z ↦ θ is the linear map of a :class:`mpjax.params.Box`
+  (:func:`unit_box`, raveled once per problem) followed by :func:`from_vector`.
 * **Phase steps** k_i = round(Σ_{j≤i} d[j] / Δt), clipped to [1, T − 1] for i < N; k_N = T.
   The cost is piecewise constant in d between steps.
 * **The controls** u_t (t < T) pay the control cost of the phase of step t.
@@ -55,12 +57,14 @@ primitives, Frontiers in Computational Neuroscience.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from mpjax._struct import config_dataclass, pytree_dataclass
+from mpjax.params import Box, Layout, layout, ravel, tree_box
 from mpjax.planning import aico
 
 STATE_WEIGHTINGS = ("integrated", "literal")
@@ -158,6 +162,7 @@ def _check_theta_shapes(config: Config, theta: Theta) -> None:
 def make_theta(config: Config, durations, via_points, log_r, log_h, dtype=jnp.float32) -> Theta:
     """A :class:`Theta` from array-likes (broadcast to the config's shapes; checks them)."""
     N, p, n, m = config.n_phases, config.n_positions, config.n_state, config.n_control
+
     def c(v, shape, name):
         try:
             return jnp.broadcast_to(jnp.asarray(v, dtype), shape)
@@ -213,32 +218,51 @@ def balance_bounds(config: Config, joint_low, joint_high, dtype=jnp.float32) -> 
 # θ ⇄ the flat normalised search vector z ∈ [0, 1]^D
 
 
+def theta_layout(config: Config, dtype: Any = jnp.float32) -> Layout:
+    """The :class:`~mpjax.params.Layout` of one θ: [d, g (row-major), r (row-major), h (row-major)], D entries."""
+    N, p, n, m = config.n_phases, config.n_positions, config.n_state, config.n_control
+    shapes = {"durations": (N - 1,), "via_points": (N - 1, p), "log_r": (N, n), "log_h": (N, m)}
+    specs: dict[str, Any] = {name: jax.ShapeDtypeStruct(shape, dtype) for name, shape in shapes.items()}
+    return layout(Theta(**specs))
+
+
 def to_vector(theta: Theta) -> jax.Array:
-    """(D,) [d, g (row-major), r (row-major), h (row-major)] of one θ."""
-    return jnp.concatenate([theta.durations, theta.via_points.ravel(), theta.log_r.ravel(), theta.log_h.ravel()])
+    """(D,) [d, g (row-major), r (row-major), h (row-major)] of one θ (the :class:`Theta` field order)."""
+    return ravel(theta)
 
 
 def from_vector(config: Config, vector: jax.Array) -> Theta:
-    """Inverse of :func:`to_vector`."""
+    """Inverse of :func:`to_vector` (the leaves keep the vector's dtype)."""
+    vector = jnp.asarray(vector)
     if vector.shape != (config.n_search,):
         raise ValueError(f"vector has shape {vector.shape}; expected ({config.n_search},)")
-    N, p, n, m = config.n_phases, config.n_positions, config.n_state, config.n_control
-    sizes = np.cumsum([N - 1, (N - 1) * p, N * n])
-    d, g, r, h = jnp.split(vector, sizes)
-    return Theta(durations=d, via_points=g.reshape(N - 1, p), log_r=r.reshape(N, n), log_h=h.reshape(N, m))
+    return theta_layout(config, vector.dtype).unravel(vector)
 
 
-def from_normalized(config: Config, bounds: Bounds, z: jax.Array) -> Theta:
-    """θ = low + z ⊙ (high − low) in the stored scale (linear d, g; log_b r, h), z (D,)."""
-    lo, hi = to_vector(bounds.low), to_vector(bounds.high)
-    return from_vector(config, lo + z.astype(lo.dtype) * (hi - lo))
+def unit_box(bounds: Bounds) -> Box:
+    """The :class:`~mpjax.params.Box` of θ's bounds, raveled once (linear in the stored scale:
+    d, g as they are, r and h as log_b values)."""
+    return tree_box(bounds.low, bounds.high)[0]
 
 
-def to_normalized(config: Config, bounds: Bounds, theta: Theta) -> jax.Array:
+def _box(config: Config, bounds: Bounds | Box) -> Box:
+    box = bounds if isinstance(bounds, Box) else unit_box(bounds)
+    if box.size != config.n_search:
+        raise ValueError(f"bounds have {box.size} entries; expected n_search={config.n_search}")
+    return box
+
+
+def from_normalized(config: Config, bounds: Bounds | Box, z: jax.Array) -> Theta:
+    """θ = low + z ⊙ (high − low) in the stored scale (linear d, g; log_b r, h), z (D,).
+
+    ``bounds``: the :class:`Bounds`, or their :func:`unit_box` (built once for a population).
+    """
+    return from_vector(config, _box(config, bounds).from_unit(z))
+
+
+def to_normalized(config: Config, bounds: Bounds | Box, theta: Theta) -> jax.Array:
     """(D,) z of θ (inverse of :func:`from_normalized`; 0 where a bound is degenerate)."""
-    lo, hi = to_vector(bounds.low), to_vector(bounds.high)
-    width = hi - lo
-    return jnp.where(width > 0, (to_vector(theta) - lo) / jnp.where(width > 0, width, 1.0), 0.0)
+    return _box(config, bounds).to_unit(to_vector(theta))
 
 
 # ---------------------------------------------------------------------------------------
@@ -389,13 +413,14 @@ def make_evaluate(
         raise ValueError(
             f"the task's horizon={task.config.horizon} differs from the planner's n_steps={config.n_steps}"
         )
+    box = _box(config, bounds)  # raveled once for every generation and sample
 
     def evaluate(key, samples, problem: Problem):
         if samples.ndim != 2 or samples.shape[1] != config.n_search:
             raise ValueError(f"samples have shape {tuple(samples.shape)}; expected (λ, {config.n_search})")
         lam = samples.shape[0]
-        to_theta = (lambda z: from_normalized(config, bounds, z)) if normalized else (lambda v: from_vector(config, v))
-        thetas = jax.vmap(to_theta)(samples)
+        to_vector_of = box.from_unit if normalized else (lambda v: v)
+        thetas = jax.vmap(lambda s: from_vector(config, to_vector_of(s)))(samples)
         model_dyn, model_lin = dynamics, None
         if problem.model is not None:
             model_dyn = lambda x, u: dynamics(problem.model, x, u)  # noqa: E731

@@ -48,7 +48,15 @@ Basis functions (**chosen**: the texts fix no centres or widths): ``centers="tim
 the phase of equally spaced times, c_i = x_end^{(i−1)/(K−1)} (Ijspeert et al. 2013, the
 grasping spec's proposal, movement_primitives); ``centers="phase"`` spaces them equally in x ∈
 [x_end, 1] (the thesis' "equally spaced in the range of x"). Widths h_i = −ln(overlap)/(c_{i+1} − c_i)²
-(the last copies its neighbour), so neighbouring basis functions cross at ``overlap``.
+(the last copies its neighbour), so neighbouring basis functions cross at ``overlap`` (default 0.8,
+movement_primitives' value; the Ch. 8 baseline :mod:`mpjax.planning.dmp_baseline` passes 0.5).
+
+Time grid. The last centre x_end is reached at t_end = τ ln(1/x_end)/α_x (:func:`movement_end`;
+t_end = τ for the default α_x = −ln 0.01, x_end = 0.01, so τ is the movement's duration). A
+grid that ends earlier, N Δt < t_end, would cut the movement silently, so :func:`check_params`
+(hence :func:`make_params`, :func:`rollout`, :func:`rollout_batch`) raises for it when τ is
+concrete (:func:`check_grid`; half a step of slack). Choose N ≥ τ/Δt with the default constants,
+or set ``phase_end`` for the grid (the Ch. 8 baseline uses x_end = exp(−α_x N Δt / τ)).
 
 Presets (:data:`PRESETS`): ``"schaal"`` (α_z = 25, β_z = α_z/4, α_x = −ln 0.01; the Ch. 5 text
 gives no constants), ``"via-point"`` (Pastor, thesis Table 8.2: K = 10, α_s = 1, α_z = 2,
@@ -57,9 +65,32 @@ gives no constants), ``"via-point"`` (Pastor, thesis Table 8.2: K = 10, α_s = 1
 β_z = 6.25, α_x = 4.6, M = 25, τ = 3 s).
 
 Imitation (:func:`imitate`): g = y(T), y₀ = y(0), ẏ and ÿ by central differences, the target
-f_n = (τ² ÿ_n − α_z(β_z(g − y_n) − τ ẏ_n) − (h − a f)(x_n)) / a, then per-basis locally weighted
-regression (Schaal et al. 2003; Kroemer et al. 2010 §3.2) w_i = Σ ψ_i x f / Σ ψ_i x², or
-global ridge regression on the normalised features, w = (ΦᵀΦ + λI)⁻¹ Φᵀ f.
+f_n = (τ² ÿ_n − α_z(β_z(g − y_n) − τ ẏ_n) − (h − a f)(x_n)) / a, then global ridge regression on
+the normalised features, w = (ΦᵀΦ + λI)⁻¹ Φᵀ f (``method="ridge"``, the default, as
+movement_primitives), or per-basis locally weighted regression (Schaal et al. 2003; Kroemer et
+al. 2010 §3.2) w_i = Σ ψ_i x f / Σ ψ_i x² (``"lwr"``). Ridge is the default because LWR treats the
+basis functions as if they did not overlap: imitating a 1 s minimum-jerk demo (D = 2, K = 20,
+overlap 0.8; measured) it reproduces the demo to 23 % of its span where ridge reaches 0.06 %
+(K = 10: 42 % against 0.13 %).
+
+movement_primitives (A. Fabisch, ``movement_primitives.dmp.DMP``; the reference tests
+reproduce its open-loop rollouts to float64 rounding). Its
+
+  DMP(n_dims, execution_time, dt, n_weights_per_dim, int_dt=dt, smooth_scaling, alpha_y, beta_y)
+
+is :class:`DMPConfig` (n_dims=n_dims, n_basis=n_weights_per_dim, dt=dt, n_steps=len(T) − 1 with
+its T = arange(0, execution_time + dt, dt), i.e. execution_time/dt, formulation="pastor" if
+smooth_scaling else "schaal", alpha_z=alpha_y, beta_z=beta_y, integrator= its ``step_function``
+"euler" or "rk4", phase_lead=1) with :class:`DMPParams` (tau=execution_time, y0=start_y,
+goal=goal_y, yd0=start_yd, weights=its weights reshaped (n_dims, n_weights_per_dim)). The
+remaining constants are our defaults: alpha_x = −ln 0.01 (its canonical_system_alpha(0.01, …)),
+centers="time", phase_end=0.01, overlap=0.8, and y(0) included in the output (its Y[0]).
+``phase_lead=1`` is needed because its steppers evaluate the forcing term (and the smooth-scaling
+term) at the phase of the *end* of each step, one step ahead of the state; ``phase_lead=0`` (our
+default) evaluates it where the equations put it: at the state's time (Euler), the stages' times
+(RK4) or the step midpoint (``"exact"``). Not covered: goal_yd/goal_ydd ≠ 0, int_dt < dt, coupling terms
+on the velocity, and its np.gradient derivatives in ``imitate`` (ours are second-order one-sided
+at the ends).
 
 References: G. Neumann, PhD thesis (TU Graz 2012), Ch. 5 and Ch. 8 appendix; S. Schaal,
 J. Peters, J. Nakanishi, A. Ijspeert (2003); P. Pastor et al. (ICRA 2009); A. Ijspeert et al.
@@ -69,12 +100,14 @@ J. Peters, J. Nakanishi, A. Ijspeert (2003); P. Pastor et al. (ICRA 2009); A. Ij
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from mpjax._struct import config_dataclass, pytree_dataclass
+from mpjax.params import Layout, layout, ravel
 
 FORMULATIONS = ("schaal", "pastor", "amplitude")
 SOLVERS = ("scan", "parallel", "linear")
@@ -97,9 +130,15 @@ class DMPConfig:
       n_steps: N; a rollout returns N + 1 samples t_n = n Δt including the start.
       centers: ``"time"`` or ``"phase"`` placement of the basis centres.
       phase_end: x_end, the phase of the last centre (0 < x_end < 1).
-      overlap: value of a basis function at its neighbour's centre (0 < overlap < 1).
+      overlap: value of a basis function at its neighbour's centre (0 < overlap < 1; default
+        0.8, movement_primitives' value).
       integrator: ``"exact"``, ``"euler"`` or ``"rk4"`` (``"scan"`` solver only for the last two).
       solver: ``"scan"``, ``"parallel"`` or ``"linear"``.
+      phase_lead: L ≥ 0, steps by which the phase of the forcing (and Pastor) term runs ahead of
+        the state: at state time t the transformation system sees x(t + L Δt)
+        (:func:`forcing_phase`). 0 (default): the phase of the state's own time, as the
+        equations read; 1: movement_primitives' Euler and RK4 steppers, which evaluate the
+        forcing term at the end of each step (module docstring, "movement_primitives").
     """
 
     n_dims: int
@@ -112,14 +151,16 @@ class DMPConfig:
     n_steps: int = 100
     centers: str = "time"
     phase_end: float = 0.01
-    overlap: float = 0.5
+    overlap: float = 0.8
     integrator: str = "exact"
     solver: str = "scan"
+    phase_lead: int = 0
 
     def __post_init__(self):
         _check_int("n_dims", self.n_dims, 1)
         _check_int("n_basis", self.n_basis, 2)
         _check_int("n_steps", self.n_steps, 1)
+        _check_int("phase_lead", self.phase_lead, 0)
         _check_choice("formulation", self.formulation, FORMULATIONS)
         _check_choice("solver", self.solver, SOLVERS)
         _check_choice("integrator", self.integrator, INTEGRATORS)
@@ -298,6 +339,35 @@ def check_params(config: DMPConfig, params: DMPParams, batched: bool = False) ->
         tau = np.asarray(tau)
         if not np.all(np.isfinite(tau)) or np.any(tau <= 0):
             raise ValueError(f"DMPParams.tau={tau!r} must be positive and finite")
+        check_grid(config, float(np.max(tau)))
+
+
+def movement_end(config: DMPConfig, tau: float) -> float:
+    """t_end = τ ln(1/x_end) / α_x (s): when the phase reaches the last basis centre x_end.
+
+    With the default constants (α_x = −ln 0.01, x_end = 0.01) t_end = τ: τ is the movement's
+    duration, as in movement_primitives (``execution_time``).
+    """
+    return float(tau) * math.log(1.0 / config.phase_end) / config.alpha_x
+
+
+def check_grid(config: DMPConfig, tau: float) -> None:
+    """``ValueError`` when the time grid N Δt ends before :func:`movement_end` (to half a step).
+
+    A shorter grid would silently cut the movement: the last basis functions never act and
+    y_N is not the end of the movement. (With the default constants the rule is N ≥ τ/Δt.)
+    """
+    n, dt = config.n_steps, config.dt
+    t_end = movement_end(config, tau)
+    if n * dt < t_end - 0.5 * dt:  # half a step of slack absorbs the rounding of τ/Δt
+        need = math.ceil(t_end / dt - 0.5)
+        raise ValueError(
+            f"DMPConfig.n_steps={n} with dt={dt} covers {n * dt:.6g} s, but with tau={tau:.6g}, alpha_x="
+            f"{config.alpha_x:.6g} and phase_end={config.phase_end:.6g} the phase reaches the last basis centre "
+            f"only at t = tau·ln(1/phase_end)/alpha_x = {t_end:.6g} s: the rollout would stop before the movement "
+            f"ends. Use n_steps ≥ {need} (tau/dt for the default alpha_x and phase_end), a smaller tau or a larger "
+            "phase_end"
+        )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -322,6 +392,16 @@ def basis_centers_widths(config: DMPConfig, dtype=None) -> tuple[jax.Array, jax.
 def phase(config: DMPConfig, tau, t):
     """Phase x(t) = exp(−α_x t / τ). t: any shape → same shape."""
     return jnp.exp(-config.alpha_x * t / tau)
+
+
+def forcing_phase(config: DMPConfig, tau: jax.Array | float, t: jax.Array | float) -> jax.Array:
+    """The phase the forcing (and Pastor) term sees at state time t: x(t + L Δt), L = ``phase_lead``.
+
+    t: any shape → same shape; x(t) itself for the default L = 0.
+    """
+    if config.phase_lead:
+        t = t + config.phase_lead * config.dt
+    return phase(config, tau, t)
 
 
 def normalized_basis(config: DMPConfig, x: jax.Array) -> jax.Array:
@@ -369,7 +449,8 @@ def features(config: DMPConfig, params: DMPParams, y, z, x) -> tuple[jax.Array, 
     """Linear-Gaussian policy view ÿ = Φ(x) w + k (thesis Ch. 5).
 
     Args:
-      y, z: (D,) position and internal velocity τẏ; x: () phase.
+      y, z: (D,) position and internal velocity τẏ; x: () phase of the forcing term
+        (:func:`forcing_phase` of the state's time).
 
     Returns:
       (Phi, k): Phi (D, K) with ÿ_d = Phi[d] · w[d] + k[d], and k (D,).
@@ -421,7 +502,7 @@ def response_basis(config: DMPConfig, tau) -> jax.Array:
     tau = jnp.asarray(tau)
     a, gamma = discretize(config, tau)
     n = config.n_steps
-    x_mid = phase(config, tau, (jnp.arange(n, dtype=tau.dtype) + 0.5) * config.dt)  # (N,)
+    x_mid = forcing_phase(config, tau, (jnp.arange(n, dtype=tau.dtype) + 0.5) * config.dt)  # (N,)
     inputs = jnp.concatenate(
         [jnp.ones((n, 1), tau.dtype), normalized_basis(config, x_mid), x_mid[:, None]], axis=1
     )  # (N, K + 2): coefficients of α_zβ_z g, a w_i, −α_zβ_z(g − y₀) in u_n
@@ -491,17 +572,17 @@ def step(config: DMPConfig, params: DMPParams, state: DMPState, coupling: jax.Ar
     y, z, t = state.y, state.z, state.t
     if config.integrator == "exact":
         a, gamma = discretize(config, tau)
-        u = _input(config, params, phase(config, tau, t + 0.5 * dt), coupling)
+        u = _input(config, params, forcing_phase(config, tau, t + 0.5 * dt), coupling)
         y_new = a[0, 0] * y + a[0, 1] * z + gamma[0] * u
         z_new = a[1, 0] * y + a[1, 1] * z + gamma[1] * u
     elif config.integrator == "euler":  # semi-implicit: velocity first (movement_primitives)
-        zdot = tau * acceleration(config, params, y, z, phase(config, tau, t), coupling)
+        zdot = tau * acceleration(config, params, y, z, forcing_phase(config, tau, t), coupling)
         z_new = z + dt * zdot
         y_new = y + dt * z_new / tau
     else:  # rk4 on (y, z) with the phase in closed form
 
         def deriv(yy, zz, tt):
-            return zz / tau, tau * acceleration(config, params, yy, zz, phase(config, tau, tt), coupling)
+            return zz / tau, tau * acceleration(config, params, yy, zz, forcing_phase(config, tau, tt), coupling)
 
         k1y, k1z = deriv(y, z, t)
         k2y, k2z = deriv(y + 0.5 * dt * k1y, z + 0.5 * dt * k1z, t + 0.5 * dt)
@@ -526,7 +607,7 @@ def _rollout_parallel(config: DMPConfig, params: DMPParams) -> tuple[jax.Array, 
     tau = params.tau
     a, gamma = discretize(config, tau)
     n = config.n_steps
-    x_mid = phase(config, tau, (jnp.arange(n, dtype=tau.dtype) + 0.5) * config.dt)
+    x_mid = forcing_phase(config, tau, (jnp.arange(n, dtype=tau.dtype) + 0.5) * config.dt)
     u = jax.vmap(lambda x: _input(config, params, x))(x_mid)  # (N, D)
     s0 = jnp.stack([params.y0, tau * params.yd0])  # (2, D)
     b = gamma[None, :, None] * u[:, None, :]  # (N, 2, D)
@@ -629,10 +710,10 @@ def imitate(
     demo: jax.Array,
     *,
     dt: float | None = None,
-    tau=None,
-    method: str = "lwr",
+    tau: jax.Array | float | None = None,
+    method: str = "ridge",
     regularization: float = 1e-8,
-    amplitude=None,
+    amplitude: jax.Array | float | None = None,
 ) -> DMPParams:
     """Learn DMP parameters from one demonstrated trajectory.
 
@@ -640,7 +721,9 @@ def imitate(
       demo: (T, D) positions sampled every ``dt`` seconds (T ≥ max(4, K)).
       dt: sample spacing; default ``config.dt``.
       tau: τ of the result; default the demo's duration (T − 1) dt.
-      method: ``"lwr"`` (per-basis locally weighted regression) or ``"ridge"``.
+      method: ``"ridge"`` (default: global ridge regression, as movement_primitives' ``imitate``)
+        or ``"lwr"`` (per-basis locally weighted regression, the classic local fit; module
+        docstring, "Imitation").
       regularization: λ of the ridge regression (and a floor for the LWR denominators).
       amplitude: (D,) amplitude a; default 1, or |g − y₀| for the ``"amplitude"`` form
         (1 where the demo does not move).
@@ -683,7 +766,7 @@ def imitate(
     scale = _scale(config, params)
 
     t = jnp.arange(n_samples, dtype=dtype) * dt
-    x = phase(config, tau, t)  # (T,)
+    x = forcing_phase(config, tau, t)  # (T,): the phase the rollout's forcing term sees at t_n
     ab = config.alpha_z * config.beta_z
     h_rest = -_pastor(config) * ab * (goal - y0)[None, :] * x[:, None]  # (T, D): h − a f
     f_target = (tau**2 * ydd - config.alpha_z * (config.beta_z * (goal[None, :] - demo) - tau * yd) - h_rest) / scale[
@@ -703,17 +786,17 @@ def imitate(
     return params.replace(weights=weights)
 
 
-def imitate_batch(config: DMPConfig, demos: jax.Array, **kwargs) -> DMPParams:
+def imitate_batch(config: DMPConfig, demos: jax.Array, **kwargs: Any) -> DMPParams:
     """:func:`imitate` for (B, T, D) demonstrations (one compiled call). Returns batched params."""
     demos = jnp.asarray(demos)
     if demos.ndim != 3:
         raise ValueError(f"demos has shape {demos.shape}; expected (B, T, {config.n_dims})")
-    _check_demo(config, demos.shape[1:], kwargs.get("method", "lwr"))
+    _check_demo(config, demos.shape[1:], kwargs.get("method", "ridge"))
     return jax.vmap(lambda d: imitate(config, d, **kwargs))(demos)
 
 
 # ---------------------------------------------------------------------------------------------
-# Flat parameter vectors for policy search
+# Flat parameter vectors for policy search (:mod:`mpjax.params` layouts)
 
 VECTOR_FIELDS = ("weights", "y0", "goal", "tau", "amplitude", "yd0")
 
@@ -732,21 +815,26 @@ def vector_size(config: DMPConfig, fields=("weights",)) -> int:
     return sum(sizes.get(f, config.n_dims) for f in _check_fields(fields))
 
 
-def to_vector(params: DMPParams, fields=("weights",)) -> jax.Array:
+def fields_layout(template: DMPParams, fields: tuple[str, ...] = ("weights",)) -> Layout:
+    """The :class:`~mpjax.params.Layout` of the chosen fields of ``template`` (in the given order)."""
+    return layout(tuple(getattr(template, f) for f in _check_fields(fields)))
+
+
+def to_vector(params: DMPParams, fields: tuple[str, ...] = ("weights",)) -> jax.Array:
     """Concatenate the chosen fields (in the given order, row-major) into a flat (P,) vector."""
-    return jnp.concatenate([jnp.ravel(getattr(params, f)) for f in _check_fields(fields)])
+    return ravel(tuple(getattr(params, f) for f in _check_fields(fields)))
 
 
-def from_vector(config: DMPConfig, vector: jax.Array, template: DMPParams, fields=("weights",)) -> DMPParams:
-    """Inverse of :func:`to_vector`: the chosen fields from ``vector`` (P,), the rest from ``template``."""
+def from_vector(
+    config: DMPConfig, vector: jax.Array, template: DMPParams, fields: tuple[str, ...] = ("weights",)
+) -> DMPParams:
+    """Inverse of :func:`to_vector`: the chosen fields from ``vector`` (P,), the rest from ``template``.
+
+    The fields take the template's shapes and dtypes.
+    """
     fields = _check_fields(fields)
     size = vector_size(config, fields)
     if vector.shape != (size,):
         raise ValueError(f"vector has shape {vector.shape}; expected ({size},) for fields={fields}")
-    changes, offset = {}, 0
-    for f in fields:
-        shape = np.shape(getattr(template, f))
-        n = int(np.prod(shape))
-        changes[f] = vector[offset : offset + n].reshape(shape).astype(getattr(template, f).dtype)
-        offset += n
-    return template.replace(**changes)
+    values = fields_layout(template, fields).unravel(vector)
+    return template.replace(**dict(zip(fields, values, strict=True)))

@@ -59,6 +59,7 @@ def test_setup_sizes_presets_and_bounds():
     assert (config.dmp.alpha_z, config.dmp.beta_z, config.dmp.alpha_x, config.dmp.n_basis) == (2.0, 0.9, 1.0, 10)
     assert (config.dmp.dt, config.dmp.n_steps, config.dmp.solver) == (0.01, 50, "linear")
     assert config.dmp.phase_end == pytest.approx(np.exp(-5.0))  # s(T) = exp(−α_s T / τ), T = 0.5, τ = 0.1
+    assert config.dmp.overlap == db.OVERLAP == 0.5  # the baseline's choice, not DMPConfig's 0.8
     np.testing.assert_allclose(params.dmp.tau, 0.1)
     np.testing.assert_allclose(params.dmp.goal, [1.0])  # g_T
     np.testing.assert_allclose(params.dmp.y0, [0.0])
@@ -88,6 +89,10 @@ def test_normalized_map_roundtrip_and_initial_mean():
     np.testing.assert_allclose(kp, np.full(4, 50.0))
     np.testing.assert_allclose(kv, np.full(4, 50.0))
     np.testing.assert_allclose(db.join(config, w, kp, kv), db.from_normalized(config, db.initial_mean(config)))
+    # one box normaliser (mpjax.params), the affine map bit for bit: low + z (high − low)
+    low, high = (jnp.asarray(b, jnp.float32) for b in db.bounds(config))
+    np.testing.assert_array_equal(theta, low[None] + z * (high - low)[None])
+    assert db.theta_box(config).log_scale == (False,) * 48 and db.theta_layout(config).size == 48
     bounds = db.search_bounds(config)
     np.testing.assert_array_equal(bounds.low, np.zeros(48))
     np.testing.assert_array_equal(bounds.high, np.ones(48))

@@ -33,6 +33,14 @@ def test_vector_and_normalised_round_trips():
     z = pmp.to_normalized(VIA, bounds, theta)
     assert np.all((np.asarray(z) >= 0) & (np.asarray(z) <= 1))  # Table 8.1's θ lies inside Table 8.4's box
     np.testing.assert_allclose(np.asarray(pmp.to_vector(pmp.from_normalized(VIA, bounds, z))), np.asarray(v), rtol=1e-5)
+    # the bounds raveled once into a linear mpjax.params.Box: the same map, bit for bit low + z (high − low)
+    box = pmp.unit_box(bounds)
+    lo, hi = pmp.to_vector(bounds.low), pmp.to_vector(bounds.high)
+    np.testing.assert_array_equal(pmp.to_vector(pmp.from_normalized(VIA, box, z)), lo + z * (hi - lo))
+    np.testing.assert_array_equal(pmp.to_normalized(VIA, box, theta), z)
+    assert pmp.theta_layout(VIA).size == VIA.n_search and pmp.from_vector(VIA, v).log_r.shape == (2, 2)
+    pinned = pmp.Bounds(low=bounds.low, high=bounds.low)  # a degenerate box: z = 0
+    np.testing.assert_array_equal(pmp.to_normalized(VIA, pinned, theta), np.zeros(VIA.n_search))
 
 
 def test_bounds_are_table_8_4_in_log10():

@@ -72,25 +72,37 @@ def test_integrators_converge_to_exact(x64):
     assert errors["rk4", 0.01] < 1e-3
 
 
-def test_rollout_batch_equals_loop(rollouts):
-    config, p, _ = rollouts["pastor", "linear"]
-    keys = np.random.default_rng(3)
-    weights = jnp.asarray(keys.normal(size=(4, D, K)) * 30, jnp.float32)
-    goals = jnp.asarray(keys.normal(size=(4, D)), jnp.float32)
-    batch = p.replace(weights=weights, goal=goals)  # tau, y0, ... shared
-    single = jax.jit(dmp.rollout, static_argnums=0)
-    for solver in ("linear", "scan"):
-        c = config.replace(solver=solver)
-        out = jax.jit(dmp.rollout_batch, static_argnums=0)(c, batch)
-        assert out.y.shape == (4, config.n_steps + 1, D)
-        for i in range(4):
-            one = single(c, p.replace(weights=weights[i], goal=goals[i]))
-            np.testing.assert_allclose(out.y[i], one.y, rtol=1e-5, atol=1e-5)
-    # per-episode tau is a batched field too
-    taus = jnp.asarray([0.8, 1.0, 1.2, 1.5], jnp.float32)
-    out = dmp.rollout_batch(config.replace(solver="parallel"), batch.replace(tau=taus))
-    one = dmp.rollout(config.replace(solver="parallel"), p.replace(weights=weights[3], goal=goals[3], tau=taus[3]))
-    np.testing.assert_allclose(out.y[3], one.y, rtol=1e-5, atol=1e-5)
+def test_rollout_batch_equals_loop():
+    """rollout_batch (vmap) of every solver equals one rollout per instance (``lax.map`` of the
+    plain scan solver: a loop), with τ shared by the batch (its work done once) and per episode.
+    One compiled call (the solvers agree to 1e-5 among themselves: test above)."""
+    config = dmp.DMPConfig(n_dims=2, n_basis=5, formulation="pastor", dt=0.02, n_steps=60)
+    rng = np.random.default_rng(3)
+    p = dmp.make_params(config, np.zeros((2, 5), np.float32), [0.0, 0.5], [1.0, -0.5], tau=1.0, yd0=[0.2, 0.0])
+    weights = jnp.asarray(rng.normal(size=(3, 2, 5)) * 30, jnp.float32)
+    goals = jnp.asarray(rng.normal(size=(3, 2)), jnp.float32)
+    taus = jnp.asarray([0.8, 1.0, 1.2], jnp.float32)
+
+    def loop(weights, goals, tau):
+        one = lambda a: dmp.rollout(config, p.replace(weights=a[0], goal=a[1], tau=a[2])).y  # noqa: E731
+        return jax.lax.map(one, (weights, goals, tau))
+
+    @jax.jit
+    def batch_and_loop(weights, goals, taus):
+        shared = p.replace(weights=weights, goal=goals)  # tau, y0, yd0, amplitude shared by the batch
+        out = {}
+        for name, batch, tau in (
+            ("shared", shared, jnp.full(3, p.tau)),
+            ("per-episode", shared.replace(tau=taus), taus),
+        ):
+            reference = loop(weights, goals, tau)
+            for solver in dmp.SOLVERS:
+                out[solver, name] = (dmp.rollout_batch(config.replace(solver=solver), batch).y, reference)
+        return out
+
+    for (solver, name), (got, reference) in batch_and_loop(weights, goals, taus).items():
+        assert got.shape == (3, config.n_steps + 1, 2), (solver, name)
+        np.testing.assert_allclose(got, reference, rtol=1e-5, atol=1e-5, err_msg=f"{solver}, {name} tau")
 
 
 @pytest.mark.parametrize("form", ["schaal", "pastor", "amplitude"])
@@ -116,21 +128,26 @@ def test_imitate_batch_and_smooth_demo():
     t = np.linspace(0.0, 1.0, 101)
     s = 10 * t**3 - 15 * t**4 + 6 * t**5  # minimum jerk from 0 to 1
     demos = np.stack([np.stack([s, 2 * s**2], axis=1), np.stack([-s, np.sin(3 * s)], axis=1)]).astype(np.float32)
-    learned = dmp.imitate_batch(config, demos, method="ridge")
+    learned = dmp.imitate_batch(config, demos)  # the default method: ridge
     assert learned.weights.shape == (2, 2, 20) and learned.tau.shape == (2,)
     out = dmp.rollout_batch(config, learned)
-    assert float(np.max(np.abs(out.y - demos))) < 1e-3
+    ridge_error = float(np.max(np.abs(out.y - demos)))
+    assert ridge_error < 1e-3
     one = dmp.imitate(config, demos[1], method="ridge")
-    np.testing.assert_allclose(one.weights, learned.weights[1], rtol=1e-4, atol=1e-3)
-    # per-basis LWR: the classic local fit, a few per cent off on this demo
+    # the ridge system is ill-conditioned in float32 (overlap 0.8): compare what the weights do
+    np.testing.assert_allclose(dmp.rollout(config, one).y, out.y[1], atol=1e-5)
+    np.testing.assert_allclose(
+        one.weights, learned.weights[1], rtol=1e-3, atol=1e-3 * float(np.max(np.abs(one.weights)))
+    )
+    # per-basis LWR ignores the overlap of the basis functions: ≈ 20 % of the span off (why ridge is the default)
     lwr = dmp.rollout_batch(config, dmp.imitate_batch(config, demos, method="lwr"))
-    assert float(np.max(np.abs(lwr.y - demos))) < 0.1
+    assert float(np.max(np.abs(lwr.y - demos))) > 50 * ridge_error
 
 
 def test_gradients_match_finite_differences(x64):
     config = dmp.DMPConfig(n_dims=2, n_basis=5, dt=0.01, n_steps=60, formulation="pastor")
     w = np.random.default_rng(2).normal(size=(2, 5)) * 20
-    p = dmp.make_params(config, w, [0.0, 0.5], [1.0, -0.5], tau=0.7)
+    p = dmp.make_params(config, w, [0.0, 0.5], [1.0, -0.5], tau=0.6)  # τ = N Δt (check_grid)
     target = jnp.linspace(0.0, 1.0, config.n_steps + 1)
 
     def loss(weights, goal, tau):
@@ -157,14 +174,10 @@ def test_gradients_match_finite_differences(x64):
 
 @pytest.mark.parametrize("smooth_scaling", [False, True])
 def test_matches_movement_primitives(x64, smooth_scaling):
-    """movement_primitives' DMP (Schaal form; with smooth_scaling the Pastor form).
-
-    Mapping: alpha_y → alpha_z, beta_y → beta_z, execution_time → tau, its canonical alpha
-    −ln 0.01 → alpha_x, centres at the phase of equally spaced times (centers="time",
-    phase_end=0.01), widths from overlap 0.8. Its RK4 and Euler steppers evaluate the forcing
-    term at the phase of the *end* of each step, i.e. one step ahead; stepping our integrators
-    from t = Δt reproduces that to float64 rounding.
-    """
+    """movement_primitives' DMP (Schaal form; with smooth_scaling the Pastor form), mapped as the
+    module docstring says: its constants are our defaults (α_x = −ln 0.01, centres at the phase of
+    equally spaced times, phase_end = 0.01, overlap 0.8) and ``phase_lead=1`` reproduces its
+    steppers, which evaluate the forcing term at the end of each step, to float64 rounding."""
     pytest.importorskip("pytransform3d")
     from movement_primitives.dmp import DMP
 
@@ -172,24 +185,48 @@ def test_matches_movement_primitives(x64, smooth_scaling):
     rng = np.random.default_rng(7)
     w = rng.normal(size=(D, K)) * 100
     form = "pastor" if smooth_scaling else "schaal"
-    for name, integrator in (("rk4", "rk4"), ("euler", "euler")):
+    for integrator in ("rk4", "euler"):
         peer = DMP(n_dims=D, execution_time=tau, dt=dt, n_weights_per_dim=K, int_dt=dt, smooth_scaling=smooth_scaling)
         peer.configure(start_y=Y0, goal_y=GOAL)
         peer.set_weights(w.ravel())
-        _, y_peer = peer.open_loop(step_function=name)
+        _, y_peer = peer.open_loop(step_function=integrator)
         config = dmp.DMPConfig(
-            n_dims=D, n_basis=K, formulation=form, dt=dt, n_steps=len(y_peer) - 1, overlap=0.8, integrator=integrator
+            n_dims=D, n_basis=K, formulation=form, dt=dt, n_steps=len(y_peer) - 1, integrator=integrator, phase_lead=1
         )
         p = dmp.make_params(config, w, Y0, GOAL, tau=tau)
-        state = dmp.initial_state(config, p).replace(t=jnp.asarray(dt))
-        ys = [np.asarray(state.y)]
-        for _ in range(config.n_steps):
-            state = dmp.step(config, p, state)
-            ys.append(np.asarray(state.y))
-        np.testing.assert_allclose(np.stack(ys), y_peer, rtol=1e-10, atol=1e-10)
-        if integrator == "rk4":  # the continuous-time solutions agree to O(Δt) despite the shifted phase
-            ours = dmp.rollout(config.replace(integrator="exact"), p).y
+        np.testing.assert_allclose(dmp.rollout(config, p).y, y_peer, rtol=1e-10, atol=1e-10)
+        if integrator == "rk4":  # the continuous-time solutions agree to O(Δt) without the phase lead
+            ours = dmp.rollout(config.replace(integrator="exact", phase_lead=0), p).y
             assert float(np.max(np.abs(ours - y_peer))) < 4e-2 * float(np.max(np.abs(y_peer)))  # Δt = 0.01
+
+
+def test_phase_lead_shifts_every_solver_and_imitation(x64):
+    """phase_lead = 1 is one time shift of the forcing phase, the same in all solvers and in imitate."""
+    config = dmp.DMPConfig(n_dims=2, n_basis=5, formulation="pastor", dt=0.02, n_steps=60, phase_lead=1)
+    long = config.replace(dt=0.01, n_steps=300, solver="linear")  # 3 τ: the demo ends at rest at its goal
+    w = np.random.default_rng(4).normal(size=(2, 5)) * 30
+    p = dmp.make_params(config, w, [0.0, 0.5], [1.0, -0.5], tau=1.0)
+
+    @jax.jit
+    def run(p):
+        out = {solver: dmp.rollout(config.replace(solver=solver), p).y for solver in dmp.SOLVERS}
+        out["no lead"] = dmp.rollout(config.replace(phase_lead=0), p).y
+        out["demo"] = demo = dmp.rollout(long, p).y
+        learned = dmp.imitate(long, demo, tau=1.0, regularization=1e-12)
+        out["again"] = dmp.rollout(long, learned).y
+        out["w"] = learned.weights
+        out["w without lead"] = dmp.imitate(long.replace(phase_lead=0), demo, tau=1.0, regularization=1e-12).weights
+        return out
+
+    out = run(p)
+    for solver in ("parallel", "linear"):
+        np.testing.assert_allclose(out[solver], out["scan"], rtol=1e-9, atol=1e-9)
+    assert float(np.max(np.abs(out["no lead"] - out["scan"]))) > 1e-3
+    np.testing.assert_allclose(dmp.forcing_phase(config, p.tau, 0.1), dmp.phase(config, p.tau, 0.1 + config.dt))
+    # imitation fits the forcing term at the phase the rollout uses: it reproduces the demo and
+    # recovers the weights (up to the finite differences), which the phase of t_n itself does not
+    assert float(np.max(np.abs(out["again"] - out["demo"]))) < 1e-3 * float(np.max(np.abs(out["demo"])))
+    assert float(np.max(np.abs(out["w"] - w))) < 0.25 * float(np.max(np.abs(out["w without lead"] - w)))
 
 
 def test_features_and_coupling(rollouts):
@@ -269,6 +306,14 @@ def test_bad_input():
         dmp.rollout_batch(config, dmp.default_params(config))
     with pytest.raises(ValueError, match="preset"):
         dmp.preset("walking", 2)
+    # a grid shorter than the movement (t_end = τ for the default constants)
+    with pytest.raises(ValueError, match=r"n_steps=100 with dt=0.01 covers 1 s.* 2 s.* n_steps ≥ 200"):
+        dmp.make_params(config, np.zeros((D, K)), 0.0, 1.0, tau=2.0)
+    pastor, tau = dmp.preset("balance-4link", D)
+    with pytest.raises(ValueError, match=r"n_steps=100 .* n_steps ≥ 461"):  # α_x = 1: t_end = τ ln 100
+        dmp.rollout(pastor, dmp.default_params(pastor, tau=tau))
+    with pytest.raises(ValueError, match="phase_lead=-1"):
+        dmp.DMPConfig(n_dims=D, n_basis=K, phase_lead=-1)
 
 
 def test_default_dtype_follows_x64():
