@@ -25,30 +25,22 @@ coordinates in kernel-bandwidth units; the prediction is β₀. Λ = λ (Σ_j W_
 (``Config.ridge_form="relative"``, the default) or λI (``"absolute"``); see **Chosen**.
 
 Structure exploited (one FQI run = one data set, L iterations): the kernels and the Q design
-do not change across iterations, so :func:`prepare` computes them once and each iteration
-(:func:`iteration`) is a few kernel–matrix products:
-
-* Q at the data points is a fixed linear map of the targets, Q = H Q̃, H_ij = w^Q_ij g_iᵀz_ij
-  with g_i = (Z_iᵀ W_i Z_i + λI)⁻¹ e₀ (one (1+ds+da)² solve per sample, once).
-* m_A, σ²_A are state-kernel mat-vecs (one each; one with two columns for ``local_mean``).
-* The V fit needs, at the 2N queries {s_i} ∪ {s'_i}, the moments Σ_j w_j(q) u_j [z zᵀ, z Q̃]:
-  one kernel matrix times an (N × P) matrix, P = 1 + 2ds + ds(ds+1)/2 + 1, computed about the
-  data mean and shifted exactly to each query.
-
-Kernel storage (``Config.kernel``):
+do not change across iterations, so :func:`prepare` builds them once — the data in bandwidth
+units and the discounts (shared), then one kernel storage — and each iteration
+(:func:`iteration`) is a few products of that storage's operators: Q = H Q̃ at the data,
+state-kernel products for m_A and σ²_A, and the moments of the V fit at the 2N queries
+{s_i} ∪ {s'_i}. The storages and their operators are in :mod:`mpjax.value.lawer_kernels`;
+``Config.kernel`` picks one:
 
 * ``"dense"`` — the N × N state kernels at {s_i} and {s'_i} and H, stored (3N² floats; 2.7 GB
-  at N = 15000 in float32). Each iteration streams them 1–4 times (Q, m_A, σ_A, V, bound).
-* ``"chunked"`` — nothing of size N²: each kernel product recomputes its kernel in blocks of
-  ``query_chunk`` queries (``lax.map``); Q uses the factorised form Q_i = g_iᵀ Σ_j w^Q_ij z_ij Q̃_j.
-  Memory O(query_chunk · N); for N beyond the dense limit (50000 on a GPU).
+  at N = 15000 in float32).
+* ``"chunked"`` — nothing of size N²: every kernel product recomputes its kernel in blocks of
+  ``query_chunk`` queries. Memory O(query_chunk · N); for N beyond the dense limit (50000 on a GPU).
 * ``"neighbours"`` — the kernels truncated to the ``n_neighbours`` nearest samples (state
-  distance) of each query, found once per run (chunked top-k); the Q fit uses the same
-  neighbour sets with the product kernel. Storage O(N K (ds + 1)(ds + 2)/2) (the pair design
-  products are stored), iterations O(N K). An approximation: ``Result.truncated_weight``
-  reports the largest state-kernel weight left out (the (K+1)-th neighbour's, over all
-  queries); watch it (≲ 1e-3 is harmless, the bound's own threshold). Exact when K ≥ N.
-  :func:`policy` always uses the full kernel.
+  distance) of each query, found once per run; storage O(N K (ds + 1)(ds + 2)/2), iterations
+  O(N K). An approximation: ``Result.truncated_weight`` reports the largest state-kernel weight
+  left out (the (K+1)-th neighbour's, over all queries); watch it (≲ 1e-3 is harmless, the
+  bound's own threshold). Exact when K ≥ N. :func:`policy` always uses the full kernel.
 * ``"auto"`` — ``"dense"`` for N ≤ ``dense_max``, else ``"chunked"``.
 
 All three compute the same quantities; dense and chunked agree to rounding.
@@ -115,7 +107,6 @@ AI Review 11 (1997).
 
 from __future__ import annotations
 
-import math
 from functools import partial
 
 import jax
@@ -133,11 +124,19 @@ from mpjax._checks import (
     concrete,
 )
 from mpjax._linalg import map_chunks, spd_solve_batched
-from mpjax._struct import config_dataclass, pytree_dataclass, static_field
-from mpjax.regression.kernels import sq_dist_matrix
-from mpjax.regression.lwr import shift_moments
+from mpjax._struct import config_dataclass, pytree_dataclass
 from mpjax.value import fqi
 from mpjax.value.fqi import Transitions
+from mpjax.value.lawer_kernels import (
+    HIGHEST,
+    STORAGES,
+    KernelStorage,
+    Samples,
+    add_ridge,
+    moment_columns,
+    solve_moments,
+    unit_sq_dist,
+)
 
 __all__ = [
     "Cache",
@@ -158,7 +157,6 @@ KERNELS = ("auto", "dense", "chunked", "neighbours")
 VARIANCE_FORMS = ("literal", "local_mean")
 RIDGE_FORMS = ("relative", "absolute")
 EXPONENT_MAX = 50.0  # cap on τĀ: u ≤ e⁵⁰ stays far from float32 overflow in the moment sums
-_HIGHEST = lax.Precision.HIGHEST
 
 
 @config_dataclass
@@ -239,40 +237,15 @@ class Cache:
     """What one FQI run precomputes once per data set (:func:`prepare`); shapes for N samples.
 
     Attributes:
-      mode: the resolved kernel storage (static).
-      valid: (N,) bool; factors: (N,) discounts φ_i.
-      xs, xn: (N, ds) states and successors in bandwidth units, √D (s − s̄).
-      xq: (N, ds + da) state-actions in bandwidth units.
-      ws, wn: state kernels at the queries {s_i} and {s'_i}: (N, N) dense, (N, K) neighbours,
-        None chunked.
-      hat: the Q map H: (N, N) dense, (N, K) neighbours, None chunked.
-      idx_s, idx_n: (N, K) int32 neighbour indices (neighbours mode, else None).
-      zs, zn: (N, c, K) pair design products [1, Δ, Δ_a Δ_b] of the neighbours, Δ = x̃_j − x̃_q,
-        c = (ds + 1)(ds + 2)/2 (neighbours mode, else None).
-      g: (N, 1 + ds + da) rows g_i of the Q solve (chunked mode uses them each iteration).
-      row_sum: (N,) Σ_j w_ij at the queries {s_i}.
-      nearest_s, nearest_n: (N,) int32 the sample of largest state weight for each query.
-      truncated_weight: () largest kernel weight left out by the neighbour lists (0 otherwise).
+      factors: (N,) discounts φ_i = γ^{d_i}.
+      kernels: the kernel storage ``config.mode(N)`` picked (:mod:`mpjax.value.lawer_kernels`):
+        a :class:`~mpjax.value.lawer_kernels.DenseKernels`, ``ChunkedKernels`` or
+        ``NeighbourKernels``, each holding the data in bandwidth units (``kernels.samples``), its
+        own kernels, the row sums, nearest samples and ``truncated_weight``.
     """
 
-    valid: jax.Array
     factors: jax.Array
-    xs: jax.Array
-    xn: jax.Array
-    xq: jax.Array
-    ws: jax.Array | None
-    wn: jax.Array | None
-    hat: jax.Array | None
-    idx_s: jax.Array | None
-    idx_n: jax.Array | None
-    zs: jax.Array | None
-    zn: jax.Array | None
-    g: jax.Array
-    row_sum: jax.Array
-    nearest_s: jax.Array
-    nearest_n: jax.Array
-    truncated_weight: jax.Array
-    mode: str = static_field(default="dense")
+    kernels: KernelStorage
 
 
 @pytree_dataclass
@@ -286,7 +259,8 @@ class Result:
       q_fit: (N,) Q_L(s_i, a_i).
       u: (N,) the last advantage weights u_i (0 in invalid rows).
       action_mean: (N, da) the policy mean μ(s_j) at the data states (unclipped).
-      truncated_weight: () see :class:`Cache`.
+      truncated_weight: () the largest state-kernel weight the neighbour lists leave out (0 for the
+        exact storages; module docstring).
       metrics: dict of (L,) arrays per iteration: ``delta_v`` (mean |V_{k+1}(s_i) − V_k(s_i)|),
         ``max_delta_v``, ``v_mean``, ``n_nonfinite`` (V estimates replaced as worst),
         ``n_bounded`` (V estimates lowered by the upper bound), ``n_lower_bounded`` (raised by the
@@ -401,209 +375,33 @@ def _check_data(params: Params, transitions: Transitions) -> None:
 
 
 # ---------------------------------------------------------------------------------------------
-# Kernel operators: rows are queries, columns the N samples (invalid samples have weight 0)
+# Precomputation: the shared part (bandwidth units, discounts), then one kernel storage
 
 
-def _sq(q: jax.Array, x: jax.Array) -> jax.Array:
-    """(Mq, N) squared distances in bandwidth units (identity metric)."""
-    return sq_dist_matrix(q, x, jnp.ones((q.shape[1],), q.dtype))
-
-
-def _gather(v: jax.Array, idx: jax.Array) -> jax.Array:
-    """v[idx], materialised: an optimisation barrier keeps XLA from re-doing the gather inside
-    every reduction that uses it (measured 5-10x slower on the CPU without it)."""
-    return lax.optimization_barrier(v[idx])
-
-
-def _apply(config, cache: Cache, which: str, cols: jax.Array) -> jax.Array:
-    """Σ_j w_qj cols_j for the state kernel at {s_i} (``which="s"``) or {s'_i} (``"n"``): (N, c)."""
-    w = cache.ws if which == "s" else cache.wn
-    if cache.mode == "dense":
-        return jnp.matmul(w, cols, precision=_HIGHEST)
-    if cache.mode == "neighbours":
-        idx = cache.idx_s if which == "s" else cache.idx_n
-        if cols.shape[1] == 1:
-            return jnp.sum(w * _gather(cols[:, 0], idx), axis=1)[:, None]
-        return jnp.einsum("qk,qkc->qc", w, cols[idx], precision=_HIGHEST)
-    queries = cache.xs if which == "s" else cache.xn
-    vmask = cache.valid.astype(cols.dtype)
-
-    def block(q):
-        return jnp.matmul(jnp.exp(-_sq(q, cache.xs)) * vmask[None, :], cols, precision=_HIGHEST)
-
-    return map_chunks(block, queries, config.query_chunk)
-
-
-def _masked_max(config, cache: Cache, which: str, y: jax.Array) -> jax.Array:
-    """max_{j: w_qj > threshold} y_j at each query (−inf where no sample qualifies): (N,)."""
-    thr = config.bound_threshold
-    w = cache.ws if which == "s" else cache.wn
-    if cache.mode == "dense":
-        return jnp.max(jnp.where(w > thr, y[None, :], -jnp.inf), axis=1)
-    if cache.mode == "neighbours":
-        idx = cache.idx_s if which == "s" else cache.idx_n
-        return jnp.max(jnp.where(w > thr, y[idx], -jnp.inf), axis=1)
-    queries = cache.xs if which == "s" else cache.xn
-    limit = -math.log(thr)  # w > thr ⇔ squared distance < −ln thr
-
-    def block(q):
-        near = (_sq(q, cache.xs) < limit) & cache.valid[None, :]
-        return jnp.max(jnp.where(near, y[None, :], -jnp.inf), axis=1)
-
-    return map_chunks(block, queries, config.query_chunk)
-
-
-def _apply_hat(config, cache: Cache, y: jax.Array) -> jax.Array:
-    """Q_{k+1}(s_i, a_i) = Σ_j H_ij Q̃_j (thesis Eq. 4.15 at the data points): (N,)."""
-    if cache.mode == "dense":
-        return jnp.matmul(cache.hat, y, precision=_HIGHEST)
-    if cache.mode == "neighbours":
-        return jnp.sum(cache.hat * _gather(y, cache.idx_s), axis=1)
-    # Factorised: Q_i = g_iᵀ Σ_j w^Q_ij [1, x̃_j − x̃_i] Q̃_j.
-    xq = cache.xq
-    vmask = cache.valid.astype(y.dtype)
-    cols = jnp.concatenate([y[:, None], xq * y[:, None]], axis=1)
-
-    def block(q):
-        return jnp.matmul(jnp.exp(-_sq(q, xq)) * vmask[None, :], cols, precision=_HIGHEST)
-
-    m = map_chunks(block, xq, config.query_chunk)  # (N, 1 + d)
-    b = jnp.concatenate([m[:, :1], m[:, 1:] - xq * m[:, :1]], axis=1)
-    return jnp.sum(cache.g * b, axis=1)
-
-
-# ---------------------------------------------------------------------------------------------
-# Local linear fits from moments
-
-
-def _moment_columns(x: jax.Array, y: jax.Array, u: jax.Array) -> jax.Array:
-    """Per-sample columns u_j [1, x_j, x_j x_jᵀ (upper), y_j, x_j ⊗ y_j]: (N, P); y (N, k)."""
-    n, d = x.shape
-    iu, ju = np.triu_indices(d + 1)
-    z = jnp.concatenate([jnp.ones((n, 1), x.dtype), x], axis=1)
-    zy = (z[:, :, None] * y[:, None, :]).reshape(n, -1)
-    return u[:, None] * jnp.concatenate([z[:, iu] * z[:, ju], zy], axis=1)
-
-
-def _jitter(a: jax.Array, queries: jax.Array) -> jax.Array:
-    """Add 10 ε a₀₀ (1 + |q|²) to the slope diagonal of moments shifted from the origin to q.
-
-    The shift cancels terms of size |q|² a₀₀; its rounding (a few ε |q|² a₀₀) could make an
-    isolated sample's design indefinite. The jitter is far below the statistical scale of the
-    slope moments (≈ a₀₀ / 2 in bandwidth units) for |q| ≲ 100 bandwidths in float32.
-    """
-    n = a.shape[-1]
-    eps = jnp.finfo(a.dtype).eps
-    scale = 10.0 * eps * a[:, 0, 0] * (1.0 + jnp.sum(queries * queries, axis=1))  # (Q,)
-    diag = jnp.concatenate([jnp.zeros((1,), a.dtype), jnp.ones((n - 1,), a.dtype)])
-    return a + scale[:, None, None] * jnp.diag(diag)[None, :, :]
-
-
-def _ridge(a: jax.Array, ridge, form: str) -> jax.Array:
-    """The ridge term of a local fit's normal matrix a (..., n, n), design z = [1, x̃ − x̃_q].
-
-    ``"relative"``: λ Σ_j W_j on the slope diagonal only (scale-free in the weights, the offset
-    β₀ = the prediction unpenalised); ``"absolute"``: λ I (offset included).
-    """
-    n = a.shape[-1]
-    lead = (1,) * (a.ndim - 2)
-    eye = jnp.eye(n, dtype=a.dtype).reshape((*lead, n, n))
-    if form == "absolute":
-        return a + ridge * eye
-    slopes = jnp.diag(jnp.concatenate([jnp.zeros((1,), a.dtype), jnp.ones((n - 1,), a.dtype)])).reshape((*lead, n, n))
-    total = a[..., 0:1, 0:1]
-    empty = (total <= 0.0).astype(a.dtype)  # no weight at all: β = 0 instead of 0/0
-    return a + ridge * total * slopes + empty * eye
-
-
-def _solve_moments(m: jax.Array, queries: jax.Array, k: int, ridge, form: str) -> tuple[jax.Array, jax.Array]:
-    """Local linear predictions at the queries from moments about the origin.
-
-    Args:
-      m: (Q, P) Σ_j w_qj columns of :func:`_moment_columns`.
-      queries: (Q, d) query coordinates (same units as the moments).
-      k: number of targets.
-      ridge: () λ.
-
-    Returns:
-      (prediction (Q, k), weight sum (Q,)).
-    """
-    q, d = queries.shape
-    n = d + 1
-    iu, ju = np.triu_indices(n)
-    index = np.zeros((n, n), np.int64)
-    index[iu, ju] = index[ju, iu] = np.arange(len(iu))
-    a = m[:, index]  # (Q, n, n)
-    b = m[:, len(iu) :].reshape(q, n, k)
-    a, b = shift_moments(a, b, -queries)  # expand at the query: z = [1, x − q]
-    a = _jitter(a, queries)
-    beta = spd_solve_batched(_ridge(a, ridge, form), b)  # ridge footnote of Ch. 4
-    return beta[:, 0, :], a[:, 0, 0]
-
-
-def _pair_index(d: int) -> np.ndarray:
-    """(d+1, d+1) positions of z_a z_b in the pair features [1, dx, dx_a dx_b (a ≤ b)]."""
-    index = np.zeros((d + 1, d + 1), np.int64)
-    index[0, :] = index[:, 0] = np.arange(d + 1)
-    for pos, (i, j) in enumerate(zip(*np.triu_indices(d), strict=True)):
-        index[i + 1, j + 1] = index[j + 1, i + 1] = d + 1 + pos
-    return index
-
-
-def _pair_features(dx: jax.Array) -> jax.Array:
-    """Per-pair design products [1, dx, dx_a dx_b (a ≤ b)] of dx (Q, K, d), laid out (Q, c, K)."""
-    iu, ju = np.triu_indices(dx.shape[2])
-    feats = jnp.concatenate([jnp.ones_like(dx[:, :, :1]), dx, dx[:, :, iu] * dx[:, :, ju]], axis=2)
-    return jnp.swapaxes(feats, 1, 2)
-
-
-def _pair_fit(w: jax.Array, feats: jax.Array, y: jax.Array, ridge, form: str) -> jax.Array:
-    """Local linear predictions β₀ from explicit pairs (designs z = [1, dx] expanded at the query).
-
-    Args:
-      w: (Q, K) pair weights.
-      feats: (Q, c, K) :func:`_pair_features` of the pair differences dx = x̃_j − x̃_q.
-      y: (Q, K) pair targets.
-      ridge: () λ.
-
-    Returns:
-      (Q,) predictions.
-    """
-    c = feats.shape[1]
-    d = round((math.sqrt(8 * c + 1) - 3) / 2)  # c = (d + 1)(d + 2) / 2
-    m = jnp.einsum("qk,qck->qc", w, feats, precision=_HIGHEST)  # contiguous K: one dot per feature
-    # All c features, of which the first d + 1 are used: slicing feats costs a copy (measured 2x slower).
-    b = jnp.einsum("qk,qck->qc", w * y, feats, precision=_HIGHEST)[:, : d + 1]
-    a = _ridge(m[:, _pair_index(d)], ridge, form)
-    return spd_solve_batched(a, b[:, :, None])[:, 0, 0]
-
-
-# ---------------------------------------------------------------------------------------------
-# Precomputation
-
-
-def _neighbours(config: Config, queries: jax.Array, data: jax.Array, valid: jax.Array, k: int):
-    """Indices (Q, K) and squared distances (Q, K) of the K nearest valid samples; (K+1)-th distance (Q,)."""
-    big = jnp.asarray(jnp.finfo(data.dtype).max, data.dtype)
-    kk = min(k + 1, data.shape[0])
-
-    def block(q):
-        d2 = jnp.where(valid[None, :], _sq(q, data), big)
-        neg, idx = lax.top_k(-d2, kk)
-        return idx.astype(jnp.int32), -neg
-
-    idx, d2 = map_chunks(block, queries, config.query_chunk)
-    if kk > k:
-        return idx[:, :k], d2[:, :k], d2[:, k]
-    return idx, d2, jnp.full((queries.shape[0],), big, data.dtype)
+def _samples(params: Params, t: Transitions) -> Samples:
+    """The data in kernel-bandwidth units about the mean of the valid samples (module notation)."""
+    dtype = t.r.dtype
+    valid = t.valid
+    count = jnp.maximum(jnp.sum(valid.astype(dtype)), 1.0)
+    s = jnp.where(valid[:, None], t.s, 0.0)
+    sn = jnp.where(valid[:, None], t.s_next, 0.0)
+    a = jnp.where(valid[:, None], t.a, 0.0)
+    s_mean = jnp.sum(s, axis=0) / count
+    a_mean = jnp.sum(a, axis=0) / count
+    sq_s, sq_a = jnp.sqrt(params.state_metric.astype(dtype)), jnp.sqrt(params.action_metric.astype(dtype))
+    xs = (s - s_mean[None, :]) * sq_s[None, :]
+    xn = jnp.where(valid[:, None], (sn - s_mean[None, :]) * sq_s[None, :], 0.0)
+    xa = (a - a_mean[None, :]) * sq_a[None, :]
+    return Samples(valid=valid, xs=xs, xn=xn, xq=jnp.concatenate([xs, xa], axis=1))
 
 
 @partial(jax.jit, static_argnums=0)
 def prepare(config: Config, params: Params, transitions: Transitions) -> Cache:
     """Everything of one FQI run that does not change across its L iterations.
 
-    Kernels (or neighbour lists) at the queries {s_i} and {s'_i}, the Q map H (or its rows
-    g_i), kernel row sums, nearest samples and the discounts φ_i = γ^{d_i}.
+    The data in bandwidth units, the discounts φ_i = γ^{d_i} and the kernel storage picked by
+    ``config.mode(N)`` (:mod:`mpjax.value.lawer_kernels`: kernels or neighbour lists at the
+    queries {s_i} and {s'_i}, the Q map H or its rows g_i, row sums, nearest samples).
 
     Args:
       config: static configuration (``config.mode(N)`` picks the storage).
@@ -614,174 +412,39 @@ def prepare(config: Config, params: Params, transitions: Transitions) -> Cache:
       The :class:`Cache`.
     """
     t = transitions
-    n, ds = t.s.shape
-    mode = config.mode(n)
-    dtype = t.r.dtype
-    valid = t.valid
-    vmask = valid.astype(dtype)
-    count = jnp.maximum(jnp.sum(vmask), 1.0)
-    s = jnp.where(valid[:, None], t.s, 0.0)
-    sn = jnp.where(valid[:, None], t.s_next, 0.0)
-    a = jnp.where(valid[:, None], t.a, 0.0)
-    s_mean = jnp.sum(s, axis=0) / count
-    a_mean = jnp.sum(a, axis=0) / count
-    sq_s, sq_a = jnp.sqrt(params.state_metric.astype(dtype)), jnp.sqrt(params.action_metric.astype(dtype))
-    xs = (s - s_mean[None, :]) * sq_s[None, :]
-    xn = jnp.where(valid[:, None], (sn - s_mean[None, :]) * sq_s[None, :], 0.0)
-    xa = (a - a_mean[None, :]) * sq_a[None, :]
-    xq = jnp.concatenate([xs, xa], axis=1)
-    ridge = params.ridge.astype(dtype)
-    factors = fqi.discount_factors(t, gamma=params.gamma.astype(dtype))
-    zero = jnp.zeros((), dtype)
-    ones = vmask[:, None]
-    p = xq.shape[1] + 1
-    e0 = jnp.zeros((n, p, 1), dtype).at[:, 0, 0].set(1.0)
-
-    if mode == "dense":
-        d2s = jnp.where(valid[None, :], _sq(xs, xs), jnp.inf)
-        d2n = jnp.where(valid[None, :], _sq(xn, xs), jnp.inf)
-        ws, wn = jnp.exp(-d2s), jnp.exp(-d2n)
-        wq = ws * jnp.exp(-_sq(xa, xa))  # product kernel of Eq. 4.15
-        a_q, _ = _q_system(
-            jnp.matmul(wq, _moment_columns(xq, jnp.zeros((n, 1), dtype), vmask), precision=_HIGHEST),
-            xq,
-            ridge,
-            config.ridge_form,
-        )
-        g = spd_solve_batched(a_q, e0)[:, :, 0]  # g_i = (Z_iᵀW_iZ_i + λI)⁻¹ e₀
-        c = g[:, 0] - jnp.sum(g[:, 1:] * xq, axis=1)
-        hat = wq * (c[:, None] + jnp.matmul(g[:, 1:], xq.T, precision=_HIGHEST))
-        row_sum = jnp.sum(ws, axis=1)
-        cache = Cache(
-            valid=valid,
-            factors=factors,
-            xs=xs,
-            xn=xn,
-            xq=xq,
-            ws=ws,
-            wn=wn,
-            hat=hat,
-            idx_s=None,
-            idx_n=None,
-            zs=None,
-            zn=None,
-            g=g,
-            row_sum=row_sum,
-            nearest_s=jnp.argmin(d2s, axis=1).astype(jnp.int32),  # by distance: far weights underflow
-            nearest_n=jnp.argmin(d2n, axis=1).astype(jnp.int32),
-            truncated_weight=zero,
-            mode=mode,
-        )
-    elif mode == "neighbours":
-        k = min(config.n_neighbours, n)
-        idx_s, d2_s, out_s = _neighbours(config, xs, xs, valid, k)
-        idx_n, d2_n, out_n = _neighbours(config, xn, xs, valid, k)
-        ws = jnp.exp(-d2_s) * vmask[idx_s]
-        wn = jnp.exp(-d2_n) * vmask[idx_n]
-        dq = xq[idx_s] - xq[:, None, :]  # (N, K, p − 1) exact pairwise differences
-        wq = ws * jnp.exp(-jnp.sum(jnp.square(dq[:, :, ds:]), axis=2))
-        z = jnp.concatenate([jnp.ones((n, k, 1), dtype), dq], axis=2)
-        a_q = _ridge(jnp.einsum("qk,qka,qkb->qab", wq, z, z, precision=_HIGHEST), ridge, config.ridge_form)
-        g = spd_solve_batched(a_q, e0)[:, :, 0]
-        hat = wq * jnp.einsum("qkp,qp->qk", z, g, precision=_HIGHEST)
-        zs = _pair_features(dq[:, :, :ds])  # (N, c, K), constant over the iterations
-        zn = _pair_features(xs[idx_n] - xn[:, None, :])
-        truncated = jnp.maximum(
-            jnp.max(jnp.where(valid, jnp.exp(-out_s), 0.0)), jnp.max(jnp.where(valid, jnp.exp(-out_n), 0.0))
-        )
-        cache = Cache(
-            valid=valid,
-            factors=factors,
-            xs=xs,
-            xn=xn,
-            xq=xq,
-            ws=ws,
-            wn=wn,
-            hat=hat,
-            idx_s=idx_s,
-            idx_n=idx_n,
-            zs=zs,
-            zn=zn,
-            g=g,
-            row_sum=jnp.sum(ws, axis=1),
-            nearest_s=idx_s[:, 0],
-            nearest_n=idx_n[:, 0],
-            truncated_weight=truncated.astype(dtype),
-            mode=mode,
-        )
-    else:  # chunked
-        cols = _moment_columns(xq, jnp.zeros((n, 1), dtype), vmask)
-
-        def q_block(q):
-            return jnp.matmul(jnp.exp(-_sq(q, xq)) * vmask[None, :], cols, precision=_HIGHEST)
-
-        a_q, _ = _q_system(map_chunks(q_block, xq, config.query_chunk), xq, ridge, config.ridge_form)
-        g = spd_solve_batched(a_q, e0)[:, :, 0]
-
-        def near_block(q):
-            d2 = jnp.where(valid[None, :], _sq(q, xs), jnp.inf)
-            return jnp.argmin(d2, axis=1).astype(jnp.int32)
-
-        base = Cache(
-            valid=valid,
-            factors=factors,
-            xs=xs,
-            xn=xn,
-            xq=xq,
-            ws=None,
-            wn=None,
-            hat=None,
-            idx_s=None,
-            idx_n=None,
-            zs=None,
-            zn=None,
-            g=g,
-            row_sum=jnp.zeros((n,), dtype),
-            nearest_s=map_chunks(near_block, xs, config.query_chunk),
-            nearest_n=map_chunks(near_block, xn, config.query_chunk),
-            truncated_weight=zero,
-            mode=mode,
-        )
-        row_sum = _apply(config, base, "s", ones)[:, 0]
-        cache = base.replace(row_sum=row_sum)
-    return cache
-
-
-def _q_system(m: jax.Array, xq: jax.Array, ridge, form: str) -> tuple[jax.Array, jax.Array]:
-    """Z_iᵀ W_i Z_i + λI expanded at each sample (from origin moments m (N, P) with k = 1): (N, p, p)."""
-    n, d = xq.shape
-    p = d + 1
-    iu, ju = np.triu_indices(p)
-    index = np.zeros((p, p), np.int64)
-    index[iu, ju] = index[ju, iu] = np.arange(len(iu))
-    a = m[:, index]
-    b = m[:, len(iu) :].reshape(n, p, 1)
-    a, b = shift_moments(a, b, -xq)
-    return _ridge(_jitter(a, xq), ridge, form), b
+    samples = _samples(params, t)
+    storage = STORAGES[config.mode(t.r.shape[0])]
+    return Cache(
+        factors=fqi.discount_factors(t, gamma=params.gamma.astype(t.r.dtype)),
+        kernels=storage.build(config, samples, params.ridge.astype(t.r.dtype)),
+    )
 
 
 # ---------------------------------------------------------------------------------------------
 # One FQI iteration and the full run
 
 
-def _iteration(config: Config, params: Params, t: Transitions, v_s, v_next, cache: Cache):
-    valid = cache.valid
+def _iteration(
+    config: Config, params: Params, t: Transitions, v_s: jax.Array, v_next: jax.Array, cache: Cache
+) -> tuple[jax.Array, jax.Array, jax.Array, dict]:
+    kern = cache.kernels  # the storage's operators (lawer_kernels); this code never asks which one
+    valid = kern.samples.valid
     dtype = t.r.dtype
     vmask = valid.astype(dtype)
     count = jnp.maximum(jnp.sum(vmask), 1.0)
     y = fqi.targets(t, v_next, cache.factors)  # Algorithm 1: Q̃_{k+1}(i) = r_i + γ V_k(s'_i)
-    y_s = _gather(y, cache.idx_s) if cache.mode == "neighbours" else None  # shared by Q, V and the bound
-    q = _apply_hat(config, cache, y) if y_s is None else jnp.sum(cache.hat * y_s, axis=1)  # Eq. 4.15 at (s_i, a_i)
+    ty = kern.targets(y)  # Q̃ as the storage reads it (neighbour lists: gathered once per iteration)
+    q = kern.q_map(config, ty)  # Eq. 4.15 at (s_i, a_i)
     adv = jnp.where(valid, q - v_s, 0.0)  # Algorithm 1: A(i) = Q_{k+1}(s_i, a_i) − V_k(s_i)
-    rs = jnp.maximum(cache.row_sum, jnp.finfo(dtype).tiny)
+    rs = jnp.maximum(kern.row_sum, jnp.finfo(dtype).tiny)
     if config.variance_form == "literal":
-        m = _apply(config, cache, "s", adv[:, None])[:, 0] / rs  # thesis Eq. 4.14, m_A(s_i)
+        m = kern.smooth(config, adv[:, None])[:, 0] / rs  # thesis Eq. 4.14, m_A(s_i)
         dev = jnp.where(valid, jnp.square(adv - m), 0.0)
-        var = _apply(config, cache, "s", dev[:, None])[:, 0] / rs  # Eq. 4.14 as printed: A(j) − m_A(s_j)
+        var = kern.smooth(config, dev[:, None])[:, 0] / rs  # Eq. 4.14 as printed: A(j) − m_A(s_j)
     else:
         centre = jnp.sum(adv) / count  # global shift: less cancellation in E[A²] − E[A]²
         ac = jnp.where(valid, adv - centre, 0.0)
-        mom = _apply(config, cache, "s", jnp.stack([ac, ac * ac], axis=1)) / rs[:, None]
+        mom = kern.smooth(config, jnp.stack([ac, ac * ac], axis=1)) / rs[:, None]
         m = mom[:, 0] + centre
         var = mom[:, 1] - jnp.square(mom[:, 0])  # Σ_j w_ij (A(j) − m_A(s_i))² / Σ_j w_ij
     floor = 1e-6 * (1.0 + jnp.sum(jnp.abs(adv)) / count)
@@ -790,40 +453,28 @@ def _iteration(config: Config, params: Params, t: Transitions, v_s, v_next, cach
     capped = valid & (expo > EXPONENT_MAX)
     u = jnp.exp(jnp.minimum(expo, EXPONENT_MAX))
     u = jnp.where(valid & jnp.isfinite(u), u, 0.0)  # Algorithm 1: u_i = exp(τ(A(i) − m_A(s_i))/σ_A(s_i))
-    cols = None if cache.mode == "neighbours" else _moment_columns(cache.xs, y[:, None], u)
     ridge = params.ridge.astype(dtype)
     y_worst = jnp.min(jnp.where(valid, y, jnp.inf))
     y_worst = jnp.where(jnp.isfinite(y_worst), y_worst, 0.0)
+    fit_s, fit_n = kern.v_fits(config, ty, u, ridge)  # Eq. 4.16 at {s_i} and {s'_i}
 
-    def value_at(which, queries, nearest):
-        low = None
-        if cache.mode == "neighbours":  # exact pair designs, gathers of u and Q̃ only
-            idx = cache.idx_s if which == "s" else cache.idx_n
-            w, z = (cache.ws, cache.zs) if which == "s" else (cache.wn, cache.zn)
-            y_g = y_s if which == "s" else _gather(y, idx)
-            fit = _pair_fit(lax.optimization_barrier(w * _gather(u, idx)), z, y_g, ridge, config.ridge_form)  # Eq. 4.16
-            near = w > config.bound_threshold
-            bound = jnp.max(jnp.where(near, y_g, -jnp.inf), axis=1)  # §4.4.1
-            if config.lower_bound:
-                low = jnp.min(jnp.where(near, y_g, jnp.inf), axis=1)
-        else:
-            fit = _solve_moments(_apply(config, cache, which, cols), queries, 1, ridge, config.ridge_form)[0][:, 0]
-            bound = _masked_max(config, cache, which, y)  # §4.4.1: max_{j: w_j(s) > 0.001} Q̃_{k+1}(j)
-            if config.lower_bound:
-                low = -_masked_max(config, cache, which, -y)
-        bound = jnp.where(bound > -jnp.inf, bound, y[nearest])
+    def value_at(which, fit):
+        bound = kern.near_max(config, which, ty)  # §4.4.1: max_{j: w_j(s) > 0.001} Q̃_{k+1}(j)
+        nearest = y[kern.nearest_s if which == "s" else kern.nearest_n]  # no sample near: its target bounds
+        bound = jnp.where(bound > -jnp.inf, bound, nearest)
         bad = ~jnp.isfinite(fit)
         fit = jnp.where(bad, y_worst, fit)
         lowered = jnp.zeros_like(valid)
-        if low is not None:  # module docstring (**Chosen**): min_{j: w_j(s) > 0.001} Q̃_{k+1}(j) ≤ V
-            low = jnp.where(low < jnp.inf, low, y[nearest])
+        if config.lower_bound:  # module docstring (**Chosen**): min_{j: w_j(s) > 0.001} Q̃_{k+1}(j) ≤ V
+            low = kern.near_min(config, which, ty)
+            low = jnp.where(low < jnp.inf, low, nearest)
             lowered = fit < low
             fit = jnp.maximum(fit, low)
         bounded = fit > bound
         return jnp.where(valid, jnp.minimum(fit, bound), 0.0), bad & valid, bounded & valid, lowered & valid
 
-    v_s_new, bad_s, bnd_s, low_s = value_at("s", cache.xs, cache.nearest_s)
-    v_n_new, bad_n, bnd_n, low_n = value_at("n", cache.xn, cache.nearest_n)
+    v_s_new, bad_s, bnd_s, low_s = value_at("s", fit_s)
+    v_n_new, bad_n, bnd_n, low_n = value_at("n", fit_n)
     delta = jnp.where(valid, jnp.abs(v_s_new - v_s), 0.0)
     i32 = jnp.int32
     metrics = {
@@ -879,8 +530,9 @@ def _fit(config: Config, params: Params, t: Transitions) -> Result:
     (v_s, v_n, u, y, q), metrics = lax.scan(step, (zeros, zeros, zeros, zeros, zeros), None, length=config.n_iterations)
     # Policy mean at the data states (for the variance of Eq. 4.17), same kernel as V.
     a = jnp.where(t.valid[:, None], t.a, 0.0)
-    mom = _apply(config, cache, "s", _moment_columns(cache.xs, a, u))
-    mu, _ = _solve_moments(mom, cache.xs, a.shape[1], params.ridge.astype(t.r.dtype), config.ridge_form)  # Eq. 4.17
+    xs = cache.kernels.samples.xs
+    mom = cache.kernels.smooth(config, moment_columns(xs, a, u))
+    mu, _ = solve_moments(mom, xs, a.shape[1], params.ridge.astype(t.r.dtype), config.ridge_form)  # Eq. 4.17
     mu = jnp.where(t.valid[:, None], mu, 0.0)
     return Result(
         v_s=v_s,
@@ -889,7 +541,7 @@ def _fit(config: Config, params: Params, t: Transitions) -> Result:
         q_fit=q,
         u=u,
         action_mean=mu,
-        truncated_weight=cache.truncated_weight,
+        truncated_weight=cache.kernels.truncated_weight,
         metrics=metrics,
     )
 
@@ -949,10 +601,10 @@ def policy(config: Config, params: Params, transitions: Transitions, result: Res
     w = jnp.where(t.valid, jnp.exp(-jnp.sum(d * d, axis=1)), 0.0)
     wu = w * result.u  # U = diag(w_i(s) u_i)
     z = jnp.concatenate([jnp.ones((d.shape[0], 1), dtype), d], axis=1)  # (N, 1 + ds)
-    a_mat = jnp.einsum("n,na,nb->ab", wu, z, z, precision=_HIGHEST)
-    a_mat = _ridge(a_mat, params.ridge.astype(dtype), config.ridge_form)
+    a_mat = jnp.einsum("n,na,nb->ab", wu, z, z, precision=HIGHEST)
+    a_mat = add_ridge(a_mat, params.ridge.astype(dtype), config.ridge_form)
     acts = jnp.where(t.valid[:, None], t.a, 0.0)
-    b = jnp.einsum("n,na,nk->ak", wu, z, acts, precision=_HIGHEST)
+    b = jnp.einsum("n,na,nk->ak", wu, z, acts, precision=HIGHEST)
     mean = spd_solve_batched(a_mat, b)[0]  # thesis Eq. 4.17, μ(s) = s̃ᵀ(SᵀUS + λI)⁻¹SᵀU𝐀
     total = jnp.sum(wu)
     resid = jnp.sum(wu[:, None] * jnp.square(acts - result.action_mean), axis=0)
@@ -979,7 +631,7 @@ def _density(config, params, t):
     vmask = t.valid.astype(t.s.dtype)
 
     def block(q):
-        return jnp.matmul(jnp.exp(-_sq(q, x)), vmask, precision=_HIGHEST)
+        return jnp.matmul(jnp.exp(-unit_sq_dist(q, x)), vmask, precision=HIGHEST)
 
     return jnp.where(t.valid, map_chunks(block, x, config.query_chunk), 0.0)
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from functools import partial
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -276,3 +278,76 @@ def test_default_dtype_follows_x64():
     with float64():
         assert all(leaf.dtype == jnp.float64 for leaf in jax.tree_util.tree_leaves(make()))
         assert all(leaf.dtype == jnp.float32 for leaf in jax.tree_util.tree_leaves(make(dtype=jnp.float32)))
+
+
+def _local_linear(w, dx, y, ridge):
+    """β₀ of the weighted ridge fits y_j ≈ β₀ + βᵀ dx_qj, weights w_qj (relative ridge on the slopes), per
+    query q: NumPy reference; w (Q, N), dx (Q, N, d), y (N,)."""
+    out = []
+    for wq, dq in zip(w, dx, strict=True):
+        z = np.concatenate([np.ones((len(wq), 1)), dq], axis=1)
+        a = z.T @ (wq[:, None] * z) + ridge * wq.sum() * np.diag([0.0] + [1.0] * dq.shape[1])
+        out.append(np.linalg.solve(a, z.T @ (wq * y))[0])
+    return np.array(out)
+
+
+@partial(jax.jit, static_argnums=0)
+def _probe(cfg, params, t, y, u, cols):
+    """Every operator of the storage cfg picks, on one data set (one compilation per storage)."""
+    k = lawer.prepare(cfg, params, t).kernels
+    ty = k.targets(y)
+    fits = dict(zip("sn", k.v_fits(cfg, ty, u, params.ridge), strict=True))
+    nearest = {"s": k.nearest_s, "n": k.nearest_n}
+    per_query = {w: (fits[w], k.near_max(cfg, w, ty), k.near_min(cfg, w, ty), nearest[w]) for w in "sn"}
+    ops = (k.q_map(cfg, ty), k.smooth(cfg, cols), k.smooth(cfg, cols[:, :1]), k.row_sum, k.truncated_weight)
+    return k.samples, ops, per_query
+
+
+@pytest.mark.parametrize("mode,k", [("chunked", 40), ("neighbours", 9)])
+def test_storage_operators_match_a_numpy_reference(x64, mode, k):
+    """A kernel storage's operators (lawer_kernels) against NumPy: the exact kernels for chunked (its
+    own bounds by squared distance), the kernels truncated to the K nearest samples (and the weight
+    left out) for neighbours. Dense is the reference of the tests above (modes agree, bounds)."""
+    valid = np.ones(40, bool)
+    valid[::7] = False
+    t = _small_2d(40, seed=6, dtype=np.float64, valid=valid)
+    cfg = lawer.Config(n_iterations=1, kernel=mode, query_chunk=16, n_neighbours=k, bound_threshold=0.05)
+    params = _params(cfg, jnp.float64, ridge=1e-3)
+    rng = np.random.default_rng(0)
+    y, u, cols = rng.normal(size=40), rng.uniform(0.1, 2.0, 40) * valid, rng.normal(size=(40, 3))
+    samples, (q, smooth, smooth1, row_sum, truncated), per_query = _probe(cfg, params, t, y, u, cols)
+    s, sn, a = (np.where(valid[:, None], np.asarray(v), 0.0) for v in (t.s, t.s_next, t.a))  # invalid rows: 0
+    xs = (s - s[valid].mean(0)) * np.sqrt(3.0)  # bandwidth units about the valid mean (D = diag(3, 3))
+    xn = np.where(valid[:, None], (sn - s[valid].mean(0)) * np.sqrt(3.0), 0.0)
+    xa = (a - a[valid].mean(0)) * np.sqrt(2.0)
+    for got, want in zip(jax.tree.leaves(samples), (valid, xs, xn, np.hstack([xs, xa])), strict=True):
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+    left_out = []
+
+    def kernel(x):  # (40, 40) state kernel at the queries x, truncated to the K nearest valid samples
+        d2 = np.where(valid[None, :], np.sum((x[:, None, :] - xs[None, :, :]) ** 2, axis=2), np.inf)
+        order = np.argsort(d2, axis=1, kind="stable")
+        keep = np.zeros_like(valid, shape=d2.shape)
+        np.put_along_axis(keep, order[:, :k], True, axis=1)
+        left_out.append(np.exp(-np.take_along_axis(d2, order[:, k : k + 1], axis=1))[valid] if k < 40 else [0.0])
+        return np.where(keep, np.exp(-d2), 0.0), order[:, 0]
+
+    w_s, _ = kernel(xs)
+    np.testing.assert_allclose(row_sum, w_s.sum(1), rtol=1e-12)
+    np.testing.assert_allclose(smooth, w_s @ cols, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(smooth1[:, 0], w_s @ cols[:, 0], rtol=1e-10, atol=1e-12)
+    # The Q map (thesis Eq. 4.15): product kernel, design [1, x̃^q_j − x̃^q_i].
+    xq = np.concatenate([xs, xa], axis=1)
+    wq = w_s * np.exp(-np.sum((xa[:, None, :] - xa[None, :, :]) ** 2, axis=2))
+    np.testing.assert_allclose(q, _local_linear(wq, xq[None, :, :] - xq[:, None, :], y, 1e-3), rtol=1e-8)
+    for which, x in (("s", xs), ("n", xn)):
+        fit, hi, lo, nearest = per_query[which]
+        w, near = kernel(x)
+        np.testing.assert_allclose(
+            fit, _local_linear(w * u, xs[None, :, :] - x[:, None, :], y, 1e-3), rtol=1e-8
+        )  # Eq. 4.16
+        np.testing.assert_array_equal(hi, np.max(np.where(w > 0.05, y, -np.inf), axis=1))  # §4.4.1
+        np.testing.assert_array_equal(lo, np.min(np.where(w > 0.05, y, np.inf), axis=1))
+        np.testing.assert_array_equal(nearest, near)
+    assert float(truncated) == pytest.approx(max(np.max(v) for v in left_out), rel=1e-12)
+    assert (float(truncated) > 0.01) == (k < 40)  # K = 9 of 34 valid samples leaves weight out
