@@ -16,23 +16,45 @@ A **policy** is either
       act(params, policy_state, observation (O,), t () int32, key)
           -> (action (A,), policy_state, extras: dict)
 
-  The engine carries ``policy_state`` through the episode and masks it like the task
-  state: it is frozen once the episode has ended and kept when a step is non-finite.
+  and, optionally (each one the engine finds is used; without them a stateful policy is
+  exactly the two methods above):
+
+      observe(params, policy_state, transition: Transition) -> policy_state
+      stop(params, policy_state) -> () bool
+
+  The engine carries ``policy_state`` through the episode. Without ``observe``, the state
+  ``act`` returns is kept only when the step ran and was finite: a non-finite step keeps
+  the old state, like the task's, and the state is frozen once the episode has ended.
+  With ``observe``, the policy owns its state update: at every step (also those after the
+  end) the engine passes the state ``act`` returned and the step's :class:`Transition` (the
+  masked reward, the next observation and snapshot, the ``active`` / ``finite`` /
+  ``terminated`` / ``done`` flags) to ``observe`` and keeps what it returns, so the policy
+  decides what a non-finite or unexecuted step means to it; one that masks its updates
+  by ``active`` (and leaves its state alone in ``act`` once ``done`` was seen) is frozen
+  after the end. An SMDP executor accumulates segment rewards and writes segment records
+  there (:mod:`mpjax.primitives.smdp`).
+  ``stop`` lets the policy end the episode: it is asked about the state ``act`` returned —
+  True ends the episode *before* step t (the step does not run: no reward, the length does
+  not count it, the task state is kept) — and, with ``observe``, about the state
+  ``observe`` returned — True ends the episode *after* step t (it ran and counts). Neither
+  sets ``terminated`` (the task's termination) nor ``nonfinite``.
 
 Either kind must be hashable and stable (a module-level function or a frozen dataclass
 instance, not a fresh lambda per call) because it is a static argument of the compiled
-rollout.
+rollout. At the end, ``Trajectory.policy_state`` is the stateful policy's final state
+(None for a plain policy), e.g. an executor's segment records.
 
 Semantics of one step t (per episode):
 
 1. o_t = task.observe(s_t); a_t = policy(θ, o_t, t, k_t^π); the recorded action is a_t
    clipped to the task's bounds.
 2. (s', r_t, terminated) = task.step(k_t^env, s_t, a_t).
-3. **Done masking:** once an episode has ended, its state is frozen, its rewards are 0 and
-   its length stops counting. An episode ends when the task's termination fires (s' is
-   kept as the final state; s_t is the last valid state) or when s' or r_t is non-finite
-   (s_t is kept; the episode is flagged ``nonfinite`` and its return is −inf, so a learner
-   ranks it worst instead of being poisoned by NaN).
+3. **Done masking** (this is the only place in mpjax that implements it): once an episode
+   has ended, its state is frozen, its rewards are 0 and its length stops counting. An
+   episode ends when the task's termination fires (s' is kept as the final state; s_t is
+   the last valid state), when s' or r_t is non-finite (s_t is kept; the episode is
+   flagged ``nonfinite`` and its return is −inf, so a learner ranks it worst instead of
+   being poisoned by NaN), or when a stateful policy's ``stop`` says so.
 4. After T steps, ``task.terminal_reward(EpisodeEnd(...))`` is added to the return.
 
 Keys: the episode key is split into a reset key and a run key; step t uses
@@ -42,13 +64,22 @@ numbers do not depend on batching or sharding (its floats agree to rounding: XLA
 vectorise sin/cos differently for another per-device batch size). Batched rollouts vmap the
 step **inside** the scan body (the CPU rule of DESIGN.md: few, large ops per step), and
 shard the episode axis over all local devices.
+
+**Host-driven rollouts** (:func:`rollout_host`): a policy that cannot be traced (a
+scikit-learn regressor) is run by a Python loop over t that calls the engine's own jitted,
+vmapped masked step with the host's actions — the same semantics, keys and
+:class:`~mpjax.types.Trajectory` as :func:`rollout_batch`.
+
+References: brax's ``training/acting.py`` and env wrappers (behaviour layered over one
+``step``) are the model of the hooks.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from functools import partial
-from typing import Any, Literal, Protocol, runtime_checkable
+from typing import Any, Literal, Protocol, TypeGuard, cast, runtime_checkable
 
 import jax
 import jax.numpy as jnp
@@ -66,7 +97,11 @@ _INIT_FOLD = 2**31 - 1  # fold_in data of a stateful policy's init key (steps us
 
 @runtime_checkable
 class StatefulPolicy(Protocol):
-    """A policy with internal state that the rollout engine carries (module docstring)."""
+    """A policy with internal state that the rollout engine carries (module docstring).
+
+    ``observe`` and ``stop`` are optional: the engine uses them where the policy defines them
+    (:func:`has_observe`, :func:`has_stop`).
+    """
 
     def init(self, key: Key, params: PyTree, observation: jax.Array) -> PyTree: ...
 
@@ -75,7 +110,53 @@ class StatefulPolicy(Protocol):
     ) -> tuple[jax.Array, PyTree, dict]: ...
 
 
+@pytree_dataclass
+class Transition:
+    """What a stateful policy's ``observe`` sees after step t of one episode.
+
+    Attributes:
+      t: () int32, the step.
+      observation: (O,) o_t, what ``act`` saw.
+      state: snapshot (:func:`snapshot`) of s_t, the state the step started from.
+      action: (A,) a_t as applied (clipped to the task's bounds).
+      reward: () r_t, 0 unless the step ran and was finite.
+      next_observation: (O,) the observation of the state the episode continues from: s_{t+1},
+        or s_t again where the step was non-finite or did not run.
+      next_state: snapshot of that state.
+      active: () bool, the step ran (the episode had not ended and ``stop`` did not end it
+        before the step).
+      finite: () bool, s_{t+1} and r_t are finite.
+      terminated: () bool, the task's termination fired at this step (it ran and was finite).
+      done: () bool, the episode has ended at or before this step (by termination, a
+        non-finite value or the policy's ``stop`` before the step).
+    """
+
+    t: jax.Array
+    observation: jax.Array
+    state: PyTree
+    action: jax.Array
+    reward: jax.Array
+    next_observation: jax.Array
+    next_state: PyTree
+    active: jax.Array
+    finite: jax.Array
+    terminated: jax.Array
+    done: jax.Array
+
+
 Policy = Callable[..., Any] | StatefulPolicy
+
+
+class _Observes(Protocol):
+    """A stateful policy with the optional ``observe`` hook (module docstring)."""
+
+    def observe(self, params: PyTree, policy_state: PyTree, transition: Transition) -> PyTree: ...
+
+
+class _Stops(Protocol):
+    """A stateful policy with the optional ``stop`` hook (module docstring)."""
+
+    def stop(self, params: PyTree, policy_state: PyTree) -> jax.Array: ...
 
 
 @pytree_dataclass
@@ -91,9 +172,19 @@ class _Carry:
     policy_state: PyTree = None  # a stateful policy's state; None for a plain policy
 
 
-def is_stateful(policy: Any) -> bool:
+def is_stateful(policy: Any) -> TypeGuard[StatefulPolicy]:
     """Whether ``policy`` is a :class:`StatefulPolicy` (has ``init`` and ``act``)."""
     return isinstance(policy, StatefulPolicy)
+
+
+def has_observe(policy: Any) -> TypeGuard[_Observes]:
+    """Whether ``policy`` is stateful and defines the optional ``observe`` hook."""
+    return is_stateful(policy) and callable(getattr(policy, "observe", None))
+
+
+def has_stop(policy: Any) -> TypeGuard[_Stops]:
+    """Whether ``policy`` is stateful and defines the optional ``stop`` hook."""
+    return is_stateful(policy) and callable(getattr(policy, "stop", None))
 
 
 def tree_where(cond: jax.Array, a: PyTree, b: PyTree) -> PyTree:
@@ -126,7 +217,7 @@ def snapshot(task: Task, state: PyTree) -> PyTree:
     return task.record_state(state) if hasattr(task, "record_state") else state
 
 
-def _init_carry(task: Task, policy: Policy, params: PyTree, key: Key) -> _Carry:
+def _init_carry(task: Task, policy: Policy | None, params: PyTree, key: Key) -> _Carry:
     reset_key, run_key = jax.random.split(key)
     state = task.reset(reset_key)
     dtype = task.action_low.dtype
@@ -156,15 +247,46 @@ def _act(policy: Policy, params: PyTree, carry: _Carry, obs: jax.Array, t: jax.A
         action, policy_state, extras = out
         action, _ = _split_policy_output(action, task.spec.action_dim, task.spec.name)
         return action, policy_state, extras
-    action, extras = _split_policy_output(policy(params, obs, t, key), task.spec.action_dim, task.spec.name)
+    plain = cast(Callable[..., Any], policy)
+    action, extras = _split_policy_output(plain(params, obs, t, key), task.spec.action_dim, task.spec.name)
     return action, None, extras
 
 
-def _step(task: Task, policy: Policy, params: PyTree, record: str, carry: _Carry, t: jax.Array):
-    """One masked step of one episode. Returns (carry, per-step record or None)."""
+def _stop(policy: Any, params: PyTree, policy_state: PyTree) -> jax.Array | None:
+    """() bool of the policy's ``stop`` hook, or None where it has none."""
+    if not has_stop(policy):
+        return None
+    stop = jnp.asarray(cast(_Stops, policy).stop(params, policy_state))
+    if stop.shape != () or stop.dtype != jnp.bool_:
+        raise ValueError(f"a stateful policy's stop must return a () bool; got shape {stop.shape}, {stop.dtype}")
+    return stop
+
+
+def _step_keys(carry: _Carry, t: jax.Array) -> tuple[Key, Key]:
+    """(policy key, environment key) of step t: ``fold_in(run_key, t)`` split in two."""
     policy_key, env_key = jax.random.split(jax.random.fold_in(carry.key, t))
-    obs = task.observe(carry.state)
-    action, policy_state, extras = _act(policy, params, carry, obs, t, policy_key, task)
+    return policy_key, env_key
+
+
+@pytree_dataclass
+class _Outcome:
+    """The flags of one masked step (per episode), besides the new carry."""
+
+    action: jax.Array  # (A,) as applied
+    reward: jax.Array  # () masked
+    active: jax.Array  # () bool, the step ran
+    finite: jax.Array  # () bool
+    terminated: jax.Array  # () bool, the task's termination fired (active & finite)
+
+
+def _advance(
+    task: Task, carry: _Carry, action: jax.Array, env_key: Key, stop: jax.Array | None
+) -> tuple[_Carry, _Outcome]:
+    """THE done / non-finite masking of one step of one episode (module docstring, step 3).
+
+    ``stop`` (() bool or None): the policy ends the episode before this step. Returns (carry
+    with the task's part updated — the policy state is the caller's — and an :class:`_Outcome`).
+    """
     action = jnp.clip(action, task.action_low, task.action_high).astype(task.action_low.dtype)
     next_state, reward, terminated = task.step(env_key, carry.state, action)
 
@@ -172,29 +294,65 @@ def _step(task: Task, policy: Policy, params: PyTree, record: str, carry: _Carry
     # step, so checking the snapshot suffices (one reduction instead of one per mjx.Data field).
     next_snapshot = snapshot(task, next_state)
     finite = all_finite(next_snapshot) & jnp.isfinite(reward)
-    active = ~carry.done
+    active = ~carry.done if stop is None else ~carry.done & ~stop
     ends_bad = active & ~finite
     ends_ok = active & finite & terminated
-    keep_old = carry.done | ~finite
+    keep_old = ~active | ~finite
     reward = jnp.where(active & finite, reward, jnp.zeros_like(reward))
-    new = _Carry(
+    done = carry.done | ends_ok | ends_bad
+    new = dataclasses.replace(
+        carry,
         state=tree_where(keep_old, carry.state, next_state),
         last_valid=tree_where(active & finite & ~terminated, next_snapshot, carry.last_valid),
-        done=carry.done | ends_ok | ends_bad,
+        done=done if stop is None else done | stop,
         terminated=carry.terminated | ends_ok,
         nonfinite=carry.nonfinite | ends_bad,
         length=carry.length + active.astype(jnp.int32),
         total=carry.total + reward,
-        key=carry.key,
-        policy_state=None if policy_state is None else tree_where(keep_old, carry.policy_state, policy_state),
     )
-    if record == "summary":
-        return new, None
-    return new, dict(
+    return new, _Outcome(action=action, reward=reward, active=active, finite=finite, terminated=ends_ok)
+
+
+def _step(task: Task, policy: Policy, params: PyTree, record: str, carry: _Carry, t: jax.Array):
+    """One masked step of one episode. Returns (carry, per-step record or None)."""
+    policy_key, env_key = _step_keys(carry, t)
+    obs = task.observe(carry.state)
+    action, policy_state, extras = _act(policy, params, carry, obs, t, policy_key, task)
+    new, out = _advance(task, carry, action, env_key, _stop(policy, params, policy_state))
+    if has_observe(policy):
+        transition = Transition(
+            t=t,
+            observation=obs,
+            state=snapshot(task, carry.state),
+            action=out.action,
+            reward=out.reward,
+            next_observation=task.observe(new.state),
+            next_state=snapshot(task, new.state),
+            active=out.active,
+            finite=out.finite,
+            terminated=out.terminated,
+            done=new.done,
+        )
+        # observe owns the state update (no engine masking): it sees every step, also those
+        # after the end (active False), and keeps its state where it masks its updates by active
+        policy_state = policy.observe(params, policy_state, transition)
+        stop_after = _stop(policy, params, policy_state)
+        if stop_after is not None:
+            new = dataclasses.replace(new, done=new.done | stop_after)
+    elif policy_state is not None:
+        keep_old = ~out.active | ~out.finite
+        policy_state = tree_where(keep_old, carry.policy_state, policy_state)
+    new = dataclasses.replace(new, policy_state=policy_state)
+    return new, None if record == "summary" else _record(task, carry, obs, new, out, extras)
+
+
+def _record(task: Task, carry: _Carry, obs: jax.Array, new: _Carry, out: _Outcome, extras: dict) -> dict:
+    """The per-step fields of a ``record="full"`` trajectory (before stacking over time)."""
+    return dict(
         states=snapshot(task, carry.state),
         observations=obs,
-        actions=action,
-        rewards=reward,
+        actions=out.action,
+        rewards=out.reward,
         dones=new.done,
         extras=extras,
     )
@@ -224,6 +382,7 @@ def _finish(task: Task, carry: _Carry, steps: dict | None, time_axis: int) -> Tr
         terminated=carry.terminated,
         nonfinite=nonfinite,
         final_state=final_state,
+        policy_state=carry.policy_state,
     )
 
 
@@ -249,13 +408,15 @@ def _rollout_one(task, policy, params, key, horizon, record):
 
 @partial(jax.jit, static_argnames=("policy", "horizon", "record", "params_batched", "task_axes"))
 def _rollout_many(task, policy, params, keys, horizon, record, params_batched, task_axes=None):
-    # task_axes: None (one task for all episodes) or the task's flattened in_axes (0 / None)
+    # task_axes: None (one task for all episodes) or the task's flattened in_axes (0 / None);
+    # params_batched: a _batch_spec (hashable)
     axes = None if task_axes is None else jax.tree.unflatten(jax.tree.structure(task), task_axes)
+    params_axes = _params_axes(params_batched)
     init = lambda tk, p, k: _init_carry(tk, policy, p, k)  # noqa: E731
-    carry = jax.vmap(init, in_axes=(axes, 0 if params_batched else None, 0))(task, params, keys)
+    carry = jax.vmap(init, in_axes=(axes, params_axes, 0))(task, params, keys)
     step = jax.vmap(
         lambda tk, p, c, t: _step(tk, policy, p, record, c, t),
-        in_axes=(axes, 0 if params_batched else None, 0, None),
+        in_axes=(axes, params_axes, 0, None),
     )
     body = lambda c, t: step(task, params, c, t)  # noqa: E731  (vmap inside the scan body)
     carry, steps = jax.lax.scan(body, carry, jnp.arange(horizon, dtype=jnp.int32))
@@ -325,7 +486,7 @@ def rollout_batch(
     params: PyTree,
     keys: jax.Array,
     *,
-    params_batched: bool = False,
+    params_batched: bool | PyTree = False,
     horizon: int | None = None,
     record: Record = "full",
     mesh: Mesh | Literal["auto"] | None = "auto",
@@ -341,7 +502,9 @@ def rollout_batch(
         every leaf when ``params_batched`` (one parameter vector per episode, as a
         population of a policy-search method).
       keys: (B,) per-episode keys (see :func:`episode_keys`).
-      params_batched: whether ``params`` carries the episode axis.
+      params_batched: whether ``params`` carries the episode axis: a bool, or a pytree prefix
+        of ``params`` with a bool per subtree (like ``jax.vmap``'s ``in_axes``; e.g.
+        ``(True, False)`` for per-episode parameters and a shared hyperparameter).
       horizon: steps per episode; the task's horizon by default.
       record: ``"full"`` or ``"summary"``.
       mesh: ``"auto"`` (all local devices along axis ``"episodes"`` when there are several),
@@ -356,27 +519,70 @@ def rollout_batch(
       (time-indexed ones are (B, T, ...)).
     """
     horizon = check_rollout_args(task, record, horizon)
-    n = _check_batch(params, keys, params_batched)
+    n = check_batch(params, keys, params_batched)
     flat_axes = _flat_task_axes(task, task_axes, n)
+    spec = _batch_spec(params_batched)
     run = partial(
-        _rollout_many, policy=policy, horizon=horizon, record=record, params_batched=params_batched, task_axes=flat_axes
+        _rollout_many, policy=policy, horizon=horizon, record=record, params_batched=spec, task_axes=flat_axes
     )
-    return _run_batch(run, task, params, keys, params_batched, flat_axes, mesh)
+    return _run_batch(run, task, params, keys, spec, flat_axes, mesh)
 
 
-def _check_batch(params: PyTree, keys: jax.Array, params_batched: bool) -> int:
-    """Validate the episode axis of keys (and batched params); return B."""
+BatchSpec = bool | tuple[Any, tuple[bool, ...]]  # params_batched, hashable: a bool or (treedef, flags)
+
+
+def _batch_spec(params_batched: bool | PyTree) -> BatchSpec:
+    """``params_batched`` as a hashable static value: a bool, or (treedef, one bool per subtree)."""
+    if isinstance(params_batched, bool | np.bool_):
+        return bool(params_batched)
+    flags, treedef = jax.tree.flatten(params_batched)
+    if not flags or not all(isinstance(f, bool | np.bool_) for f in flags):
+        raise ValueError(
+            f"params_batched={params_batched!r} must be a bool or a pytree prefix of params with a bool per subtree"
+        )
+    return treedef, tuple(bool(f) for f in flags)
+
+
+def _split_params(params: PyTree, spec: BatchSpec) -> tuple[list, tuple[bool, ...], Callable[[list], PyTree]]:
+    """(subtrees of ``params``, whether each is batched, the inverse) under ``spec``."""
+    if isinstance(spec, bool):
+        return [params], (spec,), lambda parts: parts[0]
+    treedef, flags = spec
+    try:
+        parts = treedef.flatten_up_to(params)
+    except (ValueError, TypeError) as err:
+        raise ValueError(f"params_batched={treedef.unflatten(flags)!r} is not a pytree prefix of params") from err
+    return parts, flags, treedef.unflatten
+
+
+def _params_axes(spec: BatchSpec) -> Any:
+    """The ``in_axes`` of params under ``spec`` (0 where batched, None where shared)."""
+    if isinstance(spec, bool):
+        return 0 if spec else None
+    treedef, flags = spec
+    return treedef.unflatten([0 if f else None for f in flags])
+
+
+def check_batch(params: PyTree, keys: jax.Array, params_batched: bool | PyTree) -> int:
+    """Validate the episode axis of ``keys`` (B, ...) and the leading (B,) axis of every leaf of
+    ``params`` that ``params_batched`` (as in :func:`rollout_batch`) batches (``ValueError``
+    otherwise); returns B."""
     if getattr(keys, "ndim", 0) < 1:
         raise ValueError(f"keys must have a leading episode axis (B,); got shape {jnp.shape(keys)}")
     n = keys.shape[0]
-    if params_batched:
-        sizes = {leaf.shape[0] if jnp.ndim(leaf) else None for leaf in jax.tree.leaves(params)}
+    parts, flags, _ = _split_params(params, _batch_spec(params_batched))
+    if any(flags):
+        batched = [leaf for part, flag in zip(parts, flags, strict=True) if flag for leaf in jax.tree.leaves(part)]
+        sizes = {leaf.shape[0] if jnp.ndim(leaf) else None for leaf in batched}
         if sizes != {n}:
-            raise ValueError(f"params_batched=True needs a leading axis of size B={n} on every leaf; got {sizes}")
+            raise ValueError(
+                f"params_batched={params_batched!r} needs a leading axis of size B={n} on every batched leaf; "
+                f"got {sizes}"
+            )
     return n
 
 
-def _run_batch(run, task, params, keys, params_batched, flat_axes, mesh):
+def _run_batch(run, task, params, keys, params_batched: BatchSpec, flat_axes, mesh):
     """Call ``run(task, params=, keys=)`` with the episode axis padded and sharded over ``mesh``.
 
     ``task`` is None when the task is baked into ``run`` (see :func:`compile_rollout`).
@@ -392,10 +598,14 @@ def _run_batch(run, task, params, keys, params_batched, flat_axes, mesh):
     pad_leading = lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)]) if pad else x  # noqa: E731
     sharded = NamedSharding(mesh, PartitionSpec(mesh.axis_names[0]))
     keys = jax.device_put(pad_leading(keys), sharded)
-    if params_batched:
-        params = jax.device_put(jax.tree.map(pad_leading, params), sharded)
-    else:
-        params = jax.device_put(params, NamedSharding(mesh, PartitionSpec()))
+    parts, flags, rebuild = _split_params(params, params_batched)
+    replicated = NamedSharding(mesh, PartitionSpec())
+    params = rebuild(
+        [
+            jax.device_put(jax.tree.map(pad_leading, part), sharded) if flag else jax.device_put(part, replicated)
+            for part, flag in zip(parts, flags, strict=True)
+        ]
+    )
     if flat_axes is not None:
         leaves, treedef = jax.tree.flatten(task)
         leaves = [
@@ -422,28 +632,28 @@ class CompiledRollout:
         task: Task,
         policy: Policy,
         *,
-        params_batched: bool = False,
+        params_batched: bool | PyTree = False,
         horizon: int | None = None,
         record: Record = "summary",
         mesh: Mesh | Literal["auto"] | None = "auto",
     ):
         self.task = task
         self.horizon = check_rollout_args(task, record, horizon)
-        self.params_batched = params_batched
+        self.params_batched = _batch_spec(params_batched)
         self.mesh = mesh
         body = partial(
-            _rollout_many.__wrapped__,
+            cast(Any, _rollout_many).__wrapped__,  # the function under jax.jit (its type hides it)
             task,
             policy,
             horizon=self.horizon,
             record=record,
-            params_batched=params_batched,
+            params_batched=self.params_batched,
             task_axes=None,
         )
         self._compiled = jax.jit(lambda params, keys: body(params, keys))
 
     def __call__(self, params: PyTree, keys: jax.Array) -> Trajectory:
-        _check_batch(params, keys, self.params_batched)
+        check_batch(params, keys, self.params_batched)
         run = lambda _task, params, keys: self._compiled(params, keys)  # noqa: E731
         return _run_batch(run, None, params, keys, self.params_batched, None, self.mesh)
 
@@ -496,6 +706,78 @@ def rollout_population(
         mesh=mesh,
     )
     return jax.tree.map(lambda x: x.reshape(lam, n, *x.shape[1:]), flat)
+
+
+@jax.jit
+def _host_begin(task: Task, keys: jax.Array) -> tuple[_Carry, jax.Array]:
+    """Reset B episodes: (carry, observations (B, O))."""
+    carry = jax.vmap(lambda k: _init_carry(task, None, None, k))(keys)
+    return carry, jax.vmap(task.observe)(carry.state)
+
+
+@partial(jax.jit, static_argnames=("record",))
+def _host_step(task: Task, carry: _Carry, obs: jax.Array, actions: jax.Array, t: jax.Array, record: str):
+    """The engine's masked step t of B episodes with given actions (B, A): (carry, next obs, record)."""
+
+    def one(c: _Carry, o: jax.Array, a: jax.Array):
+        _, env_key = _step_keys(c, t)
+        new, out = _advance(task, c, a, env_key, None)
+        return new, task.observe(new.state), None if record == "summary" else _record(task, c, o, new, out, {})
+
+    return jax.vmap(one)(carry, obs, actions)
+
+
+@jax.jit
+def _host_finish(task: Task, carry: _Carry, steps: dict | None) -> Trajectory:
+    return jax.vmap(lambda c, s: _finish(task, c, s, time_axis=0))(carry, steps)
+
+
+def rollout_host(
+    task: Task,
+    act_batch: Callable[[np.ndarray, int], Any],
+    keys: jax.Array,
+    *,
+    horizon: int | None = None,
+    record: Record = "full",
+) -> Trajectory:
+    """Roll out B episodes of a host policy that cannot be traced (e.g. scikit-learn).
+
+    A Python loop over t: the host computes the actions of all B episodes from their
+    observations, and the engine's own jitted, vmapped step applies them with its done /
+    non-finite masking and key scheme. The result equals :func:`rollout_batch` of a policy
+    that returns the same actions (without sharding).
+
+    Args:
+      task: the task (shared by all episodes).
+      act_batch: ``act_batch(observations (B, O) numpy array, t int) -> actions (B, A)``
+        (array-like, cast to the task's dtype and clipped to its bounds). It is called at
+        every step, also for episodes that have ended (their actions are recorded, not
+        applied); host policies draw their own random numbers.
+      keys: (B,) per-episode keys (reset and environment noise, as in :func:`rollout_batch`).
+      horizon: steps per episode; the task's horizon by default.
+      record: ``"full"`` or ``"summary"``.
+
+    Returns:
+      a :class:`~mpjax.types.Trajectory` whose leaves have a leading (B,) axis
+      (time-indexed ones are (B, T, ...)); ``extras`` is empty.
+    """
+    horizon = check_rollout_args(task, record, horizon)
+    keys = jnp.asarray(keys)
+    shape = (check_batch(None, keys, False), task.spec.action_dim)
+    carry, obs = _host_begin(task, keys)
+    steps = []
+    for t in range(horizon):
+        actions = jnp.asarray(act_batch(np.asarray(obs), t), task.action_low.dtype)
+        if actions.shape != shape:
+            raise ValueError(
+                f"act_batch's actions for task {task.spec.name!r} must have shape {shape}; got {actions.shape}"
+            )
+        carry, obs, step = _host_step(task, carry, obs, actions, np.int32(t), record=record)
+        steps.append(step)
+    stacked = None
+    if record == "full":
+        stacked = jax.tree.map(lambda *x: jnp.stack(x, axis=1), *steps) | {"extras": {}}
+    return _host_finish(task, carry, stacked)
 
 
 def summarize(traj: Trajectory) -> Metrics:

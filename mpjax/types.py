@@ -123,6 +123,9 @@ class Trajectory:
       nonfinite: () bool, the dynamics or the reward produced NaN/inf; the episode was
         ended at the last finite state.
       final_state: pytree, state after the last executed step.
+      policy_state: pytree, a stateful policy's state after the last step (frozen from the
+        episode's end on, or as its ``observe`` hook keeps it; :mod:`mpjax.rollout`), e.g. an
+        SMDP executor's segment records; None for a plain policy.
     """
 
     states: PyTree | None
@@ -137,6 +140,7 @@ class Trajectory:
     terminated: Array
     nonfinite: Array
     final_state: PyTree
+    policy_state: PyTree = None
 
 
 __all__ = [

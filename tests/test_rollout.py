@@ -289,3 +289,85 @@ def test_stateful_policy_with_a_bad_act_is_a_value_error():
 
     with pytest.raises(ValueError, match=r"must return \(action, policy_state, extras: dict\)"):
         ro.rollout(registry.make("pendulum-swingup", horizon=3), TwoOutputs(), None, jax.random.PRNGKey(0))
+
+
+@dataclasses.dataclass(frozen=True)
+class Budgeted:
+    """Constant torque 0.5 that ends the episode itself: ``stop`` before step ``params["before"]``
+    or after step ``params["after"]``; ``observe`` sums the rewards and keeps the last next
+    observation it saw, as an SMDP executor accumulates its segments."""
+
+    def init(self, key, params, obs):
+        del key, params
+        false = jnp.zeros((), bool)
+        return {"sum": jnp.zeros(()), "seen": jnp.zeros_like(obs), "n": jnp.zeros((), jnp.int32), "before": false,
+                "after": false}  # fmt: skip
+
+    def act(self, params, policy_state, obs, t, key):
+        return jnp.full((1,), 0.5), policy_state | {"before": t >= params["before"]}, {}
+
+    def observe(self, params, policy_state, transition):
+        tr = transition
+        return policy_state | {
+            "sum": policy_state["sum"] + tr.reward,
+            "seen": jnp.where(tr.active, tr.next_observation, policy_state["seen"]),
+            "n": policy_state["n"] + tr.active.astype(jnp.int32),
+            "after": policy_state["after"] | (tr.active & (tr.t == params["after"])),
+        }
+
+    def stop(self, params, policy_state):
+        return policy_state["before"] | policy_state["after"]
+
+
+def test_observe_and_stop_hooks():
+    task = registry.make("pendulum-swingup", horizon=12)
+    params = {"before": jnp.array([5, 99]), "after": jnp.array([99, 6])}  # stop before step 5 / after step 6
+    keys = ro.episode_keys(jax.random.PRNGKey(0), 2)
+    traj = ro.rollout_batch(task, Budgeted(), params, keys, params_batched=True, mesh=None)
+    plain = ro.rollout_batch(task, policies.constant, jnp.full((1,), 0.5), keys, mesh=None)
+    np.testing.assert_array_equal(traj.length, [5, 7])  # step 5 did not run; step 6 ran, then the end
+    np.testing.assert_array_equal(traj.dones, np.arange(12)[None] >= np.array([[5], [6]]))
+    assert not traj.terminated.any() and not traj.nonfinite.any()
+    for i, n in enumerate([5, 7]):
+        np.testing.assert_array_equal(traj.rewards[i, :n], plain.rewards[i, :n])
+        np.testing.assert_array_equal(traj.rewards[i, n:], 0.0)
+        np.testing.assert_array_equal(traj.final_state.x[i], plain.states.x[i, n])  # frozen after the end
+    state = traj.policy_state  # the policy's final state comes back
+    np.testing.assert_array_equal(state["n"], [5, 7])
+    np.testing.assert_allclose(state["sum"], traj.rewards.sum(1), rtol=1e-6)
+    np.testing.assert_allclose(state["sum"], traj.episode_return, rtol=1e-6)
+    np.testing.assert_array_equal(state["seen"], jax.vmap(task.observe)(traj.final_state))
+    # params_batched may be a pytree prefix of params (a shared subtree: the SMDP executor's β)
+    assert ro.check_batch({"before": jnp.array([5, 5]), "after": 99}, keys, {"before": True, "after": False}) == 2
+    with pytest.raises(ValueError, match="not a pytree prefix of params"):
+        ro.check_batch(params, keys, {"before": True})
+    with pytest.raises(ValueError, match="leading axis of size B=2 on every batched leaf"):
+        ro.check_batch({"before": jnp.array([5, 5, 5]), "after": 99}, keys, {"before": True, "after": False})
+
+
+def gain_or_nan(params, obs, t, key):
+    """u = g q₁ (a falling controller for g > 0), NaN from step ``params[1]`` on."""
+    gain, nan_from = params
+    return jnp.where(t >= nan_from, jnp.nan, gain * obs[:2])
+
+
+def test_host_driven_rollout_equals_rollout_batch():
+    task = registry.make("balance-2link", horizon=40)
+    gains, nan_from = jnp.array([0.0, 2000.0, 0.0]), jnp.array([99, 99, 3])  # 1 falls, 2 turns non-finite
+    keys = ro.episode_keys(jax.random.PRNGKey(1), 3)
+    want = ro.rollout_batch(task, gain_or_nan, (gains, nan_from), keys, params_batched=True, mesh=None)
+
+    def act_batch(obs, t):  # the same policy on the host (numpy)
+        u = np.asarray(gains)[:, None] * obs[:, :2]
+        return np.where(t >= np.asarray(nan_from)[:, None], np.nan, u)
+
+    got = ro.rollout_host(task, act_batch, keys)
+    assert bool(want.terminated[1]) and int(want.length[1]) < 40
+    assert bool(want.nonfinite[2]) and int(want.length[2]) == 4  # the failing step counts
+    for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
+        if np.issubdtype(np.asarray(a).dtype, np.floating):
+            np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-6)
+        else:
+            np.testing.assert_array_equal(a, b)
+    with pytest.raises(ValueError, match=r"must have shape \(3, 2\)"):
+        ro.rollout_host(task, lambda obs, t: np.zeros((3, 1)), keys, horizon=2)

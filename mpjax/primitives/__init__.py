@@ -1,6 +1,7 @@
-"""Movement primitives: DMPs, motion templates, splines, tracking controllers."""
+"""Movement primitives: DMPs, motion templates and their SMDP executor, splines, tracking controllers."""
 
 from mpjax.primitives import dmp as dmp
 from mpjax.primitives import motion_templates as motion_templates
+from mpjax.primitives import smdp as smdp
 from mpjax.primitives import splines as splines
 from mpjax.primitives import tracking as tracking

@@ -22,7 +22,7 @@ solution`` (one FQI run from scratch on the data) and ``act(solution, obs (ds,),
 -> (da,)``. JAX methods (LAWER, CE-LWR, CE-Net) are pure and jittable: :func:`cycle` is one
 jittable step ``(state, key) -> (state, metrics)`` on a fixed-capacity data set, so a whole run
 is a ``lax.scan`` and trials can be vmapped. Host methods (CE-Tree: scikit-learn) run the same
-cycle with a host-side rollout (:func:`run_host`).
+cycle with the rollout engine's host driver (:func:`mpjax.rollout.rollout_host`; :func:`run_host`).
 
 **Chosen** where the texts are silent (spec part 1 §5):
 
@@ -45,14 +45,14 @@ import dataclasses
 import time
 from collections.abc import Callable
 from functools import partial
-from typing import Any
+from typing import Any, cast
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from mpjax._struct import config_dataclass, pytree_dataclass
-from mpjax.rollout import rollout_batch
+from mpjax.rollout import rollout_batch, rollout_host
 from mpjax.types import Key
 from mpjax.value import ce_fqi, fqi, lawer
 
@@ -203,7 +203,8 @@ def evaluate(task_fixed, method: Method, params, solution, key: Key, horizon: in
         horizon=horizon,
         mesh=None,
     )
-    return {"return": traj.episode_return[0], "actions": traj.actions[0], "observations": traj.observations[0]}
+    actions, observations = cast(jax.Array, traj.actions), cast(jax.Array, traj.observations)  # record="full"
+    return {"return": traj.episode_return[0], "actions": actions[0], "observations": observations[0]}
 
 
 @pytree_dataclass
@@ -320,69 +321,12 @@ _cycle_jit = jax.jit(cycle, static_argnums=(2, 3))
 # host methods (scikit-learn regressors)
 
 
-@jax.jit
-def _host_reset(task, keys):
-    return jax.vmap(task.reset)(keys)
-
-
-@jax.jit
-def _host_observe(task, state):
-    return jax.vmap(task.observe)(state)
-
-
-@jax.jit
-def _host_step(task, state, action, run_keys, t, done, total):
-    """One masked step t of B episodes (the rollout engine's done / non-finite masking)."""
-    keys = jax.vmap(lambda k: jax.random.split(jax.random.fold_in(k, t))[1])(run_keys)
-    action = jnp.clip(action, task.action_low[None, :], task.action_high[None, :])
-    next_state, reward, terminated = jax.vmap(task.step)(keys, state, action)
-    finite = jnp.isfinite(reward) & jnp.all(jnp.isfinite(jax.vmap(task.observe)(next_state)), axis=-1)
-    active = ~done
-    keep = done | ~finite
-
-    def select(a, b):
-        return jnp.where(keep.reshape(keep.shape + (1,) * (a.ndim - 1)), a, b)
-
-    next_state = jax.tree.map(select, state, next_state)
-    reward = jnp.where(active & finite, reward, 0.0)
-    new_done = done | (active & (terminated | ~finite))
-    return next_state, reward, new_done, total + reward, active & ~finite, active & finite & terminated
-
-
-def _host_rollout(task, act_batch, params, solution, keys, horizon: int, rng, explore):
-    """Roll out B episodes with a host policy ``act_batch`` (obs (B, ds) -> (B, da)); ``explore`` (B,) bool.
-
-    Returns a :class:`~mpjax.types.Trajectory` (states None) with the rollout engine's masking.
-    """
-    from mpjax.types import Trajectory
-
-    b = keys.shape[0]
-    reset_keys, run_keys = jax.vmap(jax.random.split, out_axes=1)(keys)
-    state = _host_reset(task, reset_keys)
-    done = jnp.zeros((b,), bool)
-    total = jnp.zeros((b,), task.action_low.dtype)
-    nonfinite = terminated = jnp.zeros((b,), bool)
-    rec = {"observations": [], "actions": [], "rewards": [], "dones": []}
-    for t in range(horizon):
-        obs = _host_observe(task, state)
-        action = jnp.asarray(act_batch(params, solution, np.asarray(obs), rng, explore), task.action_low.dtype)
-        state, reward, done, total, bad, term = _host_step(task, state, action, run_keys, t, done, total)
-        action = jnp.clip(action, task.action_low[None, :], task.action_high[None, :])
-        nonfinite, terminated = nonfinite | bad, terminated | term
-        for name, v in (("observations", obs), ("actions", action), ("rewards", reward), ("dones", done)):
-            rec[name].append(v)
-    stacked = {k: jnp.stack(v, axis=1) for k, v in rec.items()}
-    return Trajectory(
-        states=None,
-        extras={},
-        episode_return=jnp.where(nonfinite, -jnp.inf, total),
-        terminal_reward=jnp.zeros_like(total),
-        length=jnp.sum(~jnp.concatenate([jnp.zeros((b, 1), bool), stacked["dones"][:, :-1]], 1), 1),
-        terminated=terminated,
-        nonfinite=nonfinite,
-        final_state=state,
-        **stacked,
-    )
+def _host_rollout(task, method: Method, params, solution, keys, horizon: int, rng, explore):
+    """B episodes of a host method through the engine's host driver; ``explore`` (B,) bool."""
+    act_batch = method.act_batch
+    if act_batch is None:
+        raise ValueError(f"method {method.name!r} has no act_batch: host rollouts need a host method")
+    return rollout_host(task, lambda obs, t: act_batch(params, solution, obs, rng, explore), keys, horizon=horizon)
 
 
 def run_host(task_fixed, task_random, method: Method, params, config: Config, key: Key) -> dict:
@@ -406,7 +350,7 @@ def run_host(task_fixed, task_random, method: Method, params, config: Config, ke
         n_f = 0 if last else config.n_fixed
         keys = jnp.concatenate([k_eval[None], kf[:n_f]])
         explore = np.arange(1 + n_f) > 0  # episode 0 evaluates (σ = 0, ε = 0)
-        tr = _host_rollout(task_fixed, method.act_batch, params, solution, keys, config.horizon, rng, explore)
+        tr = _host_rollout(task_fixed, method, params, solution, keys, config.horizon, rng, explore)
         ev = {"return": tr.episode_return[0], "actions": tr.actions[0], "observations": tr.observations[0]}
         metrics = ev | {"n_valid": data.valid.sum(), "nonfinite": ~jnp.isfinite(ev["return"])}
         if not last:
@@ -415,14 +359,7 @@ def run_host(task_fixed, task_random, method: Method, params, config: Config, ke
                 explore_r = np.ones(config.n_random, bool)
                 parts.append(
                     _host_rollout(
-                        task_random,
-                        method.act_batch,
-                        params,
-                        solution,
-                        kr[: config.n_random],
-                        config.horizon,
-                        rng,
-                        explore_r,
+                        task_random, method, params, solution, kr[: config.n_random], config.horizon, rng, explore_r
                     )
                 )
             for part, task in zip(parts, ([task_fixed] if n_f else []) + [task_random], strict=False):
