@@ -86,7 +86,7 @@ def _ours(n: int, generations: int, lazy_eigen: bool | None = None, driver: bool
         return state.mean
 
     def run_minimize(key):
-        return base.minimize(cmaes.METHOD, _sphere, key, x0, config, params, generations)
+        return base.minimize(key, cmaes.METHOD, _sphere, x0, config, params, generations)
 
     return (run_minimize if driver else run), config
 

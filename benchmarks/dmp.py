@@ -48,8 +48,8 @@ DT = 1e-3
 PEAK_GBS = {"h100": 3350.0, "h200": 4800.0}  # HBM3 SXM data-sheet bandwidths
 
 
-def _config(dims: int, basis: int, steps: int, solver: str) -> dmp.DMPConfig:
-    return dmp.DMPConfig(
+def _config(dims: int, basis: int, steps: int, solver: str) -> dmp.Config:
+    return dmp.Config(
         n_dims=dims, n_basis=basis, formulation="schaal", dt=DT, n_steps=steps, solver=solver, overlap=0.8
     )
 
@@ -63,9 +63,9 @@ def _problem(n: int, dims: int, basis: int, seed: int = 0):
     )
 
 
-def _batched_params(config, weights, y0, goal) -> dmp.DMPParams:
+def _batched_params(config, weights, y0, goal) -> dmp.Params:
     n = weights.shape[0]
-    return dmp.DMPParams(
+    return dmp.Params(
         weights=jnp.asarray(weights),
         y0=jnp.asarray(y0),
         goal=jnp.asarray(goal),

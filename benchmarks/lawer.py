@@ -92,7 +92,7 @@ def _on_cpu() -> bool:
 def _tree_iteration(data, repeats: int) -> Timing:
     config = ce_fqi.make_config("tree", 2, 1, 1)
     params = ce_fqi.default_params(config, [-5.0], [5.0])
-    return time_python(lambda: ce_fqi.fit(config, params, jax.random.PRNGKey(0), data), repeats=repeats, warmup=0)
+    return time_python(lambda: ce_fqi.fit(jax.random.PRNGKey(0), config, params, data), repeats=repeats, warmup=0)
 
 
 def _full_run_rows(quick: bool) -> list[dict]:
@@ -106,14 +106,14 @@ def _full_run_rows(quick: bool) -> list[dict]:
     walls = []
     for _ in range(2):
         t0 = time.perf_counter()
-        out = online.run(fixed, rand, method, lparams, cfg, jax.random.PRNGKey(0))
+        out = online.run(jax.random.PRNGKey(0), fixed, rand, method, lparams, cfg)
         walls.append(time.perf_counter() - t0)
     ours = Timing(max(walls[0] - walls[1], 0.0), (walls[1],))
     peer_s, peer_return = None, None
     if _on_cpu():  # on a GPU host the CE-Tree run (minutes of scikit-learn) is the CPU JSON's peer
         tree, tparams = exp.build(setting, "CE-Tree", mode, fixed, per_cycle=cfg.per_cycle)
         t0 = time.perf_counter()
-        peer_out = online.run(fixed, rand, tree, tparams, cfg, jax.random.PRNGKey(0))
+        peer_out = online.run(jax.random.PRNGKey(0), fixed, rand, tree, tparams, cfg)
         peer_s = time.perf_counter() - t0
         peer_return = float(peer_out["return"][-1])
     return [

@@ -59,11 +59,11 @@ def _ours_fn(task, horizon, baked: bool):
     """(fn, leading args) of mpjax's rollout: the task as an argument or compiled in."""
     if baked:
         compiled = ro.compile_rollout(task, replay, params_batched=True, horizon=horizon, record="summary", mesh=None)
-        return (lambda c, k: compiled(c, k).episode_return), ()
+        return (lambda c, k: compiled(k, c).episode_return), ()
 
     def run(task, controls, keys):
         out = ro.rollout_batch(
-            task, replay, controls, keys, params_batched=True, horizon=horizon, record="summary", mesh=None
+            keys, task, replay, controls, params_batched=True, horizon=horizon, record="summary", mesh=None
         )
         return out.episode_return
 

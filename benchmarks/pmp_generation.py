@@ -142,7 +142,7 @@ def _generation_fn(setup: Setup):
         return setup.evaluate(key, z, setup.problem)[0]
 
     def generation(carry, key):
-        return base.generation(method, objective, config, params, carry, key, bounds=box)
+        return base.generation(key, method, objective, config, params, carry, bounds=box)
 
     return generation
 
@@ -151,9 +151,9 @@ def _carries(setup: Setup, trials: int | None):
     method, config, params, _ = _search(setup)
     mean = jnp.asarray(setup.mean)
     if trials is None:
-        return base.start(method, jax.random.PRNGKey(0), mean, config, params)
+        return base.start(jax.random.PRNGKey(0), method, mean, config, params)
     keys = jax.random.split(jax.random.PRNGKey(0), trials)
-    return jax.vmap(lambda k: base.start(method, k, mean, config, params))(keys)
+    return jax.vmap(lambda k: base.start(k, method, mean, config, params))(keys)
 
 
 def _plan_stats(setup: Setup, carry, key) -> dict:

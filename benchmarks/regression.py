@@ -19,7 +19,7 @@ the peer's mean and log likelihood from ours (a check that the work is the same)
 of 21 runs for N ≤ 1000 (interleaved with tinygp), of 5 above.
 
 Add rows: adding one point to a GP of capacity N_max = 1000 that holds 999 points, by the
-rank-one Cholesky append (``GPConfig.update="rank_one"``, O(N²)) and by refactorisation
+rank-one Cholesky append (``gp.Config.update="rank_one"``, O(N²)) and by refactorisation
 (``"refactor"``, O(N³)); ``ratio`` = refactor time / append time (> 1: the append is faster).
 
 LWR rows come from :func:`benchmarks.regression_lwr.lwr_rows` when that module exists.
@@ -56,7 +56,7 @@ def _problem(n: int, d: int, dtype, seed: int = 0):
 
 
 def _ours(n: int, d: int):
-    config = gp.GPConfig(n_dims=d, capacity=n)
+    config = gp.Config(n_dims=d, capacity=n)
 
     def fn(params, x, y, xq):
         state = gp.condition(config, params, x, y)
@@ -181,7 +181,7 @@ def _add_rows(quick: bool) -> list[dict]:
                 params = gp.make_params(d, **HYPER, dtype=dtype)
                 timings = {}
                 for update in gp.UPDATES:
-                    config = gp.GPConfig(n_dims=d, capacity=cap, update=update)
+                    config = gp.Config(n_dims=d, capacity=cap, update=update)
                     state = gp.condition(config, params, x[:-1], y[:-1])
                     timings[update] = time_jax(
                         lambda s, xn, yn, config=config: gp.add(config, s, xn, yn),

@@ -110,7 +110,7 @@ def lwr_rows(quick: bool) -> list[dict]:
     for points in QUICK_POINTS if quick else POINTS:
         for dims in DIMS:
             x, y, q = _problem(m, points, dims, seed=points + dims)
-            config = lwr.LWRConfig(n_inputs=dims)
+            config = lwr.Config(n_inputs=dims)
             params = lwr.default_params(config, bandwidth=BANDWIDTH[dims], ridge=RIDGE)
             timing = time_jax(lambda x, y, q, c=config, p=params: lwr.predict(c, p, x, y, q), x, y, q)
             ours = np.asarray(lwr.predict(config, params, x, y, q[:PEER_QUERIES]))

@@ -41,7 +41,7 @@ def _ours(task_name: str, n_episodes: int, horizon: int | None):
 
     def batch(task, params, keys):  # the public entry point, on one device
         out = ro.rollout_batch(
-            task, policies.uniform_random, params, keys, horizon=horizon, record="summary", mesh=None
+            keys, task, policies.uniform_random, params, horizon=horizon, record="summary", mesh=None
         )
         return out.episode_return
 

@@ -161,7 +161,7 @@ def cmd_rollout(args: argparse.Namespace) -> int:
         for i in range(n_chunks):
             keys = ro.episode_keys(jax.random.fold_in(key, i), chunk)  # same size: no recompile
             t0 = time.perf_counter()
-            out = jax.block_until_ready(ro.rollout_batch(task, policy, params, keys, record="summary"))
+            out = jax.block_until_ready(ro.rollout_batch(keys, task, policy, params, record="summary"))
             if i == 0:
                 compile_s = time.perf_counter() - t0
             take = min(chunk, args.episodes - i * chunk)

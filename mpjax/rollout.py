@@ -39,6 +39,12 @@ A **policy** is either
   ``observe`` returned — True ends the episode *after* step t (it ran and counts). Neither
   sets ``terminated`` (the task's termination) nor ``nonfinite``.
 
+Argument order: the engine's entry points take the key first, as everything in mpjax that
+samples does (``rollout(key, task, policy, params)``, ``rollout_batch(keys, task, policy,
+params)``). The policy protocol keeps brax's and gymnasium's order, key last
+(``policy(params, obs, t, key)``, ``act(params, policy_state, obs, t, key)``), so that a plain
+``(params, obs)``-style controller reads naturally and existing brax policies fit.
+
 Either kind must be hashable and stable (a module-level function or a frozen dataclass
 instance, not a fresh lambda per call) because it is a static argument of the compiled
 rollout. At the end, ``Trajectory.policy_state`` is the stateful policy's final state
@@ -441,10 +447,10 @@ def _flat_task_axes(task: Task, task_axes: Any, n: int) -> tuple | None:
 
 
 def rollout(
+    key: Key,
     task: Task,
     policy: Policy,
     params: PyTree,
-    key: Key,
     *,
     horizon: int | None = None,
     record: Record = "full",
@@ -452,11 +458,11 @@ def rollout(
     """Roll out one episode.
 
     Args:
+      key: PRNG key of the episode (reset, policy and control noise).
       task: a :class:`~mpjax.types.Task` (e.g. ``tasks.registry.make("pendulum-swingup")``).
       policy: ``policy(params, obs (O,), t, key) -> action (A,)`` or ``(action, extras)``, or
         a :class:`StatefulPolicy` (module docstring).
       params: the policy's parameters (any pytree).
-      key: PRNG key of the episode (reset, policy and control noise).
       horizon: number of steps; the task's horizon by default.
       record: ``"full"`` (time-indexed fields) or ``"summary"`` (returns and lengths only).
 
@@ -481,10 +487,10 @@ def default_mesh() -> Mesh | None:
 
 
 def rollout_batch(
+    keys: jax.Array,
     task: Task,
     policy: Policy,
     params: PyTree,
-    keys: jax.Array,
     *,
     params_batched: bool | PyTree = False,
     horizon: int | None = None,
@@ -495,13 +501,13 @@ def rollout_batch(
     """Roll out B episodes in one compiled call, sharded over the local devices.
 
     Args:
+      keys: (B,) per-episode keys (see :func:`episode_keys`).
       task: the task (shared by all episodes; vmap over ``task.params`` for domain
         randomisation).
       policy: as in :func:`rollout`.
       params: policy parameters, shared by all episodes, or with a leading (B,) axis on
         every leaf when ``params_batched`` (one parameter vector per episode, as a
         population of a policy-search method).
-      keys: (B,) per-episode keys (see :func:`episode_keys`).
       params_batched: whether ``params`` carries the episode axis: a bool, or a pytree prefix
         of ``params`` with a bool per subtree (like ``jax.vmap``'s ``in_axes``; e.g.
         ``(True, False)`` for per-episode parameters and a shared hyperparameter).
@@ -624,7 +630,7 @@ class CompiledRollout:
     which makes MJX rollouts ~3x faster on the CPU (see BENCHMARKS.md, ``mjx-rollout``).
     Learners that roll out the same task every iteration should build one of these once.
 
-    Call it as ``compiled(params, keys) -> Trajectory`` (shapes as in :func:`rollout_batch`).
+    Call it as ``compiled(keys, params) -> Trajectory`` (shapes as in :func:`rollout_batch`).
     """
 
     def __init__(
@@ -652,7 +658,7 @@ class CompiledRollout:
         )
         self._compiled = jax.jit(lambda params, keys: body(params, keys))
 
-    def __call__(self, params: PyTree, keys: jax.Array) -> Trajectory:
+    def __call__(self, keys: jax.Array, params: PyTree) -> Trajectory:
         check_batch(params, keys, self.params_batched)
         run = lambda _task, params, keys: self._compiled(params, keys)  # noqa: E731
         return _run_batch(run, None, params, keys, self.params_batched, None, self.mesh)
@@ -664,10 +670,10 @@ def compile_rollout(task: Task, policy: Policy, **kwargs: Any) -> CompiledRollou
 
 
 def rollout_population(
+    keys: jax.Array,
     task: Task,
     policy: Policy,
     population: PyTree,
-    keys: jax.Array,
     *,
     horizon: int | None = None,
     record: Record = "summary",
@@ -679,10 +685,10 @@ def rollout_population(
     (noisy) episodes.
 
     Args:
-      task, policy, horizon, record, mesh: as in :func:`rollout_batch`.
-      population: policy parameters with a leading (λ,) axis on every leaf.
       keys: (λ, n) episode keys: ``episode_keys(key, λ * n).reshape(λ, n)`` for typed keys
         (``jax.random.key``), ``.reshape(λ, n, 2)`` for raw ``PRNGKey`` keys.
+      task, policy, horizon, record, mesh: as in :func:`rollout_batch`.
+      population: policy parameters with a leading (λ,) axis on every leaf.
 
     Returns:
       a :class:`~mpjax.types.Trajectory` whose leaves have leading axes (λ, n).
@@ -696,10 +702,10 @@ def rollout_population(
         raise ValueError(f"population needs a leading axis of size λ={lam} on every leaf; got {sizes}")
     flat_params = jax.tree.map(lambda x: jnp.repeat(x, n, axis=0), population)
     flat = rollout_batch(
+        keys.reshape(lam * n, *keys.shape[2:]),
         task,
         policy,
         flat_params,
-        keys.reshape(lam * n, *keys.shape[2:]),
         params_batched=True,
         horizon=horizon,
         record=record,
@@ -709,7 +715,7 @@ def rollout_population(
 
 
 @jax.jit
-def _host_begin(task: Task, keys: jax.Array) -> tuple[_Carry, jax.Array]:
+def _host_begin(keys: jax.Array, task: Task) -> tuple[_Carry, jax.Array]:
     """Reset B episodes: (carry, observations (B, O))."""
     carry = jax.vmap(lambda k: _init_carry(task, None, None, k))(keys)
     return carry, jax.vmap(task.observe)(carry.state)
@@ -733,9 +739,9 @@ def _host_finish(task: Task, carry: _Carry, steps: dict | None) -> Trajectory:
 
 
 def rollout_host(
+    keys: jax.Array,
     task: Task,
     act_batch: Callable[[np.ndarray, int], Any],
-    keys: jax.Array,
     *,
     horizon: int | None = None,
     record: Record = "full",
@@ -748,12 +754,12 @@ def rollout_host(
     that returns the same actions (without sharding).
 
     Args:
+      keys: (B,) per-episode keys (reset and environment noise, as in :func:`rollout_batch`).
       task: the task (shared by all episodes).
       act_batch: ``act_batch(observations (B, O) numpy array, t int) -> actions (B, A)``
         (array-like, cast to the task's dtype and clipped to its bounds). It is called at
         every step, also for episodes that have ended (their actions are recorded, not
         applied); host policies draw their own random numbers.
-      keys: (B,) per-episode keys (reset and environment noise, as in :func:`rollout_batch`).
       horizon: steps per episode; the task's horizon by default.
       record: ``"full"`` or ``"summary"``.
 
@@ -764,7 +770,7 @@ def rollout_host(
     horizon = check_rollout_args(task, record, horizon)
     keys = jnp.asarray(keys)
     shape = (check_batch(None, keys, False), task.spec.action_dim)
-    carry, obs = _host_begin(task, keys)
+    carry, obs = _host_begin(keys, task)
     steps = []
     for t in range(horizon):
         actions = jnp.asarray(act_batch(np.asarray(obs), t), task.action_low.dtype)

@@ -370,7 +370,7 @@ class MjxTask(TaskBase):
     # -- randomisation ------------------------------------------------------------------
     def randomized(self, fields: dict[str, Any]) -> tuple[MjxTask, PyTree]:
         """``(task, task_axes)`` with the named model fields batched (see :func:`randomize`);
-        pass both to ``rollout_batch(task, ..., task_axes=task_axes)``."""
+        pass both to ``rollout_batch(keys, task, ..., task_axes=task_axes)``."""
         model, model_axes = randomize(self.model, fields)
         task = dataclasses.replace(self, model=model)
         axes = dataclasses.replace(jax.tree.map(lambda _: None, self), model=model_axes)

@@ -5,7 +5,7 @@ state / context distribution and the seed's constants. It is a pytree: its ``con
 (static, hashable: sizes, dt, integrator, switches) is part of the tree structure and its
 ``params`` (physical constants, cost weights, bounds: arrays) are leaves, so
 
-    jax.vmap(lambda p: rollout(task.replace(params=p), ...))(batched_params)
+    jax.vmap(lambda p: rollout(key, task.replace(params=p), ...))(batched_params)
 
 is domain randomisation, and a jitted function taking a task recompiles only when the
 config changes. The protocol itself is :class:`mpjax.types.Task`; this module is what the

@@ -46,7 +46,7 @@ def main(argv: list[str]) -> None:
         time.sleep(args.delay)
         return learner_step(state, key)
 
-    run(step, initial_state(), jax.random.PRNGKey(42), options, config=CONFIG, eval_fn=evaluate)
+    run(jax.random.PRNGKey(42), step, initial_state(), options, config=CONFIG, eval_fn=evaluate)
 
 
 if __name__ == "__main__":

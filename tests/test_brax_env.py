@@ -45,5 +45,5 @@ def test_brax_es_trainer_runs_on_the_pendulum():
     def brax_policy(p, obs, t, key):
         return env._action(inference(obs, key)[0])
 
-    traj = ro.rollout(env.task, brax_policy, None, jax.random.PRNGKey(1), record="summary")
+    traj = ro.rollout(jax.random.PRNGKey(1), env.task, brax_policy, None, record="summary")
     assert float(traj.episode_return) == pytest.approx(progress[-1], rel=1e-4)

@@ -68,7 +68,7 @@ def linear_params(task, scale=0.3):
 def test_scan_equals_python_loop(name):
     task = registry.make(name, horizon=40)
     params = linear_params(task)
-    traj = ro.rollout(task, noisy_linear, params, jax.random.PRNGKey(3))
+    traj = ro.rollout(jax.random.PRNGKey(3), task, noisy_linear, params)
     states, actions, rewards, total, length = python_loop_rollout(task, noisy_linear, params, jax.random.PRNGKey(3))
     np.testing.assert_allclose(traj.states.x, states, rtol=2e-5, atol=1e-4)
     np.testing.assert_allclose(traj.actions, actions, rtol=2e-5, atol=1e-4)
@@ -80,7 +80,7 @@ def test_scan_equals_python_loop(name):
 
 def test_done_masking_semantics():
     task = registry.make("balance-4link", control_noise_std=0.0)
-    traj = ro.rollout(task, policies.constant, jnp.zeros(4), jax.random.PRNGKey(0))
+    traj = ro.rollout(jax.random.PRNGKey(0), task, policies.constant, jnp.zeros(4))
     n = int(traj.length)
     assert bool(traj.terminated) and 1 <= n < task.spec.horizon
     dones = np.asarray(traj.dones)
@@ -97,7 +97,7 @@ def test_done_masking_semantics():
 
 def test_nonfinite_episode_is_worst_not_poison():
     task = registry.make("pendulum-swingup")
-    traj = ro.rollout(task, nan_at_three, jnp.zeros(1), jax.random.PRNGKey(0))
+    traj = ro.rollout(jax.random.PRNGKey(0), task, nan_at_three, jnp.zeros(1))
     assert bool(traj.nonfinite) and not bool(traj.terminated)
     assert float(traj.episode_return) == -np.inf
     assert int(traj.length) == 4  # the failing step counts as executed
@@ -110,14 +110,14 @@ def test_batch_equals_single_and_params_batched():
     task = registry.make("via-point")
     keys = ro.episode_keys(jax.random.PRNGKey(1), 5)
     params = linear_params(task)
-    batch = ro.rollout_batch(task, noisy_linear, params, keys, mesh=None)
+    batch = ro.rollout_batch(keys, task, noisy_linear, params, mesh=None)
     assert batch.states.x.shape == (5, 50, 2) and batch.actions.shape == (5, 50, 1)
     for i in range(5):
-        one = ro.rollout(task, noisy_linear, params, keys[i])
+        one = ro.rollout(keys[i], task, noisy_linear, params)
         np.testing.assert_allclose(batch.states.x[i], one.states.x, rtol=1e-5, atol=1e-5)
         assert float(batch.episode_return[i]) == pytest.approx(float(one.episode_return), rel=1e-5)
     per_episode = jnp.arange(5, dtype=jnp.float32)[:, None]
-    out = ro.rollout_batch(task, policies.constant, per_episode, keys, params_batched=True, mesh=None)
+    out = ro.rollout_batch(keys, task, policies.constant, per_episode, params_batched=True, mesh=None)
     np.testing.assert_array_equal(out.actions[:, :, 0], np.repeat(np.arange(5)[:, None], 50, axis=1))
 
 
@@ -125,13 +125,13 @@ def test_population_of_parameters_times_noisy_episodes():
     task = registry.make("via-point", horizon=40)
     population = jnp.arange(3, dtype=jnp.float32)[:, None]  # λ = 3 constant accelerations
     keys = ro.episode_keys(jax.random.PRNGKey(2), 3 * 4).reshape(3, 4, -1)  # raw keys: (λ, n, 2)
-    out = ro.rollout_population(task, policies.constant, population, keys, record="full", mesh=None)
+    out = ro.rollout_population(keys, task, policies.constant, population, record="full", mesh=None)
     assert out.episode_return.shape == (3, 4) and out.actions.shape == (3, 4, 40, 1)
     np.testing.assert_array_equal(out.actions[:, :, 0, 0], np.repeat(np.arange(3)[:, None], 4, axis=1))
-    one = ro.rollout(task, policies.constant, population[1], keys[1, 2])
+    one = ro.rollout(keys[1, 2], task, policies.constant, population[1])
     assert float(out.episode_return[1, 2]) == pytest.approx(float(one.episode_return), rel=1e-5)
     with pytest.raises(ValueError, match="population needs a leading axis of size λ=3"):
-        ro.rollout_population(task, policies.constant, jnp.zeros((2, 1)), keys)
+        ro.rollout_population(keys, task, policies.constant, jnp.zeros((2, 1)))
 
 
 def test_compiled_rollout_equals_rollout_batch():
@@ -139,21 +139,21 @@ def test_compiled_rollout_equals_rollout_batch():
     params = policies.uniform_params(task)
     keys = ro.episode_keys(jax.random.PRNGKey(5), 6)
     compiled = ro.compile_rollout(task, policies.uniform_random, record="full", mesh=None)
-    a = compiled(params, keys)
-    b = ro.rollout_batch(task, policies.uniform_random, params, keys, record="full", mesh=None)
+    a = compiled(keys, params)
+    b = ro.rollout_batch(keys, task, policies.uniform_random, params, record="full", mesh=None)
     np.testing.assert_allclose(a.states.x, b.states.x, rtol=1e-5, atol=1e-5)
     np.testing.assert_array_equal(a.length, b.length)
     with pytest.raises(ValueError, match="leading axis of size B=6"):
-        ro.compile_rollout(task, policies.constant, params_batched=True, mesh=None)(jnp.zeros((5, 2)), keys)
+        ro.compile_rollout(task, policies.constant, params_batched=True, mesh=None)(keys, jnp.zeros((5, 2)))
 
 
 def test_no_recompilation_on_second_call():
     task = registry.make("acrobot-swingup", horizon=10)
     params = policies.uniform_params(task)
-    ro.rollout_batch(task, policies.uniform_random, params, ro.episode_keys(jax.random.PRNGKey(0), 8), mesh=None)
+    ro.rollout_batch(ro.episode_keys(jax.random.PRNGKey(0), 8), task, policies.uniform_random, params, mesh=None)
     size = ro._rollout_many._cache_size()
     task2 = registry.make("acrobot-swingup", horizon=10, c2=0.5)  # new params, same config
-    ro.rollout_batch(task2, policies.uniform_random, params, ro.episode_keys(jax.random.PRNGKey(1), 8), mesh=None)
+    ro.rollout_batch(ro.episode_keys(jax.random.PRNGKey(1), 8), task2, policies.uniform_random, params, mesh=None)
     assert ro._rollout_many._cache_size() == size
 
 
@@ -161,15 +161,15 @@ def test_value_errors():
     task = registry.make("pendulum-swingup")
     key = jax.random.PRNGKey(0)
     with pytest.raises(ValueError, match=r"policy action .* must have shape \(1,\)"):
-        ro.rollout(task, policies.constant, jnp.zeros(2), key)
+        ro.rollout(key, task, policies.constant, jnp.zeros(2))
     with pytest.raises(ValueError, match="record='everything'"):
-        ro.rollout(task, policies.constant, jnp.zeros(1), key, record="everything")
+        ro.rollout(key, task, policies.constant, jnp.zeros(1), record="everything")
     with pytest.raises(ValueError, match="horizon=0"):
-        ro.rollout(task, policies.constant, jnp.zeros(1), key, horizon=0)
+        ro.rollout(key, task, policies.constant, jnp.zeros(1), horizon=0)
     with pytest.raises(ValueError, match="params_batched=True needs a leading axis of size B=4"):
-        ro.rollout_batch(task, policies.constant, jnp.zeros((3, 1)), ro.episode_keys(key, 4), params_batched=True)
+        ro.rollout_batch(ro.episode_keys(key, 4), task, policies.constant, jnp.zeros((3, 1)), params_batched=True)
     with pytest.raises(ValueError, match="does not implement the Task protocol"):
-        ro.rollout("pendulum", policies.constant, jnp.zeros(1), key)
+        ro.rollout(key, "pendulum", policies.constant, jnp.zeros(1))
     with pytest.raises(ValueError, match="n_episodes=0"):
         ro.episode_keys(key, 0)
 
@@ -183,8 +183,8 @@ SHARDED_SCRIPT = textwrap.dedent("""
         task = registry.make(name, horizon=30)
         params = policies.uniform_params(task)
         keys = ro.episode_keys(jax.random.PRNGKey(7), 10)   # 10 is not a multiple of 4: padded
-        sharded = ro.rollout_batch(task, policies.uniform_random, params, keys)
-        plain = ro.rollout_batch(task, policies.uniform_random, params, keys, mesh=None)
+        sharded = ro.rollout_batch(keys, task, policies.uniform_random, params)
+        plain = ro.rollout_batch(keys, task, policies.uniform_random, params, mesh=None)
         for a, b in zip(jax.tree.leaves(sharded), jax.tree.leaves(plain)):
             a, b = np.asarray(a), np.asarray(b)
             if np.issubdtype(a.dtype, np.floating):
@@ -193,9 +193,9 @@ SHARDED_SCRIPT = textwrap.dedent("""
                 np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5)
             else:
                 np.testing.assert_array_equal(a, b)
-        compiled = ro.compile_rollout(task, policies.uniform_random, record="full")(params, keys)
+        compiled = ro.compile_rollout(task, policies.uniform_random, record="full")(keys, params)
         np.testing.assert_allclose(np.asarray(compiled.states.x), np.asarray(plain.states.x), rtol=1e-5, atol=1e-5)
-        big = ro.rollout_batch(task, policies.uniform_random, params, ro.episode_keys(jax.random.PRNGKey(7), 8))
+        big = ro.rollout_batch(ro.episode_keys(jax.random.PRNGKey(7), 8), task, policies.uniform_random, params)
         assert len(big.episode_return.sharding.device_set) == 4, big.episode_return.sharding
     print("OK")
 """)
@@ -261,7 +261,7 @@ def test_stateful_policy_carries_and_freezes_its_state():
     policy = IntegralPolicy(dt=task.spec.dt, n=2)
     params = (jnp.float32(-200.0), jnp.float32(5.0))  # positive feedback: it falls early
     key = jax.random.PRNGKey(3)
-    traj = ro.rollout(task, policy, params, key)
+    traj = ro.rollout(key, task, policy, params)
     actions, total, integrals = _integral_reference(task, policy, params, key)
     assert int(traj.length) < 120  # it fell: the policy state must stop with the episode
     np.testing.assert_allclose(traj.actions, actions, rtol=1e-5, atol=1e-5)
@@ -271,10 +271,10 @@ def test_stateful_policy_carries_and_freezes_its_state():
     assert np.all(frozen == frozen[0])  # unchanged after the end
     # batched and batched-params runs agree with the single episode
     keys = jnp.stack([key, jax.random.PRNGKey(4)])
-    batch = ro.rollout_batch(task, policy, params, keys)
+    batch = ro.rollout_batch(keys, task, policy, params)
     np.testing.assert_allclose(batch.actions[0], traj.actions, rtol=1e-6, atol=1e-6)
     per_episode = jax.tree.map(lambda x: jnp.stack([x, x]), params)
-    again = ro.rollout_batch(task, policy, per_episode, keys, params_batched=True, record="summary")
+    again = ro.rollout_batch(keys, task, policy, per_episode, params_batched=True, record="summary")
     np.testing.assert_allclose(again.episode_return, batch.episode_return, rtol=1e-6)
 
 
@@ -288,7 +288,7 @@ def test_stateful_policy_with_a_bad_act_is_a_value_error():
             return jnp.zeros(1), policy_state
 
     with pytest.raises(ValueError, match=r"must return \(action, policy_state, extras: dict\)"):
-        ro.rollout(registry.make("pendulum-swingup", horizon=3), TwoOutputs(), None, jax.random.PRNGKey(0))
+        ro.rollout(jax.random.PRNGKey(0), registry.make("pendulum-swingup", horizon=3), TwoOutputs(), None)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -323,8 +323,8 @@ def test_observe_and_stop_hooks():
     task = registry.make("pendulum-swingup", horizon=12)
     params = {"before": jnp.array([5, 99]), "after": jnp.array([99, 6])}  # stop before step 5 / after step 6
     keys = ro.episode_keys(jax.random.PRNGKey(0), 2)
-    traj = ro.rollout_batch(task, Budgeted(), params, keys, params_batched=True, mesh=None)
-    plain = ro.rollout_batch(task, policies.constant, jnp.full((1,), 0.5), keys, mesh=None)
+    traj = ro.rollout_batch(keys, task, Budgeted(), params, params_batched=True, mesh=None)
+    plain = ro.rollout_batch(keys, task, policies.constant, jnp.full((1,), 0.5), mesh=None)
     np.testing.assert_array_equal(traj.length, [5, 7])  # step 5 did not run; step 6 ran, then the end
     np.testing.assert_array_equal(traj.dones, np.arange(12)[None] >= np.array([[5], [6]]))
     assert not traj.terminated.any() and not traj.nonfinite.any()
@@ -355,13 +355,13 @@ def test_host_driven_rollout_equals_rollout_batch():
     task = registry.make("balance-2link", horizon=40)
     gains, nan_from = jnp.array([0.0, 2000.0, 0.0]), jnp.array([99, 99, 3])  # 1 falls, 2 turns non-finite
     keys = ro.episode_keys(jax.random.PRNGKey(1), 3)
-    want = ro.rollout_batch(task, gain_or_nan, (gains, nan_from), keys, params_batched=True, mesh=None)
+    want = ro.rollout_batch(keys, task, gain_or_nan, (gains, nan_from), params_batched=True, mesh=None)
 
     def act_batch(obs, t):  # the same policy on the host (numpy)
         u = np.asarray(gains)[:, None] * obs[:, :2]
         return np.where(t >= np.asarray(nan_from)[:, None], np.nan, u)
 
-    got = ro.rollout_host(task, act_batch, keys)
+    got = ro.rollout_host(keys, task, act_batch)
     assert bool(want.terminated[1]) and int(want.length[1]) < 40
     assert bool(want.nonfinite[2]) and int(want.length[2]) == 4  # the failing step counts
     for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
@@ -370,4 +370,4 @@ def test_host_driven_rollout_equals_rollout_batch():
         else:
             np.testing.assert_array_equal(a, b)
     with pytest.raises(ValueError, match=r"must have shape \(3, 2\)"):
-        ro.rollout_host(task, lambda obs, t: np.zeros((3, 1)), keys, horizon=2)
+        ro.rollout_host(keys, task, lambda obs, t: np.zeros((3, 1)), horizon=2)

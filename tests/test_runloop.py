@@ -18,9 +18,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def _run_in_process(run_dir, iterations, resume=False, eval_only=False, config=job.CONFIG):
     return run(
+        jax.random.PRNGKey(42),
         job.learner_step,
         job.initial_state(),
-        jax.random.PRNGKey(42),
         RunOptions(run_dir, iterations, checkpoint_every=5, resume=resume, eval_only=eval_only, progress=False),
         config=config,
         eval_fn=job.evaluate,

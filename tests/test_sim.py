@@ -78,10 +78,10 @@ def test_domain_randomisation_batches_only_the_fields_asked():
     assert len(batched_leaves) == 1
     keys = ro.episode_keys(jax.random.PRNGKey(0), 3)
     params = jnp.full((1,), 2.0)
-    out = ro.rollout_batch(batched, policies.constant, params, keys, task_axes=axes, mesh=None)
+    out = ro.rollout_batch(keys, batched, policies.constant, params, task_axes=axes, mesh=None)
     for i in range(3):
         single = task.replace(model=task.model.replace(body_mass=masses[i]))
-        one = ro.rollout(single, policies.constant, params, keys[i])
+        one = ro.rollout(keys[i], single, policies.constant, params)
         np.testing.assert_allclose(out.states.x[i], one.states.x, rtol=1e-5, atol=1e-5)
     assert not np.allclose(out.states.x[0], out.states.x[1])
     with pytest.raises(ValueError, match="no field 'body_weight'"):
@@ -93,10 +93,10 @@ def test_domain_randomisation_batches_only_the_fields_asked():
 def test_mjx_tasks_roll_out_and_record_compact_states():
     task = registry.make("pendulum-swingup-mjx", horizon=20)
     out = ro.rollout_batch(
+        ro.episode_keys(jax.random.PRNGKey(0), 4),
         task,
         policies.uniform_random,
         policies.uniform_params(task),
-        ro.episode_keys(jax.random.PRNGKey(0), 4),
         mesh=None,
     )
     assert out.states.x.shape == (4, 20, 2) and out.observations.shape == (4, 20, 2)

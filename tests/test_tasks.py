@@ -45,8 +45,8 @@ def test_float32_episodes_through_the_demo_program(name):
     n = DEMO_QUICK["mjx_episodes"] if spec.backend == "mjx" else DEMO_QUICK["episodes"]
     keys = jax.random.split(jax.random.PRNGKey(0), n)
     _, params = study.study_policy("random", task)
-    compiled, _ = study.compile_full_rollout(task, params, keys)
-    traj = compiled(task, params, keys)
+    compiled, _ = study.compile_full_rollout(keys, task, params)
+    traj = compiled(keys, task, params)
     T, f32 = spec.horizon, jnp.dtype("float32")
     assert traj.states.x.shape == (n, T, spec.state_dim) and traj.states.x.dtype == f32
     assert traj.states.context.shape == (n, T, spec.context_dim)

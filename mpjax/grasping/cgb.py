@@ -350,9 +350,9 @@ class Config:
         check_choice("cgb.Config.gp_update", self.gp_update, gp_lib.UPDATES)
 
     @property
-    def gp(self) -> gp_lib.GPConfig:
-        """The :class:`mpjax.regression.gp.GPConfig` of the reward model."""
-        return gp_lib.GPConfig(n_dims=self.n_dims, capacity=self.capacity, update=self.gp_update)
+    def gp(self) -> gp_lib.Config:
+        """The :class:`mpjax.regression.gp.Config` of the reward model."""
+        return gp_lib.Config(n_dims=self.n_dims, capacity=self.capacity, update=self.gp_update)
 
     @property
     def factors(self) -> tuple[float, ...]:
@@ -391,7 +391,7 @@ class Params:
 
     low: jax.Array
     high: jax.Array
-    gp: gp_lib.GPParams
+    gp: gp_lib.Params
     exploration: jax.Array
     nonfinite_reward: jax.Array
 
@@ -407,7 +407,7 @@ class State:
         ``ask`` needs it ≥ 1 inside ``jit``.
     """
 
-    gp: gp_lib.GPState
+    gp: gp_lib.State
     nonfinite: jax.Array
     min_count: int = static_field(default=0)
 
@@ -438,7 +438,7 @@ class Model:
       low, high: (d,) the box.
     """
 
-    gp: gp_lib.GPState
+    gp: gp_lib.State
     lengthscale: jax.Array
     eta: jax.Array
     eta_outer: jax.Array

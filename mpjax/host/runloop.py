@@ -227,9 +227,9 @@ def _from_json(value: Any) -> Any:
 
 
 def run(
+    key: Key,
     step_fn: StepFn,
     init_state: PyTree,
-    key: Key,
     options: RunOptions,
     *,
     config: dict | None = None,
@@ -238,9 +238,9 @@ def run(
     """Iterate ``state, metrics = step_fn(state, subkey)`` with logging and checkpoints.
 
     Args:
+      key: the run's PRNG key; iteration i uses the i-th split of it.
       step_fn: one learner iteration, ideally jitted: ``(state, key) -> (state, metrics)``.
       init_state: the learner state at iteration 0 (also the template for restoring).
-      key: the run's PRNG key; iteration i uses the i-th split of it.
       options: :class:`RunOptions`.
       config: JSON-serialisable run configuration, stored with every checkpoint; a resumed
         run must have the same config.

@@ -100,29 +100,29 @@ def _signature(tree: Any) -> Any:
     return treedef, tuple((np.shape(x), jnp.result_type(x), getattr(x, "weak_type", False)) for x in leaves)
 
 
-def compile_full_rollout(task: Task, params: Any, keys: jax.Array) -> tuple[Any, float]:
-    """The program ``(task, params, keys) -> rollout_batch(task, uniform_random, params, keys,
+def compile_full_rollout(keys: jax.Array, task: Task, params: Any) -> tuple[Any, float]:
+    """The program ``(keys, task, params) -> rollout_batch(keys, task, uniform_random, params,
     record="full")``, compiled ahead of time once per argument structure and shape in this
     process.
 
     Args:
+      keys: (B,) episode keys.
       task: the task (an argument of the program, not a constant).
       params: ``(low (A,), high (A,))`` of :func:`mpjax.policies.uniform_random`.
-      keys: (B,) episode keys.
 
     Returns:
-      ``(compiled, compile_s)``: call ``compiled(task, params, keys)`` for the
+      ``(compiled, compile_s)``: call ``compiled(keys, task, params)`` for the
       :class:`~mpjax.types.Trajectory` (leading axis B, time-indexed fields (B, T, ...));
       ``compile_s`` is the time its compilation took when it was first compiled.
     """
 
-    def run(task_, params_, keys_):
-        return ro.rollout_batch(task_, policies.uniform_random, params_, keys_, record="full", mesh=None)
+    def run(keys_, task_, params_):
+        return ro.rollout_batch(keys_, task_, policies.uniform_random, params_, record="full", mesh=None)
 
-    signature = _signature((task, params, keys))
+    signature = _signature((keys, task, params))
     if signature not in _COMPILED:
         t0 = time.perf_counter()
-        compiled = jax.jit(run).lower(task, params, keys).compile()
+        compiled = jax.jit(run).lower(keys, task, params).compile()
         _COMPILED[signature] = (compiled, time.perf_counter() - t0)
     return _COMPILED[signature]
 
@@ -167,9 +167,9 @@ def rollout_study(
         keys = ro.episode_keys(jax.random.fold_in(root, index), episodes)
         for pol_name in policy_names:
             _, params = study_policy(pol_name, task)
-            compiled, compile_s = compile_full_rollout(task, params, keys)
+            compiled, compile_s = compile_full_rollout(keys, task, params)
             t0 = time.perf_counter()
-            traj = jax.block_until_ready(compiled(task, params, keys))
+            traj = jax.block_until_ready(compiled(keys, task, params))
             run_s = time.perf_counter() - t0
             kind = panel_kind(task)
             rows.append(

@@ -43,7 +43,7 @@ Design (**chosen** where the texts are silent; spec §5 items 15–17):
 * **Basis functions.** Centres equally spaced in the range of the phase over the movement,
   s ∈ [exp(−α_s T Δt / τ), 1] (the thesis: "equally spaced in the range of s"), widths such that
   neighbours cross at 0.5 (:data:`OVERLAP`; σ_i² is not given; :func:`make_setup` passes it
-  unless ``overlap=`` is given, :class:`~mpjax.primitives.dmp.DMPConfig` defaults to
+  unless ``overlap=`` is given, :class:`~mpjax.primitives.dmp.Config` defaults to
   movement_primitives' 0.8). With both presets s(T) = e⁻⁵, so the last centres
   sit where s ≈ 0 and need large weights (thesis §8.8 on PI²). ``centers="time"`` (equally
   spaced in time) is offered: on the via-point task only two phase-spaced centres cover
@@ -115,7 +115,7 @@ OVERLAP = 0.5  # neighbouring basis functions cross at 0.5 (module docstring, "B
 
 
 @config_dataclass
-class BaselineConfig:
+class Config:
     """Static description of the DMP baseline.
 
     Attributes:
@@ -129,7 +129,7 @@ class BaselineConfig:
       gain_low, gain_high: k_pos, k_vel ∈ [gain_low, gain_high] (Table 8.3: [0, 100]).
     """
 
-    dmp: dmp.DMPConfig
+    dmp: dmp.Config
     controller: str = "acceleration"
     feedforward: bool = False
     id_config: tracking.ConstrainedIDConfig = tracking.ConstrainedIDConfig()
@@ -138,21 +138,21 @@ class BaselineConfig:
     gain_high: float = GAIN_BOUNDS[1]
 
     def __post_init__(self):
-        if not isinstance(self.dmp, dmp.DMPConfig):
-            raise ValueError(f"BaselineConfig.dmp={self.dmp!r} must be a DMPConfig")
+        if not isinstance(self.dmp, dmp.Config):
+            raise ValueError(f"dmp_baseline.Config.dmp={self.dmp!r} must be a dmp.Config")
         if self.controller not in CONTROLLERS:
             raise ValueError(
-                f"BaselineConfig.controller={self.controller!r} is not known; allowed: {', '.join(CONTROLLERS)}"
+                f"dmp_baseline.Config.controller={self.controller!r} is not known; allowed: {', '.join(CONTROLLERS)}"
             )
         if not isinstance(self.feedforward, bool | np.bool_):
-            raise ValueError(f"BaselineConfig.feedforward={self.feedforward!r} must be True or False")
+            raise ValueError(f"dmp_baseline.Config.feedforward={self.feedforward!r} must be True or False")
         if not isinstance(self.id_config, tracking.ConstrainedIDConfig):
-            raise ValueError(f"BaselineConfig.id_config={self.id_config!r} must be a ConstrainedIDConfig")
+            raise ValueError(f"dmp_baseline.Config.id_config={self.id_config!r} must be a ConstrainedIDConfig")
         if not (math.isfinite(self.weight_bound) and self.weight_bound > 0):
-            raise ValueError(f"BaselineConfig.weight_bound={self.weight_bound!r} must be positive and finite")
+            raise ValueError(f"dmp_baseline.Config.weight_bound={self.weight_bound!r} must be positive and finite")
         if not (math.isfinite(self.gain_low) and math.isfinite(self.gain_high) and 0 <= self.gain_low < self.gain_high):
             raise ValueError(
-                f"BaselineConfig gain bounds [{self.gain_low!r}, {self.gain_high!r}] must be finite with "
+                f"Config gain bounds [{self.gain_low!r}, {self.gain_high!r}] must be finite with "
                 "0 ≤ gain_low < gain_high"
             )
 
@@ -178,17 +178,17 @@ class BaselineConfig:
 
 
 @pytree_dataclass
-class BaselineParams:
+class Params:
     """What the baseline may sweep or vmap besides θ.
 
     Attributes:
-      dmp: :class:`~mpjax.primitives.dmp.DMPParams` with the start y₀ (D,), goal g (D,) and τ ();
+      dmp: :class:`~mpjax.primitives.dmp.Params` with the start y₀ (D,), goal g (D,) and τ ();
         its weights are ignored (θ supplies them).
       model: the chain model used by the constrained inverse dynamics (the task's true model),
         or ``None`` for the ``"acceleration"`` controller.
     """
 
-    dmp: dmp.DMPParams
+    dmp: dmp.Params
     model: nlink.ChainParams | None = None
 
 
@@ -259,7 +259,7 @@ def make_setup(
     centers: str = "phase",
     horizon: int | None = None,
     **dmp_overrides: Any,
-) -> tuple[BaselineConfig, BaselineParams]:
+) -> tuple[Config, Params]:
     """The baseline's config and params for ``task`` (module docstring).
 
     Args:
@@ -273,7 +273,7 @@ def make_setup(
       id_config: constrained-ID settings; default ``ConstrainedIDConfig()`` (25 gradient iterations).
       centers: basis-centre placement, ``"phase"`` (thesis) or ``"time"``.
       horizon: steps T the trajectory covers; default the task's horizon.
-      **dmp_overrides: further :class:`~mpjax.primitives.dmp.DMPConfig` fields (``n_basis``,
+      **dmp_overrides: further :class:`~mpjax.primitives.dmp.Config` fields (``n_basis``,
         ``phase_end``, ``overlap``, ``tau``, ...).
 
     Returns:
@@ -303,21 +303,21 @@ def make_setup(
     tau = float(fields.pop("tau", dmp.PRESETS.get(name, {}).get("tau", 1.0)))
     alpha_x = float(fields.get("alpha_x", dmp.PRESETS.get(name, {}).get("alpha_x", 1.0)))
     fields.setdefault("phase_end", math.exp(-alpha_x * horizon * spec.dt / tau))  # s at the end
-    fields.setdefault("overlap", OVERLAP)  # not DMPConfig's default 0.8 (module docstring)
+    fields.setdefault("overlap", OVERLAP)  # not dmp.Config's default 0.8 (module docstring)
     fields.update(dt=spec.dt, n_steps=horizon, solver=fields.get("solver", "linear"), centers=centers)
     dmp_config, tau = dmp.preset(name, d, tau=tau, **fields)
     dtype = task.action_low.dtype
     y0 = start_posture(task) if y0 is None else y0
     goal = task_goal(task) if goal is None else goal
     dmp_params = dmp.make_params(dmp_config, jnp.zeros((d, dmp_config.n_basis), dtype), y0, goal, tau=tau)
-    config = BaselineConfig(
+    config = Config(
         dmp=dmp_config,
         controller=controller,
         feedforward=feedforward,
         id_config=tracking.ConstrainedIDConfig() if id_config is None else id_config,
     )
     model = task.params.chain if controller == "constrained_id" else None
-    return config, BaselineParams(dmp=dmp_params, model=model)
+    return config, Params(dmp=dmp_params, model=model)
 
 
 def exploration_rate(task: Task | str) -> float:
@@ -332,7 +332,7 @@ def exploration_rate(task: Task | str) -> float:
 # θ, its bounds and the normalised search vector z
 
 
-def bounds(config: BaselineConfig) -> tuple[np.ndarray, np.ndarray]:
+def bounds(config: Config) -> tuple[np.ndarray, np.ndarray]:
     """(low (n,), high (n,)) of θ = [w, k_pos, k_vel] (Table 8.3)."""
     nw, d = config.n_weights, config.n_dims
     low = np.concatenate([np.full(nw, -config.weight_bound), np.full(2 * d, config.gain_low)])
@@ -340,18 +340,18 @@ def bounds(config: BaselineConfig) -> tuple[np.ndarray, np.ndarray]:
     return low, high
 
 
-def search_bounds(config: BaselineConfig, mode: str = "clip") -> base.Bounds:
+def search_bounds(config: Config, mode: str = "clip") -> base.Bounds:
     """The unit box [0, 1]ⁿ of z for :func:`mpjax.search.base.run` (``mode``: see ``base.make_bounds``)."""
     return base.make_bounds(0.0, 1.0, mode=mode, n=config.n_params)
 
 
-def theta_box(config: BaselineConfig, dtype: Any = jnp.float32) -> Box:
+def theta_box(config: Config, dtype: Any = jnp.float32) -> Box:
     """The box of θ = [w, k_pos, k_vel] (Table 8.3, :func:`bounds`) as a :class:`~mpjax.params.Box` of ``dtype``."""
     low, high = bounds(config)
     return make_box(low, high, dtype=dtype)
 
 
-def theta_layout(config: BaselineConfig, dtype: Any = jnp.float32) -> Layout:
+def theta_layout(config: Config, dtype: Any = jnp.float32) -> Layout:
     """The :class:`~mpjax.params.Layout` of θ: (weights (D, K), k_pos (D,), k_vel (D,)), KD + 2D entries."""
     d, k = config.n_dims, config.n_basis
     return layout(tuple(jax.ShapeDtypeStruct(s, dtype) for s in ((d, k), (d,), (d,))))
@@ -366,14 +366,14 @@ def _float_dtype(x: jax.Array) -> Any:
     return x.dtype if jnp.issubdtype(x.dtype, jnp.floating) else jnp.float32
 
 
-def from_normalized(config: BaselineConfig, z: ArrayLike) -> jax.Array:
+def from_normalized(config: Config, z: ArrayLike) -> jax.Array:
     """θ = low + z ⊙ (high − low) for z (..., n) → (..., n). No clipping (the drivers repair z)."""
     z = jnp.asarray(z)
     _check_last("z", z, config.n_params)
     return theta_box(config, _float_dtype(z)).from_unit(z)
 
 
-def to_normalized(config: BaselineConfig, theta: ArrayLike) -> jax.Array:
+def to_normalized(config: Config, theta: ArrayLike) -> jax.Array:
     """z = (θ − low) / (high − low) for θ (..., n) → (..., n), the inverse of :func:`from_normalized`."""
     theta = jnp.asarray(theta)
     _check_last("theta", theta, config.n_params)
@@ -381,7 +381,7 @@ def to_normalized(config: BaselineConfig, theta: ArrayLike) -> jax.Array:
     return theta_box(config, dtype).to_unit(theta.astype(dtype))
 
 
-def split(config: BaselineConfig, theta: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+def split(config: Config, theta: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
     """θ (n,) → (weights (D, K), k_pos (D,), k_vel (D,)) (:func:`theta_layout`)."""
     theta = jnp.asarray(theta)
     if theta.shape != (config.n_params,):
@@ -389,7 +389,7 @@ def split(config: BaselineConfig, theta: jax.Array) -> tuple[jax.Array, jax.Arra
     return theta_layout(config, theta.dtype).unravel(theta)
 
 
-def join(config: BaselineConfig, weights: ArrayLike, k_pos: ArrayLike, k_vel: ArrayLike) -> jax.Array:
+def join(config: Config, weights: ArrayLike, k_pos: ArrayLike, k_vel: ArrayLike) -> jax.Array:
     """(weights (D, K), k_pos () or (D,), k_vel () or (D,)) → θ (n,) (:func:`theta_layout`)."""
     d = config.n_dims
     weights = jnp.asarray(weights)
@@ -400,7 +400,7 @@ def join(config: BaselineConfig, weights: ArrayLike, k_pos: ArrayLike, k_vel: Ar
     return theta_layout(config, dtype).ravel((weights.astype(dtype), *gains))
 
 
-def initial_mean(config: BaselineConfig, dtype=jnp.float32) -> jax.Array:
+def initial_mean(config: Config, dtype=jnp.float32) -> jax.Array:
     """z₀ (n,): the box centre, w = 0 and k_pos = k_vel = (gain_low + gain_high)/2 (module docstring)."""
     return jnp.full((config.n_params,), 0.5, dtype)
 
@@ -410,7 +410,7 @@ def initial_mean(config: BaselineConfig, dtype=jnp.float32) -> jax.Array:
 
 
 def desired_trajectory(
-    config: BaselineConfig, params: BaselineParams, weights: jax.Array
+    config: Config, params: Params, weights: jax.Array
 ) -> tuple[jax.Array, jax.Array, jax.Array | None]:
     """The DMP's (y, ẏ, ÿ) on t_n = n Δt, n = 0 … T, for one set of weights.
 
@@ -431,7 +431,7 @@ def desired_trajectory(
     return traj.y, traj.yd, ydd
 
 
-def policy_params(config: BaselineConfig, params: BaselineParams, theta: jax.Array) -> TrackingParams:
+def policy_params(config: Config, params: Params, theta: jax.Array) -> TrackingParams:
     """:class:`TrackingParams` of one θ (n,): its precomputed trajectory and gains (vmap for a population)."""
     weights, k_pos, k_vel = split(config, theta)
     y, yd, ydd = desired_trajectory(config, params, weights)
@@ -457,7 +457,7 @@ class TrackingPolicy:
 
     Attributes:
       n_dims: D.
-      controller, id_config: as :class:`BaselineConfig`.
+      controller, id_config: as :class:`Config`.
     """
 
     n_dims: int
@@ -474,16 +474,16 @@ class TrackingPolicy:
         return control(self.controller, self.id_config, params.model, q, qd, qdd_des)
 
 
-def policy(config: BaselineConfig) -> TrackingPolicy:
+def policy(config: Config) -> TrackingPolicy:
     """The :class:`TrackingPolicy` of ``config`` (hashable: a static argument of the rollout)."""
     return TrackingPolicy(n_dims=config.n_dims, controller=config.controller, id_config=config.id_config)
 
 
-def _check_fit(task: Task, config: BaselineConfig, horizon: int | None) -> int:
+def _check_fit(task: Task, config: Config, horizon: int | None) -> int:
     _check_task(task, config.n_dims)
     horizon = ro.check_rollout_args(task, "summary", horizon)
     if abs(task.spec.dt - config.dmp.dt) > 1e-12 * max(1.0, task.spec.dt):
-        raise ValueError(f"DMPConfig.dt={config.dmp.dt!r} must equal the task's dt={task.spec.dt!r}")
+        raise ValueError(f"dmp.Config.dt={config.dmp.dt!r} must equal the task's dt={task.spec.dt!r}")
     if horizon > config.dmp.n_steps:
         raise ValueError(
             f"horizon={horizon} exceeds the DMP trajectory's n_steps={config.dmp.n_steps}; build the setup with "
@@ -494,8 +494,8 @@ def _check_fit(task: Task, config: BaselineConfig, horizon: int | None) -> int:
 
 def make_evaluate(
     task: Task,
-    config: BaselineConfig,
-    params: BaselineParams,
+    config: Config,
+    params: Params,
     n_rollouts: int = 1,
     *,
     normalized: bool = True,
@@ -536,7 +536,7 @@ def make_evaluate(
         population = jax.vmap(policy_params, in_axes=(None, None, 0))(config, params, theta)
         keys = ro.episode_keys(key, lam * n_rollouts)
         keys = keys.reshape(lam, n_rollouts, *keys.shape[1:])
-        traj = ro.rollout_population(task, pol, population, keys, horizon=horizon, record="summary", mesh=mesh)
+        traj = ro.rollout_population(keys, task, pol, population, horizon=horizon, record="summary", mesh=mesh)
         cost = -traj.episode_return.astype(samples.dtype)  # (λ, n_rollouts); +inf where non-finite
         cost = jnp.where(jnp.isnan(cost), jnp.inf, cost)
         return jnp.mean(cost, axis=1)
@@ -545,11 +545,11 @@ def make_evaluate(
 
 
 def rollouts(
-    task: Task,
-    config: BaselineConfig,
-    params: BaselineParams,
-    theta: jax.Array,
     key: Key,
+    task: Task,
+    config: Config,
+    params: Params,
+    theta: jax.Array,
     n_rollouts: int,
     *,
     horizon: int | None = None,
@@ -564,7 +564,7 @@ def rollouts(
     horizon = _check_fit(task, config, horizon)
     tp = policy_params(config, params, jnp.asarray(theta))
     return ro.rollout_batch(
-        task, policy(config), tp, ro.episode_keys(key, n_rollouts), horizon=horizon, record=record, mesh=mesh
+        ro.episode_keys(key, n_rollouts), task, policy(config), tp, horizon=horizon, record=record, mesh=mesh
     )
 
 
@@ -614,7 +614,7 @@ class TrackedDMPFeatures:
     def check_task(self, task: Task) -> None:
         _check_task(task, self.n_dims)
         if abs(task.spec.dt - self.dt) > 1e-12 * max(1.0, task.spec.dt):
-            raise ValueError(f"DMPConfig.dt={self.dt!r} must equal the task's dt={task.spec.dt!r}")
+            raise ValueError(f"dmp.Config.dt={self.dt!r} must equal the task's dt={task.spec.dt!r}")
         if task.spec.horizon > self.n_steps:
             raise ValueError(f"the task's horizon={task.spec.horizon} exceeds the DMP's n_steps={self.n_steps}")
 
@@ -634,7 +634,7 @@ class TrackedDMPPolicy(step_based.LinearGaussianPolicy):
     (features, noise, grad_log) are those of the linear-Gaussian part.
 
     Attributes (besides the parent's ``features``, ``noise``, ``hold``):
-      controller, id_config: as :class:`BaselineConfig`.
+      controller, id_config: as :class:`Config`.
     """
 
     controller: str = "acceleration"
@@ -655,7 +655,7 @@ class TrackedDMPPolicy(step_based.LinearGaussianPolicy):
         return u if extras is None else (u, extras)
 
 
-def step_aux(config: BaselineConfig, params: BaselineParams, k_pos=PI2_GAINS[0], k_vel=PI2_GAINS[1]) -> StepAux:
+def step_aux(config: Config, params: Params, k_pos=PI2_GAINS[0], k_vel=PI2_GAINS[1]) -> StepAux:
     """The :class:`StepAux` of the tracked DMP with fixed gains (() or (D,) each).
 
     The Jacobians J = ∂(y, ẏ, ÿ)/∂w of the closed-form trajectory are exact (it is linear in w).
@@ -683,7 +683,7 @@ def step_aux(config: BaselineConfig, params: BaselineParams, k_pos=PI2_GAINS[0],
 _step_aux = jax.jit(step_aux, static_argnums=0)  # one compiled call instead of an eager Jacobian
 
 
-def pi2_policy(config: BaselineConfig, noise: str = "parameter", hold: str = "episode") -> TrackedDMPPolicy:
+def pi2_policy(config: Config, noise: str = "parameter", hold: str = "episode") -> TrackedDMPPolicy:
     """The :class:`TrackedDMPPolicy` of ``config`` (PI²: parameter noise held per episode)."""
     features = TrackedDMPFeatures(
         n_dims=config.n_dims, n_basis=config.n_basis, dt=config.dmp.dt, n_steps=config.dmp.n_steps
@@ -693,15 +693,15 @@ def pi2_policy(config: BaselineConfig, noise: str = "parameter", hold: str = "ep
     )
 
 
-def pi2_sigma(task: Task | str, config: BaselineConfig) -> float:
+def pi2_sigma(task: Task | str, config: Config) -> float:
     """Default exploration std of w: the CMA exploration rate times the width 2·weight_bound of w's box."""
     return exploration_rate(task) * 2.0 * config.weight_bound
 
 
 def make_pi2_evaluate(
     task: Task,
-    config: BaselineConfig,
-    params: BaselineParams,
+    config: Config,
+    params: Params,
     sigma=None,
     *,
     k_pos=PI2_GAINS[0],
@@ -735,12 +735,12 @@ def make_pi2_evaluate(
     return step_based.make_evaluate(task, pi2_policy(config, hold=hold), aux, sigma, horizon=horizon, mesh=mesh)
 
 
-def pi2_initial_mean(config: BaselineConfig, dtype=jnp.float32) -> jax.Array:
+def pi2_initial_mean(config: Config, dtype=jnp.float32) -> jax.Array:
     """w₀ = 0 (D·K,): the DMP learned from scratch."""
     return jnp.zeros((config.n_weights,), dtype)
 
 
-def weight_bounds(config: BaselineConfig, mode: str = "clip") -> base.Bounds:
+def weight_bounds(config: Config, mode: str = "clip") -> base.Bounds:
     """The box of w alone, [−weight_bound, weight_bound]^{D·K} (Table 8.3), for PI²'s driver."""
     return base.make_bounds(-config.weight_bound, config.weight_bound, mode=mode, n=config.n_weights)
 
@@ -750,8 +750,8 @@ __all__ = [
     "EXPLORATION_RATE",
     "OVERLAP",
     "PI2_GAINS",
-    "BaselineConfig",
-    "BaselineParams",
+    "Config",
+    "Params",
     "StepAux",
     "TrackedDMPFeatures",
     "TrackedDMPPolicy",

@@ -443,7 +443,7 @@ def make_evaluate(
         plans = jax.vmap(one)(thetas)
         keys = ro.episode_keys(key, lam * n_rollouts)
         keys = keys.reshape(lam, n_rollouts, *keys.shape[1:])
-        traj = ro.rollout_population(task, aico.controller_policy, plans.controller, keys, record=record, mesh=mesh)
+        traj = ro.rollout_population(keys, task, aico.controller_policy, plans.controller, record=record, mesh=mesh)
         cost = -traj.episode_return.astype(samples.dtype)
         cost = jnp.where(jnp.isnan(cost), jnp.inf, cost)
         return jnp.mean(cost, axis=1), plans, traj

@@ -27,7 +27,7 @@ Given the phase, the transformation system is linear with constant coefficients:
   d/dt s = (1/τ) F s + (1/τ) e₂ u(t),   s = [y, z],   F = [[0, 1], [−α_zβ_z, −α_z]],
   u(t) = α_zβ_z g + h(x(t)) + τ² c(t).
 
-Solvers (``DMPConfig.solver``), all over the time grid t_n = n Δt, n = 0 … N:
+Solvers (``Config.solver``), all over the time grid t_n = n Δt, n = 0 … N:
 
 * ``"scan"``: ``lax.scan`` over the steps with ``integrator`` = ``"exact"`` (exact
   discretisation A = exp(F Δt/τ), Γ = ∫₀^Δt exp(F σ/τ) dσ e₂/τ, with u held at its value at
@@ -78,10 +78,10 @@ reproduce its open-loop rollouts to float64 rounding). Its
 
   DMP(n_dims, execution_time, dt, n_weights_per_dim, int_dt=dt, smooth_scaling, alpha_y, beta_y)
 
-is :class:`DMPConfig` (n_dims=n_dims, n_basis=n_weights_per_dim, dt=dt, n_steps=len(T) − 1 with
+is :class:`Config` (n_dims=n_dims, n_basis=n_weights_per_dim, dt=dt, n_steps=len(T) − 1 with
 its T = arange(0, execution_time + dt, dt), i.e. execution_time/dt, formulation="pastor" if
 smooth_scaling else "schaal", alpha_z=alpha_y, beta_z=beta_y, integrator= its ``step_function``
-"euler" or "rk4", phase_lead=1) with :class:`DMPParams` (tau=execution_time, y0=start_y,
+"euler" or "rk4", phase_lead=1) with :class:`Params` (tau=execution_time, y0=start_y,
 goal=goal_y, yd0=start_yd, weights=its weights reshaped (n_dims, n_weights_per_dim)). The
 remaining constants are our defaults: alpha_x = −ln 0.01 (its canonical_system_alpha(0.01, …)),
 centers="time", phase_end=0.01, overlap=0.8, and y(0) included in the output (its Y[0]).
@@ -117,7 +117,7 @@ IMITATION_METHODS = ("lwr", "ridge")
 
 
 @config_dataclass
-class DMPConfig:
+class Config:
     """Static description of a DMP (sizes, constants, time grid, solver).
 
     Attributes:
@@ -168,30 +168,30 @@ class DMPConfig:
         for name in ("alpha_z", "beta_z", "alpha_x", "dt"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-                raise ValueError(f"DMPConfig.{name}={value!r} must be a positive finite number")
+                raise ValueError(f"dmp.Config.{name}={value!r} must be a positive finite number")
         for name in ("phase_end", "overlap"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and 0.0 < value < 1.0):
-                raise ValueError(f"DMPConfig.{name}={value!r} must lie in the open interval (0, 1)")
+                raise ValueError(f"dmp.Config.{name}={value!r} must lie in the open interval (0, 1)")
         if self.solver != "scan" and self.integrator != "exact":
             raise ValueError(
-                f"DMPConfig.integrator={self.integrator!r} needs solver='scan'; "
+                f"dmp.Config.integrator={self.integrator!r} needs solver='scan'; "
                 f"solver={self.solver!r} uses the exact discretisation (integrator='exact')"
             )
 
 
 def _check_int(name, value, minimum):
     if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
-        raise ValueError(f"DMPConfig.{name}={value!r} must be an integer ≥ {minimum}")
+        raise ValueError(f"dmp.Config.{name}={value!r} must be an integer ≥ {minimum}")
 
 
 def _check_choice(name, value, allowed):
     if value not in allowed:
-        raise ValueError(f"DMPConfig.{name}={value!r} is not known; allowed: {', '.join(allowed)}")
+        raise ValueError(f"dmp.Config.{name}={value!r} is not known; allowed: {', '.join(allowed)}")
 
 
 @pytree_dataclass
-class DMPParams:
+class Params:
     """What one may learn, sweep, vmap or differentiate.
 
     Attributes:
@@ -212,7 +212,7 @@ class DMPParams:
 
 
 @pytree_dataclass
-class DMPState:
+class State:
     """State of one DMP while it is stepped (:func:`step`).
 
     Attributes:
@@ -244,13 +244,13 @@ PRESETS: dict[str, dict] = {
 }
 
 
-def preset(name: str, n_dims: int, **overrides) -> tuple[DMPConfig, float]:
-    """A :class:`DMPConfig` of the texts' constants and its nominal τ.
+def preset(name: str, n_dims: int, **overrides) -> tuple[Config, float]:
+    """A :class:`Config` of the texts' constants and its nominal τ.
 
     Args:
       name: one of :data:`PRESETS`.
       n_dims: D.
-      **overrides: further :class:`DMPConfig` fields (``n_basis``, ``dt``, ``n_steps``, ...).
+      **overrides: further :class:`Config` fields (``n_basis``, ``dt``, ``n_steps``, ...).
 
     Returns:
       (config, tau).
@@ -262,10 +262,10 @@ def preset(name: str, n_dims: int, **overrides) -> tuple[DMPConfig, float]:
     fields.pop("tau", None)
     fields.setdefault("n_basis", 10)
     fields.update(overrides)
-    return DMPConfig(n_dims=n_dims, **fields), tau
+    return Config(n_dims=n_dims, **fields), tau
 
 
-def default_params(config: DMPConfig, *, tau: float = 1.0, dtype=None) -> DMPParams:
+def default_params(config: Config, *, tau: float = 1.0, dtype=None) -> Params:
     """Zero weights, start 0, goal 1, unit amplitude, zero start velocity.
 
     dtype: float dtype of every field; default: JAX's default float, float64 under
@@ -273,7 +273,7 @@ def default_params(config: DMPConfig, *, tau: float = 1.0, dtype=None) -> DMPPar
     """
     d, k = config.n_dims, config.n_basis
     dtype = jnp.result_type(float) if dtype is None else dtype
-    return DMPParams(
+    return Params(
         weights=jnp.zeros((d, k), dtype),
         y0=jnp.zeros((d,), dtype),
         goal=jnp.ones((d,), dtype),
@@ -283,8 +283,8 @@ def default_params(config: DMPConfig, *, tau: float = 1.0, dtype=None) -> DMPPar
     )
 
 
-def make_params(config: DMPConfig, weights, y0, goal, tau=1.0, amplitude=None, yd0=None) -> DMPParams:
-    """Build validated :class:`DMPParams` (broadcasting scalars to (D,)).
+def make_params(config: Config, weights, y0, goal, tau=1.0, amplitude=None, yd0=None) -> Params:
+    """Build validated :class:`Params` (broadcasting scalars to (D,)).
 
     The dtype is that of ``weights`` if floating, else JAX's default float (float64 under
     ``jax_enable_x64``).
@@ -304,7 +304,7 @@ def make_params(config: DMPConfig, weights, y0, goal, tau=1.0, amplitude=None, y
             raise ValueError(f"{name} has shape {value.shape}; expected ({d},) for n_dims={d}")
         return value
 
-    params = DMPParams(
+    params = Params(
         weights=weights.astype(dtype),
         y0=vec("y0", y0, 0.0),
         goal=vec("goal", goal, 1.0),
@@ -316,7 +316,7 @@ def make_params(config: DMPConfig, weights, y0, goal, tau=1.0, amplitude=None, y
     return params
 
 
-def check_params(config: DMPConfig, params: DMPParams, batched: bool = False) -> None:
+def check_params(config: Config, params: Params, batched: bool = False) -> None:
     """Raise ``ValueError`` for shapes that do not match ``config`` or a concrete τ ≤ 0.
 
     Args:
@@ -330,7 +330,7 @@ def check_params(config: DMPConfig, params: DMPParams, batched: bool = False) ->
         got = tuple(np.shape(value))
         if got[len(got) - len(shape) :] != shape or len(got) - len(shape) > lead or len(got) < len(shape):
             raise ValueError(
-                f"DMPParams.{name} has shape {got}; expected {shape}"
+                f"dmp.Params.{name} has shape {got}; expected {shape}"
                 + (" with an optional leading batch axis" if batched else "")
                 + f" for n_dims={d}, n_basis={k}"
             )
@@ -338,11 +338,11 @@ def check_params(config: DMPConfig, params: DMPParams, batched: bool = False) ->
     if not isinstance(tau, jax.core.Tracer):
         tau = np.asarray(tau)
         if not np.all(np.isfinite(tau)) or np.any(tau <= 0):
-            raise ValueError(f"DMPParams.tau={tau!r} must be positive and finite")
+            raise ValueError(f"dmp.Params.tau={tau!r} must be positive and finite")
         check_grid(config, float(np.max(tau)))
 
 
-def movement_end(config: DMPConfig, tau: float) -> float:
+def movement_end(config: Config, tau: float) -> float:
     """t_end = τ ln(1/x_end) / α_x (s): when the phase reaches the last basis centre x_end.
 
     With the default constants (α_x = −ln 0.01, x_end = 0.01) t_end = τ: τ is the movement's
@@ -351,7 +351,7 @@ def movement_end(config: DMPConfig, tau: float) -> float:
     return float(tau) * math.log(1.0 / config.phase_end) / config.alpha_x
 
 
-def check_grid(config: DMPConfig, tau: float) -> None:
+def check_grid(config: Config, tau: float) -> None:
     """``ValueError`` when the time grid N Δt ends before :func:`movement_end` (to half a step).
 
     A shorter grid would silently cut the movement: the last basis functions never act and
@@ -362,7 +362,7 @@ def check_grid(config: DMPConfig, tau: float) -> None:
     if n * dt < t_end - 0.5 * dt:  # half a step of slack absorbs the rounding of τ/Δt
         need = math.ceil(t_end / dt - 0.5)
         raise ValueError(
-            f"DMPConfig.n_steps={n} with dt={dt} covers {n * dt:.6g} s, but with tau={tau:.6g}, alpha_x="
+            f"dmp.Config.n_steps={n} with dt={dt} covers {n * dt:.6g} s, but with tau={tau:.6g}, alpha_x="
             f"{config.alpha_x:.6g} and phase_end={config.phase_end:.6g} the phase reaches the last basis centre "
             f"only at t = tau·ln(1/phase_end)/alpha_x = {t_end:.6g} s: the rollout would stop before the movement "
             f"ends. Use n_steps ≥ {need} (tau/dt for the default alpha_x and phase_end), a smaller tau or a larger "
@@ -374,7 +374,7 @@ def check_grid(config: DMPConfig, tau: float) -> None:
 # Phase, basis functions, forcing term
 
 
-def basis_centers_widths(config: DMPConfig, dtype=None) -> tuple[jax.Array, jax.Array]:
+def basis_centers_widths(config: Config, dtype=None) -> tuple[jax.Array, jax.Array]:
     """Centres c (K,) and widths h (K,) of the Gaussian basis functions (module docstring).
 
     dtype: default: JAX's default float, float64 under ``jax_enable_x64``.
@@ -389,12 +389,12 @@ def basis_centers_widths(config: DMPConfig, dtype=None) -> tuple[jax.Array, jax.
     return jnp.asarray(c, dtype), jnp.asarray(h, dtype)
 
 
-def phase(config: DMPConfig, tau, t):
+def phase(config: Config, tau, t):
     """Phase x(t) = exp(−α_x t / τ). t: any shape → same shape."""
     return jnp.exp(-config.alpha_x * t / tau)
 
 
-def forcing_phase(config: DMPConfig, tau: jax.Array | float, t: jax.Array | float) -> jax.Array:
+def forcing_phase(config: Config, tau: jax.Array | float, t: jax.Array | float) -> jax.Array:
     """The phase the forcing (and Pastor) term sees at state time t: x(t + L Δt), L = ``phase_lead``.
 
     t: any shape → same shape; x(t) itself for the default L = 0.
@@ -404,7 +404,7 @@ def forcing_phase(config: DMPConfig, tau: jax.Array | float, t: jax.Array | floa
     return phase(config, tau, t)
 
 
-def normalized_basis(config: DMPConfig, x: jax.Array) -> jax.Array:
+def normalized_basis(config: Config, x: jax.Array) -> jax.Array:
     """ψ(x) x / Σψ(x): (...,) → (..., K), the regressors of the forcing term (thesis Ch. 5)."""
     c, h = basis_centers_widths(config, x.dtype)
     lead = (1,) * x.ndim
@@ -413,23 +413,23 @@ def normalized_basis(config: DMPConfig, x: jax.Array) -> jax.Array:
     return psi * x / jnp.sum(psi, axis=-1, keepdims=True)
 
 
-def forcing(config: DMPConfig, weights: jax.Array, x: jax.Array) -> jax.Array:
+def forcing(config: Config, weights: jax.Array, x: jax.Array) -> jax.Array:
     """f(x) = x Σψ w / Σψ per DoF. weights (D, K), x () → (D,)."""
     return weights @ normalized_basis(config, x)
 
 
-def _pastor(config: DMPConfig) -> float:
+def _pastor(config: Config) -> float:
     return 1.0 if config.formulation == "pastor" else 0.0
 
 
-def _scale(config: DMPConfig, params: DMPParams) -> jax.Array:
+def _scale(config: Config, params: Params) -> jax.Array:
     """Multiplier a of f: the amplitude for the grasping form, 1 otherwise. (D,)."""
     if config.formulation == "amplitude":
         return params.amplitude
     return jnp.ones_like(params.amplitude)
 
 
-def _input(config: DMPConfig, params: DMPParams, x, coupling=None) -> jax.Array:
+def _input(config: Config, params: Params, x, coupling=None) -> jax.Array:
     """u = α_zβ_z g + h(x) + τ² c, the input of the linear system. (D,)."""
     ab = config.alpha_z * config.beta_z
     u = ab * params.goal + _scale(config, params) * forcing(config, params.weights, x)
@@ -439,13 +439,13 @@ def _input(config: DMPConfig, params: DMPParams, x, coupling=None) -> jax.Array:
     return u
 
 
-def acceleration(config: DMPConfig, params: DMPParams, y, z, x, coupling=None) -> jax.Array:
+def acceleration(config: Config, params: Params, y, z, x, coupling=None) -> jax.Array:
     """ÿ = (α_z(β_z(g − y) − z) + h(x)) / τ² + c. y, z (D,), x () → (D,)."""
     u = _input(config, params, x, coupling)
     return (u - config.alpha_z * config.beta_z * y - config.alpha_z * z) / params.tau**2
 
 
-def features(config: DMPConfig, params: DMPParams, y, z, x) -> tuple[jax.Array, jax.Array]:
+def features(config: Config, params: Params, y, z, x) -> tuple[jax.Array, jax.Array]:
     """Linear-Gaussian policy view ÿ = Φ(x) w + k (thesis Ch. 5).
 
     Args:
@@ -468,7 +468,7 @@ def features(config: DMPConfig, params: DMPParams, y, z, x) -> tuple[jax.Array, 
 # Exact discretisation
 
 
-def discretize(config: DMPConfig, tau) -> tuple[jax.Array, jax.Array]:
+def discretize(config: Config, tau) -> tuple[jax.Array, jax.Array]:
     """Exact zero-order-hold discretisation of the transformation system over Δt.
 
     Returns:
@@ -490,7 +490,7 @@ def _affine_compose(first, second):
     return a2 @ a1, a2 @ b1 + b2
 
 
-def response_basis(config: DMPConfig, tau) -> jax.Array:
+def response_basis(config: Config, tau) -> jax.Array:
     """Closed-form response B(τ) of the exact discretisation: s_n = B_n θ.
 
     θ = [y₀, z₀, α_zβ_z g, a w₁ … a w_K, −α_zβ_z(g − y₀)] (K + 4 entries per DoF; the last
@@ -515,7 +515,7 @@ def response_basis(config: DMPConfig, tau) -> jax.Array:
     return jnp.concatenate([a_pow, forced], axis=2)
 
 
-def _theta(config: DMPConfig, params: DMPParams) -> jax.Array:
+def _theta(config: Config, params: Params) -> jax.Array:
     """θ (D, K + 4) of :func:`response_basis`."""
     ab = config.alpha_z * config.beta_z
     scale = _scale(config, params)
@@ -553,20 +553,20 @@ def combine(basis: jax.Array, theta: jax.Array) -> jax.Array:
 # Stepping and rollouts
 
 
-def initial_state(config: DMPConfig, params: DMPParams) -> DMPState:
+def initial_state(config: Config, params: Params) -> State:
     """The state at t = 0: y = y₀, z = τ ẏ₀."""
-    return DMPState(y=params.y0, z=params.tau * params.yd0, t=jnp.zeros((), params.y0.dtype))
+    return State(y=params.y0, z=params.tau * params.yd0, t=jnp.zeros((), params.y0.dtype))
 
 
-def step(config: DMPConfig, params: DMPParams, state: DMPState, coupling: jax.Array | None = None) -> DMPState:
+def step(config: Config, params: Params, state: State, coupling: jax.Array | None = None) -> State:
     """Advance one step Δt with ``config.integrator``; the coupling c (D,) is held over the step.
 
     Args:
-      state: current :class:`DMPState`.
+      state: current :class:`State`.
       coupling: optional (D,) acceleration added to ÿ (reactive controllers).
 
     Returns:
-      The :class:`DMPState` at t + Δt.
+      The :class:`State` at t + Δt.
     """
     dt, tau = config.dt, params.tau
     y, z, t = state.y, state.z, state.t
@@ -590,10 +590,10 @@ def step(config: DMPConfig, params: DMPParams, state: DMPState, coupling: jax.Ar
         k4y, k4z = deriv(y + dt * k3y, z + dt * k3z, t + dt)
         y_new = y + dt / 6.0 * (k1y + 2.0 * k2y + 2.0 * k3y + k4y)
         z_new = z + dt / 6.0 * (k1z + 2.0 * k2z + 2.0 * k3z + k4z)
-    return DMPState(y=y_new, z=z_new, t=t + dt)
+    return State(y=y_new, z=z_new, t=t + dt)
 
 
-def _rollout_scan(config: DMPConfig, params: DMPParams) -> tuple[jax.Array, jax.Array]:
+def _rollout_scan(config: Config, params: Params) -> tuple[jax.Array, jax.Array]:
     def body(state, _):
         new = step(config, params, state)
         return new, (new.y, new.z)
@@ -603,7 +603,7 @@ def _rollout_scan(config: DMPConfig, params: DMPParams) -> tuple[jax.Array, jax.
     return jnp.concatenate([state0.y[None], ys]), jnp.concatenate([state0.z[None], zs]) / params.tau
 
 
-def _rollout_parallel(config: DMPConfig, params: DMPParams) -> tuple[jax.Array, jax.Array]:
+def _rollout_parallel(config: Config, params: Params) -> tuple[jax.Array, jax.Array]:
     tau = params.tau
     a, gamma = discretize(config, tau)
     n = config.n_steps
@@ -618,7 +618,7 @@ def _rollout_parallel(config: DMPConfig, params: DMPParams) -> tuple[jax.Array, 
     return s[:, 0], s[:, 1] / tau
 
 
-def _rollout_linear(config: DMPConfig, params: DMPParams) -> tuple[jax.Array, jax.Array]:
+def _rollout_linear(config: Config, params: Params) -> tuple[jax.Array, jax.Array]:
     basis, theta = response_basis(config, params.tau), _theta(config, params)
     # one output at a time, ẏ = z/τ folded into the (small) basis: each trajectory array is
     # written exactly once
@@ -628,11 +628,11 @@ def _rollout_linear(config: DMPConfig, params: DMPParams) -> tuple[jax.Array, ja
 _SOLVERS = {"scan": _rollout_scan, "parallel": _rollout_parallel, "linear": _rollout_linear}
 
 
-def rollout(config: DMPConfig, params: DMPParams) -> DMPTrajectory:
+def rollout(config: Config, params: Params) -> DMPTrajectory:
     """The desired trajectory of one DMP on t_n = n Δt, n = 0 … N, with ``config.solver``.
 
     Args:
-      params: single-instance :class:`DMPParams` (weights (D, K)).
+      params: single-instance :class:`Params` (weights (D, K)).
 
     Returns:
       :class:`DMPTrajectory` with y, yd of shape (N + 1, D).
@@ -642,13 +642,13 @@ def rollout(config: DMPConfig, params: DMPParams) -> DMPTrajectory:
     return DMPTrajectory(y=y, yd=yd)
 
 
-def batch_axes(params: DMPParams) -> DMPParams:
+def batch_axes(params: Params) -> Params:
     """vmap in_axes for batched params: 0 for fields with a leading batch axis, None otherwise."""
     ranks = {"weights": 2, "y0": 1, "goal": 1, "tau": 0, "amplitude": 1, "yd0": 1}
-    return DMPParams(**{name: (0 if np.ndim(getattr(params, name)) > r else None) for name, r in ranks.items()})
+    return Params(**{name: (0 if np.ndim(getattr(params, name)) > r else None) for name, r in ranks.items()})
 
 
-def rollout_batch(config: DMPConfig, params: DMPParams) -> DMPTrajectory:
+def rollout_batch(config: Config, params: Params) -> DMPTrajectory:
     """:func:`rollout` of a batch: every field may carry a leading axis B, or be shared.
 
     A shared τ (shape ()) keeps the solver's τ-dependent work (discretisation, the
@@ -673,7 +673,7 @@ def rollout_batch(config: DMPConfig, params: DMPParams) -> DMPTrajectory:
 # Imitation
 
 
-def _check_demo(config: DMPConfig, shape: tuple[int, ...], method: str) -> None:
+def _check_demo(config: Config, shape: tuple[int, ...], method: str) -> None:
     if len(shape) != 2 or shape[1] != config.n_dims:
         raise ValueError(f"demo has shape {shape}; expected (T, {config.n_dims}) for n_dims={config.n_dims}")
     if shape[0] < max(4, config.n_basis):
@@ -706,7 +706,7 @@ def finite_differences(y: jax.Array, dt: float) -> tuple[jax.Array, jax.Array]:
 
 
 def imitate(
-    config: DMPConfig,
+    config: Config,
     demo: jax.Array,
     *,
     dt: float | None = None,
@@ -714,7 +714,7 @@ def imitate(
     method: str = "ridge",
     regularization: float = 1e-8,
     amplitude: jax.Array | float | None = None,
-) -> DMPParams:
+) -> Params:
     """Learn DMP parameters from one demonstrated trajectory.
 
     Args:
@@ -729,7 +729,7 @@ def imitate(
         (1 where the demo does not move).
 
     Returns:
-      :class:`DMPParams` with y₀ = demo[0], g = demo[−1], ẏ₀ from the demo.
+      :class:`Params` with y₀ = demo[0], g = demo[−1], ẏ₀ from the demo.
 
     For a batch of demos (B, T, D) use :func:`imitate_batch`.
     """
@@ -755,7 +755,7 @@ def imitate(
         else:
             amplitude = jnp.ones_like(y0)
     amplitude = jnp.broadcast_to(jnp.asarray(amplitude, dtype), y0.shape)
-    params = DMPParams(
+    params = Params(
         weights=jnp.zeros((config.n_dims, config.n_basis), dtype),
         y0=y0,
         goal=goal,
@@ -786,7 +786,7 @@ def imitate(
     return params.replace(weights=weights)
 
 
-def imitate_batch(config: DMPConfig, demos: jax.Array, **kwargs: Any) -> DMPParams:
+def imitate_batch(config: Config, demos: jax.Array, **kwargs: Any) -> Params:
     """:func:`imitate` for (B, T, D) demonstrations (one compiled call). Returns batched params."""
     demos = jnp.asarray(demos)
     if demos.ndim != 3:
@@ -809,25 +809,23 @@ def _check_fields(fields) -> tuple[str, ...]:
     return fields
 
 
-def vector_size(config: DMPConfig, fields=("weights",)) -> int:
+def vector_size(config: Config, fields=("weights",)) -> int:
     """Length of :func:`to_vector` for ``fields`` (weights: D·K, tau: 1, others: D)."""
     sizes = {"weights": config.n_dims * config.n_basis, "tau": 1}
     return sum(sizes.get(f, config.n_dims) for f in _check_fields(fields))
 
 
-def fields_layout(template: DMPParams, fields: tuple[str, ...] = ("weights",)) -> Layout:
+def fields_layout(template: Params, fields: tuple[str, ...] = ("weights",)) -> Layout:
     """The :class:`~mpjax.params.Layout` of the chosen fields of ``template`` (in the given order)."""
     return layout(tuple(getattr(template, f) for f in _check_fields(fields)))
 
 
-def to_vector(params: DMPParams, fields: tuple[str, ...] = ("weights",)) -> jax.Array:
+def to_vector(params: Params, fields: tuple[str, ...] = ("weights",)) -> jax.Array:
     """Concatenate the chosen fields (in the given order, row-major) into a flat (P,) vector."""
     return ravel(tuple(getattr(params, f) for f in _check_fields(fields)))
 
 
-def from_vector(
-    config: DMPConfig, vector: jax.Array, template: DMPParams, fields: tuple[str, ...] = ("weights",)
-) -> DMPParams:
+def from_vector(config: Config, vector: jax.Array, template: Params, fields: tuple[str, ...] = ("weights",)) -> Params:
     """Inverse of :func:`to_vector`: the chosen fields from ``vector`` (P,), the rest from ``template``.
 
     The fields take the template's shapes and dtypes.

@@ -515,7 +515,7 @@ def _check_library(task: Task, library: Any, config: Any) -> tuple[ExecutorConfi
 def executor(task: Task, library: TemplateLibrary, choose: Choose, config: ExecutorConfig | None = None) -> Executor:
     """The :class:`Executor` of ``library`` and ``choose`` for ``task`` (validated; also under ``jit``).
 
-    Run it with ``rollout(task, policy, SMDPParams(choose_params, beta), key,
+    Run it with ``rollout(key, task, policy, SMDPParams(choose_params, beta),
     horizon=policy.horizon)`` (or ``rollout_batch``; per-episode ``choose_params`` with a
     shared β: ``params_batched=SMDPParams(choose=True, beta=False)``) and read the segments
     with :func:`episode`; :func:`run_episode` / :func:`run_episodes` do exactly that.
@@ -563,7 +563,7 @@ def episode(trajectory: Trajectory, beta: float | jax.Array) -> SMDPEpisode:
 def _run_one(task, library, choose, choose_params, key, beta, config):
     policy = executor(task, library, choose, config)
     params = SMDPParams(choose=choose_params, beta=beta)
-    traj = rollout(task, policy, params, key, horizon=policy.horizon, record=config.record)
+    traj = rollout(key, task, policy, params, horizon=policy.horizon, record=config.record)
     return episode(traj, beta)
 
 
@@ -572,10 +572,10 @@ def _run_many(task, library, choose, choose_params, keys, beta, config, params_b
     policy = executor(task, library, choose, config)
     batched = SMDPParams(choose=True, beta=False) if params_batched else False  # β is shared
     traj = rollout_batch(
+        keys,
         task,
         policy,
         SMDPParams(choose=choose_params, beta=beta),
-        keys,
         params_batched=batched,
         horizon=policy.horizon,
         record=config.record,
@@ -585,11 +585,11 @@ def _run_many(task, library, choose, choose_params, keys, beta, config, params_b
 
 
 def run_episode(
+    key: Key,
     task: Task,
     library: TemplateLibrary,
     choose: Choose,
     choose_params: PyTree,
-    key: Key,
     *,
     beta: float | jax.Array = 0.2,
     config: ExecutorConfig | None = None,
@@ -597,12 +597,12 @@ def run_episode(
     """Run one episode of ``task`` as a sequence of motion templates (one compiled rollout).
 
     Args:
+      key: the episode's PRNG key.
       task: a :class:`~mpjax.types.Task`.
       library: the static :class:`~mpjax.primitives.motion_templates.TemplateLibrary`.
       choose: ``choose(choose_params, key, decision: Decision) -> (index () int, w (W,))``,
         a hashable, stable function (static argument), e.g. :func:`fixed_schedule`.
       choose_params: its parameters (any pytree).
-      key: the episode's PRNG key.
       beta: SMDP discount rate β (1/s); traced, thesis Ch. 7 uses 0.2.
       config: :class:`ExecutorConfig` (K, record, horizon); its defaults when None.
 
@@ -616,11 +616,11 @@ def run_episode(
 
 
 def run_episodes(
+    keys: jax.Array,
     task: Task,
     library: TemplateLibrary,
     choose: Choose,
     choose_params: PyTree,
-    keys: jax.Array,
     *,
     beta: float | jax.Array = 0.2,
     params_batched: bool = False,
@@ -629,10 +629,10 @@ def run_episodes(
     """Run B episodes in one compiled call (the engine vmaps the step inside its scan body).
 
     Args:
+      keys: (B,) episode keys (:func:`mpjax.rollout.episode_keys`).
       task, library, choose, beta, config: as in :func:`run_episode`.
       choose_params: shared by all episodes, or with a leading (B,) axis on every leaf when
         ``params_batched``.
-      keys: (B,) episode keys (:func:`mpjax.rollout.episode_keys`).
       params_batched: whether ``choose_params`` carries the episode axis.
 
     Returns:

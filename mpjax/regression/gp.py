@@ -20,7 +20,7 @@ Fixed capacity (so that adding points never changes a shape or recompiles): the 
 block-diagonal, L = [[L_n, 0], [0, I]], so that every formula above runs over all N_max slots
 with the unused ones contributing exactly nothing (k_x is masked to 0 there, z and α are 0).
 
-Adding one point (:func:`add`, ``GPConfig.update``):
+Adding one point (:func:`add`, ``Config.update``):
 
 * ``"rank_one"`` — append a row to the factor, O(N_max²): with k = k(X, x_new) (masked),
   l = L⁻¹ k, δ² = σ_a² + σ_s² + ε − lᵀl, the new row of L is [lᵀ, δ] and the new entry of z is
@@ -35,7 +35,7 @@ linearly with N_max. It is the default. Its cost is memory traffic: two triangul
 with the old factor and one copy of the factor (none when ``jit`` donates the state or
 ``add`` runs inside a ``scan``).
 
-Jitter escalation (:func:`condition`): a static ladder ε ∈ ``GPConfig.jitters`` (relative to
+Jitter escalation (:func:`condition`): a static ladder ε ∈ ``Config.jitters`` (relative to
 σ_a² + σ_s²) is tried in order inside a ``lax.while_loop`` and the first ε whose factor is
 finite is kept — normally the first try (ε = 0, made before the loop) succeeds and the loop
 runs no iteration, so the safety costs one diagonal check. (Two details keep it free: the
@@ -94,11 +94,11 @@ from mpjax._struct import config_dataclass, pytree_dataclass
 from mpjax.regression import kernels
 
 __all__ = [
+    "Config",
     "FitConfig",
-    "GPConfig",
-    "GPParams",
-    "GPState",
+    "Params",
     "Posterior",
+    "State",
     "add",
     "condition",
     "fit",
@@ -123,7 +123,7 @@ _HIGHEST = jax.lax.Precision.HIGHEST  # no TF32 on a GPU for the few products of
 
 
 @config_dataclass
-class GPConfig:
+class Config:
     """Static description of a GP state.
 
     Attributes:
@@ -140,7 +140,7 @@ class GPConfig:
 
     def __post_init__(self) -> None:
         for name in ("n_dims", "capacity"):
-            check_int(f"GPConfig.{name}", getattr(self, name), 1)
+            check_int(f"gp.Config.{name}", getattr(self, name), 1)
         jit = self.jitters
         if (
             not isinstance(jit, tuple)
@@ -148,12 +148,12 @@ class GPConfig:
             or not all(isinstance(j, int | float) and math.isfinite(j) and j >= 0 for j in jit)
             or any(b < a for a, b in itertools.pairwise(jit))
         ):
-            raise ValueError(f"GPConfig.jitters={jit!r} must be a non-empty tuple of non-decreasing finite floats ≥ 0")
-        check_choice("GPConfig.update", self.update, UPDATES)
+            raise ValueError(f"gp.Config.jitters={jit!r} must be a non-empty tuple of non-decreasing finite floats ≥ 0")
+        check_choice("gp.Config.update", self.update, UPDATES)
 
 
 @pytree_dataclass
-class GPParams:
+class Params:
     """Hyperparameters (differentiable, vmappable).
 
     Attributes:
@@ -175,7 +175,7 @@ class GPParams:
 
 
 @pytree_dataclass
-class GPState:
+class State:
     """A GP conditioned on up to N_max points (a pytree: vmap it for many GPs).
 
     Attributes:
@@ -189,7 +189,7 @@ class GPState:
       jitter: () the absolute jitter ε added to C's diagonal.
     """
 
-    params: GPParams
+    params: Params
     x: jax.Array
     y: jax.Array
     count: jax.Array
@@ -267,22 +267,22 @@ class FitConfig:
 # Validation
 
 
-def _check_params(params: GPParams, d: int) -> None:
+def _check_params(params: Params, d: int) -> None:
     for name in ("signal_var", "noise_var", "mean"):
         shape = jnp.shape(getattr(params, name))
         if shape != ():
-            raise ValueError(f"GPParams.{name} has shape {shape}; allowed: () (a scalar)")
+            raise ValueError(f"gp.Params.{name} has shape {shape}; allowed: () (a scalar)")
     if jnp.shape(params.lengthscale) != (d,):
-        raise ValueError(f"GPParams.lengthscale has shape {jnp.shape(params.lengthscale)}; allowed: ({d},)")
-    check_positive("GPParams.signal_var", params.signal_var)
-    check_positive("GPParams.lengthscale", params.lengthscale)
-    check_nonnegative("GPParams.noise_var", params.noise_var)
+        raise ValueError(f"gp.Params.lengthscale has shape {jnp.shape(params.lengthscale)}; allowed: ({d},)")
+    check_positive("gp.Params.signal_var", params.signal_var)
+    check_positive("gp.Params.lengthscale", params.lengthscale)
+    check_nonnegative("gp.Params.noise_var", params.noise_var)
     mean = concrete(params.mean)
     if mean is not None and not np.all(np.isfinite(mean)):
-        raise ValueError(f"GPParams.mean={mean.tolist()!r} must be finite")
+        raise ValueError(f"gp.Params.mean={mean.tolist()!r} must be finite")
 
 
-def _check_query(state: GPState, xq: ArrayLike, ndim: int, name: str) -> jax.Array:
+def _check_query(state: State, xq: ArrayLike, ndim: int, name: str) -> jax.Array:
     xq = jnp.asarray(xq)
     d = state.x.shape[-1]
     want = "(d,)" if ndim == 1 else "(Q, d)"
@@ -309,8 +309,8 @@ def make_params(
     noise_var: ArrayLike = NOISE_VAR,
     mean: ArrayLike = 0.0,
     dtype: DTypeLike | None = None,
-) -> GPParams:
-    """Build and validate :class:`GPParams`.
+) -> Params:
+    """Build and validate :class:`Params`.
 
     Args:
       n_dims: d.
@@ -327,7 +327,7 @@ def make_params(
     ls = np.asarray(lengthscale, dtype=np.float64)
     if ls.ndim > 1 or (ls.ndim == 1 and ls.shape != (n_dims,)):
         raise ValueError(f"lengthscale has shape {ls.shape}; allowed: () or ({n_dims},)")
-    params = GPParams(
+    params = Params(
         signal_var=jnp.asarray(signal_var, dtype),
         lengthscale=jnp.broadcast_to(jnp.asarray(ls, dtype), (n_dims,)),
         noise_var=jnp.asarray(noise_var, dtype),
@@ -355,7 +355,7 @@ def _ltsolve(chol, b):
     return solve_triangular(chol.T, b, lower=False)
 
 
-def _covariance(params: GPParams, x, mask, extra=0.0):
+def _covariance(params: Params, x, mask, extra=0.0):
     """(N_max, N_max) C = K + (σ_s² + extra) I on the used slots, identity on the unused ones.
 
     The diagonal is set exactly (the norm expansion makes q_ii only ≈ 0) by an O(N) scatter.
@@ -378,7 +378,7 @@ def _finite(chol):
     return jnp.all(jnp.isfinite(jnp.diagonal(chol)))
 
 
-def _factor_impl(jitters: tuple[float, ...], params: GPParams, x, mask):
+def _factor_impl(jitters: tuple[float, ...], params: Params, x, mask):
     scale = jax.lax.stop_gradient(_scale(params))
     chol0 = _chol(_covariance(params, x, mask, jitters[0] * scale if jitters[0] else 0.0))
     if len(jitters) == 1:
@@ -422,7 +422,7 @@ def _factor_jvp(jitters, primals, tangents):
     return (chol, jitter), (jnp.matmul(chol, phi, precision=_HIGHEST), jnp.zeros_like(jitter))
 
 
-def _scale(params: GPParams):
+def _scale(params: Params):
     return params.signal_var + params.noise_var
 
 
@@ -430,7 +430,7 @@ def _scale(params: GPParams):
 # Building and updating states
 
 
-def init(config: GPConfig, params: GPParams) -> GPState:
+def init(config: Config, params: Params) -> State:
     """An empty GP state (n = 0) with capacity ``config.capacity``.
 
     Args:
@@ -443,7 +443,7 @@ def init(config: GPConfig, params: GPParams) -> GPState:
     _check_params(params, config.n_dims)
     dtype = jnp.result_type(params.signal_var)
     cap = config.capacity
-    return GPState(
+    return State(
         params=params,
         x=jnp.zeros((cap, config.n_dims), dtype),
         y=jnp.zeros((cap,), dtype),
@@ -455,9 +455,7 @@ def init(config: GPConfig, params: GPParams) -> GPState:
     )
 
 
-def condition(
-    config: GPConfig, params: GPParams, x: ArrayLike, y: ArrayLike, count: ArrayLike | None = None
-) -> GPState:
+def condition(config: Config, params: Params, x: ArrayLike, y: ArrayLike, count: ArrayLike | None = None) -> State:
     """Condition the GP on data: build C, factor it with jitter escalation, solve for α.
 
     Differentiable with respect to ``params`` (and the data).
@@ -494,10 +492,10 @@ def condition(
     resid = jnp.where(mask, y - params.mean, 0.0)
     white = _lsolve(chol, resid)
     alpha = _ltsolve(chol, white)
-    return GPState(params=params, x=x, y=y, count=count, chol=chol, white=white, alpha=alpha, jitter=jitter)
+    return State(params=params, x=x, y=y, count=count, chol=chol, white=white, alpha=alpha, jitter=jitter)
 
 
-def refit(config: GPConfig, state: GPState, params: GPParams | None = None) -> GPState:
+def refit(config: Config, state: State, params: Params | None = None) -> State:
     """Refactorise a state from its data, optionally with new hyperparameters (O(N_max³)).
 
     Args:
@@ -512,7 +510,7 @@ def refit(config: GPConfig, state: GPState, params: GPParams | None = None) -> G
     return condition(config, params, state.x, state.y, state.count)
 
 
-def add(config: GPConfig, state: GPState, x: ArrayLike, y: ArrayLike) -> GPState:
+def add(config: Config, state: State, x: ArrayLike, y: ArrayLike) -> State:
     """Add one data point, by a rank-one Cholesky append or a refactorisation (``config.update``).
 
     Shapes never change, so a jitted ``add`` never recompiles. Inside ``jit`` a full state
@@ -548,13 +546,13 @@ def add(config: GPConfig, state: GPState, x: ArrayLike, y: ArrayLike) -> GPState
     return jax.tree_util.tree_map(lambda old, nw: jnp.where(full, old, nw), state, new)
 
 
-def _append_floor(config: GPConfig, dtype) -> float:
+def _append_floor(config: Config, dtype) -> float:
     """Relative floor of δ² in the append: the first positive ladder jitter, at least 100 eps."""
     positive = [j for j in config.jitters if j > 0]
     return max([100.0 * float(jnp.finfo(dtype).eps), *positive[:1]])
 
 
-def _append(config: GPConfig, state: GPState, x, y) -> GPState:
+def _append(config: Config, state: State, x, y) -> State:
     """Rank-one Cholesky append of one point in slot n (module docstring), O(N_max²).
 
     A full state is left unchanged by gating the O(N) pieces (row n, z_n, x_n, t_n, n), not
@@ -594,7 +592,7 @@ def _append(config: GPConfig, state: GPState, x, y) -> GPState:
 # Posterior and evidence
 
 
-def log_marginal_likelihood(state: GPState) -> jax.Array:
+def log_marginal_likelihood(state: State) -> jax.Array:
     """log p(t | X, θ) of the state's data (RW Eq. 2.30), from the cached factor.
 
     Args:
@@ -609,7 +607,7 @@ def log_marginal_likelihood(state: GPState) -> jax.Array:
     return -0.5 * jnp.dot(state.white, state.white) - logdet - 0.5 * n * math.log(2 * math.pi)
 
 
-def predict(state: GPState, xq: ArrayLike, include_noise: bool = False) -> tuple[jax.Array, jax.Array]:
+def predict(state: State, xq: ArrayLike, include_noise: bool = False) -> tuple[jax.Array, jax.Array]:
     """Posterior mean and variance at a batch of queries (RW Eqs. 2.25–2.26).
 
     Under ``jit``, the variance's O(N_max² Q) triangular solve is dropped when only the mean
@@ -635,7 +633,7 @@ def predict(state: GPState, xq: ArrayLike, include_noise: bool = False) -> tuple
     return mean, var
 
 
-def posterior(state: GPState, x: ArrayLike, include_noise: bool = False) -> Posterior:
+def posterior(state: State, x: ArrayLike, include_noise: bool = False) -> Posterior:
     """μ, v, σ at one query and their closed-form gradients (grasping §2.4).
 
     Vmap over x for many queries; the factor is shared.
@@ -668,7 +666,7 @@ def posterior(state: GPState, x: ArrayLike, include_noise: bool = False) -> Post
     return Posterior(mean=mean, var=var, std=std, grad_mean=grad_mean, grad_var=grad_var, grad_std=grad_std)
 
 
-def ucb(state: GPState, x: ArrayLike, c: jax.Array | float = 1.0) -> tuple[jax.Array, jax.Array]:
+def ucb(state: State, x: ArrayLike, c: jax.Array | float = 1.0) -> tuple[jax.Array, jax.Array]:
     """Upper confidence bound M(x) = μ(x) + c σ(x) and its gradient (grasping §2.3: c = 1).
 
     Args:
@@ -695,7 +693,7 @@ _FIELDS = (
 )
 
 
-def _to_theta(fit_config: FitConfig, params: GPParams) -> dict:
+def _to_theta(fit_config: FitConfig, params: Params) -> dict:
     theta = {}
     for name, flag, _, log in _FIELDS:
         if getattr(fit_config, flag):
@@ -714,7 +712,7 @@ def _project(fit_config: FitConfig, theta: dict) -> dict:
     return out
 
 
-def _from_theta(theta: dict, params: GPParams) -> GPParams:
+def _from_theta(theta: dict, params: Params) -> Params:
     changes = {}
     for name, _, _, log in _FIELDS:
         if name in theta:
@@ -722,7 +720,7 @@ def _from_theta(theta: dict, params: GPParams) -> GPParams:
     return dataclasses.replace(params, **changes)
 
 
-def fit(config: GPConfig, fit_config: FitConfig, state: GPState) -> tuple[GPState, dict]:
+def fit(config: Config, fit_config: FitConfig, state: State) -> tuple[State, dict]:
     """Fit hyperparameters to the state's data by Adam on the log marginal likelihood.
 
     Starts from ``state.params``; a fixed number of steps in ``lax.scan`` (jit it whole).

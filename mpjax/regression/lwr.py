@@ -97,7 +97,7 @@ _HIGHEST = lax.Precision.HIGHEST
 
 
 @config_dataclass
-class LWRConfig:
+class Config:
     """Static description of an LWR model.
 
     Attributes:
@@ -116,13 +116,13 @@ class LWRConfig:
 
     def __post_init__(self) -> None:
         for name in ("n_inputs", "query_chunk", "data_chunk"):
-            check_int(f"LWRConfig.{name}", getattr(self, name), 1)
+            check_int(f"lwr.Config.{name}", getattr(self, name), 1)
         for name, allowed in (("model", MODELS), ("centering", CENTERINGS)):
-            check_choice(f"LWRConfig.{name}", getattr(self, name), allowed)
+            check_choice(f"lwr.Config.{name}", getattr(self, name), allowed)
 
 
 @pytree_dataclass
-class LWRParams:
+class Params:
     """What one may sweep, vmap or differentiate.
 
     Attributes:
@@ -172,15 +172,15 @@ class Buffer:
 
 
 def default_params(
-    config: LWRConfig, *, bandwidth: float = 1.0, ridge: float = 1e-6, dtype: DTypeLike = jnp.float32
-) -> LWRParams:
+    config: Config, *, bandwidth: float = 1.0, ridge: float = 1e-6, dtype: DTypeLike = jnp.float32
+) -> Params:
     """Isotropic diagonal metric D = I / bandwidth² and ridge λ (module docstring)."""
     check_float("bandwidth", bandwidth, 0.0)
     return make_params(config, jnp.full((config.n_inputs,), 1.0 / bandwidth**2, dtype), ridge)
 
 
-def make_params(config: LWRConfig, metric: ArrayLike, ridge: ArrayLike = 1e-6) -> LWRParams:
-    """Build validated :class:`LWRParams`; a scalar metric means D = metric · I (diagonal).
+def make_params(config: Config, metric: ArrayLike, ridge: ArrayLike = 1e-6) -> Params:
+    """Build validated :class:`Params`; a scalar metric means D = metric · I (diagonal).
 
     Raises:
       ValueError: a metric of the wrong shape, not positive (definite), or a negative ridge.
@@ -190,34 +190,34 @@ def make_params(config: LWRConfig, metric: ArrayLike, ridge: ArrayLike = 1e-6) -
     metric = metric.astype(dtype)
     if metric.ndim == 0:
         metric = jnp.full((config.n_inputs,), metric, dtype)
-    params = LWRParams(metric=metric, ridge=jnp.asarray(ridge, dtype))
+    params = Params(metric=metric, ridge=jnp.asarray(ridge, dtype))
     check_params(config, params)
     return params
 
 
-def check_params(config: LWRConfig, params: LWRParams) -> None:
+def check_params(config: Config, params: Params) -> None:
     """Raise ``ValueError`` for a metric or ridge that does not fit ``config`` (values when concrete)."""
     d = config.n_inputs
     shape = tuple(np.shape(params.metric))
     if shape not in ((d,), (d, d)):
         raise ValueError(
-            f"LWRParams.metric has shape {shape}; expected ({d},) (diagonal) or ({d}, {d}) for n_inputs={d}"
+            f"lwr.Params.metric has shape {shape}; expected ({d},) (diagonal) or ({d}, {d}) for n_inputs={d}"
         )
     if np.shape(params.ridge) != ():
-        raise ValueError(f"LWRParams.ridge has shape {np.shape(params.ridge)}; expected () (a scalar)")
+        raise ValueError(f"lwr.Params.ridge has shape {np.shape(params.ridge)}; expected () (a scalar)")
     metric = concrete(params.metric)
     if metric is not None:
         if not np.all(np.isfinite(metric)):
-            raise ValueError(f"LWRParams.metric={metric!r} must be finite")
+            raise ValueError(f"lwr.Params.metric={metric!r} must be finite")
         if metric.ndim == 1 and np.any(metric <= 0):
-            raise ValueError(f"LWRParams.metric={metric!r} must be positive (inverse squared bandwidths)")
+            raise ValueError(f"lwr.Params.metric={metric!r} must be positive (inverse squared bandwidths)")
         if metric.ndim == 2:
             m = metric.astype(np.float64)
             if not np.allclose(m, m.T, rtol=1e-5, atol=1e-8 * np.max(np.abs(m))):
-                raise ValueError(f"LWRParams.metric={metric!r} must be symmetric")
+                raise ValueError(f"lwr.Params.metric={metric!r} must be symmetric")
             if np.linalg.eigvalsh(m).min() <= 0:
-                raise ValueError(f"LWRParams.metric={metric!r} must be positive definite")
-    check_nonnegative("LWRParams.ridge", params.ridge)
+                raise ValueError(f"lwr.Params.metric={metric!r} must be positive definite")
+    check_nonnegative("lwr.Params.ridge", params.ridge)
 
 
 def _check_weights(name: str, weights: ArrayLike, n: int) -> None:
@@ -229,7 +229,7 @@ def _check_weights(name: str, weights: ArrayLike, n: int) -> None:
 
 
 def _check_data(
-    config: LWRConfig, params: LWRParams, x: ArrayLike, y: ArrayLike, queries: ArrayLike, weights: ArrayLike | None
+    config: Config, params: Params, x: ArrayLike, y: ArrayLike, queries: ArrayLike, weights: ArrayLike | None
 ) -> None:
     check_params(config, params)
     d = config.n_inputs
@@ -290,7 +290,7 @@ def shift_moments(a: jax.Array, b: jax.Array, s: jax.Array) -> tuple[jax.Array, 
     return a, b
 
 
-def _fit_chunk(config: LWRConfig, params: LWRParams, data, queries: jax.Array):
+def _fit_chunk(config: Config, params: Params, data, queries: jax.Array):
     """Local models for one chunk of queries, scanning over the data chunks.
 
     Args:
@@ -365,7 +365,7 @@ def _prepare(config, params, x, y, queries, weights):
     if not jnp.issubdtype(dtype, jnp.floating):
         dtype = jnp.float32
     x, y, queries = (jnp.asarray(v, dtype) for v in (x, y, queries))
-    params = LWRParams(metric=jnp.asarray(params.metric, dtype), ridge=jnp.asarray(params.ridge, dtype))
+    params = Params(metric=jnp.asarray(params.metric, dtype), ridge=jnp.asarray(params.ridge, dtype))
     y = y[:, None] if y.ndim == 1 else y
     queries = queries[None, :] if queries.ndim == 1 else queries
     x, y, u = _sanitise(x, y, weights, dtype)
@@ -381,7 +381,7 @@ def _prepare(config, params, x, y, queries, weights):
 
 
 @partial(jax.jit, static_argnums=(0, 6))
-def _compute(config: LWRConfig, params: LWRParams, x, y, queries, weights, what: str):
+def _compute(config: Config, params: Params, x, y, queries, weights, what: str):
     """The jitted body of :func:`fit` (``what="fit"``) and :func:`full_jacobian` (``"full"``)."""
     vector_y, single = np.ndim(y) == 1, np.ndim(queries) == 1
     params, data, queries = _prepare(config, params, x, y, queries, weights)
@@ -404,8 +404,8 @@ def _compute(config: LWRConfig, params: LWRParams, x, y, queries, weights, what:
 
 
 def fit(
-    config: LWRConfig,
-    params: LWRParams,
+    config: Config,
+    params: Params,
     x: ArrayLike,
     y: ArrayLike,
     queries: ArrayLike,
@@ -438,8 +438,8 @@ def fit(
 
 
 def predict(
-    config: LWRConfig,
-    params: LWRParams,
+    config: Config,
+    params: Params,
     x: ArrayLike,
     y: ArrayLike,
     queries: ArrayLike,
@@ -450,8 +450,8 @@ def predict(
 
 
 def jacobian(
-    config: LWRConfig,
-    params: LWRParams,
+    config: Config,
+    params: Params,
     x: ArrayLike,
     y: ArrayLike,
     queries: ArrayLike,
@@ -462,8 +462,8 @@ def jacobian(
 
 
 def full_jacobian(
-    config: LWRConfig,
-    params: LWRParams,
+    config: Config,
+    params: Params,
     x: ArrayLike,
     y: ArrayLike,
     queries: ArrayLike,
@@ -563,11 +563,11 @@ def add(buffer: Buffer, x: ArrayLike, y: ArrayLike, weight: ArrayLike = 1.0) -> 
     return add_batch(buffer, x, y, jnp.reshape(jnp.asarray(weight, buffer.weight.dtype), (1,)))
 
 
-def fit_buffer(config: LWRConfig, params: LWRParams, buffer: Buffer, queries: ArrayLike) -> LocalFit:
+def fit_buffer(config: Config, params: Params, buffer: Buffer, queries: ArrayLike) -> LocalFit:
     """:func:`fit` on the samples a buffer holds (empty slots have weight 0 and are ignored)."""
     return fit(config, params, buffer.x, buffer.y, queries, buffer.weight)
 
 
-def predict_buffer(config: LWRConfig, params: LWRParams, buffer: Buffer, queries: ArrayLike) -> jax.Array:
+def predict_buffer(config: Config, params: Params, buffer: Buffer, queries: ArrayLike) -> jax.Array:
     """:func:`predict` on the samples a buffer holds: (M, k)."""
     return fit_buffer(config, params, buffer, queries).value

@@ -325,8 +325,8 @@ class SearchCarry:
 
 
 def start(
-    method: Method,
     key: Key,
+    method: Method,
     mean: jax.Array,
     config: Any,
     params: PyTree,
@@ -348,12 +348,12 @@ def start(
 
 
 def generation(
+    key: Key,
     method: Method,
     evaluate: Callable[[Key, jax.Array], Any],
     config: Any,
     params: PyTree,
     carry: SearchCarry,
-    key: Key,
     *,
     bounds: Bounds | None = None,
     maximize: bool = False,
@@ -424,9 +424,9 @@ def _stop_record(carry: SearchCarry) -> stop_rules.StopState:
 
 
 def run(
+    key: Key,
     method: Method,
     evaluate: Callable[[Key, jax.Array], Any],
-    key: Key,
     mean: jax.Array,
     config: Any,
     params: PyTree,
@@ -439,11 +439,11 @@ def run(
     """Run ``n_generations`` of ask → repair → evaluate → tell in one ``lax.scan``.
 
     Args:
+      key: PRNG key of the whole run.
       method: a :class:`Method` (e.g. ``METHODS.get("cmaes")``).
       evaluate: ``evaluate(key, samples (λ, n)) -> fitness (λ,)`` (cost, or reward with
         ``maximize=True``) for fitness methods; for rollout methods whatever their ``tell``
         consumes, with its ``cost`` field (λ,) used for the best-so-far record.
-      key: PRNG key of the whole run.
       mean: (n,) initial mean / parameters.
       config, params: the method's Config and Params.
       n_generations: static number of generations G (the most, with ``stopping``).
@@ -460,11 +460,11 @@ def run(
         raise ValueError(f"n_generations={n_generations!r} must be a positive integer")
     sign = -1.0 if maximize else 1.0
     init_key, loop_key = jax.random.split(key)
-    carry0 = start(method, init_key, mean, config, params, stopping)
+    carry0 = start(init_key, method, mean, config, params, stopping)
 
     def step(carry, key):
         return generation(
-            method, evaluate, config, params, carry, key, bounds=bounds, maximize=maximize, stopping=stopping
+            key, method, evaluate, config, params, carry, bounds=bounds, maximize=maximize, stopping=stopping
         )
 
     carry, metrics = jax.lax.scan(step, carry0, jax.random.split(loop_key, n_generations))
@@ -479,9 +479,9 @@ def _method_and_params(method: Method | str, config: Any, params: PyTree | None)
 
 
 def minimize(
+    key: Key,
     method: Method | str,
     objective: Callable[[jax.Array], jax.Array],
-    key: Key,
     mean: jax.Array,
     config: Any,
     params: PyTree | None = None,
@@ -507,9 +507,9 @@ def minimize(
     method, params = _method_and_params(method, config, params)
     f = objective if batched else jax.vmap(objective)
     return run(
+        key,
         method,
         lambda key, x: f(x),
-        key,
         mean,
         config,
         params,
@@ -543,9 +543,9 @@ class TargetResult:
 
 
 def run_to_target(
+    key: Key,
     method: Method | str,
     objective: Callable[[jax.Array], jax.Array],
-    key: Key,
     mean: jax.Array,
     config: Any,
     target_f: float,
@@ -574,7 +574,7 @@ def run_to_target(
     f = objective if batched else jax.vmap(objective)
     sign = -1.0 if maximize else 1.0
     init_key, loop_key = jax.random.split(key)
-    carry0 = start(method, init_key, mean, config, params, rules)
+    carry0 = start(init_key, method, mean, config, params, rules)
 
     def cond(loop):
         g, carry = loop
@@ -583,12 +583,12 @@ def run_to_target(
     def body(loop):
         g, carry = loop
         carry, _ = generation(
+            jax.random.fold_in(loop_key, g),
             method,
             lambda k, x: f(x),
             config,
             params,
             carry,
-            jax.random.fold_in(loop_key, g),
             bounds=bounds,
             maximize=maximize,
             stopping=rules,

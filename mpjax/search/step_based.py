@@ -114,7 +114,7 @@ class PolicyParams:
       sigma: exploration standard deviations: (A,) for action noise, (P,) for parameter noise
         (ignored with ``noise="none"``).
       key: PRNG key of the episode's held noise (``hold="episode"``).
-      aux: the feature function's data (for :class:`DMPFeatures` the :class:`~mpjax.primitives.dmp.DMPParams`
+      aux: the feature function's data (for :class:`DMPFeatures` the :class:`~mpjax.primitives.dmp.Params`
         whose start, goal, τ and amplitude the DMP uses; its weights are ignored).
     """
 
@@ -128,13 +128,13 @@ class PolicyParams:
 class DMPFeatures:
     """F_t, k_t of a DMP's desired acceleration ÿ = Φ(x) w + k (:func:`mpjax.primitives.dmp.features`).
 
-    ``features(aux, obs, t)`` with aux a :class:`~mpjax.primitives.dmp.DMPParams`, obs whose first
+    ``features(aux, obs, t)`` with aux a :class:`~mpjax.primitives.dmp.Params`, obs whose first
     2D entries are [y, ẏ], t the step index (time t·Δt, Δt = ``config.dt``, phase
     x = exp(−α_x t Δt / τ)). Returns F (D, D·K), block-diagonal with the rows Φ_d (the layout of
     :func:`mpjax.primitives.dmp.to_vector`: w[d·K + i] = weights[d, i]), and k (D,).
     """
 
-    config: dmp.DMPConfig
+    config: dmp.Config
 
     @property
     def n_params(self) -> int:
@@ -149,9 +149,9 @@ class DMPFeatures:
                 f"obs_dim={spec.obs_dim}"
             )
         if abs(spec.dt - self.config.dt) > 1e-12 * max(1.0, spec.dt):
-            raise ValueError(f"DMPConfig.dt={self.config.dt!r} must equal the task's dt={spec.dt!r}")
+            raise ValueError(f"dmp.Config.dt={self.config.dt!r} must equal the task's dt={spec.dt!r}")
 
-    def __call__(self, aux: dmp.DMPParams, obs: jax.Array, t: jax.Array) -> tuple[jax.Array, jax.Array]:
+    def __call__(self, aux: dmp.Params, obs: jax.Array, t: jax.Array) -> tuple[jax.Array, jax.Array]:
         cfg = self.config
         d = cfg.n_dims
         dtype = obs.dtype
@@ -239,7 +239,7 @@ def jitter(gram: jax.Array) -> jax.Array:
     return (eps * scale + jnp.finfo(gram.dtype).tiny / eps) * jnp.eye(gram.shape[0], dtype=gram.dtype)
 
 
-def dmp_policy(config: dmp.DMPConfig, noise: str = "parameter", hold: str = "episode") -> LinearGaussianPolicy:
+def dmp_policy(config: dmp.Config, noise: str = "parameter", hold: str = "episode") -> LinearGaussianPolicy:
     """The DMP-feature policy ÿ = Φ(x)(w + ε_w) + k or Φ(x) w + k + ε_a (module docstring).
 
     Args:
@@ -247,8 +247,8 @@ def dmp_policy(config: dmp.DMPConfig, noise: str = "parameter", hold: str = "epi
       noise: ``"parameter"`` (Eq. 9.3: PoWER, PI²), ``"action"`` (Eq. 9.2: REINFORCE, eNAC) or ``"none"``.
       hold: ``"episode"`` or ``"step"`` (parameter noise); action noise needs ``"step"``.
     """
-    if not isinstance(config, dmp.DMPConfig):
-        raise ValueError(f"config={config!r} must be a DMPConfig")
+    if not isinstance(config, dmp.Config):
+        raise ValueError(f"config={config!r} must be a dmp.Config")
     return LinearGaussianPolicy(features=DMPFeatures(config), noise=noise, hold=hold)
 
 
@@ -312,7 +312,7 @@ def make_evaluate(
     Args:
       task: the task (its action is the policy's action; rewards are negated into costs).
       policy: a noisy :class:`LinearGaussianPolicy`, e.g. :func:`dmp_policy`.
-      aux: the feature function's data (a DMPParams for a DMP policy).
+      aux: the feature function's data (a dmp.Params for a DMP policy).
       sigma: exploration standard deviation, scalar or (A,) (action noise) / (P,) (parameter
         noise), positive.
       horizon: steps per episode (the task's by default).
@@ -338,10 +338,10 @@ def make_evaluate(
         scale = jnp.broadcast_to(sigma, (size,)) if sigma.ndim == 0 else sigma
         params = _batched_params(samples, scale, jax.random.split(noise_key, e), aux)
         traj = ro.rollout_batch(
+            ro.episode_keys(episode_key, e),
             task,
             policy,
             params,
-            ro.episode_keys(episode_key, e),
             params_batched=True,
             horizon=horizon,
             record="full",
@@ -367,10 +367,10 @@ def make_fitness(
         lam = samples.shape[0]
         params = _batched_params(samples, jnp.zeros((), samples.dtype), jax.random.split(key, lam), aux)
         traj = ro.rollout_batch(
+            ro.episode_keys(key, lam),
             task,
             policy,
             params,
-            ro.episode_keys(key, lam),
             params_batched=True,
             horizon=horizon,
             record="summary",

@@ -240,8 +240,8 @@ class QConfig:
         return self.regressor == "tree"
 
     @property
-    def lwr_config(self) -> lwr.LWRConfig:
-        return lwr.LWRConfig(n_inputs=self.n_inputs, query_chunk=self.lwr_chunk, data_chunk=self.lwr_chunk)
+    def lwr_config(self) -> lwr.Config:
+        return lwr.Config(n_inputs=self.n_inputs, query_chunk=self.lwr_chunk, data_chunk=self.lwr_chunk)
 
 
 @pytree_dataclass
@@ -320,7 +320,7 @@ def _init_net(config: QConfig, key: Key, dtype):
     return layers
 
 
-def fit_net(config: QConfig, params: QParams, key: Key, x: jax.Array, y: jax.Array, valid: jax.Array) -> NetQ:
+def fit_net(key: Key, config: QConfig, params: QParams, x: jax.Array, y: jax.Array, valid: jax.Array) -> NetQ:
     """Train the CE-Net MLP on (x (N, d), y (N,)) over the ``valid`` (N,) samples; Rprop, full batch."""
     dtype = x.dtype
     w = valid.astype(dtype)
@@ -371,19 +371,19 @@ def q_value(config: QConfig, params: QParams, model: QModel, s: ArrayLike, a: Ar
     x = jnp.concatenate([s, a], axis=1)
     if config.regressor == "lwr":
         metric = jnp.concatenate([params.state_metric, params.action_metric]).astype(x.dtype)
-        lp = lwr.LWRParams(metric=metric, ridge=params.ridge.astype(x.dtype))
+        lp = lwr.Params(metric=metric, ridge=params.ridge.astype(x.dtype))
         return lwr.predict(config.lwr_config, lp, model.x, model.y, x, weights=model.weight)  # thesis Eq. 4.15
     return _mlp(model.layers, (x - model.x_mean[None, :]) / model.x_std[None, :]) * model.y_std + model.y_mean
 
 
-def fit_q(config: QConfig, params: QParams, key: Key, x: jax.Array, y: jax.Array, valid: jax.Array) -> QModel:
+def fit_q(key: Key, config: QConfig, params: QParams, x: jax.Array, y: jax.Array, valid: jax.Array) -> QModel:
     """Regress Q on (x (N, ds+da), y (N,)) over the ``valid`` (N,) rows (thesis Eq. 4.2)."""
     if config.regressor == "tree":
         seed = int(np.asarray(jax.random.randint(key, (), 0, 2**31 - 1)))
         return fit_tree(config, seed, x, y, valid)
     if config.regressor == "lwr":
         return LWRQ(x=x, y=jnp.where(valid, y, 0.0), weight=valid.astype(x.dtype))
-    return fit_net(config, params, key, x, y, valid)
+    return fit_net(key, config, params, x, y, valid)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -458,7 +458,7 @@ def default_params(
 
 
 def greedy_value(
-    config: Config, params: Params, key: Key, model: QModel, s: jax.Array | np.ndarray
+    key: Key, config: Config, params: Params, model: QModel, s: jax.Array | np.ndarray
 ) -> tuple[jax.Array, jax.Array] | tuple[np.ndarray, np.ndarray]:
     """max_a' Q(s, a') of a fitted model at s (M, ds) by the CE max -> ((M, da), (M,))."""
     q_fn = partial(q_value, config.q, params.q, model)
@@ -468,13 +468,13 @@ def greedy_value(
     return ce_max(key, q_fn, s, params.action_low, params.action_high, config.ce)
 
 
-def act(config: Config, params: Params, model: QModel, s: jax.Array, key: Key, explore: ArrayLike) -> jax.Array:
+def act(key: Key, config: Config, params: Params, model: QModel, s: jax.Array, explore: ArrayLike) -> jax.Array:
     """The CE-greedy action at one state s (ds,) plus ε ~ N(0, noise_std²) when ``explore`` (thesis §4.5).
 
     JAX regressors only (jittable; ``explore`` a () bool). Returns (da,) clipped to the bounds.
     """
     k_ce, k_noise = jax.random.split(key)
-    a, _ = greedy_value(config, params, k_ce, model, s[None, :])
+    a, _ = greedy_value(k_ce, config, params, model, s[None, :])
     noise = params.noise_std * jax.random.normal(k_noise, a[0].shape, a.dtype)
     return jnp.clip(a[0] + jnp.where(explore, noise, 0.0), params.action_low, params.action_high)
 
@@ -492,7 +492,7 @@ def act_host(
     return np.clip(a, low, high).astype(np.float32)
 
 
-def fit(config: Config, params: Params, key: Key, transitions: fqi.Transitions) -> fqi.FQIResult:
+def fit(key: Key, config: Config, params: Params, transitions: fqi.Transitions) -> fqi.FQIResult:
     """One CE-FQI run from Q_0 = 0 on ``transitions`` (an :class:`mpjax.value.fqi.Transitions`).
 
     JAX regressors run as one ``lax.scan`` (jittable); the tree regressor as a host loop.
@@ -505,9 +505,9 @@ def fit(config: Config, params: Params, key: Key, transitions: fqi.Transitions) 
     factors = fqi.discount_factors(transitions, gamma=params.gamma)
 
     def fit_fn(x, y, valid):
-        return fit_q(config.q, params.q, k_fit, x, y, valid)
+        return fit_q(k_fit, config.q, params.q, x, y, valid)
 
     def greedy_fn(model, s_next):
-        return greedy_value(config, params, k_ce, model, s_next)[1]
+        return greedy_value(k_ce, config, params, model, s_next)[1]
 
     return fqi.fitted_q_iteration(fit_fn, greedy_fn, transitions, config.n_iterations, factors, host=config.q.host)

@@ -98,12 +98,13 @@ class Method:
 
     Attributes:
       name: label.
-      fit: ``fit(params, key, transitions) -> solution``: one FQI run from scratch (pure for
+      fit: ``fit(key, params, transitions) -> solution``: one FQI run from scratch (pure for
         JAX methods; the solution is a pytree). ``params`` is the method's Params pytree, a
         traced argument (sweeping τ or γ does not recompile).
-      act: ``act(params, solution, obs (ds,), key, explore () bool) -> action (da,)`` (JAX methods).
+      act: ``act(key, params, solution, obs (ds,), explore () bool) -> action (da,)`` (JAX methods).
       host: True for host methods (scikit-learn); they use ``act_batch`` instead of ``act``.
-      act_batch: ``act_batch(params, solution, obs (B, ds), rng, explore (B,) bool) -> (B, da)`` numpy.
+      act_batch: ``act_batch(rng, params, solution, obs (B, ds), explore (B,) bool) -> (B, da)`` numpy
+        (``rng`` a numpy Generator).
     """
 
     name: str
@@ -127,7 +128,7 @@ class _MethodPolicy:
 
     def __call__(self, params, obs, t, key):
         mparams, solution, explore = params
-        return self.method.act(mparams, solution, obs, key, explore)
+        return self.method.act(key, mparams, solution, obs, explore)
 
 
 def _uniform_policy(params, obs, t, key):
@@ -161,7 +162,7 @@ def _episode_keys(key: Key, config: Config):
     return jax.random.split(kf, max(config.n_fixed, 1)), jax.random.split(kr, max(config.n_random, 1))
 
 
-def collect(task_fixed, task_random, policy, params, key: Key, config: Config):
+def collect(key: Key, task_fixed, task_random, policy, params, config: Config):
     """E_f episodes from the fixed start and E_r from random starts with ``policy``; jittable.
 
     Returns:
@@ -171,7 +172,7 @@ def collect(task_fixed, task_random, policy, params, key: Key, config: Config):
     parts = []
     for task, keys, n in ((task_fixed, kf, config.n_fixed), (task_random, kr, config.n_random)):
         if n:
-            traj = rollout_batch(task, policy, params, keys[:n], horizon=config.horizon, mesh=None)
+            traj = rollout_batch(keys[:n], task, policy, params, horizon=config.horizon, mesh=None)
             parts.append(transitions_from(task, traj))
     if len(parts) == 1:
         return parts[0]
@@ -182,13 +183,13 @@ def _empty_like(tr, capacity: int):
     return fqi.empty_transitions(capacity, tr.s.shape[1], tr.a.shape[1], tr.s.dtype)
 
 
-def collect_uniform(task_fixed, task_random, key: Key, config: Config):
+def collect_uniform(key: Key, task_fixed, task_random, config: Config):
     """The first collection π_0: actions uniform in the action box (module docstring)."""
     params = (task_fixed.action_low, task_fixed.action_high)
-    return collect(task_fixed, task_random, _uniform_policy, params, key, config)
+    return collect(key, task_fixed, task_random, _uniform_policy, params, config)
 
 
-def evaluate(task_fixed, method: Method, params, solution, key: Key, horizon: int):
+def evaluate(key: Key, task_fixed, method: Method, params, solution, horizon: int):
     """One exploration-free episode of a JAX method from the fixed start (thesis §4.5).
 
     Returns:
@@ -196,10 +197,10 @@ def evaluate(task_fixed, method: Method, params, solution, key: Key, horizon: in
       ``observations`` (T, ds).
     """
     traj = rollout_batch(
+        key[None],
         task_fixed,
         _MethodPolicy(method),
         (params, solution, jnp.zeros((), bool)),
-        key[None],
         horizon=horizon,
         mesh=None,
     )
@@ -215,26 +216,26 @@ class State:
     cycles: jax.Array
 
 
-def init(task_fixed, task_random, key: Key, config: Config, capacity: int | None = None) -> State:
+def init(key: Key, task_fixed, task_random, config: Config, capacity: int | None = None) -> State:
     """H_1 = the uniform-random collection, in a data set of ``capacity`` (default C (E_f + E_r) T)."""
     capacity = config.capacity if capacity is None else capacity
     if capacity < config.per_cycle:
         raise ValueError(f"capacity={capacity} must be >= one collection, {config.per_cycle}")
-    first = collect_uniform(task_fixed, task_random, key, config)
+    first = collect_uniform(key, task_fixed, task_random, config)
     return State(fqi.append(_empty_like(first, capacity), first), jnp.ones((), jnp.int32))
 
 
-def cycle(task_fixed, task_random, method: Method, config: Config, params, state: State, key: Key):
+def cycle(key: Key, task_fixed, task_random, method: Method, config: Config, params, state: State):
     """One cycle: π_c = fit(H_c), R_c = evaluate(π_c), H_{c+1} = H_c ∪ collect(π_c). Jittable.
 
     Args:
+      key: PRNG key of this cycle.
       task_fixed: the task with its fixed start.
       task_random: the same task with random starts.
       method: a JAX :class:`Method` (static).
       config: :class:`Config` (static).
       params: the method's Params pytree.
       state: :class:`State`.
-      key: PRNG key of this cycle.
 
     Returns:
       ``(state, metrics)`` with metrics ``return`` (), ``actions`` (T, da), ``observations``
@@ -242,10 +243,10 @@ def cycle(task_fixed, task_random, method: Method, config: Config, params, state
       finite).
     """
     k_fit, k_eval, k_col = jax.random.split(key, 3)
-    solution = method.fit(params, k_fit, state.data)
-    ev = evaluate(task_fixed, method, params, solution, k_eval, config.horizon)
+    solution = method.fit(k_fit, params, state.data)
+    ev = evaluate(k_eval, task_fixed, method, params, solution, config.horizon)
     explore = (params, solution, jnp.ones((), bool))
-    new = collect(task_fixed, task_random, _MethodPolicy(method), explore, k_col, config)
+    new = collect(k_col, task_fixed, task_random, _MethodPolicy(method), explore, config)
     metrics = ev | {"n_valid": state.data.valid.sum(), "nonfinite": ~jnp.isfinite(ev["return"])}
     return State(fqi.append(state.data, new), state.cycles + 1), metrics
 
@@ -267,7 +268,7 @@ def _stack(history: list[dict]) -> dict:
     return {k: np.stack([np.asarray(h[k]) for h in history]) for k in history[0]}
 
 
-def run(task_fixed, task_random, method: Method, params, config: Config, key: Key, grow: bool = True) -> dict:
+def run(key: Key, task_fixed, task_random, method: Method, params, config: Config, grow: bool = True) -> dict:
     """A whole learning run of a JAX method on the host loop (growing capacity; module docstring).
 
     ``grow=False`` keeps the full capacity from the start (one compilation; more compute).
@@ -278,43 +279,43 @@ def run(task_fixed, task_random, method: Method, params, config: Config, key: Ke
       (including compilation).
     """
     if method.host:
-        return run_host(task_fixed, task_random, method, params, config, key)
+        return run_host(key, task_fixed, task_random, method, params, config)
     bucket = (lambda c: _bucket(config, c)) if grow else (lambda c: config.capacity)
     k_init, k_run = jax.random.split(key)
     init_fn, step = _init_jit, _cycle_jit
     history = []
     t0 = time.perf_counter()
-    state = init_fn(task_fixed, task_random, k_init, config, bucket(1))
+    state = init_fn(k_init, task_fixed, task_random, config, bucket(1))
     for c, k in enumerate(jax.random.split(k_run, config.n_cycles), start=1):
         state = state.replace(data=_grow(state.data, bucket(c + 1)) if c < config.n_cycles else state.data)
-        state, metrics = step(task_fixed, task_random, method, config, params, state, k)
+        state, metrics = step(k, task_fixed, task_random, method, config, params, state)
         metrics = jax.block_until_ready(metrics)
         history.append(metrics | {"cycle_s": time.perf_counter() - t0})
         t0 = time.perf_counter()
     return _stack(history)
 
 
-def run_scan(task_fixed, task_random, method: Method, params, config: Config, key: Key):
+def run_scan(key: Key, task_fixed, task_random, method: Method, params, config: Config):
     """A whole run as one ``lax.scan`` over cycles at full capacity (jittable, vmappable over keys).
 
     Returns:
       metrics of :func:`cycle` stacked over cycles (leading axis C).
     """
     k_init, k_run = jax.random.split(key)
-    state = init(task_fixed, task_random, k_init, config)
-    body = lambda s, k: cycle(task_fixed, task_random, method, config, params, s, k)  # noqa: E731
+    state = init(k_init, task_fixed, task_random, config)
+    body = lambda s, k: cycle(k, task_fixed, task_random, method, config, params, s)  # noqa: E731
     _, metrics = jax.lax.scan(body, state, jax.random.split(k_run, config.n_cycles))
     return metrics
 
 
 @partial(jax.jit, static_argnums=(2, 4))
 def _run_scan_batch(task_fixed, task_random, method: Method, params, config: Config, keys):
-    return jax.vmap(lambda k: run_scan(task_fixed, task_random, method, params, config, k))(keys)
+    return jax.vmap(lambda k: run_scan(k, task_fixed, task_random, method, params, config))(keys)
 
 
 _init_jit = jax.jit(init, static_argnums=(3, 4))
 _collect_uniform_jit = jax.jit(collect_uniform, static_argnums=3)
-_cycle_jit = jax.jit(cycle, static_argnums=(2, 3))
+_cycle_jit = jax.jit(cycle, static_argnums=(3, 4))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -326,10 +327,10 @@ def _host_rollout(task, method: Method, params, solution, keys, horizon: int, rn
     act_batch = method.act_batch
     if act_batch is None:
         raise ValueError(f"method {method.name!r} has no act_batch: host rollouts need a host method")
-    return rollout_host(task, lambda obs, t: act_batch(params, solution, obs, rng, explore), keys, horizon=horizon)
+    return rollout_host(keys, task, lambda obs, t: act_batch(rng, params, solution, obs, explore), horizon=horizon)
 
 
-def run_host(task_fixed, task_random, method: Method, params, config: Config, key: Key) -> dict:
+def run_host(key: Key, task_fixed, task_random, method: Method, params, config: Config) -> dict:
     """:func:`run` for a host method (CE-Tree): same cycle, host-side rollouts and FQI.
 
     Per cycle one host rollout batches the evaluation episode (no exploration) with the E_f
@@ -338,13 +339,13 @@ def run_host(task_fixed, task_random, method: Method, params, config: Config, ke
     follows the valid samples). Returns the same dict as :func:`run`.
     """
     k_init, k_run = jax.random.split(key)
-    data = _collect_uniform_jit(task_fixed, task_random, k_init, config)
+    data = _collect_uniform_jit(k_init, task_fixed, task_random, config)
     rng = np.random.default_rng(np.asarray(jax.random.key_data(k_run)).ravel())
     history = []
     for c, k in enumerate(jax.random.split(k_run, config.n_cycles), start=1):
         t0 = time.perf_counter()
         k_fit, k_eval, k_col = jax.random.split(k, 3)
-        solution = method.fit(params, k_fit, data)
+        solution = method.fit(k_fit, params, data)
         last = c == config.n_cycles
         kf, kr = _episode_keys(k_col, config)
         n_f = 0 if last else config.n_fixed
@@ -385,10 +386,10 @@ class LawerSolution:
 class _LawerFns:
     config: Any
 
-    def fit(self, params, key, data):
+    def fit(self, key, params, data):
         return LawerSolution(data, lawer.fit(self.config, params, data))
 
-    def act(self, params, solution, obs, key, explore):
+    def act(self, key, params, solution, obs, explore):
         mean, std = lawer.policy(self.config, params, solution.data, solution.result, obs)  # thesis Eq. 4.17
         noise = std * jax.random.normal(key, mean.shape, mean.dtype)
         return jnp.clip(mean + jnp.where(explore, noise, 0.0), params.action_low, params.action_high)
@@ -408,13 +409,13 @@ def lawer_method(config, name: str = "LAWER") -> Method:
 class _CEFns:
     config: Any
 
-    def fit(self, params, key, data):
-        return ce_fqi.fit(self.config, params, key, data).model
+    def fit(self, key, params, data):
+        return ce_fqi.fit(key, self.config, params, data).model
 
-    def act(self, params, model, obs, key, explore):
-        return ce_fqi.act(self.config, params, model, obs, key, explore)
+    def act(self, key, params, model, obs, explore):
+        return ce_fqi.act(key, self.config, params, model, obs, explore)
 
-    def act_batch(self, params, model, obs, rng, explore):
+    def act_batch(self, rng, params, model, obs, explore):
         return ce_fqi.act_host(self.config, params, model, obs, rng, explore)
 
 
@@ -428,7 +429,7 @@ def ce_method(config, name: str | None = None) -> Method:
     return Method(name=label, fit=fns.fit, act=fns.act)
 
 
-def run_trials(task_fixed, task_random, method: Method, params, config: Config, keys, vmap: bool = False) -> dict:
+def run_trials(keys, task_fixed, task_random, method: Method, params, config: Config, vmap: bool = False) -> dict:
     """Independent trials (one per key (n,)): vmapped :func:`run_scan` for JAX methods when ``vmap``
     (one compiled call for all trials, full capacity), else :func:`run` per trial.
 
@@ -446,6 +447,6 @@ def run_trials(task_fixed, task_random, method: Method, params, config: Config, 
     outs = []
     for k in keys:
         t0 = time.perf_counter()
-        out = run(task_fixed, task_random, method, params, config, k)
+        out = run(k, task_fixed, task_random, method, params, config)
         outs.append(out | {"wall_s": np.asarray(time.perf_counter() - t0)})
     return _stack(outs)

@@ -79,7 +79,7 @@ def generation_fn(learner: Learner):
     method, config, params = learner.setup()
 
     def one(carry, key):
-        return base.generation(method, learner.evaluate, config, params, carry, key, bounds=learner.bounds)
+        return base.generation(key, method, learner.evaluate, config, params, carry, bounds=learner.bounds)
 
     return jax.vmap(one)
 
@@ -110,7 +110,7 @@ def run_trials(
     )
     t0 = time.perf_counter()
     result = runloop.run(
-        jax.jit(chunk_step), carry0, jax.random.PRNGKey(seed + 1), options, config=run_config | {"chunk": chunk}
+        jax.random.PRNGKey(seed + 1), jax.jit(chunk_step), carry0, options, config=run_config | {"chunk": chunk}
     )
     wall = time.perf_counter() - t0
     if len(result.history) != n_chunks:  # a resumed run whose log lost lines its checkpoint covers
@@ -137,7 +137,7 @@ def learn(learner: Learner, trials: int, generations: int, seed: int, tag: str, 
     """
     method, config, params = learner.setup()
     keys = jax.random.split(jax.random.PRNGKey(seed), trials)
-    carry0 = jax.vmap(lambda k: base.start(method, k, jnp.asarray(learner.mean), config, params))(keys)
+    carry0 = jax.vmap(lambda k: base.start(k, method, jnp.asarray(learner.mean), config, params))(keys)
     run_config = {
         "learner": learner.name,
         "trials": trials,

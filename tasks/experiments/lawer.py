@@ -240,7 +240,7 @@ def learn(setting: Setting, method: str, mode: Mode, seed: int, tag: str, trials
     def step(state, _key):
         i = int(state["done"])
         keys = jnp.stack([jax.random.fold_in(base, j) for j in range(i, i + group)])
-        out = online.run_trials(fixed, rand, m, params, cfg, keys, vmap=vmap)
+        out = online.run_trials(keys, fixed, rand, m, params, cfg, vmap=vmap)
         new = {k: np.array(v) for k, v in state.items()}
         for k in ("return", "actions", "observations", "wall_s"):
             new[k][i : i + group] = np.asarray(out[k], new[k].dtype)
@@ -273,7 +273,7 @@ def learn(setting: Setting, method: str, mode: Mode, seed: int, tag: str, trials
         cost_key=None,
         steps_key=None,
     )
-    result = runloop.run(step, state0, jax.random.PRNGKey(seed), options, config=run_config)
+    result = runloop.run(jax.random.PRNGKey(seed), step, state0, options, config=run_config)
     out = {k: np.asarray(v) for k, v in result.state.items() if k != "done"}
     out["episodes"] = np.arange(1, c + 1) * (cfg.n_fixed + cfg.n_random)
     out["dt"] = fixed.config.dt

@@ -203,7 +203,7 @@ def _dmp_learners(task) -> tuple[Learner, Learner]:
 # PMP with a learned LWR model (Fig. 8.11)
 
 
-def lwr_model(dt: float, config: lwr.LWRConfig, params: lwr.LWRParams):
+def lwr_model(dt: float, config: lwr.Config, params: lwr.Params):
     """The learned model F(x, u) = x + dt·ŷ([x, u]) of a buffer, and its batched linearisation.
 
     Returns ``(dynamics(buffer, x, u), linearization(buffer, xs (T, n), us (T, m)))``; the
@@ -247,7 +247,7 @@ def learn_with_model(task, trials: int, generations: int, seed: int, capacity: i
     then appended to its FIFO buffer.
     """
     cfg, bounds, _, problem, ap = setup(task)
-    lcfg = lwr.LWRConfig(n_inputs=12, query_chunk=512, data_chunk=1024)
+    lcfg = lwr.Config(n_inputs=12, query_chunk=512, data_chunk=1024)
     h = np.array([LWR_BANDWIDTH[0]] * 4 + [LWR_BANDWIDTH[1]] * 4 + [LWR_BANDWIDTH[2]] * 4)
     lparams = lwr.make_params(lcfg, 1.0 / h**2, ridge=1e-6)
     dynamics, linearization = lwr_model(task.config.dt, lcfg, lparams)
@@ -266,12 +266,12 @@ def learn_with_model(task, trials: int, generations: int, seed: int, capacity: i
             costs, _, traj = ev(k, z, with_model)
             return costs, traj
 
-        search, metrics, traj = base.generation(method, evaluate, ccfg, cparams, search, key, bounds=box, has_aux=True)
+        search, metrics, traj = base.generation(key, method, evaluate, ccfg, cparams, search, bounds=box, has_aux=True)
         inputs, targets, mask = _transitions(traj, task.config.dt)
         return (search, lwr.add_batch(buffer, inputs, targets, mask=mask)), metrics
 
     keys = jax.random.split(jax.random.PRNGKey(seed), trials)
-    search0 = jax.vmap(lambda k: base.start(method, k, mean0, ccfg, cparams))(keys)
+    search0 = jax.vmap(lambda k: base.start(k, method, mean0, ccfg, cparams))(keys)
     buffers = jax.vmap(lambda _: lwr.init_buffer(capacity, 12, 8))(jnp.arange(trials))
     run_dir = RUNS / tag / "PMP-CMA-LWR" / run_id()
     config = {"trials": trials, "generations": generations, "seed": seed, "capacity": capacity, "commit": commit()}
@@ -359,14 +359,14 @@ def _generalisation(task, free, curves: dict, finals: dict, key) -> tuple[np.nda
     def pmp_valid(target):
         goal = jnp.zeros(8).at[ARM].set(target)
         plan = pmp.plan(cfg, AICO_CONFIG, ap, theta, dynamics, problem.x0, goal, problem.limits)
-        tr = ro.rollout(free, aico.controller_policy, plan.controller, key)
+        tr = ro.rollout(key, free, aico.controller_policy, plan.controller)
         return ~tr.terminated
 
     valid_pmp = np.array([bool(pmp_valid(t)) for t in targets])
     valid_dmp = []
     for t in ARM_TARGETS:
         gcfg, gparams = db.make_setup(free, goal=jnp.zeros(4).at[ARM].set(t))
-        tr = db.rollouts(free, gcfg, gparams, theta_dmp, key, 1, record="summary")
+        tr = db.rollouts(key, free, gcfg, gparams, theta_dmp, 1, record="summary")
         valid_dmp.append(not bool(np.asarray(tr.terminated)[0]))
     return valid_pmp, np.array(valid_dmp)
 

@@ -247,7 +247,7 @@ def _pmp_rollouts(task, theta, key, n, goal=1.0):
     cfg, _, dynamics = _pmp_setup(task)
     prob = _problem(goal)
     plan = pmp.plan(cfg, aico.Config(), aico.default_params(2), theta, dynamics, prob.x0, prob.final_state)
-    traj = ro.rollout_batch(task, aico.controller_policy, plan.controller, ro.episode_keys(key, n), record="full")
+    traj = ro.rollout_batch(ro.episode_keys(key, n), task, aico.controller_policy, plan.controller, record="full")
     return plan, traj
 
 
@@ -278,15 +278,15 @@ def _final_phase_search(task, key, n_rollouts=200) -> pmp.Theta:
         theta = theta_of(z)
         prob = _problem()
         plan = pmp.plan(cfg, aico.Config(), aico.default_params(2), theta, dynamics, prob.x0, prob.final_state)
-        traj = ro.rollout_batch(task, aico.controller_policy, plan.controller, ro.episode_keys(key, n_rollouts))
+        traj = ro.rollout_batch(ro.episode_keys(key, n_rollouts), task, aico.controller_policy, plan.controller)
         return -jnp.mean(traj.episode_return)
 
     ccfg = cmaes.Config(n=3)
     result = jax.jit(
         lambda k: base.minimize(
+            k,
             "cmaes",
             cost,
-            k,
             jnp.full(3, 0.5),
             ccfg,
             cmaes.default_params(ccfg, sigma0=0.2),
@@ -318,7 +318,7 @@ def _lqg_optimum(task, key, n):
         jnp.zeros((horizon + 1, 2)),
         jnp.zeros((horizon, 1)),
     )
-    traj = ro.rollout_batch(task, aico.controller_policy, plan.controller, ro.episode_keys(key, n))
+    traj = ro.rollout_batch(ro.episode_keys(key, n), task, aico.controller_policy, plan.controller)
     return -np.asarray(traj.episode_return)
 
 
@@ -394,10 +394,10 @@ def _best_available(noisy, free, k_opt, k_dmp, k_eval, n_eval: int) -> tuple[dic
     c_opt = -np.asarray(traj_opt.episode_return)
     c_lqg = _lqg_optimum(noisy, k_eval, n_eval)
     theta_imit, dcfg, dparams, gains = _imitation_dmp(noisy, _positions(traj_free)[0], k_dmp)
-    traj_imit = db.rollouts(noisy, dcfg, dparams, theta_imit, k_eval, n_eval, record="full")
+    traj_imit = db.rollouts(k_eval, noisy, dcfg, dparams, theta_imit, n_eval, record="full")
     c_imit = -np.asarray(traj_imit.episode_return)
     theta_pd, pcfg, pparams, gains_pd = _imitation_dmp(noisy, _positions(traj_free)[0], k_dmp, feedforward=False)
-    c_imit_pd = -np.asarray(db.rollouts(noisy, pcfg, pparams, theta_pd, k_eval, n_eval, record="full").episode_return)
+    c_imit_pd = -np.asarray(db.rollouts(k_eval, noisy, pcfg, pparams, theta_pd, n_eval, record="full").episode_return)
     phi_opt, phi_imit = _positions(traj_opt), _positions(traj_imit)
     data = {
         "optimal_theta": {k: np.asarray(v).tolist() for k, v in vars(theta_opt).items()},
@@ -459,7 +459,7 @@ def _best_learned(noisy, curves: dict, key, n_eval: int) -> tuple[dict, pmp.Thet
     dcfg, dparams = db.make_setup(noisy)
     j_best = int(np.argmin(curves["DMP-CMA"]["best"][-1]))
     theta_dmp = db.from_normalized(dcfg, jnp.asarray(curves["DMP-CMA"]["best_x"][j_best]))
-    c_dmp_best = -np.asarray(db.rollouts(noisy, dcfg, dparams, theta_dmp, key, n_eval, record="full").episode_return)
+    c_dmp_best = -np.asarray(db.rollouts(key, noisy, dcfg, dparams, theta_dmp, n_eval, record="full").episode_return)
     thetas = jax.vmap(lambda z: pmp.from_normalized(cfg, bounds, z))(jnp.asarray(curves["PMP-CMA"]["best_x"]))
     d1, g1 = np.asarray(thetas.durations[:, 0]), np.asarray(thetas.via_points[:, 0, 0])
     data = {
@@ -480,7 +480,7 @@ def _goal_generalisation(free, theta_best, theta_dmp, key) -> tuple[np.ndarray, 
         _, tr = _pmp_rollouts(free, theta_best, key, 1, goal)
         phi_pmp.append(_positions(tr)[0])
         gcfg, gparams = db.make_setup(free, goal=jnp.array([goal]))
-        phi_dmp.append(_positions(db.rollouts(free, gcfg, gparams, theta_dmp, key, 1, record="full"))[0])
+        phi_dmp.append(_positions(db.rollouts(key, free, gcfg, gparams, theta_dmp, 1, record="full"))[0])
     return np.array(phi_pmp), np.array(phi_dmp)
 
 

@@ -15,7 +15,7 @@ def launch(params, obs, t, key):
 @pytest.mark.parametrize("alpha, speed, wind", [(0.6, 9.0, 0.5), (1.2, 5.0, 0.0), (0.2, 10.0, 1.0)])
 def test_rollout_hits_closed_form_impact(alpha, speed, wind):
     task = registry.make("cannon", wind_low=wind, wind_high=wind, distance_low=4.0, distance_high=4.0)
-    traj = ro.rollout(task, launch, jnp.array([alpha, speed]), jax.random.PRNGKey(0))
+    traj = ro.rollout(jax.random.PRNGKey(0), task, launch, jnp.array([alpha, speed]))
     x_impact = float(cannon.impact_distance(alpha, speed, wind, 1.0, 9.81))
     assert bool(traj.terminated)
     assert float(traj.final_state.x[0]) == pytest.approx(x_impact, abs=1e-3)

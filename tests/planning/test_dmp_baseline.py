@@ -25,7 +25,7 @@ population_params = jax.jit(jax.vmap(db.policy_params, in_axes=(None, None, 0)),
 
 def run_search(method, evaluate, key, mean, config, params, n_generations, bounds):
     """``base.run`` under jit."""
-    return jax.jit(lambda k: base.run(method, evaluate, k, mean, config, params, n_generations, bounds=bounds))(key)
+    return jax.jit(lambda k: base.run(k, method, evaluate, mean, config, params, n_generations, bounds=bounds))(key)
 
 
 @functools.cache
@@ -59,7 +59,7 @@ def test_setup_sizes_presets_and_bounds():
     assert (config.dmp.alpha_z, config.dmp.beta_z, config.dmp.alpha_x, config.dmp.n_basis) == (2.0, 0.9, 1.0, 10)
     assert (config.dmp.dt, config.dmp.n_steps, config.dmp.solver) == (0.01, 50, "linear")
     assert config.dmp.phase_end == pytest.approx(np.exp(-5.0))  # s(T) = exp(−α_s T / τ), T = 0.5, τ = 0.1
-    assert config.dmp.overlap == db.OVERLAP == 0.5  # the baseline's choice, not DMPConfig's 0.8
+    assert config.dmp.overlap == db.OVERLAP == 0.5  # the baseline's choice, not dmp.Config's 0.8
     np.testing.assert_allclose(params.dmp.tau, 0.1)
     np.testing.assert_allclose(params.dmp.goal, [1.0])  # g_T
     np.testing.assert_allclose(params.dmp.y0, [0.0])
@@ -151,7 +151,7 @@ def test_evaluate_shapes_jit_no_recompile_and_nan():
     theta = db.from_normalized(config, z[:1])
     pop = population_params(config, params, theta)
     keys = ro.episode_keys(jax.random.PRNGKey(1), 5 * 20).reshape(5, 20, 2)[:1]
-    traj = ro.rollout_population(task, db.policy(config), pop, keys, record="summary", mesh=None)
+    traj = ro.rollout_population(keys, task, db.policy(config), pop, record="summary", mesh=None)
     np.testing.assert_allclose(costs[0], -traj.episode_return.mean(), rtol=1e-5)
 
 
@@ -281,5 +281,5 @@ def test_bad_input():
         db.make_pi2_evaluate(task, config, params, sigma=0.0)
     with pytest.raises(ValueError, match="k_vel"):
         db.make_pi2_evaluate(task, config, params, k_vel=-1.0)
-    with pytest.raises(ValueError, match="BaselineConfig.controller"):
+    with pytest.raises(ValueError, match="dmp_baseline.Config.controller"):
         config.replace(controller="lqr")

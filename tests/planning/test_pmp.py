@@ -128,10 +128,10 @@ def test_one_cma_generation_is_one_compiled_call():
     box = base.make_bounds(0.0, 1.0, n=VIA.n_search)
 
     def one(carry, key):
-        return base.generation(method, lambda k, z: ev(k, z, problem)[0], cfg, params, carry, key, bounds=box)
+        return base.generation(key, method, lambda k, z: ev(k, z, problem)[0], cfg, params, carry, bounds=box)
 
     step = jax.jit(jax.vmap(one))  # two trials per call
-    carry = jax.vmap(lambda k: base.start(method, k, jnp.full(VIA.n_search, 0.5), cfg, params))(
+    carry = jax.vmap(lambda k: base.start(k, method, jnp.full(VIA.n_search, 0.5), cfg, params))(
         jax.random.split(jax.random.PRNGKey(0), 2)
     )
     for g in range(3):

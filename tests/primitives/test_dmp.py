@@ -27,7 +27,7 @@ def rollouts():
     """float32 rollouts of every formulation with every solver (one compile per pair)."""
     out = {}
     for form in dmp.FORMULATIONS:
-        base = dmp.DMPConfig(n_dims=D, n_basis=K, formulation=form, dt=0.01, n_steps=300)
+        base = dmp.Config(n_dims=D, n_basis=K, formulation=form, dt=0.01, n_steps=300)
         p = _params(base)
         for solver in dmp.SOLVERS:
             config = base.replace(solver=solver)
@@ -60,7 +60,7 @@ def test_integrators_converge_to_exact(x64):
     errors = {}
     for dt in (0.01, 0.0025):
         n = round(1.0 / dt)
-        exact = dmp.DMPConfig(n_dims=D, n_basis=K, dt=dt, n_steps=n)
+        exact = dmp.Config(n_dims=D, n_basis=K, dt=dt, n_steps=n)
         p = _params(exact, dtype=np.float64)
         ref = dmp.rollout(exact, p).y
         for integ in ("rk4", "euler"):
@@ -76,7 +76,7 @@ def test_rollout_batch_equals_loop():
     """rollout_batch (vmap) of every solver equals one rollout per instance (``lax.map`` of the
     plain scan solver: a loop), with τ shared by the batch (its work done once) and per episode.
     One compiled call (the solvers agree to 1e-5 among themselves: test above)."""
-    config = dmp.DMPConfig(n_dims=2, n_basis=5, formulation="pastor", dt=0.02, n_steps=60)
+    config = dmp.Config(n_dims=2, n_basis=5, formulation="pastor", dt=0.02, n_steps=60)
     rng = np.random.default_rng(3)
     p = dmp.make_params(config, np.zeros((2, 5), np.float32), [0.0, 0.5], [1.0, -0.5], tau=1.0, yd0=[0.2, 0.0])
     weights = jnp.asarray(rng.normal(size=(3, 2, 5)) * 30, jnp.float32)
@@ -108,7 +108,7 @@ def test_rollout_batch_equals_loop():
 @pytest.mark.parametrize("form", ["schaal", "pastor", "amplitude"])
 def test_imitation_round_trip(x64, form):
     # 3 τ, so that the demo ends at rest at its goal (imitate takes g = demo[-1])
-    config = dmp.DMPConfig(n_dims=D, n_basis=K, formulation=form, dt=0.004, n_steps=750, solver="linear")
+    config = dmp.Config(n_dims=D, n_basis=K, formulation=form, dt=0.004, n_steps=750, solver="linear")
     p = _params(config, seed=5, dtype=np.float64, yd0=0.0)
     if form == "amplitude":
         p = p.replace(amplitude=jnp.abs(p.goal - p.y0))  # the default amplitude of imitate
@@ -124,7 +124,7 @@ def test_imitation_round_trip(x64, form):
 
 
 def test_imitate_batch_and_smooth_demo():
-    config = dmp.DMPConfig(n_dims=2, n_basis=20, dt=0.01, n_steps=100)
+    config = dmp.Config(n_dims=2, n_basis=20, dt=0.01, n_steps=100)
     t = np.linspace(0.0, 1.0, 101)
     s = 10 * t**3 - 15 * t**4 + 6 * t**5  # minimum jerk from 0 to 1
     demos = np.stack([np.stack([s, 2 * s**2], axis=1), np.stack([-s, np.sin(3 * s)], axis=1)]).astype(np.float32)
@@ -145,7 +145,7 @@ def test_imitate_batch_and_smooth_demo():
 
 
 def test_gradients_match_finite_differences(x64):
-    config = dmp.DMPConfig(n_dims=2, n_basis=5, dt=0.01, n_steps=60, formulation="pastor")
+    config = dmp.Config(n_dims=2, n_basis=5, dt=0.01, n_steps=60, formulation="pastor")
     w = np.random.default_rng(2).normal(size=(2, 5)) * 20
     p = dmp.make_params(config, w, [0.0, 0.5], [1.0, -0.5], tau=0.6)  # τ = N Δt (check_grid)
     target = jnp.linspace(0.0, 1.0, config.n_steps + 1)
@@ -190,7 +190,7 @@ def test_matches_movement_primitives(x64, smooth_scaling):
         peer.configure(start_y=Y0, goal_y=GOAL)
         peer.set_weights(w.ravel())
         _, y_peer = peer.open_loop(step_function=integrator)
-        config = dmp.DMPConfig(
+        config = dmp.Config(
             n_dims=D, n_basis=K, formulation=form, dt=dt, n_steps=len(y_peer) - 1, integrator=integrator, phase_lead=1
         )
         p = dmp.make_params(config, w, Y0, GOAL, tau=tau)
@@ -202,7 +202,7 @@ def test_matches_movement_primitives(x64, smooth_scaling):
 
 def test_phase_lead_shifts_every_solver_and_imitation(x64):
     """phase_lead = 1 is one time shift of the forcing phase, the same in all solvers and in imitate."""
-    config = dmp.DMPConfig(n_dims=2, n_basis=5, formulation="pastor", dt=0.02, n_steps=60, phase_lead=1)
+    config = dmp.Config(n_dims=2, n_basis=5, formulation="pastor", dt=0.02, n_steps=60, phase_lead=1)
     long = config.replace(dt=0.01, n_steps=300, solver="linear")  # 3 τ: the demo ends at rest at its goal
     w = np.random.default_rng(4).normal(size=(2, 5)) * 30
     p = dmp.make_params(config, w, [0.0, 0.5], [1.0, -0.5], tau=1.0)
@@ -279,7 +279,7 @@ def test_presets():
 
 
 def test_bad_input():
-    config = dmp.DMPConfig(n_dims=D, n_basis=K)
+    config = dmp.Config(n_dims=D, n_basis=K)
     with pytest.raises(ValueError, match=r"weights has shape \(3, 9\)"):
         dmp.rollout(config, dmp.default_params(config).replace(weights=jnp.zeros((3, 9))))
     with pytest.raises(ValueError, match="goal has shape"):
@@ -295,11 +295,11 @@ def test_bad_input():
     with pytest.raises(ValueError, match="method"):
         dmp.imitate(config, np.zeros((50, D)), method="gp")
     with pytest.raises(ValueError, match="formulation='ijspeert'"):
-        dmp.DMPConfig(n_dims=D, n_basis=K, formulation="ijspeert")
+        dmp.Config(n_dims=D, n_basis=K, formulation="ijspeert")
     with pytest.raises(ValueError, match="needs solver='scan'"):
-        dmp.DMPConfig(n_dims=D, n_basis=K, solver="parallel", integrator="rk4")
+        dmp.Config(n_dims=D, n_basis=K, solver="parallel", integrator="rk4")
     with pytest.raises(ValueError, match="n_basis=1"):
-        dmp.DMPConfig(n_dims=D, n_basis=1)
+        dmp.Config(n_dims=D, n_basis=1)
     with pytest.raises(ValueError, match="fields"):
         dmp.to_vector(dmp.default_params(config), ("weights", "nope"))
     with pytest.raises(ValueError, match="no field of params has a batch axis"):
@@ -313,12 +313,12 @@ def test_bad_input():
     with pytest.raises(ValueError, match=r"n_steps=100 .* n_steps ≥ 461"):  # α_x = 1: t_end = τ ln 100
         dmp.rollout(pastor, dmp.default_params(pastor, tau=tau))
     with pytest.raises(ValueError, match="phase_lead=-1"):
-        dmp.DMPConfig(n_dims=D, n_basis=K, phase_lead=-1)
+        dmp.Config(n_dims=D, n_basis=K, phase_lead=-1)
 
 
 def test_default_dtype_follows_x64():
     """default_params (and integer inputs) take JAX's default float; an explicit dtype wins."""
-    config = dmp.DMPConfig(n_dims=D, n_basis=K)
+    config = dmp.Config(n_dims=D, n_basis=K)
     leaves = lambda p: jax.tree_util.tree_leaves(p)  # noqa: E731
     assert all(leaf.dtype == jnp.float32 for leaf in leaves(dmp.default_params(config)))
     assert dmp.make_params(config, np.zeros((D, K), int), 0.0, 1.0).weights.dtype == jnp.float32

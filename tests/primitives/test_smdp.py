@@ -132,7 +132,7 @@ def pendulum():
         ("m5", [20.0, 5.0]),
     ]
     schedule = smdp.make_schedule(lib, steps + [("m5", [0.0, 0.0])] * 2)
-    ep = smdp.run_episode(task, lib, smdp.fixed_schedule, schedule, jax.random.PRNGKey(0), beta=BETA, config=CONFIG)
+    ep = smdp.run_episode(jax.random.PRNGKey(0), task, lib, smdp.fixed_schedule, schedule, beta=BETA, config=CONFIG)
     return task, lib, schedule, ep
 
 
@@ -178,7 +178,7 @@ def test_executor_matches_python_loop_velocity_templates(balance):
     task, lib, schedule = balance
     for seed, sched, order in [(1, schedule, [0, 1]), (2, falling_schedule(lib), [0])]:
         key = jax.random.PRNGKey(seed)
-        ep = smdp.run_episode(task, lib, smdp.fixed_schedule, sched, key, beta=BETA, config=BALANCE_CONFIG)
+        ep = smdp.run_episode(key, task, lib, smdp.fixed_schedule, sched, beta=BETA, config=BALANCE_CONFIG)
         segments, total, length = python_loop(task, lib, sched, key, BETA, BALANCE_HORIZON)
         assert [g["template"] for g in segments] == order  # m2 runs until the episode ends
         assert_matches_reference(ep, segments, total, length, task.spec.dt, atol=1e-2)
@@ -195,17 +195,17 @@ def test_executor_matches_python_loop_velocity_templates(balance):
 def test_vmap_over_episodes_equals_per_episode(balance):
     task, lib, schedule = balance
     keys = jax.random.split(jax.random.PRNGKey(7), 3)
-    batch = smdp.run_episodes(task, lib, smdp.fixed_schedule, schedule, keys, beta=BETA, config=BALANCE_CONFIG)
+    batch = smdp.run_episodes(keys, task, lib, smdp.fixed_schedule, schedule, beta=BETA, config=BALANCE_CONFIG)
     assert batch.segments.reward.shape == (3, 3)
     assert batch.trajectory.actions.shape == (3, BALANCE_HORIZON, 2)
     schedules = [schedule, falling_schedule(lib), schedule]
     stacked = jax.tree.map(lambda *x: jnp.stack(x), *schedules)
     per_params = smdp.run_episodes(
-        task, lib, smdp.fixed_schedule, stacked, keys, beta=BETA, params_batched=True, config=BALANCE_CONFIG
+        keys, task, lib, smdp.fixed_schedule, stacked, beta=BETA, params_batched=True, config=BALANCE_CONFIG
     )
     for i in range(3):
         for out, sched in [(batch, schedule), (per_params, schedules[i])]:
-            one = smdp.run_episode(task, lib, smdp.fixed_schedule, sched, keys[i], beta=BETA, config=BALANCE_CONFIG)
+            one = smdp.run_episode(keys[i], task, lib, smdp.fixed_schedule, sched, beta=BETA, config=BALANCE_CONFIG)
             for got, want in zip(jax.tree.leaves(out), jax.tree.leaves(one), strict=True):
                 np.testing.assert_allclose(np.asarray(got[i], float), np.asarray(want, float), rtol=2e-5, atol=1e-4)
     assert bool(per_params.trajectory.terminated[1]) and not bool(batch.trajectory.terminated[1])
@@ -218,9 +218,9 @@ def test_jit_compiles_once(pendulum):
     task, lib, schedule, _ = pendulum
     size = smdp._run_one._cache_size()
     other = smdp.Schedule(templates=schedule.templates, params=schedule.params * 0.9)
-    smdp.run_episode(task, lib, smdp.fixed_schedule, other, jax.random.PRNGKey(3), beta=0.5, config=CONFIG)
+    smdp.run_episode(jax.random.PRNGKey(3), task, lib, smdp.fixed_schedule, other, beta=0.5, config=CONFIG)
     task2 = registry.make("pendulum-swingup", horizon=PENDULUM_HORIZON, c2=0.075)
-    smdp.run_episode(task2, lib, smdp.fixed_schedule, schedule, jax.random.PRNGKey(4), beta=0.1, config=CONFIG)
+    smdp.run_episode(jax.random.PRNGKey(4), task2, lib, smdp.fixed_schedule, schedule, beta=0.1, config=CONFIG)
     assert smdp._run_one._cache_size() == size
 
 
@@ -230,7 +230,7 @@ def test_the_executor_is_a_rollout_policy(pendulum):
     policy = smdp.executor(task, lib, smdp.fixed_schedule, CONFIG)
     assert ro.is_stateful(policy) and ro.has_observe(policy) and ro.has_stop(policy)
     beta = jnp.float32(BETA)
-    traj = ro.rollout(task, policy, smdp.SMDPParams(schedule, beta), jax.random.PRNGKey(0), horizon=policy.horizon)
+    traj = ro.rollout(jax.random.PRNGKey(0), task, policy, smdp.SMDPParams(schedule, beta), horizon=policy.horizon)
     assert isinstance(traj.policy_state, smdp.ExecutorState)
     got = smdp.episode(traj, beta)
     assert got.trajectory.policy_state is None
@@ -241,7 +241,7 @@ def test_the_executor_is_a_rollout_policy(pendulum):
 def test_nonfinite_parameters_do_not_poison(pendulum):
     task, lib, schedule, _ = pendulum
     bad = smdp.Schedule(templates=schedule.templates, params=schedule.params.at[1, 0].set(jnp.nan))
-    ep = smdp.run_episode(task, lib, smdp.fixed_schedule, bad, jax.random.PRNGKey(0), beta=BETA, config=CONFIG)
+    ep = smdp.run_episode(jax.random.PRNGKey(0), task, lib, smdp.fixed_schedule, bad, beta=BETA, config=CONFIG)
     assert bool(ep.trajectory.nonfinite) and float(ep.trajectory.episode_return) == -np.inf
     assert int(ep.n_segments) == 2 and bool(ep.segments.done[1]) and bool(ep.segments.truncated[1])
     assert int(ep.trajectory.length) == int(ep.segments.start_step[1]) + 1
@@ -253,7 +253,7 @@ def test_nonfinite_parameters_do_not_poison(pendulum):
 def test_segments_exhausted_and_invalid_choice(pendulum):
     task, lib, _, _ = pendulum
     short = smdp.make_schedule(lib, [("m0", [1.0, 2.0, 0.1])] * 8)  # 8 × 2 steps; m0 after m0 is not allowed
-    ep = smdp.run_episode(task, lib, smdp.fixed_schedule, short, jax.random.PRNGKey(0), beta=BETA, config=CONFIG)
+    ep = smdp.run_episode(jax.random.PRNGKey(0), task, lib, smdp.fixed_schedule, short, beta=BETA, config=CONFIG)
     assert bool(ep.segments_exhausted) and bool(ep.invalid_choice)
     assert int(ep.n_segments) == 8 and int(ep.trajectory.length) == 16
     np.testing.assert_array_equal(ep.segments.allowed, [True] + [False] * 7)
@@ -266,12 +266,12 @@ def test_terminal_template_ends_episode():
     lib = mt.torque_templates(mt.TorqueTemplateConfig(balance_duration=0.3))
     sched = smdp.make_schedule(lib, [("m0", [1.0, 3.0, 0.2]), ("m5", [10.0, 2.0]), ("m0", [1.0, 3.0, 0.2])])
     config = smdp.ExecutorConfig(max_segments=3)
-    ep = smdp.run_episode(task, lib, smdp.fixed_schedule, sched, jax.random.PRNGKey(0), config=config)
+    ep = smdp.run_episode(jax.random.PRNGKey(0), task, lib, smdp.fixed_schedule, sched, config=config)
     assert int(ep.n_segments) == 2 and int(ep.trajectory.length) == 4 + 6
     assert bool(ep.segments.done[1]) and not bool(ep.segments.truncated[1]) and not bool(ep.segments.terminated[1])
     assert ep.trajectory.actions is None and not bool(ep.segments_exhausted)
     # discounting inside a segment: Σ_j e^{−β j Δt} r_j with β = 0 equals the plain sum
-    ep0 = smdp.run_episode(task, lib, smdp.fixed_schedule, sched, jax.random.PRNGKey(0), beta=0.0, config=config)
+    ep0 = smdp.run_episode(jax.random.PRNGKey(0), task, lib, smdp.fixed_schedule, sched, beta=0.0, config=config)
     np.testing.assert_allclose(ep0.segments.discounted_reward, ep0.segments.reward, rtol=1e-6)
     assert np.all(np.asarray(ep.segments.discounted_reward[:2]) > np.asarray(ep.segments.reward[:2]))  # r < 0
 
@@ -284,15 +284,15 @@ def test_value_errors(pendulum):
     task, lib, schedule, _ = pendulum
     key = jax.random.PRNGKey(0)
     with pytest.raises(ValueError, match=r"params vector must have shape \(3,\)"):
-        smdp.run_episode(task, lib, bad_shape_choice, None, key, config=smdp.ExecutorConfig(max_segments=2))
+        smdp.run_episode(key, task, lib, bad_shape_choice, None, config=smdp.ExecutorConfig(max_segments=2))
     with pytest.raises(ValueError, match="n_joints=2 must equal the action size 1"):
-        smdp.run_episode(task, mt.velocity_templates(), smdp.fixed_schedule, schedule, key)
+        smdp.run_episode(key, task, mt.velocity_templates(), smdp.fixed_schedule, schedule)
     with pytest.raises(ValueError, match="max_segments=0"):
-        smdp.run_episode(task, lib, smdp.fixed_schedule, schedule, key, config=smdp.ExecutorConfig(max_segments=0))
+        smdp.run_episode(key, task, lib, smdp.fixed_schedule, schedule, config=smdp.ExecutorConfig(max_segments=0))
     with pytest.raises(ValueError, match="record='all'"):
-        smdp.run_episode(task, lib, smdp.fixed_schedule, schedule, key, config=smdp.ExecutorConfig(record="all"))
+        smdp.run_episode(key, task, lib, smdp.fixed_schedule, schedule, config=smdp.ExecutorConfig(record="all"))
     with pytest.raises(ValueError, match="leading axis of size B=2"):
-        smdp.run_episodes(task, lib, smdp.fixed_schedule, schedule, jax.random.split(key, 2), params_batched=True)
+        smdp.run_episodes(jax.random.split(key, 2), task, lib, smdp.fixed_schedule, schedule, params_batched=True)
 
 
 def test_push_recovery_episode(balance):
@@ -304,7 +304,7 @@ def test_push_recovery_episode(balance):
     hold = mt.GainParams(k1=k1, k2=k2)
     sched = smdp.make_schedule(lib, [("m1", m1), ("m0", hold), ("m0", hold)])
     ep = smdp.run_episode(
-        task, lib, smdp.fixed_schedule, sched, jax.random.PRNGKey(0), beta=BETA, config=BALANCE_CONFIG
+        jax.random.PRNGKey(0), task, lib, smdp.fixed_schedule, sched, beta=BETA, config=BALANCE_CONFIG
     )
     seg = ep.segments
     assert int(seg.template[0]) == 1 and int(seg.duration_steps[0]) == round(0.25 / task.spec.dt)

@@ -12,7 +12,7 @@ from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
 from mpjax.regression import gp
 
 D, N, CAP = 2, 30, 40
-CONFIG = gp.GPConfig(n_dims=D, capacity=CAP)
+CONFIG = gp.Config(n_dims=D, capacity=CAP)
 REFACTOR = CONFIG.replace(update="refactor")
 RNG = np.random.default_rng(1)
 X = RNG.uniform(-2.0, 2.0, size=(N, D))
@@ -131,7 +131,7 @@ def test_rank_one_append_equals_refit(x64):
 
 
 def test_full_state_inside_jit_ignores_points(x64):
-    config = gp.GPConfig(n_dims=D, capacity=N)
+    config = gp.Config(n_dims=D, capacity=N)
     state = condition(config, _params(), X, T)
     same = jax.jit(gp.add, static_argnums=0)(config, state, XQ[0], jnp.asarray(1.0))
     for a, b in zip(jax.tree_util.tree_leaves(same), jax.tree_util.tree_leaves(state), strict=True):
@@ -239,14 +239,14 @@ def test_bad_input():
         gp.condition(CONFIG, params.replace(noise_var=jnp.asarray(-1.0)), X, T)
     with pytest.raises(ValueError, match="capacity"):
         gp.condition(CONFIG, params, np.zeros((CAP + 1, D)), np.zeros(CAP + 1))
-    small = gp.GPConfig(n_dims=D, capacity=5)
+    small = gp.Config(n_dims=D, capacity=5)
     with pytest.raises(ValueError, match="capacity"):
         gp.add(small, gp.init(small, params).replace(count=jnp.asarray(5, jnp.int32)), X[5], T[5])
     with pytest.raises(ValueError, match="count"):
         gp.condition(CONFIG, params, X[:5], T[:5], count=6)
     with pytest.raises(ValueError, match="update"):
-        gp.GPConfig(n_dims=D, capacity=5, update="downdate")
+        gp.Config(n_dims=D, capacity=5, update="downdate")
     with pytest.raises(ValueError, match="jitters"):
-        gp.GPConfig(n_dims=D, capacity=5, jitters=(1e-3, 0.0))
+        gp.Config(n_dims=D, capacity=5, jitters=(1e-3, 0.0))
     with pytest.raises(ValueError, match="bounds"):
         gp.FitConfig(noise_var_bounds=(0.0, 1.0))

@@ -13,7 +13,7 @@ D, K = 3, 2
 METRIC = np.array([1.5, 0.7, 2.5])
 FULL_METRIC = np.array([[1.5, 0.3, 0.0], [0.3, 0.7, -0.2], [0.0, -0.2, 2.5]])
 # one chunked configuration and one data shape for most tests, so that the jit cache is shared
-CONFIG = lwr.LWRConfig(n_inputs=D, query_chunk=5, data_chunk=16)
+CONFIG = lwr.Config(n_inputs=D, query_chunk=5, data_chunk=16)
 N, M = 60, 17
 
 
@@ -174,7 +174,7 @@ def test_gradient_with_respect_to_params(x64):
     dense = CONFIG.replace(query_chunk=1000, data_chunk=1000)  # one chunk each: the smaller graph
 
     def loss(metric, ridge):
-        return jnp.sum(lwr.predict(dense, lwr.LWRParams(metric=metric, ridge=ridge), x, y, q, w) ** 2)
+        return jnp.sum(lwr.predict(dense, lwr.Params(metric=metric, ridge=ridge), x, y, q, w) ** 2)
 
     metric, ridge = jnp.asarray(METRIC), jnp.asarray(1e-2)
     g_metric, g_ridge = jax.grad(loss, argnums=(0, 1))(metric, ridge)
@@ -306,7 +306,7 @@ def test_buffer_fit_equals_plain_data_and_ignores_empty_slots(x64):
 
 def test_buffer_is_jittable_without_recompiles():
     traces = {"add": 0, "fit": 0}
-    config = lwr.LWRConfig(n_inputs=2, query_chunk=4, data_chunk=4)
+    config = lwr.Config(n_inputs=2, query_chunk=4, data_chunk=4)
     params = lwr.default_params(config, bandwidth=0.5)
 
     def add(buf, x, y):
@@ -355,9 +355,9 @@ def test_bad_input_raises():
     with pytest.raises(ValueError, match="metric has shape"):
         lwr.make_params(config, np.ones(2))
     with pytest.raises(ValueError, match="model"):
-        lwr.LWRConfig(n_inputs=D, model="quadratic")
+        lwr.Config(n_inputs=D, model="quadratic")
     with pytest.raises(ValueError, match="query_chunk"):
-        lwr.LWRConfig(n_inputs=D, query_chunk=0)
+        lwr.Config(n_inputs=D, query_chunk=0)
     buf = lwr.init_buffer(4, D, K)
     with pytest.raises(ValueError, match="x has shape"):
         lwr.add_batch(buf, x[:3, :2], y[:3])

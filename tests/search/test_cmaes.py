@@ -208,7 +208,7 @@ def test_convergence_matches_pycma(x64):
     keys = jax.random.split(jax.random.key(2024), (len(names) + 1) * SEEDS)
 
     def one_run(key, problem, mean):
-        return base.minimize(cmaes.METHOD, lambda x: _objective(x, problem), key, mean, config, params, GENERATIONS)
+        return base.minimize(key, cmaes.METHOD, lambda x: _objective(x, problem), mean, config, params, GENERATIONS)
 
     def pycma_runs():
         return {
@@ -279,7 +279,7 @@ def test_minimize_scan_equals_python_loop_and_vmap_equals_separate_runs():
     config = cmaes.Config(n=N_SMALL)
     params = cmaes.default_params(config, sigma0=0.3)
     mean = jnp.zeros(N_SMALL)
-    run = jax.jit(lambda key: base.minimize("cmaes", _sphere, key, mean, config, params, G_SMALL))
+    run = jax.jit(lambda key: base.minimize(key, "cmaes", _sphere, mean, config, params, G_SMALL))
     keys = jax.random.split(jax.random.key(7), 3)
     scanned = run(keys[0])
     state, sigmas = _python_loop(keys[0], mean, config, params, G_SMALL)
@@ -288,7 +288,7 @@ def test_minimize_scan_equals_python_loop_and_vmap_equals_separate_runs():
     np.testing.assert_allclose(scanned.state.C, state.C, rtol=1e-4, atol=1e-7)
     assert float(scanned.best_f) < float(jax.vmap(_sphere)(mean[None])[0])
 
-    batched = jax.jit(jax.vmap(lambda key: base.minimize("cmaes", _sphere, key, mean, config, params, G_SMALL)))(keys)
+    batched = jax.jit(jax.vmap(lambda key: base.minimize(key, "cmaes", _sphere, mean, config, params, G_SMALL)))(keys)
     for i, key in enumerate(keys):
         single = run(key)
         np.testing.assert_allclose(batched.state.mean[i], single.state.mean, rtol=1e-4, atol=1e-6)
@@ -303,7 +303,7 @@ def test_lazy_eigendecomposition_every_gap_generations():
     mean = jnp.zeros(N_SMALL)
 
     def run(key):
-        return base.minimize("cmaes", _sphere, key, mean, config, params, G_SMALL)
+        return base.minimize(key, "cmaes", _sphere, mean, config, params, G_SMALL)
 
     result = jax.jit(jax.vmap(run))(jax.random.split(jax.random.key(1), 2))
     updated = np.asarray(result.metrics["eigen_updated"])

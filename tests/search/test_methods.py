@@ -119,7 +119,7 @@ X0 = jnp.ones((N,))
 BANDIT = Bandit(target=TARGET)
 D, K = 2, 5
 P = D * K
-DMP_CONFIG = dmp.DMPConfig(n_dims=D, n_basis=K, dt=0.02, n_steps=50, overlap=0.5)  # the tuned pre-0.8 default
+DMP_CONFIG = dmp.Config(n_dims=D, n_basis=K, dt=0.02, n_steps=50, overlap=0.5)  # the tuned pre-0.8 default
 DMP_PARAMS = dmp.make_params(DMP_CONFIG, jnp.zeros((D, K)), y0=0.0, goal=1.0, tau=1.0)
 REACH = Reach(target=jnp.array([0.3, 1.4]), weight=jnp.asarray(100.0))  # the unforced DMP passes (1, 1)
 W0 = jnp.zeros((P,))
@@ -223,7 +223,7 @@ def _run_fn(name, problem):
     start = X0 if problem == "quadratic" else W0
 
     def run(key, rate):
-        return base.run(method, _with_nans(evaluate, rate), key, start, config, params, s["generations"])
+        return base.run(key, method, _with_nans(evaluate, rate), start, config, params, s["generations"])
 
     return run
 

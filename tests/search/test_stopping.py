@@ -27,7 +27,7 @@ def _minimize(key, rules, name="cmaes", maximize=False):
     method = METHODS.get(name)
     config = method.config(n=3)
     objective = (lambda x: -sphere(x)) if maximize else sphere
-    return base.minimize(method, objective, key, jnp.full(3, 2.0), config, None, 60, maximize=maximize, stopping=rules)
+    return base.minimize(key, method, objective, jnp.full(3, 2.0), config, None, 60, maximize=maximize, stopping=rules)
 
 
 def _first_stop(result):
@@ -72,9 +72,9 @@ def test_each_rule_fires_with_its_reason():
 def test_stagnation_and_condition():
     flat = jax.jit(
         lambda key: base.minimize(
+            key,
             "cem",
             lambda x: jnp.zeros(()),
-            key,
             jnp.zeros(2),
             METHODS.get("cem").config(n=2),
             None,
@@ -90,9 +90,9 @@ def test_stagnation_and_condition():
 
     cond = jax.jit(
         lambda key: base.minimize(
+            key,
             "cmaes",
             ridge,
-            key,
             jnp.ones(2),
             cmaes.Config(n=2),
             None,
@@ -108,11 +108,11 @@ def test_stagnation_and_condition():
 def test_no_stopping_leaves_the_search_as_it_was():
     key = jax.random.key(2)
     config = cmaes.Config(n=3)
-    plain = jax.jit(lambda k: base.minimize("cmaes", sphere, k, jnp.full(3, 2.0), config, None, 10))(key)
+    plain = jax.jit(lambda k: base.minimize(k, "cmaes", sphere, jnp.full(3, 2.0), config, None, 10))(key)
     assert "stopped" not in plain.metrics
     never = jax.jit(
         lambda k: base.minimize(
-            "cmaes", sphere, k, jnp.full(3, 2.0), config, None, 10, stopping=stopping.Stopping(target_f=-1.0)
+            k, "cmaes", sphere, jnp.full(3, 2.0), config, None, 10, stopping=stopping.Stopping(target_f=-1.0)
         )
     )(key)
     np.testing.assert_array_equal(plain.best_x, never.best_x)
@@ -122,13 +122,13 @@ def test_no_stopping_leaves_the_search_as_it_was():
 def test_run_to_target_counts_the_evaluations_and_vmaps():
     config = cmaes.Config(n=2)
     run = jax.jit(
-        jax.vmap(lambda k: base.run_to_target("cmaes", sphere, k, jnp.full(2, 3.0), config, 1e-6, max_generations=300))
+        jax.vmap(lambda k: base.run_to_target(k, "cmaes", sphere, jnp.full(2, 3.0), config, 1e-6, max_generations=300))
     )
     out = run(jax.random.split(jax.random.key(3), 4))
     assert bool(jnp.all(out.reached)) and bool(jnp.all(out.best_f <= 1e-6))
     np.testing.assert_array_equal(out.evaluations, out.generations * config.popsize)
     capped = jax.jit(
-        lambda k: base.run_to_target("cmaes", sphere, k, jnp.full(2, 3.0), config, -1.0, max_generations=7)
+        lambda k: base.run_to_target(k, "cmaes", sphere, jnp.full(2, 3.0), config, -1.0, max_generations=7)
     )(jax.random.key(0))
     assert not bool(capped.reached) and int(capped.generations) == 7 and int(capped.evaluations) == 7 * config.popsize
 
@@ -141,15 +141,15 @@ def test_bad_stopping_input():
     with pytest.raises(ValueError, match="tolx needs a method with a search scale; 'finite_difference'"):
         method = METHODS.get("finite_difference")
         base.start(
-            method,
             jax.random.key(0),
+            method,
             jnp.zeros(2),
             method.config(n=2),
             method.default_params(method.config(n=2)),
             stopping.Stopping(tolx=1e-3),
         )
     with pytest.raises(ValueError, match="needs a fitness method"):
-        base.run_to_target("pi2", sphere, jax.random.key(0), jnp.zeros(2), METHODS.get("pi2").config(n=2), 0.0)
+        base.run_to_target(jax.random.key(0), "pi2", sphere, jnp.zeros(2), METHODS.get("pi2").config(n=2), 0.0)
 
 
 def test_every_method_builds_from_the_registry_alone():

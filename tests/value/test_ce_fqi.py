@@ -66,7 +66,7 @@ def test_regressor_fits_a_smooth_function(regressor, smooth_data):
     params = ce_fqi.default_q_params(config, state_metric=jnp.full(2, 4.0), action_metric=jnp.full(1, 4.0))
     valid = jnp.arange(500) < 450  # the last rows are "empty" and hold garbage
     y_bad = jnp.where(valid, y, 1e3)
-    model = ce_fqi.fit_q(config, params, jax.random.PRNGKey(0), x, y_bad, valid)
+    model = ce_fqi.fit_q(jax.random.PRNGKey(0), config, params, x, y_bad, valid)
     pred = np.asarray(ce_fqi.q_value(config, params, model, xt[:, :2], xt[:, 2:]))
     rmse = float(np.sqrt(np.mean((pred - np.asarray(yt)) ** 2)))
     assert rmse < 0.2 * float(jnp.std(yt)), rmse
@@ -80,8 +80,8 @@ def test_ce_fqi_lwr_runs_jitted_and_improves_on_a_bandit():
     tr = fqi.make_transitions(s, a, -((a - s) ** 2)[:, 0], s, terminal=jnp.ones(300, bool))
     config = ce_fqi.make_config("lwr", 1, 1, 3)
     params = ce_fqi.default_params(config, [-2.0], [2.0], state_metric=[4.0], action_metric=[2.0])
-    model = jax.jit(lambda k, t: ce_fqi.fit(config, params, k, t).model)(jax.random.PRNGKey(0), tr)
-    act = jax.jit(lambda m, s, k: ce_fqi.act(config, params, m, s, k, jnp.zeros((), bool)))
+    model = jax.jit(lambda k, t: ce_fqi.fit(k, config, params, t).model)(jax.random.PRNGKey(0), tr)
+    act = jax.jit(lambda m, s, k: ce_fqi.act(k, config, params, m, s, jnp.zeros((), bool)))
     for s0 in (-0.5, 0.0, 0.5):
         assert abs(float(act(model, jnp.array([s0]), jax.random.PRNGKey(1))[0]) - s0) < 0.3
 
@@ -92,7 +92,7 @@ def test_ce_fqi_tree_host_run():
     tr = fqi.make_transitions(s, a, -((a - s) ** 2)[:, 0], s)
     config = ce_fqi.make_config("tree", 1, 1, 3)
     params = ce_fqi.default_params(config, [-2.0], [2.0])
-    result = ce_fqi.fit(config, params, jax.random.PRNGKey(0), tr)
+    result = ce_fqi.fit(jax.random.PRNGKey(0), config, params, tr)
     assert result.v_next.shape == (200,) and result.metrics["delta_v"].shape == (3,)
     acts = ce_fqi.act_host(config, params, result.model, np.zeros((4, 1)), np.random.default_rng(0), True)
     assert acts.shape == (4, 1) and np.all(np.abs(acts) <= 2.0)

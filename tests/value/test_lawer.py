@@ -58,7 +58,7 @@ def test_awr_identity_weighted_regression_recovers_expected_q():
     coef = np.linalg.lstsq(phi * np.sqrt(w)[:, None], q * np.sqrt(w), rcond=None)[0]
     np.testing.assert_allclose(coef, [-(sd**2), 1.0, -0.25], atol=0.02)
     # The same with the LWR machinery LAWER uses (local linear fit, per-sample weights u = π).
-    cfg = lwr.LWRConfig(n_inputs=1, query_chunk=64, data_chunk=8192)
+    cfg = lwr.Config(n_inputs=1, query_chunk=64, data_chunk=8192)
     grid = np.linspace(-0.8, 0.8, 9)
     pred = lwr.predict(cfg, lwr.make_params(cfg, 1 / 0.1**2, 1e-6), s[:, None], q, grid[:, None], weights=w)
     np.testing.assert_allclose(pred, v_true(grid), atol=0.03)

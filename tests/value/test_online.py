@@ -26,7 +26,7 @@ def lawer_setup(tasks):
 
 
 def test_collect_uniform_transitions(tasks):
-    data = jax.jit(online.collect_uniform, static_argnums=3)(*tasks, jax.random.PRNGKey(0), CFG)
+    data = jax.jit(online.collect_uniform, static_argnums=3)(jax.random.PRNGKey(0), *tasks, CFG)
     n = CFG.per_cycle
     assert isinstance(data, fqi.Transitions)
     assert data.s.shape == (n, 2) and data.a.shape == (n, 1) and data.r.shape == (n,) and data.s_next.shape == (n, 2)
@@ -42,25 +42,25 @@ def test_collect_uniform_transitions(tasks):
 def test_cycle_jit_vmap_and_no_recompile(tasks, lawer_setup):
     method, params = lawer_setup
     keys = jax.random.split(jax.random.PRNGKey(1), 2)
-    out = online.run_trials(*tasks, method, params, CFG, keys, vmap=True)
+    out = online.run_trials(keys, *tasks, method, params, CFG, vmap=True)
     assert out["return"].shape == (2, 2)
     assert out["actions"].shape == (2, 2, CFG.horizon, 1) and out["observations"].shape == (2, 2, CFG.horizon, 2)
     np.testing.assert_array_equal(out["n_valid"], [[24, 48]] * 2)
     assert np.all(np.isfinite(out["return"])) and not np.any(out["nonfinite"])
     # one compiled cycle: a second call with other params and key does not recompile
     step = online._cycle_jit
-    state = online.init(*tasks, jax.random.PRNGKey(2), CFG)
-    state, _ = step(*tasks, method, CFG, params, state, jax.random.PRNGKey(3))
+    state = online.init(jax.random.PRNGKey(2), *tasks, CFG)
+    state, _ = step(jax.random.PRNGKey(3), *tasks, method, CFG, params, state)
     size = step._cache_size()
     tau2 = params.replace(tau=jnp.asarray(2.0, params.tau.dtype))
-    state, _ = step(*tasks, method, CFG, tau2, state, jax.random.PRNGKey(4))
+    state, _ = step(jax.random.PRNGKey(4), *tasks, method, CFG, tau2, state)
     assert step._cache_size() == size  # τ is traced
     assert int(state.cycles) == 3 and int(fqi.n_valid(state.data)) == 48  # full capacity: oldest overwritten
 
 
 def test_run_host_loop_and_growing_capacity(tasks, lawer_setup):
     method, params = lawer_setup
-    out = online.run(*tasks, method, params, CFG, jax.random.PRNGKey(0))  # capacities 24, then 48
+    out = online.run(jax.random.PRNGKey(0), *tasks, method, params, CFG)  # capacities 24, then 48
     np.testing.assert_array_equal(out["n_valid"], [24, 48])
     assert out["cycle_s"].shape == (2,) and np.all(np.isfinite(out["return"]))
     cfg = online.Config(n_cycles=5, n_fixed=1, n_random=1, horizon=12)
@@ -72,7 +72,7 @@ def test_host_method_ce_tree(tasks):
     params = ce_fqi.default_params(config, tasks[0].action_low, tasks[0].action_high)
     method = online.ce_method(config)
     assert method.host and method.name == "CE-Tree"
-    out = online.run(*tasks, method, params, CFG, jax.random.PRNGKey(0))
+    out = online.run(jax.random.PRNGKey(0), *tasks, method, params, CFG)
     assert out["return"].shape == (2,) and out["actions"].shape == (2, CFG.horizon, 1)
     np.testing.assert_array_equal(out["n_valid"], [24, 48])
     assert np.all(np.abs(out["actions"]) <= 5.0)
