@@ -24,8 +24,13 @@ Notation (D degrees of freedom = the task's action size; K basis functions per D
   z ∈ [0, 1]ⁿ       the normalised search vector, θ = low + z ⊙ (high − low)
 
 Bounds (Table 8.3): w ∈ [−100, 100], k_pos, k_vel ∈ [0, 100]. The thesis' CMA "exploration
-rate" (0.05 via-point DMP, 0.1 balancing DMP; :data:`EXPLORATION_RATE`) is read as the initial
-step size σ₀ on the parameters normalised to these bounds (spec §5 item 15), i.e. CMA searches z.
+rate" (§8.5: 0.05 via-point DMP, 0.1 balancing DMP) is read as the initial step size σ₀ on the
+parameters normalised to these bounds (spec §5 item 15), i.e. CMA searches z.
+
+Task constants. Nothing here is keyed by a task: the caller passes the DMP's constants (a
+:class:`~mpjax.primitives.dmp.Preset`), the goal, the chain model for inverse dynamics and the
+exploration rate. The thesis' values for its two tasks (Tables 8.2 and 8.5, the §8.5 rates) live
+with the tasks, ``tasks/dmp_presets.py``, which also builds the setup of each task.
 
 Design (**chosen** where the texts are silent; spec §5 items 15–17):
 
@@ -37,14 +42,14 @@ Design (**chosen** where the texts are silent; spec §5 items 15–17):
 * **Start, goal, τ.** y₀ is the task's start posture (both tasks start deterministically:
   via-point φ₀ = 0, balance-4link upright q = 0), ẏ₀ = 0 (the DMP starts at rest, z₀ = 0, also
   after the push; the learned k_vel decides how hard the push is damped). The goal g is the
-  task's final goal (via-point g_T = 1, balance upright 0) and an argument of :func:`make_setup`:
+  task's final goal (via-point g_T = 1, balance upright 0), an argument of :func:`make_setup`:
   generalisation to a new goal changes only the point attractor g (thesis §8.8). τ and α_z, β_z,
-  α_s, K are the presets of Tables 8.2 and 8.5.
+  α_s, K are those of the ``preset`` argument (Tables 8.2 and 8.5 for the thesis' tasks).
 * **Basis functions.** Centres equally spaced in the range of the phase over the movement,
   s ∈ [exp(−α_s T Δt / τ), 1] (the thesis: "equally spaced in the range of s"), widths such that
   neighbours cross at 0.5 (:data:`OVERLAP`; σ_i² is not given; :func:`make_setup` passes it
   unless ``overlap=`` is given, :class:`~mpjax.primitives.dmp.Config` defaults to
-  movement_primitives' 0.8). With both presets s(T) = e⁻⁵, so the last centres
+  movement_primitives' 0.8). With both tasks' constants s(T) = e⁻⁵, so the last centres
   sit where s ≈ 0 and need large weights (thesis §8.8 on PI²). ``centers="time"`` (equally
   spaced in time) is offered: on the via-point task only two phase-spaced centres cover
   t > 0.2 s, so imitating a spline through the via-point fits it to 0.12 at best (ridge) against
@@ -78,8 +83,8 @@ noise then perturbs the whole desired trajectory at each step). The controller (
 constrained inverse dynamics) maps q̈_des to the action (:class:`TrackedDMPPolicy`); PI²
 consumes the parameter noise ε, the features (projection, time weighting) and the per-step
 costs, none of which the nonlinear controller changes. The exploration std of w is not given;
-the default ``EXPLORATION_RATE · (2 · 100)`` (10 via-point, 20 balancing) matches CMA's initial
-exploration of w.
+:func:`pi2_sigma` = exploration rate · (2 · 100) (10 via-point, 20 balancing) matches CMA's
+initial exploration of w.
 
 References: G. Neumann, PhD thesis (TU Graz 2012), Ch. 8 and its appendix; P. Pastor,
 H. Hoffmann, T. Asfour, S. Schaal (ICRA 2009); N. Hansen et al. (2003); E. Theodorou, J. Buchli,
@@ -88,26 +93,27 @@ S. Schaal (2010).
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections.abc import Callable
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.typing import ArrayLike
+from jax.typing import ArrayLike, DTypeLike
 
 from mpjax import rollout as ro
-from mpjax._struct import config_dataclass, pytree_dataclass
+from mpjax._checks import check_choice, check_float
+from mpjax._struct import config_dataclass, field_names, pytree_dataclass
 from mpjax.dynamics import nlink
 from mpjax.params import Box, Layout, layout, make_box
 from mpjax.primitives import dmp, tracking
 from mpjax.search import base, step_based
-from mpjax.types import Key, Task
+from mpjax.types import Key, Task, Trajectory
 
 CONTROLLERS = ("acceleration", "constrained_id")
 CENTERS = dmp.CENTERS
-PRESET_OF_TASK = {"via-point": "via-point", "balance-4link": "balance-4link"}
-EXPLORATION_RATE = {"via-point": 0.05, "balance-4link": 0.1}  # thesis §8.5, CMA σ₀ on z
 WEIGHT_BOUND = 100.0  # Table 8.3: w ∈ [−100, 100]
 GAIN_BOUNDS = (0.0, 100.0)  # Table 8.3: k_pos, k_vel ∈ [0, 100]
 PI2_GAINS = (100.0, 20.0)  # k_pos, k_vel held fixed for PI² (module docstring)
@@ -119,7 +125,7 @@ class Config:
     """Static description of the DMP baseline.
 
     Attributes:
-      dmp: the DMP (Pastor preset, ``dt`` = the task's dt, ``n_steps`` = the horizon,
+      dmp: the DMP (the preset's constants, ``dt`` = the task's dt, ``n_steps`` = the horizon,
         ``solver="linear"``).
       controller: ``"acceleration"`` (u = q̈_des, a unit point mass) or ``"constrained_id"``
         (torque-constrained inverse dynamics with the true chain model).
@@ -137,7 +143,7 @@ class Config:
     gain_low: float = GAIN_BOUNDS[0]
     gain_high: float = GAIN_BOUNDS[1]
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if not isinstance(self.dmp, dmp.Config):
             raise ValueError(f"dmp_baseline.Config.dmp={self.dmp!r} must be a dmp.Config")
         if self.controller not in CONTROLLERS:
@@ -215,15 +221,6 @@ class TrackingParams:
 # Setup
 
 
-def task_goal(task: Task) -> jax.Array:
-    """The task's final goal posture (D,): via-point g_T (``params.final_goal``), else 0 (upright)."""
-    d = task.spec.action_dim
-    goal = getattr(task.params, "final_goal", None)
-    if goal is None:
-        return jnp.zeros((d,), task.action_low.dtype)
-    return jnp.broadcast_to(jnp.asarray(goal, task.action_low.dtype), (d,))
-
-
 def start_posture(task: Task) -> jax.Array:
     """y₀ (D,): the positions of the task's start state (observation [q, q̇, ...], key 0).
 
@@ -231,11 +228,6 @@ def start_posture(task: Task) -> jax.Array:
     """
     d = task.spec.action_dim
     return task.observe(task.reset(jax.random.PRNGKey(0)))[:d]
-
-
-def default_controller(task: Task) -> str:
-    """``"constrained_id"`` for a task with a chain model (``params.chain``), else ``"acceleration"``."""
-    return "constrained_id" if isinstance(getattr(task.params, "chain", None), nlink.ChainParams) else "acceleration"
 
 
 def _check_task(task: Task, d: int) -> None:
@@ -249,83 +241,80 @@ def _check_task(task: Task, d: int) -> None:
 
 def make_setup(
     task: Task,
-    preset: str | None = None,
+    preset: dmp.Preset,
     *,
-    goal=None,
-    y0=None,
+    goal: ArrayLike,
+    y0: ArrayLike | None = None,
+    model: nlink.ChainParams | None = None,
     controller: str | None = None,
     feedforward: bool = False,
     id_config: tracking.ConstrainedIDConfig | None = None,
     centers: str = "phase",
     horizon: int | None = None,
-    **dmp_overrides: Any,
+    **overrides: Any,
 ) -> tuple[Config, Params]:
     """The baseline's config and params for ``task`` (module docstring).
 
     Args:
       task: the task the DMP is executed on (D = its action size).
-      preset: a :data:`mpjax.primitives.dmp.PRESETS` name; default from the task's name
-        (:data:`PRESET_OF_TASK`).
-      goal: the point attractor g, () or (D,); default :func:`task_goal`.
+      preset: the DMP's constants (Pastor form, K, α_z, β_z, α_s, τ); the thesis' tasks' are
+        in ``tasks/dmp_presets.py`` (Tables 8.2 and 8.5).
+      goal: the point attractor g, () or (D,) (the task's final goal; thesis §8.8 changes it to
+        generalise).
       y0: the DMP's start, () or (D,); default :func:`start_posture`.
-      controller: one of :data:`CONTROLLERS`; default :func:`default_controller`.
+      model: the chain model of the ``"constrained_id"`` controller (the task's true model), or
+        ``None`` for a point mass.
+      controller: one of :data:`CONTROLLERS`; default ``"constrained_id"`` where a ``model`` is
+        given, else ``"acceleration"``.
       feedforward: add ÿ_t to q̈_des (thesis: no).
       id_config: constrained-ID settings; default ``ConstrainedIDConfig()`` (25 gradient iterations).
       centers: basis-centre placement, ``"phase"`` (thesis) or ``"time"``.
       horizon: steps T the trajectory covers; default the task's horizon.
-      **dmp_overrides: further :class:`~mpjax.primitives.dmp.Config` fields (``n_basis``,
-        ``phase_end``, ``overlap``, ``tau``, ...).
+      **overrides: fields of ``preset`` (``tau``, ``alpha_x``, ``n_basis``, ...) or further
+        :class:`~mpjax.primitives.dmp.Config` fields (``phase_end``, ``overlap``, ``solver``, ...).
 
     Returns:
       (config, params).
 
     Raises:
-      ValueError: an unknown preset/controller/centre placement, a task that does not fit, or
-        bad shapes.
+      ValueError: a ``preset`` that is not a :class:`~mpjax.primitives.dmp.Preset`, an unknown
+        controller/centre placement, ``"constrained_id"`` without a model, a task that does not
+        fit, or bad shapes.
     """
+    if not isinstance(preset, dmp.Preset):
+        raise ValueError(
+            f"preset={preset!r} must be a dmp.Preset (the DMP's constants; the thesis' tasks' are in "
+            "tasks/dmp_presets.py)"
+        )
+    if model is not None and not isinstance(model, nlink.ChainParams):
+        raise ValueError(f"model={type(model).__name__} must be an nlink.ChainParams (the task's chain) or None")
     spec = task.spec
     d = spec.action_dim
     _check_task(task, d)
-    name = PRESET_OF_TASK.get(spec.name) if preset is None else preset
-    if name is None:
-        raise ValueError(f"task {spec.name!r} has no default DMP preset; pass preset= one of {', '.join(dmp.PRESETS)}")
-    controller = default_controller(task) if controller is None else controller
-    if controller not in CONTROLLERS:
-        raise ValueError(f"controller={controller!r} is not known; allowed: {', '.join(CONTROLLERS)}")
-    if controller == "constrained_id" and not isinstance(getattr(task.params, "chain", None), nlink.ChainParams):
+    controller = ("acceleration" if model is None else "constrained_id") if controller is None else controller
+    check_choice("controller", controller, CONTROLLERS)
+    if controller == "constrained_id" and model is None:
         raise ValueError(
-            f"controller='constrained_id' needs a task with a chain model (params.chain); got {spec.name!r}"
+            f"controller='constrained_id' needs model= (the chain model of task {spec.name!r}, e.g. task.params.chain)"
         )
-    if centers not in CENTERS:
-        raise ValueError(f"centers={centers!r} is not known; allowed: {', '.join(CENTERS)}")
+    check_choice("centers", centers, CENTERS)
     horizon = ro.check_rollout_args(task, "summary", horizon)
-    fields = dict(dmp_overrides)
-    tau = float(fields.pop("tau", dmp.PRESETS.get(name, {}).get("tau", 1.0)))
-    alpha_x = float(fields.get("alpha_x", dmp.PRESETS.get(name, {}).get("alpha_x", 1.0)))
-    fields.setdefault("phase_end", math.exp(-alpha_x * horizon * spec.dt / tau))  # s at the end
+    fields = dict(overrides)
+    preset = dataclasses.replace(preset, **{k: fields.pop(k) for k in field_names(preset) if k in fields})
+    fields.setdefault("phase_end", math.exp(-preset.alpha_x * horizon * spec.dt / preset.tau))  # s at the end
     fields.setdefault("overlap", OVERLAP)  # not dmp.Config's default 0.8 (module docstring)
     fields.update(dt=spec.dt, n_steps=horizon, solver=fields.get("solver", "linear"), centers=centers)
-    dmp_config, tau = dmp.preset(name, d, tau=tau, **fields)
+    dmp_config = preset.config(d, **fields)
     dtype = task.action_low.dtype
     y0 = start_posture(task) if y0 is None else y0
-    goal = task_goal(task) if goal is None else goal
-    dmp_params = dmp.make_params(dmp_config, jnp.zeros((d, dmp_config.n_basis), dtype), y0, goal, tau=tau)
+    dmp_params = dmp.make_params(dmp_config, jnp.zeros((d, dmp_config.n_basis), dtype), y0, goal, tau=preset.tau)
     config = Config(
         dmp=dmp_config,
         controller=controller,
         feedforward=feedforward,
         id_config=tracking.ConstrainedIDConfig() if id_config is None else id_config,
     )
-    model = task.params.chain if controller == "constrained_id" else None
-    return config, Params(dmp=dmp_params, model=model)
-
-
-def exploration_rate(task: Task | str) -> float:
-    """The thesis' CMA exploration rate (σ₀ on z) for a task or task name (§8.5)."""
-    name = task if isinstance(task, str) else task.spec.name
-    if name not in EXPLORATION_RATE:
-        raise ValueError(f"no exploration rate for task {name!r}; known: {', '.join(EXPLORATION_RATE)}")
-    return EXPLORATION_RATE[name]
+    return config, Params(dmp=dmp_params, model=model if controller == "constrained_id" else None)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -400,7 +389,7 @@ def join(config: Config, weights: ArrayLike, k_pos: ArrayLike, k_vel: ArrayLike)
     return theta_layout(config, dtype).ravel((weights.astype(dtype), *gains))
 
 
-def initial_mean(config: Config, dtype=jnp.float32) -> jax.Array:
+def initial_mean(config: Config, dtype: DTypeLike = jnp.float32) -> jax.Array:
     """z₀ (n,): the box centre, w = 0 and k_pos = k_vel = (gain_low + gain_high)/2 (module docstring)."""
     return jnp.full((config.n_params,), 0.5, dtype)
 
@@ -421,7 +410,7 @@ def desired_trajectory(
       (y (T + 1, D), ẏ (T + 1, D), ÿ (T + 1, D) or ``None`` without feed-forward).
     """
     c = config.dmp
-    p = params.dmp.replace(weights=jnp.asarray(weights, params.dmp.y0.dtype))
+    p = dataclasses.replace(params.dmp, weights=jnp.asarray(weights, params.dmp.y0.dtype))
     traj = dmp.rollout(c, p)
     if not config.feedforward:
         return traj.y, traj.yd, None
@@ -439,11 +428,18 @@ def policy_params(config: Config, params: Params, theta: jax.Array) -> TrackingP
 
 
 def control(
-    controller: str, id_config: tracking.ConstrainedIDConfig, model, q: jax.Array, qd: jax.Array, qdd_des: jax.Array
+    controller: str,
+    id_config: tracking.ConstrainedIDConfig,
+    model: nlink.ChainParams | None,
+    q: jax.Array,
+    qd: jax.Array,
+    qdd_des: jax.Array,
 ) -> jax.Array:
     """The action realising q̈_des (D,): itself (unit point mass) or constrained ID with ``model``."""
     if controller == "acceleration":
         return qdd_des
+    if model is None:  # structural (a pytree leaf is None), so this raises at trace time
+        raise ValueError("controller='constrained_id' needs a chain model; got model=None")
     return tracking.constrained_inverse_dynamics(model, q, qd, qdd_des, id_config)
 
 
@@ -501,7 +497,7 @@ def make_evaluate(
     normalized: bool = True,
     horizon: int | None = None,
     mesh: Any = None,
-):
+) -> Callable[[Key, jax.Array], jax.Array]:
     """``evaluate(key, Z (λ, n)) -> costs (λ,)`` for :func:`mpjax.search.base.run` (fitness methods).
 
     cost_j = mean over ``n_rollouts`` rollouts of the extrinsic cost −return of θ_j
@@ -555,7 +551,7 @@ def rollouts(
     horizon: int | None = None,
     record: ro.Record = "full",
     mesh: Any = "auto",
-):
+) -> Trajectory:
     """``n_rollouts`` episodes of one θ (n,) (analysis: trajectories, variances, torques).
 
     Returns:
@@ -640,14 +636,16 @@ class TrackedDMPPolicy(step_based.LinearGaussianPolicy):
     controller: str = "acceleration"
     id_config: tracking.ConstrainedIDConfig = tracking.ConstrainedIDConfig()
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         super().__post_init__()
         if self.controller not in CONTROLLERS:
             raise ValueError(
                 f"TrackedDMPPolicy.controller={self.controller!r} is not known; allowed: {', '.join(CONTROLLERS)}"
             )
 
-    def __call__(self, params: step_based.PolicyParams, obs: jax.Array, t: jax.Array, key: Key):
+    def __call__(
+        self, params: step_based.PolicyParams, obs: jax.Array, t: jax.Array, key: Key
+    ) -> jax.Array | tuple[jax.Array, dict[str, jax.Array]]:
         out = step_based.LinearGaussianPolicy.__call__(self, params, obs, t, key)
         qdd_des, extras = out if isinstance(out, tuple) else (out, None)
         d = qdd_des.shape[0]
@@ -655,7 +653,9 @@ class TrackedDMPPolicy(step_based.LinearGaussianPolicy):
         return u if extras is None else (u, extras)
 
 
-def step_aux(config: Config, params: Params, k_pos=PI2_GAINS[0], k_vel=PI2_GAINS[1]) -> StepAux:
+def step_aux(
+    config: Config, params: Params, k_pos: ArrayLike = PI2_GAINS[0], k_vel: ArrayLike = PI2_GAINS[1]
+) -> StepAux:
     """The :class:`StepAux` of the tracked DMP with fixed gains (() or (D,) each).
 
     The Jacobians J = ∂(y, ẏ, ÿ)/∂w of the closed-form trajectory are exact (it is linear in w).
@@ -665,7 +665,7 @@ def step_aux(config: Config, params: Params, k_pos=PI2_GAINS[0], k_vel=PI2_GAINS
     kp = jnp.broadcast_to(jnp.asarray(k_pos, dtype), (d,))
     kv = jnp.broadcast_to(jnp.asarray(k_vel, dtype), (d,))
 
-    def q_des(flat_w):  # (D·K,) → (T + 1, D): the feedback-free part of q̈_des (q = q̇ = 0)
+    def q_des(flat_w: jax.Array) -> jax.Array:  # (D·K,) → (T + 1, D): the feedback-free part of q̈_des (q = q̇ = 0)
         y, yd, ydd = desired_trajectory(config, params, flat_w.reshape(d, k))
         out = kp[None, :] * y + kv[None, :] * yd
         return out if ydd is None else out + ydd
@@ -693,23 +693,29 @@ def pi2_policy(config: Config, noise: str = "parameter", hold: str = "episode") 
     )
 
 
-def pi2_sigma(task: Task | str, config: Config) -> float:
-    """Default exploration std of w: the CMA exploration rate times the width 2·weight_bound of w's box."""
-    return exploration_rate(task) * 2.0 * config.weight_bound
+def pi2_sigma(config: Config, exploration_rate: float) -> float:
+    """PI²'s exploration std of w: the CMA exploration rate (σ₀ on z, thesis §8.5) times the width
+    2·weight_bound of w's box, so that both explore w alike (module docstring).
+
+    Raises:
+      ValueError: an ``exploration_rate`` that is not a finite number in (0, 1].
+    """
+    check_float("exploration_rate", exploration_rate, 0.0, 1.0)
+    return float(exploration_rate) * 2.0 * config.weight_bound
 
 
 def make_pi2_evaluate(
     task: Task,
     config: Config,
     params: Params,
-    sigma=None,
+    sigma: ArrayLike,
     *,
-    k_pos=PI2_GAINS[0],
-    k_vel=PI2_GAINS[1],
+    k_pos: ArrayLike = PI2_GAINS[0],
+    k_vel: ArrayLike = PI2_GAINS[1],
     hold: str = "episode",
     horizon: int | None = None,
     mesh: Any = None,
-):
+) -> Callable[[Key, jax.Array], step_based.StepRollouts]:
     """``evaluate(key, W (E, D·K)) -> StepRollouts`` for :func:`mpjax.search.base.run` with PI².
 
     Each row of W is the mean weights w (PI²'s ``ask`` replicates it); every rollout draws its
@@ -717,7 +723,7 @@ def make_pi2_evaluate(
     gains (module docstring).
 
     Args:
-      sigma: exploration std of w, scalar or (D·K,); default :func:`pi2_sigma`.
+      sigma: exploration std of w, scalar or (D·K,), e.g. :func:`pi2_sigma` of the task's exploration rate.
       k_pos, k_vel: the fixed gains, () or (D,) (default 100 and 20).
       hold: ``"episode"`` (default) or ``"step"``.
       horizon, mesh: as :func:`mpjax.search.step_based.make_evaluate`.
@@ -730,12 +736,11 @@ def make_pi2_evaluate(
         v = np.asarray(value, np.float64)
         if v.shape not in ((), (config.n_dims,)) or not (np.all(np.isfinite(v)) and np.all(v >= 0)):
             raise ValueError(f"{name}={v.tolist()!r} must be finite, ≥ 0 and of shape () or ({config.n_dims},)")
-    sigma = pi2_sigma(task, config) if sigma is None else sigma
     aux = _step_aux(config, params, k_pos, k_vel)
     return step_based.make_evaluate(task, pi2_policy(config, hold=hold), aux, sigma, horizon=horizon, mesh=mesh)
 
 
-def pi2_initial_mean(config: Config, dtype=jnp.float32) -> jax.Array:
+def pi2_initial_mean(config: Config, dtype: DTypeLike = jnp.float32) -> jax.Array:
     """w₀ = 0 (D·K,): the DMP learned from scratch."""
     return jnp.zeros((config.n_weights,), dtype)
 
@@ -747,7 +752,6 @@ def weight_bounds(config: Config, mode: str = "clip") -> base.Bounds:
 
 __all__ = [
     "CONTROLLERS",
-    "EXPLORATION_RATE",
     "OVERLAP",
     "PI2_GAINS",
     "Config",
@@ -759,9 +763,7 @@ __all__ = [
     "TrackingPolicy",
     "bounds",
     "control",
-    "default_controller",
     "desired_trajectory",
-    "exploration_rate",
     "from_normalized",
     "initial_mean",
     "join",
@@ -778,7 +780,6 @@ __all__ = [
     "split",
     "start_posture",
     "step_aux",
-    "task_goal",
     "theta_box",
     "theta_layout",
     "to_normalized",

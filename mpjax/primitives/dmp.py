@@ -58,11 +58,13 @@ grid that ends earlier, N Δt < t_end, would cut the movement silently, so :func
 concrete (:func:`check_grid`; half a step of slack). Choose N ≥ τ/Δt with the default constants,
 or set ``phase_end`` for the grid (the Ch. 8 baseline uses x_end = exp(−α_x N Δt / τ)).
 
-Presets (:data:`PRESETS`): ``"schaal"`` (α_z = 25, β_z = α_z/4, α_x = −ln 0.01; the Ch. 5 text
-gives no constants), ``"via-point"`` (Pastor, thesis Table 8.2: K = 10, α_s = 1, α_z = 2,
-β_z = 0.9, τ = 0.1), ``"balance-4link"`` (Pastor, Table 8.5: K = 10, α_s = 1, α_z = 5,
-β_z = 5, τ = 1), ``"grasp"`` (amplitude form, the grasping spec's [P] defaults: α_z = 25,
-β_z = 6.25, α_x = 4.6, M = 25, τ = 3 s).
+Constants (:class:`Preset`). A text fixes a DMP by its formulation, α_z, β_z, α_x, K and a
+nominal τ; a :class:`Preset` holds them and :meth:`Preset.config` builds the :class:`Config` (τ
+is a :class:`Params` field, so it stays on the preset). The library holds the textbook
+constants only: :data:`SCHAAL` (α_z = 25, β_z = α_z/4, α_x = −ln 0.01, K = 10, τ = 1; the Ch. 5
+text gives no constants; also :class:`Config`'s defaults). The constants a text fixes for one
+task (thesis Table 8.2 via-point and Table 8.5 balance-4link, Pastor form; the grasping spec's
+amplitude DMP) live with the tasks (``tasks/dmp_presets.py``) and are passed in.
 
 Imitation (:func:`imitate`): g = y(T), y₀ = y(0), ẏ and ÿ by central differences, the target
 f_n = (τ² ÿ_n − α_z(β_z(g − y_n) − τ ẏ_n) − (h − a f)(x_n)) / a, then global ridge regression on
@@ -99,14 +101,18 @@ J. Peters, J. Nakanishi, A. Ijspeert (2003); P. Pastor et al. (ICRA 2009); A. Ij
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import ArrayLike, DTypeLike
 
-from mpjax._struct import config_dataclass, pytree_dataclass
+from mpjax._checks import check_choice, check_int
+from mpjax._struct import config_dataclass, field_names, pytree_dataclass
 from mpjax.params import Layout, layout, ravel
 
 FORMULATIONS = ("schaal", "pastor", "amplitude")
@@ -114,6 +120,13 @@ SOLVERS = ("scan", "parallel", "linear")
 INTEGRATORS = ("exact", "euler", "rk4")
 CENTERS = ("time", "phase")
 IMITATION_METHODS = ("lwr", "ridge")
+
+
+def _check_positive_numbers(owner: str, obj: Any, names: tuple[str, ...]) -> None:
+    for name in names:
+        value = getattr(obj, name)
+        if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+            raise ValueError(f"{owner}.{name}={value!r} must be a positive finite number")
 
 
 @config_dataclass
@@ -156,19 +169,16 @@ class Config:
     solver: str = "scan"
     phase_lead: int = 0
 
-    def __post_init__(self):
-        _check_int("n_dims", self.n_dims, 1)
-        _check_int("n_basis", self.n_basis, 2)
-        _check_int("n_steps", self.n_steps, 1)
-        _check_int("phase_lead", self.phase_lead, 0)
-        _check_choice("formulation", self.formulation, FORMULATIONS)
-        _check_choice("solver", self.solver, SOLVERS)
-        _check_choice("integrator", self.integrator, INTEGRATORS)
-        _check_choice("centers", self.centers, CENTERS)
-        for name in ("alpha_z", "beta_z", "alpha_x", "dt"):
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-                raise ValueError(f"dmp.Config.{name}={value!r} must be a positive finite number")
+    def __post_init__(self) -> None:
+        check_int("dmp.Config.n_dims", self.n_dims, 1)
+        check_int("dmp.Config.n_basis", self.n_basis, 2)
+        check_int("dmp.Config.n_steps", self.n_steps, 1)
+        check_int("dmp.Config.phase_lead", self.phase_lead, 0)
+        check_choice("dmp.Config.formulation", self.formulation, FORMULATIONS)
+        check_choice("dmp.Config.solver", self.solver, SOLVERS)
+        check_choice("dmp.Config.integrator", self.integrator, INTEGRATORS)
+        check_choice("dmp.Config.centers", self.centers, CENTERS)
+        _check_positive_numbers("dmp.Config", self, ("alpha_z", "beta_z", "alpha_x", "dt"))
         for name in ("phase_end", "overlap"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and 0.0 < value < 1.0):
@@ -178,16 +188,6 @@ class Config:
                 f"dmp.Config.integrator={self.integrator!r} needs solver='scan'; "
                 f"solver={self.solver!r} uses the exact discretisation (integrator='exact')"
             )
-
-
-def _check_int(name, value, minimum):
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
-        raise ValueError(f"dmp.Config.{name}={value!r} must be an integer ≥ {minimum}")
-
-
-def _check_choice(name, value, allowed):
-    if value not in allowed:
-        raise ValueError(f"dmp.Config.{name}={value!r} is not known; allowed: {', '.join(allowed)}")
 
 
 @pytree_dataclass
@@ -236,36 +236,55 @@ class DMPTrajectory:
     yd: jax.Array
 
 
-PRESETS: dict[str, dict] = {
-    "schaal": dict(formulation="schaal", alpha_z=25.0, beta_z=6.25, alpha_x=-math.log(0.01), tau=1.0),
-    "via-point": dict(formulation="pastor", n_basis=10, alpha_x=1.0, alpha_z=2.0, beta_z=0.9, tau=0.1),
-    "balance-4link": dict(formulation="pastor", n_basis=10, alpha_x=1.0, alpha_z=5.0, beta_z=5.0, tau=1.0),
-    "grasp": dict(formulation="amplitude", n_basis=25, alpha_z=25.0, beta_z=6.25, alpha_x=4.6, tau=3.0),
-}
+@config_dataclass
+class Preset:
+    """The constants a text fixes for one DMP, and its nominal τ (module docstring, "Constants").
 
-
-def preset(name: str, n_dims: int, **overrides) -> tuple[Config, float]:
-    """A :class:`Config` of the texts' constants and its nominal τ.
-
-    Args:
-      name: one of :data:`PRESETS`.
-      n_dims: D.
-      **overrides: further :class:`Config` fields (``n_basis``, ``dt``, ``n_steps``, ...).
-
-    Returns:
-      (config, tau).
+    Attributes:
+      formulation, alpha_z, beta_z, alpha_x, n_basis: as :class:`Config`.
+      tau: nominal temporal scaling τ > 0, seconds (a :class:`Params` field, not a :class:`Config` one).
     """
-    if name not in PRESETS:
-        raise ValueError(f"DMP preset {name!r} is not known; allowed: {', '.join(PRESETS)}")
-    fields = dict(PRESETS[name])
-    tau = float(overrides.pop("tau", fields.pop("tau")))
-    fields.pop("tau", None)
-    fields.setdefault("n_basis", 10)
-    fields.update(overrides)
-    return Config(n_dims=n_dims, **fields), tau
+
+    formulation: str = "schaal"
+    alpha_z: float = 25.0
+    beta_z: float = 6.25
+    alpha_x: float = -math.log(0.01)
+    n_basis: int = 10
+    tau: float = 1.0
+
+    def __post_init__(self) -> None:
+        check_choice("dmp.Preset.formulation", self.formulation, FORMULATIONS)
+        check_int("dmp.Preset.n_basis", self.n_basis, 2)
+        _check_positive_numbers("dmp.Preset", self, ("alpha_z", "beta_z", "alpha_x", "tau"))
+
+    def config(self, n_dims: int, **overrides: Any) -> Config:
+        """The :class:`Config` of these constants for D = ``n_dims`` DoFs.
+
+        Args:
+          n_dims: D.
+          **overrides: further :class:`Config` fields (``dt``, ``n_steps``, ``phase_end``, ...), or
+            replacements of the preset's own (``n_basis``, ...).
+
+        Raises:
+          ValueError: an override that is not a :class:`Config` field (τ: ``preset.replace(tau=...)``).
+        """
+        allowed = set(field_names(Config)) - {"n_dims"}
+        unknown = sorted(set(overrides) - allowed)
+        if unknown:
+            hint = "; tau is a Params field: use preset.replace(tau=...)" if "tau" in unknown else ""
+            raise ValueError(
+                f"dmp.Preset.config overrides {unknown} are not dmp.Config fields; allowed: "
+                f"{', '.join(sorted(allowed))}{hint}"
+            )
+        constants = {name: getattr(self, name) for name in ("formulation", "alpha_z", "beta_z", "alpha_x", "n_basis")}
+        return Config(n_dims=n_dims, **(constants | overrides))
 
 
-def default_params(config: Config, *, tau: float = 1.0, dtype=None) -> Params:
+SCHAAL = Preset()
+"""Schaal et al. (2003) / Ijspeert et al. (2013): α_z = 25, β_z = α_z/4, α_x = −ln 0.01, K = 10, τ = 1."""
+
+
+def default_params(config: Config, *, tau: ArrayLike = 1.0, dtype: DTypeLike | None = None) -> Params:
     """Zero weights, start 0, goal 1, unit amplitude, zero start velocity.
 
     dtype: float dtype of every field; default: JAX's default float, float64 under
@@ -283,7 +302,15 @@ def default_params(config: Config, *, tau: float = 1.0, dtype=None) -> Params:
     )
 
 
-def make_params(config: Config, weights, y0, goal, tau=1.0, amplitude=None, yd0=None) -> Params:
+def make_params(
+    config: Config,
+    weights: ArrayLike,
+    y0: ArrayLike | None,
+    goal: ArrayLike | None,
+    tau: ArrayLike = 1.0,
+    amplitude: ArrayLike | None = None,
+    yd0: ArrayLike | None = None,
+) -> Params:
     """Build validated :class:`Params` (broadcasting scalars to (D,)).
 
     The dtype is that of ``weights`` if floating, else JAX's default float (float64 under
@@ -296,7 +323,7 @@ def make_params(config: Config, weights, y0, goal, tau=1.0, amplitude=None, yd0=
     weights = jnp.asarray(weights)
     dtype = weights.dtype if jnp.issubdtype(weights.dtype, jnp.floating) else jnp.result_type(float)
 
-    def vec(name, value, default):
+    def vec(name: str, value: ArrayLike | None, default: float) -> jax.Array:
         value = jnp.asarray(default if value is None else value, dtype)
         if value.ndim == 0:
             value = jnp.full((d,), value, dtype)
@@ -334,9 +361,8 @@ def check_params(config: Config, params: Params, batched: bool = False) -> None:
                 + (" with an optional leading batch axis" if batched else "")
                 + f" for n_dims={d}, n_basis={k}"
             )
-    tau = params.tau
-    if not isinstance(tau, jax.core.Tracer):
-        tau = np.asarray(tau)
+    if not isinstance(params.tau, jax.core.Tracer):
+        tau = np.asarray(params.tau)
         if not np.all(np.isfinite(tau)) or np.any(tau <= 0):
             raise ValueError(f"dmp.Params.tau={tau!r} must be positive and finite")
         check_grid(config, float(np.max(tau)))
@@ -374,7 +400,7 @@ def check_grid(config: Config, tau: float) -> None:
 # Phase, basis functions, forcing term
 
 
-def basis_centers_widths(config: Config, dtype=None) -> tuple[jax.Array, jax.Array]:
+def basis_centers_widths(config: Config, dtype: DTypeLike | None = None) -> tuple[jax.Array, jax.Array]:
     """Centres c (K,) and widths h (K,) of the Gaussian basis functions (module docstring).
 
     dtype: default: JAX's default float, float64 under ``jax_enable_x64``.
@@ -389,12 +415,12 @@ def basis_centers_widths(config: Config, dtype=None) -> tuple[jax.Array, jax.Arr
     return jnp.asarray(c, dtype), jnp.asarray(h, dtype)
 
 
-def phase(config: Config, tau, t):
+def phase(config: Config, tau: ArrayLike, t: ArrayLike) -> jax.Array:
     """Phase x(t) = exp(−α_x t / τ). t: any shape → same shape."""
     return jnp.exp(-config.alpha_x * t / tau)
 
 
-def forcing_phase(config: Config, tau: jax.Array | float, t: jax.Array | float) -> jax.Array:
+def forcing_phase(config: Config, tau: ArrayLike, t: ArrayLike) -> jax.Array:
     """The phase the forcing (and Pastor) term sees at state time t: x(t + L Δt), L = ``phase_lead``.
 
     t: any shape → same shape; x(t) itself for the default L = 0.
@@ -429,7 +455,7 @@ def _scale(config: Config, params: Params) -> jax.Array:
     return jnp.ones_like(params.amplitude)
 
 
-def _input(config: Config, params: Params, x, coupling=None) -> jax.Array:
+def _input(config: Config, params: Params, x: jax.Array, coupling: jax.Array | None = None) -> jax.Array:
     """u = α_zβ_z g + h(x) + τ² c, the input of the linear system. (D,)."""
     ab = config.alpha_z * config.beta_z
     u = ab * params.goal + _scale(config, params) * forcing(config, params.weights, x)
@@ -439,13 +465,20 @@ def _input(config: Config, params: Params, x, coupling=None) -> jax.Array:
     return u
 
 
-def acceleration(config: Config, params: Params, y, z, x, coupling=None) -> jax.Array:
+def acceleration(
+    config: Config,
+    params: Params,
+    y: jax.Array,
+    z: jax.Array,
+    x: jax.Array,
+    coupling: jax.Array | None = None,
+) -> jax.Array:
     """ÿ = (α_z(β_z(g − y) − z) + h(x)) / τ² + c. y, z (D,), x () → (D,)."""
     u = _input(config, params, x, coupling)
     return (u - config.alpha_z * config.beta_z * y - config.alpha_z * z) / params.tau**2
 
 
-def features(config: Config, params: Params, y, z, x) -> tuple[jax.Array, jax.Array]:
+def features(config: Config, params: Params, y: jax.Array, z: jax.Array, x: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Linear-Gaussian policy view ÿ = Φ(x) w + k (thesis Ch. 5).
 
     Args:
@@ -468,7 +501,7 @@ def features(config: Config, params: Params, y, z, x) -> tuple[jax.Array, jax.Ar
 # Exact discretisation
 
 
-def discretize(config: Config, tau) -> tuple[jax.Array, jax.Array]:
+def discretize(config: Config, tau: ArrayLike) -> tuple[jax.Array, jax.Array]:
     """Exact zero-order-hold discretisation of the transformation system over Δt.
 
     Returns:
@@ -490,7 +523,7 @@ def _affine_compose(first, second):
     return a2 @ a1, a2 @ b1 + b2
 
 
-def response_basis(config: Config, tau) -> jax.Array:
+def response_basis(config: Config, tau: ArrayLike) -> jax.Array:
     """Closed-form response B(τ) of the exact discretisation: s_n = B_n θ.
 
     θ = [y₀, z₀, α_zβ_z g, a w₁ … a w_K, −α_zβ_z(g − y₀)] (K + 4 entries per DoF; the last
@@ -643,9 +676,14 @@ def rollout(config: Config, params: Params) -> DMPTrajectory:
 
 
 def batch_axes(params: Params) -> Params:
-    """vmap in_axes for batched params: 0 for fields with a leading batch axis, None otherwise."""
+    """vmap in_axes for batched params: 0 for fields with a leading batch axis, None otherwise.
+
+    Returns:
+      a :class:`Params` whose leaves are axis specs (0 or ``None``), not arrays.
+    """
     ranks = {"weights": 2, "y0": 1, "goal": 1, "tau": 0, "amplitude": 1, "yd0": 1}
-    return Params(**{name: (0 if np.ndim(getattr(params, name)) > r else None) for name, r in ranks.items()})
+    axes: dict[str, Any] = {name: (0 if np.ndim(getattr(params, name)) > r else None) for name, r in ranks.items()}
+    return Params(**axes)
 
 
 def rollout_batch(config: Config, params: Params) -> DMPTrajectory:
@@ -783,7 +821,7 @@ def imitate(
         phi = normalized_basis(config, x)  # (T, K)
         gram = phi.T @ phi + regularization * jnp.eye(config.n_basis, dtype=dtype)
         weights = jnp.linalg.solve(gram, phi.T @ f_target).T
-    return params.replace(weights=weights)
+    return dataclasses.replace(params, weights=weights)
 
 
 def imitate_batch(config: Config, demos: jax.Array, **kwargs: Any) -> Params:
@@ -801,7 +839,7 @@ def imitate_batch(config: Config, demos: jax.Array, **kwargs: Any) -> Params:
 VECTOR_FIELDS = ("weights", "y0", "goal", "tau", "amplitude", "yd0")
 
 
-def _check_fields(fields) -> tuple[str, ...]:
+def _check_fields(fields: Sequence[str]) -> tuple[str, ...]:
     fields = tuple(fields)
     bad = [f for f in fields if f not in VECTOR_FIELDS]
     if bad or not fields or len(set(fields)) != len(fields):
@@ -809,23 +847,23 @@ def _check_fields(fields) -> tuple[str, ...]:
     return fields
 
 
-def vector_size(config: Config, fields=("weights",)) -> int:
+def vector_size(config: Config, fields: Sequence[str] = ("weights",)) -> int:
     """Length of :func:`to_vector` for ``fields`` (weights: D·K, tau: 1, others: D)."""
     sizes = {"weights": config.n_dims * config.n_basis, "tau": 1}
     return sum(sizes.get(f, config.n_dims) for f in _check_fields(fields))
 
 
-def fields_layout(template: Params, fields: tuple[str, ...] = ("weights",)) -> Layout:
+def fields_layout(template: Params, fields: Sequence[str] = ("weights",)) -> Layout:
     """The :class:`~mpjax.params.Layout` of the chosen fields of ``template`` (in the given order)."""
     return layout(tuple(getattr(template, f) for f in _check_fields(fields)))
 
 
-def to_vector(params: Params, fields: tuple[str, ...] = ("weights",)) -> jax.Array:
+def to_vector(params: Params, fields: Sequence[str] = ("weights",)) -> jax.Array:
     """Concatenate the chosen fields (in the given order, row-major) into a flat (P,) vector."""
     return ravel(tuple(getattr(params, f) for f in _check_fields(fields)))
 
 
-def from_vector(config: Config, vector: jax.Array, template: Params, fields: tuple[str, ...] = ("weights",)) -> Params:
+def from_vector(config: Config, vector: jax.Array, template: Params, fields: Sequence[str] = ("weights",)) -> Params:
     """Inverse of :func:`to_vector`: the chosen fields from ``vector`` (P,), the rest from ``template``.
 
     The fields take the template's shapes and dtypes.
@@ -835,4 +873,4 @@ def from_vector(config: Config, vector: jax.Array, template: Params, fields: tup
     if vector.shape != (size,):
         raise ValueError(f"vector has shape {vector.shape}; expected ({size},) for fields={fields}")
     values = fields_layout(template, fields).unravel(vector)
-    return template.replace(**dict(zip(fields, values, strict=True)))
+    return dataclasses.replace(template, **dict(zip(fields, values, strict=True)))

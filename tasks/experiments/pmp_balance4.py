@@ -46,7 +46,7 @@ from mpjax.planning import aico, pmp
 from mpjax.planning import dmp_baseline as db
 from mpjax.regression import lwr
 from mpjax.search import base, cmaes
-from tasks import registry
+from tasks import dmp_presets, registry
 from tasks.experiments import Experiment, ExperimentArgs, register
 from tasks.experiments._ch8 import RUNS, Learner, curve_figure, learn, run_id, run_trials
 from tasks.experiments._ch8 import speedup as learning_speedup
@@ -177,13 +177,13 @@ def _pmp_learner(task) -> Learner:
 
 
 def _dmp_learners(task) -> tuple[Learner, Learner]:
-    cfg, params = db.make_setup(task)
+    cfg, params = dmp_presets.balance_4link_setup(task)
     cma = Learner(
         name="DMP-CMA",
         method="cmaes",
         n=cfg.n_params,
         mean=np.asarray(db.initial_mean(cfg)),
-        sigma0=db.exploration_rate(task),
+        sigma0=dmp_presets.EXPLORATION_RATE_BALANCE_4LINK,
         evaluate=db.make_evaluate(task, cfg, params, 1),
         bounds=db.search_bounds(cfg),
     )
@@ -193,7 +193,7 @@ def _dmp_learners(task) -> tuple[Learner, Learner]:
         n=cfg.n_weights,
         mean=np.asarray(db.pi2_initial_mean(cfg)),
         sigma0=0.0,
-        evaluate=db.make_pi2_evaluate(task, cfg, params),
+        evaluate=db.make_pi2_evaluate(task, cfg, params, db.pi2_sigma(cfg, dmp_presets.EXPLORATION_RATE_BALANCE_4LINK)),
         bounds=db.weight_bounds(cfg),
     )
     return cma, pi2_learner
@@ -350,7 +350,7 @@ def _generalisation(task, free, curves: dict, finals: dict, key) -> tuple[np.nda
     cfg, bounds, dynamics, problem, ap = setup(task)
     i_best = int(np.argmin(finals["PMP-CMA"]))
     theta = pmp.from_normalized(cfg, bounds, jnp.asarray(curves["PMP-CMA"]["best_x"][i_best]))
-    dcfg, _ = db.make_setup(task)
+    dcfg, _ = dmp_presets.balance_4link_setup(task)
     j_best = int(np.argmin(finals["DMP-CMA"]))
     theta_dmp = db.from_normalized(dcfg, jnp.asarray(curves["DMP-CMA"]["best_x"][j_best]))
     targets = jnp.asarray(ARM_TARGETS)
@@ -365,7 +365,7 @@ def _generalisation(task, free, curves: dict, finals: dict, key) -> tuple[np.nda
     valid_pmp = np.array([bool(pmp_valid(t)) for t in targets])
     valid_dmp = []
     for t in ARM_TARGETS:
-        gcfg, gparams = db.make_setup(free, goal=jnp.zeros(4).at[ARM].set(t))
+        gcfg, gparams = dmp_presets.balance_4link_setup(free, goal=jnp.zeros(4).at[ARM].set(t))
         tr = db.rollouts(key, free, gcfg, gparams, theta_dmp, 1, record="summary")
         valid_dmp.append(not bool(np.asarray(tr.terminated)[0]))
     return valid_pmp, np.array(valid_dmp)

@@ -44,7 +44,7 @@ from mpjax.planning import aico, pmp
 from mpjax.planning import dmp_baseline as db
 from mpjax.primitives import dmp
 from mpjax.search import base, cmaes
-from tasks import registry
+from tasks import dmp_presets, registry
 from tasks.experiments import Experiment, ExperimentArgs, register
 from tasks.experiments._ch8 import Learner, curve_figure, learn
 from tasks.experiments._ch8 import speedup as learning_speedup
@@ -215,13 +215,13 @@ def _pmp_learner(task, n_rollouts: int) -> Learner:
 
 
 def _dmp_learners(task, n_rollouts: int) -> tuple[Learner, Learner]:
-    cfg, params = db.make_setup(task)
+    cfg, params = dmp_presets.via_point_setup(task)
     cma = Learner(
         name="DMP-CMA",
         method="cmaes",
         n=cfg.n_params,
         mean=np.asarray(db.initial_mean(cfg)),
-        sigma0=db.exploration_rate(task),  # 0.05, the best found (thesis §8.5)
+        sigma0=dmp_presets.EXPLORATION_RATE_VIA_POINT,  # 0.05, the best found (thesis §8.5)
         evaluate=db.make_evaluate(task, cfg, params, n_rollouts),
         bounds=db.search_bounds(cfg),
         rollouts_per_sample=n_rollouts,
@@ -232,7 +232,7 @@ def _dmp_learners(task, n_rollouts: int) -> tuple[Learner, Learner]:
         n=cfg.n_weights,
         mean=np.asarray(db.pi2_initial_mean(cfg)),
         sigma0=0.0,
-        evaluate=db.make_pi2_evaluate(task, cfg, params),
+        evaluate=db.make_pi2_evaluate(task, cfg, params, db.pi2_sigma(cfg, dmp_presets.EXPLORATION_RATE_VIA_POINT)),
         bounds=db.weight_bounds(cfg),
         rollouts_per_sample=1,
     )
@@ -327,7 +327,7 @@ def _imitation_dmp(task, pmp_positions, key, n_eval=200, feedforward=True):
 
     Time-spaced basis centres: with the phase-spaced ones only two centres cover t > 0.2 s and
     no weights reproduce the trajectory (see :mod:`mpjax.planning.dmp_baseline`)."""
-    cfg, params = db.make_setup(task, centers="time", feedforward=feedforward)
+    cfg, params = dmp_presets.via_point_setup(task, centers="time", feedforward=feedforward)
     demo = jnp.asarray(pmp_positions)[:, None]  # (T + 1, 1)
     fitted = dmp.imitate(cfg.dmp, demo, dt=task.config.dt, tau=float(params.dmp.tau), method="ridge")
     grid = np.linspace(0.0, 100.0, 11)
@@ -456,7 +456,7 @@ def _best_learned(noisy, curves: dict, key, n_eval: int) -> tuple[dict, pmp.Thet
     theta_best = pmp.from_normalized(cfg, bounds, jnp.asarray(curves["PMP-CMA"]["best_x"][i_best]))
     _, traj = _pmp_rollouts(noisy, theta_best, key, n_eval)
     c_pmp_best = -np.asarray(traj.episode_return)
-    dcfg, dparams = db.make_setup(noisy)
+    dcfg, dparams = dmp_presets.via_point_setup(noisy)
     j_best = int(np.argmin(curves["DMP-CMA"]["best"][-1]))
     theta_dmp = db.from_normalized(dcfg, jnp.asarray(curves["DMP-CMA"]["best_x"][j_best]))
     c_dmp_best = -np.asarray(db.rollouts(key, noisy, dcfg, dparams, theta_dmp, n_eval, record="full").episode_return)
@@ -479,7 +479,7 @@ def _goal_generalisation(free, theta_best, theta_dmp, key) -> tuple[np.ndarray, 
     for goal in GOALS:
         _, tr = _pmp_rollouts(free, theta_best, key, 1, goal)
         phi_pmp.append(_positions(tr)[0])
-        gcfg, gparams = db.make_setup(free, goal=jnp.array([goal]))
+        gcfg, gparams = dmp_presets.via_point_setup(free, goal=jnp.array([goal]))
         phi_dmp.append(_positions(db.rollouts(key, free, gcfg, gparams, theta_dmp, 1, record="full"))[0])
     return np.array(phi_pmp), np.array(phi_dmp)
 

@@ -13,7 +13,7 @@ from mpjax import rollout as ro
 from mpjax.planning import dmp_baseline as db
 from mpjax.primitives import dmp, splines, tracking
 from mpjax.search import base, cmaes, pi2, step_based
-from tasks import registry
+from tasks import dmp_presets, registry
 
 KEY = jax.random.PRNGKey(0)
 # Eager DMP solves dispatch (and compile) op by op; one compiled call each is faster.
@@ -31,14 +31,14 @@ def run_search(method, evaluate, key, mean, config, params, n_generations, bound
 @functools.cache
 def via(noise: bool = False, centers: str = "phase"):
     task = registry.make("via-point", **({} if noise else {"control_noise_std": 0.0}))
-    config, params = db.make_setup(task, centers=centers)
+    config, params = dmp_presets.via_point_setup(task, centers=centers)
     return task, config, params
 
 
 @functools.cache
 def balance(horizon: int = 40):
     task = registry.make("balance-4link", horizon=horizon)
-    config, params = db.make_setup(task)
+    config, params = dmp_presets.balance_4link_setup(task)
     return task, config, params
 
 
@@ -54,7 +54,7 @@ def deterministic_cost(centers: str = "phase"):
 
 
 def test_setup_sizes_presets_and_bounds():
-    task, config, params = via()
+    _, config, params = via()
     assert config.n_params == 12 and config.controller == "acceleration" and not config.feedforward
     assert (config.dmp.alpha_z, config.dmp.beta_z, config.dmp.alpha_x, config.dmp.n_basis) == (2.0, 0.9, 1.0, 10)
     assert (config.dmp.dt, config.dmp.n_steps, config.dmp.solver) == (0.01, 50, "linear")
@@ -76,7 +76,25 @@ def test_setup_sizes_presets_and_bounds():
     low, high = db.bounds(config)
     np.testing.assert_array_equal(low, [-100.0] * 10 + [0.0, 0.0])
     np.testing.assert_array_equal(high, [100.0] * 12)
-    assert db.exploration_rate(task) == 0.05 and db.exploration_rate("balance-4link") == 0.1
+    # PI²'s σ of w from the §8.5 exploration rates: 0.05 · 200 = 10 (via-point), 0.1 · 200 = 20 (balancing)
+    assert db.pi2_sigma(config, dmp_presets.EXPLORATION_RATE_VIA_POINT) == 10.0
+    assert db.pi2_sigma(bconfig, dmp_presets.EXPLORATION_RATE_BALANCE_4LINK) == 20.0
+
+
+def test_make_setup_takes_the_constants_explicitly():
+    """The task helper is make_setup with the task's preset and goal; overrides of the preset's
+    fields (τ, α_s) enter the phase at the end of the grid."""
+    task, config, params = via()
+    direct = db.make_setup(task, dmp_presets.VIA_POINT, goal=task.params.final_goal)
+    assert direct[0] == config
+    for got, want in zip(jax.tree_util.tree_leaves(direct[1]), jax.tree_util.tree_leaves(params), strict=True):
+        np.testing.assert_array_equal(got, want)
+    slow, slow_params = db.make_setup(task, dmp_presets.VIA_POINT, goal=1.0, tau=0.25, alpha_x=2.0)
+    assert slow.dmp.alpha_x == 2.0 and slow.dmp.phase_end == pytest.approx(np.exp(-2.0 * 0.5 / 0.25))
+    np.testing.assert_allclose(slow_params.dmp.tau, 0.25)
+    btask = balance()[0]
+    acc, acc_params = db.make_setup(btask, dmp_presets.BALANCE_4LINK, goal=0.0)  # no model: a point mass per joint
+    assert acc.controller == "acceleration" and acc_params.model is None
 
 
 def test_normalized_map_roundtrip_and_initial_mean():
@@ -111,7 +129,7 @@ def test_trajectory_goal_feedforward_and_vmap():
     np.testing.assert_allclose(batch.y[2], one.y, rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(one.y[0], [0.0], atol=1e-7)
     # Generalisation to a new goal changes the point attractor g: zero weights head for g.
-    _, far = db.make_setup(task, goal=1.5)
+    _, far = dmp_presets.via_point_setup(task, goal=1.5)
     y, _, _ = desired_trajectory(config, far, jnp.zeros((1, 10)))
     assert 1.3 < float(y[-1, 0]) < 1.55
     # Feed-forward ÿ agrees with the finite difference of ẏ.
@@ -175,7 +193,7 @@ def test_short_cma_run_decreases_cost():
     task, config, params = via()
     evaluate = db.make_evaluate(task, config, params)
     cc = cmaes.Config(n=config.n_params)
-    cp = cmaes.default_params(cc, sigma0=db.exploration_rate(task))
+    cp = cmaes.default_params(cc, sigma0=dmp_presets.EXPLORATION_RATE_VIA_POINT)
     result = run_search(
         cmaes.METHOD, evaluate, jax.random.PRNGKey(3), db.initial_mean(config), cc, cp, 40, db.search_bounds(config)
     )
@@ -208,7 +226,8 @@ def test_pi2_features_are_the_jacobian_of_the_tracking_law():
 
 def test_short_pi2_run_decreases_cost():
     task, config, params = via()
-    evaluate = db.make_pi2_evaluate(task, config, params)  # σ = 0.05 · 200 = 10, gains 100 / 20
+    sigma = db.pi2_sigma(config, dmp_presets.EXPLORATION_RATE_VIA_POINT)  # σ = 0.05 · 200 = 10
+    evaluate = db.make_pi2_evaluate(task, config, params, sigma)  # gains 100 / 20
     pc = pi2.Config(n=config.n_weights, popsize=10)
     mean = db.pi2_initial_mean(config)
     result = run_search(
@@ -242,7 +261,8 @@ def test_balance_evaluate_and_torque_limits():
     assert np.any(np.abs(np.asarray(u)) >= limit[None, :] * (1 - 1e-6))  # the limits do bind here
 
     # PI² on the chain: the tracked DMP through constrained ID, a record of E rollouts.
-    record = db.make_pi2_evaluate(task, config, params, horizon=10)(KEY, jnp.zeros((3, 40)))
+    # (one compiled call: eagerly, the ops around the rollout dispatch one by one)
+    record = jax.jit(db.make_pi2_evaluate(task, config, params, 20.0, horizon=10))(KEY, jnp.zeros((3, 40)))
     assert record.features.shape == (3, 10, 4, 40) and record.cost.shape == (3,)
     assert np.all(np.isfinite(record.cost))
 
@@ -263,16 +283,24 @@ def test_bad_input():
         db.split(config, jnp.zeros(13))
     with pytest.raises(ValueError, match=r"z has shape \(3, 5\)"):
         db.from_normalized(config, jnp.zeros((3, 5)))
-    with pytest.raises(ValueError, match="controller='pid'"):
-        db.make_setup(task, controller="pid")
-    with pytest.raises(ValueError, match="needs a task with a chain model"):
-        db.make_setup(task, controller="constrained_id")
+    with pytest.raises(ValueError, match="controller='pid' is not known; allowed: acceleration, constrained_id"):
+        dmp_presets.via_point_setup(task, controller="pid")
+    with pytest.raises(ValueError, match="controller='constrained_id' needs model="):
+        dmp_presets.via_point_setup(task, controller="constrained_id")
+    with pytest.raises(ValueError, match="model=str must be an nlink.ChainParams"):
+        db.make_setup(task, dmp_presets.VIA_POINT, goal=1.0, model="chain")
     with pytest.raises(ValueError, match="centers='grid'"):
-        db.make_setup(task, centers="grid")
-    with pytest.raises(ValueError, match="no default DMP preset"):
-        db.make_setup(registry.make("pendulum-swingup"))
+        dmp_presets.via_point_setup(task, centers="grid")
+    with pytest.raises(ValueError, match="preset='via-point' must be a dmp.Preset"):
+        db.make_setup(task, "via-point", goal=1.0)
+    with pytest.raises(ValueError, match="task='pendulum-swingup' must be a via-point task"):
+        dmp_presets.via_point_setup(registry.make("pendulum-swingup"))
+    with pytest.raises(ValueError, match="task='via-point' must be a 4-link balancing task"):
+        dmp_presets.balance_4link_setup(task)
     with pytest.raises(ValueError, match="exceeds the DMP trajectory"):
-        db.make_evaluate(registry.make("via-point", horizon=50), db.make_setup(task, horizon=20)[0], params)
+        db.make_evaluate(
+            registry.make("via-point", horizon=50), dmp_presets.via_point_setup(task, horizon=20)[0], params
+        )
     with pytest.raises(ValueError, match="must equal the task's dt"):
         db.make_evaluate(task, config.replace(dmp=config.dmp.replace(dt=0.02)), params)
     with pytest.raises(ValueError, match="action_dim=4"):
@@ -280,6 +308,8 @@ def test_bad_input():
     with pytest.raises(ValueError, match="sigma"):
         db.make_pi2_evaluate(task, config, params, sigma=0.0)
     with pytest.raises(ValueError, match="k_vel"):
-        db.make_pi2_evaluate(task, config, params, k_vel=-1.0)
+        db.make_pi2_evaluate(task, config, params, 10.0, k_vel=-1.0)
+    with pytest.raises(ValueError, match="exploration_rate=0.0 must be a finite number in"):
+        db.pi2_sigma(config, 0.0)
     with pytest.raises(ValueError, match="dmp_baseline.Config.controller"):
         config.replace(controller="lqr")

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from mpjax.primitives import dmp
+from tasks import dmp_presets
 from tests.conftest import float64
 
 D, K = 3, 10
@@ -264,18 +265,31 @@ def test_vectors_round_trip(rollouts):
 
 
 def test_presets():
-    config, tau = dmp.preset("balance-4link", 4, dt=0.01, n_steps=500)
-    assert (config.formulation, config.n_basis, config.alpha_z, config.beta_z, config.alpha_x, tau) == (
+    # the library's textbook constants are dmp.Config's defaults
+    assert dmp.SCHAAL.config(D) == dmp.Config(n_dims=D, n_basis=10) and dmp.SCHAAL.tau == 1.0
+    # a task's constants live with the tasks: thesis Table 8.5, Table 8.2, the grasping spec
+    config = dmp_presets.BALANCE_4LINK.config(4, dt=0.01, n_steps=500)
+    assert (config.formulation, config.n_basis, config.alpha_z, config.beta_z, config.alpha_x) == (
         "pastor",
         10,
         5.0,
         5.0,
         1.0,
-        1.0,
     )
-    config, tau = dmp.preset("via-point", 1)
-    assert (config.alpha_z, config.beta_z, config.alpha_x, tau) == (2.0, 0.9, 1.0, 0.1)
-    assert dmp.vector_size(config, ("weights",)) + 2 * config.n_dims == 12  # K·D + 2D of Ch. 8
+    assert (config.n_dims, config.dt, config.n_steps, dmp_presets.BALANCE_4LINK.tau) == (4, 0.01, 500, 1.0)
+    via = dmp_presets.VIA_POINT
+    assert (via.formulation, via.alpha_z, via.beta_z, via.alpha_x, via.tau) == ("pastor", 2.0, 0.9, 1.0, 0.1)
+    assert dmp.vector_size(via.config(1), ("weights",)) + 2 * 1 == 12  # K·D + 2D of Ch. 8
+    grasp = dmp_presets.GRASP.config(3, n_basis=20)  # an override replaces the preset's own constant
+    assert (grasp.formulation, grasp.n_basis, grasp.alpha_x, dmp_presets.GRASP.tau) == ("amplitude", 20, 4.6, 3.0)
+    with pytest.raises(ValueError, match=r"\['tau'\] are not dmp.Config fields.*preset.replace\(tau=...\)"):
+        via.config(1, tau=0.2)
+    with pytest.raises(ValueError, match=r"\['n_step'\] are not dmp.Config fields; allowed: .*n_steps"):
+        via.config(1, n_step=10)
+    with pytest.raises(ValueError, match="dmp.Preset.tau=0.0 must be a positive finite number"):
+        via.replace(tau=0.0)
+    with pytest.raises(ValueError, match="dmp.Preset.formulation='ijspeert' is not known; allowed: schaal"):
+        dmp.Preset(formulation="ijspeert")
 
 
 def test_bad_input():
@@ -304,14 +318,12 @@ def test_bad_input():
         dmp.to_vector(dmp.default_params(config), ("weights", "nope"))
     with pytest.raises(ValueError, match="no field of params has a batch axis"):
         dmp.rollout_batch(config, dmp.default_params(config))
-    with pytest.raises(ValueError, match="preset"):
-        dmp.preset("walking", 2)
     # a grid shorter than the movement (t_end = τ for the default constants)
     with pytest.raises(ValueError, match=r"n_steps=100 with dt=0.01 covers 1 s.* 2 s.* n_steps ≥ 200"):
         dmp.make_params(config, np.zeros((D, K)), 0.0, 1.0, tau=2.0)
-    pastor, tau = dmp.preset("balance-4link", D)
+    pastor = dmp.Config(n_dims=D, n_basis=K, formulation="pastor", alpha_x=1.0)
     with pytest.raises(ValueError, match=r"n_steps=100 .* n_steps ≥ 461"):  # α_x = 1: t_end = τ ln 100
-        dmp.rollout(pastor, dmp.default_params(pastor, tau=tau))
+        dmp.rollout(pastor, dmp.default_params(pastor, tau=1.0))
     with pytest.raises(ValueError, match="phase_lead=-1"):
         dmp.Config(n_dims=D, n_basis=K, phase_lead=-1)
 
