@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import datetime
+import hashlib
 import importlib.metadata
 import json
 import os
@@ -190,6 +191,25 @@ def commit() -> str:
         return sha + ("+dirty" if dirty else "")
     except (OSError, subprocess.CalledProcessError):
         return os.environ.get("MPJAX_COMMIT", "unknown")
+
+
+def code_id() -> str:
+    """A short name of the code that runs: the commit's first 12 hex digits, and for a tree with
+    uncommitted changes ``-dirty-`` plus 8 hex digits of a hash of those changes (``git diff
+    HEAD``), so that two different uncommitted states never share a name (a run directory named
+    by it is resumed only by the same code). ``$MPJAX_COMMIT`` is used as given when set."""
+    if os.environ.get("MPJAX_COMMIT"):
+        return os.environ["MPJAX_COMMIT"].replace("+", "-")
+    full = commit()
+    sha, dirty = full.removesuffix("+dirty"), full.endswith("+dirty")
+    if not dirty:
+        return sha[:12]
+    root = Path(__file__).resolve().parents[2]
+    try:
+        diff = subprocess.run(["git", "diff", "HEAD", "--binary"], cwd=root, capture_output=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        diff = b""
+    return f"{sha[:12]}-dirty-{hashlib.sha1(diff).hexdigest()[:8]}"
 
 
 def device_slug(dev: dict | None = None) -> str:

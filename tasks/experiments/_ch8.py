@@ -8,7 +8,7 @@ call per generation for all trials**. Generations are grouped in chunks of ``chu
 host step (a ``lax.scan`` inside the call) and iterated by :mod:`mpjax.host.runloop`, which
 logs every chunk and checkpoints the trials' state, so an interrupted reproduction resumes
 where it stopped; the run directory is named after the commit, so a changed code base starts
-afresh (a dirty tree counts as its commit). The learning curves are the metrics the run loop
+afresh (uncommitted changes are part of the name). The learning curves are the metrics the run loop
 returns (a resumed run's earlier chunks included).
 """
 
@@ -26,7 +26,7 @@ import numpy as np
 
 from mpjax._struct import field_names
 from mpjax.host import runloop
-from mpjax.host.bench import commit
+from mpjax.host.bench import code_id, commit
 from mpjax.search import base
 
 RUNS = Path("runs") / "reproduce"
@@ -70,8 +70,9 @@ class Learner:
 
 
 def run_id() -> str:
-    """The run directory's last part: the commit (a changed code base starts afresh; the same resumes)."""
-    return commit().replace("+", "-")[:18]
+    """The run directory's last part: :func:`mpjax.host.bench.code_id` (the commit, and a hash of
+    uncommitted changes: a changed code base starts afresh, the same code resumes)."""
+    return code_id()
 
 
 def generation_fn(learner: Learner):
