@@ -7,25 +7,34 @@ regressors and learners. The seeds' tasks live in the ``tasks`` package (``tasks
 the library never imports it.
 """
 
-from mpjax import policies, rollout, types
+from mpjax import params, policies, rollout, types
 from mpjax.rollout import (
+    CompiledRollout,
     StatefulPolicy,
+    Transition,
     compile_rollout,
     episode_keys,
     rollout_batch,
+    rollout_host,
     rollout_population,
     summarize,
 )
+from mpjax.types import Trajectory
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "CompiledRollout",
     "StatefulPolicy",
+    "Trajectory",
+    "Transition",
     "compile_rollout",
     "episode_keys",
+    "params",
     "policies",
     "rollout",
     "rollout_batch",
+    "rollout_host",
     "rollout_population",
     "summarize",
     "types",

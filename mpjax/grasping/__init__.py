@@ -6,3 +6,5 @@ from mpjax.grasping import cgb as cgb
 from mpjax.grasping import pose as pose
 from mpjax.grasping import ucbc as ucbc
 from mpjax.grasping import zooming as zooming
+
+__all__ = ["bandits", "cab1", "cgb", "pose", "ucbc", "zooming"]

@@ -4,3 +4,15 @@
 ``bench`` (benchmark harness and BENCHMARKS.md), ``report`` (reproduction output contract),
 ``study`` (the demo's rollout study).
 """
+
+import importlib
+from typing import Any
+
+__all__ = ["bench", "claims", "jsonio", "report", "runloop", "study"]
+
+
+def __getattr__(name: str) -> Any:
+    # the host modules import orbax, matplotlib and rich: loaded on first use, not with the package
+    if name in __all__:
+        return importlib.import_module(f"mpjax.host.{name}")
+    raise AttributeError(f"module 'mpjax.host' has no attribute {name!r}")

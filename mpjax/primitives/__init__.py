@@ -5,3 +5,5 @@ from mpjax.primitives import motion_templates as motion_templates
 from mpjax.primitives import smdp as smdp
 from mpjax.primitives import splines as splines
 from mpjax.primitives import tracking as tracking
+
+__all__ = ["dmp", "motion_templates", "smdp", "splines", "tracking"]

@@ -3,3 +3,5 @@
 from mpjax.regression import gp as gp
 from mpjax.regression import kernels as kernels
 from mpjax.regression import lwr as lwr
+
+__all__ = ["gp", "kernels", "lwr"]
