@@ -80,7 +80,8 @@ class EpisodeEnd:
 class Task(Protocol):
     """What the rollout engine needs from a task. States are arbitrary pytrees."""
 
-    spec: TaskSpec
+    @property
+    def spec(self) -> TaskSpec: ...  # read-only: tasks provide it as a property or a field
 
     @property
     def action_low(self) -> Array: ...  # (A,)

@@ -45,12 +45,13 @@ def write(report: Report, out_dir: str | os.PathLike, wall_time_s: float) -> tup
     for name, fig in report.figures.items():
         fig.savefig(folder / f"{name}.png", dpi=110, bbox_inches="tight")
     claims = [c.to_json() for c in report.claims]
+    dev, vers, rev = device(), versions(), commit()
     results = {
         "experiment": report.experiment,
         "quick": report.quick,
-        "device": device(),
-        "versions": versions(),
-        "commit": commit(),
+        "device": dev,
+        "versions": vers,
+        "commit": rev,
         "wall_time_s": wall_time_s,
         "claims": claims,
         "data": report.data,
@@ -60,8 +61,8 @@ def write(report: Report, out_dir: str | os.PathLike, wall_time_s: float) -> tup
     lines = [
         f"# Reproduction `{report.experiment}`" + (" (quick)" if report.quick else ""),
         "",
-        f"{n_pass}/{len(claims)} claims pass. Device: {results['device']['kind']}; "
-        f"jax {results['versions']['jax']}; commit `{results['commit']}`; {wall_time_s:.1f} s.",
+        f"{n_pass}/{len(claims)} claims pass. Device: {dev['kind']}; "
+        f"jax {vers['jax']}; commit `{rev}`; {wall_time_s:.1f} s.",
         "",
         *markdown_table(report.claims),
     ]

@@ -17,7 +17,7 @@ is the one place that iterates them on the host:
 Example::
 
     options = RunOptions(run_dir="runs/cma", iterations=200, checkpoint_every=20)
-    result = run(jax.jit(learner_step), init_state, key, options, config={"sigma0": 0.3})
+    result = run(key, jax.jit(learner_step), init_state, options, config={"sigma0": 0.3})
 """
 
 from __future__ import annotations
@@ -41,6 +41,8 @@ from mpjax.types import Key, Metrics, PyTree
 
 StepFn = Callable[[PyTree, Key], tuple[PyTree, Metrics]]
 EvalFn = Callable[[PyTree, Key], Metrics]
+# One line of metrics.jsonl as Python floats: a scalar metric is a float, a vector one a list
+LogRecord = dict[str, float | list[float]]
 
 
 @dataclasses.dataclass
@@ -88,8 +90,8 @@ class RunResult:
     state: PyTree
     key: Key
     iteration: int
-    history: list[dict[str, float]]
-    eval_metrics: dict[str, float] | None
+    history: list[LogRecord]
+    eval_metrics: LogRecord | None
 
 
 def add_run_arguments(parser: argparse.ArgumentParser, *, iterations: int = 100) -> None:
@@ -166,7 +168,7 @@ class Checkpointer:
         )
         self.manager.wait_until_finished()
 
-    def restore(self, state_like: PyTree, key_like: Key, iteration: int | None = None):
+    def restore(self, state_like: PyTree, key_like: Key, iteration: int | None = None) -> tuple[PyTree, Key, int, Any]:
         """Returns ``(state, key, iteration, config)`` of a checkpoint (latest by default)."""
         ocp = self._ocp
         step = self.latest() if iteration is None else iteration
@@ -195,15 +197,15 @@ class Checkpointer:
 # Metrics log
 
 
-def _floats(metrics: Metrics) -> dict[str, float]:
-    out = {}
+def _floats(metrics: Metrics) -> LogRecord:
+    out: LogRecord = {}
     for name, value in jax.device_get(metrics).items():
         arr = np.asarray(value)
         out[name] = float(arr.reshape(())) if arr.ndim == 0 else [float(v) for v in arr.ravel()]
     return out
 
 
-def _truncate_log(path: Path, iteration: int) -> list[dict]:
+def _truncate_log(path: Path, iteration: int) -> list[LogRecord]:
     """Keep only the log lines of iterations < ``iteration`` (those the checkpoint covers);
     returns their records as :func:`run` records them (non-finite values back to floats)."""
     if not path.exists():
@@ -273,7 +275,7 @@ def run(
             return RunResult(state, key, iteration, [], eval_metrics)
         if not options.resume:
             log_path.unlink(missing_ok=True)
-        history: list[dict[str, float]] = _truncate_log(log_path, iteration)
+        history = _truncate_log(log_path, iteration)
         (run_dir / "config.json").write_text(json.dumps(config, indent=2, sort_keys=True))
 
         with _Progress(options, start=iteration) as bar, log_path.open("a") as log:

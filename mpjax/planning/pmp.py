@@ -63,6 +63,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mpjax import rollout as ro
 from mpjax._struct import config_dataclass, pytree_dataclass
 from mpjax.params import Box, Layout, layout, ravel, tree_box
 from mpjax.planning import aico
@@ -380,7 +381,7 @@ def make_evaluate(
     *,
     normalized: bool = True,
     mesh=None,
-    record: str = "summary",
+    record: ro.Record = "summary",
     linearization=None,
 ):
     """``evaluate(key, Z (λ, D), problem) -> (costs (λ,), plans, trajectories)`` for one generation of PMP learning.
@@ -403,8 +404,6 @@ def make_evaluate(
       linearization: with a problem that carries a model, ``linearization(model, xs, us)``, the
         batched linearisation :func:`aico.solve` uses instead of autodiff of ``dynamics``.
     """
-    from mpjax import rollout as ro
-
     if isinstance(n_rollouts, bool) or not isinstance(n_rollouts, int | np.integer) or n_rollouts < 1:
         raise ValueError(f"n_rollouts={n_rollouts!r} must be an integer ≥ 1")
     if abs(float(task.config.dt) - config.dt) > 1e-12:

@@ -116,6 +116,13 @@ episode ends") and ``action(w, t, obs, start_obs, start_action) -> (n,)``. A
 library runs through the SMDP executor (:mod:`mpjax.primitives.smdp`), which this module
 does not import (it builds on the templates).
 
+The templates of this module declare only the shapes of their Params (``params_spec``); the
+flat vector w is that pytree raveled by the one parameter-vector utility (:mod:`mpjax.params`,
+DESIGN.md rule 13): the fields in declaration order, each row-major, so the orders listed
+above are the Params' field orders. ``template.layout(dtype)`` is the
+:class:`~mpjax.params.Layout`, built once per (template, dtype) from ``ShapeDtypeStruct`` leaves;
+``from_vector`` is its ``unravel`` and k_p its size.
+
 References
 ----------
 G. Neumann, W. Maass, J. Peters. Learning complex motions by sequencing simpler motion
@@ -126,14 +133,21 @@ used for balancing"). G. Neumann, PhD thesis, TU Graz 2012, §5.2.3.
 
 from __future__ import annotations
 
+import abc
+import functools
 import math
-from typing import Any, ClassVar
+from collections.abc import Callable
+from typing import Any, ClassVar, Generic, TypeVar
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import ArrayLike, DTypeLike
 
+from mpjax._checks import check_choice, check_int
 from mpjax._struct import config_dataclass, pytree_dataclass
+from mpjax.params import Layout, ravel
+from mpjax.params import layout as tree_layout
 
 START = -1  # "previous template" before the first decision
 M0, M1, M2, M3, M4, M5 = range(6)  # indices of the Ch. 7 torque library
@@ -145,17 +159,7 @@ _MIN_DURATION = 1e-6  # s; shorter durations count as this (no division by zero)
 _SERIES_BELOW = 1e-3  # |z| below which tanh/log-cosh ratios use their series
 
 
-def _check_choice(name: str, value: Any, allowed: tuple) -> None:
-    if value not in allowed:
-        raise ValueError(f"{name}={value!r} is not known; allowed: {', '.join(map(str, allowed))}")
-
-
-def _check_positive_int(name: str, value: Any, minimum: int = 1) -> None:
-    if not isinstance(value, int | np.integer) or isinstance(value, bool) or value < minimum:
-        raise ValueError(f"{name}={value!r} must be an integer >= {minimum}")
-
-
-def _check_vector(name: str, w: jax.Array, size: int) -> jax.Array:
+def _check_vector(name: str, w: ArrayLike, size: int) -> jax.Array:
     w = jnp.asarray(w)
     if w.shape != (size,):
         raise ValueError(f"{name} must be a parameter vector of shape ({size},); got {w.shape}")
@@ -163,10 +167,70 @@ def _check_vector(name: str, w: jax.Array, size: int) -> jax.Array:
 
 
 # ---------------------------------------------------------------------------------------
+# Parameter vectors: every template's w is its Params pytree raveled (mpjax.params)
+
+
+class _TemplateParams:
+    """Base of the templates' Params pytrees: w = the fields raveled in declaration order."""
+
+    def to_vector(self) -> jax.Array:
+        """(k_p,) w: the fields in declaration order, each row-major (:func:`mpjax.params.ravel`)."""
+        return ravel(self)
+
+
+_P = TypeVar("_P", bound=_TemplateParams)
+
+
+def _spec(make: Callable[..., _P], dtype: DTypeLike, **shapes: tuple[int, ...]) -> _P:
+    """A Params pytree whose leaves are ``jax.ShapeDtypeStruct`` (the template of a layout; nothing allocated)."""
+    # Any: the Params fields are typed jax.Array; a layout is built from shape-only leaves
+    leaves: dict[str, Any] = {name: jax.ShapeDtypeStruct(shape, dtype) for name, shape in shapes.items()}
+    return make(**leaves)
+
+
+class _Template(abc.ABC, Generic[_P]):
+    """What every template of this module shares: its parameter layout and the n_joints check.
+
+    A template declares ``params_spec(dtype)``, its Params pytree of ``ShapeDtypeStruct`` leaves;
+    the flat vector w (k_p,) is that pytree raveled (:mod:`mpjax.params`), its layout built once
+    per (template, dtype).
+    """
+
+    name: str
+    n_joints: int
+
+    def __post_init__(self) -> None:
+        check_int(f"{type(self).__name__}.n_joints", self.n_joints, 1)
+
+    @abc.abstractmethod
+    def params_spec(self, dtype: DTypeLike) -> _P:
+        """The template's Params with ``jax.ShapeDtypeStruct`` leaves of ``dtype``."""
+
+    def layout(self, dtype: DTypeLike = jnp.float32) -> Layout:
+        """The :class:`~mpjax.params.Layout` of w (k_p,) for parameters of ``dtype`` (cached)."""
+        return _template_layout(self, np.dtype(dtype))
+
+    @property
+    def n_params(self) -> int:
+        """k_p, the length of w."""
+        return self.layout().size
+
+    def from_vector(self, w: ArrayLike) -> _P:
+        """The Params of the flat vector w (k_p,) (the layout of :meth:`to_vector`; leaves of w's dtype)."""
+        w = _check_vector(f"{self.name} parameters", w, self.n_params)
+        return self.layout(w.dtype).unravel(w)
+
+
+@functools.cache
+def _template_layout(template: _Template, dtype: np.dtype) -> Layout:
+    return tree_layout(template.params_spec(dtype))
+
+
+# ---------------------------------------------------------------------------------------
 # Stable elementary functions
 
 
-def log_cosh(x: jax.Array) -> jax.Array:
+def log_cosh(x: ArrayLike) -> jax.Array:
     """ln cosh x, accurate and finite for every x (any shape).
 
     ln cosh x = ln(1 + 2 sinh²(x/2)) for |x| < 1 (no cancellation near 0) and
@@ -182,7 +246,7 @@ def log_cosh(x: jax.Array) -> jax.Array:
     return jnp.where(small, near, far)
 
 
-def _tanh_ratio(z: jax.Array, y: jax.Array) -> jax.Array:
+def _tanh_ratio(z: jax.Array, y: jax.Array | float) -> jax.Array:
     """tanh(z y) / tanh(z), with its limit y (1 + z²(1 − y²)/3) for small |z|."""
     small = jnp.abs(z) < _SERIES_BELOW
     zs = jnp.where(small, jnp.ones_like(z), z)
@@ -191,7 +255,7 @@ def _tanh_ratio(z: jax.Array, y: jax.Array) -> jax.Array:
     return jnp.where(small, series, direct)
 
 
-def _log_cosh_ratio(z: jax.Array, y: jax.Array) -> jax.Array:
+def _log_cosh_ratio(z: jax.Array, y: jax.Array | float) -> jax.Array:
     """ln cosh(z y) / (z tanh z) = ∫₀^y tanh(z s)/tanh(z) ds, limit y²/2 for small |z|."""
     small = jnp.abs(z) < _SERIES_BELOW
     zs = jnp.where(small, jnp.ones_like(z), z)
@@ -200,7 +264,7 @@ def _log_cosh_ratio(z: jax.Array, y: jax.Array) -> jax.Array:
     return jnp.where(small, series, direct)
 
 
-def _phase(t: jax.Array, d: jax.Array) -> jax.Array:
+def _phase(t: ArrayLike, d: ArrayLike) -> jax.Array:
     """x = clip(t/d, 0, 1) with d ≥ 10⁻⁶ s."""
     return jnp.clip(t / jnp.maximum(d, _MIN_DURATION), 0, 1)
 
@@ -213,7 +277,7 @@ def _joint_state(obs: jax.Array, n: int) -> tuple[jax.Array, jax.Array]:
 # Ch. 7: sigmoid torque profiles (thesis Table 7.1)
 
 
-def first_torque(a: jax.Array, o: jax.Array, d: jax.Array, t: jax.Array) -> jax.Array:
+def first_torque(a: jax.Array, o: jax.Array, d: ArrayLike, t: ArrayLike) -> jax.Array:
     """m0: u = a (1 − 2/(1 + exp(o − o t/d))) = a tanh(o/2 · (1 − t/d)) (thesis Table 7.1).
 
     Args:
@@ -225,7 +289,7 @@ def first_torque(a: jax.Array, o: jax.Array, d: jax.Array, t: jax.Array) -> jax.
     return a * jnp.tanh(0.5 * o * (1 - _phase(t, d)))  # Table 7.1, m0
 
 
-def rise_torque(a: jax.Array, o: jax.Array, d: jax.Array, t: jax.Array, form: str = "literal") -> jax.Array:
+def rise_torque(a: jax.Array, o: jax.Array, d: ArrayLike, t: ArrayLike, form: str = "literal") -> jax.Array:
     """m1 (m3 = −m1): rising half of a peak (thesis Table 7.1; spec part 3 §5 A1).
 
     ``form="literal"``: u = a (2/(1 + exp(−6 o t/d)) − 1) = a tanh(3 o t/d);
@@ -237,14 +301,14 @@ def rise_torque(a: jax.Array, o: jax.Array, d: jax.Array, t: jax.Array, form: st
     Returns:
       (n,) torques.
     """
-    _check_choice("form", form, RISE_FORMS)
+    check_choice("form", form, RISE_FORMS)
     x = _phase(t, d)
     if form == "literal":
         return a * jnp.tanh(3 * o * x)  # Table 7.1, m1 (literal reading)
     return a * jnp.tanh(3 * x - 0.5 * o)  # Table 7.1, m1 (time-offset reading)
 
 
-def fall_torque(u_last: jax.Array, o: jax.Array, d: jax.Array, t: jax.Array, height: str = "continuous") -> jax.Array:
+def fall_torque(u_last: jax.Array, o: jax.Array, d: ArrayLike, t: ArrayLike, height: str = "continuous") -> jax.Array:
     """m2 (and m4): falling half of a peak, u = a2 tanh(o/2 · (1 − t/d)) (thesis Table 7.1).
 
     ``height="continuous"``: a2 = u_t / tanh(o/2), so u(0) = u_t exactly (the limit for
@@ -257,7 +321,7 @@ def fall_torque(u_last: jax.Array, o: jax.Array, d: jax.Array, t: jax.Array, hei
     Returns:
       (n,) torques.
     """
-    _check_choice("height", height, FALL_HEIGHTS)
+    check_choice("height", height, FALL_HEIGHTS)
     y = 1 - _phase(t, d)
     if height == "continuous":
         return u_last * _tanh_ratio(0.5 * o, y)  # Table 7.1, m2 with a2 tanh(o2/2) = u_t
@@ -277,44 +341,32 @@ def balancer_torque(k1: jax.Array, k2: jax.Array, q: jax.Array, qd: jax.Array) -
 
 
 @pytree_dataclass
-class PeakParams:
-    """Parameters of m0, m1, m3: heights ``a`` (n,), offsets ``o`` (n,), duration ``d`` () s."""
+class PeakParams(_TemplateParams):
+    """Parameters of m0, m1, m3: heights ``a`` (n,), offsets ``o`` (n,), duration ``d`` () s; w (2n + 1,) [a, o, d]."""
 
     a: jax.Array
     o: jax.Array
     d: jax.Array
 
-    def to_vector(self) -> jax.Array:
-        """(2n + 1,) [a, o, d]."""
-        return jnp.concatenate([self.a, self.o, jnp.reshape(self.d, (1,))])
-
 
 @pytree_dataclass
-class FallParams:
-    """Parameters of m2, m4: offsets ``o`` (n,) and duration ``d`` () s (the height is u_t)."""
+class FallParams(_TemplateParams):
+    """Parameters of m2, m4: offsets ``o`` (n,) and duration ``d`` () s (the height is u_t); w (n + 1,) [o, d]."""
 
     o: jax.Array
     d: jax.Array
 
-    def to_vector(self) -> jax.Array:
-        """(n + 1,) [o, d]."""
-        return jnp.concatenate([self.o, jnp.reshape(self.d, (1,))])
-
 
 @pytree_dataclass
-class GainParams:
-    """Parameters of m5: gain matrices ``k1``, ``k2`` (n, n)."""
+class GainParams(_TemplateParams):
+    """Parameters of m5: gain matrices ``k1``, ``k2`` (n, n); w (2n²,) [K1 row-major, K2 row-major]."""
 
     k1: jax.Array
     k2: jax.Array
 
-    def to_vector(self) -> jax.Array:
-        """(2n²,) [K1 row-major, K2 row-major]."""
-        return jnp.concatenate([self.k1.reshape(-1), self.k2.reshape(-1)])
-
 
 @config_dataclass
-class SigmoidTemplate:
+class SigmoidTemplate(_Template[PeakParams | FallParams]):
     """A Ch. 7 half-peak torque template (m0–m4).
 
     Attributes:
@@ -336,29 +388,27 @@ class SigmoidTemplate:
     terminal: ClassVar[bool] = False
     reads_state: ClassVar[bool] = False
 
-    def __post_init__(self):
-        _check_choice("role", self.role, ROLES)
-        _check_choice("sign", self.sign, (1.0, -1.0))
-        _check_positive_int("n_joints", self.n_joints)
-        _check_choice("rise_form", self.rise_form, RISE_FORMS)
-        _check_choice("fall_height", self.fall_height, FALL_HEIGHTS)
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_choice("SigmoidTemplate.role", self.role, ROLES)
+        check_choice("SigmoidTemplate.sign", self.sign, (1.0, -1.0))
+        check_choice("SigmoidTemplate.rise_form", self.rise_form, RISE_FORMS)
+        check_choice("SigmoidTemplate.fall_height", self.fall_height, FALL_HEIGHTS)
 
-    @property
-    def n_params(self) -> int:
-        return self.n_joints + 1 if self.role == "fall" else 2 * self.n_joints + 1
-
-    def from_vector(self, w: jax.Array) -> PeakParams | FallParams:
-        """Params from the flat vector (k_p,) (layout as ``to_vector``)."""
-        w, n = _check_vector(f"{self.name} parameters", w, self.n_params), self.n_joints
+    def params_spec(self, dtype: DTypeLike) -> PeakParams | FallParams:
+        """:class:`FallParams` (m2, m4) or :class:`PeakParams` (m0, m1, m3) of ``ShapeDtypeStruct`` leaves."""
+        n = (self.n_joints,)
         if self.role == "fall":
-            return FallParams(o=w[:n], d=w[n])
-        return PeakParams(a=w[:n], o=w[n : 2 * n], d=w[2 * n])
+            return _spec(FallParams, dtype, o=n, d=())
+        return _spec(PeakParams, dtype, a=n, o=n, d=())
 
     def duration(self, w: jax.Array) -> jax.Array:
         """() seconds: the parameter d."""
-        return w[self.n_params - 1]
+        return self.from_vector(w).d
 
-    def action(self, w, t, obs, start_obs, start_action) -> jax.Array:
+    def action(
+        self, w: jax.Array, t: ArrayLike, obs: jax.Array, start_obs: jax.Array, start_action: jax.Array
+    ) -> jax.Array:
         """The template's torque (the executor clips it to the task's bounds).
 
         Args:
@@ -372,15 +422,15 @@ class SigmoidTemplate:
           (n,) torque.
         """
         p = self.from_vector(w)
+        if isinstance(p, FallParams):  # role "fall"
+            return fall_torque(start_action, p.o, p.d, t, self.fall_height)
         if self.role == "first":
             return first_torque(p.a, p.o, p.d, t)
-        if self.role == "rise":
-            return self.sign * rise_torque(p.a, p.o, p.d, t, self.rise_form)
-        return fall_torque(start_action, p.o, p.d, t, self.fall_height)
+        return self.sign * rise_torque(p.a, p.o, p.d, t, self.rise_form)
 
 
 @config_dataclass
-class BalancerTemplate:
+class BalancerTemplate(_Template[GainParams]):
     """Ch. 7's m5: the PD balancer u = −K1 q − K2 q̇ for ``balance_duration`` seconds (terminal).
 
     Attributes:
@@ -396,25 +446,23 @@ class BalancerTemplate:
     terminal: ClassVar[bool] = True
     reads_state: ClassVar[bool] = True
 
-    def __post_init__(self):
-        _check_positive_int("n_joints", self.n_joints)
+    def __post_init__(self) -> None:
+        super().__post_init__()
         if not self.balance_duration > 0:
             raise ValueError(f"balance_duration={self.balance_duration!r} must be > 0 (seconds)")
 
-    @property
-    def n_params(self) -> int:
-        return 2 * self.n_joints**2
-
-    def from_vector(self, w: jax.Array) -> GainParams:
-        """Params from the flat vector (2n²,) [K1 row-major, K2 row-major]."""
-        w, n = _check_vector(f"{self.name} parameters", w, self.n_params), self.n_joints
-        return GainParams(k1=w[: n * n].reshape(n, n), k2=w[n * n :].reshape(n, n))
+    def params_spec(self, dtype: DTypeLike) -> GainParams:
+        """:class:`GainParams` of ``ShapeDtypeStruct`` leaves."""
+        n = self.n_joints
+        return _spec(GainParams, dtype, k1=(n, n), k2=(n, n))
 
     def duration(self, w: jax.Array) -> jax.Array:
         """() seconds: ``balance_duration``."""
         return jnp.asarray(self.balance_duration, w.dtype)
 
-    def action(self, w, t, obs, start_obs, start_action) -> jax.Array:
+    def action(
+        self, w: jax.Array, t: ArrayLike, obs: jax.Array, start_obs: jax.Array, start_action: jax.Array
+    ) -> jax.Array:
         """(n,) −K1 q − K2 q̇ from ``obs`` (arguments as :meth:`SigmoidTemplate.action`)."""
         p = self.from_vector(w)
         q, qd = _joint_state(obs, self.n_joints)
@@ -422,21 +470,18 @@ class BalancerTemplate:
 
 
 @pytree_dataclass
-class SetPointParams:
-    """Parameters of Ch. 7 §7.8.3's m1: gains ``k1``, ``k2`` (n, n), set-point ``p`` (n,), duration ``d`` () s."""
+class SetPointParams(_TemplateParams):
+    """Parameters of Ch. 7 §7.8.3's m1: gains ``k1``, ``k2`` (n, n), set-point ``p`` (n,), duration ``d`` () s;
+    w (2n² + n + 1,) [K1 row-major, K2 row-major, p, d]."""
 
     k1: jax.Array
     k2: jax.Array
     p: jax.Array
     d: jax.Array
 
-    def to_vector(self) -> jax.Array:
-        """(2n² + n + 1,) [K1 row-major, K2 row-major, p, d]."""
-        return jnp.concatenate([self.k1.reshape(-1), self.k2.reshape(-1), self.p, self.d[None]])
-
 
 @config_dataclass
-class SetPointTemplate:
+class SetPointTemplate(_Template[SetPointParams]):
     """Ch. 7 §7.8.3's m1 (push recovery): the linear controller u = K1 (p − q) − K2 q̇ towards a
     set-point p for a duration d (8 gains + 2 set-points + 1 duration = 11 parameters for the
     2-link). With p = 0 it is the balancer m0 (:class:`BalancerTemplate`).
@@ -452,25 +497,18 @@ class SetPointTemplate:
     terminal: ClassVar[bool] = False
     reads_state: ClassVar[bool] = True
 
-    def __post_init__(self):
-        _check_positive_int("n_joints", self.n_joints)
-
-    @property
-    def n_params(self) -> int:
-        return 2 * self.n_joints**2 + self.n_joints + 1
-
-    def from_vector(self, w: jax.Array) -> SetPointParams:
-        """Params from the flat vector (2n² + n + 1,) [K1 row-major, K2 row-major, p, d]."""
-        w, n = _check_vector(f"{self.name} parameters", w, self.n_params), self.n_joints
-        return SetPointParams(
-            k1=w[: n * n].reshape(n, n), k2=w[n * n : 2 * n * n].reshape(n, n), p=w[2 * n * n : -1], d=w[-1]
-        )
+    def params_spec(self, dtype: DTypeLike) -> SetPointParams:
+        """:class:`SetPointParams` of ``ShapeDtypeStruct`` leaves."""
+        n = self.n_joints
+        return _spec(SetPointParams, dtype, k1=(n, n), k2=(n, n), p=(n,), d=())
 
     def duration(self, w: jax.Array) -> jax.Array:
         """() seconds: the parameter d."""
         return self.from_vector(w).d
 
-    def action(self, w, t, obs, start_obs, start_action) -> jax.Array:
+    def action(
+        self, w: jax.Array, t: ArrayLike, obs: jax.Array, start_obs: jax.Array, start_action: jax.Array
+    ) -> jax.Array:
         """(n,) K1 (p − q) − K2 q̇ from ``obs`` (arguments as :meth:`SigmoidTemplate.action`)."""
         par = self.from_vector(w)
         q, qd = _joint_state(obs, self.n_joints)
@@ -482,8 +520,9 @@ class SetPointTemplate:
 
 
 @pytree_dataclass
-class ApproachParams:
-    """Parameters of Ch. 10's m1. ``d1``, ``d2`` () s shared; ``c1``, ``c2``, ``p1``, ``kp``, ``kd`` (n,)."""
+class ApproachParams(_TemplateParams):
+    """Parameters of Ch. 10's m1. ``d1``, ``d2`` () s shared; ``c1``, ``c2``, ``p1``, ``kp``, ``kd`` (n,);
+    w (2 + 5n,) [d1, d2, c1, c2, p1, kp, kd]."""
 
     d1: jax.Array
     d2: jax.Array
@@ -493,15 +532,10 @@ class ApproachParams:
     kp: jax.Array
     kd: jax.Array
 
-    def to_vector(self) -> jax.Array:
-        """(2 + 5n,) [d1, d2, c1, c2, p1, kp, kd]."""
-        head = jnp.stack([self.d1, self.d2])
-        return jnp.concatenate([head, self.c1, self.c2, self.p1, self.kp, self.kd])
-
 
 @pytree_dataclass
-class StabilizeParams:
-    """Parameters of Ch. 10's m2. ``d1`` () s; ``c1``, ``c2``, ``kp``, ``kd`` (n,)."""
+class StabilizeParams(_TemplateParams):
+    """Parameters of Ch. 10's m2. ``d1`` () s; ``c1``, ``c2``, ``kp``, ``kd`` (n,); w (1 + 4n,) [d1, c1, c2, kp, kd]."""
 
     d1: jax.Array
     c1: jax.Array
@@ -509,12 +543,10 @@ class StabilizeParams:
     kp: jax.Array
     kd: jax.Array
 
-    def to_vector(self) -> jax.Array:
-        """(1 + 4n,) [d1, c1, c2, kp, kd]."""
-        return jnp.concatenate([jnp.reshape(self.d1, (1,)), self.c1, self.c2, self.kp, self.kd])
 
-
-def _acceleration(q0, v0, w, d1, c1, t):
+def _acceleration(
+    q0: jax.Array, v0: jax.Array, w: jax.Array, d1: jax.Array, c1: jax.Array, t: ArrayLike
+) -> tuple[jax.Array, jax.Array]:
     """The shared acceleration phase from v(0) to w = v_D(d1): (q_D, v_D) (n,) each, t ≤ d1."""
     x = _phase(t, d1)
     z1 = 3 * c1
@@ -544,7 +576,7 @@ def approach_constants(p: ApproachParams, q0: jax.Array, v0: jax.Array) -> tuple
     return (w - v0) / jnp.tanh(3 * p.c1), -w / jnp.tanh(3 * p.c2)
 
 
-def approach_profile(p: ApproachParams, q0: jax.Array, v0: jax.Array, t: jax.Array) -> tuple[jax.Array, jax.Array]:
+def approach_profile(p: ApproachParams, q0: jax.Array, v0: jax.Array, t: ArrayLike) -> tuple[jax.Array, jax.Array]:
     """Desired position and velocity of Ch. 10's m1 at time t since its start.
 
     Args:
@@ -584,7 +616,7 @@ def stabilize_constants(
 
 
 def stabilize_profile(
-    p: StabilizeParams, q0: jax.Array, v0: jax.Array, target: jax.Array, t: jax.Array
+    p: StabilizeParams, q0: jax.Array, v0: jax.Array, target: jax.Array, t: ArrayLike
 ) -> tuple[jax.Array, jax.Array]:
     """Desired position and velocity of Ch. 10's m2 at time t since its start.
 
@@ -612,13 +644,13 @@ def stabilize_profile(
     return jnp.where(accelerating, q_acc, q_dec), jnp.where(accelerating, v_acc, v_dec)
 
 
-def track(q_d, v_d, q, qd, kp, kd) -> jax.Array:
+def track(q_d: jax.Array, v_d: jax.Array, q: jax.Array, qd: jax.Array, kp: jax.Array, kd: jax.Array) -> jax.Array:
     """u = K_P (q_D − q) + K_D (v_D − q̇) with diagonal gains; all (n,)."""
     return kp * (q_d - q) + kd * (v_d - qd)
 
 
 @config_dataclass
-class ApproachTemplate:
+class ApproachTemplate(_Template[ApproachParams]):
     """Ch. 10's m1: drive each joint to the set-point p1 in d1 + d2 seconds, PD-tracked."""
 
     name: str = "m1"
@@ -627,24 +659,19 @@ class ApproachTemplate:
     terminal: ClassVar[bool] = False
     reads_state: ClassVar[bool] = True
 
-    def __post_init__(self):
-        _check_positive_int("n_joints", self.n_joints)
-
-    @property
-    def n_params(self) -> int:
-        return 2 + 5 * self.n_joints
-
-    def from_vector(self, w: jax.Array) -> ApproachParams:
-        """Params from the flat vector (2 + 5n,) [d1, d2, c1, c2, p1, kp, kd]."""
-        w, n = _check_vector(f"{self.name} parameters", w, self.n_params), self.n_joints
-        c1, c2, p1, kp, kd = (w[2 + i * n : 2 + (i + 1) * n] for i in range(5))
-        return ApproachParams(d1=w[0], d2=w[1], c1=c1, c2=c2, p1=p1, kp=kp, kd=kd)
+    def params_spec(self, dtype: DTypeLike) -> ApproachParams:
+        """:class:`ApproachParams` of ``ShapeDtypeStruct`` leaves."""
+        n = (self.n_joints,)
+        return _spec(ApproachParams, dtype, d1=(), d2=(), c1=n, c2=n, p1=n, kp=n, kd=n)
 
     def duration(self, w: jax.Array) -> jax.Array:
         """() seconds: d1 + d2."""
-        return jnp.maximum(w[0], 0) + jnp.maximum(w[1], 0)
+        p = self.from_vector(w)
+        return jnp.maximum(p.d1, 0) + jnp.maximum(p.d2, 0)
 
-    def action(self, w, t, obs, start_obs, start_action) -> jax.Array:
+    def action(
+        self, w: jax.Array, t: ArrayLike, obs: jax.Array, start_obs: jax.Array, start_action: jax.Array
+    ) -> jax.Array:
         """(n,) PD torque tracking m1's (q_D, v_D) (arguments as :meth:`SigmoidTemplate.action`)."""
         p = self.from_vector(w)
         q0, v0 = _joint_state(start_obs, self.n_joints)
@@ -654,7 +681,7 @@ class ApproachTemplate:
 
 
 @config_dataclass
-class StabilizeTemplate:
+class StabilizeTemplate(_Template[StabilizeParams]):
     """Ch. 10's m2: return to the upright posture ``target`` and stay, PD-tracked (terminal).
 
     Attributes:
@@ -670,22 +697,17 @@ class StabilizeTemplate:
     terminal: ClassVar[bool] = True
     reads_state: ClassVar[bool] = True
 
-    def __post_init__(self):
-        _check_positive_int("n_joints", self.n_joints)
+    def __post_init__(self) -> None:
+        super().__post_init__()
         if self.target is not None and len(self.target) != self.n_joints:
             raise ValueError(f"target={self.target!r} must have n_joints={self.n_joints} entries (or be None)")
 
-    @property
-    def n_params(self) -> int:
-        return 1 + 4 * self.n_joints
+    def params_spec(self, dtype: DTypeLike) -> StabilizeParams:
+        """:class:`StabilizeParams` of ``ShapeDtypeStruct`` leaves."""
+        n = (self.n_joints,)
+        return _spec(StabilizeParams, dtype, d1=(), c1=n, c2=n, kp=n, kd=n)
 
-    def from_vector(self, w: jax.Array) -> StabilizeParams:
-        """Params from the flat vector (1 + 4n,) [d1, c1, c2, kp, kd]."""
-        w, n = _check_vector(f"{self.name} parameters", w, self.n_params), self.n_joints
-        c1, c2, kp, kd = (w[1 + i * n : 1 + (i + 1) * n] for i in range(4))
-        return StabilizeParams(d1=w[0], c1=c1, c2=c2, kp=kp, kd=kd)
-
-    def target_array(self, dtype) -> jax.Array:
+    def target_array(self, dtype: DTypeLike) -> jax.Array:
         """(n,) q*."""
         return jnp.zeros((self.n_joints,), dtype) if self.target is None else jnp.asarray(self.target, dtype)
 
@@ -693,7 +715,9 @@ class StabilizeTemplate:
         """() seconds: ∞, m2 runs until the episode ends."""
         return jnp.asarray(jnp.inf, w.dtype)
 
-    def action(self, w, t, obs, start_obs, start_action) -> jax.Array:
+    def action(
+        self, w: jax.Array, t: ArrayLike, obs: jax.Array, start_obs: jax.Array, start_action: jax.Array
+    ) -> jax.Array:
         """(n,) PD torque tracking m2's (q_D, v_D) (arguments as :meth:`SigmoidTemplate.action`)."""
         p = self.from_vector(w)
         q0, v0 = _joint_state(start_obs, self.n_joints)
@@ -703,14 +727,14 @@ class StabilizeTemplate:
 
 
 def to_vector(params: Any) -> jax.Array:
-    """The flat parameter vector (k_p,) of a template's params (for policy search)."""
-    if not hasattr(params, "to_vector"):
+    """The flat parameter vector w (k_p,) of a template's Params (for policy search): the fields raveled."""
+    if not isinstance(params, _TemplateParams):
         raise ValueError(f"params of type {type(params).__name__} are not motion-template parameters")
     return params.to_vector()
 
 
-def from_vector(template: Any, w: jax.Array) -> Any:
-    """The params of ``template`` from the flat vector ``w`` (k_p,)."""
+def from_vector(template: Any, w: ArrayLike) -> Any:
+    """The Params of ``template`` from the flat vector ``w`` (k_p,)."""
     return template.from_vector(w)
 
 
@@ -733,7 +757,7 @@ class TemplateLibrary:
     templates: tuple
     allowed: tuple
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if not self.templates:
             raise ValueError("templates must be a non-empty tuple of motion templates")
         joints = {tpl.n_joints for tpl in self.templates}
@@ -766,21 +790,21 @@ class TemplateLibrary:
 
     def index(self, name: str) -> int:
         """The index of the template called ``name``."""
-        _check_choice("name", name, self.names)
+        check_choice("name", name, self.names)
         return self.names.index(name)
 
-    def pad(self, index: int, w: jax.Array) -> jax.Array:
+    def pad(self, index: int, w: ArrayLike) -> jax.Array:
         """Template ``index``'s vector (k_p,) padded with zeros to (W,)."""
-        _check_choice("index", index, tuple(range(self.n_templates)))
+        check_choice("index", index, tuple(range(self.n_templates)))
         w = _check_vector(f"{self.names[index]} parameters", w, self.templates[index].n_params)
         return jnp.concatenate([w, jnp.zeros((self.n_params - w.shape[0],), w.dtype)])
 
-    def allowed_mask(self, prev: jax.Array) -> jax.Array:
+    def allowed_mask(self, prev: ArrayLike) -> jax.Array:
         """(P,) bool, A(σ_k) after template ``prev`` () int (``START`` = −1 before the first)."""
         return allowed_mask(self, prev)
 
 
-def allowed_mask(library: TemplateLibrary, prev: jax.Array) -> jax.Array:
+def allowed_mask(library: TemplateLibrary, prev: ArrayLike) -> jax.Array:
     """(P,) bool: the templates allowed after template ``prev`` (() int; −1 = first decision).
 
     Jittable: ``prev`` may be traced; values outside [−1, P) give an empty set.
@@ -829,14 +853,17 @@ def torque_templates(config: TorqueTemplateConfig | None = None) -> TemplateLibr
     """The Ch. 7 library (m0, m1, m2, m3, m4, m5 at indices 0–5) and its allowed-set rule
     (``config``: :class:`TorqueTemplateConfig`, its defaults when None)."""
     config = TorqueTemplateConfig() if config is None else config
-    _check_positive_int("n_joints", config.n_joints)
-    kw = dict(n_joints=config.n_joints, rise_form=config.rise_form, fall_height=config.fall_height)
+    check_int("TorqueTemplateConfig.n_joints", config.n_joints, 1)
+
+    def sigmoid(name: str, role: str, sign: float = 1.0) -> SigmoidTemplate:
+        return SigmoidTemplate(name, role, sign, config.n_joints, config.rise_form, config.fall_height)
+
     templates = (
-        SigmoidTemplate("m0", "first", **kw),
-        SigmoidTemplate("m1", "rise", 1.0, **kw),
-        SigmoidTemplate("m2", "fall", **kw),
-        SigmoidTemplate("m3", "rise", -1.0, **kw),
-        SigmoidTemplate("m4", "fall", **kw),
+        sigmoid("m0", "first"),
+        sigmoid("m1", "rise"),
+        sigmoid("m2", "fall"),
+        sigmoid("m3", "rise", -1.0),
+        sigmoid("m4", "fall"),
         BalancerTemplate("m5", config.n_joints, config.balance_duration),
     )
     return TemplateLibrary(templates=templates, allowed=torque_allowed_table(config.balance_mid_peak))

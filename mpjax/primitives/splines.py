@@ -58,7 +58,9 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import ArrayLike, DTypeLike
 
+from mpjax._checks import check_int, concrete
 from mpjax._struct import pytree_dataclass
 
 BOUNDARY_CONDITIONS = ("natural", "clamped")
@@ -96,15 +98,14 @@ def _check_knots(knots: jax.Array) -> None:
         raise ValueError(f"knots has shape {knots.shape}; expected (m,) knot times")
     if knots.shape[0] < 2:
         raise ValueError(f"knots has shape {knots.shape}; a spline needs m ≥ 2 knots")
-    try:
-        concrete = np.asarray(knots)
-    except jax.errors.TracerArrayConversionError:  # traced: the values are not known here
+    times = concrete(knots)
+    if times is None:  # traced: the values are not known here
         return
-    if not np.all(np.diff(concrete) > 0):
-        raise ValueError(f"knots={concrete.tolist()} must be strictly increasing (t_0 < t_1 < … < t_{{m−1}})")
+    if not np.all(np.diff(times) > 0):
+        raise ValueError(f"knots={times.tolist()} must be strictly increasing (t_0 < t_1 < … < t_{{m−1}})")
 
 
-def _check_boundary(boundary: str, start_velocity, end_velocity) -> None:
+def _check_boundary(boundary: str, start_velocity: ArrayLike | None, end_velocity: ArrayLike | None) -> None:
     if boundary not in BOUNDARY_CONDITIONS:
         raise ValueError(f"boundary={boundary!r} is not known; allowed: {', '.join(BOUNDARY_CONDITIONS)}")
     if boundary == "natural" and (start_velocity is not None or end_velocity is not None):
@@ -113,7 +114,7 @@ def _check_boundary(boundary: str, start_velocity, end_velocity) -> None:
         )
 
 
-def _velocity(name: str, value, n_dims: int, dtype) -> jax.Array:
+def _velocity(name: str, value: ArrayLike | None, n_dims: int, dtype: DTypeLike) -> jax.Array:
     if value is None:
         return jnp.zeros((n_dims,), dtype)
     value = jnp.asarray(value, dtype)
@@ -126,7 +127,13 @@ def _velocity(name: str, value, n_dims: int, dtype) -> jax.Array:
 # Fitting and evaluation
 
 
-def fit_spline(knots, values, boundary: str = "natural", start_velocity=None, end_velocity=None) -> CubicSpline:
+def fit_spline(
+    knots: ArrayLike,
+    values: ArrayLike,
+    boundary: str = "natural",
+    start_velocity: ArrayLike | None = None,
+    end_velocity: ArrayLike | None = None,
+) -> CubicSpline:
     """The C² cubic spline through (t_i, g_i) (Eqs. S4–S6).
 
     Args:
@@ -182,7 +189,7 @@ def fit_spline(knots, values, boundary: str = "natural", start_velocity=None, en
     return CubicSpline(knots=knots, values=values, moments=moments)
 
 
-def evaluate(spline: CubicSpline, t) -> tuple[jax.Array, jax.Array, jax.Array]:
+def evaluate(spline: CubicSpline, t: ArrayLike) -> tuple[jax.Array, jax.Array, jax.Array]:
     """Position, velocity and acceleration of the spline at times t (Eqs. S1–S3).
 
     Args:
@@ -220,13 +227,18 @@ def n_parameters(n_knots: int, n_dims: int, fix_goal: bool = False) -> int:
     smallest = 3 if fix_goal else 2
     if isinstance(n_knots, bool) or not isinstance(n_knots, int | np.integer) or n_knots < smallest:
         raise ValueError(f"n_knots={n_knots!r} must be an integer ≥ {smallest} (fix_goal={fix_goal})")
-    if isinstance(n_dims, bool) or not isinstance(n_dims, int | np.integer) or n_dims < 1:
-        raise ValueError(f"n_dims={n_dims!r} must be an integer ≥ 1")
+    check_int("n_dims", n_dims, 1)
     return (n_knots - 1 - int(fix_goal)) * n_dims
 
 
 def spline_from_parameters(
-    theta, knots, start, goal=None, boundary: str = "natural", start_velocity=None, end_velocity=None
+    theta: ArrayLike,
+    knots: ArrayLike,
+    start: ArrayLike,
+    goal: ArrayLike | None = None,
+    boundary: str = "natural",
+    start_velocity: ArrayLike | None = None,
+    end_velocity: ArrayLike | None = None,
 ) -> CubicSpline:
     """A spline whose free via-points are the flat parameter vector θ (thesis Ch. 5).
 
@@ -269,7 +281,7 @@ def spline_from_parameters(
     return fit_spline(knots, jnp.concatenate(rows, axis=0), boundary, start_velocity, end_velocity)
 
 
-def parameters_from_values(values, fix_goal: bool = False) -> jax.Array:
+def parameters_from_values(values: ArrayLike, fix_goal: bool = False) -> jax.Array:
     """θ of :func:`spline_from_parameters` for via-points ``values`` (m, D) -> (P,)."""
     values = jnp.asarray(values)
     if values.ndim != 2:

@@ -76,8 +76,9 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
-import numpy as np
+from jax.typing import ArrayLike, DTypeLike
 
+from mpjax._checks import check_choice, check_int
 from mpjax._linalg import spd_solve
 from mpjax._struct import config_dataclass
 from mpjax.dynamics import nlink
@@ -100,28 +101,23 @@ class ConstrainedIDConfig:
     n_iterations: int = 25
     method: str = "gradient"
 
-    def __post_init__(self):
-        it = self.n_iterations
-        if isinstance(it, bool) or not isinstance(it, int | np.integer) or it < 0:
-            raise ValueError(f"ConstrainedIDConfig.n_iterations={it!r} must be an integer ≥ 0")
-        if self.method not in CONSTRAINED_ID_METHODS:
-            raise ValueError(
-                f"ConstrainedIDConfig.method={self.method!r} is not known; allowed: {', '.join(CONSTRAINED_ID_METHODS)}"
-            )
+    def __post_init__(self) -> None:
+        check_int("ConstrainedIDConfig.n_iterations", self.n_iterations, 0)
+        check_choice("ConstrainedIDConfig.method", self.method, CONSTRAINED_ID_METHODS)
 
 
 # ---------------------------------------------------------------------------------------
 # Input checks (trace time: shapes are static)
 
 
-def _check_vectors(n: int, **vectors) -> None:
+def _check_vectors(n: int, **vectors: ArrayLike) -> None:
     for name, v in vectors.items():
         shape = jnp.shape(v)
         if shape != (n,):
             raise ValueError(f"{name} has shape {shape}; expected ({n},) (one entry per joint)")
 
 
-def _check_gain(name: str, k, n: int) -> None:
+def _check_gain(name: str, k: ArrayLike, n: int) -> None:
     shape = jnp.shape(k)
     if shape not in ((), (n,), (n, n)):
         raise ValueError(
@@ -129,13 +125,13 @@ def _check_gain(name: str, k, n: int) -> None:
         )
 
 
-def _apply_gain(k: jax.Array, e: jax.Array) -> jax.Array:
+def _apply_gain(k: ArrayLike, e: jax.Array) -> jax.Array:
     """K e for a scalar, diagonal (n,) or full (n, n) gain."""
     k = jnp.asarray(k, e.dtype)
     return k @ e if k.ndim == 2 else k * e
 
 
-def _limits(torque_limit, n: int, dtype) -> jax.Array:
+def _limits(torque_limit: ArrayLike, n: int, dtype: DTypeLike) -> jax.Array:
     shape = jnp.shape(torque_limit)
     if shape not in ((), (n,)):
         raise ValueError(f"torque_limit has shape {shape}; allowed: () or ({n},)")
@@ -146,7 +142,15 @@ def _limits(torque_limit, n: int, dtype) -> jax.Array:
 # PD and unconstrained inverse dynamics
 
 
-def pd_control(q, qd, y, yd, k_pos, k_vel, torque_limit=None) -> jax.Array:
+def pd_control(
+    q: ArrayLike,
+    qd: ArrayLike,
+    y: ArrayLike,
+    yd: ArrayLike,
+    k_pos: ArrayLike,
+    k_vel: ArrayLike,
+    torque_limit: ArrayLike | None = None,
+) -> jax.Array:
     """Linear PD tracking torque u = K_pos (y − q) + K_vel (ẏ − q̇) (thesis Ch. 5).
 
     Args:
@@ -169,7 +173,15 @@ def pd_control(q, qd, y, yd, k_pos, k_vel, torque_limit=None) -> jax.Array:
     return jnp.clip(u, -lim, lim)
 
 
-def desired_acceleration(q, qd, y, yd, k_pos, k_vel, ydd=None) -> jax.Array:
+def desired_acceleration(
+    q: ArrayLike,
+    qd: ArrayLike,
+    y: ArrayLike,
+    yd: ArrayLike,
+    k_pos: ArrayLike,
+    k_vel: ArrayLike,
+    ydd: ArrayLike | None = None,
+) -> jax.Array:
     """z = q̈_des = diag(k_pos)(y − q) + diag(k_vel)(ẏ − q̇) [+ ÿ] (thesis Eq. 5.1, Ch. 8 appendix).
 
     Args:
@@ -185,7 +197,7 @@ def desired_acceleration(q, qd, y, yd, k_pos, k_vel, ydd=None) -> jax.Array:
     Raises:
       ValueError: on mismatched shapes (trace time).
     """
-    q = jnp.asarray(q)
+    q, qd, y, yd = jnp.asarray(q), jnp.asarray(qd), jnp.asarray(y), jnp.asarray(yd)
     if q.ndim != 1:
         raise ValueError(f"q has shape {q.shape}; expected (n,) joint positions (vmap for batches)")
     n = q.shape[0]
@@ -230,7 +242,16 @@ def inverse_dynamics(p: nlink.ChainParams, q: jax.Array, qd: jax.Array, qdd: jax
     return nlink.mass_matrix(p, q) @ qdd + bias_forces(p, q, qd)
 
 
-def inverse_dynamics_control(p: nlink.ChainParams, q, qd, y, yd, k_pos, k_vel, ydd=None) -> jax.Array:
+def inverse_dynamics_control(
+    p: nlink.ChainParams,
+    q: jax.Array,
+    qd: jax.Array,
+    y: ArrayLike,
+    yd: ArrayLike,
+    k_pos: ArrayLike,
+    k_vel: ArrayLike,
+    ydd: ArrayLike | None = None,
+) -> jax.Array:
     """Inverse-dynamics tracking u = M(q) z + n(q, q̇) (thesis Eq. 5.1), unconstrained.
 
     Args:
@@ -251,7 +272,9 @@ def inverse_dynamics_control(p: nlink.ChainParams, q, qd, y, yd, k_pos, k_vel, y
 # Torque-constrained inverse dynamics (thesis Ch. 8 appendix)
 
 
-def acceleration_error(p: nlink.ChainParams, q, qd, u, qdd_des) -> jax.Array:
+def acceleration_error(
+    p: nlink.ChainParams, q: jax.Array, qd: jax.Array, u: jax.Array, qdd_des: jax.Array
+) -> jax.Array:
     """The objective f(u) = ½ ‖q̈(u) − q̈_des‖² with q̈(u) = forward dynamics of u. -> ()."""
     r = nlink.forward_dynamics(p, q, qd, u) - qdd_des
     return 0.5 * r @ r
@@ -263,7 +286,7 @@ def constrained_inverse_dynamics(
     qd: jax.Array,
     qdd_des: jax.Array,
     config: ConstrainedIDConfig | None = None,
-    torque_limit=None,
+    torque_limit: ArrayLike | None = None,
 ) -> jax.Array:
     """Torques in the box [−u_max, u_max] whose acceleration best matches q̈_des (Ch. 8 appendix).
 
@@ -337,15 +360,15 @@ def constrained_inverse_dynamics(
 
 def constrained_inverse_dynamics_control(
     p: nlink.ChainParams,
-    q,
-    qd,
-    y,
-    yd,
-    k_pos,
-    k_vel,
+    q: jax.Array,
+    qd: jax.Array,
+    y: ArrayLike,
+    yd: ArrayLike,
+    k_pos: ArrayLike,
+    k_vel: ArrayLike,
     config: ConstrainedIDConfig | None = None,
-    ydd=None,
-    torque_limit=None,
+    ydd: ArrayLike | None = None,
+    torque_limit: ArrayLike | None = None,
 ) -> jax.Array:
     """The thesis' Ch. 8 DMP tracking controller: z of Eq. 5.1, then torque-constrained ID.
 

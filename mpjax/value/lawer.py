@@ -108,11 +108,13 @@ AI Review 11 (1997).
 from __future__ import annotations
 
 from functools import partial
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
+from jax.typing import ArrayLike, DTypeLike
 
 from mpjax._checks import (
     check_bool,
@@ -187,7 +189,7 @@ class Config:
     ridge_form: str = "relative"
     lower_bound: bool = False
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for name in ("n_iterations", "dense_max", "query_chunk", "n_neighbours"):
             check_int(f"lawer.Config.{name}", getattr(self, name), 1)
         check_choice("lawer.Config.variance_form", self.variance_form, VARIANCE_FORMS)
@@ -283,17 +285,17 @@ class Result:
 
 def default_params(
     config: Config,
-    state_metric,
-    action_metric,
-    action_low,
-    action_high,
+    state_metric: ArrayLike,
+    action_metric: ArrayLike,
+    action_low: ArrayLike,
+    action_high: ArrayLike,
     *,
     tau: float = 4.0,
     gamma: float = 0.99,
     ridge: float = 1e-6,
     alpha0: float = 3.0,
-    sigma_init=None,
-    dtype=None,
+    sigma_init: ArrayLike | None = None,
+    dtype: DTypeLike | None = None,
 ) -> Params:
     """Validated :class:`Params` with the thesis' constants (α₀ = 3, γ = 0.99) and the module's choices.
 
@@ -494,7 +496,9 @@ def _iteration_jit(config, params, t, v_s, v_next, cache):
     return _iteration(config, params, t, v_s, v_next, cache)
 
 
-def iteration(config: Config, params: Params, transitions: Transitions, v_s, v_next, cache: Cache):
+def iteration(
+    config: Config, params: Params, transitions: Transitions, v_s: ArrayLike, v_next: ArrayLike, cache: Cache
+) -> tuple[jax.Array, jax.Array, jax.Array, dict[str, Any]]:
     """One FQI iteration of Algorithm 1 over all N samples (one jitted call).
 
     Args:
@@ -570,7 +574,9 @@ def fit(config: Config, params: Params, transitions: Transitions) -> Result:
 # Policy and local forgetting
 
 
-def policy(config: Config, params: Params, transitions: Transitions, result: Result, s) -> tuple[jax.Array, jax.Array]:
+def policy(
+    config: Config, params: Params, transitions: Transitions, result: Result, s: ArrayLike
+) -> tuple[jax.Array, jax.Array]:
     """The Gaussian policy of thesis Eq. 4.17 at one state: mean (clipped to the box) and std.
 
     μ(s) is the local linear fit of the actions with weights w_j(s) u_j (ridge λ);
@@ -637,7 +643,11 @@ def _density(config, params, t):
 
 
 def forget(
-    config: Config, params: Params, transitions: Transitions, max_samples, density_threshold=None
+    config: Config,
+    params: Params,
+    transitions: Transitions,
+    max_samples: ArrayLike,
+    density_threshold: ArrayLike | None = None,
 ) -> Transitions:
     """Local forgetting: drop the oldest samples of oversampled regions down to ``max_samples``.
 

@@ -7,6 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from mpjax import params
 from mpjax.primitives import motion_templates as mt
 
 # Ch. 10 velocity-template parameters of the 2-link balancer (also test_smdp.py's balance schedule)
@@ -97,19 +98,35 @@ def test_parameter_counts_and_vectors():
         (mt.velocity_templates(), "velocity 2-link"): (12, 9),  # Ch. 10 appendix
         (mt.velocity_templates(mt.VelocityTemplateConfig(n_joints=4)), "velocity 4-link"): (22, 17),
     }
+    templates = []
     for (lib, label), expected in counts.items():
         assert lib.param_sizes == expected, label
         assert lib.n_params == max(expected)
+        templates += lib.templates
         for tpl in lib.templates:
-            w = jnp.arange(1.0, tpl.n_params + 1)
-            params = mt.from_vector(tpl, w)
-            np.testing.assert_array_equal(mt.to_vector(params), w)
             with pytest.raises(ValueError, match=rf"shape \({tpl.n_params},\)"):
-                tpl.from_vector(jnp.zeros(tpl.n_params + 1))
+                tpl.from_vector(np.zeros(tpl.n_params + 1))
+    # to_vector inverts from_vector, every template in one compiled call
+    ws = [jnp.arange(1.0, tpl.n_params + 1) for tpl in templates]
+    back = jax.jit(lambda ws: [mt.to_vector(mt.from_vector(t, w)) for t, w in zip(templates, ws, strict=True)])(ws)
+    for w, v in zip(ws, back, strict=True):
+        np.testing.assert_array_equal(v, w)
     p = mt.velocity_templates().templates[0].from_vector(jnp.arange(12.0))
     assert float(p.d1) == 0.0 and float(p.d2) == 1.0
     np.testing.assert_array_equal(p.c1, [2, 3])
     np.testing.assert_array_equal(p.kd, [10, 11])
+    # w is the Params raveled by mpjax.params (field order, row-major): [K1, K2, p, d] for the set-point m1
+    tpl = mt.push_recovery_templates().templates[1]
+    lay = tpl.layout(jnp.float32)
+    assert lay is tpl.layout(np.float32) and lay.paths == (".k1", ".k2", ".p", ".d") and lay.size == tpl.n_params
+    p = tpl.from_vector(jnp.arange(11.0))
+    np.testing.assert_array_equal(p.k1, [[0, 1], [2, 3]])
+    np.testing.assert_array_equal(p.k2, [[4, 5], [6, 7]])
+    np.testing.assert_array_equal(p.p, [8, 9])
+    assert p.d.shape == () and float(p.d) == 10.0 and float(tpl.duration(jnp.arange(11.0))) == 10.0
+    np.testing.assert_array_equal(params.ravel(p), jnp.arange(11.0))
+    with pytest.raises(ValueError, match="not motion-template parameters"):
+        mt.to_vector({"k1": jnp.zeros((2, 2))})
 
 
 def test_allowed_set_rule():
