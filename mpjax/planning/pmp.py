@@ -57,16 +57,21 @@ primitives, Frontiers in Computational Neuroscience.
 from __future__ import annotations
 
 import math
-from typing import Any
+from collections.abc import Callable
+from typing import Any, Literal, Protocol
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import numpy.typing as npt
+from jax.sharding import Mesh
+from jax.typing import ArrayLike, DTypeLike
 
 from mpjax import rollout as ro
 from mpjax._struct import config_dataclass, pytree_dataclass
 from mpjax.params import Box, Layout, layout, ravel, tree_box
 from mpjax.planning import aico
+from mpjax.types import Key, PyTree, Task, Trajectory
 
 STATE_WEIGHTINGS = ("integrated", "literal")
 
@@ -94,7 +99,7 @@ class Config:
     log_base: float = 10.0
     state_weighting: str = "integrated"
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if self.state_weighting not in STATE_WEIGHTINGS:
             raise ValueError(
                 f"pmp.Config.state_weighting={self.state_weighting!r} is not known; "
@@ -160,11 +165,18 @@ def _check_theta_shapes(config: Config, theta: Theta) -> None:
             raise ValueError(f"Theta.{name} has shape {got}; expected {shape}")
 
 
-def make_theta(config: Config, durations, via_points, log_r, log_h, dtype=jnp.float32) -> Theta:
+def make_theta(
+    config: Config,
+    durations: ArrayLike,
+    via_points: ArrayLike,
+    log_r: ArrayLike,
+    log_h: ArrayLike,
+    dtype: DTypeLike = jnp.float32,
+) -> Theta:
     """A :class:`Theta` from array-likes (broadcast to the config's shapes; checks them)."""
     N, p, n, m = config.n_phases, config.n_positions, config.n_state, config.n_control
 
-    def c(v, shape, name):
+    def c(v: ArrayLike, shape: tuple[int, ...], name: str) -> jax.Array:
         try:
             return jnp.broadcast_to(jnp.asarray(v, dtype), shape)
         except (ValueError, TypeError):
@@ -180,7 +192,14 @@ def make_theta(config: Config, durations, via_points, log_r, log_h, dtype=jnp.fl
     return theta
 
 
-def make_bounds(config: Config, duration, via_point, r, h, dtype=jnp.float32) -> Bounds:
+def make_bounds(
+    config: Config,
+    duration: tuple[ArrayLike, ArrayLike],
+    via_point: tuple[ArrayLike, ArrayLike],
+    r: tuple[npt.ArrayLike, npt.ArrayLike],
+    h: tuple[npt.ArrayLike, npt.ArrayLike],
+    dtype: DTypeLike = jnp.float32,
+) -> Bounds:
     """Bounds from linear-scale boxes (as the thesis' tables give them).
 
     Args:
@@ -201,12 +220,14 @@ def make_bounds(config: Config, duration, via_point, r, h, dtype=jnp.float32) ->
     return Bounds(low=low, high=high)
 
 
-def via_point_task_bounds(config: Config, dtype=jnp.float32) -> Bounds:
+def via_point_task_bounds(config: Config, dtype: DTypeLike = jnp.float32) -> Bounds:
     """Table 8.4 (1-D via-point task): d ∈ [0.05, 0.4], g ∈ [−2, 2], r ∈ [1, 10⁶] × [10⁻⁶, 10⁴], h ∈ [10⁻⁴, 10⁻²]."""
     return make_bounds(config, (0.05, 0.4), (-2.0, 2.0), ([1.0, 1e-6], [1e6, 1e4]), (1e-4, 1e-2), dtype)
 
 
-def balance_bounds(config: Config, joint_low, joint_high, dtype=jnp.float32) -> Bounds:
+def balance_bounds(
+    config: Config, joint_low: ArrayLike, joint_high: ArrayLike, dtype: DTypeLike = jnp.float32
+) -> Bounds:
     """Table 8.7 (4-link balancing): d ∈ [0.1, 4.6]; g within the joint ranges (Table 8.6);
     r ∈ [10⁻², 10⁴] for angles, [10⁻⁴, 10²] for velocities; h ∈ [10⁻⁹, 10⁻³]."""
     p = config.n_positions
@@ -283,7 +304,7 @@ def goals(config: Config, theta: Theta, final_state: jax.Array) -> jax.Array:
     return jnp.concatenate([vias, final_state[None].astype(vias.dtype)], axis=0)
 
 
-def make_cost(config: Config, theta: Theta, final_state: jax.Array):
+def make_cost(config: Config, theta: Theta, final_state: jax.Array) -> aico.Cost:
     """The intrinsic cost ``l(x (n,), u (m,), t () int32) -> ()`` of Eq. 8.3 for :func:`aico.solve`."""
     _check_theta_shapes(config, theta)
     ks = phase_steps(config, theta)
@@ -291,7 +312,7 @@ def make_cost(config: Config, theta: Theta, final_state: jax.Array):
     base = jnp.asarray(config.log_base, theta.log_r.dtype)
     R, H = base**theta.log_r, base**theta.log_h  # (N, n), (N, m) diagonals
 
-    def cost(x, u, t):
+    def cost(x: jax.Array, u: jax.Array, t: jax.Array) -> jax.Array:
         i = jnp.minimum(jnp.sum(t > ks), config.n_phases - 1)  # phase of step t
         e = x - g[i]
         via = jnp.any(t == ks)
@@ -305,7 +326,9 @@ def make_cost(config: Config, theta: Theta, final_state: jax.Array):
     return cost
 
 
-def initial_trajectory(config: Config, theta: Theta, x0: jax.Array, final_state: jax.Array):
+def initial_trajectory(
+    config: Config, theta: Theta, x0: jax.Array, final_state: jax.Array
+) -> tuple[jax.Array, jax.Array]:
     """(states (T + 1, n), controls (T, m)): the direct path through the via-points, zero controls."""
     states = aico.straight_line(x0, goals(config, theta, final_state), phase_steps(config, theta), config.n_steps)
     return states, jnp.zeros((config.n_steps, config.n_control), x0.dtype)
@@ -320,7 +343,7 @@ def plan(
     x0: jax.Array,
     final_state: jax.Array,
     limits: aico.Limits | None = None,
-    linearization=None,
+    linearization: Callable[[jax.Array, jax.Array], tuple[jax.Array, jax.Array, jax.Array]] | None = None,
 ) -> aico.Plan:
     """AICO's plan (controller u_t = o_t + O_t x_t) for the PMP θ from x₀.
 
@@ -370,20 +393,27 @@ class Problem:
     model: object = None
 
 
+class _ConfiguredTask(Task, Protocol):
+    """A :class:`~mpjax.types.Task` with the analytic tasks' ``config`` (its ``dt`` and ``horizon``)."""
+
+    @property
+    def config(self) -> Any: ...
+
+
 def make_evaluate(
-    task,
+    task: _ConfiguredTask,
     config: Config,
     bounds: Bounds,
     aico_config: aico.Config,
     aico_params: aico.Params,
-    dynamics,
+    dynamics: Callable[..., jax.Array],
     n_rollouts: int = 1,
     *,
     normalized: bool = True,
-    mesh=None,
+    mesh: Mesh | Literal["auto"] | None = None,
     record: ro.Record = "summary",
-    linearization=None,
-):
+    linearization: Callable[[PyTree, jax.Array, jax.Array], tuple[jax.Array, jax.Array, jax.Array]] | None = None,
+) -> Callable[[Key, jax.Array, Problem], tuple[jax.Array, aico.Plan, Trajectory]]:
     """``evaluate(key, Z (λ, D), problem) -> (costs (λ,), plans, trajectories)`` for one generation of PMP learning.
 
     Each sample θ_j is planned with AICO on ``dynamics`` (``F(x, u)`` or, when the problem
@@ -414,7 +444,7 @@ def make_evaluate(
         )
     box = _box(config, bounds)  # raveled once for every generation and sample
 
-    def evaluate(key, samples, problem: Problem):
+    def evaluate(key: Key, samples: jax.Array, problem: Problem) -> tuple[jax.Array, aico.Plan, Trajectory]:
         if samples.ndim != 2 or samples.shape[1] != config.n_search:
             raise ValueError(f"samples have shape {tuple(samples.shape)}; expected (λ, {config.n_search})")
         lam = samples.shape[0]
@@ -426,7 +456,7 @@ def make_evaluate(
             if linearization is not None:
                 model_lin = lambda xs, us: linearization(problem.model, xs, us)  # noqa: E731
 
-        def one(theta):
+        def one(theta: Theta) -> aico.Plan:
             return plan(
                 config,
                 aico_config,

@@ -50,10 +50,11 @@ from typing import Any, cast
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import ArrayLike
 
 from mpjax._struct import config_dataclass, pytree_dataclass
-from mpjax.rollout import rollout_batch, rollout_host
-from mpjax.types import Key
+from mpjax.rollout import Policy, rollout_batch, rollout_host
+from mpjax.types import Key, Metrics, PyTree, Task, Trajectory
 from mpjax.value import ce_fqi, fqi, lawer
 
 
@@ -73,7 +74,7 @@ class Config:
     n_random: int
     horizon: int
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for name, minimum in (("n_cycles", 1), ("n_fixed", 0), ("n_random", 0), ("horizon", 1)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < minimum:
@@ -113,7 +114,7 @@ class Method:
     host: bool = False
     act_batch: Callable | None = None
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if self.host and self.act_batch is None:
             raise ValueError(f"method {self.name!r}: a host method needs act_batch")
         if not self.host and self.act is None:
@@ -136,14 +137,16 @@ def _uniform_policy(params, obs, t, key):
     return jax.random.uniform(key, low.shape, low.dtype, low, high)
 
 
-def transitions_from(task, traj):
+def transitions_from(task: Task, traj: Trajectory) -> fqi.Transitions:
     """Flatten a batched :class:`~mpjax.types.Trajectory` (B episodes × T steps) to transitions.
 
     Returns:
       :class:`mpjax.value.fqi.Transitions` with N = B T rows: s (N, ds), a (N, da), r (N,),
       s_next (N, ds), terminal (N,), valid (N,).
     """
-    obs, actions, rewards, dones = traj.observations, traj.actions, traj.rewards, traj.dones
+    # record="full": the time-indexed fields are arrays
+    obs, actions = cast(jax.Array, traj.observations), cast(jax.Array, traj.actions)
+    rewards, dones = cast(jax.Array, traj.rewards), cast(jax.Array, traj.dones)
     final_obs = jax.vmap(task.observe)(traj.final_state)  # (B, ds)
     next_obs = jnp.concatenate([obs[:, 1:], final_obs[:, None]], axis=1)
     done_before = jnp.concatenate([jnp.zeros_like(dones[:, :1]), dones[:, :-1]], axis=1)
@@ -162,7 +165,9 @@ def _episode_keys(key: Key, config: Config):
     return jax.random.split(kf, max(config.n_fixed, 1)), jax.random.split(kr, max(config.n_random, 1))
 
 
-def collect(key: Key, task_fixed, task_random, policy, params, config: Config):
+def collect(
+    key: Key, task_fixed: Task, task_random: Task, policy: Policy, params: PyTree, config: Config
+) -> fqi.Transitions:
     """E_f episodes from the fixed start and E_r from random starts with ``policy``; jittable.
 
     Returns:
@@ -183,13 +188,13 @@ def _empty_like(tr, capacity: int):
     return fqi.empty_transitions(capacity, tr.s.shape[1], tr.a.shape[1], tr.s.dtype)
 
 
-def collect_uniform(key: Key, task_fixed, task_random, config: Config):
+def collect_uniform(key: Key, task_fixed: Task, task_random: Task, config: Config) -> fqi.Transitions:
     """The first collection π_0: actions uniform in the action box (module docstring)."""
     params = (task_fixed.action_low, task_fixed.action_high)
     return collect(key, task_fixed, task_random, _uniform_policy, params, config)
 
 
-def evaluate(key: Key, task_fixed, method: Method, params, solution, horizon: int):
+def evaluate(key: Key, task_fixed: Task, method: Method, params: PyTree, solution: PyTree, horizon: int) -> Metrics:
     """One exploration-free episode of a JAX method from the fixed start (thesis §4.5).
 
     Returns:
@@ -216,7 +221,7 @@ class State:
     cycles: jax.Array
 
 
-def init(key: Key, task_fixed, task_random, config: Config, capacity: int | None = None) -> State:
+def init(key: Key, task_fixed: Task, task_random: Task, config: Config, capacity: int | None = None) -> State:
     """H_1 = the uniform-random collection, in a data set of ``capacity`` (default C (E_f + E_r) T)."""
     capacity = config.capacity if capacity is None else capacity
     if capacity < config.per_cycle:
@@ -225,7 +230,9 @@ def init(key: Key, task_fixed, task_random, config: Config, capacity: int | None
     return State(fqi.append(_empty_like(first, capacity), first), jnp.ones((), jnp.int32))
 
 
-def cycle(key: Key, task_fixed, task_random, method: Method, config: Config, params, state: State):
+def cycle(
+    key: Key, task_fixed: Task, task_random: Task, method: Method, config: Config, params: PyTree, state: State
+) -> tuple[State, Metrics]:
     """One cycle: π_c = fit(H_c), R_c = evaluate(π_c), H_{c+1} = H_c ∪ collect(π_c). Jittable.
 
     Args:
@@ -268,7 +275,15 @@ def _stack(history: list[dict]) -> dict:
     return {k: np.stack([np.asarray(h[k]) for h in history]) for k in history[0]}
 
 
-def run(key: Key, task_fixed, task_random, method: Method, params, config: Config, grow: bool = True) -> dict:
+def run(
+    key: Key,
+    task_fixed: Task,
+    task_random: Task,
+    method: Method,
+    params: PyTree,
+    config: Config,
+    grow: bool = True,
+) -> dict[str, np.ndarray]:
     """A whole learning run of a JAX method on the host loop (growing capacity; module docstring).
 
     ``grow=False`` keeps the full capacity from the start (one compilation; more compute).
@@ -295,7 +310,7 @@ def run(key: Key, task_fixed, task_random, method: Method, params, config: Confi
     return _stack(history)
 
 
-def run_scan(key: Key, task_fixed, task_random, method: Method, params, config: Config):
+def run_scan(key: Key, task_fixed: Task, task_random: Task, method: Method, params: PyTree, config: Config) -> Metrics:
     """A whole run as one ``lax.scan`` over cycles at full capacity (jittable, vmappable over keys).
 
     Returns:
@@ -330,7 +345,9 @@ def _host_rollout(task, method: Method, params, solution, keys, horizon: int, rn
     return rollout_host(keys, task, lambda obs, t: act_batch(rng, params, solution, obs, explore), horizon=horizon)
 
 
-def run_host(key: Key, task_fixed, task_random, method: Method, params, config: Config) -> dict:
+def run_host(
+    key: Key, task_fixed: Task, task_random: Task, method: Method, params: PyTree, config: Config
+) -> dict[str, np.ndarray]:
     """:func:`run` for a host method (CE-Tree): same cycle, host-side rollouts and FQI.
 
     Per cycle one host rollout batches the evaluation episode (no exploration) with the E_f
@@ -395,7 +412,7 @@ class _LawerFns:
         return jnp.clip(mean + jnp.where(explore, noise, 0.0), params.action_low, params.action_high)
 
 
-def lawer_method(config, name: str = "LAWER") -> Method:
+def lawer_method(config: lawer.Config, name: str = "LAWER") -> Method:
     """LAWER (:mod:`mpjax.value.lawer`) as a :class:`Method`; its params are :class:`mpjax.value.lawer.Params`.
 
     fit = :func:`mpjax.value.lawer.fit`; act = the Gaussian policy of Eq. 4.17 (its mean when not
@@ -419,7 +436,7 @@ class _CEFns:
         return ce_fqi.act_host(self.config, params, model, obs, rng, explore)
 
 
-def ce_method(config, name: str | None = None) -> Method:
+def ce_method(config: ce_fqi.Config, name: str | None = None) -> Method:
     """A CE-FQI baseline (:mod:`mpjax.value.ce_fqi`) as a :class:`Method` (host for CE-Tree);
     its params are :class:`mpjax.value.ce_fqi.Params`."""
     fns = _CEFns(config)
@@ -429,7 +446,15 @@ def ce_method(config, name: str | None = None) -> Method:
     return Method(name=label, fit=fns.fit, act=fns.act)
 
 
-def run_trials(keys, task_fixed, task_random, method: Method, params, config: Config, vmap: bool = False) -> dict:
+def run_trials(
+    keys: ArrayLike,
+    task_fixed: Task,
+    task_random: Task,
+    method: Method,
+    params: PyTree,
+    config: Config,
+    vmap: bool = False,
+) -> dict[str, np.ndarray]:
     """Independent trials (one per key (n,)): vmapped :func:`run_scan` for JAX methods when ``vmap``
     (one compiled call for all trials, full capacity), else :func:`run` per trial.
 
