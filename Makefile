@@ -3,6 +3,8 @@ PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.mpjax-installed
+# pytest-xdist workers of `make test` (CI has 2 cores; the suite is compile-bound, one core per worker)
+TEST_WORKERS ?= 2
 
 .PHONY: demo test lint bench venv clean
 
@@ -19,7 +21,7 @@ demo: $(STAMP)
 	JAX_PLATFORMS=cpu $(BIN)/mpjax demo
 
 test: $(STAMP)
-	JAX_PLATFORMS=cpu $(BIN)/python -m pytest -q
+	JAX_PLATFORMS=cpu $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadgroup
 	$(BIN)/ruff check .
 	$(BIN)/mypy  # mpjax/, basic checking ([tool.mypy] in pyproject.toml)
 

@@ -1,4 +1,13 @@
-"""Shared test setup: strict numerics, CPU, small shared fixtures."""
+"""Shared test setup: strict numerics, CPU, small shared fixtures, the grouping of tests for
+pytest-xdist.
+
+``make test`` runs the suite on two workers (``pytest -n 2 --dist loadgroup``; CI has 2 cores and
+the suite is compile-bound: XLA compiles a program on one core). Each test module is one group, so
+a module's fixtures are built once, on one worker; tests of several modules that share compiled
+programs name a common group (``@pytest.mark.xdist_group("demo")``: the demo and the tests that
+reuse the demo's compiled rollouts). Groups are handed out longest first (:data:`LONG_GROUPS`) so
+that no long group starts last and leaves a core idle. Without ``-n`` the suite runs as before.
+"""
 
 from __future__ import annotations
 
@@ -11,6 +20,9 @@ import jax
 import pytest
 
 jax.config.update("jax_numpy_rank_promotion", "raise")
+
+# the longest groups, longest first (measured: ``pytest --durations``); handed out before the rest
+LONG_GROUPS = ("demo",)
 
 
 @contextlib.contextmanager
@@ -43,3 +55,19 @@ def _release_compiled_programs():
     """
     yield
     jax.clear_caches()
+
+
+def _group(item: pytest.Item) -> str:
+    mark = item.get_closest_marker("xdist_group")
+    if mark is not None:
+        return str(mark.args[0] if mark.args else mark.kwargs["name"])
+    return item.nodeid.split("::", 1)[0]
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """One xdist group per module unless a test names one; long groups first (stable otherwise)."""
+    rank = {name: i for i, name in enumerate(LONG_GROUPS)}
+    for item in items:
+        if item.get_closest_marker("xdist_group") is None:
+            item.add_marker(pytest.mark.xdist_group(_group(item)))
+    items.sort(key=lambda item: rank.get(_group(item), len(rank)))

@@ -1,12 +1,19 @@
-"""Float64 cross-validation of the MJX backend; run as ``JAX_ENABLE_X64=1 python -m tests.mjx_crosscheck``.
+"""Float64 cross-validation of the MJX backend: :func:`errors`, checked by tests/test_sim.py in a
+float64 interpreter of its own; ``JAX_ENABLE_X64=1 python -m tests.mjx_crosscheck`` prints them.
 
-Prints one JSON line of maximum absolute errors:
+The maximum absolute errors, one JSON line:
 
 * ``<task> reset`` / ``<task> 1s``: the MJX twin vs the analytic model, at reset (the
   balancers' push velocity jump) and over 1 s of the same random controls;
-* ``mujoco-c rollout``: MJX vs ``mujoco.rollout`` (MuJoCo C) on the generated 2-link model;
+* ``mujoco-c rollout``: the balancers' MJX twins (2 and 4 links) vs ``mujoco.rollout``
+  (MuJoCo C) over the same 1 s, from the same initial state;
 * ``push mjx vs analytic`` / ``push mjx vs mujoco-c``: the 25 N·s shoulder push of the
   4-link model in MJX, the analytic chain and MuJoCo C (``mj_jac`` + ``mj_fullM``).
+
+Each task costs one compilation of :func:`run_steps` per backend (an MJX program takes many
+seconds to compile): the MuJoCo C comparison reuses the twins' trajectories, and the 25 N·s
+push is the initial state of the same program called with other parameters (the push is a
+parameter, not part of the program), so nothing else is compiled.
 """
 
 from __future__ import annotations
@@ -22,6 +29,7 @@ from mpjax import policies, sim
 from tasks import registry
 
 MIRRORED = ["pendulum-swingup", "acrobot-swingup", "balance-2link", "balance-4link"]
+BALANCERS = ["balance-2link", "balance-4link"]
 
 
 def random_controls(task, steps, scale, seed=0):
@@ -30,7 +38,7 @@ def random_controls(task, steps, scale, seed=0):
 
 
 def run_steps(task, controls, key):
-    """The states after each of the controls, and the initial state."""
+    """(T, S) states after each of the (T, A) controls, and the (S,) initial state."""
 
     def body(state, inp):
         t, u = inp
@@ -41,57 +49,64 @@ def run_steps(task, controls, key):
     return jax.lax.scan(body, state, (jnp.arange(controls.shape[0]), controls))[1], state.x
 
 
-def mirrored_errors() -> dict[str, float]:
-    out = {}
+# one jitted function for every call: a task of the same structure (other parameter values)
+# reuses its compilation
+run_steps_jit = jax.jit(run_steps)
+
+
+def overrides_of(name: str, **extra) -> tuple[dict, float]:
+    """``(overrides, control scale)`` of the comparison of task ``name``."""
+    overrides = {"dtype": "float64", **extra}
+    if name.startswith("balance"):  # small torques keep the chain inside its valid range
+        return {"control_noise_std": 0.0, "push_low": 10.0, "push_high": 10.0, **overrides}, 0.025
+    return overrides, 0.5
+
+
+def mirrored_errors() -> tuple[dict[str, float], dict[str, tuple]]:
+    """The errors, and per task ``(mirror, controls (T, A), MJX states (T, S), MJX initial state (S,))``."""
+    out, runs = {}, {}
     for name in MIRRORED:
-        overrides = {"dtype": "float64"}
-        scale = 0.5
-        if name.startswith("balance"):  # small torques keep the chain inside its valid range
-            overrides.update(control_noise_std=0.0, push_low=10.0, push_high=10.0)
-            scale = 0.025
+        overrides, scale = overrides_of(name)
         analytic, mirror = registry.make(name, **overrides), registry.make(f"{name}-mjx", **overrides)
         controls = random_controls(analytic, round(1.0 / analytic.spec.dt), scale)
-        xa, x0a = jax.jit(run_steps)(analytic, controls, jax.random.PRNGKey(1))
-        xm, x0m = jax.jit(run_steps)(mirror, controls, jax.random.PRNGKey(1))
+        xa, x0a = run_steps_jit(analytic, controls, jax.random.PRNGKey(1))
+        xm, x0m = run_steps_jit(mirror, controls, jax.random.PRNGKey(1))
         out[f"{name} reset"] = float(np.abs(np.asarray(x0m) - np.asarray(x0a)).max())
         out[f"{name} 1s"] = float(np.abs(np.asarray(xm) - np.asarray(xa)).max())
-    return out
+        runs[name] = (mirror, np.asarray(controls), np.asarray(xm), np.asarray(x0m))
+    return out, runs
 
 
-def mujoco_c_error() -> float:
+def mujoco_c_error(name: str, mirror, controls: np.ndarray, xm: np.ndarray, x0m: np.ndarray) -> float:
+    """MJX's states ``xm`` (T, S) vs MuJoCo C from the initial state ``x0m``, each control held
+    for the twin's frame skip (the balancers' control noise is off and the torques are inside
+    their limits, so the controls reach the actuators unchanged)."""
     import mujoco
     from mujoco import rollout as mj_rollout
 
-    entry = registry.entry("balance-2link-mjx")
-    task = entry.build(dtype="float64", control_noise_std=0.0, push_low=10.0, push_high=10.0)
-    mj_model = sim.load_mjcf(entry.mjcf(dtype="float64"))
-    state = jax.jit(task.reset)(jax.random.PRNGKey(0))
-    ctrl = np.asarray(random_controls(task, 200, 0.025))
+    mj_model = sim.load_mjcf(registry.entry(f"{name}-mjx").mjcf(**overrides_of(name)[0]))
+    nq, nv, skip = mj_model.nq, mj_model.nv, mirror.config.frame_skip
     mj_data = mujoco.MjData(mj_model)
-    mj_data.qvel[:] = np.asarray(state.data.qvel)
+    mj_data.qpos[:], mj_data.qvel[:] = x0m[:nq], x0m[nq:]
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
     initial = np.empty(mujoco.mj_stateSize(mj_model, spec))
     mujoco.mj_getState(mj_model, mj_data, initial, spec)
-    c_states, _ = mj_rollout.rollout(mj_model, mj_data, initial[None], ctrl[None])
-
-    def body(d, u):
-        d = sim.step(task.model, d.replace(ctrl=u))
-        return d, jnp.concatenate([d.qpos, d.qvel])
-
-    _, mjx_states = jax.jit(lambda d, u: jax.lax.scan(body, d, u))(state.data, jnp.asarray(ctrl))
-    nx = mj_model.nq + mj_model.nv
-    return float(np.abs(np.asarray(mjx_states) - c_states[0][:, 1 : 1 + nx]).max())  # FULLPHYSICS: time, qpos, qvel
+    c_states, _ = mj_rollout.rollout(mj_model, mj_data, initial[None], np.repeat(controls, skip, axis=0)[None])
+    c_x = c_states[0][skip - 1 :: skip, 1 : 1 + nq + nv]  # FULLPHYSICS: time, qpos, qvel, ...
+    return float(np.abs(xm - c_x).max())
 
 
-def push_errors() -> dict[str, float]:
+def push_errors(controls: np.ndarray) -> dict[str, float]:
+    """The 25 N·s push: the initial states of :func:`run_steps` (already compiled for the 4-link
+    tasks with the 10 N·s push of :func:`mirrored_errors`) vs MuJoCo C's jump."""
     import mujoco
 
-    overrides = {"dtype": "float64", "push_low": 25.0, "push_high": 25.0}
+    overrides, _ = overrides_of("balance-4link", push_low=25.0, push_high=25.0)
     analytic = registry.make("balance-4link", **overrides)
     mirror = registry.make("balance-4link-mjx", **overrides)
-    xa = np.asarray(jax.jit(analytic.reset)(jax.random.PRNGKey(0)).x)
-    xm = np.asarray(jax.jit(mirror.reset)(jax.random.PRNGKey(0)).x)
-    mj_model = sim.load_mjcf(registry.entry("balance-4link-mjx").mjcf(dtype="float64"))
+    xa = np.asarray(run_steps_jit(analytic, controls, jax.random.PRNGKey(0))[1])
+    xm = np.asarray(run_steps_jit(mirror, controls, jax.random.PRNGKey(0))[1])
+    mj_model = sim.load_mjcf(registry.entry("balance-4link-mjx").mjcf(**overrides))
     d = mujoco.MjData(mj_model)
     mujoco.mj_forward(mj_model, d)
     body = 3  # link2, the trunk; the shoulder is its end
@@ -108,12 +123,19 @@ def push_errors() -> dict[str, float]:
     }
 
 
-def main() -> None:
+def errors() -> dict[str, float]:
+    """All the maximum absolute errors of the module docstring (needs x64 enabled)."""
     if not jax.config.jax_enable_x64:
-        raise SystemExit(f"run with JAX_ENABLE_X64=1 (got {os.environ.get('JAX_ENABLE_X64')!r})")
+        raise RuntimeError(f"run with JAX_ENABLE_X64=1 (got {os.environ.get('JAX_ENABLE_X64')!r})")
+    out, runs = mirrored_errors()
+    out["mujoco-c rollout"] = max(mujoco_c_error(name, *runs[name]) for name in BALANCERS)
+    out.update(push_errors(runs["balance-4link"][1]))
+    return out
+
+
+def main() -> None:
     jax.config.update("jax_numpy_rank_promotion", "raise")
-    errors = {**mirrored_errors(), "mujoco-c rollout": mujoco_c_error(), **push_errors()}
-    print(json.dumps(errors))
+    print(json.dumps(errors()))
 
 
 if __name__ == "__main__":

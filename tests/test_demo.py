@@ -5,6 +5,9 @@ the demo's own code path, both quick reproductions — is shared by the tests be
 task or reproduction that breaks the demo fails here. It also carries the checks of the two
 reproductions' output contracts (``pmp-via-point`` and ``balance-push``), which is why no
 other test runs them.
+
+Its tests share the xdist group ``"demo"`` (tests/conftest.py) with the tests that reuse the
+demo's compiled rollouts (tests/test_tasks.py, tests/test_sim.py), so all of them run on one worker.
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ def demo(tmp_path_factory):
     return code, buffer.getvalue(), out, root / "runs"
 
 
+@pytest.mark.xdist_group("demo")
 def test_demo_quick_covers_every_registered_task(demo):
     code, text, out, _ = demo
     assert code == 0, text
@@ -56,6 +60,7 @@ def test_demo_quick_covers_every_registered_task(demo):
     assert (out / "rollout_study.png").stat().st_size > 10_000
 
 
+@pytest.mark.xdist_group("demo")
 def test_demo_output_fits_80_columns_and_says_where_things_are(demo):
     _, text, out, _ = demo
     lines = text.rstrip("\n").splitlines()
@@ -77,6 +82,7 @@ def test_demo_output_fits_80_columns_and_says_where_things_are(demo):
     assert "| non-finite |" in summary and "### pmp-via-point" in summary and "### balance-push" in summary
 
 
+@pytest.mark.xdist_group("demo")
 def test_demo_writes_the_pmp_via_point_report(demo):
     _, _, out, runs = demo
     folder = out / "pmp-via-point"
@@ -92,6 +98,7 @@ def test_demo_writes_the_pmp_via_point_report(demo):
     assert (runs / "reproduce").is_dir()  # checkpoints of the learning runs
 
 
+@pytest.mark.xdist_group("demo")
 def test_demo_writes_the_balance_push_report_contract(demo):
     _, _, out, _ = demo
     folder = out / "balance-push"

@@ -14,10 +14,13 @@ import pytest
 
 from mpjax import policies, sim
 from mpjax import rollout as ro
+from mpjax.cli import DEMO_QUICK
+from mpjax.host import study
 from tasks import mjx_tasks, registry
+from tests import mjx_crosscheck
 
 ROOT = Path(__file__).resolve().parents[1]
-MIRRORED = ["pendulum-swingup", "acrobot-swingup", "balance-2link", "balance-4link"]
+MIRRORED = mjx_crosscheck.MIRRORED
 BOX_ON_PLANE = """<mujoco><option timestep="0.005"/>
   <worldbody><geom name="floor" type="plane" size="5 5 0.1"/>
     <body name="box" pos="0 0 0.3"><freejoint/><geom name="box" type="box" size="0.1 0.1 0.1" mass="2"/></body>
@@ -70,38 +73,34 @@ def test_contacts_touching_geoms_and_forces():
     assert float(found["force"][:, 0].sum()) == pytest.approx(normal, rel=1e-3)
 
 
+@pytest.mark.xdist_group("demo")  # on the demo's worker: its compiled program of the task is the reference
 def test_domain_randomisation_batches_only_the_fields_asked():
-    task = registry.make("pendulum-swingup-mjx", horizon=30)
-    masses = jnp.asarray(task.model.body_mass)[None, :] * jnp.array([[1.0], [1.3], [0.7]])
+    """Episode i of a rollout batched over models is the episode of the task with model i.
+
+    The references run through the demo's compiled program of the task (``study.compile_full_rollout``,
+    shared with tests/test_demo.py and tests/test_tasks.py, which also check that program's
+    trajectories: shapes, the compact [qpos, qvel] states, finite returns), so this test
+    compiles one MJX program, the batched one.
+    """
+    task = registry.make("pendulum-swingup-mjx")
+    n = DEMO_QUICK["mjx_episodes"]
+    masses = jnp.asarray(task.model.body_mass)[None, :] * jnp.linspace(0.7, 1.3, n)[:, None]
     batched, axes = task.randomized({"body_mass": masses})
     batched_leaves = [a for a in jax.tree.leaves(axes, is_leaf=lambda x: x is None) if a == 0]
     assert len(batched_leaves) == 1
-    keys = ro.episode_keys(jax.random.PRNGKey(0), 3)
-    params = jnp.full((1,), 2.0)
-    out = ro.rollout_batch(keys, batched, policies.constant, params, task_axes=axes, mesh=None)
-    for i in range(3):
-        single = task.replace(model=task.model.replace(body_mass=masses[i]))
-        one = ro.rollout(keys[i], single, policies.constant, params)
-        np.testing.assert_allclose(out.states.x[i], one.states.x, rtol=1e-5, atol=1e-5)
+    keys = jax.random.split(jax.random.PRNGKey(0), n)
+    low, _ = study.study_policy("random", task)[1]
+    params = (jnp.full_like(low, 2.0), jnp.full_like(low, 2.0))  # U[2, 2]: the constant torque 2
+    out = ro.rollout_batch(keys, batched, policies.uniform_random, params, task_axes=axes, mesh=None)
+    reference, _ = study.compile_full_rollout(keys, task, params)
+    for i in range(n):
+        single = reference(keys, task.replace(model=task.model.replace(body_mass=masses[i])), params)
+        np.testing.assert_allclose(out.states.x[i], single.states.x[i], rtol=1e-5, atol=1e-5)
     assert not np.allclose(out.states.x[0], out.states.x[1])
     with pytest.raises(ValueError, match="no field 'body_weight'"):
         task.randomized({"body_weight": masses})
     with pytest.raises(ValueError, match="must have shape"):
         task.randomized({"body_mass": masses[:, :1]})
-
-
-def test_mjx_tasks_roll_out_and_record_compact_states():
-    task = registry.make("pendulum-swingup-mjx", horizon=20)
-    out = ro.rollout_batch(
-        ro.episode_keys(jax.random.PRNGKey(0), 4),
-        task,
-        policies.uniform_random,
-        policies.uniform_params(task),
-        mesh=None,
-    )
-    assert out.states.x.shape == (4, 20, 2) and out.observations.shape == (4, 20, 2)
-    assert out.final_state.x.shape == (4, 2)  # [qpos, qvel], not the whole mjx.Data
-    assert bool(jnp.isfinite(out.episode_return).all())
 
 
 def test_assets_are_the_generated_defaults():

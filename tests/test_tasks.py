@@ -36,6 +36,7 @@ def _check_spec(task, name, dtype):
     return spec
 
 
+@pytest.mark.xdist_group("demo")  # on the demo's worker: these reuse its compiled rollouts
 @pytest.mark.parametrize("name", NAMES)
 def test_float32_episodes_through_the_demo_program(name):
     """Every task's float32 episodes, through the one program the demo's rollout study
@@ -53,6 +54,8 @@ def test_float32_episodes_through_the_demo_program(name):
     assert traj.observations.shape == (n, T, spec.obs_dim) and traj.observations.dtype == f32
     assert traj.actions.shape == (n, T, spec.action_dim) and traj.rewards.shape == (n, T)
     assert traj.rewards.dtype == f32 and traj.dones.dtype == jnp.bool_
+    # the final state is kept as compact as the recorded ones ([qpos, qvel] of an MJX task, not its mjx.Data)
+    assert isinstance(traj.final_state, TaskState) and traj.final_state.x.shape == (n, spec.state_dim)
     np.testing.assert_array_equal(traj.states.t[:, 0], np.zeros(n))  # the recorded pre-step states
     if T > 1:
         np.testing.assert_array_equal(traj.states.t[:, 1], np.ones(n))

@@ -153,7 +153,7 @@ def test_ascent_finds_the_single_maximum(bump):
     inner = (xs[:, 0] > 0.1) & (xs[:, 1] < 0.9)  # the 16 data away from the faces x₀ = 0, x₁ = 1
     np.testing.assert_allclose(np.asarray(found.x)[inner], np.broadcast_to(action, (inner.sum(), 2)), atol=2e-3)
     assert np.all(np.asarray(found.merit)[~inner] < float(info["merit"]) - 0.5)
-    assert float(info["merit"]) >= float(jnp.max(cgb.merit(cfg, params, state, state.gp.x)))
+    assert float(info["merit"]) >= float(jnp.max(jax.jit(cgb.merit, static_argnums=0)(cfg, params, state, state.gp.x)))
     assert 0.0 < float(info["exploitation"]) < 1.0
     # the paper's literal step (Eq. 2) reaches the same maximum, in more steps
     assert cfg.rule == "newton"
@@ -250,7 +250,9 @@ def test_bad_input():
     with pytest.raises(ValueError, match="no initial points"):
         jax.jit(cgb.ask, static_argnums=1)(None, cfg, params, empty)
     one = cgb.tell(cfg, params, empty, jnp.array([0.5, 0.5]), jnp.array(1.0))
-    action, _ = cgb.ask(None, cfg, params, one)  # concrete count 1 outside jit: fine
+    # a state that is not traced (closed over: the count stays concrete) with count 1 passes the
+    # check; traced only, so nothing compiles (ask's numerics are the other tests')
+    action, _ = jax.eval_shape(lambda: cgb.ask(None, cfg, params, one))
     assert action.shape == (2,)
     with pytest.raises(ValueError, match="reward"):
         cgb.tell(cfg, params, state, jnp.array([0.5, 0.5]), jnp.array([1.0]))

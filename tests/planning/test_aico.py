@@ -229,10 +229,18 @@ def _via_problem(goal):
     return dyn, cost
 
 
+def _via_start():
+    """``(x0, initial states, initial controls)`` of the via-point plans."""
+    return jnp.zeros(2), jnp.zeros((T_VIA + 1, 2)), jnp.zeros((T_VIA, 1))
+
+
 def _solve_via(goal):
     dyn, cost = _via_problem(goal)
-    params = aico.default_params(2)
-    return aico.solve(aico.Config(), params, dyn, cost, jnp.zeros(2), jnp.zeros((T_VIA + 1, 2)), jnp.zeros((T_VIA, 1)))
+    return aico.solve(aico.Config(), aico.default_params(2), dyn, cost, *_via_start())
+
+
+# one compilation for every single via-point plan of this module (the goal is traced)
+_solve_via_jit = jax.jit(_solve_via)
 
 
 def test_vmap_over_cost_parameters_equals_loop_and_compiles_once():
@@ -240,7 +248,7 @@ def test_vmap_over_cost_parameters_equals_loop_and_compiles_once():
     batched = jax.jit(jax.vmap(_solve_via))
     plans = batched(goals)
     for i, g in enumerate(goals):
-        one = _solve_via(g)
+        one = _solve_via_jit(g)
         np.testing.assert_allclose(
             np.asarray(plans.controller.offsets[i]), np.asarray(one.controller.offsets), rtol=2e-4, atol=1e-3
         )
@@ -250,7 +258,7 @@ def test_vmap_over_cost_parameters_equals_loop_and_compiles_once():
 
 
 def test_controller_policy_replays_the_plan():
-    plan = _solve_via(-0.2)
+    plan = _solve_via_jit(jnp.asarray(-0.2, jnp.float32))  # not weak-typed, as the vmap test's goals: one compilation
     x, xs = jnp.zeros(2), [jnp.zeros(2)]
     dyn, _ = _via_problem(-0.2)
     for t in range(T_VIA):
@@ -263,9 +271,7 @@ def test_belief_is_tightest_at_the_via_point():
     """With Q → 0 the belief mean (forward × backward × task messages) is the plan itself."""
     dyn, cost = _via_problem(-0.2)
     params = aico.default_params(2, planning_noise=1e-8)
-    plan = aico.solve(
-        aico.Config(belief=True), params, dyn, cost, jnp.zeros(2), jnp.zeros((T_VIA + 1, 2)), jnp.zeros((T_VIA, 1))
-    )
+    plan = jax.jit(lambda p: aico.solve(aico.Config(belief=True), p, dyn, cost, *_via_start()))(params)
     var = np.asarray(plan.belief_cov[:, 0, 0])
     assert np.all(np.isfinite(var))
     assert var[30] < var[20] and var[30] < var[40]
@@ -291,9 +297,7 @@ def test_nonfinite_dynamics_keep_the_last_finite_iterate():
         return jnp.where(jnp.abs(x[0]) > 0.5, jnp.nan, 1.0) * (x + jnp.stack([x[1], u[0]]) * DT)
 
     _, cost = _via_problem(-0.2)
-    plan = aico.solve(
-        aico.Config(), aico.default_params(2), dyn, cost, jnp.zeros(2), jnp.zeros((T_VIA + 1, 2)), jnp.zeros((T_VIA, 1))
-    )
+    plan = jax.jit(lambda p: aico.solve(aico.Config(), p, dyn, cost, *_via_start()))(aico.default_params(2))
     assert bool(plan.nonfinite)
     assert np.all(np.isfinite(np.asarray(plan.states))) and np.all(np.isfinite(np.asarray(plan.controller.gains)))
 
