@@ -15,6 +15,12 @@ import contextlib
 import os
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+# The suite is compile-bound (thousands of small programs, run once each): XLA:CPU's LLVM
+# backend at -O0 compiles them ~20 % faster (measured: tests/grasping/test_cgb.py 106 s -> 88 s)
+# and computes the same IEEE operations (no fast-math either way); only the machine code's speed
+# differs, which no test measures. Set before jax initialises its backend; subprocess tests inherit it.
+if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} --xla_backend_optimization_level=0".strip()
 
 import jax
 import pytest
