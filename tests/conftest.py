@@ -16,9 +16,13 @@ import os
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 # The suite is compile-bound (thousands of small programs, run once each): XLA:CPU's LLVM
-# backend at -O0 compiles them ~20 % faster (measured: tests/grasping/test_cgb.py 106 s -> 88 s)
-# and computes the same IEEE operations (no fast-math either way); only the machine code's speed
-# differs, which no test measures. Set before jax initialises its backend; subprocess tests inherit it.
+# backend at -O0 compiles them ~20 % faster (measured: tests/grasping/test_cgb.py 106 s -> 88 s;
+# the whole suite on 2 cores 19.6 -> 15.8 min). The HLO passes are XLA's usual ones; the machine
+# code is not optimised, so float results may differ from the default build in the last bits
+# (e.g. no FMA contraction) and two *different* programs that agree bit for bit at -O2 may not at
+# -O0: tests compare different programs with a tolerance, runs of one program bit for bit.
+# Reproductions and benchmarks run with the default flags. Set before jax initialises its
+# backend; subprocess tests inherit it.
 if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} --xla_backend_optimization_level=0".strip()
 

@@ -115,8 +115,10 @@ def test_no_stopping_leaves_the_search_as_it_was():
             k, "cmaes", sphere, jnp.full(3, 2.0), config, None, 10, stopping=stopping.Stopping(target_f=-1.0)
         )
     )(key)
-    np.testing.assert_array_equal(plain.best_x, never.best_x)
-    np.testing.assert_array_equal(plain.metrics["best_f"], never.metrics["best_f"])
+    # two programs (with and without the rules' bookkeeping): equal up to float32 rounding (bit
+    # for bit with XLA's default -O2; the suite compiles at -O0, tests/conftest.py)
+    np.testing.assert_allclose(plain.best_x, never.best_x, rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(plain.metrics["best_f"], never.metrics["best_f"], rtol=1e-5, atol=1e-9)
 
 
 def test_run_to_target_counts_the_evaluations_and_vmaps():
