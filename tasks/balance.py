@@ -24,6 +24,28 @@ ranges of Table 8.6 / §8.7.2; push F = 25 N·s at the shoulder; noise σ = 10 N
 with t_s the last time the robot had not fallen, x_{t_s} the last valid state, x_r the
 upright posture at rest, R_E = diag(10³ per angle, 10 per velocity), H_E = 5·10⁻⁶ I.
 
+``reward="ch7"`` (thesis Ch. 7 §7.5.2, spec part 3 §7.8.3, for the motion-template
+experiments on ``balance-2link``): the quadratic reward of all Ch. 7 tasks on the 10 ms grid,
+and a fall ends the episode with −10000 ("we assumed that the robot had fallen, i.e. a negative
+reward of −10000 was given"):
+
+    r_t = −dt·(c₁ |q_t|² + c₂ |u_t|²)  per step (q the joint angles, upright q = 0),
+    −10000 once at a fall (leaving the joint range); nothing else at the end.
+
+The text gives neither c₁ nor c₂. **Chosen** c₁ = 10, c₂ = 10⁻³ (``angle_weight``,
+``torque_weight``; ``fall_weight`` = 10000; ``velocity_weight`` unused), so that the two
+strategies are ranked as the text expects: with ankle ±70, hip ±500 N·m, a fast hip bend at
+≈ 500 N·m for ≈ 0.3 s costs ≈ 10⁻³·500²·0.3 = 75 in torque, an ankle recovery at ≈ 70 N·m for
+≈ 2 s ≈ 10⁻³·70²·2 ≈ 10, while the state term goes the other way round, ≈ 1 for the ankle
+strategy's small lean (≈ 0.2–0.3 rad for ≈ 2 s) and ≈ 10 for a hip bend of ≈ 1 rad held ≈ 1 s.
+So the ankle strategy is preferred wherever it can balance, the hip strategy where only it can,
+and the −10000 of a fall dominates everything. The dt makes the per-step sum an integral (the
+costs above are in N²·m²·s and rad²·s). These constants apply whatever ``n_links``; the push
+distribution keeps the task's fields (the Ch. 7 experiments set ``push_low = push_high = F``),
+and a fall is the task's termination, leaving the Ch. 10 joint ranges of
+:func:`~mpjax.dynamics.nlink.two_link_balancer` (Ch. 7 prints the ankle range mirrored and the
+hip's upper end 0.1 rad lower; override ``chain.joint_low``/``chain.joint_high`` to use them).
+
 **Chosen** where the texts are silent: dt = 0.01 s (so 500 steps in 5 s); RK4 with one
 sub-step for the 2-link and two for the 4-link (its light shank makes ±500 N·m bang-bang
 torques stiff: against 10 sub-steps, one sub-step errs by 2·10⁻³ rad within 5 steps, two by
@@ -51,7 +73,7 @@ from mpjax._struct import config_dataclass, pytree_dataclass, static_field
 from mpjax.dynamics import nlink
 from mpjax.task import AnalyticTask, TaskConfig, TaskEntry
 
-REWARDS = ("ch10", "ch8")
+REWARDS = ("ch10", "ch8", "ch7")
 
 
 @config_dataclass
@@ -80,10 +102,10 @@ class BalanceParams:
     push_distance: jax.Array  # (P,) along the pushed link, from its joint
     push_direction: jax.Array  # (P, 2) unit vectors
     control_noise_std: jax.Array
-    torque_weight: jax.Array  # Ch. 10: 0.01; Ch. 8: H_E = 5e-6
-    fall_weight: jax.Array  # Ch. 10: 2000; Ch. 8: 2e3
-    angle_weight: jax.Array  # Ch. 8 R_E (angles)
-    velocity_weight: jax.Array  # Ch. 8 R_E (velocities)
+    torque_weight: jax.Array  # Ch. 10: 0.01; Ch. 8: H_E = 5e-6; Ch. 7: c₂ = 1e-3
+    fall_weight: jax.Array  # Ch. 10: 2000; Ch. 8: 2e3; Ch. 7: the fall reward's magnitude, 1e4
+    angle_weight: jax.Array  # Ch. 8 R_E (angles); Ch. 7: c₁ = 10
+    velocity_weight: jax.Array  # Ch. 8 R_E (velocities); Ch. 7: unused (0)
 
 
 def default_params(config: BalanceConfig) -> BalanceParams:
@@ -98,6 +120,8 @@ def default_params(config: BalanceConfig) -> BalanceParams:
         chain = nlink.four_link_balancer(dt)
         push = dict(low=25.0, high=25.0, direction=(1.0, 0.0), noise=10.0)
         weights = dict(torque=5e-6, fall=2e3, angle=1e3, velocity=10.0)
+    if config.reward == "ch7":  # chosen (module docstring)
+        weights = dict(torque=1e-3, fall=1e4, angle=10.0, velocity=0.0)
     # 2-link: the pushed link's centre of mass; 4-link: the shoulder, the top of link 2
     ends = chain.com if config.n_links == 2 else chain.length
     distance = np.asarray(ends)[list(config.push_links)]
@@ -169,12 +193,18 @@ class Balance(AnalyticTask):
     def outcome(self, state, u, x_next):
         p, n = self.params, self.config.n_links
         fallen = ~nlink.within_joint_limits(p.chain, x_next[:n])
+        if self.config.reward == "ch7":
+            q = state.x[:n]  # the pre-step state (the task protocol's r(s, a))
+            reward = -self.config.dt * (p.angle_weight * (q**2).sum() + p.torque_weight * (u**2).sum())  # §7.5
+            return reward, fallen
         reward = -p.torque_weight * (u**2).sum()  # Ch. 10: 0.01 Σ aᵀa; Ch. 8: Σ uᵀ H_E u
         return reward, fallen
 
     def terminal_reward(self, end):
         p, n, cfg = self.params, self.config.n_links, self.config
         duration = cfg.horizon * cfg.dt
+        if cfg.reward == "ch7":
+            return jnp.where(end.terminated, -p.fall_weight, jnp.zeros((), p.fall_weight.dtype))  # §7.5.2: −10000
         if cfg.reward == "ch10":
             fall_time = jnp.where(end.terminated, end.length * cfg.dt, duration)
             return -p.fall_weight * (fall_time - duration) ** 2  # thesis Ch. 10

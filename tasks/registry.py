@@ -17,13 +17,14 @@ from typing import Any
 
 from mpjax._registry import Registry
 from mpjax.task import TaskEntry
-from tasks import acrobot, balance, bandit_1d, cannon, mjx_tasks, pendulum, puddle, via_point
+from tasks import acrobot, balance, bandit_1d, cannon, double_pendulum, mjx_tasks, pendulum, puddle, via_point
 
 TASKS: Registry[TaskEntry] = Registry("task")
 
 for _entry in (
     pendulum.ENTRY,
     acrobot.ENTRY,
+    double_pendulum.ENTRY,
     puddle.ENTRY_2D,
     puddle.ENTRY_3D,
     via_point.ENTRY,
