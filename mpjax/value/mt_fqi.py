@@ -147,6 +147,9 @@ __all__ = [
 ]
 
 KERNELS = ("gauss", "tree")
+# Tree-kernel fits at this many queries or fewer use the dense (Q, N) weights: the per-tree leaf
+# tables of the segment sums cost O(M · node capacity · columns) whatever Q is.
+_DENSE_TREE_QUERIES = 64
 
 
 @config_dataclass
@@ -166,6 +169,7 @@ class Config:
       bound_threshold: kernel weight above which a sample's target bounds V (thesis: 0.001).
       ridge_form: ``"relative"`` or ``"absolute"`` (:func:`mpjax.value.lawer_kernels.add_ridge`).
       query_chunk: queries per block of the Gaussian cross-kernel products.
+      n_jobs: scikit-learn's ``n_jobs`` for the tree fits (None: one core; −1: all cores).
     """
 
     capacity: int = 1024
@@ -179,6 +183,7 @@ class Config:
     bound_threshold: float = 1e-3
     ridge_form: str = "relative"
     query_chunk: int = 2048
+    n_jobs: int | None = None
 
     def __post_init__(self) -> None:
         for name in ("capacity", "n_fqi", "n_opt", "m_opt", "n_trees", "n_min", "query_chunk"):
@@ -187,6 +192,11 @@ class Config:
         check_choice("mt_fqi.Config.ridge_form", self.ridge_form, ("relative", "absolute"))
         check_float("mt_fqi.Config.step", self.step, 0.0, 1.0)
         check_float("mt_fqi.Config.bound_threshold", self.bound_threshold, 0.0, 1.0)
+        if self.kernel == "tree" and 1.0 / self.n_trees <= self.bound_threshold:
+            raise ValueError(
+                f"mt_fqi.Config.n_trees={self.n_trees}: one shared leaf (weight 1/n_trees) must exceed "
+                f"bound_threshold={self.bound_threshold} (the bound's neighbourhood is 'shares a leaf')"
+            )
         if self.n_opt % self.m_opt:
             raise ValueError(f"mt_fqi.Config.m_opt={self.m_opt} must divide n_opt={self.n_opt}")
 
@@ -459,8 +469,11 @@ def _leaf_max(config: Config, kern: TemplateKernel, query_leaves: jax.Array, y: 
     return jnp.max(best[qids], axis=1)
 
 
-def _fit_at(config: Config, kern: TemplateKernel, xq: jax.Array, y: jax.Array, u: jax.Array, ridge) -> tuple:
-    """Local linear fit of targets y (N, k) with weights w_j(q) u_j at the queries xq (Q, ds).
+def _fit_at(
+    config: Config, kern: TemplateKernel, xq: jax.Array, y: jax.Array, u: jax.Array, ridge, at_data: bool = False
+) -> tuple:
+    """Local linear fit of targets y (N, k) with weights w_j(q) u_j at the queries xq (Q, ds)
+    (``at_data``: the queries are the data states, whose tree leaves are known).
 
     Returns (prediction (Q, k), Σ_j w_j(q) u_j (Q,), near-max of y[:, 0] (Q,) over w_j(q) > threshold,
     nearest valid sample's y[:, 0] (Q,)).
@@ -468,29 +481,42 @@ def _fit_at(config: Config, kern: TemplateKernel, xq: jax.Array, y: jax.Array, u
     cols = moment_columns(kern.x, y, jnp.where(kern.valid, u, 0.0))
     thr = config.bound_threshold
 
-    if config.kernel == "gauss":
+    if config.kernel == "gauss" and at_data and kern.dense is not None:  # the stored data kernel
+        m = jnp.matmul(kern.dense, cols, precision=HIGHEST)
+        near = jnp.max(jnp.where(kern.dense > thr, y[None, :, 0], -jnp.inf), axis=1)
+        nearest = y[:, 0]  # a data state is its own nearest sample
+    elif config.kernel == "gauss":
+        ones = jnp.ones((xq.shape[1],), xq.dtype)
 
         def block(q):
-            w = _query_weights(config, kern, q)
+            d2 = jnp.where(kern.valid[None, :], sq_dist_matrix(q, kern.x, ones), jnp.inf)
+            w = jnp.exp(-d2)
             m = jnp.matmul(w, cols, precision=HIGHEST)
             near = jnp.max(jnp.where(w > thr, y[None, :, 0], -jnp.inf), axis=1)
-            nearest = y[jnp.argmax(w, axis=1), 0]  # the largest weight = the smallest distance
+            nearest = y[jnp.argmin(d2, axis=1), 0]  # by distance: far queries underflow every weight
             return m, near, nearest
 
         m, near, nearest = map_chunks(block, xq, config.query_chunk)
     else:
-        lq = tree_kernels.leaves(kern.forest, xq)
-        m = tree_kernels.weighted_sums(lq, kern.leaves, kern.valid, cols, config.node_capacity)
+        lq = kern.leaves if at_data else tree_kernels.leaves(kern.forest, xq)
+        if xq.shape[0] <= _DENSE_TREE_QUERIES:  # a decision's query: the (Q, N) weights are cheaper than leaf tables
+            w = jnp.where(kern.valid[None, :], tree_kernels.kernel_matrix(lq, kern.leaves), 0.0)
+            m = jnp.matmul(w, cols, precision=HIGHEST)
+        else:
+            m = tree_kernels.weighted_sums(lq, kern.leaves, kern.valid, cols, config.node_capacity)
+        # the bound's neighbourhood: samples sharing a leaf in some tree (weight ≥ 1/M > threshold; Config checks)
         near = _leaf_max(config, kern, lq, y[:, 0])  # every leaf holds a training sample
         nearest = near
     pred, total = solve_moments(m, xq, y.shape[1], ridge, config.ridge_form)
     return pred, total, near, nearest
 
 
-def value_at(config: Config, kern: TemplateKernel, xq: jax.Array, q: jax.Array, u: jax.Array, ridge) -> jax.Array:
+def value_at(
+    config: Config, kern: TemplateKernel, xq: jax.Array, q: jax.Array, u: jax.Array, ridge, at_data: bool = False
+) -> jax.Array:
     """V(q) (Q,): the u-weighted local linear fit of Q̃, bounded above by the nearby targets (§7.3);
-    0 for a template without data."""
-    pred, _, near, nearest = _fit_at(config, kern, xq, q[:, None], u, ridge)
+    0 for a template without data (``at_data``: xq is ``kern.x``)."""
+    pred, _, near, nearest = _fit_at(config, kern, xq, q[:, None], u, ridge, at_data)
     bound = jnp.where(near > -jnp.inf, near, nearest)
     v = jnp.minimum(pred[:, 0], bound)
     worst = jnp.min(jnp.where(kern.valid, q, jnp.inf))
@@ -567,11 +593,11 @@ def optimize_weights(
     etas = jnp.stack([jnp.ones((), q.dtype), jnp.asarray(eta_exp, q.dtype)])
 
     def chunk(_, u):
-        v = value_at(config, kern, kern.x, q, u[:, 0], ridge)  # V re-estimated every M_opt steps
+        v = value_at(config, kern, kern.x, q, u[:, 0], ridge, True)  # V re-estimated every M_opt steps
         return ascent_steps(config, kern, q, v, u, etas, lam, config.m_opt)
 
     u = lax.fori_loop(0, config.n_chunks, chunk, u0)
-    return u, value_at(config, kern, kern.x, q, u[:, 0], ridge)
+    return u, value_at(config, kern, kern.x, q, u[:, 0], ridge, True)
 
 
 def _initial_weights(config: Config, kern: TemplateKernel, eta_exp) -> jax.Array:
@@ -594,22 +620,38 @@ def _kernels(config: Config, params: Params, model: Model) -> TemplateKernel:
     return jax.vmap(partial(template_kernel, config))(x, model.data.valid, model.forest)
 
 
+def _sources(library: TemplateLibrary) -> tuple[np.ndarray, np.ndarray]:
+    """For every template q, the templates p after which q is allowed, padded: indices (P, L) and mask
+    (P, L), L the largest such set (≥ 1)."""
+    allowed = _allowed_after(library)  # (Pp, Pq)
+    lists = [np.flatnonzero(allowed[:, q]) for q in range(library.n_templates)]
+    width = max(1, max(len(x) for x in lists))
+    index = np.zeros((library.n_templates, width), np.int32)
+    mask = np.zeros((library.n_templates, width), bool)
+    for q, x in enumerate(lists):
+        index[q, : len(x)], mask[q, : len(x)] = x, True
+    return index, mask
+
+
 def _bootstrap(
     config: Config, params: Params, library: TemplateLibrary, model: Model, kerns: TemplateKernel
 ) -> jax.Array:
-    """(P, N) max_{q ∈ A(p)} V_q(s'_i) for every sample of every template (−inf where A(p) = ∅)."""
+    """(P, N) max_{q ∈ A(p)} V_q(s'_i) for every sample of every template (−inf where A(p) = ∅).
+
+    V_q is evaluated only at the successors of the templates p that q may follow (the allowed pairs).
+    """
     d = model.data
     p_, n = d.r.shape
-    queries = d.s_next.reshape(p_ * n, -1)
+    index, mask = _sources(library)
 
-    def per_template(metric, centre, kern, q, u):
-        xq = _coords(metric, centre, queries)
-        return value_at(config, kern, xq, q, u, params.ridge).reshape(p_, n)
+    def per_template(metric, centre, kern, q, u, sources):
+        xq = _coords(metric, centre, d.s_next[sources].reshape(sources.shape[0] * n, -1))
+        return value_at(config, kern, xq, q, u, params.ridge).reshape(sources.shape[0], n)
 
-    vq = jax.vmap(per_template)(params.state_metric, model.centre, kerns, model.q, model.u)  # (Pq, Pp, N)
-    allowed = jnp.asarray(_allowed_after(library))  # (Pp, Pq)
-    masked = jnp.where(allowed.T[:, :, None], vq, -jnp.inf)
-    return jnp.max(masked, axis=0)
+    vq = jax.vmap(per_template)(params.state_metric, model.centre, kerns, model.q, model.u, jnp.asarray(index))
+    vq = jnp.where(jnp.asarray(mask)[:, :, None], vq, -jnp.inf)  # (Pq, L, N)
+    boot = jnp.full((p_, n), -jnp.inf, vq.dtype)
+    return boot.at[jnp.asarray(index).reshape(-1)].max(vq.reshape(-1, n))
 
 
 def _targets(params: Params, data: Transitions, boot: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -632,7 +674,7 @@ def _finish(config: Config, params: Params, model: Model, kerns: TemplateKernel)
     """μ_p(s_i) at the data (for the covariance of π_p) from the final weights."""
 
     def per_template(kern, a, u, mu0):
-        pred, total, _, _ = _fit_at(config, kern, kern.x, a, u, params.ridge)
+        pred, total, _, _ = _fit_at(config, kern, kern.x, a, u, params.ridge, True)
         mean = (total[:, None] * pred + params.mean_prior * mu0[None, :]) / (total[:, None] + params.mean_prior)
         return jnp.where(kern.valid[:, None], mean, 0.0)
 
@@ -686,15 +728,19 @@ def _fit_gauss(config: Config, params: Params, library: TemplateLibrary, data: T
 def _tree_targets(config, params, library, model):
     kerns = _kernels(config, params, model)
     boot = _bootstrap(config, params, library, model, kerns)
-    q, n_bad = _targets(params, model.data, boot)
-    u0 = jax.vmap(partial(_initial_weights, config), in_axes=(0, None))(kerns, params.eta_exp)
-    return q, n_bad, u0
+    return _targets(params, model.data, boot)
+
+
+@partial(jax.jit, static_argnums=(0,))
+def _tree_initial_weights(config, params, model):
+    kerns = _kernels(config, params, model)
+    return jax.vmap(partial(_initial_weights, config), in_axes=(0, None))(kerns, params.eta_exp)
 
 
 @partial(jax.jit, static_argnums=(0,))
 def _tree_value(config, params, model, q, u):
     kerns = _kernels(config, params, model)
-    return jax.vmap(lambda k, qq, uu: value_at(config, k, k.x, qq, uu, params.ridge))(kerns, q, u)
+    return jax.vmap(lambda k, qq, uu: value_at(config, k, k.x, qq, uu, params.ridge, True))(kerns, q, u)
 
 
 @partial(jax.jit, static_argnums=(0,))
@@ -704,7 +750,7 @@ def _tree_steps(config, params, model, q, v, u):
     u = jax.vmap(lambda k, qq, vv, uu: ascent_steps(config, k, qq, vv, uu, etas, params.lam, config.m_opt))(
         kerns, q, v, u
     )
-    v = jax.vmap(lambda k, qq, uu: value_at(config, k, k.x, qq, uu, params.ridge))(kerns, q, u[..., 0])
+    v = jax.vmap(lambda k, qq, uu: value_at(config, k, k.x, qq, uu, params.ridge, True))(kerns, q, u[..., 0])
     return u, v
 
 
@@ -729,6 +775,7 @@ def _refit_forests(config: Config, params: Params, model: Model, y: jax.Array, s
             n_min=max(config.n_min, 2),
             seed=seed + p,
             node_capacity=config.node_capacity,
+            n_jobs=config.n_jobs,
         )
         for p in range(x.shape[0])
     ]
@@ -740,11 +787,10 @@ def _fit_tree(config: Config, params: Params, library: TemplateLibrary, data: Tr
     model = dataclasses.replace(model, centre=_centres(data))
     history: list[dict] = []
     for k in range(config.n_fqi):
-        q, n_bad, u_init = _tree_targets(config, params, library, model)
+        q, n_bad = _tree_targets(config, params, library, model)
         if k == 0:  # V_0 = 0 is constant: the first trees regress the first targets
             model = dataclasses.replace(model, forest=_refit_forests(config, params, model, q, seed))
-            u_init = _tree_targets(config, params, library, model)[2]
-            u = u_init
+            u = _tree_initial_weights(config, params, model)
         else:
             u = jnp.stack([model.u, model.u_exp], axis=-1)
         v = _tree_value(config, params, model, q, u[..., 0])

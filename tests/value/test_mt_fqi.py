@@ -48,6 +48,16 @@ def _problem(n=40, seed=0, dtype=jnp.float32):
     return kern, q, valid
 
 
+def test_value_far_from_the_data_is_bounded_by_the_nearest_sample():
+    kern, q, valid = _problem()
+    far = jnp.asarray([[40.0, 0.0]])  # every weight underflows
+    nearest = int(
+        np.argmin(np.where(np.asarray(valid), np.sum((np.asarray(kern.x) - np.asarray(far)) ** 2, 1), np.inf))
+    )
+    v = mt_fqi.value_at(CFG, kern, far, q, jnp.ones_like(q), 1e-3)
+    assert float(v[0]) <= float(q[nearest]) + 1e-6
+
+
 def test_step_rule_moves_the_largest_weight_by_exactly_the_step_and_stays_in_the_box():
     kern, q, valid = _problem()
     v = jnp.full(q.shape, -3.0) * valid
@@ -227,6 +237,8 @@ def test_bad_input_raises():
         mt_fqi.Config(n_opt=10, m_opt=3)
     with pytest.raises(ValueError, match="kernel"):
         mt_fqi.Config(kernel="rbf")
+    with pytest.raises(ValueError, match="n_trees"):
+        mt_fqi.Config(kernel="tree", n_trees=1000)  # one shared leaf would weigh less than the bound's threshold
     with pytest.raises(ValueError, match="name"):
         LIB.index("m9")  # unknown template
     with pytest.raises(ValueError, match="one per template"):
