@@ -44,6 +44,7 @@ def load_all() -> Registry[Experiment]:
         balance_push,
         cgb_bandit,
         lawer,
+        mt_rl,
         pmp_balance4,
         pmp_via_point,
         vip,
