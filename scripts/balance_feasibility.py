@@ -22,9 +22,8 @@ import argparse
 import jax
 import jax.numpy as jnp
 import numpy as np
-import scipy.linalg
 
-from tasks import registry
+from tasks import base, registry
 
 
 def simulate(task, forces, gain_fn):
@@ -49,15 +48,7 @@ def simulate(task, forces, gain_fn):
 
 
 def lqr_gain(task) -> np.ndarray:
-    def f(x, u):
-        return task.derivative(x, u)
-
-    x0, u0 = jnp.zeros(4), jnp.zeros(2)
-    a = np.asarray(jax.jacobian(f, 0)(x0, u0), np.float64)
-    b = np.asarray(jax.jacobian(f, 1)(x0, u0), np.float64)
-    q, r = np.diag([100.0, 100.0, 1.0, 1.0]), np.diag([1e-2, 1e-5])
-    p = scipy.linalg.solve_continuous_are(a, b, q, r)
-    return np.linalg.solve(r, b.T @ p)
+    return base.lqr_gain(task, (100.0, 100.0, 1.0, 1.0), (1e-2, 1e-5))
 
 
 def largest_balanced(forces: np.ndarray, fallen: np.ndarray) -> float:

@@ -13,6 +13,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from mpjax._checks import check_choice
 from mpjax._struct import config_dataclass, pytree_dataclass
@@ -56,3 +57,16 @@ def swingup_params(model: Any, dtype, max_torque: float, c1: float, c2: float) -
         action_low=jnp.full((1,), -max_torque, dtype),
         action_high=jnp.full((1,), max_torque, dtype),
     )
+
+
+def lqr_gain(task: Any, state_weight: tuple, torque_weight: tuple) -> np.ndarray:
+    """(n, 2n) the continuous-time LQR gain K of ``task``'s linearisation at x = 0, u = 0
+    (Q = diag(state_weight), R = diag(torque_weight); u = −K x), from its ``derivative(x, u)``."""
+    import scipy.linalg
+
+    n = len(torque_weight)
+    x0, u0 = jnp.zeros(2 * n), jnp.zeros(n)
+    a = np.asarray(jax.jacobian(task.derivative, 0)(x0, u0), np.float64)
+    b = np.asarray(jax.jacobian(task.derivative, 1)(x0, u0), np.float64)
+    p = scipy.linalg.solve_continuous_are(a, b, np.diag(state_weight), np.diag(torque_weight))
+    return np.linalg.solve(np.diag(torque_weight), b.T @ p)

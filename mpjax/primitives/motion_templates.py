@@ -104,7 +104,6 @@ Choices where the texts are silent or ambiguous
   decay rate c2 of m2 is treated as 0 (no decay).
 * Ch. 10's m1 runs d1 + d2 (after which q_D = p1, v_D = 0 are held), m2 until the episode
   ends; the Ch. 10 library allows m1 then m2 (start → {m1}, m1 → {m2}).
-* Not implemented: Ch. 7's 2-link *balancing* templates (linear controllers, §7.8.3).
 
 Template interface
 ------------------

@@ -69,7 +69,7 @@ from mpjax.host.report import Report
 from mpjax.primitives import motion_templates as mt
 from mpjax.primitives import smdp
 from mpjax.value import mt_fqi
-from tasks import registry
+from tasks import base, registry
 from tasks.experiments import Experiment, ExperimentArgs, register
 from tasks.experiments import lawer as ch4
 from tasks.experiments._ch8 import run_id
@@ -658,17 +658,9 @@ CLAIMS_SWINGUP2 = table(
 
 
 def lqr_gain(task, state_weight=(10.0, 10.0, 1.0, 1.0), torque_weight=(1e-3, 1e-3)) -> np.ndarray:
-    """(n, 2n) the LQR gain K of the upright linearisation x = 0 of ``task`` (Q = diag(state_weight),
-    R = diag(torque_weight)): the "intuitive" initial mean of a linear balancer (u = −K x)."""
-    import scipy.linalg
-
-    n = task.action_dim
-    x0, u0 = jnp.zeros(2 * n), jnp.zeros(n)
-    a = np.asarray(jax.jacobian(task.derivative, 0)(x0, u0), np.float64)
-    b = np.asarray(jax.jacobian(task.derivative, 1)(x0, u0), np.float64)
-    q, r = np.diag(state_weight), np.diag(torque_weight)
-    p = scipy.linalg.solve_continuous_are(a, b, q, r)
-    return np.linalg.solve(r, b.T @ p)
+    """(n, 2n) the LQR gain of the upright linearisation (``tasks.base.lqr_gain``): the "intuitive"
+    initial mean of a linear balancer (u = −K x)."""
+    return base.lqr_gain(task, state_weight, torque_weight)
 
 
 def balance_setting() -> Setting:
