@@ -33,7 +33,7 @@ episodes per collection (+ 1 greedy), balancing 20 per push per collection.
   the torque limit, slopes 0.05–3 (rise) / 0.1–6 (fall), balancer gains 0–60 / 0–20).
 * Template selection temperature T = 5 (reward units; the swing-up's V spans ≈ 10²); FQI
   iterations per cycle L = 12 (a swing-up takes 5–9 decisions: L carries the final reward back to
-  the first one); cycles per trial (full 20, quick 6). Template durations ≥ 0.1 s and K = 75
+  the first one); cycles per trial (full 20, quick 5). Template durations ≥ 0.1 s and K = 75
   segments, so that the segment limit never ends an episode before its 150 steps (with 0.05 s and
   K = 12 the learner found sequences of 12 minimal templates: the episode, and its costs, ended
   after 1.8 s — an artefact of the limit, not a swing-up).
@@ -249,8 +249,8 @@ FULL = Mode(
     ch4.Mode("mt-full", 8, (5, 5), 150, 5, None, True, ()), 10, ("tree",), 2, 10, -1, 2,
 )  # fmt: skip
 QUICK = Mode(
-    "quick", 6, 20, 2, 256, 8, 200, 20, 100, 20, (0.005, 0.075), ("gauss", "tree"),
-    ch4.Mode("mt-quick", 6, (2, 2), 20, 2, None, True, ()), 4, sweep_trials=1,
+    "quick", 5, 20, 2, 256, 8, 200, 20, 100, 20, (0.005, 0.075), ("gauss", "tree"),
+    ch4.Mode("mt-quick", 5, (2, 2), 20, 2, None, True, ()), 4, sweep_trials=1,
 )  # fmt: skip
 SMOKE = Mode(
     "smoke", 2, 4, 1, 64, 2, 4, 2, 2, 4, (0.075,), ("gauss",),
