@@ -32,7 +32,7 @@ import pytest
 jax.config.update("jax_numpy_rank_promotion", "raise")
 
 # the longest groups, longest first (measured: ``pytest --durations``); handed out before the rest
-LONG_GROUPS = ("demo",)
+LONG_GROUPS = ("demo", "tests/value/test_mt_fqi.py", "tests/value/test_reproduce_mt_rl.py")
 
 
 @contextlib.contextmanager
