@@ -46,8 +46,10 @@ episodes per collection (+ 1 greedy), balancing 20 per push per collection.
   (m1–m4) of the final greedy sequence, trial mean, non-increasing in c₂ and fewer at 0.075 than at
   0.005.
 
-Budgets: full mode is a GPU run (``scripts/gpu_bench.sh reproduce=mt-swingup:590``); ``--quick`` runs
-each part in ≤ 3 min on 2 CPU cores (few cycles, small buffers, N_opt = 200, fewer trees).
+Budgets: full mode is a GPU run (``scripts/gpu_bench.sh reproduce=mt-swingup:300``: 135 s on an H100);
+``--quick`` runs each part in about 3 min or less on 2 CPU cores (few cycles, small buffers,
+N_opt = 200, 20 trees, one MT-Tree trial; measured on the quiet 2-core CPU: mt-swingup 194 s with two
+MT-Tree trials, mt-swingup2 153 s, mt-balance2 60 s), most of it compilation.
 """
 
 from __future__ import annotations
@@ -250,7 +252,7 @@ FULL = Mode(
 )  # fmt: skip
 QUICK = Mode(
     "quick", 5, 20, 2, 256, 8, 200, 20, 100, 20, (0.005, 0.075), ("gauss", "tree"),
-    ch4.Mode("mt-quick", 5, (2, 2), 20, 2, None, True, ()), 4, sweep_trials=1,
+    ch4.Mode("mt-quick", 5, (2, 2), 20, 2, None, True, ()), 4, tree_trials=1, sweep_trials=1,
 )  # fmt: skip
 SMOKE = Mode(
     "smoke", 2, 4, 1, 64, 2, 4, 2, 2, 4, (0.075,), ("gauss",),
