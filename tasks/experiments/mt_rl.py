@@ -46,6 +46,15 @@ episodes per collection (+ 1 greedy), balancing 20 per push per collection.
   (m1–m4) of the final greedy sequence, trial mean, non-increasing in c₂ and fewer at 0.075 than at
   0.005.
 
+Which choices the claims are sensitive to (measured in session 7): the segment limit and the
+shortest duration (with K = 12 and 0.05 s the learner ended episodes early through the limit: its
+greedy "return" covered 1.8 s); the terminal rule at artificial episode ends (a 0 bootstrap there
+rewards ending early); the reward's scale (c₁ = 1 per 50 ms step: the thesis' absolute numbers are
+not comparable, the MT/flat ratio is); the reading of "maximum average reward" (trial mean of each
+trial's best; the greedy curves swing by up to 300 between cycles, so the max of the mean curve is
+lower for both methods); the kernel budget in quick mode (20 trees on 256 samples per template make
+MT-Tree far worse than MT-Gauss there). λ is not (Fig. 7.3: within 1 % over [0.005, 0.1]).
+
 Budgets: full mode is a GPU run (``scripts/gpu_bench.sh reproduce=mt-swingup:300``: 135 s on an H100);
 ``--quick`` runs each part in about 3 min or less on 2 CPU cores (few cycles, small buffers,
 N_opt = 200, 20 trees, one MT-Tree trial; measured on the quiet 2-core CPU: mt-swingup 194 s with two
@@ -1011,7 +1020,11 @@ def run_parts(
         figures |= f
         data[p] = {**d, "part_wall_s": time.perf_counter() - t0}
     summary = f"Mode `{mode.name}`, parts {', '.join(parts)}: " + "; ".join(_budget(p, mode) for p in parts)
-    summary += ". Timings are indicative (the device is in the header)."
+    summary += (
+        ". Timings are indicative (the device is in the header). The claims are sensitive to the segment limit and "
+        "the shortest template duration, the terminal rule at artificial episode ends, the reward's scale and the "
+        "reading of 'maximum average reward' (module docstring of tasks/experiments/mt_rl.py)."
+    )
     return Report(
         experiment=experiment, quick=mode.quick, claims=claims, summary_md=summary, figures=figures, data=data
     )
