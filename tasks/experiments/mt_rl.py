@@ -57,8 +57,8 @@ MT-Tree far worse than MT-Gauss there). λ is not (Fig. 7.3: within 1 % over [0.
 
 Budgets: full mode is a GPU run (``scripts/gpu_bench.sh reproduce=mt-swingup:300``: 135 s on an H100);
 ``--quick`` runs each part in about 3 min or less on 2 CPU cores (few cycles, small buffers,
-N_opt = 200, 20 trees, one MT-Tree trial; measured on the quiet 2-core CPU: mt-swingup 194 s with two
-MT-Tree trials, mt-swingup2 153 s, mt-balance2 60 s), most of it compilation.
+N_opt = 200, 20 trees, one MT-Tree trial; measured on the quiet 2-core CPU: mt-swingup 145 s (194 s
+with two MT-Tree trials), mt-swingup2 153 s, mt-balance2 60 s), most of it compilation.
 """
 
 from __future__ import annotations
