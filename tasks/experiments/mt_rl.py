@@ -253,11 +253,11 @@ class Mode:
 # Full: MT-Gauss at the thesis' settings (5 trials × 20 cycles × 51 episodes: 1.3 s a cycle for all 5
 # trials on an H100, results/bench/mt-rl-timing-nvidia-h100.json); MT-Tree's scikit-learn refits take
 # 40 s a cycle per trial on that host's 16 cores (24 refit rounds of 6 forests), so the full mode's
-# 1-link part runs the Gaussian kernel only and the tree kernel runs in quick mode and in the 2-link
-# parts (``kernels2``).
+# swing-up parts run the Gaussian kernel (the thesis' 2-link runs used trees) and the tree kernel
+# runs in quick mode and in the balancing part.
 FULL = Mode(
     "full", 20, 50, 5, 1024, 12, 1000, 100, 500, 80, C2S, ("gauss",),
-    ch4.Mode("mt-full", 8, (5, 5), 150, 5, None, True, ()), 10, ("tree",), 2, 10, -1, 2,
+    ch4.Mode("mt-full", 8, (5, 5), 150, 5, None, True, ()), 10, ("gauss",), 2, 10, -1, 2,
 )  # fmt: skip
 QUICK = Mode(
     "quick", 5, 20, 2, 256, 8, 200, 20, 100, 20, (0.005, 0.075), ("gauss", "tree"),
