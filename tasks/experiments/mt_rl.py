@@ -513,7 +513,6 @@ def _swingup_results(mode: Mode, curves: dict) -> dict:
         }
         for c2 in mode.c2s
     }
-    r["flat_ahead_early"] = {c2: v["flat"] > v["MT"] for c2, v in r["early"].items()}
     r["final_vs_flat"] = {c2: {"MT": max(best(curves[(c2, f"MT-{k}")]) for k in mode.kernels),
                                "flat": best(curves[(c2, "flat")])} for c2 in mode.c2s}  # fmt: skip
     if "tree" in mode.kernels and "gauss" in mode.kernels:
@@ -521,7 +520,6 @@ def _swingup_results(mode: Mode, curves: dict) -> dict:
             c2: {"tree": mean_curve(curves[(c2, "MT-tree")]), "gauss": mean_curve(curves[(c2, "MT-gauss")])}
             for c2 in mode.c2s
         }
-        r["tree_more_efficient"] = all(v["tree"] > v["gauss"] for v in r["efficiency"].values())
     k0 = "MT-tree" if "tree" in mode.kernels else f"MT-{mode.kernels[0]}"
     r["peaks"] = {str(c2): final_peaks(curves[(c2, k0)]) for c2 in mode.c2s}
     return r
@@ -540,6 +538,20 @@ def _gaps(by_c2: dict, first: str, second: str) -> dict:
 
 def _pairs(by_c2: dict, first: str, second: str) -> str:
     return "; ".join(f"c₂ {c2}: {first} {v[first]:.0f}, {second} {v[second]:.0f}" for c2, v in by_c2.items())
+
+
+def _above_everywhere(claim: str, description: str, paper: str, key: str, first: str, second: str) -> ClaimSpec:
+    """The claim "``first`` above ``second`` at every c₂" on ``results[key]`` ({c₂: {name: value}});
+    it applies only where the run has that key."""
+    return ClaimSpec(
+        claim,
+        description,
+        paper,
+        Holds(lambda v: all(x > 0 for x in v.values())),
+        ours=lambda r: _gaps(r[key], first, second),
+        shown=lambda r: _pairs(r[key], first, second),
+        when=_ran(key),
+    )
 
 
 def _ran(*keys: str) -> Callable[[dict], bool]:
@@ -580,30 +592,29 @@ CLAIMS = {
             ours="ratio_075",
             when=_ran("ratio_075"),
         ),
-        ClaimSpec(
+        _above_everywhere(
             "fig7.2-flat-early",
             "flat RL ahead early (its greedy return after ≈ one MT collection of episodes, every c₂)",
             "flat > MT early",
-            Holds(lambda v: all(x > 0 for x in v.values())),
-            ours=lambda r: _gaps(r["early"], "flat", "MT"),
-            shown=lambda r: _pairs(r["early"], "flat", "MT"),
+            "early",
+            "flat",
+            "MT",
         ),
-        ClaimSpec(
+        _above_everywhere(
             "fig7.2-mt-higher",
             "MT reaches a higher best reward than flat RL at every c₂",
             "MT > flat",
-            Holds(lambda v: all(x > 0 for x in v.values())),
-            ours=lambda r: _gaps(r["final_vs_flat"], "MT", "flat"),
-            shown=lambda r: _pairs(r["final_vs_flat"], "MT", "flat"),
+            "final_vs_flat",
+            "MT",
+            "flat",
         ),
-        ClaimSpec(
+        _above_everywhere(
             "fig7.2-tree-efficient",
             "the tree kernel is more sample-efficient than the Gaussian (mean greedy reward over the cycles)",
             "tree > Gauss",
-            Holds(lambda v: all(x > 0 for x in v.values())),
-            ours=lambda r: _gaps(r["efficiency"], "tree", "gauss"),
-            shown=lambda r: _pairs(r["efficiency"], "tree", "gauss"),
-            when=_ran("tree_more_efficient"),
+            "efficiency",
+            "tree",
+            "gauss",
         ),
         ClaimSpec(
             "fig7.1-fewer-swings",
