@@ -19,12 +19,12 @@ from mpjax.value import mt_fqi
 from tasks.experiments import mt_rl
 
 
-def time_cycles(kernel: str, cycles: int) -> dict:
+def time_cycles(kernel: str, cycles: int, tree_trials: int = 1) -> dict:
     mode, setting = mt_rl.FULL, mt_rl.SWINGUP
     cfg = mt_rl.learner_config(setting, mode, kernel)
     params, task, lib = setting.params(), setting.make_task(c2=0.075), setting.library
     ec = smdp.ExecutorConfig(max_segments=setting.max_segments)
-    trials = mode.trials if kernel == "gauss" else 1
+    trials = mode.trials if kernel == "gauss" else tree_trials
     one = mt_fqi.init_learner(cfg, params, lib, task)
     learners = jax.tree.map(lambda x: jax.numpy.stack([x] * trials), one)
     times, best = [], []
@@ -49,9 +49,10 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--cycles", type=int, default=3)
     parser.add_argument("--kernels", default="gauss,tree")
+    parser.add_argument("--tree-trials", type=int, default=1, help="MT-Tree trials side by side (host threads)")
     parser.add_argument("--json", default=None)
     args = parser.parse_args(argv)
-    rows = [time_cycles(k, args.cycles) for k in args.kernels.split(",")]
+    rows = [time_cycles(k, args.cycles, args.tree_trials) for k in args.kernels.split(",")]
     out = {"device": device(), "versions": versions(), "commit": commit(), "mode": "full", "rows": rows}
     print(json.dumps(out, indent=1))
     if args.json:

@@ -95,6 +95,7 @@ D. Ernst, P. Geurts, L. Wehenkel. Tree-based batch mode reinforcement learning. 
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 from functools import partial
 from typing import Any
@@ -170,6 +171,14 @@ class Config:
       ridge_form: ``"relative"`` or ``"absolute"`` (:func:`mpjax.value.lawer_kernels.add_ridge`).
       query_chunk: queries per block of the Gaussian cross-kernel products.
       n_jobs: scikit-learn's ``n_jobs`` for the tree fits (None: one core; −1: all cores).
+      refit_threads: templates whose trees are refit side by side (host threads; 1: in turn).
+        On a many-core host this beats ``n_jobs`` (80 trees on ~10³ samples are too small a job
+        to split over cores).
+      tree_dense_max: capacities up to which the tree kernel also stores its (N, N) data kernel
+        (built once per refit by leaf comparison): the optimisation's two kernel products per
+        step are then two matrix products instead of 2 M per-tree segment sums (on one H100 the
+        M sequential segment sums of N_opt steps were most of a learning cycle; on 2 CPU cores
+        N = 1024 steps are 2.6x faster). Above it (memory P N² floats) the segment sums.
     """
 
     capacity: int = 1024
@@ -184,9 +193,21 @@ class Config:
     ridge_form: str = "relative"
     query_chunk: int = 2048
     n_jobs: int | None = None
+    refit_threads: int = 1
+    tree_dense_max: int = 4096
 
     def __post_init__(self) -> None:
-        for name in ("capacity", "n_fqi", "n_opt", "m_opt", "n_trees", "n_min", "query_chunk"):
+        for name in (
+            "capacity",
+            "n_fqi",
+            "n_opt",
+            "m_opt",
+            "n_trees",
+            "n_min",
+            "query_chunk",
+            "refit_threads",
+            "tree_dense_max",
+        ):
             check_int(f"mt_fqi.Config.{name}", getattr(self, name), 1)
         check_choice("mt_fqi.Config.kernel", self.kernel, KERNELS)
         check_choice("mt_fqi.Config.ridge_form", self.ridge_form, ("relative", "absolute"))
@@ -433,7 +454,11 @@ def _gauss_kernel(x: jax.Array, valid: jax.Array) -> jax.Array:
 def template_kernel(config: Config, x: jax.Array, valid: jax.Array, forest: Any) -> TemplateKernel:
     if config.kernel == "gauss":
         return TemplateKernel(x=x, valid=valid, dense=_gauss_kernel(x, valid), forest=None, leaves=None)
-    return TemplateKernel(x=x, valid=valid, dense=None, forest=forest, leaves=tree_kernels.leaves(forest, x))
+    leaves = tree_kernels.leaves(forest, x)
+    dense = None
+    if config.capacity <= config.tree_dense_max:  # the (N, N) data kernel, built once per refit (Config)
+        dense = jnp.where(valid[:, None] & valid[None, :], tree_kernels.kernel_matrix(leaves, leaves, x.dtype), 0.0)
+    return TemplateKernel(x=x, valid=valid, dense=dense, forest=forest, leaves=leaves)
 
 
 def _query_kernel(config: Config, x: jax.Array, valid: jax.Array, forest: Any, leaves: Any) -> TemplateKernel:
@@ -443,8 +468,8 @@ def _query_kernel(config: Config, x: jax.Array, valid: jax.Array, forest: Any, l
 
 def _data_sums(config: Config, kern: TemplateKernel, y: jax.Array) -> jax.Array:
     """(N, c): Σ_j w_ij valid_j y_j at the data states."""
-    if config.kernel == "gauss":
-        return jnp.matmul(kern.dense, y, precision=HIGHEST)
+    if kern.dense is not None:  # the Gaussian kernel, or the tree kernel up to Config.tree_dense_max rows
+        return jnp.matmul(kern.dense, y.astype(kern.dense.dtype), precision=HIGHEST).astype(y.dtype)
     return tree_kernels.weighted_sums(kern.leaves, kern.leaves, kern.valid, y, config.node_capacity)
 
 
@@ -454,7 +479,7 @@ def _query_weights(config: Config, kern: TemplateKernel, xq: jax.Array) -> jax.A
         k = jnp.exp(-sq_dist_matrix(xq, kern.x, jnp.ones((xq.shape[1],), xq.dtype)))
         return jnp.where(kern.valid[None, :], k, 0.0)
     lq = tree_kernels.leaves(kern.forest, xq)
-    return jnp.where(kern.valid[None, :], tree_kernels.kernel_matrix(lq, kern.leaves), 0.0)
+    return jnp.where(kern.valid[None, :], tree_kernels.kernel_matrix(lq, kern.leaves, xq.dtype), 0.0)
 
 
 def _leaf_max(config: Config, kern: TemplateKernel, query_leaves: jax.Array, y: jax.Array) -> jax.Array:
@@ -481,8 +506,9 @@ def _fit_at(
     cols = moment_columns(kern.x, y, jnp.where(kern.valid, u, 0.0))
     thr = config.bound_threshold
 
-    if config.kernel == "gauss" and at_data and kern.dense is not None:  # the stored data kernel
-        m = jnp.matmul(kern.dense, cols, precision=HIGHEST)
+    if at_data and kern.dense is not None:  # the stored data kernel
+        m = jnp.matmul(kern.dense, cols.astype(kern.dense.dtype), precision=HIGHEST).astype(cols.dtype)
+        # trees: w > thr is "shares a leaf in some tree" (w ≥ 1/M > thr, Config checks), as _leaf_max
         near = jnp.max(jnp.where(kern.dense > thr, y[None, :, 0], -jnp.inf), axis=1)
         nearest = y[:, 0]  # a data state is its own nearest sample
     elif config.kernel == "gauss":
@@ -500,7 +526,7 @@ def _fit_at(
     else:
         lq = kern.leaves if at_data else tree_kernels.leaves(kern.forest, xq)
         if xq.shape[0] <= _DENSE_TREE_QUERIES:  # a decision's query: the (Q, N) weights are cheaper than leaf tables
-            w = jnp.where(kern.valid[None, :], tree_kernels.kernel_matrix(lq, kern.leaves), 0.0)
+            w = jnp.where(kern.valid[None, :], tree_kernels.kernel_matrix(lq, kern.leaves, xq.dtype), 0.0)
             m = jnp.matmul(w, cols, precision=HIGHEST)
         else:
             m = tree_kernels.weighted_sums(lq, kern.leaves, kern.valid, cols, config.node_capacity)
@@ -763,11 +789,14 @@ def _tree_finish(config, params, model, old_v, n_bad):
 
 
 def _refit_forests(config: Config, params: Params, model: Model, y: jax.Array, seed: int) -> Any:
-    """Fit every template's trees on (x_i → y_i) on the host (scikit-learn)."""
+    """Fit every template's trees on (x_i → y_i) on the host (scikit-learn), up to
+    ``config.refit_threads`` templates side by side (the fits release the GIL; each forest's seed
+    is ``seed + p``, so the result does not depend on the thread count)."""
     x = np.asarray(jax.vmap(_coords)(params.state_metric, model.centre, model.data.s))
     yy, valid = np.asarray(y), np.asarray(model.data.valid)
-    forests = [
-        tree_kernels.fit_forest(
+
+    def one(p: int) -> Any:
+        return tree_kernels.fit_forest(
             x[p],
             yy[p],
             valid[p],
@@ -777,8 +806,12 @@ def _refit_forests(config: Config, params: Params, model: Model, y: jax.Array, s
             node_capacity=config.node_capacity,
             n_jobs=config.n_jobs,
         )
-        for p in range(x.shape[0])
-    ]
+
+    if config.refit_threads == 1:
+        forests = [one(p) for p in range(x.shape[0])]
+    else:
+        with concurrent.futures.ThreadPoolExecutor(max_workers=min(config.refit_threads, x.shape[0])) as pool:
+            forests = list(pool.map(one, range(x.shape[0])))
     return _stack(forests)
 
 
@@ -1127,14 +1160,21 @@ def cycle_batch(
     *,
     executor_config: smdp.ExecutorConfig | None = None,
     seed: int = 0,
+    threads: int | None = None,
 ) -> tuple[Learner, dict]:
     """:func:`cycle` for B trials (leading axis on ``keys`` and every leaf of ``learners``): one
-    compiled call (vmap) for the Gaussian kernel, a loop over trials for the tree kernel."""
+    compiled call (vmap) for the Gaussian kernel; for the tree kernel one host thread per trial
+    (up to ``threads``; None: B), so that one trial's scikit-learn refits (which release the GIL)
+    overlap the others' and their device steps. Each trial's result does not depend on ``threads``."""
     check_int("n_episodes", n_episodes, 1)
     if config.kernel == "gauss":
         return _cycles_gauss_batch(keys, task, library, config, params, learners, n_episodes, executor_config)
-    outs = [
-        cycle(
+    n = keys.shape[0]
+    if threads is not None:
+        check_int("threads", threads, 1)
+
+    def one(b: int) -> tuple[Learner, dict]:
+        return cycle(
             keys[b],
             task,
             library,
@@ -1145,8 +1185,12 @@ def cycle_batch(
             executor_config=executor_config,
             seed=seed + 1000 * b,
         )
-        for b in range(keys.shape[0])
-    ]
+
+    if n == 1 or threads == 1:
+        outs = [one(b) for b in range(n)]
+    else:
+        with concurrent.futures.ThreadPoolExecutor(max_workers=min(n, threads or n)) as pool:
+            outs = list(pool.map(one, range(n)))
     return jax.tree.map(lambda *xs: jnp.stack(xs), *[o[0] for o in outs]), jax.tree.map(
         lambda *xs: jnp.stack(xs), *[o[1] for o in outs]
     )

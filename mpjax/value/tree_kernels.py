@@ -464,15 +464,16 @@ def row_sums(
     return weighted_sums(query_leaves, data_leaves, valid, ones, node_capacity, trees_per_step)[:, 0]
 
 
-def kernel_matrix(query_leaves: jax.Array, data_leaves: jax.Array) -> jax.Array:
-    """The dense kernel w(s_q, s_j) (thesis Eq. 7.5) by brute force, for tests and small N.
+def kernel_matrix(query_leaves: jax.Array, data_leaves: jax.Array, dtype: Any = jnp.float32) -> jax.Array:
+    """The dense kernel w(s_q, s_j) (thesis Eq. 7.5) by leaf comparison, O(Q N M) time, O(Q N) memory.
 
     Args:
       query_leaves: (Q, M) int32 leaves of the queries.
       data_leaves: (N, M) int32 leaves of the data.
+      dtype: the result's floating dtype.
 
     Returns:
-      (Q, N) float32, the fraction of trees in which query q and sample j share a leaf.
+      (Q, N) ``dtype``, the fraction of trees in which query q and sample j share a leaf.
     """
     _, _, m = _check_leaves(query_leaves, data_leaves)
 
@@ -482,4 +483,4 @@ def kernel_matrix(query_leaves: jax.Array, data_leaves: jax.Array) -> jax.Array:
 
     count0 = jnp.zeros((query_leaves.shape[0], data_leaves.shape[0]), jnp.int32)
     count, _ = lax.scan(add_tree, count0, (query_leaves.T, data_leaves.T))  # O(Q N) memory, not O(Q N M)
-    return count.astype(jnp.float32) / m
+    return count.astype(dtype) / m

@@ -243,6 +243,8 @@ class Mode:
     tree_trials: int | None = None  # the tree kernel's trials and cycles (None: as the Gaussian's):
     tree_cycles: int | None = None  # its refits run on the host CPU (scikit-learn)
     n_jobs: int | None = None  # scikit-learn's n_jobs for the tree refits
+    refit_threads: int = 1  # templates refit side by side (host threads)
+    tree_group: int = 1  # tree trials run side by side (one host thread each), checkpointed together
     sweep_trials: int = 2  # trials per swept value (Fig. 7.3)
 
     @property
@@ -250,14 +252,15 @@ class Mode:
         return self.name != "full"
 
 
-# Full: MT-Gauss at the thesis' settings (5 trials × 20 cycles × 51 episodes: 1.3 s a cycle for all 5
-# trials on an H100, results/bench/mt-rl-timing-nvidia-h100.json); MT-Tree's scikit-learn refits take
-# 40 s a cycle per trial on that host's 16 cores (24 refit rounds of 6 forests), so the full mode's
-# swing-up parts run the Gaussian kernel (the thesis' 2-link runs used trees) and the tree kernel
-# runs in quick mode and in the balancing part.
+# Full: MT-Gauss and MT-Tree at the thesis' settings (5 trials × 20 cycles × 51 episodes). MT-Gauss:
+# 1.3 s a cycle for all 5 trials on an H100 (results/reproduce/mt-swingup/cycle-timing-nvidia-h100.json).
+# MT-Tree: its 5 trials run side by side (host threads), each refitting its 6 templates' forests in
+# parallel threads (scikit-learn, 80 trees every M_opt = 500 steps: 24 refit rounds a cycle) while the
+# optimisation steps use the stored (N, N) leaf kernel.
 FULL = Mode(
-    "full", 20, 50, 5, 1024, 12, 1000, 100, 500, 80, C2S, ("gauss",),
-    ch4.Mode("mt-full", 8, (5, 5), 150, 5, None, True, ()), 10, ("gauss",), 2, 10, -1, 2,
+    "full", 20, 50, 5, 1024, 12, 1000, 100, 500, 80, C2S, ("gauss", "tree"),
+    ch4.Mode("mt-full", 8, (5, 5), 150, 5, None, True, ()), 10, ("gauss", "tree"),
+    sweep_trials=2, refit_threads=6, tree_group=5,
 )  # fmt: skip
 QUICK = Mode(
     "quick", 5, 20, 2, 256, 8, 200, 20, 100, 20, (0.005, 0.075), ("gauss", "tree"),
@@ -279,6 +282,7 @@ def learner_config(setting: Setting, mode: Mode, kernel: str, n_min: int | None 
         n_trees=mode.n_trees,
         n_min=n_min or setting.n_min,
         n_jobs=mode.n_jobs,
+        refit_threads=mode.refit_threads,
     )
 
 
@@ -299,7 +303,8 @@ def learn(
     **task_overrides,
 ) -> dict:
     """All trials of MT-``kernel`` on ``setting``: Gaussian trials vmapped in one group, tree trials
-    one per group; each group checkpointed by runloop (resumable).
+    in groups of ``mode.tree_group`` (one host thread each); each group checkpointed by runloop
+    (resumable).
 
     Returns:
       dict with ``return`` (n, C) greedy returns, ``explore`` (n, C), ``templates`` / ``valid``
@@ -314,7 +319,9 @@ def learn(
     ec_full = smdp.ExecutorConfig(max_segments=setting.max_segments, record="full")
     tree = kernel == "tree"
     trials = trials or (mode.tree_trials if tree and mode.tree_trials else mode.trials)
-    group = 1 if tree else trials
+    group = min(mode.tree_group, trials) if tree else trials
+    if trials % group:
+        raise ValueError(f"trials={trials} must be a multiple of the tree group {group} (Mode.tree_group)")
     c = mode.tree_cycles if tree and mode.tree_cycles else mode.cycles
     k, p = setting.max_segments, lib.n_templates
     t, a, o = task.spec.horizon, task.action_dim, task.obs_dim
@@ -367,6 +374,7 @@ def learn(
         "seed": seed,
         "lam": lam,
         "n_min": n_min or setting.n_min,
+        "group": group,
         "overrides": {key: float(v) for key, v in task_overrides.items()},
         "commit": commit(),
     }
