@@ -252,15 +252,17 @@ class Mode:
         return self.name != "full"
 
 
-# Full: MT-Gauss and MT-Tree at the thesis' settings (5 trials × 20 cycles × 51 episodes). MT-Gauss:
-# 1.3 s a cycle for all 5 trials on an H100 (results/reproduce/mt-swingup/cycle-timing-nvidia-h100.json).
-# MT-Tree: its 5 trials run side by side (host threads), each refitting its 6 templates' forests in
-# parallel threads (scikit-learn, 80 trees every M_opt = 500 steps: 24 refit rounds a cycle) while the
-# optimisation steps use the stored (N, N) leaf kernel.
+# Full: MT-Gauss at the thesis' settings (5 trials × 20 cycles × 51 episodes: 1.3 s a cycle for all 5
+# trials on an H100, results/reproduce/mt-swingup/cycle-timing-nvidia-h100.json). MT-Tree on the
+# 1-link task: 2 trials × 10 cycles (side by side in host threads; its 6 templates' forests refit in
+# parallel threads), because scikit-learn's per-tree Python overhead holds the GIL: one trial-cycle
+# costs 24 refit rounds × 6 forests × 80 trees ≈ 8 s of host time whatever the device (55 s a cycle
+# on 2 CPU cores in all), so 5 × 20 × 3 trial-cycles do not fit a device call. The 2-link swing-up
+# runs MT-Gauss only (the thesis used trees there).
 FULL = Mode(
     "full", 20, 50, 5, 1024, 12, 1000, 100, 500, 80, C2S, ("gauss", "tree"),
-    ch4.Mode("mt-full", 8, (5, 5), 150, 5, None, True, ()), 10, ("gauss", "tree"),
-    sweep_trials=2, refit_threads=6, tree_group=5,
+    ch4.Mode("mt-full", 8, (5, 5), 150, 5, None, True, ()), 10, ("gauss",), 2, 10,
+    sweep_trials=2, refit_threads=6, tree_group=2,
 )  # fmt: skip
 QUICK = Mode(
     "quick", 5, 20, 2, 256, 8, 200, 20, 100, 20, (0.005, 0.075), ("gauss", "tree"),
@@ -417,9 +419,10 @@ def best(curve: dict) -> float:
     return float(np.mean(np.max(curve["return"], axis=1)))
 
 
-def mean_curve(curve: dict) -> float:
-    """Trial mean of the greedy return averaged over the cycles (area under the learning curve)."""
-    return float(np.mean(curve["return"]))
+def mean_curve(curve: dict, cycles: int | None = None) -> float:
+    """Trial mean of the greedy return averaged over the (first ``cycles``) cycles (area under the
+    learning curve)."""
+    return float(np.mean(curve["return"][:, :cycles]))
 
 
 def return_at(curve: dict, episodes: float) -> float:
@@ -523,11 +526,12 @@ def _swingup_results(mode: Mode, curves: dict) -> dict:
     }
     r["final_vs_flat"] = {c2: {"MT": max(best(curves[(c2, f"MT-{k}")]) for k in mode.kernels),
                                "flat": best(curves[(c2, "flat")])} for c2 in mode.c2s}  # fmt: skip
-    if "tree" in mode.kernels and "gauss" in mode.kernels:
-        r["efficiency"] = {
-            c2: {"tree": mean_curve(curves[(c2, "MT-tree")]), "gauss": mean_curve(curves[(c2, "MT-gauss")])}
-            for c2 in mode.c2s
-        }
+    if "tree" in mode.kernels and "gauss" in mode.kernels:  # over the cycles both ran (full: tree 10, Gauss 20)
+        r["efficiency"] = {}
+        for c2 in mode.c2s:
+            tree, gauss = curves[(c2, "MT-tree")], curves[(c2, "MT-gauss")]
+            n = min(tree["return"].shape[1], gauss["return"].shape[1])
+            r["efficiency"][c2] = {"tree": mean_curve(tree, n), "gauss": mean_curve(gauss, n)}
     k0 = "MT-tree" if "tree" in mode.kernels else f"MT-{mode.kernels[0]}"
     r["peaks"] = {str(c2): final_peaks(curves[(c2, k0)]) for c2 in mode.c2s}
     return r
@@ -618,7 +622,7 @@ CLAIMS = {
         ),
         _above_everywhere(
             "fig7.2-tree-efficient",
-            "the tree kernel is more sample-efficient than the Gaussian (mean greedy reward over the cycles)",
+            "the tree kernel is more sample-efficient than the Gaussian (mean greedy reward over the cycles both ran)",
             "tree > Gauss",
             "efficiency",
             "tree",
