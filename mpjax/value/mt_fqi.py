@@ -97,6 +97,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import dataclasses
+import warnings
 from functools import partial
 from typing import Any
 
@@ -788,6 +789,18 @@ def _tree_finish(config, params, model, old_v, n_bad):
     return done, _iteration_metrics(config, params, old, model, kerns, n_bad)
 
 
+_THREAD_WARNING_SILENCED = False
+
+
+def _silence_sklearn_thread_warning() -> None:
+    """scikit-learn warns once per tree that its ``delayed`` runs outside its ``Parallel`` when a
+    forest is fit from a worker thread (its config is then the thread's default, which is ours)."""
+    global _THREAD_WARNING_SILENCED
+    if not _THREAD_WARNING_SILENCED:
+        warnings.filterwarnings("ignore", message=r"`sklearn\.utils\.parallel\.delayed`", category=UserWarning)
+        _THREAD_WARNING_SILENCED = True
+
+
 def _refit_forests(config: Config, params: Params, model: Model, y: jax.Array, seed: int) -> Any:
     """Fit every template's trees on (x_i → y_i) on the host (scikit-learn), up to
     ``config.refit_threads`` templates side by side (the fits release the GIL; each forest's seed
@@ -810,6 +823,7 @@ def _refit_forests(config: Config, params: Params, model: Model, y: jax.Array, s
     if config.refit_threads == 1:
         forests = [one(p) for p in range(x.shape[0])]
     else:
+        _silence_sklearn_thread_warning()
         with concurrent.futures.ThreadPoolExecutor(max_workers=min(config.refit_threads, x.shape[0])) as pool:
             forests = list(pool.map(one, range(x.shape[0])))
     return _stack(forests)
@@ -1189,6 +1203,7 @@ def cycle_batch(
     if n == 1 or threads == 1:
         outs = [one(b) for b in range(n)]
     else:
+        _silence_sklearn_thread_warning()
         with concurrent.futures.ThreadPoolExecutor(max_workers=min(n, threads or n)) as pool:
             outs = list(pool.map(one, range(n)))
     return jax.tree.map(lambda *xs: jnp.stack(xs), *[o[0] for o in outs]), jax.tree.map(

@@ -55,10 +55,26 @@ trial's best; the greedy curves swing by up to 300 between cycles, so the max of
 lower for both methods); the kernel budget in quick mode (20 trees on 256 samples per template make
 MT-Tree far worse than MT-Gauss there). λ is not (Fig. 7.3: within 1 % over [0.005, 0.1]).
 
-Budgets: full mode is a GPU run (``scripts/gpu_bench.sh reproduce=mt-swingup:300``: 135 s on an H100);
+Budgets: full mode is a GPU run (``scripts/gpu_bench.sh reproduce=mt-swingup:555``; MT-Gauss and flat
+LAWER took 135 s on an H100 for the 1-link part, 115 s for the 2-link part). MT-Tree's cost is on the
+host: scikit-learn fits 80 small trees per template every M_opt = 500 steps, and its per-tree Python
+overhead holds the GIL (≈ 8 s of host time per trial-cycle, 55 s a cycle on 2 CPU cores with the
+optimisation steps), so the full mode runs MT-Tree with 2 trials × 10 cycles on the 1-link task only.
+Its trials can run on the CPU beforehand (``learn`` is resumable per trial group; run directories are
+named by the code id, ``MPJAX_COMMIT`` on both machines) and be carried to the device run.
 ``--quick`` runs each part in about 3 min or less on 2 CPU cores (few cycles, small buffers,
 N_opt = 200, 20 trees, one MT-Tree trial; measured on the quiet 2-core CPU: mt-swingup 145 s (194 s
 with two MT-Tree trials), mt-swingup2 153 s, mt-balance2 60 s), most of it compilation.
+
+Why the 2-link swing-up misses (full, H100, 7fa5b14: MT-Gauss −859, flat −1002, thesis −15.6 / −28.7):
+the library can swing the arm up — CMA-ES over the parameters of the fixed sequence m0 m3 m4 m5
+inside the learner's boxes reaches −298 (best of 4 seeds × 19 200 episodes; the seeds' bests spread
+from −298 to −516; ``scripts/mt_template_optimum.py``, ``results/reproduce/mt-swingup2/template-optimum.json``),
+and free open-loop torques −242 (``tasks/double_pendulum.py``). Even that search is seed-dependent
+(the region is narrow: with torque limits of 0.51 of the gravity torques, our choice where the text
+gives none, a swing-up needs a well-timed swing out and back), and the learner's 1020 episodes
+(trial-mean greedy return between −1320 and −1060 over the 20 cycles) do not find it. Not measured:
+larger torque limits, and MT-Tree in full (the thesis' kernel there).
 """
 
 from __future__ import annotations
