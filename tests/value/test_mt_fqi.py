@@ -232,12 +232,15 @@ def test_tree_fit_with_the_stored_leaf_kernel_equals_segment_sums_and_threads_ch
     cfg = mt_fqi.Config(capacity=24, n_fqi=2, n_opt=6, m_opt=3, kernel="tree", n_trees=4, n_min=3)
     dense = mt_fqi.fit(cfg, par, lib, data, seed=1)  # capacity ≤ tree_dense_max: the (N, N) leaf kernel
     sums = mt_fqi.fit(dataclasses.replace(cfg, tree_dense_max=16), par, lib, data, seed=1)  # per-tree sums
-    threaded = mt_fqi.fit(dataclasses.replace(cfg, refit_threads=3), par, lib, data, seed=1)
     scale = float(np.max(np.abs(np.asarray(dense.q))))
     for name in ("q", "v", "u", "u_exp"):
         tol = 1e-4 * (scale if name in ("q", "v") else 1.0)  # targets and values scale with Q̃; u ∈ [0, 1]
         np.testing.assert_allclose(getattr(sums, name), getattr(dense, name), atol=tol, err_msg=name)
-        np.testing.assert_array_equal(getattr(threaded, name), getattr(dense, name), err_msg=name)
+    # the refits of 3 templates side by side (host threads) give the same forests as one by one
+    one = mt_fqi._refit_forests(cfg, par, dense, dense.v, seed=5)
+    threaded = mt_fqi._refit_forests(dataclasses.replace(cfg, refit_threads=3), par, dense, dense.v, seed=5)
+    for a, b in zip(jax.tree.leaves(one), jax.tree.leaves(threaded), strict=True):
+        np.testing.assert_array_equal(a, b)
 
 
 # ---------------------------------------------------------------------------------------------
