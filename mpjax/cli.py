@@ -221,9 +221,12 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
             print(f"{name:24s} {exp.description}  [{exp.source}]")
         return 0 if args.list else 2
     exp = experiments.get(args.name)
+    from mpjax.host.bench import commit
+
+    rev = commit()  # the code that runs: HEAD may move while a long reproduction runs
     t0 = time.perf_counter()
     result = exp.run(ExperimentArgs(quick=args.quick, trials=args.trials, seed=args.seed))
-    folder, markdown = rep.write(result, args.out, time.perf_counter() - t0)
+    folder, markdown = rep.write(result, args.out, time.perf_counter() - t0, rev=rev)
     print(markdown)
     print(f"written to {folder}/")
     return 0

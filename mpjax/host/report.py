@@ -38,14 +38,17 @@ class Report:
     data: dict[str, Any] = dataclasses.field(default_factory=dict)
 
 
-def write(report: Report, out_dir: str | os.PathLike, wall_time_s: float) -> tuple[Path, str]:
-    """Write results.json, report.md and the figures; returns (directory, markdown)."""
+def write(report: Report, out_dir: str | os.PathLike, wall_time_s: float, rev: str | None = None) -> tuple[Path, str]:
+    """Write results.json, report.md and the figures; returns (directory, markdown).
+
+    ``rev``: the commit of the code that ran, read when the run started (default: read now — a
+    long run's working tree may have moved on by the time it ends)."""
     folder = Path(out_dir) / report.experiment
     folder.mkdir(parents=True, exist_ok=True)
     for name, fig in report.figures.items():
         fig.savefig(folder / f"{name}.png", dpi=110, bbox_inches="tight")
     claims = [c.to_json() for c in report.claims]
-    dev, vers, rev = device(), versions(), commit()
+    dev, vers, rev = device(), versions(), commit() if rev is None else rev
     results = {
         "experiment": report.experiment,
         "quick": report.quick,
