@@ -179,7 +179,7 @@ class Config:
         (built once per refit by leaf comparison): the optimisation's two kernel products per
         step are then two matrix products instead of 2 M per-tree segment sums (on one H100 the
         M sequential segment sums of N_opt steps were most of a learning cycle; on 2 CPU cores
-        N = 1024 steps are 2.6x faster). Above it (memory P N² floats) the segment sums.
+        N = 1024 steps are 2.9x faster). Above it (memory P N² floats) the segment sums.
     """
 
     capacity: int = 1024
@@ -771,14 +771,19 @@ def _tree_value(config, params, model, q, u):
 
 
 @partial(jax.jit, static_argnums=(0,))
-def _tree_steps(config, params, model, q, v, u):
+def _tree_chunk(config, params, model, q, u):
+    """V at the current trees, M_opt steps of §7.6 on u, and V again (one kernel build)."""
     kerns = _kernels(config, params, model)
     etas = jnp.stack([jnp.ones((), q.dtype), params.eta_exp.astype(q.dtype)])
+
+    def value(uu):
+        return jax.vmap(lambda k, qq, w: value_at(config, k, k.x, qq, w, params.ridge, True))(kerns, q, uu)
+
+    v = value(u[..., 0])
     u = jax.vmap(lambda k, qq, vv, uu: ascent_steps(config, k, qq, vv, uu, etas, params.lam, config.m_opt))(
         kerns, q, v, u
     )
-    v = jax.vmap(lambda k, qq, uu: value_at(config, k, k.x, qq, uu, params.ridge, True))(kerns, q, u[..., 0])
-    return u, v
+    return u, value(u[..., 0])
 
 
 @partial(jax.jit, static_argnums=(0,))
@@ -801,6 +806,15 @@ def _silence_sklearn_thread_warning() -> None:
         _THREAD_WARNING_SILENCED = True
 
 
+def _thread_map(fn, n: int, threads: int | None) -> list:
+    """[fn(0), …, fn(n − 1)], on up to ``threads`` host threads (None: n; 1: in turn, no pool)."""
+    if n == 1 or threads == 1:
+        return [fn(i) for i in range(n)]
+    _silence_sklearn_thread_warning()
+    with concurrent.futures.ThreadPoolExecutor(max_workers=min(n, threads or n)) as pool:
+        return list(pool.map(fn, range(n)))
+
+
 def _refit_forests(config: Config, params: Params, model: Model, y: jax.Array, seed: int) -> Any:
     """Fit every template's trees on (x_i → y_i) on the host (scikit-learn), up to
     ``config.refit_threads`` templates side by side (the fits release the GIL; each forest's seed
@@ -820,13 +834,7 @@ def _refit_forests(config: Config, params: Params, model: Model, y: jax.Array, s
             n_jobs=config.n_jobs,
         )
 
-    if config.refit_threads == 1:
-        forests = [one(p) for p in range(x.shape[0])]
-    else:
-        _silence_sklearn_thread_warning()
-        with concurrent.futures.ThreadPoolExecutor(max_workers=min(config.refit_threads, x.shape[0])) as pool:
-            forests = list(pool.map(one, range(x.shape[0])))
-    return _stack(forests)
+    return _stack(_thread_map(one, x.shape[0], config.refit_threads))
 
 
 def _fit_tree(config: Config, params: Params, library: TemplateLibrary, data: Transitions, seed: int) -> Model:
@@ -840,14 +848,14 @@ def _fit_tree(config: Config, params: Params, library: TemplateLibrary, data: Tr
             u = _tree_initial_weights(config, params, model)
         else:
             u = jnp.stack([model.u, model.u_exp], axis=-1)
-        v = _tree_value(config, params, model, q, u[..., 0])
+        if k > 0:  # the first refit's targets: V of the last trees at this iteration's Q̃
+            v = _tree_value(config, params, model, q, u[..., 0])
         for c in range(config.n_chunks):
             if c > 0 or k > 0:  # re-fit the trees on the current V (every M_opt steps)
                 model = dataclasses.replace(
                     model, forest=_refit_forests(config, params, model, v, seed + 7919 * (k * config.n_chunks + c))
                 )
-                v = _tree_value(config, params, model, q, u[..., 0])
-            u, v = _tree_steps(config, params, model, q, v, u)
+            u, v = _tree_chunk(config, params, model, q, u)
         old_v = model.v
         model = dataclasses.replace(model, q=q, u=u[..., 0], u_exp=u[..., 1], v=v)
         model, metrics = _tree_finish(config, params, model, old_v, n_bad)
@@ -1200,12 +1208,7 @@ def cycle_batch(
             seed=seed + 1000 * b,
         )
 
-    if n == 1 or threads == 1:
-        outs = [one(b) for b in range(n)]
-    else:
-        _silence_sklearn_thread_warning()
-        with concurrent.futures.ThreadPoolExecutor(max_workers=min(n, threads or n)) as pool:
-            outs = list(pool.map(one, range(n)))
+    outs = _thread_map(one, n, threads)
     return jax.tree.map(lambda *xs: jnp.stack(xs), *[o[0] for o in outs]), jax.tree.map(
         lambda *xs: jnp.stack(xs), *[o[1] for o in outs]
     )
