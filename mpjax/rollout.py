@@ -293,6 +293,10 @@ def _advance(
     ``stop`` (() bool or None): the policy ends the episode before this step. Returns (carry
     with the task's part updated — the policy state is the caller's — and an :class:`_Outcome`).
     """
+    # an ended episode's step is computed and thrown away; a non-finite action there (from a policy
+    # that went NaN) would make it NaN again at every step, which costs a vmapped batch dearly
+    # (MJX's solver runs to its iteration limit in every lane while one lane does not converge)
+    action = jnp.where(carry.done & ~jnp.isfinite(action), jnp.zeros_like(action), action)
     action = jnp.clip(action, task.action_low, task.action_high).astype(task.action_low.dtype)
     next_state, reward, terminated = task.step(env_key, carry.state, action)
 

@@ -240,6 +240,8 @@ class MjxConfig:
       observe: which of ``qpos``, ``qvel``, ``sensordata``, ``site_xpos`` the observation
         concatenates (mirror tasks use their analytic task's observation instead).
       dtype: ``"float32"`` or ``"float64"``.
+      timestep: the model's physics step (s), kept here so that ``dt`` is a Python float under
+        ``jit`` (the model's own ``opt.timestep`` is traced there); 0 reads it from the model.
     """
 
     name: str = "mjx-task"
@@ -247,6 +249,7 @@ class MjxConfig:
     frame_skip: int = 1
     observe: tuple[str, ...] = ("qpos", "qvel")
     dtype: str = "float32"
+    timestep: float = 0.0
 
     def validate(self) -> None:
         if not isinstance(self.horizon, int) or self.horizon < 1:
@@ -312,7 +315,8 @@ class MjxTask(TaskBase):
 
     @property
     def dt(self) -> float:
-        return float(self.model.opt.timestep) * self.config.frame_skip
+        step = self.config.timestep if self.config.timestep > 0 else float(self.model.opt.timestep)
+        return step * self.config.frame_skip
 
     @property
     def dtype(self) -> DTypeLike:
@@ -389,10 +393,17 @@ def make_mjx_task(
     **fields: Any,
 ) -> MjxTask:
     """Build an MJX task from an MJCF file or string; actions are bounded by ``ctrlrange``."""
-    config = MjxConfig(name=name, horizon=horizon, frame_skip=frame_skip, observe=tuple(observe), dtype=dtype)
+    mj_model = load_mjcf(source)
+    config = MjxConfig(
+        name=name,
+        horizon=horizon,
+        frame_skip=frame_skip,
+        observe=tuple(observe),
+        dtype=dtype,
+        timestep=float(mj_model.opt.timestep),
+    )
     config.validate()
     jdtype = resolve_dtype(dtype)
-    mj_model = load_mjcf(source)
     low, high = _ctrl_bounds(mj_model)
     return cls(
         config=config,
