@@ -785,7 +785,7 @@ def observe(key: jax.Array, model: SceneEdgels, object_pose: ArrayLike, params: 
 
 
 def perturb_pose(
-    key: jax.Array, pose: ArrayLike, pos_std: float = POSE_POS_STD, rot_std: float = POSE_ROT_STD
+    key: jax.Array, pose: ArrayLike, pos_std: ArrayLike = POSE_POS_STD, rot_std: ArrayLike = POSE_ROT_STD
 ) -> jax.Array:
     """A pose estimate: the true ``pose`` (7,) with position noise x + ε, ε ~ N(0, pos_std² I₃), and
     rotation noise R' = exp([ω]×) R, ω ~ N(0, rot_std² I₃) (a small rotation about the world axes

@@ -37,6 +37,12 @@ that flexes about an axis parallel to the palm, and only the motion plane matter
 
   w_i = exp(−v_x²/σ_x² − v_y²/σ_y² − v_z²/σ_z²),  φ = ½ atan2(Σ w_i sin 2θ_i, Σ w_i cos 2θ_i),
   θ_i = atan2(e_iy, e_ix) (the spec's wrap-free form of the paper's mean of arctan(e_y/e_x)),
+  written as the principal axis of the orientation tensor T = Σ_i w_i ℓ_i² û_i û_iᵀ + W_⊥ C / tr C
+  (ℓ_i = ‖e_i,xy‖ the in-plane length of e_i, û_i = e_i,xy / ℓ_i, W_⊥ = Σ_i w_i (1 − ℓ_i²), C the
+  w-weighted covariance of the in-plane positions): for edgels in the finger's plane (ℓ_i = 1)
+  this is exactly the doubled-angle mean; **chosen** for edges that cross the plane (a box's top
+  and bottom edges seen by a finger that wraps them): their in-plane direction is noise, so they
+  give their weight to the line through their positions instead,
   p̃_y = Σ_i w_i (v_iy − tan φ v_ix) / Σ_i w_i (the paper's formula), i.e. the line
   y − tan φ x = p̃_y; written as n·p = c with n = (−sin φ, cos φ), c = n·v̄ (v̄ the weighted
   mean), which stays finite for vertical lines. The finger's flex θ puts the fingertip on that
@@ -301,12 +307,16 @@ class FingerGeometry:
 
 @config_dataclass
 class PreshapeConfig:
-    """Constants of the contact line (spec §4 [P]): ``sigma`` (σ_x, σ_y, σ_z) m, the edgels'
-    weight lengths in the finger frame; ``min_weight``: Σ w_i below it keeps the demonstrated
-    preshape; ``grid`` flex samples of the crossing scan and ``bisections`` refinement steps."""
+    """Constants of the contact line: ``sigma`` (σ_x, σ_y, σ_z) m, the edgels' weight lengths in
+    the finger frame (**chosen**: 8 cm in the finger's plane, about the reach of a 12.6 cm finger
+    that bends, and 1.2 cm across it, the finger's half-width plus noise; the spec's [P] 4/4/1.5 cm
+    weighs out the lower edges of a box a finger wraps); ``min_weight``: Σ w_i below it keeps the
+    demonstrated preshape, as does a line ``coherence`` below ``min_coherence``; ``grid`` flex
+    samples of the crossing scan and ``bisections`` refinement steps."""
 
-    sigma: tuple[float, float, float] = (0.04, 0.04, 0.015)
+    sigma: tuple[float, float, float] = (0.08, 0.08, 0.012)
     min_weight: float = 1e-3
+    min_coherence: float = 0.5
     grid: int = 64
     bisections: int = 30
 
@@ -316,6 +326,7 @@ class PreshapeConfig:
         for k, s in enumerate(self.sigma):
             check_float(f"PreshapeConfig.sigma[{k}]", s, 0.0)
         check_float("PreshapeConfig.min_weight", self.min_weight, 0.0)
+        check_interval("PreshapeConfig.min_coherence", self.min_coherence, 0.0, 1.0, low_open=False)
         check_int("PreshapeConfig.grid", self.grid, 2)
         check_int("PreshapeConfig.bisections", self.bisections, 0)
 
@@ -324,19 +335,31 @@ def contact_line(config: PreshapeConfig, v: jax.Array, e: jax.Array, valid: jax.
     """The local contact line from the edgels (E, 3) in the finger frame.
 
     Returns:
-      (φ (), p̃_y (), n (2,), c (), total weight ()): the line y − tan φ x = p̃_y (the paper's
-      p̃_y; inf where the line is vertical) as n·(x, y) = c (finite always).
+      (φ (), p̃_y (), n (2,), c (), total weight (), coherence ()): the line y − tan φ x = p̃_y
+      (the paper's p̃_y; inf where the line is vertical) as n·(x, y) = c (finite always), and how
+      well one direction dominates the orientation tensor ((λ₁ − λ₂)/(λ₁ + λ₂) ∈ [0, 1]).
     """
     sig = jnp.asarray(config.sigma, v.dtype)
     w = jnp.where(valid, jnp.exp(-jnp.sum((v / sig[None, :]) ** 2, axis=1)), 0.0)
     total = jnp.sum(w)
     safe = jnp.where(total > 0, total, 1.0)
-    theta = jnp.arctan2(e[:, 1], e[:, 0])
-    phi = 0.5 * jnp.arctan2(jnp.sum(w * jnp.sin(2 * theta)), jnp.sum(w * jnp.cos(2 * theta)))
+    # the orientation tensor (module docstring): ℓ² û ûᵀ = e_xy e_xyᵀ, so T_xx − T_yy and 2 T_xy
+    # of the direction part are Σ w (e_x² − e_y²) and Σ w 2 e_x e_y (ℓ² cos 2θ, ℓ² sin 2θ)
+    mean = jnp.sum(w[:, None] * v[:, :2], axis=0) / safe
+    d = v[:, :2] - mean[None, :]
+    cov = (w[:, None, None] * d[:, :, None] * d[:, None, :]).sum(axis=0) / safe
+    trace = jnp.trace(cov)
+    across = jnp.sum(w * (1.0 - jnp.minimum(e[:, 0] ** 2 + e[:, 1] ** 2, 1.0)))
+    spread = jnp.where(trace > 0, across / jnp.where(trace > 0, trace, 1.0), 0.0) * cov
+    cos2 = jnp.sum(w * (e[:, 0] ** 2 - e[:, 1] ** 2)) + spread[0, 0] - spread[1, 1]
+    sin2 = jnp.sum(w * 2.0 * e[:, 0] * e[:, 1]) + 2.0 * spread[0, 1]
+    phi = 0.5 * jnp.arctan2(sin2, cos2)
     p_y = jnp.sum(w * (v[:, 1] - jnp.tan(phi) * v[:, 0])) / safe
     n = jnp.stack([-jnp.sin(phi), jnp.cos(phi)])
-    mean = jnp.sum(w[:, None] * v[:, :2], axis=0) / safe
-    return phi, p_y, n, jnp.dot(n, mean), total
+    # coherence = (λ₁ − λ₂)/(λ₁ + λ₂) of T: 1 for edgels along one line, ≈ 0 where no direction dominates
+    weight = jnp.sum(w * jnp.minimum(e[:, 0] ** 2 + e[:, 1] ** 2, 1.0)) + jnp.where(trace > 0, across, 0.0)
+    coherence = jnp.hypot(cos2, sin2) / jnp.where(weight > 0, weight, 1.0)
+    return phi, p_y, n, jnp.dot(n, mean), total, coherence
 
 
 def preshape_flex(
@@ -350,14 +373,16 @@ def preshape_flex(
 
     Returns:
       (flex (), used_line () bool): the first crossing of the line when the finger closes from 0,
-      or ``demo_flex`` where Σ w_i < ``min_weight`` or no crossing lies in [0, max_flex].
+      or ``demo_flex`` where Σ w_i < ``min_weight``, the line's coherence < ``min_coherence`` (no
+      direction dominates: a single visible edge crossing the finger's plane, say) or no crossing
+      lies in [0, max_flex].
     """
-    _, _, n, c, total = contact_line(config, v, e, valid)
+    _, _, n, c, total, coherence = contact_line(config, v, e, valid)
     grid = jnp.linspace(0.0, finger.max_flex, config.grid, dtype=v.dtype)
     side = finger.tip(grid) @ n - c  # (G,)
     crosses = jnp.sign(side[1:]) != jnp.sign(side[:-1])
     k = jnp.argmax(crosses)
-    found = jnp.any(crosses) & (total >= config.min_weight)
+    found = jnp.any(crosses) & (total >= config.min_weight) & (coherence >= config.min_coherence)
 
     def bisect(_, lohi):
         lo, hi = lohi
@@ -372,7 +397,7 @@ def preshape_flex(
 def to_frame(origin: jax.Array, rotation: jax.Array, points: jax.Array) -> jax.Array:
     """World points (…, 3) into the frame with world ``origin`` (3,) and axes ``rotation`` (3, 3)
     (columns): Rᵀ(p − o)."""
-    return (points - origin) @ rotation
+    return (points - jnp.reshape(origin, (1,) * (jnp.ndim(points) - 1) + (3,))) @ rotation
 
 
 def directions_to_frame(rotation: jax.Array, directions: jax.Array) -> jax.Array:

@@ -86,7 +86,8 @@ def test_contact_line_is_the_papers_formula_and_the_preshape_puts_the_tip_on_it(
     config = R.PreshapeConfig()
     phi, b = 0.3, 0.06  # the line y = tan(φ) x + b in the finger frame, near the fingertip's path
     v, e, valid = _edge([0.0, b, 0.0], [math.cos(phi), math.sin(phi), 0.0], n=9, spacing=0.008)
-    got_phi, p_y, n, c, _ = R.contact_line(config, v, e, valid)
+    got_phi, p_y, n, c, _, coherence = R.contact_line(config, v, e, valid)
+    assert float(coherence) > 0.99  # one straight edge
     assert float(got_phi) == pytest.approx(phi, abs=1e-5)
     w = np.exp(-np.sum((np.asarray(v) / np.asarray(config.sigma)) ** 2, axis=1))
     vv, slope = np.asarray(v), np.tan(np.arctan2(e[:, 1], e[:, 0])).mean()

@@ -1,0 +1,199 @@
+"""The reactive grasp controller (mpjax.grasping.controller) on the MJX grasp task (tasks.grasp_task).
+
+One compiled rollout serves the MJX tests: four attempts over two cluttered box scenes (a designed
+grasp, the same grasp 10 cm to the side, the designed grasp's counterfactual, the designed grasp in
+the other scene), run twice with the same program: once as is, once with a NaN in the second
+attempt's detractor gain.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mpjax import rollout
+from mpjax.grasping import controller as C
+from mpjax.grasping import edges, reactive
+from mpjax.primitives import dmp
+from tasks import grasp_scene, grasp_task
+
+pytestmark = pytest.mark.xdist_group("mjx-grasp")
+
+
+@pytest.fixture(scope="module")
+def box():
+    scenes = [grasp_scene.make_scene("box", seed=s) for s in (0, 1)]
+    config = grasp_task.controller_config(scenes[0])
+    params = grasp_task.default_params(config)
+    # no noise: the test grasps must not depend on a lucky draw (the noise has tests of its own)
+    zero = jnp.zeros((), params.pose_pos_std.dtype)
+    params = dataclasses.replace(
+        params,
+        pose_pos_std=zero,
+        pose_rot_std=zero,
+        edgels=dataclasses.replace(params.edgels, pos_std=np.float32(0.0), dir_std=np.float32(0.0)),
+    )
+    which = np.array([0, 0, 0, 1])
+    task, task_axes, scene_edgels = grasp_task.scene_batch(scenes, config, which)
+    task = dataclasses.replace(task, placement_pos=zero, placement_yaw=zero)
+    policy = C.ReactiveGrasp(config)
+    p, r = grasp_task.designed_grasp("box", 0)
+    pos = np.stack([p, p + np.array([0.0, 0.10, 0.0]), p, p])
+    rot = np.stack([r] * 4)
+    flags = np.array([1.0, 1.0, 0.0, 1.0])
+    keys = jax.random.split(jax.random.PRNGKey(3), 4).at[2].set(jax.random.split(jax.random.PRNGKey(3), 4)[0])
+    batch = grasp_task.attempts(scene_edgels, pos, rot, flags)
+    out, traj = grasp_task.run(keys, task, policy, params, batch, task_axes=task_axes)
+    compiled = rollout._rollout_many._cache_size()
+    # attempt 1's detractor gain turns NaN: its commands, then its physics go non-finite, and the
+    # others must not notice
+    bad = dataclasses.replace(batch, reactive=batch.reactive.at[1].set(jnp.nan))
+    out_bad, traj_bad = grasp_task.run(keys, task, policy, params, bad, task_axes=task_axes)
+    return {
+        "config": config,
+        "out": out,
+        "traj": traj,
+        "out_bad": out_bad,
+        "traj_bad": traj_bad,
+        "new_programs": rollout._rollout_many._cache_size() - compiled,
+    }
+
+
+def test_a_designed_box_grasp_lifts_the_box_and_one_10_cm_away_gets_nothing(box):
+    out = box["out"]
+    assert bool(out.finished[0]) and bool(out.success[0])
+    assert float(out.reward[0]) > 0.5
+    assert float(out.rise[0]) > 0.05 and int(out.fingers_on_object[0]) >= 2
+    assert float(out.reward[1]) == 0.0 and not bool(out.success[1])
+    assert bool(jnp.all(out.feasible))
+    assert not bool(out.object_contact[0])  # the fingers did not touch the box before closing
+    assert bool(jnp.any(out.used_line[0]))  # some preshape came from the box's edges
+
+
+def test_the_counterfactual_keeps_the_demonstrated_preshape(box):
+    out = box["out"]
+    demo_goal = np.asarray(grasp_task.demonstration(box["config"]).goal[3:])
+    assert np.allclose(np.asarray(out.preshape[2]), demo_goal)
+    assert not bool(jnp.any(out.used_line[2]))
+    # same key, same placement: the reactive and counterfactual attempts start alike
+    ps = box["traj"].policy_state
+    assert float(ps.object_z0[0]) == float(ps.object_z0[2])
+
+
+def test_one_compiled_program_serves_a_batch_of_scenes_and_a_nan_attempt_stays_alone(box):
+    out, bad, traj_bad = box["out"], box["out_bad"], box["traj_bad"]
+    assert bool(traj_bad.nonfinite[1]) and not bool(jnp.any(traj_bad.nonfinite[jnp.array([0, 2, 3])]))
+    assert float(bad.reward[1]) == 0.0 and not bool(bad.finished[1]) and bool(out.finished[1])
+    keep = np.array([0, 2, 3])
+    for name in ("reward", "rise", "finger_motion", "clutter_steps"):
+        np.testing.assert_array_equal(np.asarray(getattr(out, name))[keep], np.asarray(getattr(bad, name))[keep])
+    assert bool(jnp.isfinite(out.reward[3]))
+    assert box["new_programs"] == 0  # new attempts in the same scenes: no new program
+
+
+# -- no MJX below -------------------------------------------------------------------------------
+
+
+def test_euler_angles_round_trip_and_follow_the_previous_command():
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        e = jnp.asarray([rng.uniform(-math.pi, math.pi), rng.uniform(-1.4, 1.4), rng.uniform(-math.pi, math.pi)])
+        r = C.euler_to_matrix(e)
+        assert np.allclose(np.asarray(r @ r.T), np.eye(3), atol=1e-5)
+        assert np.allclose(np.asarray(C.euler_to_matrix(C.matrix_to_euler(r))), np.asarray(r), atol=1e-5)
+    near = jnp.asarray([3.1, 0.0, 0.0])
+    turned = C.matrix_to_euler(C.euler_to_matrix(jnp.asarray([-3.1, 0.0, 0.0])), near=near)
+    assert float(turned[0]) == pytest.approx(2 * math.pi - 3.1, abs=1e-4)  # no jump of 2π
+
+
+def test_feasibility_and_the_scene_config():
+    scene = grasp_scene.make_scene("box", seed=0)
+    config = grasp_task.controller_config(scene)
+    policy = C.ReactiveGrasp(config)
+    eye = jnp.eye(3)
+    assert bool(policy.feasible(jnp.asarray([0.0, 0.0, 0.2]), eye))
+    assert not bool(policy.feasible(jnp.asarray([0.0, 0.0, 0.7]), eye))  # above the base's z range
+    assert not bool(policy.feasible(jnp.asarray([0.0, 0.0, 0.2]), C.euler_to_matrix(jnp.asarray([0.0, 1.56, 0.0]))))
+    assert not bool(policy.feasible(jnp.asarray([jnp.nan, 0.0, 0.2]), eye))  # a NaN grasp is not executed
+    assert config.horizon * config.dt >= config.duration
+    task = grasp_task.make_task(scene, config)
+    assert task.dt == pytest.approx(config.dt) and task.action_dim == config.actuators.nu
+
+
+def test_the_finger_frames_put_the_preshape_tip_where_mujoco_puts_it():
+    import mujoco
+
+    scene = grasp_scene.make_scene("box", seed=0, n_clutter=0)
+    config = grasp_task.controller_config(scene)
+    policy = C.ReactiveGrasp(config)
+    m, ids = scene.mj_model, scene.ids
+    d = mujoco.MjData(m)
+    flex = 0.9
+    d.qpos[list(ids.flex_qpos)] = flex
+    d.qpos[list(ids.distal_qpos)] = flex / 3
+    mujoco.mj_forward(m, d)
+    pos = np.asarray(d.qpos[list(ids.hand_qpos[:3])])
+    origins, frames = policy._finger_frames(jnp.asarray(pos), jnp.eye(3))
+    tip_f = config.finger.tip(jnp.asarray(flex))  # (x_f, y_f)
+    for k in range(3):
+        expect = np.asarray(origins[k] + frames[k][:, 0] * tip_f[0] + frames[k][:, 1] * tip_f[1])
+        assert np.allclose(expect, d.site_xpos[ids.tip_sites[k]], atol=1e-6)
+
+
+def test_the_committed_demonstration_is_the_generators_and_the_dmp_reaches_its_goal_with_detractors():
+    demo = grasp_task.load_demonstration()
+    assert np.allclose(demo, grasp_task.synthetic_demonstration(), atol=1e-7)
+    scene = grasp_scene.make_scene("box", seed=0, n_clutter=0)
+    config = grasp_task.controller_config(scene)
+    params = grasp_task.default_params(config)
+    cfg = config.dmp
+    goal = jnp.asarray([0.0, 0.0, 0.0, 1.0, 1.0, 1.0])
+    y0 = jnp.asarray([0.3, -0.1, 0.05, 0.3, 0.3, 0.3])
+    amp = reactive.robust_amplitude(goal, y0, params.demo.goal, params.demo.y0, config.eta)
+    p = dataclasses.replace(params.demo, y0=y0, goal=goal, amplitude=amp, yd0=jnp.zeros(6), tau=jnp.asarray(config.tau))
+    v = jnp.asarray([[0.15, -0.05, 0.05]])  # one edge near the path
+    e = jnp.asarray([[0.0, 0.0, 1.0]])
+
+    def path(on):
+        def body(state, _):
+            x = dmp.phase(cfg, config.tau, state.t)
+            push = reactive.reach_detractor(state.y[:3], v, e, jnp.ones(1, bool), params.detractor, jnp.eye(3))
+            s_h = reactive.strength(cfg, params.reach_strength, x)
+            return dmp.step(cfg, p, state, on * jnp.concatenate([s_h * push, jnp.zeros(3)])), state.y
+
+        steps = round((config.tau + 3.0) / config.dt)
+        return jax.lax.scan(body, dmp.initial_state(cfg, p), None, length=steps)
+
+    (_, free_path), (pushed, pushed_path) = path(0.0), path(1.0)
+    assert float(jnp.max(jnp.abs(pushed_path - free_path))) > 5e-3  # the detractor deflects the reach
+    assert np.allclose(np.asarray(pushed.y), np.asarray(goal), atol=2e-3)  # and the goal is still reached
+
+
+@pytest.mark.parametrize(
+    ("make", "match"),
+    [
+        (lambda: grasp_task.designed_grasp("cup"), "object"),
+        (lambda: grasp_task.designed_grasp("box", 7), "index"),
+        (lambda: grasp_task.controller_config(grasp_scene.make_scene("box", seed=0), eta=1.5), "eta"),
+        (lambda: grasp_task.controller_config(grasp_scene.make_scene("box", seed=0), tau=-1.0), "tau"),
+        (lambda: grasp_task.attempts(None, np.zeros((2, 3)), np.zeros((3, 3, 3))), "positions"),
+        (lambda: grasp_task.scene_batch([], None, [0]), "scenes"),
+        (lambda: grasp_task.scene_batch([grasp_scene.make_scene("box", seed=0)], None, [1]), "which"),
+        (lambda: grasp_task.load_demonstration(grasp_task.DEMO_PATH.with_name("missing.csv")), "path"),
+    ],
+)
+def test_bad_input_raises_value_error_naming_the_argument(make, match):
+    with pytest.raises(ValueError, match=match):
+        make()
+
+
+def test_edges_reach_the_controller_state_shapes():
+    scene = grasp_scene.make_scene("box", seed=0, n_clutter=0)
+    se = edges.scene_model(scene)
+    batch = grasp_task.attempts(se, np.zeros((2, 3)), np.stack([np.eye(3)] * 2))
+    assert batch.scene.owner.shape == (2, se.owner.shape[0]) and batch.reactive.shape == (2,)
