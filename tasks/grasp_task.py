@@ -296,6 +296,28 @@ def designed_grasp(object: str, index: int = 0) -> tuple[np.ndarray, np.ndarray]
     return np.asarray(p, np.float64), r
 
 
+def perturbed_grasps(
+    seed: int, object: str, n: int, pos_std: float = 0.02, rot_std: float = math.radians(15.0)
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """n grasps drawn around the designed ones (spec §8.1 item 6: 1–3 cm, 10–20°): a designed
+    grasp uniformly, its position + N(0, pos_std² I₃), its orientation turned by exp([ω]×),
+    ω ~ N(0, rot_std² I₃) (about the hand's own axes).
+
+    Returns:
+      (positions (n, 3), rotations (n, 3, 3), which designed grasp (n,)), NumPy, object frame.
+    """
+    grasp_scene._check_object(object)
+    if not isinstance(n, int) or n < 1:
+        raise ValueError(f"n={n!r}: allowed is an integer ≥ 1")
+    rng = np.random.default_rng(seed)
+    designed = DESIGNED_GRASPS[object]
+    which = rng.integers(0, len(designed), n)
+    pos = np.stack([np.asarray(designed[k][0]) for k in which]) + rng.normal(0.0, pos_std, (n, 3))
+    turn = Rotation.from_rotvec(rng.normal(0.0, rot_std, (n, 3))).as_matrix()
+    rot = np.einsum("nij,njk->nik", np.stack([designed[k][1] for k in which]), turn)
+    return pos, rot, which
+
+
 # ---------------------------------------------------------------------------------------------
 # Running attempts
 
@@ -379,12 +401,15 @@ def run(
     *,
     record: str = "summary",
     task_axes: Any = None,
+    params_batched: bool = False,
 ) -> tuple[controller.GraspOutcome, Any]:
     """Run B attempts in one compiled call (:func:`mpjax.rollout.rollout_batch`, the controller
     as a stateful policy). ``keys`` (B,): an attempt's placement and perception noise; the same
-    key with ``reactive = 0`` is its counterfactual. Returns (outcome, trajectory)."""
+    key with ``reactive = 0`` is its counterfactual; ``params_batched``: ``params`` carries a
+    leading (B,) axis (one set of constants per attempt, e.g. a sweep of the detractor gains).
+    Returns (outcome, trajectory)."""
     traj = engine.rollout_batch(
-        keys, task, policy, (params, batch), params_batched=(False, True), record=record, task_axes=task_axes
+        keys, task, policy, (params, batch), params_batched=(params_batched, True), record=record, task_axes=task_axes
     )
     return controller.outcome(policy.config, traj.policy_state, ~traj.nonfinite), traj
 
@@ -400,6 +425,7 @@ __all__ = [
     "designed_grasp",
     "load_demonstration",
     "make_task",
+    "perturbed_grasps",
     "run",
     "scene_batch",
     "synthetic_demonstration",

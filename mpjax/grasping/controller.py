@@ -52,9 +52,12 @@ pose and the outcome says ``feasible = False``, reward 0.
 * the detractors act on the *measured* hand: the reach field on four hand points, the palm
   centre and the three fingertips (the paper's end effector is one point; a hand's fingertips
   reach 12 cm past its palm, and clutter meets them first), their task-frame pushes summed; the
-  finger field on each measured fingertip. The finger field and the preshape see the object's
-  edgels only (the paper's scene representation knows which ECVDs are the object's projected
-  model); the reach field sees every edgel (object, clutter, support).
+  finger field on each measured fingertip. The preshape and the finger field's *opening* part
+  see the object's edgels only (the paper's scene representation knows which ECVDs are the
+  object's projected model); the reach field sees every edgel (object, clutter, support); the
+  scene's edgels (clutter, support) drive the fingers *closed* near them, gated by s_h + s_f
+  (the paper's optional "similar potential can drive the hand closed near ECVDs belonging to
+  the scene", §3.5), so that open fingers fold past the clutter.
 * τ = 2 s (the spec's [P] is 3 s; a DMP is time-scalable, and the issue's budget is an attempt of
   ≈ 4 s simulated), ``settle`` 0.2 s after τ before closing.
 * the spread is fixed at 0 (two fingers opposite one, spec §8.2 item 12).
@@ -501,10 +504,21 @@ class ReactiveGrasp:
 
         push = jax.vmap(reach)(points).sum(axis=0)
         obj = e.valid & (e.source == edges.OBJECT)
-        opening = jax.vmap(lambda p: reactive.finger_detractor(p, e.positions, e.directions, obj, cp.detractor))(tips)
+        scene = e.valid & (e.source != edges.OBJECT)
+
+        def finger_field(mask, det):
+            return jax.vmap(lambda p: reactive.finger_detractor(p, e.positions, e.directions, mask, det))(tips)
+
+        closing = dataclasses.replace(
+            cp.detractor, finger_scale=cp.detractor.scene_finger_scale, finger_length=cp.detractor.scene_finger_length
+        )
+
         s_h = reactive.strength(cfg.dmp, cp.reach_strength, x)
         s_f = reactive.strength(cfg.dmp, cp.finger_strength, x)
-        coupling = at.reactive * jnp.concatenate([s_h * push, -s_f * opening])
+        # the object's edges open the fingers (late, s_f); the scene's (clutter, support) close them
+        # while the hand passes (s_h + s_f: the whole approach, and still 0 at the end)
+        flex_acc = (s_h + s_f) * finger_field(scene, closing) - s_f * finger_field(obj, cp.detractor)
+        coupling = at.reactive * jnp.concatenate([s_h * push, flex_acc])
         motion = dmp.step(cfg.dmp, st.motion_params, st.motion, coupling)
         u = _minimum_jerk(motion.t / (cfg.orient_end * cfg.tau))
         rot = st.start_rot @ _exp_so3(u * _log_so3(st.start_rot.T @ st.goal_rot))

@@ -194,6 +194,11 @@ class DetractorParams:
       reach_scale: ϱ, m²/s², the reach detractor's scale (its force is ϱ d σ_d⁻² e^{…}: at the
         peak, d = σ_d, an acceleration of ϱ e^{−½}/σ_d).
       reach_length: σ_d, m (default 0.03).
+      scene_finger_scale, scene_finger_length: ρ and σ_c² (a length) of the finger field of the
+        *scene's* edges (clutter, support), which closes the fingers near them (the paper's
+        optional "similar potential", §3.5; **chosen** defaults 40 rad/s² and 0.03 m: a hand
+        passing clutter at 20 cm/s has ~0.1 s to fold its fingers, so the field reaches further
+        than the object's).
     """
 
     relevance: jax.Array
@@ -201,6 +206,8 @@ class DetractorParams:
     finger_length: jax.Array
     reach_scale: jax.Array
     reach_length: jax.Array
+    scene_finger_scale: jax.Array
+    scene_finger_length: jax.Array
 
 
 def default_detractor_params(
@@ -209,6 +216,8 @@ def default_detractor_params(
     finger_length: float = 0.01,
     reach_scale: float = 0.05,
     reach_length: float = 0.03,
+    scene_finger_scale: float = 40.0,
+    scene_finger_length: float = 0.03,
     dtype=None,
 ) -> DetractorParams:
     """:class:`DetractorParams` from scalars (the spec's [P] values; ϱ = 0.05 m²/s² is ours).
@@ -221,6 +230,8 @@ def default_detractor_params(
     check_float("finger_length", finger_length, 0.0)
     check_float("reach_scale", reach_scale, 0.0, low_open=False)
     check_float("reach_length", reach_length, 0.0)
+    check_float("scene_finger_scale", scene_finger_scale, 0.0, low_open=False)
+    check_float("scene_finger_length", scene_finger_length, 0.0)
     dtype = jnp.result_type(float) if dtype is None else dtype
     return DetractorParams(
         relevance=jnp.full((3,), relevance, dtype),
@@ -228,6 +239,8 @@ def default_detractor_params(
         finger_length=jnp.asarray(finger_length, dtype),
         reach_scale=jnp.asarray(reach_scale, dtype),
         reach_length=jnp.asarray(reach_length, dtype),
+        scene_finger_scale=jnp.asarray(scene_finger_scale, dtype),
+        scene_finger_length=jnp.asarray(scene_finger_length, dtype),
     )
 
 

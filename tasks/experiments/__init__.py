@@ -43,6 +43,7 @@ def load_all() -> Registry[Experiment]:
     from tasks.experiments import (  # noqa: F401
         balance_push,
         cgb_bandit,
+        grasp_clutter,
         lawer,
         mt_rl,
         pmp_balance4,

@@ -197,3 +197,27 @@ def test_edges_reach_the_controller_state_shapes():
     se = edges.scene_model(scene)
     batch = grasp_task.attempts(se, np.zeros((2, 3)), np.stack([np.eye(3)] * 2))
     assert batch.scene.owner.shape == (2, se.owner.shape[0]) and batch.reactive.shape == (2,)
+
+
+def test_perturbed_grasps_scatter_around_the_designed_ones():
+    pos, rot, which = grasp_task.perturbed_grasps(0, "can", 50)
+    assert pos.shape == (50, 3) and rot.shape == (50, 3, 3) and set(which) <= {0, 1}
+    assert np.allclose(np.einsum("nij,nkj->nik", rot, rot), np.eye(3), atol=1e-9)
+    designed = np.stack([grasp_task.designed_grasp("can", int(k))[0] for k in which])
+    assert 0.01 < float(np.std(pos - designed)) < 0.03  # the 2 cm spread
+    with pytest.raises(ValueError, match="n="):
+        grasp_task.perturbed_grasps(0, "can", 0)
+
+
+def test_fig10_preshape_cases_adapt_the_flex():
+    from tasks.experiments import grasp_clutter
+
+    scene = grasp_scene.make_scene("box", seed=0, n_clutter=0)
+    study = grasp_clutter.preshape_study(grasp_task.controller_config(scene))
+    cases = study["cases"]
+    assert set(cases) == {"A flat", "B slanted", "C handle", "D arched handle", "E knob", "F extreme point"}
+    assert cases["B slanted"]["used_line"] and cases["F extreme point"]["used_line"]
+    assert study["flex_range"] > 0.3  # different geometries, different preshapes
+    # the extreme point is hooked with a nearly stretched finger, the flat face with a bent one
+    assert cases["F extreme point"]["flex"] < cases["A flat"]["flex"]
+    assert cases["F extreme point"]["tip_to_surface"] < 0.02

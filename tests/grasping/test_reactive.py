@@ -115,6 +115,8 @@ def test_contact_line_is_the_papers_formula_and_the_preshape_puts_the_tip_on_it(
         (lambda: R.PreshapeConfig(sigma=(0.04, 0.04)), "sigma"),
         (lambda: R.PreshapeConfig(grid=1), "grid"),
         (lambda: R.default_detractor_params(reach_length=-1.0), "reach_length"),
+        (lambda: R.default_detractor_params(scene_finger_length=0.0), "scene_finger_length"),
+        (lambda: R.PreshapeConfig(min_coherence=1.5), "min_coherence"),
         (lambda: R.fit_strength(CFG, R.REACH_PROFILE, n_points=1), "n_points"),
     ],
 )

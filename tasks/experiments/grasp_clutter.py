@@ -1,0 +1,362 @@
+"""Reproduction ``grasp-clutter``: Kroemer et al. (2010) Sec. 4.2.2, the reactive controller in clutter.
+
+Grasp attempts with the reactive DMP controller (:mod:`mpjax.grasping.controller`) in cluttered
+MJX scenes (:mod:`tasks.grasp_scene`, 3–6 static boxes and cylinders 5–15 cm from the object),
+each paired with its counterfactual: the same attempt (same scene, start, grasp, placement and
+perception noise) without detractors and with the demonstrated, unpreshaped finger goals.
+
+Claims (seed Sec. 4.2.2; spec §6.2, §7 item 6):
+
+* "the hand only came into contact with the clutter in an estimated 8.3% of the grasp attempts"
+  with the reactive controller, against "85.4%" without it, "a factor of ten";
+* "The fingers always opened sufficiently to accept the object without colliding with it":
+  no finger–object contact before the closing;
+* Fig. 10: the preshape adapts to flat, slanted, handle, arched-handle, knob and extreme-point
+  geometries and "consistently placed the fingers close enough to the object" — one finger's
+  contact-line preshape against six synthetic edgel sets in its frame (:func:`preshape_cases`;
+  no physics), the flex goals' spread and the largest fingertip–surface distance (≤ 2.5 cm).
+
+**Chosen** (the texts are silent; spec §8.4 item 20): an attempt "contacts the clutter" when
+any hand geom touches any clutter geom during the reach (stage 0, the approach; the closing and
+lift are not the approach); the counterfactual re-runs the approach from the same start
+(the spec's first variant) rather than reversing along the approach axis after the grasp.
+Grasps: perturbed designed grasps (:func:`tasks.grasp_task.perturbed_grasps`, 2 cm and 15° per
+axis around 1–2 hand-designed poses per object), the learner's demonstration region, in S
+scenes (clutter seeds) per object. Bands: the contact rates within ±10 percentage points (the
+paper's are estimates from 325 real attempts, whose clutter layouts we do not know), the factor
+within ±50 % (its rates' small base makes it volatile), finger–object contacts at most 2 %.
+
+``--quick``: the box, 2 scenes × 4 grasps (8 pairs); full: the three objects, 20 scenes × 10
+grasps each (600 pairs, 1200 attempts); ``--trials N`` sets the scenes per object.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mpjax.grasping import controller, reactive
+from mpjax.host.claims import AtLeast, AtMost, ClaimSpec, Within, evaluate, table
+from mpjax.host.report import Report
+from tasks import grasp_scene, grasp_task
+from tasks.experiments import Experiment, ExperimentArgs, register
+
+NAME = "grasp-clutter"
+PAPER = {"reactive": 0.083, "counterfactual": 0.854}
+PAPER["factor"] = PAPER["counterfactual"] / PAPER["reactive"]
+CHUNK = 512  # attempts per compiled call (memory on a CPU)
+
+CLAIMS = table(
+    ClaimSpec(
+        "sec4.2.2-reactive-contacts",
+        "hand–clutter contact rate during the approach, reactive controller",
+        PAPER["reactive"],
+        Within(abs=0.10),
+        ours=("all", "reactive_clutter"),
+    ),
+    ClaimSpec(
+        "sec4.2.2-counterfactual-contacts",
+        "hand–clutter contact rate, the same approach without detractors and preshape",
+        PAPER["counterfactual"],
+        Within(abs=0.10),
+        ours=("all", "counterfactual_clutter"),
+    ),
+    ClaimSpec(
+        "sec4.2.2-factor",
+        "the reactive controller cuts clutter contacts by a factor of ≈ 10 (85.4 / 8.3)",
+        PAPER["factor"],
+        Within(rel=0.5),
+        ours=("all", "factor"),
+    ),
+    ClaimSpec(
+        "sec4.2.2-fingers-open",
+        "finger–object contacts before the closing (reactive), share of attempts",
+        "none (“always opened sufficiently”)",
+        AtMost(0.02),
+        ours=("all", "reactive_object_contact"),
+    ),
+    ClaimSpec(
+        "fig10-preshape-adapts",
+        "the preshape adapts to the geometry: spread of the flex goals over the six Fig. 10 cases (rad)",
+        "adapts visibly",
+        AtLeast(0.3),
+        ours=("preshape", "flex_range"),
+    ),
+    ClaimSpec(
+        "fig10-tips-near-surface",
+        "the preshaped fingertip ends near the surface in every Fig. 10 case: largest tip–edgel distance (m)",
+        "“close enough to the object for a controlled grasp”",
+        AtMost(0.025),
+        ours=("preshape", "max_tip_to_surface"),
+    ),
+)
+
+
+def _slice_task(task, task_axes, sl: slice):
+    """The task with its per-attempt fields (``task_axes`` 0) cut to ``sl``."""
+    leaves, treedef = jax.tree.flatten(task)
+    axes = jax.tree.leaves(task_axes, is_leaf=lambda x: x is None)
+    return jax.tree.unflatten(treedef, [x[sl] if a == 0 else x for x, a in zip(leaves, axes, strict=True)])
+
+
+def _object_study(obj: str, n_scenes: int, n_grasps: int, seed: int) -> dict:
+    """Pairs of attempts (reactive, counterfactual) over ``n_scenes`` × ``n_grasps`` for one object."""
+    scenes = [grasp_scene.make_scene(obj, seed=seed * 1000 + s) for s in range(n_scenes)]
+    config = grasp_task.controller_config(scenes[0])
+    params = grasp_task.default_params(config)
+    policy = controller.ReactiveGrasp(config)
+    pos, rot, _ = grasp_task.perturbed_grasps(seed, obj, n_scenes * n_grasps)
+    which = np.repeat(np.arange(n_scenes), n_grasps)
+    n = len(which)
+    keys = jax.random.split(jax.random.PRNGKey(seed), n)
+    # each pair: attempt i (reactive) and n + i (its counterfactual), same scene and key
+    both = np.concatenate([which, which])
+    task, task_axes, scene_edgels = grasp_task.scene_batch(scenes, config, both)
+    flags = np.concatenate([np.ones(n), np.zeros(n)])
+    batch = grasp_task.attempts(scene_edgels, np.concatenate([pos, pos]), np.concatenate([rot, rot]), flags)
+    all_keys = jnp.concatenate([keys, keys])
+    t0 = time.perf_counter()
+    parts = []
+    for start in range(0, 2 * n, CHUNK):
+        sl = slice(start, min(start + CHUNK, 2 * n))
+        chunk_task = _slice_task(task, task_axes, sl)
+        out, _ = grasp_task.run(
+            all_keys[sl], chunk_task, policy, params, jax.tree.map(lambda x: x[sl], batch), task_axes=task_axes
+        )
+        parts.append(jax.tree.map(np.asarray, out))
+    wall = time.perf_counter() - t0
+    out = jax.tree.map(lambda *xs: np.concatenate(xs), *parts)
+    react, cf = (jax.tree.map(lambda x, s=s: x[s], out) for s in (slice(0, n), slice(n, 2 * n)))
+    rate_r, rate_c = float(np.mean(react.clutter_contact)), float(np.mean(cf.clutter_contact))
+    return {
+        "pairs": n,
+        "scenes": n_scenes,
+        "reactive_clutter": rate_r,
+        "counterfactual_clutter": rate_c,
+        "factor": rate_c / rate_r if rate_r > 0 else float("inf"),
+        "reactive_object_contact": float(np.mean(react.object_contact)),
+        "counterfactual_object_contact": float(np.mean(cf.object_contact)),
+        "reactive_clutter_steps": float(np.mean(react.clutter_steps)),
+        "counterfactual_clutter_steps": float(np.mean(cf.clutter_steps)),
+        "reactive_success": float(np.mean(react.success)),
+        "counterfactual_success": float(np.mean(cf.success)),
+        "reactive_reward": float(np.mean(react.reward)),
+        "counterfactual_reward": float(np.mean(cf.reward)),
+        "preshape_from_line": float(np.mean(react.used_line)),
+        "feasible": float(np.mean(react.feasible)),
+        "unfinished": int(np.sum(~out.finished & out.feasible)),
+        "wall_s": wall,
+        "attempts_per_s": 2 * n / wall,
+    }
+
+
+# ---------------------------------------------------------------------------------------------
+# Fig. 10: the preshape of one finger against six geometries (no physics: the contact line alone)
+
+
+def _edge(a, b, n: int = 8, z=(0.0,)) -> tuple[np.ndarray, np.ndarray]:
+    """Edgels along the segment a → b (finger frame), repeated at the z offsets given."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    t = (np.arange(n) + 0.5) / n
+    pts = a[None, :] + t[:, None] * (b - a)[None, :]
+    d = (b - a) / np.linalg.norm(b - a)
+    pts = np.concatenate([pts + np.array([0.0, 0.0, dz]) for dz in z])
+    return pts, np.broadcast_to(d, pts.shape).copy()
+
+
+def _arc(center, radius, a0, a1, plane: str = "xy", n: int = 12) -> tuple[np.ndarray, np.ndarray]:
+    phi = np.linspace(a0, a1, n)
+    c, s_ = np.cos(phi), np.sin(phi)
+    zero = np.zeros_like(phi)
+    if plane == "xy":
+        pts = np.stack([center[0] + radius * c, center[1] + radius * s_, zero + center[2]], 1)
+        tan = np.stack([-s_, c, zero], 1)
+    else:  # "yz": a circle in the plane across the finger at depth center[0]
+        pts = np.stack([zero + center[0], center[1] + radius * c, center[2] + radius * s_], 1)
+        tan = np.stack([zero, -s_, c], 1)
+    return pts, tan
+
+
+def preshape_cases() -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Fig. 10's six geometries as edgels in a finger's frame (x_f depth along the approach, y_f
+    outwards, z_f across the finger's plane; metres). The finger's knuckle is the origin; its tip
+    sweeps from (0.04, 0.11) at flex 0 down and inwards."""
+    across = (-0.01, 0.0, 0.01)
+    flat = _edge([0.04, -0.005, 0.0], [0.13, -0.005, 0.0], z=across)
+    slant = _edge([0.04, 0.055, 0.0], [0.13, 0.003, 0.0], z=across)
+    handle = tuple(
+        np.concatenate(p)
+        for p in zip(
+            _edge([0.10, 0.013, -0.02], [0.10, 0.013, 0.02], 4),
+            _edge([0.10, -0.013, -0.02], [0.10, -0.013, 0.02], 4),
+            _edge([0.087, 0.0, -0.02], [0.087, 0.0, 0.02], 4),
+            strict=True,
+        )
+    )
+    arch = _arc((0.11, 0.0, 0.0), 0.035, math.pi / 2, 3 * math.pi / 2)
+    knob = tuple(
+        np.concatenate(p)
+        for p in zip(
+            _arc((0.07, 0.0, 0.0), 0.025, 0.0, 2 * math.pi, "yz", 24),
+            _arc((0.085, 0.0, 0.0), 0.025, 0.0, 2 * math.pi, "yz", 24),
+            strict=True,
+        )
+    )
+    extreme = _edge([0.02, 0.09, 0.0], [0.07, 0.09, 0.0], 6, z=across)
+    return {
+        "A flat": flat,
+        "B slanted": slant,
+        "C handle": handle,
+        "D arched handle": arch,
+        "E knob": knob,
+        "F extreme point": extreme,
+    }
+
+
+def preshape_study(config: controller.ControllerConfig) -> dict:
+    """The preshape of each Fig. 10 case: flex, whether a line was used, the tip's distance to the
+    nearest edgel (in the finger's plane) after the preshape and after the clearance."""
+    out = {}
+    for name, (v, e) in preshape_cases().items():
+        vv, ee = jnp.asarray(v, jnp.float32), jnp.asarray(e, jnp.float32)
+        valid = jnp.ones(vv.shape[0], bool)
+        flex, used = reactive.preshape_flex(config.preshape, config.finger, vv, ee, valid, jnp.asarray(0.8))
+        _, _, n, c, _, coherence = reactive.contact_line(config.preshape, vv, ee, valid)
+        goal = max(float(flex) - config.clearance, 0.0) if bool(used) else float(flex)
+        tip = np.asarray(config.finger.tip(jnp.asarray(goal)))
+        out[name] = {
+            "flex": goal,
+            "line_flex": float(flex),
+            "used_line": bool(used),
+            "coherence": float(coherence),
+            "line": (np.asarray(n).tolist(), float(c)),
+            "tip": tip.tolist(),
+            "tip_to_surface": float(np.min(np.linalg.norm(v[:, :2] - tip[None, :], axis=1))),
+        }
+    flexes = [d["flex"] for d in out.values()]
+    return {
+        "cases": out,
+        "flex_range": float(max(flexes) - min(flexes)),
+        "max_tip_to_surface": max(d["tip_to_surface"] for d in out.values()),
+    }
+
+
+def _preshape_figure(config: controller.ControllerConfig, study: dict):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 3, figsize=(9, 6), sharex=True, sharey=True)
+    for ax, (name, (v, _)) in zip(axes.ravel(), preshape_cases().items(), strict=True):
+        d = study["cases"][name]
+        ax.scatter(v[:, 1], v[:, 0], s=8, c="C1", label="edgels (projected)")
+        for flex, style, label in ((d["flex"], "-", "preshape"), (0.0, ":", "flex 0")):
+            a1, a2 = flex, flex * (1 + config.finger.coupling) + config.finger.bend
+            knee = (config.finger.proximal * math.sin(a1), config.finger.proximal * math.cos(a1))
+            tip = (knee[0] + config.finger.distal * math.sin(a2), knee[1] + config.finger.distal * math.cos(a2))
+            ax.plot(
+                [0, knee[1], tip[1]], [0, knee[0], tip[0]], style, color="C0", lw=2 if style == "-" else 1, label=label
+            )
+        (nx, ny), c = d["line"]  # n·(x, y) = c: through c·n along (−n_y, n_x)
+        t = np.array([-0.3, 0.3])
+        ax.plot(c * ny + t * nx, c * nx - t * ny, "--", color="0.5", lw=1, label="contact line")
+        ax.set_title(f"{name}: flex {d['flex']:.2f}" + ("" if d["used_line"] else " (demo)"), fontsize=9)
+        ax.set_xlim(-0.07, 0.14)
+        ax.set_ylim(0.16, -0.01)
+        ax.set_aspect("equal")
+    for ax in axes[-1]:
+        ax.set_xlabel("y_f (outwards), m")
+    for ax in axes[:, 0]:
+        ax.set_ylabel("x_f (along the approach), m")
+    axes[0, 0].legend(fontsize=7, loc="lower left")
+    fig.tight_layout()
+    return fig
+
+
+def run(args: ExperimentArgs) -> Report:
+    quick = args.quick
+    objects = ("box",) if quick else grasp_scene.OBJECTS
+    n_scenes = args.trials or (2 if quick else 20)
+    n_grasps = 4 if quick else 10
+    data: dict = {"objects": {}, "device": jax.devices()[0].device_kind}
+    for obj in objects:
+        data["objects"][obj] = _object_study(obj, n_scenes, n_grasps, args.seed)
+    per = data["objects"].values()
+    pairs = sum(d["pairs"] for d in per)
+
+    def pooled(key: str) -> float:
+        return sum(d[key] * d["pairs"] for d in per) / pairs
+
+    skip = ("pairs", "scenes", "factor", "unfinished", "wall_s", "attempts_per_s")
+    pool = {k: pooled(k) for k in next(iter(per)) if k not in skip}
+    rate = pool["reactive_clutter"]
+    pool["factor"] = pool["counterfactual_clutter"] / rate if rate > 0 else float("inf")
+    pool["pairs"] = pairs
+    data["all"] = pool
+    config = grasp_task.controller_config(grasp_scene.make_scene("box", seed=0, n_clutter=0))
+    data["preshape"] = preshape_study(config)
+    return Report(
+        experiment=NAME,
+        quick=quick,
+        claims=evaluate(CLAIMS, data),
+        summary_md=_summary(data, quick),
+        figures={"clutter_contacts": _figure(data), "fig10_preshapes": _preshape_figure(config, data["preshape"])},
+        data=data,
+    )
+
+
+def _summary(data: dict, quick: bool) -> str:
+    lines = [
+        f"Mode `{'quick' if quick else 'full'}`: {data['all']['pairs']} pairs of attempts (reactive, counterfactual) "
+        f"on {data['device']}.",
+        "",
+        "| object | pairs | clutter contact, reactive | without (counterfactual) | factor "
+        "| finger–object before closing | lifted (reactive / without) | mean reward (reactive / without) "
+        "| preshape from a line | attempts/s |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for obj, d in data["objects"].items():
+        lines.append(
+            f"| {obj} | {d['pairs']} | {d['reactive_clutter']:.1%} | {d['counterfactual_clutter']:.1%} "
+            f"| {d['factor']:.1f} "
+            f"| {d['reactive_object_contact']:.1%} | {d['reactive_success']:.0%} / {d['counterfactual_success']:.0%} "
+            f"| {d['reactive_reward']:.2f} / {d['counterfactual_reward']:.2f} | {d['preshape_from_line']:.0%} "
+            f"| {d['attempts_per_s']:.2f} |"
+        )
+    return "\n".join(lines)
+
+
+def _figure(data: dict):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    objs = list(data["objects"])
+    x = np.arange(len(objs))
+    fig, ax = plt.subplots(figsize=(5.5, 3.5))
+    r = [data["objects"][o]["reactive_clutter"] for o in objs]
+    c = [data["objects"][o]["counterfactual_clutter"] for o in objs]
+    ax.bar(x - 0.2, r, 0.4, label="reactive controller")
+    ax.bar(x + 0.2, c, 0.4, label="without detractors, preshape")
+    ax.axhline(PAPER["reactive"], color="C0", ls="--", lw=1, label="paper 8.3 %")
+    ax.axhline(PAPER["counterfactual"], color="C1", ls="--", lw=1, label="paper 85.4 %")
+    ax.set(xticks=x, xticklabels=objs, ylabel="attempts with a hand–clutter contact", ylim=(0, 1))
+    ax.legend(fontsize=8, loc="upper left")
+    fig.tight_layout()
+    return fig
+
+
+register(
+    Experiment(
+        name=NAME,
+        description="reactive grasp controller in clutter: contact rates with and without it (Sec. 4.2.2)",
+        run=run,
+        source="Kroemer et al. 2010 Sec. 4.2.2",
+    )
+)
