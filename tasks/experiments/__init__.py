@@ -44,6 +44,7 @@ def load_all() -> Registry[Experiment]:
         balance_push,
         cgb_bandit,
         grasp_clutter,
+        grasp_learning,
         lawer,
         mt_rl,
         pmp_balance4,

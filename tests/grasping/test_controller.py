@@ -221,3 +221,21 @@ def test_fig10_preshape_cases_adapt_the_flex():
     # the extreme point is hooked with a nearly stretched finger, the flat face with a bent one
     assert cases["F extreme point"]["flex"] < cases["A flat"]["flex"]
     assert cases["F extreme point"]["tip_to_surface"] < 0.02
+
+
+def test_grasp_learning_box_actions_and_convergence_trials():
+    from tasks.experiments import grasp_learning as L
+
+    low, high = L._box("box")
+    p, r = grasp_task.designed_grasp("box", 1)
+    act = L._actions(p[None], r[None], grasp_task.designed_grasp("box", 0)[1], low, high)
+    assert act.shape == (1, 6) and np.all(act >= low) and np.all(act <= high)
+    assert abs(float(act[0, 5])) == pytest.approx(math.pi / 2, abs=1e-4)  # the yaw of the second grasp
+    flags = np.array([[False, True, True], [False, False, False]])
+    np.testing.assert_array_equal(L._first(flags), [2, 4])  # a run that never converges counts as T + 1
+    data = {
+        "objects": {k: {"converge_trial_mean": v} for k, v in (("box", 10.0), ("can", 12.0), ("paddle", 30.0))},
+        "all": {"runs": 6, "demo_reward": 0.2, "converged_share": 1.0},
+    }
+    claims = {c.id: c.passed for c in L.evaluate(L.CLAIMS, data)}
+    assert all(claims.values())

@@ -1,0 +1,346 @@
+"""Reproduction ``grasp-learning``: Kroemer et al. (2010) Sec. 4.2.2, Fig. 12 — CGB learns 6-D grasps
+executed by the reactive controller in cluttered MJX scenes.
+
+A learning run (one seed: one clutter layout, one set of demonstrations) of one object: the D
+demonstrated grasps (7 box, 10 can, 25 paddle; perturbed designed grasps,
+:func:`tasks.grasp_task.perturbed_grasps`) are executed first and seed the GP (Algorithm 1's
+initial points, spec §2.6), the kernel widths W are fitted on them by ML-II (the paper's "W was
+optimised on them"), then T trials of CGB (55 paddle, 40 can and box): ask the best local maximum
+of the merit, execute it with the reactive controller (a fresh placement and perception noise
+per trial), tell the reward. All seeds of an object run side by side: the demonstrations as D
+batched calls, the T trials as **one** ``lax.scan`` whose body is ``vmap(ask)``, the batched MJX
+rollout of the S attempts, ``vmap(tell)``.
+
+Claims (seed Sec. 4.2.2, Fig. 12; spec §6.2, §7 item 5): low expected reward for the initial
+(demonstrated) grasps, then convergence "in all of the trials", within 40 (box, can) and 55
+(paddle) trials; "the watering can and box experiments converged faster than the paddle
+experiments". Ablations the paper does not have: the same runs without the reactive controller
+(no detractors, demonstrated preshape) and with random sampling around the demonstrations
+instead of CGB.
+
+**Chosen** (the texts are silent):
+
+* the action is the grasp pose (p, ω) in the object frame (:mod:`mpjax.grasping.pose`), ω about
+  the first designed grasp's orientation; the box: the object's bounding box inflated by 5 cm,
+  and upwards by 15 cm more (p is the palm's centre, which sits ~10 cm above where the fingers
+  close), |ω_i| ≤ π/2 (spec §8.1.5);
+* W: ML-II (Adam, 200 steps) on each run's demonstrations, σ_a = 0.75 kept, ℓ_pos clipped to
+  [1, 10] cm and ℓ_rot to [0.1, 1] rad (spec §4 [P]), σ_s² fitted in [10⁻⁴, 0.1];
+* the expected reward of trial t is the GP mean μ(x*) at the chosen grasp (spec §7 item 5);
+  a run converges at the first trial whose choice meets CGB's criterion μ(x*) > the merit of
+  every other local maximum (:func:`mpjax.grasping.cgb.converged`), else it counts as T + 1;
+* random sampling: a demonstration drawn uniformly, plus N(0, diag(W)²) (clipped to the box).
+
+``--quick``: the box, 2 seeds, 4 trials (plus its 7 demonstrations); full: the three objects,
+10 seeds each (``--trials N`` seeds), the paper's trial counts, both ablations.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mpjax.grasping import cgb, controller, pose
+from mpjax.host.claims import AtMost, ClaimSpec, Holds, Ordering, evaluate, table
+from mpjax.host.report import Report
+from mpjax.regression import gp as gp_lib
+from tasks import grasp_scene, grasp_task
+from tasks.experiments import Experiment, ExperimentArgs, register
+
+NAME = "grasp-learning"
+DEMOS = {"box": 7, "can": 10, "paddle": 25}  # seed Sec. 4.2.1
+TRIALS = {"box": 40, "can": 40, "paddle": 55}
+PAPER_RUNS = {"paddle": 3, "can": 2, "box": 2}
+# object bounding boxes in the object frame (low, high), from tasks.grasp_scene's shapes
+BOUNDS = {
+    "box": ((-0.05, -0.035, -0.025), (0.05, 0.035, 0.025)),
+    "can": ((-0.05, -0.05, -0.05), (0.128, 0.05, 0.106)),
+    "paddle": ((-0.075, -0.075, -0.013), (0.183, 0.075, 0.013)),
+}
+INFLATE, ABOVE = 0.05, 0.15
+POS_LENGTH, ROT_LENGTH = (0.01, 0.10), (0.1, 1.0)
+
+CLAIMS = table(
+    ClaimSpec(
+        "fig12-low-start",
+        "expected reward of the demonstrated grasps is low (mean reward of the demonstrations, all objects)",
+        "low",
+        AtMost(0.5),
+        ours=("all", "demo_reward"),
+    ),
+    ClaimSpec(
+        "fig12-converge-all",
+        "every run converges within its trials (40 box and can, 55 paddle): share of runs",
+        "all runs",
+        Holds(AtMost(0.0)),
+        ours=lambda r: 1.0 - r["all"]["converged_share"],
+        shown=lambda r: f"{r['all']['converged_share']:.0%} of {r['all']['runs']} runs converged",
+    ),
+    ClaimSpec(
+        "fig12-can-box-faster",
+        "can and box converge faster than the paddle (mean convergence trial)",
+        "paddle slowest",
+        Ordering(("paddle", ("can", "box")), fmt=".1f"),
+        # an object not run (--quick runs the box only) is NaN: the ordering then fails, as it should
+        ours=lambda r: {
+            k: r["objects"].get(k, {}).get("converge_trial_mean", float("nan")) for k in grasp_scene.OBJECTS
+        },
+    ),
+)
+
+
+def _box(obj: str) -> tuple[np.ndarray, np.ndarray]:
+    lo, hi = (np.asarray(b, float) for b in BOUNDS[obj])
+    lo, hi = lo - INFLATE, hi + INFLATE
+    hi[2] += ABOVE
+    return pose.pose_bounds(lo, hi)
+
+
+def _actions(positions, rotations, reference, low, high) -> np.ndarray:
+    acts = np.stack(
+        [np.asarray(pose.pose_to_action(p, r, reference)) for p, r in zip(positions, rotations, strict=True)]
+    )
+    return np.clip(acts, low + 1e-6, high - 1e-6)
+
+
+@dataclasses.dataclass
+class _Setup:
+    obj: str
+    config: controller.ControllerConfig
+    policy: controller.ReactiveGrasp
+    params: controller.ControllerParams
+    task: grasp_task.GraspTask
+    task_axes: object
+    scene_edgels: object
+    reference: np.ndarray
+    low: np.ndarray
+    high: np.ndarray
+
+
+def _setup(obj: str, n_seeds: int, seed: int) -> _Setup:
+    scenes = [grasp_scene.make_scene(obj, seed=seed * 1000 + s) for s in range(n_seeds)]
+    config = grasp_task.controller_config(scenes[0])
+    task, task_axes, scene_edgels = grasp_task.scene_batch(scenes, config, np.arange(n_seeds))
+    low, high = _box(obj)
+    return _Setup(
+        obj=obj,
+        config=config,
+        policy=controller.ReactiveGrasp(config),
+        params=grasp_task.default_params(config),
+        task=task,
+        task_axes=task_axes,
+        scene_edgels=scene_edgels,
+        reference=grasp_task.designed_grasp(obj, 0)[1],
+        low=low,
+        high=high,
+    )
+
+
+def _attempt_fn(st: _Setup):
+    """(keys (S,), actions (S, 6), reactive ()) → rewards (S,): one attempt per seed's scene (traceable)."""
+    ref = jnp.asarray(st.reference, jnp.float32)
+
+    def attempt(keys, actions, reactive):
+        pos, rot = jax.vmap(lambda a: pose.action_to_pose(a, ref))(actions)
+        flags = jnp.broadcast_to(reactive, (actions.shape[0],))
+        scene = jax.tree.map(jnp.asarray, st.scene_edgels)
+        batch = controller.Attempt(position=pos, rotation=rot, reactive=flags, scene=scene)
+        out, _ = grasp_task.run(keys, st.task, st.policy, st.params, batch, task_axes=st.task_axes)
+        return out.reward
+
+    return attempt
+
+
+def _fit_widths(st: _Setup, x: np.ndarray, y: np.ndarray) -> gp_lib.Params:
+    """ML-II widths on one run's demonstrations (module docstring)."""
+    cfg = cgb.Config(n_dims=6, capacity=x.shape[0])
+    base = cgb.default_params(
+        cfg, st.low, st.high, lengthscale=np.r_[np.full(3, 0.03), np.full(3, 0.35)], noise_var=0.01
+    )
+    state = gp_lib.condition(cfg.gp, base.gp, jnp.asarray(x, jnp.float32), jnp.asarray(y, jnp.float32))
+    fit_cfg = gp_lib.FitConfig(
+        steps=200, fit_signal_var=False, lengthscale_bounds=(POS_LENGTH[0], ROT_LENGTH[1]), noise_var_bounds=(1e-4, 0.1)
+    )
+    fitted, _ = jax.jit(lambda s: gp_lib.fit(cfg.gp, fit_cfg, s))(state)
+    ls = np.asarray(fitted.params.lengthscale)
+    ls = np.r_[np.clip(ls[:3], *POS_LENGTH), np.clip(ls[3:], *ROT_LENGTH)]
+    return dataclasses.replace(fitted.params, lengthscale=jnp.asarray(ls, jnp.float32))
+
+
+def learn(obj: str, n_seeds: int, n_trials: int, seed: int, method: str = "cgb", reactive: bool = True) -> dict:
+    """S = ``n_seeds`` learning runs of one object side by side (module docstring).
+
+    Returns a dict of NumPy arrays: ``demo_reward`` (S, D), ``reward`` (S, T) obtained,
+    ``expected`` (S, T) μ(x*), ``converged`` (S, T) bool, ``actions`` (S, T, 6), and timings.
+    """
+    st = _setup(obj, n_seeds, seed)
+    attempt = jax.jit(_attempt_fn(st))
+    n_demo = DEMOS[obj]
+    demos = []
+    for s in range(n_seeds):
+        p, r, _ = grasp_task.perturbed_grasps(seed * 1000 + s, obj, n_demo)
+        demos.append(_actions(p, r, st.reference, st.low, st.high))
+    demos = np.stack(demos)  # (S, D, 6)
+    key = jax.random.PRNGKey(seed)
+    flag = jnp.asarray(1.0 if reactive else 0.0)
+    t0 = time.perf_counter()
+    demo_reward = np.stack(
+        [
+            np.asarray(
+                attempt(
+                    jax.random.split(jax.random.fold_in(key, d), n_seeds), jnp.asarray(demos[:, d], jnp.float32), flag
+                )
+            )
+            for d in range(n_demo)
+        ],
+        axis=1,
+    )
+    t_demo = time.perf_counter() - t0
+    capacity = n_demo + n_trials
+    cfg = cgb.Config(n_dims=6, capacity=capacity)
+    gps = [_fit_widths(st, demos[s], demo_reward[s]) for s in range(n_seeds)]
+    params = [dataclasses.replace(cgb.default_params(cfg, st.low, st.high), gp=g) for g in gps]
+    states = [cgb.init(cfg, p, demos[s], demo_reward[s]) for s, p in enumerate(params)]
+    params_b = jax.tree.map(lambda *xs: jnp.stack(xs), *params)
+    states_b = jax.tree.map(lambda *xs: jnp.stack(xs), *states)
+    low, high = jnp.asarray(st.low, jnp.float32), jnp.asarray(st.high, jnp.float32)
+    demos_j = jnp.asarray(demos, jnp.float32)
+
+    def body(states, t):
+        k = jax.random.fold_in(key, 10_000 + t)
+        k_ask, k_run = jax.random.split(k)
+        if method == "cgb":
+            actions, info = jax.vmap(lambda p, s: cgb.ask(k_ask, cfg, p, s))(params_b, states)
+            mean, conv = info["mean"], info["converged"]
+        else:  # random sampling around the demonstrations
+            kk = jax.random.split(k_ask, 2)
+            pick = jax.random.randint(kk[0], (n_seeds,), 0, n_demo)
+            noise = jax.random.normal(kk[1], (n_seeds, 6)) * params_b.gp.lengthscale
+            actions = jnp.clip(demos_j[jnp.arange(n_seeds), pick] + noise, low, high)
+            mean = jnp.full((n_seeds,), jnp.nan)
+            conv = jnp.zeros((n_seeds,), bool)
+        rewards = attempt(jax.random.split(k_run, n_seeds), actions, flag)
+        states = jax.vmap(lambda p, s, a, r: cgb.tell(cfg, p, s, a, r))(params_b, states, actions, rewards)
+        return states, (rewards, mean, conv, actions)
+
+    t0 = time.perf_counter()
+    _, (rewards, expected, conv, actions) = jax.jit(lambda s: jax.lax.scan(body, s, jnp.arange(n_trials)))(states_b)
+    rewards = np.asarray(rewards).T
+    t_learn = time.perf_counter() - t0
+    return {
+        "demo_reward": demo_reward,
+        "reward": rewards,
+        "expected": np.asarray(expected).T,
+        "converged": np.asarray(conv).T,
+        "actions": np.asarray(actions).transpose(1, 0, 2),
+        "lengthscale": np.stack([np.asarray(g.lengthscale) for g in gps]),
+        "demo_s": t_demo,
+        "learn_s": t_learn,
+    }
+
+
+def _first(flags: np.ndarray) -> np.ndarray:
+    """Per run, the 1-based first trial where ``flags`` holds, else T + 1."""
+    t = flags.shape[1]
+    return np.where(flags.any(axis=1), flags.argmax(axis=1) + 1, t + 1)
+
+
+def run(args: ExperimentArgs) -> Report:
+    quick = args.quick
+    objects = ("box",) if quick else ("box", "can", "paddle")
+    n_seeds = args.trials or (2 if quick else 10)
+    data: dict = {"objects": {}, "device": jax.devices()[0].device_kind, "seeds": n_seeds}
+    curves = {}
+    for obj in objects:
+        n_trials = 4 if quick else TRIALS[obj]
+        out = learn(obj, n_seeds, n_trials, args.seed)
+        conv = _first(out["converged"])
+        d = {
+            "trials": n_trials,
+            "demos": DEMOS[obj],
+            "demo_reward": float(out["demo_reward"].mean()),
+            "final_reward": float(out["reward"][:, -min(5, n_trials) :].mean()),
+            "expected_first": float(np.nanmean(out["expected"][:, 0])),
+            "expected_last": float(np.nanmean(out["expected"][:, -1])),
+            "converge_trial_mean": float(conv.mean()),
+            "converged_share": float(np.mean(conv <= n_trials)),
+            "lengthscale_mean": out["lengthscale"].mean(axis=0).tolist(),
+            "wall_s": out["demo_s"] + out["learn_s"],
+        }
+        if not quick:
+            for name, kw in (("random", {"method": "random"}), ("no_reactive", {"reactive": False})):
+                ab = learn(obj, n_seeds, n_trials, args.seed, **kw)
+                d[f"{name}_final_reward"] = float(ab["reward"][:, -5:].mean())
+                d[f"{name}_mean_reward"] = float(ab["reward"].mean())
+        d["mean_reward"] = float(out["reward"].mean())
+        data["objects"][obj] = d
+        curves[obj] = out
+    per = data["objects"].values()
+    runs = len(per) * n_seeds
+    data["all"] = {
+        "runs": runs,
+        "demo_reward": float(np.mean([d["demo_reward"] for d in per])),
+        "converged_share": float(np.mean([d["converged_share"] for d in per])),
+    }
+    return Report(
+        experiment=NAME,
+        quick=quick,
+        claims=evaluate(CLAIMS, data),
+        summary_md=_summary(data, quick),
+        figures={"fig12_expected_reward": _figure(curves)},
+        data=data,
+    )
+
+
+def _summary(data: dict, quick: bool) -> str:
+    lines = [
+        f"Mode `{'quick' if quick else 'full'}`: {data['seeds']} runs per object on {data['device']}.",
+        "",
+        "| object | demos | trials | demo reward | final reward (last 5) | mean μ(x*) first → last | converged "
+        "| mean convergence trial |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for obj, d in data["objects"].items():
+        lines.append(
+            f"| {obj} | {d['demos']} | {d['trials']} | {d['demo_reward']:.2f} | {d['final_reward']:.2f} "
+            f"| {d['expected_first']:.2f} → {d['expected_last']:.2f} | {d['converged_share']:.0%} "
+            f"| {d['converge_trial_mean']:.1f} |"
+        )
+    return "\n".join(lines)
+
+
+def _figure(curves: dict):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    for k, (obj, out) in enumerate(curves.items()):
+        t = np.arange(1, out["expected"].shape[1] + 1)
+        m = np.nanmean(out["expected"], axis=0)
+        ax.plot(t, m, color=f"C{k}", label=f"{obj}: μ(x*)")
+        ax.plot(t, out["reward"].mean(axis=0), ":", color=f"C{k}", label=f"{obj}: obtained")
+    ax.set(
+        xlabel="trial (after the demonstrations)",
+        ylabel="reward",
+        ylim=(0, 1),
+        title="expected reward throughout the experiment",
+    )
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+register(
+    Experiment(
+        name=NAME,
+        description="CGB learns 6-D grasps executed by the reactive controller in MJX clutter (Fig. 12)",
+        run=run,
+        source="Kroemer et al. 2010 Sec. 4.2.2, Fig. 12",
+    )
+)
