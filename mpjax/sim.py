@@ -145,6 +145,13 @@ def body_point(data: MjxData, body_id: int, local_point: jax.Array) -> jax.Array
     return data.xpos[body_id] + data.xmat[body_id] @ local_point
 
 
+def contact_slots(data: MjxData) -> tuple[Any, jax.Array]:
+    """(MJX's contact arrays, active (ncon,) bool: penetrating or within margin), without the
+    contact forces :func:`contacts` computes (cheap enough for every step of a rollout)."""
+    contact = data._impl.contact if hasattr(data, "_impl") else data.contact  # MJX >= 3.3 keeps it in _impl
+    return contact, contact.dist <= contact.includemargin
+
+
 @_mjx_numerics
 def contacts(model: MjxModel, data: MjxData) -> dict[str, jax.Array]:
     """The contacts of ``data`` (after collision detection).
@@ -153,9 +160,8 @@ def contacts(model: MjxModel, data: MjxData) -> dict[str, jax.Array]:
     (int), ``active`` (bool: penetrating or within margin), ``dist`` and ``force`` (ncon, 6)
     (normal and tangential force, then torques, in the contact frame; zero when inactive).
     """
-    contact = data._impl.contact if hasattr(data, "_impl") else data.contact  # MJX >= 3.3 keeps it in _impl
+    contact, active = contact_slots(data)
     ncon = contact.dist.shape[0]
-    active = contact.dist <= contact.includemargin
     if ncon == 0:
         force = jnp.zeros((0, 6), contact.dist.dtype)
     else:

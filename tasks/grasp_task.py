@@ -45,6 +45,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.scipy.spatial.transform import Rotation as JaxRotation
 from scipy.spatial.transform import Rotation
 
 from mpjax import rollout as engine
@@ -98,15 +99,13 @@ class GraspTask(sim.MjxTask):
         dyaw = self.placement_yaw * jax.random.uniform(k_yaw, (), self.dtype, -1.0, 1.0)
         a = ids.object_qpos
         qpos = qpos.at[a : a + 2].add(dxy)
-        q = qpos[a + 3 : a + 7]
-        turn = jnp.stack([jnp.cos(dyaw / 2), 0.0 * dyaw, 0.0 * dyaw, jnp.sin(dyaw / 2)])
-        qpos = qpos.at[a + 3 : a + 7].set(_quat_mul(turn, q))
+        turned = JaxRotation.from_euler("z", dyaw) * JaxRotation.from_quat(jnp.roll(qpos[a + 3 : a + 7], -1))
+        qpos = qpos.at[a + 3 : a + 7].set(jnp.roll(turned.as_quat(), 1).astype(self.dtype))  # MuJoCo: w first
         return qpos, jnp.zeros((self.model.nv,), self.dtype), jnp.zeros((0,), self.dtype)
 
     def _flags(self, data) -> jax.Array:
-        c = data._impl.contact if hasattr(data, "_impl") else data.contact
+        c, active = sim.contact_slots(data)
         g1, g2 = c.geom1, c.geom2
-        active = c.dist <= c.includemargin
 
         def touch(ma, mb):
             return jnp.any(active & ((ma[g1] & mb[g2]) | (ma[g2] & mb[g1])))
@@ -132,19 +131,6 @@ class GraspTask(sim.MjxTask):
             d.site_xpos[jnp.asarray(ids.tip_sites)],
             self._flags(d),
         )
-
-
-def _quat_mul(p, q):
-    w1, x1, y1, z1 = p[0], p[1], p[2], p[3]
-    w2, x2, y2, z2 = q[0], q[1], q[2], q[3]
-    return jnp.stack(
-        [
-            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
-        ]
-    )
 
 
 def _mask(ngeom: int, geoms: Sequence[int]) -> np.ndarray:

@@ -82,6 +82,7 @@ import math
 
 import jax
 import jax.numpy as jnp
+from jax.scipy.spatial.transform import Rotation
 
 from mpjax._checks import check_float, check_interval
 from mpjax._struct import config_dataclass, pytree_dataclass
@@ -378,18 +379,6 @@ class GraspOutcome:
 # -- the policy --------------------------------------------------------------------------------
 
 
-def _pose_rotation(quat: jax.Array) -> jax.Array:
-    """Rotation matrix of a unit quaternion (w, x, y, z)."""
-    w, x, y, z = quat[0], quat[1], quat[2], quat[3]
-    return jnp.stack(
-        [
-            jnp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)]),
-            jnp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)]),
-            jnp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]),
-        ]
-    )
-
-
 @dataclasses.dataclass(frozen=True)
 class ReactiveGrasp:
     """The reactive grasp controller (module docstring): a stateful policy of
@@ -442,7 +431,7 @@ class ReactiveGrasp:
         true_pose = _part(obs, OBJECT)
         estimate = edges.perturb_pose(k_pose, true_pose, cp.pose_pos_std, cp.pose_rot_std)
         seen = edges.observe(k_edge, at.scene, estimate, cp.edgels)
-        obj_rot = _pose_rotation(estimate[3:] / jnp.linalg.norm(estimate[3:]))
+        obj_rot = Rotation.from_quat(jnp.roll(estimate[3:], -1)).as_matrix()  # MuJoCo's w first; normalised
         goal_pos = estimate[:3] + obj_rot @ at.position
         goal_rot = obj_rot @ at.rotation
         feasible = self.feasible(goal_pos, goal_rot)

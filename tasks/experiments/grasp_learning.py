@@ -146,29 +146,32 @@ def _attempt_fn(st: _Setup):
 
     def attempt(keys, actions, reactive):
         pos, rot = jax.vmap(lambda a: pose.action_to_pose(a, ref))(actions)
-        flags = jnp.broadcast_to(reactive, (actions.shape[0],))
-        scene = jax.tree.map(jnp.asarray, st.scene_edgels)
-        batch = controller.Attempt(position=pos, rotation=rot, reactive=flags, scene=scene)
+        batch = grasp_task.attempts(st.scene_edgels, pos, rot, reactive)
         out, _ = grasp_task.run(keys, st.task, st.policy, st.params, batch, task_axes=st.task_axes)
         return out.reward
 
     return attempt
 
 
-def _fit_widths(st: _Setup, x: np.ndarray, y: np.ndarray) -> gp_lib.Params:
-    """ML-II widths on one run's demonstrations (module docstring)."""
-    cfg = cgb.Config(n_dims=6, capacity=x.shape[0])
+def _fit_widths(st: _Setup, x: np.ndarray, y: np.ndarray) -> list[gp_lib.Params]:
+    """ML-II widths on each run's demonstrations, x (S, D, 6), y (S, D): one compiled fit vmapped
+    over the runs (module docstring)."""
+    cfg = cgb.Config(n_dims=6, capacity=x.shape[1])
     base = cgb.default_params(
         cfg, st.low, st.high, lengthscale=np.r_[np.full(3, 0.03), np.full(3, 0.35)], noise_var=0.01
     )
-    state = gp_lib.condition(cfg.gp, base.gp, jnp.asarray(x, jnp.float32), jnp.asarray(y, jnp.float32))
     fit_cfg = gp_lib.FitConfig(
         steps=200, fit_signal_var=False, lengthscale_bounds=(POS_LENGTH[0], ROT_LENGTH[1]), noise_var_bounds=(1e-4, 0.1)
     )
-    fitted, _ = jax.jit(lambda s: gp_lib.fit(cfg.gp, fit_cfg, s))(state)
-    ls = np.asarray(fitted.params.lengthscale)
-    ls = np.r_[np.clip(ls[:3], *POS_LENGTH), np.clip(ls[3:], *ROT_LENGTH)]
-    return dataclasses.replace(fitted.params, lengthscale=jnp.asarray(ls, jnp.float32))
+
+    def one(xs, ys):
+        return gp_lib.fit(cfg.gp, fit_cfg, gp_lib.condition(cfg.gp, base.gp, xs, ys))[0].params
+
+    fitted = jax.jit(jax.vmap(one))(jnp.asarray(x, jnp.float32), jnp.asarray(y, jnp.float32))
+    ls = np.asarray(fitted.lengthscale)
+    ls = np.concatenate([np.clip(ls[:, :3], *POS_LENGTH), np.clip(ls[:, 3:], *ROT_LENGTH)], axis=1)
+    fitted = dataclasses.replace(fitted, lengthscale=jnp.asarray(ls, jnp.float32))
+    return [jax.tree.map(lambda a, k=k: a[k], fitted) for k in range(x.shape[0])]
 
 
 def learn(obj: str, n_seeds: int, n_trials: int, seed: int, method: str = "cgb", reactive: bool = True) -> dict:
@@ -202,7 +205,7 @@ def learn(obj: str, n_seeds: int, n_trials: int, seed: int, method: str = "cgb",
     t_demo = time.perf_counter() - t0
     capacity = n_demo + n_trials
     cfg = cgb.Config(n_dims=6, capacity=capacity)
-    gps = [_fit_widths(st, demos[s], demo_reward[s]) for s in range(n_seeds)]
+    gps = _fit_widths(st, demos, demo_reward)
     params = [dataclasses.replace(cgb.default_params(cfg, st.low, st.high), gp=g) for g in gps]
     states = [cgb.init(cfg, p, demos[s], demo_reward[s]) for s, p in enumerate(params)]
     params_b = jax.tree.map(lambda *xs: jnp.stack(xs), *params)

@@ -46,7 +46,8 @@ def box():
     pos = np.stack([p, p + np.array([0.0, 0.10, 0.0]), p, p])
     rot = np.stack([r] * 4)
     flags = np.array([1.0, 1.0, 0.0, 1.0])
-    keys = jax.random.split(jax.random.PRNGKey(3), 4).at[2].set(jax.random.split(jax.random.PRNGKey(3), 4)[0])
+    keys = jax.random.split(jax.random.PRNGKey(3), 4)
+    keys = keys.at[2].set(keys[0])  # the counterfactual shares attempt 0's key
     batch = grasp_task.attempts(scene_edgels, pos, rot, flags)
     out, traj = grasp_task.run(keys, task, policy, params, batch, task_axes=task_axes)
     compiled = rollout._rollout_many._cache_size()
