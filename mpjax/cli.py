@@ -8,6 +8,8 @@
     mpjax bench NAME [--quick] [--json FILE] [--write-md]
     mpjax bench --list | --write-md
     mpjax demo [--quick] [--all-mjx] [--out DIR] [--episodes N]   the main job (``make demo``)
+    mpjax render grasp [--object box] [--grasp I] [--seed S] [--counterfactual | --pair]
+                       [--out PATH.gif|.mp4|.html] [--width W] [--height H] [--fps F] [--camera ...]
 
 Unknown task, experiment, benchmark or policy names exit with status 2 and list the valid
 names. User runs write under ``runs/`` by default.
@@ -418,6 +420,63 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 # ---------------------------------------------------------------------------------------
+# render
+
+
+def _parse_camera(text: str | None) -> Any:
+    """``--camera``: ``AZIMUTH,ELEVATION,DISTANCE[,X,Y,Z]`` (degrees, m) or a camera's name."""
+    if text is None:
+        return None
+    from mpjax.host import render
+
+    parts = text.split(",")
+    try:
+        values = [float(v) for v in parts]
+    except ValueError:
+        if len(parts) == 1:
+            return text  # a named camera of the model
+        raise CliError(f"--camera {text!r}: expected AZIMUTH,ELEVATION,DISTANCE[,X,Y,Z] or a camera name") from None
+    if len(values) not in (3, 6) or values[2] <= 0:
+        raise CliError(f"--camera {text!r}: expected AZIMUTH,ELEVATION,DISTANCE[,X,Y,Z] with DISTANCE > 0")
+    from tasks import grasp_render
+
+    lookat = (values[3], values[4], values[5]) if len(values) == 6 else grasp_render.GRASP_CAMERA.lookat
+    return render.Camera(lookat=lookat, distance=values[2], azimuth=values[0], elevation=values[1])
+
+
+def cmd_render(args: argparse.Namespace) -> int:
+    from tasks import grasp_render
+
+    mode = "counterfactual" if args.counterfactual else "pair" if args.pair else "reactive"
+    out = args.out or str(DEFAULT_RUNS / "render" / f"{args.object}-{args.grasp}-seed{args.seed}-{mode}.gif")
+    # before the minute of compiling
+    grasp_render.check_args(args.object, args.grasp, mode, out, width=args.width, height=args.height, fps=args.fps)
+    camera = _parse_camera(args.camera)
+    print(f"running the {mode} attempt(s) of {args.object} grasp {args.grasp} (compiling takes about a minute)...")
+    summary = grasp_render.render_grasp(
+        out,
+        args.object,
+        args.grasp,
+        seed=args.seed,
+        n_clutter=args.n_clutter,
+        mode=mode,
+        key=args.key,
+        width=args.width,
+        height=args.height,
+        fps=args.fps,
+        camera=camera,
+    )
+    for a in summary["attempts"]:
+        verdict = "success" if a["success"] else "no success"
+        print(f"  {a['mode']}: reward {a['reward']:.3f}, {verdict}, rise {100 * a['rise']:.1f} cm")
+    note = f" ({summary['note']})" if summary.get("note") else ""
+    print(f"backend: {summary['backend']}{note}; {summary['frames']} frames")
+    for path in summary["paths"]:
+        print(f"wrote {path}")
+    return 0
+
+
+# ---------------------------------------------------------------------------------------
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -474,6 +533,25 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser("render", help="write a video or an interactive HTML view of a grasp attempt")
+    p.add_argument("what", choices=["grasp"], help="what to render (the MJX grasp task)")
+    p.add_argument("--object", default="box", help="box, can or paddle")
+    p.add_argument("--grasp", type=int, default=0, help="index of the object's designed grasp")
+    p.add_argument("--seed", type=int, default=0, help="seed of the scene's clutter")
+    p.add_argument("--n-clutter", type=int, default=None, help="clutter items (3..6, 0: none; default: from the seed)")
+    p.add_argument("--key", type=int, default=0, help="seed of the attempt's placement and perception noise")
+    which = p.add_mutually_exclusive_group()
+    which.add_argument("--counterfactual", action="store_true", help="the attempt with the reactive parts off")
+    which.add_argument("--pair", action="store_true", help="the reactive attempt and its counterfactual side by side")
+    p.add_argument("--out", default=None, help="PATH.gif, .mp4 (needs ffmpeg) or .html (default: runs/render/...gif)")
+    p.add_argument("--width", type=int, default=320)
+    p.add_argument("--height", type=int, default=240)
+    p.add_argument("--fps", type=float, default=15.0, help="frames per second (control steps are subsampled)")
+    p.add_argument(
+        "--camera", default=None, help="AZIMUTH,ELEVATION,DISTANCE[,X,Y,Z] (degrees, m; default 270,-30,0.68,0,0,0.14)"
+    )
+    p.set_defaults(func=cmd_render)
     return parser
 
 

@@ -2,13 +2,13 @@
 
 ``runloop`` (learner iteration with progress, JSONL, orbax checkpoints, resume),
 ``bench`` (benchmark harness and BENCHMARKS.md), ``report`` (reproduction output contract),
-``study`` (the demo's rollout study).
+``study`` (the demo's rollout study), ``render`` (offscreen MuJoCo frames, GIF/MP4, HTML views).
 """
 
 import importlib
 from typing import Any
 
-__all__ = ["bench", "claims", "jsonio", "report", "runloop", "study"]
+__all__ = ["bench", "claims", "jsonio", "render", "report", "runloop", "study"]
 
 
 def __getattr__(name: str) -> Any:
