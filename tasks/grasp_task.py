@@ -28,7 +28,15 @@ imitates it (amplitude-form DMP, ridge).
 **Designed grasps** (:data:`DESIGNED_GRASPS`, spec §8.1 item 6): a few plausible hand poses per
 object in the object frame, from which the learner's demonstrations are drawn by perturbation
 (:func:`perturbed_grasps`): the box from above across its 7 cm width, the can by its arched
-handle and around its body from the side, the paddle at its handle and at its rim.
+handle and around its body from the side, the paddle at its handle and at its rim. Without
+clutter and without perturbation (16 attempts each, placement and perception noise on, the
+reactive controller; session-10 check) the designed grasps lift the box in 100 % of the
+attempts (mean reward 0.78), the can in 50 % (0.17; its handle grasp slips on the arch) and
+the paddle in 88 % (0.38; the handle grasp 0.55–0.98, the rim pinch ≈ 0.03). The perturbation
+is the spec's lower end, 1 cm and 10° (§8.1 item 6 proposes 1–3 cm, 10–20°): at 2 cm and 15°
+a quarter of the perturbed box grasps still lift the box (without clutter) and, in clutter,
+every one of the 7 demonstrations of a quick run scored 0, which leaves the learner's GP
+nothing to climb.
 
 References: O. Kroemer, R. Detry, J. Piater, J. Peters, "Combining active learning and reactive
 control for robot grasping", Robotics and Autonomous Systems 58 (2010) 1105–1116.
@@ -283,11 +291,11 @@ def designed_grasp(object: str, index: int = 0) -> tuple[np.ndarray, np.ndarray]
 
 
 def perturbed_grasps(
-    seed: int, object: str, n: int, pos_std: float = 0.02, rot_std: float = math.radians(15.0)
+    seed: int, object: str, n: int, pos_std: float = 0.01, rot_std: float = math.radians(10.0)
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """n grasps drawn around the designed ones (spec §8.1 item 6: 1–3 cm, 10–20°): a designed
-    grasp uniformly, its position + N(0, pos_std² I₃), its orientation turned by exp([ω]×),
-    ω ~ N(0, rot_std² I₃) (about the hand's own axes).
+    """n grasps drawn around the designed ones (spec §8.1 item 6: 1–3 cm, 10–20°; the defaults are
+    its lower end, module docstring): a designed grasp uniformly, its position + N(0, pos_std² I₃),
+    its orientation turned by exp([ω]×), ω ~ N(0, rot_std² I₃) (about the hand's own axes).
 
     Returns:
       (positions (n, 3), rotations (n, 3, 3), which designed grasp (n,)), NumPy, object frame.

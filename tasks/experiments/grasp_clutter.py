@@ -14,13 +14,16 @@ Claims (seed Sec. 4.2.2; spec §6.2, §7 item 6):
 * Fig. 10: the preshape adapts to flat, slanted, handle, arched-handle, knob and extreme-point
   geometries and "consistently placed the fingers close enough to the object" — one finger's
   contact-line preshape against six synthetic edgel sets in its frame (:func:`preshape_cases`;
-  no physics), the flex goals' spread and the largest fingertip–surface distance (≤ 2.5 cm).
+  no physics), the flex goals' spread and the largest fingertip–surface distance (≤ 2.5 cm);
+* Figs. 6 and 7: "by taking the absolute value of the amplitude, the approach direction is never
+  reversed", and the robust amplitude (η = 0.25) keeps a goal beyond the training one inside the
+  workspace where a = g − y0 overshoots it (:func:`amplitude_study`; no physics).
 
 **Chosen** (the texts are silent; spec §8.4 item 20): an attempt "contacts the clutter" when
 any hand geom touches any clutter geom during the reach (stage 0, the approach; the closing and
 lift are not the approach); the counterfactual re-runs the approach from the same start
 (the spec's first variant) rather than reversing along the approach axis after the grasp.
-Grasps: perturbed designed grasps (:func:`tasks.grasp_task.perturbed_grasps`, 2 cm and 15° per
+Grasps: perturbed designed grasps (:func:`tasks.grasp_task.perturbed_grasps`, 1 cm and 10° per
 axis around 1–2 hand-designed poses per object), the learner's demonstration region, in S
 scenes (clutter seeds) per object. Bands: the contact rates within ±10 percentage points (the
 paper's are estimates from 325 real attempts, whose clutter layouts we do not know), the factor
@@ -32,6 +35,7 @@ grasps each (600 pairs, 1200 attempts); ``--trials N`` sets the scenes per objec
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 
@@ -42,6 +46,7 @@ import numpy as np
 from mpjax.grasping import controller, reactive
 from mpjax.host.claims import AtLeast, AtMost, ClaimSpec, Within, evaluate, table
 from mpjax.host.report import Report
+from mpjax.primitives import dmp
 from tasks import grasp_scene, grasp_task
 from tasks.experiments import Experiment, ExperimentArgs, register
 
@@ -92,6 +97,29 @@ CLAIMS = table(
         "“close enough to the object for a controlled grasp”",
         AtMost(0.025),
         ours=("preshape", "max_tip_to_surface"),
+    ),
+    ClaimSpec(
+        "fig6-7-never-reversed",
+        "the robust amplitude never reverses the approach: reversed final approaches over the Fig. 6 goals "
+        "and the Fig. 7 semicircle (11 cases; the standard a = g − y0 for comparison)",
+        0,
+        AtMost(0),
+        ours=("amplitude", "robust_reversed"),
+        shown=lambda r: f"{r['amplitude']['robust_reversed']} (standard: {r['amplitude']['standard_reversed']})",
+    ),
+    ClaimSpec(
+        "fig6-stays-inside",
+        "goal 0.1 (twice the training goal): the robust trajectory's overshoot past the goal over the standard's",
+        "inside the workspace where the standard leaves it",
+        AtMost(0.8),
+        ours=("amplitude", "overshoot_ratio"),
+    ),
+    ClaimSpec(
+        "fig7-approach-direction",
+        "Fig. 7: the robust reach arrives along the desired approach: largest angle of the final approach (deg)",
+        "along the grey lines",
+        AtMost(5.0),
+        ours=("amplitude", "robust_max_angle_deg"),
     ),
 )
 
@@ -278,6 +306,156 @@ def _preshape_figure(config: controller.ControllerConfig, study: dict):
     return fig
 
 
+# ---------------------------------------------------------------------------------------------
+# Figs. 6 and 7: the robust amplitude (no physics: the DMPs alone)
+
+FIG6_GOALS = (0.1, -0.05)  # the seed's Fig. 6: a goal beyond the training one, a negative goal
+FIG7_RADIUS, FIG7_GOALS = 0.3, 9  # goals on a semicircle around the start, one approach direction
+
+
+def _standard_amplitude(goal, start, train_goal, train_start):
+    """The standard generalisation a = g − y0 in the convention of an amplitude-form DMP trained
+    with |g_T − y0_T| (:func:`mpjax.primitives.dmp.imitate`): its sign relative to the training
+    displacement's (a negative a mirrors the forcing term)."""
+    sign = jnp.where(train_goal == train_start, 1.0, jnp.sign(train_goal - train_start))
+    return (goal - start) * sign
+
+
+def _final_direction(yd: np.ndarray) -> np.ndarray:
+    """The mean velocity over 80–97 % of the movement (the final approach), (…, D)."""
+    n = yd.shape[0]
+    return yd[int(0.8 * n) : int(0.97 * n)].mean(axis=0)
+
+
+def amplitude_study(config: controller.ControllerConfig, demo: dmp.Params) -> dict:
+    """Fig. 6 in 1-D and Fig. 7 with the controller's reach DMP, robust (η) vs standard amplitude.
+
+    Fig. 6: a 1-D DMP trained on a reach from 0 to 0.05 that ends from above (it rises 1.2 cm
+    past its goal and comes back, as a hand comes down onto an object), generalised to the goals
+    0.1 and −0.05. Fig. 7: the controller's 3 reach DMPs (the committed demonstration, η =
+    ``config.eta``) from the origin to :data:`FIG7_GOALS` goals on a semicircle of radius
+    :data:`FIG7_RADIUS` in the x–y plane (−90° … 90°), every one approached along +y (the
+    paper's figure draws one approach direction per goal; one for all makes the goals behind
+    the start the hard half). "Reversed": the final approach velocity points against the
+    demonstrated (Fig. 6) or desired (Fig. 7) direction.
+    """
+    eta = config.eta
+    roll = jax.jit(dmp.rollout, static_argnums=0)  # one compile per DMP shape for all cases
+    cfg1 = dmp.Config(
+        n_dims=1,
+        n_basis=config.n_basis,
+        formulation="amplitude",
+        alpha_z=config.alpha_z,
+        beta_z=config.beta_z,
+        alpha_x=config.alpha_x,
+        dt=0.01,
+        n_steps=200,
+    )
+    u = np.linspace(0.0, 1.0, 201)
+    line = 0.05 * (u**3 * (10.0 - 15.0 * u + 6.0 * u**2)) + 0.12 * u**2 * (1.0 - u)
+    p1 = dmp.imitate(cfg1, jnp.asarray(line[:, None], jnp.float32), dt=0.01, tau=2.0)
+    demo_dir = float(np.sign(_final_direction(np.gradient(line)[:, None])[0]))
+    fig6: dict = {"demo": line.tolist(), "demo_overshoot": float(line.max() - line[-1])}
+    for g in FIG6_GOALS:
+        gg = jnp.asarray([g], jnp.float32)
+        amps = {
+            "standard": _standard_amplitude(gg, p1.y0, p1.goal, p1.y0),
+            "robust": reactive.robust_amplitude(gg, p1.y0, p1.goal, p1.y0, eta),
+        }
+        for name, a in amps.items():
+            tr = roll(cfg1, dataclasses.replace(p1, goal=gg, amplitude=a))
+            y, yd = np.asarray(tr.y[:, 0]), np.asarray(tr.yd[:, 0])
+            fig6[f"{g}/{name}"] = {
+                "y": y.tolist(),
+                "overshoot": float(y.max() - g),
+                "reversed": bool(np.sign(_final_direction(yd[:, None])[0]) != demo_dir),
+                "end_error": float(abs(y[-1] - g)),
+            }
+    cfg = config.dmp
+    approach = np.array([0.0, 1.0, 0.0])
+    start = jnp.zeros(3, jnp.float32)
+    fig7: dict = {"goals": [], "standard": [], "robust": []}
+    for k in range(FIG7_GOALS):
+        phi = -math.pi / 2 + math.pi * k / (FIG7_GOALS - 1)
+        goal = FIG7_RADIUS * np.array([math.cos(phi), math.sin(phi), 0.0])
+        frame = reactive.task_frame(start, jnp.asarray(goal, jnp.float32), jnp.asarray(approach, jnp.float32))
+        y0 = jnp.concatenate([frame.T @ start, demo.y0[3:]])
+        g = jnp.concatenate([frame.T @ jnp.asarray(goal, jnp.float32), demo.goal[3:]])
+        fig7["goals"].append(goal.tolist())
+        amps = {
+            "standard": _standard_amplitude(g, y0, demo.goal, demo.y0),
+            "robust": reactive.robust_amplitude(g, y0, demo.goal, demo.y0, eta),
+        }
+        for name, a in amps.items():
+            params = dataclasses.replace(
+                demo, y0=y0, goal=g, amplitude=a, yd0=jnp.zeros_like(y0), tau=jnp.asarray(config.tau, jnp.float32)
+            )
+            tr = roll(cfg, params)
+            world = np.asarray(tr.y[:, :3]) @ np.asarray(frame).T
+            v = _final_direction(np.asarray(tr.yd[:, :3]) @ np.asarray(frame).T)
+            angle = math.degrees(math.acos(float(np.clip(v @ approach / np.linalg.norm(v), -1.0, 1.0))))
+            fig7[name].append(
+                {
+                    "path": world[:, :2].tolist(),
+                    "approach_angle_deg": angle,
+                    "reversed": angle > 90.0,
+                    "end_error": float(np.linalg.norm(world[-1] - goal)),
+                    "reach": float(np.max(np.linalg.norm(world, axis=1))),
+                }
+            )
+    out = {"fig6": fig6, "fig7": fig7, "eta": eta}
+    for name in ("standard", "robust"):
+        rev = [fig6[f"{g}/{name}"]["reversed"] for g in FIG6_GOALS] + [d["reversed"] for d in fig7[name]]
+        out[f"{name}_reversed"] = int(sum(rev))
+        out[f"{name}_max_angle_deg"] = max(d["approach_angle_deg"] for d in fig7[name])
+        out[f"{name}_max_end_error"] = max(d["end_error"] for d in fig7[name])
+        out[f"{name}_reach"] = max(d["reach"] for d in fig7[name])
+    out["cases"] = len(FIG6_GOALS) + FIG7_GOALS
+    out["overshoot_ratio"] = fig6["0.1/robust"]["overshoot"] / fig6["0.1/standard"]["overshoot"]
+    return out
+
+
+def _amplitude_figure(study: dict):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a6, a7) = plt.subplots(1, 2, figsize=(9, 3.8))
+    f6 = study["fig6"]
+    t = np.linspace(0.0, 2.0, len(f6["demo"]))
+    a6.plot(t, f6["demo"], "k:", label="trained (to 0.05)")
+    for g, color in zip(FIG6_GOALS, ("k", "0.55"), strict=True):
+        a6.plot(
+            np.linspace(0, 2, len(f6[f"{g}/standard"]["y"])),
+            f6[f"{g}/standard"]["y"],
+            "--",
+            color=color,
+            label=f"goal {g}: a = g − y0",
+        )
+        a6.plot(
+            np.linspace(0, 2, len(f6[f"{g}/robust"]["y"])),
+            f6[f"{g}/robust"]["y"],
+            "-",
+            color=color,
+            label=f"goal {g}: robust, η = {study['eta']}",
+        )
+    a6.set(xlabel="t (s)", ylabel="y", title="Fig. 6: the amplitude transform (1-D)")
+    a6.legend(fontsize=6)
+    f7 = study["fig7"]
+    for name, style in (("standard", "--"), ("robust", "-")):
+        for k, d in enumerate(f7[name]):
+            p = np.asarray(d["path"])
+            a7.plot(p[:, 0], p[:, 1], style, color=f"C{k}", lw=1, label=None if k else name)
+    for goal in f7["goals"]:
+        a7.plot([goal[0], goal[0]], [goal[1] - 0.08, goal[1]], color="0.8", lw=3, zorder=0)
+    a7.plot(0, 0, "ko")
+    a7.set(xlabel="x (m)", ylabel="y (m)", title="Fig. 7: reach DMPs, approach along +y", aspect="equal")
+    a7.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
 def run(args: ExperimentArgs) -> Report:
     quick = args.quick
     objects = ("box",) if quick else grasp_scene.OBJECTS
@@ -300,12 +478,17 @@ def run(args: ExperimentArgs) -> Report:
     data["all"] = pool
     config = grasp_task.controller_config(grasp_scene.make_scene("box", seed=0, n_clutter=0))
     data["preshape"] = preshape_study(config)
+    data["amplitude"] = amplitude_study(config, grasp_task.demonstration(config))
     return Report(
         experiment=NAME,
         quick=quick,
         claims=evaluate(CLAIMS, data),
         summary_md=_summary(data, quick),
-        figures={"clutter_contacts": _figure(data), "fig10_preshapes": _preshape_figure(config, data["preshape"])},
+        figures={
+            "clutter_contacts": _figure(data),
+            "fig10_preshapes": _preshape_figure(config, data["preshape"]),
+            "fig6_fig7_amplitude": _amplitude_figure(data["amplitude"]),
+        },
         data=data,
     )
 

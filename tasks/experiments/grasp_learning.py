@@ -29,10 +29,13 @@ instead of CGB.
 * the expected reward of trial t is the GP mean μ(x*) at the chosen grasp (spec §7 item 5);
   a run converges at the first trial whose choice meets CGB's criterion μ(x*) > the merit of
   every other local maximum (:func:`mpjax.grasping.cgb.converged`), else it counts as T + 1;
-* random sampling: a demonstration drawn uniformly, plus N(0, diag(W)²) (clipped to the box).
+* random sampling: a demonstration drawn uniformly, plus N(0, diag(W)²) (clipped to the box);
+* the arms are paired: arm a's run s has seed s's clutter layout, demonstrations and per-trial
+  placement and perception noise, and all A·S runs of an object step together (one MJX batch
+  per trial), so the ablations cost no extra compile and no extra sequential steps.
 
-``--quick``: the box, 2 seeds, 4 trials (plus its 7 demonstrations); full: the three objects,
-10 seeds each (``--trials N`` seeds), the paper's trial counts, both ablations.
+``--quick``: the box, 2 seeds, 4 trials (plus its 7 demonstrations), CGB only; full: the three
+objects, 10 seeds each (``--trials N`` seeds), the paper's trial counts, CGB and both ablations.
 """
 
 from __future__ import annotations
@@ -121,10 +124,15 @@ class _Setup:
     high: np.ndarray
 
 
-def _setup(obj: str, n_seeds: int, seed: int) -> _Setup:
+ARMS = ("cgb", "random", "no_reactive")  # the learner and the two ablations (module docstring)
+
+
+def _setup(obj: str, n_seeds: int, seed: int, n_arms: int = 1) -> _Setup:
+    """The scenes of S seeds, each used by every arm: run r = a·S + s is arm a in scene s."""
     scenes = [grasp_scene.make_scene(obj, seed=seed * 1000 + s) for s in range(n_seeds)]
     config = grasp_task.controller_config(scenes[0])
-    task, task_axes, scene_edgels = grasp_task.scene_batch(scenes, config, np.arange(n_seeds))
+    which = np.tile(np.arange(n_seeds), n_arms)
+    task, task_axes, scene_edgels = grasp_task.scene_batch(scenes, config, which)
     low, high = _box(obj)
     return _Setup(
         obj=obj,
@@ -141,7 +149,7 @@ def _setup(obj: str, n_seeds: int, seed: int) -> _Setup:
 
 
 def _attempt_fn(st: _Setup):
-    """(keys (S,), actions (S, 6), reactive ()) → rewards (S,): one attempt per seed's scene (traceable)."""
+    """(keys (R,), actions (R, 6), reactive (R,)) → rewards (R,): one attempt per run's scene (traceable)."""
     ref = jnp.asarray(st.reference, jnp.float32)
 
     def attempt(keys, actions, reactive):
@@ -154,7 +162,7 @@ def _attempt_fn(st: _Setup):
 
 
 def _fit_widths(st: _Setup, x: np.ndarray, y: np.ndarray) -> list[gp_lib.Params]:
-    """ML-II widths on each run's demonstrations, x (S, D, 6), y (S, D): one compiled fit vmapped
+    """ML-II widths on each run's demonstrations, x (R, D, 6), y (R, D): one compiled fit vmapped
     over the runs (module docstring)."""
     cfg = cgb.Config(n_dims=6, capacity=x.shape[1])
     base = cgb.default_params(
@@ -174,30 +182,39 @@ def _fit_widths(st: _Setup, x: np.ndarray, y: np.ndarray) -> list[gp_lib.Params]
     return [jax.tree.map(lambda a, k=k: a[k], fitted) for k in range(x.shape[0])]
 
 
-def learn(obj: str, n_seeds: int, n_trials: int, seed: int, method: str = "cgb", reactive: bool = True) -> dict:
-    """S = ``n_seeds`` learning runs of one object side by side (module docstring).
+def learn(obj: str, n_seeds: int, n_trials: int, seed: int, arms: tuple[str, ...] = ("cgb",)) -> dict:
+    """S = ``n_seeds`` learning runs of one object for each of ``arms`` (⊂ :data:`ARMS`), all
+    R = A·S runs side by side (module docstring): arm a's run s uses scene s and the demonstrations
+    of seed s, so the arms are paired.
 
-    Returns a dict of NumPy arrays: ``demo_reward`` (S, D), ``reward`` (S, T) obtained,
-    ``expected`` (S, T) μ(x*), ``converged`` (S, T) bool, ``actions`` (S, T, 6), and timings.
+    Returns a dict: per arm a dict of NumPy arrays ``demo_reward`` (S, D), ``reward`` (S, T)
+    obtained, ``expected`` (S, T) μ(x*), ``converged`` (S, T) bool, ``actions`` (S, T, 6),
+    ``lengthscale`` (S, 6); and the timings ``demo_s``, ``learn_s``.
     """
-    st = _setup(obj, n_seeds, seed)
+    unknown = [a for a in arms if a not in ARMS]
+    if not arms or unknown:
+        raise ValueError(f"arms={arms!r}: allowed is a non-empty subset of {ARMS}")
+    n_arms = len(arms)
+    n_runs = n_arms * n_seeds
+    st = _setup(obj, n_seeds, seed, n_arms)
     attempt = jax.jit(_attempt_fn(st))
     n_demo = DEMOS[obj]
     demos = []
     for s in range(n_seeds):
         p, r, _ = grasp_task.perturbed_grasps(seed * 1000 + s, obj, n_demo)
         demos.append(_actions(p, r, st.reference, st.low, st.high))
-    demos = np.stack(demos)  # (S, D, 6)
+    demos = np.tile(np.stack(demos), (n_arms, 1, 1))  # (R, D, 6)
+    reactive = jnp.asarray(np.repeat([0.0 if a == "no_reactive" else 1.0 for a in arms], n_seeds), jnp.float32)
+    is_random = jnp.asarray(np.repeat([a == "random" for a in arms], n_seeds))
     key = jax.random.PRNGKey(seed)
-    flag = jnp.asarray(1.0 if reactive else 0.0)
+
+    def run_keys(k):  # the same noise for every arm's run s (paired)
+        return jnp.tile(jax.random.split(k, n_seeds), (n_arms, 1))
+
     t0 = time.perf_counter()
     demo_reward = np.stack(
         [
-            np.asarray(
-                attempt(
-                    jax.random.split(jax.random.fold_in(key, d), n_seeds), jnp.asarray(demos[:, d], jnp.float32), flag
-                )
-            )
+            np.asarray(attempt(run_keys(jax.random.fold_in(key, d)), jnp.asarray(demos[:, d], jnp.float32), reactive))
             for d in range(n_demo)
         ],
         axis=1,
@@ -207,7 +224,7 @@ def learn(obj: str, n_seeds: int, n_trials: int, seed: int, method: str = "cgb",
     cfg = cgb.Config(n_dims=6, capacity=capacity)
     gps = _fit_widths(st, demos, demo_reward)
     params = [dataclasses.replace(cgb.default_params(cfg, st.low, st.high), gp=g) for g in gps]
-    states = [cgb.init(cfg, p, demos[s], demo_reward[s]) for s, p in enumerate(params)]
+    states = [cgb.init(cfg, p, demos[r], demo_reward[r]) for r, p in enumerate(params)]
     params_b = jax.tree.map(lambda *xs: jnp.stack(xs), *params)
     states_b = jax.tree.map(lambda *xs: jnp.stack(xs), *states)
     low, high = jnp.asarray(st.low, jnp.float32), jnp.asarray(st.high, jnp.float32)
@@ -215,35 +232,33 @@ def learn(obj: str, n_seeds: int, n_trials: int, seed: int, method: str = "cgb",
 
     def body(states, t):
         k = jax.random.fold_in(key, 10_000 + t)
-        k_ask, k_run = jax.random.split(k)
-        if method == "cgb":
-            actions, info = jax.vmap(lambda p, s: cgb.ask(k_ask, cfg, p, s))(params_b, states)
-            mean, conv = info["mean"], info["converged"]
-        else:  # random sampling around the demonstrations
-            kk = jax.random.split(k_ask, 2)
-            pick = jax.random.randint(kk[0], (n_seeds,), 0, n_demo)
-            noise = jax.random.normal(kk[1], (n_seeds, 6)) * params_b.gp.lengthscale
-            actions = jnp.clip(demos_j[jnp.arange(n_seeds), pick] + noise, low, high)
-            mean = jnp.full((n_seeds,), jnp.nan)
-            conv = jnp.zeros((n_seeds,), bool)
-        rewards = attempt(jax.random.split(k_run, n_seeds), actions, flag)
+        k_ask, k_run, k_pick, k_noise = jax.random.split(k, 4)
+        actions, info = jax.vmap(lambda p, s: cgb.ask(k_ask, cfg, p, s))(params_b, states)
+        # the random arm: a demonstration drawn uniformly plus N(0, diag(W)²), clipped to the box
+        pick = jax.random.randint(k_pick, (n_runs,), 0, n_demo)
+        noise = jax.random.normal(k_noise, (n_runs, 6)) * params_b.gp.lengthscale
+        sampled = jnp.clip(demos_j[jnp.arange(n_runs), pick] + noise, low, high)
+        actions = jnp.where(is_random[:, None], sampled, actions)
+        rewards = attempt(run_keys(k_run), actions, reactive)
         states = jax.vmap(lambda p, s, a, r: cgb.tell(cfg, p, s, a, r))(params_b, states, actions, rewards)
-        return states, (rewards, mean, conv, actions)
+        return states, (rewards, info["mean"], info["converged"] & ~is_random, actions)
 
     t0 = time.perf_counter()
     _, (rewards, expected, conv, actions) = jax.jit(lambda s: jax.lax.scan(body, s, jnp.arange(n_trials)))(states_b)
-    rewards = np.asarray(rewards).T
+    rewards.block_until_ready()
     t_learn = time.perf_counter() - t0
-    return {
+    full = {
         "demo_reward": demo_reward,
-        "reward": rewards,
+        "reward": np.asarray(rewards).T,
         "expected": np.asarray(expected).T,
         "converged": np.asarray(conv).T,
         "actions": np.asarray(actions).transpose(1, 0, 2),
         "lengthscale": np.stack([np.asarray(g.lengthscale) for g in gps]),
-        "demo_s": t_demo,
-        "learn_s": t_learn,
     }
+    out: dict = {"demo_s": t_demo, "learn_s": t_learn}
+    for a, arm in enumerate(arms):
+        out[arm] = {k: v[a * n_seeds : (a + 1) * n_seeds] for k, v in full.items()}
+    return out
 
 
 def _first(flags: np.ndarray) -> np.ndarray:
@@ -255,31 +270,36 @@ def _first(flags: np.ndarray) -> np.ndarray:
 def run(args: ExperimentArgs) -> Report:
     quick = args.quick
     objects = ("box",) if quick else ("box", "can", "paddle")
+    arms = ("cgb",) if quick else ARMS
     n_seeds = args.trials or (2 if quick else 10)
-    data: dict = {"objects": {}, "device": jax.devices()[0].device_kind, "seeds": n_seeds}
+    data: dict = {"objects": {}, "device": jax.devices()[0].device_kind, "seeds": n_seeds, "arms": list(arms)}
     curves = {}
     for obj in objects:
         n_trials = 4 if quick else TRIALS[obj]
-        out = learn(obj, n_seeds, n_trials, args.seed)
-        conv = _first(out["converged"])
+        out = learn(obj, n_seeds, n_trials, args.seed, arms)
+        main = out["cgb"]
+        conv = _first(main["converged"])
         d = {
             "trials": n_trials,
             "demos": DEMOS[obj],
-            "demo_reward": float(out["demo_reward"].mean()),
-            "final_reward": float(out["reward"][:, -min(5, n_trials) :].mean()),
-            "expected_first": float(np.nanmean(out["expected"][:, 0])),
-            "expected_last": float(np.nanmean(out["expected"][:, -1])),
+            "demo_reward": float(main["demo_reward"].mean()),
+            "demo_success": float(np.mean(main["demo_reward"] > 0)),
+            "final_reward": float(main["reward"][:, -min(5, n_trials) :].mean()),
+            "mean_reward": float(main["reward"].mean()),
+            "expected_first": float(np.nanmean(main["expected"][:, 0])),
+            "expected_last": float(np.nanmean(main["expected"][:, -1])),
             "converge_trial_mean": float(conv.mean()),
             "converged_share": float(np.mean(conv <= n_trials)),
-            "lengthscale_mean": out["lengthscale"].mean(axis=0).tolist(),
+            "lengthscale_mean": main["lengthscale"].mean(axis=0).tolist(),
             "wall_s": out["demo_s"] + out["learn_s"],
+            "demo_s": out["demo_s"],
+            "learn_s": out["learn_s"],
         }
-        if not quick:
-            for name, kw in (("random", {"method": "random"}), ("no_reactive", {"reactive": False})):
-                ab = learn(obj, n_seeds, n_trials, args.seed, **kw)
-                d[f"{name}_final_reward"] = float(ab["reward"][:, -5:].mean())
-                d[f"{name}_mean_reward"] = float(ab["reward"].mean())
-        d["mean_reward"] = float(out["reward"].mean())
+        for arm in arms[1:]:
+            ab = out[arm]
+            d[f"{arm}_demo_reward"] = float(ab["demo_reward"].mean())
+            d[f"{arm}_final_reward"] = float(ab["reward"][:, -min(5, n_trials) :].mean())
+            d[f"{arm}_mean_reward"] = float(ab["reward"].mean())
         data["objects"][obj] = d
         curves[obj] = out
     per = data["objects"].values()
@@ -294,47 +314,79 @@ def run(args: ExperimentArgs) -> Report:
         quick=quick,
         claims=evaluate(CLAIMS, data),
         summary_md=_summary(data, quick),
-        figures={"fig12_expected_reward": _figure(curves)},
+        figures={"fig12_expected_reward": _figure(curves, arms)},
         data=data,
     )
 
 
 def _summary(data: dict, quick: bool) -> str:
     lines = [
-        f"Mode `{'quick' if quick else 'full'}`: {data['seeds']} runs per object on {data['device']}.",
+        f"Mode `{'quick' if quick else 'full'}`: {data['seeds']} runs per object and arm on {data['device']}"
+        f" (arms: {', '.join(data['arms'])}; the paper ran {', '.join(f'{k} {v}' for k, v in PAPER_RUNS.items())}).",
         "",
-        "| object | demos | trials | demo reward | final reward (last 5) | mean μ(x*) first → last | converged "
-        "| mean convergence trial |",
-        "|---|---|---|---|---|---|---|---|",
+        "| object | demos | trials | demo reward (share > 0) | final reward (last 5) | mean reward "
+        "| mean μ(x*) first → last | converged | mean convergence trial | wall (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for obj, d in data["objects"].items():
         lines.append(
-            f"| {obj} | {d['demos']} | {d['trials']} | {d['demo_reward']:.2f} | {d['final_reward']:.2f} "
+            f"| {obj} | {d['demos']} | {d['trials']} | {d['demo_reward']:.2f} ({d['demo_success']:.0%}) "
+            f"| {d['final_reward']:.2f} | {d['mean_reward']:.2f} "
             f"| {d['expected_first']:.2f} → {d['expected_last']:.2f} | {d['converged_share']:.0%} "
-            f"| {d['converge_trial_mean']:.1f} |"
+            f"| {d['converge_trial_mean']:.1f} | {d['wall_s']:.0f} |"
         )
+    ablations = [a for a in data["arms"] if a != "cgb"]
+    if ablations:
+        lines += [
+            "",
+            "Ablations the paper does not have (same scenes, demonstrations and noise as CGB's runs):",
+            "",
+            "| object | arm | demo reward | final reward (last 5) | mean reward | CGB's mean reward |",
+            "|---|---|---|---|---|---|",
+        ]
+        names = {
+            "random": "random sampling around the demonstrations",
+            "no_reactive": "CGB without the reactive controller",
+        }
+        for obj, d in data["objects"].items():
+            for arm in ablations:
+                lines.append(
+                    f"| {obj} | {names[arm]} | {d[f'{arm}_demo_reward']:.2f} | {d[f'{arm}_final_reward']:.2f} "
+                    f"| {d[f'{arm}_mean_reward']:.2f} | {d['mean_reward']:.2f} |"
+                )
     return "\n".join(lines)
 
 
-def _figure(curves: dict):
+def _figure(curves: dict, arms: tuple[str, ...]):
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6, 3.6))
-    for k, (obj, out) in enumerate(curves.items()):
-        t = np.arange(1, out["expected"].shape[1] + 1)
-        m = np.nanmean(out["expected"], axis=0)
-        ax.plot(t, m, color=f"C{k}", label=f"{obj}: μ(x*)")
-        ax.plot(t, out["reward"].mean(axis=0), ":", color=f"C{k}", label=f"{obj}: obtained")
-    ax.set(
-        xlabel="trial (after the demonstrations)",
-        ylabel="reward",
-        ylim=(0, 1),
-        title="expected reward throughout the experiment",
-    )
-    ax.legend(fontsize=7)
+    fig, axes = plt.subplots(1, len(curves), figsize=(4.2 * len(curves), 3.4), squeeze=False, sharey=True)
+    styles = {"cgb": ("-", "CGB"), "random": ("--", "random around demos"), "no_reactive": (":", "CGB, no reactive")}
+    for ax, (obj, out) in zip(axes[0], curves.items(), strict=True):
+        for k, arm in enumerate(arms):
+            r = out[arm]["reward"]
+            t = np.arange(1, r.shape[1] + 1)
+            m, se = r.mean(axis=0), r.std(axis=0) / np.sqrt(r.shape[0])
+            style, label = styles[arm]
+            ax.plot(t, m, style, color=f"C{k}", label=f"{label}: obtained")
+            ax.fill_between(t, m - se, m + se, color=f"C{k}", alpha=0.15)
+            if arm != "random":
+                ax.plot(
+                    t,
+                    np.nanmean(out[arm]["expected"], axis=0),
+                    style,
+                    color=f"C{k}",
+                    lw=2.5,
+                    alpha=0.6,
+                    label=f"{label}: μ(x*)",
+                )
+        ax.set(xlabel="trial (after the demonstrations)", title=obj, ylim=(0, 1))
+        ax.legend(fontsize=6)
+    axes[0][0].set_ylabel("reward (mean ± s.e. over runs)")
+    fig.suptitle("expected and obtained reward throughout the experiment (Fig. 12)", fontsize=9)
     fig.tight_layout()
     return fig
 

@@ -205,7 +205,7 @@ def test_perturbed_grasps_scatter_around_the_designed_ones():
     assert pos.shape == (50, 3) and rot.shape == (50, 3, 3) and set(which) <= {0, 1}
     assert np.allclose(np.einsum("nij,nkj->nik", rot, rot), np.eye(3), atol=1e-9)
     designed = np.stack([grasp_task.designed_grasp("can", int(k))[0] for k in which])
-    assert 0.01 < float(np.std(pos - designed)) < 0.03  # the 2 cm spread
+    assert 0.005 < float(np.std(pos - designed)) < 0.015  # the 1 cm spread
     with pytest.raises(ValueError, match="n="):
         grasp_task.perturbed_grasps(0, "can", 0)
 

@@ -123,3 +123,15 @@ def test_contact_line_is_the_papers_formula_and_the_preshape_puts_the_tip_on_it(
 def test_bad_input_is_a_value_error_naming_it(make, match):
     with pytest.raises(ValueError, match=match):
         make()
+
+
+def test_robust_amplitude_keeps_the_approach_of_figs_6_and_7():
+    from tasks import grasp_scene, grasp_task
+    from tasks.experiments import grasp_clutter
+
+    config = grasp_task.controller_config(grasp_scene.make_scene("box", seed=0, n_clutter=0))
+    study = grasp_clutter.amplitude_study(config, grasp_task.demonstration(config))
+    assert study["cases"] == 11
+    assert study["robust_reversed"] == 0 and study["standard_reversed"] >= 4  # the goals behind the start
+    assert study["robust_max_angle_deg"] < 5.0 and study["robust_max_end_error"] < 1e-3
+    assert study["overshoot_ratio"] < 0.8
