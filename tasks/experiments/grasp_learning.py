@@ -7,9 +7,10 @@ demonstrated grasps (7 box, 10 can, 25 paddle; perturbed designed grasps,
 initial points, spec §2.6), the kernel widths W are fitted on them by ML-II (the paper's "W was
 optimised on them"), then T trials of CGB (55 paddle, 40 can and box): ask the best local maximum
 of the merit, execute it with the reactive controller (a fresh placement and perception noise
-per trial), tell the reward. All seeds of an object run side by side: the demonstrations as D
-batched calls, the T trials as **one** ``lax.scan`` whose body is ``vmap(ask)``, the batched MJX
-rollout of the S attempts, ``vmap(tell)``.
+per trial), tell the reward. All seeds of an object run side by side: the demonstrations as one
+batched call, the T trials as one ``lax.scan`` whose body is ``vmap(ask)``, the batched MJX
+rollout of the S attempts, ``vmap(tell)`` — in the full mode cut into scans of :data:`CHUNK`
+trials with a checkpoint after each (:func:`learn`; an interrupted run resumes where it stopped).
 
 Claims (seed Sec. 4.2.2, Fig. 12; spec §6.2, §7 item 5): low expected reward for the initial
 (demonstrated) grasps, then convergence "in all of the trials", within 40 (box, can) and 55
@@ -42,17 +43,21 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from mpjax.grasping import cgb, controller, pose
+from mpjax.host import runloop
+from mpjax.host.bench import commit
 from mpjax.host.claims import AtMost, ClaimSpec, Holds, Ordering, evaluate, table
 from mpjax.host.report import Report
 from mpjax.regression import gp as gp_lib
 from tasks import grasp_scene, grasp_task
 from tasks.experiments import Experiment, ExperimentArgs, register
+from tasks.experiments._ch8 import run_id
 
 NAME = "grasp-learning"
 DEMOS = {"box": 7, "can": 10, "paddle": 25}  # seed Sec. 4.2.1
@@ -116,15 +121,16 @@ class _Setup:
     config: controller.ControllerConfig
     policy: controller.ReactiveGrasp
     params: controller.ControllerParams
-    task: grasp_task.GraspTask
-    task_axes: object
-    scene_edgels: object
+    runs: tuple  # (task, task_axes, scene_edgels) of the R runs, one attempt each
+    demos: tuple  # the same for the D·R demonstration attempts (demonstration-major)
     reference: np.ndarray
     low: np.ndarray
     high: np.ndarray
 
 
 ARMS = ("cgb", "random", "no_reactive")  # the learner and the two ablations (module docstring)
+RUNS = Path("runs") / "reproduce" / NAME
+CHUNK = 5  # trials per compiled scan between checkpoints in the full mode (divides 40 and 55)
 
 
 def _setup(obj: str, n_seeds: int, seed: int, n_arms: int = 1) -> _Setup:
@@ -132,38 +138,38 @@ def _setup(obj: str, n_seeds: int, seed: int, n_arms: int = 1) -> _Setup:
     scenes = [grasp_scene.make_scene(obj, seed=seed * 1000 + s) for s in range(n_seeds)]
     config = grasp_task.controller_config(scenes[0])
     which = np.tile(np.arange(n_seeds), n_arms)
-    task, task_axes, scene_edgels = grasp_task.scene_batch(scenes, config, which)
     low, high = _box(obj)
     return _Setup(
         obj=obj,
         config=config,
         policy=controller.ReactiveGrasp(config),
         params=grasp_task.default_params(config),
-        task=task,
-        task_axes=task_axes,
-        scene_edgels=scene_edgels,
+        runs=grasp_task.scene_batch(scenes, config, which),
+        demos=grasp_task.scene_batch(scenes, config, np.tile(which, DEMOS[obj])),
         reference=grasp_task.designed_grasp(obj, 0)[1],
         low=low,
         high=high,
     )
 
 
-def _attempt_fn(st: _Setup):
-    """(keys (R,), actions (R, 6), reactive (R,)) → rewards (R,): one attempt per run's scene (traceable)."""
+def _attempt_fn(st: _Setup, batch_of: tuple):
+    """(keys (B,), actions (B, 6), reactive (B,)) → rewards (B,): one attempt per scene of
+    ``batch_of`` (``st.runs`` or ``st.demos``; traceable)."""
     ref = jnp.asarray(st.reference, jnp.float32)
+    task, task_axes, scene_edgels = batch_of
 
     def attempt(keys, actions, reactive):
         pos, rot = jax.vmap(lambda a: pose.action_to_pose(a, ref))(actions)
-        batch = grasp_task.attempts(st.scene_edgels, pos, rot, reactive)
-        out, _ = grasp_task.run(keys, st.task, st.policy, st.params, batch, task_axes=st.task_axes)
+        batch = grasp_task.attempts(scene_edgels, pos, rot, reactive)
+        out, _ = grasp_task.run(keys, task, st.policy, st.params, batch, task_axes=task_axes)
         return out.reward
 
     return attempt
 
 
-def _fit_widths(st: _Setup, x: np.ndarray, y: np.ndarray) -> list[gp_lib.Params]:
+def _fit_widths(st: _Setup, x: np.ndarray, y: np.ndarray) -> gp_lib.Params:
     """ML-II widths on each run's demonstrations, x (R, D, 6), y (R, D): one compiled fit vmapped
-    over the runs (module docstring)."""
+    over the runs (module docstring); the GP parameters batched (R, …)."""
     cfg = cgb.Config(n_dims=6, capacity=x.shape[1])
     base = cgb.default_params(
         cfg, st.low, st.high, lengthscale=np.r_[np.full(3, 0.03), np.full(3, 0.35)], noise_var=0.01
@@ -178,27 +184,42 @@ def _fit_widths(st: _Setup, x: np.ndarray, y: np.ndarray) -> list[gp_lib.Params]
     fitted = jax.jit(jax.vmap(one))(jnp.asarray(x, jnp.float32), jnp.asarray(y, jnp.float32))
     ls = np.asarray(fitted.lengthscale)
     ls = np.concatenate([np.clip(ls[:, :3], *POS_LENGTH), np.clip(ls[:, 3:], *ROT_LENGTH)], axis=1)
-    fitted = dataclasses.replace(fitted, lengthscale=jnp.asarray(ls, jnp.float32))
-    return [jax.tree.map(lambda a, k=k: a[k], fitted) for k in range(x.shape[0])]
+    return dataclasses.replace(fitted, lengthscale=jnp.asarray(ls, jnp.float32))
 
 
-def learn(obj: str, n_seeds: int, n_trials: int, seed: int, arms: tuple[str, ...] = ("cgb",)) -> dict:
+def learn(
+    obj: str,
+    n_seeds: int,
+    n_trials: int,
+    seed: int,
+    arms: tuple[str, ...] = ("cgb",),
+    chunk: int | None = None,
+    run_dir: Path | None = None,
+) -> dict:
     """S = ``n_seeds`` learning runs of one object for each of ``arms`` (⊂ :data:`ARMS`), all
     R = A·S runs side by side (module docstring): arm a's run s uses scene s and the demonstrations
     of seed s, so the arms are paired.
 
+    The work is a :func:`mpjax.host.runloop.run` of 1 + ⌈T / chunk⌉ iterations, checkpointed after
+    each (``run_dir``, default ``runs/reproduce/grasp-learning/<object>/<code id>``; the same call
+    resumes an interrupted run): iteration 0 executes the D·R demonstrations in one MJX batch,
+    fits W and seeds the GPs; each later one is one ``lax.scan`` over ``chunk`` trials (default:
+    all T, one scan) whose body is ``vmap(ask)``, the batched MJX rollout of the R attempts,
+    ``vmap(tell)``. Trial t's keys depend on t alone, so the chunking does not change the result.
+
     Returns a dict: per arm a dict of NumPy arrays ``demo_reward`` (S, D), ``reward`` (S, T)
     obtained, ``expected`` (S, T) μ(x*), ``converged`` (S, T) bool, ``actions`` (S, T, 6),
-    ``lengthscale`` (S, 6); and the timings ``demo_s``, ``learn_s``.
+    ``lengthscale`` (S, 6); and the timings ``demo_s``, ``learn_s`` (of this call's iterations).
     """
     unknown = [a for a in arms if a not in ARMS]
     if not arms or unknown:
         raise ValueError(f"arms={arms!r}: allowed is a non-empty subset of {ARMS}")
-    n_arms = len(arms)
+    chunk = n_trials if chunk is None else min(chunk, n_trials)
+    if chunk < 1:
+        raise ValueError(f"chunk={chunk!r}: allowed is an integer ≥ 1")
+    n_arms, n_demo = len(arms), DEMOS[obj]
     n_runs = n_arms * n_seeds
     st = _setup(obj, n_seeds, seed, n_arms)
-    attempt = jax.jit(_attempt_fn(st))
-    n_demo = DEMOS[obj]
     demos = []
     for s in range(n_seeds):
         p, r, _ = grasp_task.perturbed_grasps(seed * 1000 + s, obj, n_demo)
@@ -207,30 +228,34 @@ def learn(obj: str, n_seeds: int, n_trials: int, seed: int, arms: tuple[str, ...
     reactive = jnp.asarray(np.repeat([0.0 if a == "no_reactive" else 1.0 for a in arms], n_seeds), jnp.float32)
     is_random = jnp.asarray(np.repeat([a == "random" for a in arms], n_seeds))
     key = jax.random.PRNGKey(seed)
-
-    def run_keys(k):  # the same noise for every arm's run s (paired)
-        return jnp.tile(jax.random.split(k, n_seeds), (n_arms, 1))
-
-    t0 = time.perf_counter()
-    demo_reward = np.stack(
-        [
-            np.asarray(attempt(run_keys(jax.random.fold_in(key, d)), jnp.asarray(demos[:, d], jnp.float32), reactive))
-            for d in range(n_demo)
-        ],
-        axis=1,
-    )
-    t_demo = time.perf_counter() - t0
     capacity = n_demo + n_trials
     cfg = cgb.Config(n_dims=6, capacity=capacity)
-    gps = _fit_widths(st, demos, demo_reward)
-    params = [dataclasses.replace(cgb.default_params(cfg, st.low, st.high), gp=g) for g in gps]
-    states = [cgb.init(cfg, p, demos[r], demo_reward[r]) for r, p in enumerate(params)]
-    params_b = jax.tree.map(lambda *xs: jnp.stack(xs), *params)
-    states_b = jax.tree.map(lambda *xs: jnp.stack(xs), *states)
     low, high = jnp.asarray(st.low, jnp.float32), jnp.asarray(st.high, jnp.float32)
     demos_j = jnp.asarray(demos, jnp.float32)
+    base = cgb.default_params(cfg, st.low, st.high)
 
-    def body(states, t):
+    def run_keys(k, copies: int = 1):  # the same noise for every arm's run s (paired)
+        return jnp.tile(jax.random.split(k, n_seeds), (n_arms * copies, 1))
+
+    def stack(tree):
+        return jax.tree.map(lambda x: jnp.broadcast_to(x, (n_runs, *jnp.shape(x))), tree)
+
+    # the learner state: GPs and outputs (the template of a restore; iteration 0 fills it)
+    state0 = {
+        "params": stack(base),
+        "cgb": jax.vmap(lambda x: cgb.init(cfg, base, x, jnp.zeros((n_demo,))))(demos_j),
+        "demo_reward": np.zeros((n_runs, n_demo), np.float32),
+        "reward": np.zeros((n_runs, n_trials), np.float32),
+        "expected": np.zeros((n_runs, n_trials), np.float32),
+        "converged": np.zeros((n_runs, n_trials), bool),
+        "actions": np.zeros((n_runs, n_trials, 6), np.float32),
+        "done": np.asarray(-1, np.int32),  # −1: demonstrations pending; else trials done
+    }
+    demo_attempt = jax.jit(_attempt_fn(st, st.demos))
+    run_attempt = _attempt_fn(st, st.runs)
+
+    def body(carry, t):
+        params_b, states = carry
         k = jax.random.fold_in(key, 10_000 + t)
         k_ask, k_run, k_pick, k_noise = jax.random.split(k, 4)
         actions, info = jax.vmap(lambda p, s: cgb.ask(k_ask, cfg, p, s))(params_b, states)
@@ -239,23 +264,74 @@ def learn(obj: str, n_seeds: int, n_trials: int, seed: int, arms: tuple[str, ...
         noise = jax.random.normal(k_noise, (n_runs, 6)) * params_b.gp.lengthscale
         sampled = jnp.clip(demos_j[jnp.arange(n_runs), pick] + noise, low, high)
         actions = jnp.where(is_random[:, None], sampled, actions)
-        rewards = attempt(run_keys(k_run), actions, reactive)
+        rewards = run_attempt(run_keys(k_run), actions, reactive)
         states = jax.vmap(lambda p, s, a, r: cgb.tell(cfg, p, s, a, r))(params_b, states, actions, rewards)
-        return states, (rewards, info["mean"], info["converged"] & ~is_random, actions)
+        return (params_b, states), (rewards, info["mean"], info["converged"] & ~is_random, actions)
 
-    t0 = time.perf_counter()
-    _, (rewards, expected, conv, actions) = jax.jit(lambda s: jax.lax.scan(body, s, jnp.arange(n_trials)))(states_b)
-    rewards.block_until_ready()
-    t_learn = time.perf_counter() - t0
-    full = {
-        "demo_reward": demo_reward,
-        "reward": np.asarray(rewards).T,
-        "expected": np.asarray(expected).T,
-        "converged": np.asarray(conv).T,
-        "actions": np.asarray(actions).transpose(1, 0, 2),
-        "lengthscale": np.stack([np.asarray(g.lengthscale) for g in gps]),
+    trials = jax.jit(lambda params_b, states, ts: jax.lax.scan(body, (params_b, states), ts))
+    times = {"demo_s": 0.0, "learn_s": 0.0}
+
+    def step(state, _key):
+        t0 = time.perf_counter()
+        new = dict(state)
+        if int(state["done"]) < 0:
+            # the D·R demonstrations in one batch (demonstration-major, like st.demos' scenes)
+            keys = jnp.concatenate([run_keys(jax.random.fold_in(key, d)) for d in range(n_demo)])
+            acts = jnp.concatenate([demos_j[:, d] for d in range(n_demo)])
+            out = demo_attempt(keys, acts, jnp.tile(reactive, n_demo))
+            demo_reward = np.asarray(out).reshape(n_demo, n_runs).T
+            gp = _fit_widths(st, demos, demo_reward)
+            params = dataclasses.replace(stack(base), gp=gp)
+            new["params"] = params
+            new["cgb"] = jax.vmap(lambda p, x, y: cgb.init(cfg, p, x, y))(params, demos_j, jnp.asarray(demo_reward))
+            new["demo_reward"] = demo_reward
+            new["done"] = np.asarray(0, np.int32)
+            times["demo_s"] += time.perf_counter() - t0
+            return new, {"demo_reward": float(demo_reward.mean())}
+        i = int(state["done"])
+        n = min(chunk, n_trials - i)
+        (_, states), (rewards, expected, conv, actions) = trials(state["params"], state["cgb"], jnp.arange(i, i + n))
+        new["cgb"] = states
+        for name, v in (("reward", rewards), ("expected", expected), ("converged", conv)):
+            arr = np.array(state[name])
+            arr[:, i : i + n] = np.asarray(v).T
+            new[name] = arr
+        acts_all = np.array(state["actions"])
+        acts_all[:, i : i + n] = np.asarray(actions).transpose(1, 0, 2)
+        new["actions"] = acts_all
+        new["done"] = np.asarray(i + n, np.int32)
+        times["learn_s"] += time.perf_counter() - t0
+        return new, {"trial": i, "reward": float(np.asarray(rewards).mean())}
+
+    run_config = {
+        "object": obj,
+        "seeds": n_seeds,
+        "trials": n_trials,
+        "seed": seed,
+        "arms": list(arms),
+        "chunk": chunk,
+        "commit": commit(),
     }
-    out: dict = {"demo_s": t_demo, "learn_s": t_learn}
+    options = runloop.RunOptions(
+        run_dir=run_dir or RUNS / obj / run_id(),
+        iterations=1 + -(-n_trials // chunk),
+        checkpoint_every=1,
+        resume=True,
+        progress=False,
+        cost_key=None,
+        steps_key=None,
+    )
+    result = runloop.run(key, step, state0, options, config=run_config)
+    state = result.state
+    full = {
+        "demo_reward": np.asarray(state["demo_reward"]),
+        "reward": np.asarray(state["reward"]),
+        "expected": np.asarray(state["expected"]),
+        "converged": np.asarray(state["converged"]),
+        "actions": np.asarray(state["actions"]),
+        "lengthscale": np.asarray(state["params"].gp.lengthscale),
+    }
+    out: dict = dict(times)
     for a, arm in enumerate(arms):
         out[arm] = {k: v[a * n_seeds : (a + 1) * n_seeds] for k, v in full.items()}
     return out
@@ -276,7 +352,7 @@ def run(args: ExperimentArgs) -> Report:
     curves = {}
     for obj in objects:
         n_trials = 4 if quick else TRIALS[obj]
-        out = learn(obj, n_seeds, n_trials, args.seed, arms)
+        out = learn(obj, n_seeds, n_trials, args.seed, arms, chunk=None if quick else CHUNK)
         main = out["cgb"]
         conv = _first(main["converged"])
         d = {
