@@ -35,6 +35,15 @@ instead of CGB.
   placement and perception noise, and all A·S runs of an object step together (one MJX batch
   per trial), so the ablations cost no extra compile and no extra sequential steps.
 
+**Engines.** The attempts run in MJX (the batched rollout, a learning run one ``lax.scan`` per
+chunk) or on MuJoCo C (:mod:`tasks.grasp_mujoco`: the same controller ported to NumPy, the same
+scene on ``mujoco.rollout``; the trials a host loop around the same jitted ask and tell). The
+study's calls are small (one attempt per run: 10–30), where MuJoCo C on a CPU is 20–50× faster
+than MJX on the same CPU (BENCHMARKS.md, ``grasp``); so the default is MJX on an accelerator and
+MuJoCo C on a CPU (``MPJAX_GRASP_ENGINE`` overrides). The two engines' contacts differ (float32
+vs float64, MJX's convex colliders vs MuJoCo C's): the same attempt agrees in 9 of 10 successes
+and in reward to 1e-3 where both succeed alike (the benchmark's B = 10 call).
+
 ``--quick``: the box, 2 seeds, 4 trials (plus its 7 demonstrations), CGB only; full: the three
 objects, 10 seeds each (``--trials N`` seeds), the paper's trial counts, CGB and both ablations.
 """
@@ -42,6 +51,7 @@ objects, 10 seeds each (``--trials N`` seeds), the paper's trial counts, CGB and
 from __future__ import annotations
 
 import dataclasses
+import os
 import time
 from pathlib import Path
 
@@ -121,8 +131,11 @@ class _Setup:
     config: controller.ControllerConfig
     policy: controller.ReactiveGrasp
     params: controller.ControllerParams
+    scenes: list  # the S scenes
     runs: tuple  # (task, task_axes, scene_edgels) of the R runs, one attempt each
     demos: tuple  # the same for the D·R demonstration attempts (demonstration-major)
+    runs_which: np.ndarray  # (R,) each run's scene
+    demos_which: np.ndarray  # (D·R,)
     reference: np.ndarray
     low: np.ndarray
     high: np.ndarray
@@ -130,6 +143,7 @@ class _Setup:
 
 ARMS = ("cgb", "random", "no_reactive")  # the learner and the two ablations (module docstring)
 RUNS = Path("runs") / "reproduce" / NAME
+ENGINES = ("mjx", "mujoco")
 CHUNK = 5  # trials per compiled scan between checkpoints in the full mode (divides 40 and 55)
 
 
@@ -144,12 +158,39 @@ def _setup(obj: str, n_seeds: int, seed: int, n_arms: int = 1) -> _Setup:
         config=config,
         policy=controller.ReactiveGrasp(config),
         params=grasp_task.default_params(config),
+        scenes=scenes,
         runs=grasp_task.scene_batch(scenes, config, which),
         demos=grasp_task.scene_batch(scenes, config, np.tile(which, DEMOS[obj])),
+        runs_which=which,
+        demos_which=np.tile(which, DEMOS[obj]),
         reference=grasp_task.designed_grasp(obj, 0)[1],
         low=low,
         high=high,
     )
+
+
+def default_engine() -> str:
+    """``MPJAX_GRASP_ENGINE`` if set, else ``"mjx"`` on an accelerator and ``"mujoco"`` on a CPU
+    (module docstring)."""
+    engine = os.environ.get("MPJAX_GRASP_ENGINE") or ("mujoco" if jax.default_backend() == "cpu" else "mjx")
+    if engine not in ENGINES:
+        raise ValueError(f"MPJAX_GRASP_ENGINE={engine!r}: allowed are {', '.join(ENGINES)}")
+    return engine
+
+
+def _mujoco_attempt_fn(st: _Setup, peer, batch_of: tuple, which: np.ndarray):
+    """The same as :func:`_attempt_fn` on MuJoCo C (:class:`tasks.grasp_mujoco.MujocoPeer`; host
+    code, not traceable): the same keys give the same placement and perception noise."""
+    ref = jnp.asarray(st.reference, jnp.float32)
+    to_pose = jax.jit(jax.vmap(lambda a: pose.action_to_pose(a, ref)))
+    scene_edgels = batch_of[2]
+
+    def attempt(keys, actions, reactive):
+        pos, rot = to_pose(actions)
+        batch = grasp_task.attempts(scene_edgels, pos, rot, reactive)
+        return jnp.asarray(peer.run(keys, batch, which)["reward"], jnp.float32)
+
+    return attempt
 
 
 def _attempt_fn(st: _Setup, batch_of: tuple):
@@ -195,6 +236,7 @@ def learn(
     arms: tuple[str, ...] = ("cgb",),
     chunk: int | None = None,
     run_dir: Path | None = None,
+    engine: str | None = None,
 ) -> dict:
     """S = ``n_seeds`` learning runs of one object for each of ``arms`` (⊂ :data:`ARMS`), all
     R = A·S runs side by side (module docstring): arm a's run s uses scene s and the demonstrations
@@ -206,6 +248,8 @@ def learn(
     fits W and seeds the GPs; each later one is one ``lax.scan`` over ``chunk`` trials (default:
     all T, one scan) whose body is ``vmap(ask)``, the batched MJX rollout of the R attempts,
     ``vmap(tell)``. Trial t's keys depend on t alone, so the chunking does not change the result.
+    ``engine``: ``"mjx"`` (as above) or ``"mujoco"`` (the attempts on MuJoCo C, a host loop over
+    the trials around the same jitted ask and tell); default :func:`default_engine`.
 
     Returns a dict: per arm a dict of NumPy arrays ``demo_reward`` (S, D), ``reward`` (S, T)
     obtained, ``expected`` (S, T) μ(x*), ``converged`` (S, T) bool, ``actions`` (S, T, 6),
@@ -214,6 +258,9 @@ def learn(
     unknown = [a for a in arms if a not in ARMS]
     if not arms or unknown:
         raise ValueError(f"arms={arms!r}: allowed is a non-empty subset of {ARMS}")
+    engine = default_engine() if engine is None else engine
+    if engine not in ENGINES:
+        raise ValueError(f"engine={engine!r}: allowed are {', '.join(ENGINES)}")
     chunk = n_trials if chunk is None else min(chunk, n_trials)
     if chunk < 1:
         raise ValueError(f"chunk={chunk!r}: allowed is an integer ≥ 1")
@@ -251,11 +298,18 @@ def learn(
         "actions": np.zeros((n_runs, n_trials, 6), np.float32),
         "done": np.asarray(-1, np.int32),  # −1: demonstrations pending; else trials done
     }
-    demo_attempt = jax.jit(_attempt_fn(st, st.demos))
-    run_attempt = _attempt_fn(st, st.runs)
+    if engine == "mjx":
+        demo_attempt = jax.jit(_attempt_fn(st, st.demos))
+        run_attempt = _attempt_fn(st, st.runs)
+    else:
+        from tasks.grasp_mujoco import MujocoPeer
 
-    def body(carry, t):
-        params_b, states = carry
+        peer = MujocoPeer(st.scenes, st.config, st.params)
+        demo_attempt = _mujoco_attempt_fn(st, peer, st.demos, st.demos_which)
+        run_attempt = _mujoco_attempt_fn(st, peer, st.runs, st.runs_which)
+
+    def propose(params_b, states, t):
+        """Trial t's actions (R, 6), μ(x*), the convergence flags and the attempts' key."""
         k = jax.random.fold_in(key, 10_000 + t)
         k_ask, k_run, k_pick, k_noise = jax.random.split(k, 4)
         actions, info = jax.vmap(lambda p, s: cgb.ask(k_ask, cfg, p, s))(params_b, states)
@@ -264,11 +318,31 @@ def learn(
         noise = jax.random.normal(k_noise, (n_runs, 6)) * params_b.gp.lengthscale
         sampled = jnp.clip(demos_j[jnp.arange(n_runs), pick] + noise, low, high)
         actions = jnp.where(is_random[:, None], sampled, actions)
-        rewards = run_attempt(run_keys(k_run), actions, reactive)
-        states = jax.vmap(lambda p, s, a, r: cgb.tell(cfg, p, s, a, r))(params_b, states, actions, rewards)
-        return (params_b, states), (rewards, info["mean"], info["converged"] & ~is_random, actions)
+        return actions, info["mean"], info["converged"] & ~is_random, run_keys(k_run)
 
-    trials = jax.jit(lambda params_b, states, ts: jax.lax.scan(body, (params_b, states), ts))
+    def update(params_b, states, actions, rewards):
+        return jax.vmap(lambda p, s, a, r: cgb.tell(cfg, p, s, a, r))(params_b, states, actions, rewards)
+
+    def body(carry, t):
+        params_b, states = carry
+        actions, mean, conv, keys = propose(params_b, states, t)
+        rewards = run_attempt(keys, actions, reactive)
+        return (params_b, update(params_b, states, actions, rewards)), (rewards, mean, conv, actions)
+
+    if engine == "mjx":
+        trials = jax.jit(lambda params_b, states, ts: jax.lax.scan(body, (params_b, states), ts))
+    else:  # the same trials with the physics on the host: a loop around the jitted ask and tell
+        propose_j, update_j = jax.jit(propose), jax.jit(update)
+
+        def trials(params_b, states, ts):
+            outs = []
+            for t in np.asarray(ts):
+                actions, mean, conv, keys = propose_j(params_b, states, jnp.asarray(t))
+                rewards = run_attempt(keys, actions, reactive)
+                states = update_j(params_b, states, actions, rewards)
+                outs.append((rewards, mean, conv, actions))
+            return (params_b, states), tuple(jnp.stack(x) for x in zip(*outs, strict=True))
+
     times = {"demo_s": 0.0, "learn_s": 0.0}
 
     def step(state, _key):
@@ -310,10 +384,11 @@ def learn(
         "seed": seed,
         "arms": list(arms),
         "chunk": chunk,
+        "engine": engine,
         "commit": commit(),
     }
     options = runloop.RunOptions(
-        run_dir=run_dir or RUNS / obj / run_id(),
+        run_dir=run_dir or RUNS / obj / engine / run_id(),
         iterations=1 + -(-n_trials // chunk),
         checkpoint_every=1,
         resume=True,
@@ -331,7 +406,9 @@ def learn(
         "actions": np.asarray(state["actions"]),
         "lengthscale": np.asarray(state["params"].gp.lengthscale),
     }
-    out: dict = dict(times)
+    if engine == "mujoco":
+        peer.close()
+    out: dict = dict(times, engine=engine)
     for a, arm in enumerate(arms):
         out[arm] = {k: v[a * n_seeds : (a + 1) * n_seeds] for k, v in full.items()}
     return out
@@ -348,7 +425,13 @@ def run(args: ExperimentArgs) -> Report:
     objects = ("box",) if quick else ("box", "can", "paddle")
     arms = ("cgb",) if quick else ARMS
     n_seeds = args.trials or (2 if quick else 10)
-    data: dict = {"objects": {}, "device": jax.devices()[0].device_kind, "seeds": n_seeds, "arms": list(arms)}
+    data: dict = {
+        "objects": {},
+        "device": jax.devices()[0].device_kind,
+        "seeds": n_seeds,
+        "arms": list(arms),
+        "engine": default_engine(),
+    }
     curves = {}
     for obj in objects:
         n_trials = 4 if quick else TRIALS[obj]
@@ -398,6 +481,7 @@ def run(args: ExperimentArgs) -> Report:
 def _summary(data: dict, quick: bool) -> str:
     lines = [
         f"Mode `{'quick' if quick else 'full'}`: {data['seeds']} runs per object and arm on {data['device']}"
+        f" (physics: {data['engine']})"
         f" (arms: {', '.join(data['arms'])}; the paper ran {', '.join(f'{k} {v}' for k, v in PAPER_RUNS.items())}).",
         "",
         "| object | demos | trials | demo reward (share > 0) | final reward (last 5) | mean reward "
