@@ -26,7 +26,13 @@ instead of CGB.
   and upwards by 15 cm more (p is the palm's centre, which sits ~10 cm above where the fingers
   close), |ω_i| ≤ π/2 (spec §8.1.5);
 * W: ML-II (Adam, 200 steps) on each run's demonstrations, σ_a = 0.75 kept, ℓ_pos clipped to
-  [1, 10] cm and ℓ_rot to [0.1, 1] rad (spec §4 [P]), σ_s² fitted in [10⁻⁴, 0.1];
+  [0.5, 2] cm and ℓ_rot to [0.05, 0.25] rad, σ_s² fitted in [10⁻⁴, 0.1]. The spec's [P] bounds,
+  [1, 10] cm and [0.1, 1] rad, were tried first (box, 10 seeds, 3 arms, MuJoCo C): ML-II on 7
+  noisy demonstrations runs to the upper bounds, UCB's σ_a = 0.75 then sends every ascent a
+  length scale (10 cm, 57°) away from the data, and the trials scored 0.03–0.11 on average
+  against the demonstrations' 0.24. The reward's own length scale is about 1 cm and 10°
+  (perturbing the designed box grasp by that much drops its success in clutter from 81 % to
+  50 %: :mod:`tasks.grasp_task`), hence the narrower bounds;
 * the expected reward of trial t is the GP mean μ(x*) at the chosen grasp (spec §7 item 5);
   a run converges at the first trial whose choice meets CGB's criterion μ(x*) > the merit of
   every other local maximum (:func:`mpjax.grasping.cgb.converged`), else it counts as T + 1;
@@ -80,7 +86,7 @@ BOUNDS = {
     "paddle": ((-0.075, -0.075, -0.013), (0.183, 0.075, 0.013)),
 }
 INFLATE, ABOVE = 0.05, 0.15
-POS_LENGTH, ROT_LENGTH = (0.01, 0.10), (0.1, 1.0)
+POS_LENGTH, ROT_LENGTH = (0.005, 0.02), (0.05, 0.25)  # m, rad (module docstring)
 
 CLAIMS = table(
     ClaimSpec(
