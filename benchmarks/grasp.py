@@ -46,6 +46,12 @@ Sizes: ``--quick`` B = 2 and the box's study call at B = 10 (two MJX programs: â
 CPU cores, most of it MJX's compiles and its five timed runs at B = 10); full on
 a CPU {10, 16, 64}, on a GPU {10, 16, 64, 256, 1024, 4096}; ``--sizes`` replaces them (10 adds
 the study rows).
+
+**GPU rows: not measured** (2026-12-24: every device call of the session was refused). One call
+fills the scaling rows, a second the study's: ``MPJAX_COMMIT=<sha> bash scripts/gpu_bench.sh
+grasp@16:240 grasp@1024:330`` and ``... grasp@10:560`` (six MJX programs: three objects' trial and
+demonstration calls). On the CPU the full study runs on MuJoCo C instead
+(``grasp-learning``'s default engine there): see ``results/reproduce/grasp-learning``.
 """
 
 from __future__ import annotations
