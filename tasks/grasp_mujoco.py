@@ -501,6 +501,8 @@ class NumpyGrasp:
             "object_contact": st.object_contact.copy(),
             "support_contact": st.support_contact.copy(),
             "clutter_steps": st.clutter_steps.copy(),
+            "used_line": st.used_line.copy(),
+            "preshape": st.preshape.copy(),
             "feasible": st.feasible.copy(),
             "finished": finished,
         }

@@ -29,6 +29,9 @@ scenes (clutter seeds) per object. Bands: the contact rates within ±10 percenta
 paper's are estimates from 325 real attempts, whose clutter layouts we do not know), the factor
 within ±50 % (its rates' small base makes it volatile), finger–object contacts at most 2 %.
 
+**Engine**: MJX on an accelerator, MuJoCo C on a CPU (the same controller in NumPy,
+:mod:`tasks.grasp_mujoco`; ``MPJAX_GRASP_ENGINE`` overrides), as ``grasp-learning`` chooses.
+
 ``--quick``: the box, 2 scenes × 4 grasps (8 pairs); full: the three objects, 20 scenes × 10
 grasps each (600 pairs, 1200 attempts); ``--trials N`` sets the scenes per object.
 """
@@ -38,6 +41,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+import types
 
 import jax
 import jax.numpy as jnp
@@ -48,7 +52,7 @@ from mpjax.host.claims import AtLeast, AtMost, ClaimSpec, Within, evaluate, tabl
 from mpjax.host.report import Report
 from mpjax.primitives import dmp
 from tasks import grasp_scene, grasp_task
-from tasks.experiments import Experiment, ExperimentArgs, register
+from tasks.experiments import Experiment, ExperimentArgs, grasp_learning, register
 
 NAME = "grasp-clutter"
 PAPER = {"reactive": 0.083, "counterfactual": 0.854}
@@ -131,7 +135,7 @@ def _slice_task(task, task_axes, sl: slice):
     return jax.tree.unflatten(treedef, [x[sl] if a == 0 else x for x, a in zip(leaves, axes, strict=True)])
 
 
-def _object_study(obj: str, n_scenes: int, n_grasps: int, seed: int) -> dict:
+def _object_study(obj: str, n_scenes: int, n_grasps: int, seed: int, engine: str = "mjx") -> dict:
     """Pairs of attempts (reactive, counterfactual) over ``n_scenes`` × ``n_grasps`` for one object."""
     scenes = [grasp_scene.make_scene(obj, seed=seed * 1000 + s) for s in range(n_scenes)]
     config = grasp_task.controller_config(scenes[0])
@@ -148,17 +152,32 @@ def _object_study(obj: str, n_scenes: int, n_grasps: int, seed: int) -> dict:
     batch = grasp_task.attempts(scene_edgels, np.concatenate([pos, pos]), np.concatenate([rot, rot]), flags)
     all_keys = jnp.concatenate([keys, keys])
     t0 = time.perf_counter()
-    parts = []
-    for start in range(0, 2 * n, CHUNK):
-        sl = slice(start, min(start + CHUNK, 2 * n))
-        chunk_task = _slice_task(task, task_axes, sl)
-        out, _ = grasp_task.run(
-            all_keys[sl], chunk_task, policy, params, jax.tree.map(lambda x: x[sl], batch), task_axes=task_axes
-        )
-        parts.append(jax.tree.map(np.asarray, out))
+    if engine == "mujoco":
+        from tasks.grasp_mujoco import MujocoPeer
+
+        peer = MujocoPeer(scenes, config, params)
+        parts = []
+        for start in range(0, 2 * n, CHUNK):
+            sl = slice(start, min(start + CHUNK, 2 * n))
+            res = peer.run(all_keys[sl], jax.tree.map(lambda x: x[sl], batch), both[sl])
+            parts.append({k: v for k, v in res.items() if k != "finite"})
+        peer.close()
+        out = types.SimpleNamespace(**{k: np.concatenate([p[k] for p in parts]) for k in parts[0]})
+    else:
+        parts = []
+        for start in range(0, 2 * n, CHUNK):
+            sl = slice(start, min(start + CHUNK, 2 * n))
+            chunk_task = _slice_task(task, task_axes, sl)
+            res, _ = grasp_task.run(
+                all_keys[sl], chunk_task, policy, params, jax.tree.map(lambda x: x[sl], batch), task_axes=task_axes
+            )
+            parts.append(jax.tree.map(np.asarray, res))
+        out = jax.tree.map(lambda *xs: np.concatenate(xs), *parts)
+        out = types.SimpleNamespace(**{f.name: getattr(out, f.name) for f in dataclasses.fields(out)})
     wall = time.perf_counter() - t0
-    out = jax.tree.map(lambda *xs: np.concatenate(xs), *parts)
-    react, cf = (jax.tree.map(lambda x, s=s: x[s], out) for s in (slice(0, n), slice(n, 2 * n)))
+    react, cf = (
+        types.SimpleNamespace(**{k: v[s] for k, v in vars(out).items()}) for s in (slice(0, n), slice(n, 2 * n))
+    )
     rate_r, rate_c = float(np.mean(react.clutter_contact)), float(np.mean(cf.clutter_contact))
     return {
         "pairs": n,
@@ -461,9 +480,10 @@ def run(args: ExperimentArgs) -> Report:
     objects = ("box",) if quick else grasp_scene.OBJECTS
     n_scenes = args.trials or (2 if quick else 20)
     n_grasps = 4 if quick else 10
-    data: dict = {"objects": {}, "device": jax.devices()[0].device_kind}
+    engine = grasp_learning.default_engine()
+    data: dict = {"objects": {}, "device": jax.devices()[0].device_kind, "engine": engine}
     for obj in objects:
-        data["objects"][obj] = _object_study(obj, n_scenes, n_grasps, args.seed)
+        data["objects"][obj] = _object_study(obj, n_scenes, n_grasps, args.seed, engine)
     per = data["objects"].values()
     pairs = sum(d["pairs"] for d in per)
 
@@ -496,7 +516,7 @@ def run(args: ExperimentArgs) -> Report:
 def _summary(data: dict, quick: bool) -> str:
     lines = [
         f"Mode `{'quick' if quick else 'full'}`: {data['all']['pairs']} pairs of attempts (reactive, counterfactual) "
-        f"on {data['device']}.",
+        f"on {data['device']} (physics: {data['engine']}).",
         "",
         "| object | pairs | clutter contact, reactive | without (counterfactual) | factor "
         "| finger–object before closing | lifted (reactive / without) | mean reward (reactive / without) "
