@@ -91,6 +91,11 @@ Runs unchanged on a GPU (``JAX_PLATFORMS`` unset): ours there, the peer on the h
 alone took 5.5 min on the 2-core CPU host — a reduced iteration 56 s, 10 steps 9.2 s, so 16 min a
 whole iteration). ``--quick``: 10³ decisions only (and the check rows); ``--sizes``: the decision
 totals.
+
+**GPU rows at 10⁴ and 5·10⁴ decisions: not measured** (the device was refused or its budget spent
+in 2026-12-23/24's sessions); ``MPJAX_COMMIT=<sha> bash scripts/gpu_bench.sh mt-fqi@10000:580
+mt-fqi@50000:580`` fills them. The CPU's Gaussian rows miss the issue's ≥ 20× target (4.3× at 10³,
+7.5× at 10⁴ decisions).
 """
 
 from __future__ import annotations
