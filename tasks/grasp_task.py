@@ -259,6 +259,19 @@ def default_params(config: controller.ControllerConfig, demo: np.ndarray | None 
     )
 
 
+def noise_free(params: controller.ControllerParams, task: GraspTask) -> tuple[controller.ControllerParams, GraspTask]:
+    """(params, task) without perception noise (pose estimate, edgels) and without placement
+    noise: attempts whose outcome depends on no draw (tests, figures)."""
+    zero = jnp.zeros((), params.pose_pos_std.dtype)
+    params = dataclasses.replace(
+        params,
+        pose_pos_std=zero,
+        pose_rot_std=zero,
+        edgels=dataclasses.replace(params.edgels, pos_std=np.float32(0.0), dir_std=np.float32(0.0)),
+    )
+    return params, dataclasses.replace(task, placement_pos=zero, placement_yaw=zero)
+
+
 # ---------------------------------------------------------------------------------------------
 # Designed grasps (object frame)
 
@@ -419,6 +432,7 @@ __all__ = [
     "designed_grasp",
     "load_demonstration",
     "make_task",
+    "noise_free",
     "perturbed_grasps",
     "run",
     "scene_batch",

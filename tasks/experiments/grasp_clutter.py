@@ -156,24 +156,27 @@ def _object_study(obj: str, n_scenes: int, n_grasps: int, seed: int, engine: str
         from tasks.grasp_mujoco import MujocoPeer
 
         peer = MujocoPeer(scenes, config, params)
-        parts = []
-        for start in range(0, 2 * n, CHUNK):
-            sl = slice(start, min(start + CHUNK, 2 * n))
+
+        def run_chunk(sl: slice) -> dict:
             res = peer.run(all_keys[sl], jax.tree.map(lambda x: x[sl], batch), both[sl])
-            parts.append({k: v for k, v in res.items() if k != "finite"})
-        peer.close()
-        out = types.SimpleNamespace(**{k: np.concatenate([p[k] for p in parts]) for k in parts[0]})
+            return {k: v for k, v in res.items() if k != "finite"}
     else:
-        parts = []
-        for start in range(0, 2 * n, CHUNK):
-            sl = slice(start, min(start + CHUNK, 2 * n))
-            chunk_task = _slice_task(task, task_axes, sl)
+
+        def run_chunk(sl: slice) -> dict:
             res, _ = grasp_task.run(
-                all_keys[sl], chunk_task, policy, params, jax.tree.map(lambda x: x[sl], batch), task_axes=task_axes
+                all_keys[sl],
+                _slice_task(task, task_axes, sl),
+                policy,
+                params,
+                jax.tree.map(lambda x: x[sl], batch),
+                task_axes=task_axes,
             )
-            parts.append(jax.tree.map(np.asarray, res))
-        out = jax.tree.map(lambda *xs: np.concatenate(xs), *parts)
-        out = types.SimpleNamespace(**{f.name: getattr(out, f.name) for f in dataclasses.fields(out)})
+            return {f.name: np.asarray(getattr(res, f.name)) for f in dataclasses.fields(res)}
+
+    parts = [run_chunk(slice(start, min(start + CHUNK, 2 * n))) for start in range(0, 2 * n, CHUNK)]
+    if engine == "mujoco":
+        peer.close()
+    out = types.SimpleNamespace(**{k: np.concatenate([p[k] for p in parts]) for k in parts[0]})
     wall = time.perf_counter() - t0
     react, cf = (
         types.SimpleNamespace(**{k: v[s] for k, v in vars(out).items()}) for s in (slice(0, n), slice(n, 2 * n))
@@ -360,16 +363,7 @@ def amplitude_study(config: controller.ControllerConfig, demo: dmp.Params) -> di
     """
     eta = config.eta
     roll = jax.jit(dmp.rollout, static_argnums=0)  # one compile per DMP shape for all cases
-    cfg1 = dmp.Config(
-        n_dims=1,
-        n_basis=config.n_basis,
-        formulation="amplitude",
-        alpha_z=config.alpha_z,
-        beta_z=config.beta_z,
-        alpha_x=config.alpha_x,
-        dt=0.01,
-        n_steps=200,
-    )
+    cfg1 = dataclasses.replace(config.dmp, n_dims=1, dt=0.01, n_steps=200)  # a 1-D DMP, 2 s
     u = np.linspace(0.0, 1.0, 201)
     line = 0.05 * (u**3 * (10.0 - 15.0 * u + 6.0 * u**2)) + 0.12 * u**2 * (1.0 - u)
     p1 = dmp.imitate(cfg1, jnp.asarray(line[:, None], jnp.float32), dt=0.01, tau=2.0)
@@ -445,20 +439,9 @@ def _amplitude_figure(study: dict):
     t = np.linspace(0.0, 2.0, len(f6["demo"]))
     a6.plot(t, f6["demo"], "k:", label="trained (to 0.05)")
     for g, color in zip(FIG6_GOALS, ("k", "0.55"), strict=True):
-        a6.plot(
-            np.linspace(0, 2, len(f6[f"{g}/standard"]["y"])),
-            f6[f"{g}/standard"]["y"],
-            "--",
-            color=color,
-            label=f"goal {g}: a = g − y0",
-        )
-        a6.plot(
-            np.linspace(0, 2, len(f6[f"{g}/robust"]["y"])),
-            f6[f"{g}/robust"]["y"],
-            "-",
-            color=color,
-            label=f"goal {g}: robust, η = {study['eta']}",
-        )
+        for name, style, label in (("standard", "--", "a = g − y0"), ("robust", "-", f"robust, η = {study['eta']}")):
+            y = f6[f"{g}/{name}"]["y"]
+            a6.plot(np.linspace(0, 2, len(y)), y, style, color=color, label=f"goal {g}: {label}")
     a6.set(xlabel="t (s)", ylabel="y", title="Fig. 6: the amplitude transform (1-D)")
     a6.legend(fontsize=6)
     f7 = study["fig7"]

@@ -29,18 +29,10 @@ pytestmark = pytest.mark.xdist_group("mjx-grasp")
 def box():
     scenes = [grasp_scene.make_scene("box", seed=s) for s in (0, 1)]
     config = grasp_task.controller_config(scenes[0])
-    params = grasp_task.default_params(config)
-    # no noise: the test grasps must not depend on a lucky draw (the noise has tests of its own)
-    zero = jnp.zeros((), params.pose_pos_std.dtype)
-    params = dataclasses.replace(
-        params,
-        pose_pos_std=zero,
-        pose_rot_std=zero,
-        edgels=dataclasses.replace(params.edgels, pos_std=np.float32(0.0), dir_std=np.float32(0.0)),
-    )
     which = np.array([0, 0, 0, 1])
     task, task_axes, scene_edgels = grasp_task.scene_batch(scenes, config, which)
-    task = dataclasses.replace(task, placement_pos=zero, placement_yaw=zero)
+    # no noise: the test grasps must not depend on a lucky draw (the noise has tests of its own)
+    params, task = grasp_task.noise_free(grasp_task.default_params(config), task)
     policy = C.ReactiveGrasp(config)
     p, r = grasp_task.designed_grasp("box", 0)
     pos = np.stack([p, p + np.array([0.0, 0.10, 0.0]), p, p])

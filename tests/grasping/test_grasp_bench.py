@@ -147,16 +147,8 @@ def test_bad_input_is_refused(port):
 def test_designed_box_grasp_lifts_the_box_on_mujoco_c():
     scene = grasp_scene.make_scene("box", seed=0, n_clutter=0)
     config = grasp_task.controller_config(scene)
-    params = grasp_task.default_params(config)
     # no noise, as the MJX controller test: the grasp must not depend on a lucky draw
-    zero = jnp.zeros((), params.pose_pos_std.dtype)
-    params = dataclasses.replace(
-        params,
-        pose_pos_std=zero,
-        pose_rot_std=zero,
-        edgels=dataclasses.replace(params.edgels, pos_std=np.float32(0.0), dir_std=np.float32(0.0)),
-    )
-    task = dataclasses.replace(grasp_task.make_task(scene, config), placement_pos=zero, placement_yaw=zero)
+    params, task = grasp_task.noise_free(grasp_task.default_params(config), grasp_task.make_task(scene, config))
     peer = G.MujocoPeer(scene, config, params, nthread=2, task=task)
     p, r = grasp_task.designed_grasp("box", 0)
     batch = grasp_task.attempts(edges.scene_model(scene), p[None], r[None])
