@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -259,6 +260,18 @@ def default_params(config: controller.ControllerConfig, demo: np.ndarray | None 
     )
 
 
+ENGINES = ("mjx", "mujoco")  # the grasp attempts' physics: MJX, or MuJoCo C (tasks.grasp_mujoco)
+
+
+def default_engine() -> str:
+    """``MPJAX_GRASP_ENGINE`` if set, else ``"mjx"`` on an accelerator and ``"mujoco"`` on a CPU,
+    where MuJoCo C runs the reproductions' small batches 20–50× faster (BENCHMARKS.md, ``grasp``)."""
+    engine = os.environ.get("MPJAX_GRASP_ENGINE") or ("mujoco" if jax.default_backend() == "cpu" else "mjx")
+    if engine not in ENGINES:
+        raise ValueError(f"MPJAX_GRASP_ENGINE={engine!r}: allowed are {', '.join(ENGINES)}")
+    return engine
+
+
 def noise_free(params: controller.ControllerParams, task: GraspTask) -> tuple[controller.ControllerParams, GraspTask]:
     """(params, task) without perception noise (pose estimate, edgels) and without placement
     noise: attempts whose outcome depends on no draw (tests, figures)."""
@@ -424,9 +437,11 @@ def run(
 __all__ = [
     "DEMO_PATH",
     "DESIGNED_GRASPS",
+    "ENGINES",
     "GraspTask",
     "attempts",
     "controller_config",
+    "default_engine",
     "default_params",
     "demonstration",
     "designed_grasp",

@@ -52,7 +52,7 @@ from mpjax.host.claims import AtLeast, AtMost, ClaimSpec, Within, evaluate, tabl
 from mpjax.host.report import Report
 from mpjax.primitives import dmp
 from tasks import grasp_scene, grasp_task
-from tasks.experiments import Experiment, ExperimentArgs, grasp_learning, register
+from tasks.experiments import Experiment, ExperimentArgs, register
 
 NAME = "grasp-clutter"
 PAPER = {"reactive": 0.083, "counterfactual": 0.854}
@@ -463,7 +463,7 @@ def run(args: ExperimentArgs) -> Report:
     objects = ("box",) if quick else grasp_scene.OBJECTS
     n_scenes = args.trials or (2 if quick else 20)
     n_grasps = 4 if quick else 10
-    engine = grasp_learning.default_engine()
+    engine = grasp_task.default_engine()
     data: dict = {"objects": {}, "device": jax.devices()[0].device_kind, "engine": engine}
     for obj in objects:
         data["objects"][obj] = _object_study(obj, n_scenes, n_grasps, args.seed, engine)

@@ -57,7 +57,6 @@ objects, 10 seeds each (``--trials N`` seeds), the paper's trial counts, CGB and
 from __future__ import annotations
 
 import dataclasses
-import os
 import time
 from pathlib import Path
 
@@ -149,7 +148,7 @@ class _Setup:
 
 ARMS = ("cgb", "random", "no_reactive")  # the learner and the two ablations (module docstring)
 RUNS = Path("runs") / "reproduce" / NAME
-ENGINES = ("mjx", "mujoco")
+ENGINES, default_engine = grasp_task.ENGINES, grasp_task.default_engine
 CHUNK = 5  # trials per compiled scan between checkpoints in the full mode (divides 40 and 55)
 
 
@@ -173,15 +172,6 @@ def _setup(obj: str, n_seeds: int, seed: int, n_arms: int = 1) -> _Setup:
         low=low,
         high=high,
     )
-
-
-def default_engine() -> str:
-    """``MPJAX_GRASP_ENGINE`` if set, else ``"mjx"`` on an accelerator and ``"mujoco"`` on a CPU
-    (module docstring)."""
-    engine = os.environ.get("MPJAX_GRASP_ENGINE") or ("mujoco" if jax.default_backend() == "cpu" else "mjx")
-    if engine not in ENGINES:
-        raise ValueError(f"MPJAX_GRASP_ENGINE={engine!r}: allowed are {', '.join(ENGINES)}")
-    return engine
 
 
 def _mujoco_attempt_fn(st: _Setup, peer, batch_of: tuple, which: np.ndarray):
