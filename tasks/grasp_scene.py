@@ -153,6 +153,7 @@ import numpy as np
 
 from mpjax import sim
 from mpjax._struct import config_dataclass
+from tasks.mjcf import element as _el
 
 OBJECTS = ("box", "can", "paddle")
 
@@ -460,28 +461,6 @@ def _bound(item: ClutterItem) -> float:
 
 # ---------------------------------------------------------------------------------------------
 # MJCF
-
-
-def _attr(value: Any) -> str:
-    if isinstance(value, str):
-        return value
-    if isinstance(value, Sequence | np.ndarray):
-        return " ".join(f"{float(x):.10g}" for x in value)
-    return f"{float(value):.10g}"
-
-
-def _el(tag: str, children: Sequence[str] = (), /, **attrs: Any) -> str:
-    """One MJCF element: its attributes in the order given (numbers and sequences of numbers
-    printed space-separated), its children indented."""
-    head = " ".join([tag, *(f'{key}="{_attr(value)}"' for key, value in attrs.items())])
-    if not children:
-        return f"<{head}/>\n"
-    return f"<{head}>\n" + _indent("".join(children)) + f"</{tag}>\n"
-
-
-def _indent(text: str, n: int = 2) -> str:
-    pad = " " * n
-    return "".join(pad + line if line.strip() else line for line in text.splitlines(keepends=True))
 
 
 def _quat_z(yaw: float) -> tuple[float, ...]:

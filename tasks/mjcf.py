@@ -22,6 +22,9 @@ RK4 with the analytic task's sub-step as the physics time step.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import Any
+
 import numpy as np
 
 from mpjax.dynamics import nlink
@@ -51,6 +54,28 @@ def _f(value) -> str:
     if isinstance(value, float | int):
         return repr(round(float(value), 12))
     return np.format_float_positional(np.asarray(value)[()], unique=True, trim="-")
+
+
+def attribute(value: Any) -> str:
+    if isinstance(value, str):
+        return value
+    if isinstance(value, Sequence | np.ndarray):
+        return " ".join(f"{float(x):.10g}" for x in value)
+    return f"{float(value):.10g}"
+
+
+def element(tag: str, children: Sequence[str] = (), /, **attrs: Any) -> str:
+    """One MJCF element: its attributes in the order given (numbers and sequences of numbers
+    printed space-separated), its children indented."""
+    head = " ".join([tag, *(f'{key}="{attribute(value)}"' for key, value in attrs.items())])
+    if not children:
+        return f"<{head}/>\n"
+    return f"<{head}>\n" + indent("".join(children)) + f"</{tag}>\n"
+
+
+def indent(text: str, n: int = 2) -> str:
+    pad = " " * n
+    return "".join(pad + line if line.strip() else line for line in text.splitlines(keepends=True))
 
 
 def _motor(joint: str, limit: float) -> str:
