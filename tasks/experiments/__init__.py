@@ -49,6 +49,7 @@ def load_all() -> Registry[Experiment]:
         mt_rl,
         pmp_balance4,
         pmp_via_point,
+        synergies,
         vip,
     )
 
