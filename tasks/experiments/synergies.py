@@ -310,9 +310,16 @@ def run_e1(robot: ht.Robot, mode: Mode, engine: str, seed: int) -> tuple[dict, d
     exits = _margin_exit(out["observations"], out["length"])
     failed = np.minimum(fall_t, exits)
     per = {name: slice(i * seeds, (i + 1) * seeds) for i, (name, _, _) in enumerate(arms)}
+    open_fail = failed[per["open"]]
+    hit = np.isfinite(open_fail)
     results = {
-        "open_fail_median_s": float(np.median(failed[per["open"]])),
-        "open_fell": float(np.mean(out["fell"][per["open"]])),
+        "open_fail_median_s": float(np.median(open_fail[hit])) if hit.any() else np.inf,
+        "open_failures_after_w2": bool(hit.any() and np.all(open_fail[hit] >= 15.0)),
+        "fail_fraction": {
+            "open loop": float(np.mean(hit)),
+            "closed loop": float(np.mean(np.isfinite(failed[per["closed"]]))),
+        },
+        "first_failure_s": float(np.min(failed[: 2 * seeds])),
         "closed_fell": float(np.mean(out["fell"][per["closed"]])),
         "closed_exit": float(np.mean(np.isfinite(exits[per["closed"]]))),
         "closed80_fell": float(np.mean(out["fell"][per["closed-80"]])),
@@ -329,10 +336,17 @@ def run_e1(robot: ht.Robot, mode: Mode, engine: str, seed: int) -> tuple[dict, d
 CLAIMS_E1 = table(
     ClaimSpec(
         "e1-open-fails",
-        "open loop: time the mCoP leaves the SP (or the robot falls), median over seeds (s)",
+        "open loop: time the mCoP leaves the SP (or the robot falls), median over the seeds where it does (s)",
         16.0,
         Within(abs=1.5),
         "open_fail_median_s",
+    ),
+    ClaimSpec(
+        "e1-open-after-w2",
+        "open loop: it fails in some seeds, every time after W₂'s onset (15 s)",
+        "after W₂",
+        Holds(bool),
+        "open_failures_after_w2",
     ),
     ClaimSpec(
         "e1-closed-balances",
@@ -343,6 +357,13 @@ CLAIMS_E1 = table(
     ),
     ClaimSpec(
         "e1-closed-inside", "closed loop: fraction of seeds whose mCoP left the SP", 0.0, Within(abs=0.0), "closed_exit"
+    ),
+    ClaimSpec(
+        "e1-closed-vs-open",
+        "the closed loop fails in fewer seeds than the open loop (fractions of seeds)",
+        "closed < open",
+        Ordering(("open loop", "closed loop"), ">"),
+        "fail_fraction",
     ),
 )
 
@@ -578,8 +599,8 @@ CLAIMS_E3A = table(
 
 def run_e3b(robot: ht.Robot, mode: Mode, engine: str) -> tuple[dict, dict, dict]:
     n = _steps(mode.e2_seconds)
-    kp = np.logspace(-2, 3, mode.e3b_grid)
-    kd = np.logspace(-3, 2, mode.e3b_grid)
+    kp = np.logspace(-2, 2, mode.e3b_grid)  # the axes of Fig. 6.16: 10⁻² … 10²
+    kd = np.logspace(-2, 2, mode.e3b_grid)
     grid = np.asarray([(p, d) for p in kp for d in kd])
     b = len(grid)
     params, _ = _e2_batch(robot, n, grid, ["ss"] * b)
@@ -1096,8 +1117,14 @@ def _summary(data: dict, engine: str, mode: Mode) -> str:
         r = data["e1"]["results"]
         lines.append(
             f"E1: the thesis' E3a gains (80, 0.1) fell in {100 * r['closed80_fell']:.0f} % of the seeds "
-            f"(median {r['closed80_fall_s']:.1f} s, at W₁'s onset); with (20, 0) the mCoP touched the SP border "
-            f"(margin < 1 mm) in {100 * r['closed_exit']:.0f} % of the seeds without falling."
+            f"(median {r['closed80_fall_s']:.1f} s, at W₁'s onset: the 5 N step moves the mCoP by centimetres at "
+            "once and the fast loop's correction swings it over the edge). With (20, 0) the open and the closed "
+            f"loop failed in {100 * r['fail_fraction']['open loop']:.0f} % and "
+            f"{100 * r['fail_fraction']['closed loop']:.0f} % of the seeds, the first at {r['first_failure_s']:.1f} s "
+            "(W₂ starts at 15 s): the "
+            "7 N diagonal step at the torso (about 0.35 m up) shifts the CoP by about 2.5 cm along each axis "
+            "at once, which a platform tilt's offset (open loop) or the loop's lean into the wind (closed loop) "
+            "turns into an exit."
         )
     if "e2" in data:
         s0 = data["e2"]["results"]["s_single"]
