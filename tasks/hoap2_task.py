@@ -555,7 +555,7 @@ def frames_left_centre(model: Any, robot: ks.RobotIndex, syn: ks.Synergies) -> j
 
 
 _POSTURE = jax.jit(ks.balance_posture, static_argnums=1)
-_BUILD = jax.jit(ks.build, static_argnums=1)
+BUILD = jax.jit(ks.build, static_argnums=1)  # one jitted build, shared by its callers (and the tests)
 
 
 def setup(load: float = 1e-6, dtype: Any = jnp.float32) -> Robot:
@@ -569,10 +569,10 @@ def setup(load: float = 1e-6, dtype: Any = jnp.float32) -> Robot:
     double, single = hoap2.synergy_support(config, "double"), hoap2.synergy_support(config, "left")
     start = time.perf_counter()
     q_init, _ = _POSTURE(model, config, double, jnp.asarray(hoap2.nominal_posture(), dtype))
-    syn = jax.block_until_ready(_BUILD(model, config, double, q_init))
+    syn = jax.block_until_ready(BUILD(model, config, double, q_init))
     s0 = jax.jit(single_support_parameters, static_argnums=1)(model, config, syn)
     q_single = _lifted(ks.posture(syn, s0[0], s0[1], clip=True))
-    syn_single = jax.block_until_ready(_BUILD(model, config, single, q_single))
+    syn_single = jax.block_until_ready(BUILD(model, config, single, q_single))
     return Robot(
         mj_model=mj_model,
         model=model,

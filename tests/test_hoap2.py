@@ -28,10 +28,11 @@ T = 50  # control steps: 0.4 s
 def setup():
     mj_model = hoap2.load()
     model = sim.put_model(mj_model)
-    config = hoap2.synergy_config(mj_model, entries=4)
+    config = hoap2.synergy_config(mj_model, entries=8)  # as tests/primitives/test_synergies.py
     q = jnp.asarray(hoap2.nominal_posture(), jnp.float32)
-    # a table from the nominal posture (4 entries): the controller tests need a synergy, not the thesis'
-    syn = jax.jit(ks.build, static_argnums=1)(model, config, hoap2.synergy_support(config), q)
+    # a table from the nominal posture: the controller tests need a synergy, not the thesis' (the
+    # program is tests/primitives/test_synergies.py's: same config, same jitted function)
+    syn = ht.BUILD(model, config, hoap2.synergy_support(config), q)
     return {"mj": mj_model, "model": model, "config": config, "syn": syn, "q": np.asarray(q)}
 
 

@@ -16,7 +16,7 @@ def test_readme_library_example_runs(capsys):
     out = capsys.readouterr().out
     assert "(1024,) (1024, 500, 8)" in out and "return_mean" in out
     # the movement-primitives example (the MJX one is left to tests/test_sim.py: its compiles are slow)
-    (primitives,) = [b for b in blocks if "mpjax.primitives" in b]
+    (primitives,) = [b for b in blocks if "from mpjax.primitives import dmp" in b]
     exec(compile(primitives, "README.md", "exec"), namespace)
     out = capsys.readouterr().out
     assert "(4096, 101, 4) (4096, 101, 4)" in out and "(4,)" in out

@@ -998,7 +998,8 @@ def _fig_e3a(factors, ok, mse, out, refs, nf):
             lw=0.8,
             label=f"({g[0]:g}, {g[1]:g})",
         )
-    ax2.plot(100 * refs[0, :, 1], 100 * refs[0, :, 0], "k", lw=1.2, label="target")
+    i1 = int(np.argmin(np.abs(factors - 1.0)))  # the first gain's factor-1 row: every gain's target there
+    ax2.plot(100 * refs[i1, :, 1], 100 * refs[i1, :, 0], "k", lw=1.2, label="target")
     ax.set_xlabel("link-length factor")
     ax.set_ylabel("x MSE (mm²), balanced runs only")
     ax.legend(fontsize=7)

@@ -16,10 +16,11 @@ import pytest
 from mpjax import sim
 from mpjax.primitives import synergies as ks
 from tasks import hoap2
+from tasks import hoap2_task as ht
 
 pytestmark = pytest.mark.xdist_group("hoap2")
 
-ENTRIES = 8
+ENTRIES = 8  # Δs = 0.125; tests/test_hoap2.py builds the same table (one program for both)
 
 
 @pytest.fixture(scope="module")
@@ -28,7 +29,8 @@ def robot():
     model = sim.put_model(mj_model)
     config = hoap2.synergy_config(mj_model, entries=ENTRIES)
     q = jnp.asarray(hoap2.nominal_posture(), jnp.float32)
-    build = jax.jit(ks.build, static_argnums=1)
+    build = ht.BUILD  # the module's jitted build: tests/test_hoap2.py reuses its program
+    before = build._cache_size()
     double = build(model, config, hoap2.synergy_support(config, "double"), q)
     single = build(model, config, hoap2.synergy_support(config, "left"), q)
     outputs = jax.jit(ks.table_outputs, static_argnums=1)
@@ -41,7 +43,7 @@ def robot():
         "single": single,
         "out": outputs(model, config.robot, double),
         "out_single": outputs(model, config.robot, single),
-        "programs": build._cache_size(),
+        "programs": build._cache_size() - before,
     }
 
 
@@ -91,7 +93,7 @@ def test_table_entries_meet_their_pcom_targets_upright_with_the_right_foot_resto
     np.testing.assert_allclose(pcs[1, 0, 1], -hoap2.FOOT_WIDTH / 2, atol=1e-3)
     right = list(hoap2.joint_index(hoap2.RIGHT_LEG))
     assert float(np.abs(np.asarray(robot["single"].table)[:, :, right]).max()) == 0.0
-    assert robot["programs"] == 1, "double and single support share one compiled build"
+    assert robot["programs"] <= 1, "double and single support share one compiled build"
 
 
 def test_the_interpolated_synergy_is_zero_at_0_continuous_and_hits_its_entries(robot):
