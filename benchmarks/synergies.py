@@ -21,8 +21,13 @@ MJX against MuJoCo C, and one control step of synergy control against the online
   included: the cost a control loop pays); the thesis reports 80×.
 
 Sizes: ``--quick`` B ∈ {2, 8}; full on a CPU {1, 8, 32, 128}, on a GPU {64, 1024, 4096};
-``--sizes`` replaces them. **GPU rows: not measured** (the session's device calls were
-refused or not made); ``MPJAX_COMMIT=<sha> bash scripts/gpu_bench.sh synergies:560`` fills them.
+``--sizes`` replaces them. Measured (2026-12-24): the 2-core CPU at B ∈ {1, 8, 32} (B = 128 is
+13 min of MJX on it) and an H200 at B ∈ {64, 4096} (``MPJAX_COMMIT=51f4a05 bash
+scripts/gpu_bench.sh synergies@64,4096:540``, 252 s); the GPU's B = 1024 row is not measured
+(``synergies@1024:300`` fills it). On the CPU MuJoCo C is 1.4–3.6× faster than MJX and the NumPy
+builder 1.7× faster than the jitted one (its 160 entries are sequential: a CPU runs each small
+step faster without XLA's dispatch); on the H200 MJX runs 1060 two-second episodes/s at B = 4096,
+4.3× mujoco.rollout on the host's 16 threads. The two builders' tables agree to 10⁻⁶ rad.
 """
 
 from __future__ import annotations
