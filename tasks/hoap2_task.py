@@ -261,12 +261,10 @@ class MujocoBalance:
         self._rollout = mj_rollout.Rollout(nthread=self.nthread)
         self.datas = [mujoco.MjData(self.models[0]) for _ in range(self.nthread)]
         self.layout = hoap2.layout(self.models[0])
-        self.robot = hoap2.robot_index(self.models[0])
         self.spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
         self.control_spec = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_XFRC_APPLIED
         self.nstate = mujoco.mj_stateSize(self.models[0], self.spec)
         self.fall_tilt = fall_tilt
-        self.weights = np.asarray([weight_of(m) for m in self.models])
 
     def close(self) -> None:
         self._rollout.close()
@@ -331,6 +329,7 @@ class MujocoBalance:
         out_sens = np.empty((b, k, models[0].nsensordata))
         observations = np.zeros((b, horizon, 6))
         extras: dict[str, list] = {}
+        low, high = (np.asarray(models[0].actuator_ctrlrange)[list(lay.actuators), j] for j in (0, 1))
         alive = np.ones(b, bool)
         length = np.full(b, horizon, np.int64)
         for t in range(horizon):
@@ -338,7 +337,6 @@ class MujocoBalance:
             u, pstate, ext = act(params, pstate, jnp.asarray(obs, jnp.float32), jnp.asarray(t, jnp.int32), keys_run)
             for name, value in ext.items():
                 extras.setdefault(name, []).append(np.asarray(value))
-            low, high = (np.asarray(models[0].actuator_ctrlrange)[list(lay.actuators), j] for j in (0, 1))
             c = np.zeros((b, models[0].nu))
             c[:, list(lay.actuators)] = np.clip(np.asarray(u, np.float64), low, high)
             c[:, list(lay.platform_actuators)] = platform[:, t]
