@@ -32,7 +32,13 @@ import pytest
 jax.config.update("jax_numpy_rank_promotion", "raise")
 
 # the longest groups, longest first (measured: ``pytest --durations``); handed out before the rest
-LONG_GROUPS = ("demo", "tests/value/test_mt_fqi.py", "tests/value/test_reproduce_mt_rl.py")
+LONG_GROUPS = (
+    "demo",
+    "tests/value/test_mt_fqi.py",
+    "tests/value/test_reproduce_mt_rl.py",
+    "mjx-grasp",
+    "hoap2",
+)
 
 
 @contextlib.contextmanager

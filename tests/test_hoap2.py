@@ -90,39 +90,35 @@ def test_a_fall_ends_the_episode_and_is_counted(engines):
 
 def test_measured_cop_equals_the_pcom_in_a_static_posture(setup):
     mj, syn = setup["mj"], setup["syn"]
-    peer = ht.MujocoBalance(mj)
-    try:
-        for s in ((0.0, 0.0), (0.5, -0.5)):
-            q = np.asarray(ks.posture(syn, *s))
-            n = 125  # 1 s: the start's sway has decayed
-            params = ht.batch_params(
-                1,
-                syn,
-                gains=(0.0, 0.0),
-                reference=np.zeros((n, 2)),
-                program=np.broadcast_to(q, (n, 25)),
-                mask=np.zeros(25),
-                s0=np.zeros(2),
-                enabled=0.0,
-                half_extent=hoap2.SP_HALF,
-            )
-            out = peer.run(
-                jax.random.split(jax.random.PRNGKey(0), 1),
-                sc.SynergyBalance(),
-                params,
-                q,
-                syn.origin,
-                np.zeros((n, 2)),
-                np.zeros((n, 3)),
-                params_batched=True,
-            )
-            pcom = np.asarray(ks.pcom(setup["model"], setup["config"].robot, jnp.asarray(q), syn.origin))
-            cop = out["observations"][0, -25:, :2].mean(axis=0)
-            # within 4 mm: the servos sag under the weight (the pCoM is the commanded posture's)
-            np.testing.assert_allclose(cop, pcom, atol=4e-3)
-            np.testing.assert_allclose(out["observations"][0, -1, 2], 1.0, atol=0.01)  # the soles carry the weight
-    finally:
-        peer.close()
+    q = np.stack([np.asarray(ks.posture(syn, *s)) for s in ((0.0, 0.0), (0.5, -0.5))])
+    n = 125  # 1 s: the start's sway has decayed
+    params = ht.batch_params(
+        2,
+        syn,
+        gains=(0.0, 0.0),
+        reference=np.zeros((n, 2)),
+        program=np.stack([np.broadcast_to(qi, (n, 25)) for qi in q]),
+        mask=np.zeros(25),
+        s0=np.zeros(2),
+        enabled=0.0,
+        half_extent=hoap2.SP_HALF,
+    )
+    out = ht.run_episodes(
+        "mujoco",
+        mj,
+        sc.SynergyBalance(),
+        params,
+        q,
+        np.broadcast_to(syn.origin, (2, 3)),
+        np.zeros((2, n, 2)),
+        np.zeros((2, n, 3)),
+    )
+    for i in range(2):
+        pcom = np.asarray(ks.pcom(setup["model"], setup["config"].robot, jnp.asarray(q[i]), syn.origin))
+        cop = out["observations"][i, -25:, :2].mean(axis=0)
+        # within 4 mm: the servos sag under the weight (the pCoM is the commanded posture's)
+        np.testing.assert_allclose(cop, pcom, atol=4e-3)
+        np.testing.assert_allclose(out["observations"][i, -1, 2], 1.0, atol=0.01)  # the soles carry the weight
 
 
 def test_model_sizes_sensors_and_scaling():
