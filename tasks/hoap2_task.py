@@ -378,20 +378,14 @@ class MujocoBalance:
         }
 
     def _stance(self, mj_model: Any, q: np.ndarray, origin: np.ndarray) -> np.ndarray:
-        return _stance_fn(mj_model)(jnp.asarray(q), jnp.asarray(origin))
-
-
-_STANCE: dict[int, Any] = {}
-
-
-def _stance_fn(mj_model: Any):
-    """A jitted :func:`stance_qpos` for one MuJoCo model (cached by identity)."""
-    key = id(mj_model)
-    if key not in _STANCE:
+        """:func:`stance_qpos` of one model: one compiled program for all models of the same sizes
+        (link-scaled variants are arguments, not constants)."""
         mx = sim.put_model(mj_model)
-        lay, robot = hoap2.layout(mj_model), hoap2.robot_index(mj_model)
-        _STANCE[key] = (mj_model, jax.jit(lambda q, o: stance_qpos(mx, robot, lay, q, o.astype(q.dtype))))
-    return _STANCE[key][1]
+        q = jnp.asarray(q, jnp.float32)
+        return _STANCE(mx, hoap2.robot_index(mj_model), hoap2.layout(mj_model), q, jnp.asarray(origin, q.dtype))
+
+
+_STANCE = jax.jit(stance_qpos, static_argnums=(1, 2))
 
 
 @jax.jit
