@@ -306,17 +306,22 @@ class MujocoBalance:
         state = np.empty((b, self.nstate))
         sens = np.empty((b, models[0].nsensordata))
         d = self.datas[0]
+        placed: dict[int, tuple] = {}  # per distinct model: its MJX model, robot index, layout (not per episode)
         for i in range(b):
             m = models[i]
+            if id(m) not in placed:
+                placed[id(m)] = (sim.put_model(m), hoap2.robot_index(m), hoap2.layout(m), weight_of(m))
+            mx, robot, lay_m, _ = placed[id(m)]
             mujoco.mj_resetData(m, d)
-            d.qpos[:] = np.asarray(self._stance(m, q_start[i], origin[i]))
+            q = jnp.asarray(q_start[i], jnp.float32)
+            d.qpos[:] = np.asarray(_STANCE(mx, robot, lay_m, q, jnp.asarray(origin[i], q.dtype)))
             low, high = (np.asarray(m.actuator_ctrlrange)[list(self.layout.actuators), j] for j in (0, 1))
             d.ctrl[list(self.layout.actuators)] = np.clip(q_start[i], low, high)  # as BalanceTask.reset
             d.act[:] = d.ctrl[list(self.layout.actuators)]
             mujoco.mj_forward(m, d)
             mujoco.mj_getState(m, d, state[i], self.spec)
             sens[i] = d.sensordata
-        weights = np.asarray([weight_of(m) for m in models])
+        weights = np.asarray([placed[id(m)][3] for m in models])
         obs = np.asarray(_observe_batch(jnp.asarray(sens, jnp.float32), jnp.asarray(weights, jnp.float32)))
         init, act = _policy_fns(policy, params_batched)
         keys_run = jax.vmap(lambda k: jax.random.split(k)[1])(keys)
@@ -377,14 +382,8 @@ class MujocoBalance:
             "finite": finite,
         }
 
-    def _stance(self, mj_model: Any, q: np.ndarray, origin: np.ndarray) -> np.ndarray:
-        """:func:`stance_qpos` of one model: one compiled program for all models of the same sizes
-        (link-scaled variants are arguments, not constants)."""
-        mx = sim.put_model(mj_model)
-        q = jnp.asarray(q, jnp.float32)
-        return _STANCE(mx, hoap2.robot_index(mj_model), hoap2.layout(mj_model), q, jnp.asarray(origin, q.dtype))
 
-
+# stance_qpos for every model of the same sizes in one program (link-scaled variants are arguments)
 _STANCE = jax.jit(stance_qpos, static_argnums=(1, 2))
 
 
