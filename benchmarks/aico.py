@@ -164,21 +164,46 @@ class Problem:
         xs = aico.straight_line(self.x0, waypoints, jnp.array([self.k1, self.horizon]), self.horizon)
         return xs, jnp.zeros((self.horizon, self.task.action_dim), self.dtype)
 
-    def solve(self, g1, max_iterations: int, tolerance):
+    def solve(self, g1, max_iterations: int, tolerance, sweep: str = "sequential"):
         params = aico.default_params(self.x0.shape[0], damping=DAMPING, dtype=self.dtype)
         params = params.replace(tolerance=jnp.asarray(tolerance, self.dtype))
         xs, us = self.initial(g1)
-        config = aico.Config(max_iterations=max_iterations, rollout="linearized")
+        config = aico.Config(max_iterations=max_iterations, rollout="linearized", sweep=sweep)
         return aico.solve(config, params, self.dynamics, self.cost(g1), self.x0, xs, us, self.limits)
 
-    def batched(self, max_iterations: int):
+    def batched(self, max_iterations: int, sweep: str = "sequential"):
         """(g1s (B, n), tolerance ()) -> (costs (B,), iterations (B,)) of the vmapped solve."""
 
         def run(g1s, tolerance):
-            plans = jax.vmap(lambda g: self.solve(g, max_iterations, tolerance))(g1s)
+            plans = jax.vmap(lambda g: self.solve(g, max_iterations, tolerance, sweep))(g1s)
             return plans.cost, plans.iterations
 
         return run
+
+    def phases(self, sweep: str):
+        """The three parts of one iteration, each (g1s (B, n)) -> arrays, at the straight-line start.
+
+        ``linearize`` (Jacobians of F and the cost expansion along the trajectory: parallel over
+        t in both sweeps), ``backward`` (messages + controller), ``rollout`` (the controller on
+        the linearised model). Their inputs are computed once outside the timed calls.
+        """
+        backward = aico._backward_parallel if sweep == "parallel" else aico._backward
+        rollout = aico._rollout_linearized_parallel if sweep == "parallel" else aico._rollout_linearized
+        q = jnp.zeros((self.x0.shape[0],), self.dtype)
+
+        def linearize(g1):
+            xs, us = self.initial(g1)
+            return aico._linearize(self.dynamics, xs, us) + aico._expand_cost(self.cost(g1), xs, us, self.limits)
+
+        def back(lin):
+            A, B, a, R, r, H, h = lin
+            return backward(A, B, a, R, r, H, h, q)[:2]
+
+        def roll(lin, controller):
+            A, B, a = lin[:3]
+            return rollout(A, B, a, *controller, self.x0)
+
+        return jax.vmap(linearize), jax.vmap(back), jax.vmap(roll)
 
     def replay_cost(self, g1, controller) -> jax.Array:
         """Our cost of the controller run on the nonlinear model with clipped torques."""
@@ -201,7 +226,9 @@ def _x64(dtype: str):
     return jax.enable_x64(True) if dtype == "float64" else contextlib.nullcontext()
 
 
-def _iteration_time(problem: Problem, g1s, repeats: int = MIN_REPEATS) -> tuple[Timing, dict]:
+def _iteration_time(
+    problem: Problem, g1s, sweep: str = "sequential", repeats: int = MIN_REPEATS
+) -> tuple[Timing, dict]:
     """One iteration from the k₁/k₂ difference of one compiled program; checks the iteration counts.
 
     The program has ``max_iterations = k₂``; ``tolerance = 0`` runs all k₂ iterations,
@@ -209,7 +236,7 @@ def _iteration_time(problem: Problem, g1s, repeats: int = MIN_REPEATS) -> tuple[
     iteration, k₁ = 2). The two are run interleaved.
     """
     k1, k2 = ITERS
-    fn = problem.batched(k2)
+    fn = problem.batched(k2, sweep)
     tolerances = [jnp.asarray(STOP_TOLERANCE, problem.dtype), jnp.asarray(0.0, problem.dtype)]
     t0 = time.perf_counter()
     compiled = jax.jit(fn).lower(g1s, tolerances[0]).compile()
@@ -227,6 +254,19 @@ def _iteration_time(problem: Problem, g1s, repeats: int = MIN_REPEATS) -> tuple[
     per_iteration = tuple((b - a) / (k2 - k1) for a, b in zip(runs[0], runs[1], strict=True))
     extra = {f"ours_solve_{k}_iterations_s": statistics.median(r) for k, r in zip(ITERS, runs, strict=True)}
     return Timing(compile_s, per_iteration), extra
+
+
+def _phase_times(problem: Problem, g1s, sweep: str) -> dict:
+    """Median seconds of each part of one iteration (:meth:`Problem.phases`), B = len(g1s)."""
+    linearize, backward, rollout = (jax.jit(f) for f in problem.phases(sweep))
+    lin = jax.block_until_ready(linearize(g1s))
+    controller = jax.block_until_ready(backward(lin))
+    parts = dict(linearize=(linearize, (g1s,)), backward=(backward, (lin,)), rollout=(rollout, (lin, controller)))
+    out = {}
+    for name, (fn, args) in parts.items():
+        timing = time_python(lambda fn=fn, args=args: jax.block_until_ready(fn(*args)))
+        out[f"{name}_s"] = timing.median_s
+    return out
 
 
 def _convergence(problem: Problem) -> dict:
@@ -446,10 +486,17 @@ def _crocoddyl_available() -> bool:
 # ---------------------------------------------------------------------------------------
 
 
+def _sweeps(platform: str, batch: int) -> tuple[str, ...]:
+    """The sweeps timed at a batch size: both on a GPU; on the CPU the parallel one at B = 1 only
+    (it does ~2–3× the arithmetic of the sequential one, which a CPU runs at full speed)."""
+    return ("sequential", "parallel") if platform != "cpu" or batch == 1 else ("sequential",)
+
+
 def run(quick: bool, sizes: tuple[int, ...] | None = None) -> list[dict]:
     platform = jax.devices()[0].platform
     batches = sizes or (QUICK_BATCHES if quick else (CPU_BATCHES if platform == "cpu" else GPU_BATCHES))
     horizon = QUICK_HORIZON if quick else HORIZON
+    cases = [(b, sweep) for b in batches for sweep in _sweeps(platform, b)]
     with jax.default_matmul_precision("highest"):
         with jax.enable_x64(True):
             problem = Problem(horizon, "float64")
@@ -460,27 +507,30 @@ def run(quick: bool, sizes: tuple[int, ...] | None = None) -> list[dict]:
                 common.update({f"peer_check_{k}": v for k, v in check_peer_dynamics(problem).items()})
                 peer = _peer(problem, QUICK_PEER_PROBLEMS if quick else PEER_PROBLEMS)
                 common.update({k: v for k, v in peer.items() if k.startswith(("croc_", "peer_"))})
-            timings = {b: _iteration_time(problem, problem.via_states(b)) for b in batches}
-        f32 = dict.fromkeys(batches)
+            timings = {c: _iteration_time(problem, problem.via_states(c[0]), c[1]) for c in cases}
+            phases = {c: _phase_times(problem, problem.via_states(c[0]), c[1]) for c in cases}
+        f32 = dict.fromkeys(cases)
         if not quick:  # the same code in float32 (the quick run checks the float64 path only)
             problem32 = Problem(horizon, "float32")
-            for b in batches:
+            for c in cases:
                 # RuntimeError: a float32 problem went non-finite within the timed iterations
                 with contextlib.suppress(RuntimeError):
-                    f32[b] = _iteration_time(problem32, problem32.via_states(b))[0].median_s
+                    f32[c] = _iteration_time(problem32, problem32.via_states(c[0]), c[1])[0].median_s
     rows = []
     versions = {d: _version(d) for d in ("crocoddyl", "pin")}
-    for b in batches:
-        timing, extra = timings[b]
+    for b, sweep in cases:
+        timing, extra = timings[b, sweep]
         rows.append(
             row(
-                f"{TASK} T={horizon} B={b}, one AICO iteration (float64)",
+                f"{TASK} T={horizon} B={b}, one AICO iteration (float64, {sweep})",
                 timing,
                 peer["name"] if peer else None,
                 peer["iteration_s"] * b if peer else None,
                 batch=b,
-                ours_f32_s=f32[b],
+                sweep=sweep,
+                ours_f32_s=f32[b, sweep],
                 us_per_problem_iteration=timing.median_s / b * 1e6,
+                **phases[b, sweep],
                 **extra,
                 **common,
                 peer_versions=versions,

@@ -79,6 +79,7 @@ class Setup:
     mean: np.ndarray  # (D,) normalised
     rollouts: int
     popsize: int | None  # None: CMA's default
+    plan_batching: str = "auto"  # aico.map_problems: "auto" = map on the CPU, vmap elsewhere
 
 
 def via_point(rollouts: int = 20, popsize: int | None = None) -> Setup:
@@ -93,7 +94,7 @@ def via_point(rollouts: int = 20, popsize: int | None = None) -> Setup:
     return Setup("via-point", ev, problem, np.full(cfg.n_search, 0.5, np.float32), rollouts, popsize)
 
 
-def balance_4link() -> Setup:
+def balance_4link(plan_batching: str = "auto") -> Setup:
     from tasks import registry
 
     task = registry.make("balance-4link")
@@ -121,11 +122,12 @@ def balance_4link() -> Setup:
         aico.default_params(2 * n, damping=0.5, tolerance=1e-3),
         dynamics,
         1,
+        plan_batching=plan_batching,
     )
     problem = pmp.Problem(x0=task.reset(jax.random.PRNGKey(0)).x, final_state=jnp.zeros(2 * n), limits=limits)
     theta0 = pmp.make_theta(cfg, 0.5, [[0.0, 0.2, -0.3, 0.0]], [[2.0] * n + [0.0] * n] * 2, [[-5.0] * n] * 2)
     mean = np.asarray(pmp.to_normalized(cfg, bounds, theta0), np.float32)
-    return Setup("balance-4link", ev, problem, mean, 1, 14)
+    return Setup("balance-4link", ev, problem, mean, 1, 14, plan_batching)
 
 
 def _search(setup: Setup):
@@ -238,13 +240,20 @@ def _peer(setup: Setup, popsize: int, repeats: int, per_sample: bool = False):
     )
 
 
-def _rows(setup: Setup, trial_counts: tuple[int, ...], repeats: int, peer_per_sample: bool = False) -> list[dict]:
+def _resolved(batching: str) -> str:
+    return ("map" if jax.default_backend() == "cpu" else "vmap") if batching == "auto" else batching
+
+
+def _rows(
+    setup: Setup, trial_counts: tuple[int, ...], repeats: int, peer_per_sample: bool = False, with_peer: bool = True
+) -> list[dict]:
     _, config, _, _ = _search(setup)
     lam, D, n = config.popsize, config.n, setup.rollouts
     gen = _generation_fn(setup)
     key = jax.random.PRNGKey(2)
-    common = dict(problem=setup.name, D=D, popsize=lam, rollouts=n)
-    peer = _peer(setup, lam, repeats, per_sample=peer_per_sample)
+    batching = _resolved(setup.plan_batching)
+    common = dict(problem=setup.name, D=D, popsize=lam, rollouts=n, plan_batching=batching)
+    peer = _peer(setup, lam, repeats, per_sample=peer_per_sample) if with_peer else None
     peer_name = peer["name"] if peer else None
     peer_extra = (
         dict(
@@ -263,7 +272,7 @@ def _rows(setup: Setup, trial_counts: tuple[int, ...], repeats: int, peer_per_sa
     peer_s = peer["gen_s"] if peer else None
     rows.append(
         row(
-            f"{setup.name} 1 trial λ={lam} n={n}",
+            f"{setup.name} 1 trial λ={lam} n={n}, plans {batching}",
             timing,
             peer_name,
             peer_s,
@@ -284,7 +293,7 @@ def _rows(setup: Setup, trial_counts: tuple[int, ...], repeats: int, peer_per_sa
         peer_s = trials * peer["gen_s"] if peer else None
         rows.append(
             row(
-                f"{setup.name} {trials} trials (vmap) λ={lam} n={n}",
+                f"{setup.name} {trials} trials (vmap) λ={lam} n={n}, plans {batching}",
                 timing,
                 (peer_name + ", one trial at a time, extrapolated") if peer else None,
                 peer_s,
@@ -312,6 +321,12 @@ def run(quick: bool, sizes: tuple[int, ...] | None = None) -> list[dict]:
             # on a 2-core CPU one 4-link generation takes seconds: single trial, minimum repeats
             balance_trials = () if on_cpu else tuple(sizes or (BALANCE_TRIALS,))
             rows += _rows(balance_4link(), balance_trials, MIN_REPEATS, peer_per_sample=not on_cpu)
+            # the other plan batching, single trial, for comparison (ours only)
+            other = "vmap" if on_cpu else "map"
+            if not on_cpu:
+                other = None  # on a GPU a sequential map over λ plans is latency-bound: not timed
+            if other:
+                rows += _rows(balance_4link(other), (), MIN_REPEATS, with_peer=False)
     for r in rows:
         r.setdefault("benchmark_wall_s", time.perf_counter() - t0)
     return rows

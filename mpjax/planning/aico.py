@@ -54,9 +54,34 @@ rejected: the previous iterate is kept, η is halved for the following iteration
 ten rejections the solve stops (``nonfinite`` flags that any iteration was rejected;
 not in the thesis, whose η is fixed).
 
+Parallel in time (``Config.sweep``). The backward messages are a backward information filter,
+so they are the suffix combinations of per-step elements e_t = (Ã_t, b̃_t, C_t, η_t, J_t) under
+an associative operator (Särkkä & García-Fernández 2021; the same operator as their parallel
+Kalman filter, read backwards, and as the parallel LQT of Särkkä & García-Fernández 2023):
+e_t holds the conditional x_{t+1} | x_t, φ_{t+1} ~ N(Ã_t x_t + b̃_t, C_t) and the information
+N[x_t | η_t, J_t] that φ_{t+1} carries about x_t; the elements come from the sequential step
+applied to the zero message, ``jax.lax.associative_scan`` combines them in O(log T) depth, and
+the controller follows at every t at once. The linearised rollout is the prefix composition of
+the closed-loop affine maps x ↦ (A_t + B_t O_t) x + a_t + B_t o_t. Both equal the sequential
+recursions to ~1e-10 relative in float64 (tested on the LQG and 4-link problems); they do ~2–3×
+the arithmetic, so the CPU default stays sequential. The nonlinear rollout is sequential by
+nature. All forms avoid Ĥ⁻¹ (W â = W a + V*B M⁻¹ h), which matters for cheap control
+(the 4-link benchmark's Ĥ = 10⁻⁵ I).
+
+Not in the thesis, **chosen**: ``rollout="nonlinear"`` uses iLQR's backtracking line search —
+u_t = û_t + η k_t + O_t (x_t − x̂_t) with k_t = o_t + O_t x̂_t − û_t, η halved (up to 30 times)
+until the cost does not rise beyond ``tolerance``·|L| — where the plain blend diverged on a
+cart-pole swing-up (costs ~1e57 at η = 1, 0.5, 0.2); a step that cannot lower the cost stops
+the solve (``Plan.stalled``). The linearised rollout keeps Algorithm 2's fixed η. Every plan
+also reports its controller executed on F itself (``Plan.executed_*``): ``states``/``cost`` are
+of the model AICO rolled out on. Problems of a batch run in lock-step or one after another
+(:func:`map_problems`); the backward pass has a square-root form for float32 (``Config.factor``).
+
 References: M. Toussaint (2009), Robot trajectory optimization using approximate inference,
 ICML; G. Neumann (2012), thesis Ch. 8 and its appendix "Approximate Inference Control"
-(Algorithm 2).
+(Algorithm 2); S. Särkkä and Á. F. García-Fernández (2021), Temporal parallelization of
+Bayesian smoothers, IEEE TAC 66(1); S. Särkkä and Á. F. García-Fernández (2023), Temporal
+parallelization of dynamic programming and linear quadratic control, IEEE TAC 68(2).
 """
 
 from __future__ import annotations
@@ -70,9 +95,15 @@ import numpy.typing as npt
 from jax.typing import DTypeLike
 
 from mpjax._struct import config_dataclass, pytree_dataclass
+from mpjax.planning._sqrt_riccati import backward_sqrt
 from mpjax.types import Key
 
 ROLLOUTS = ("linearized", "nonlinear")
+SWEEPS = ("auto", "sequential", "parallel")
+LOOPS = ("while", "scan")
+BATCHINGS = ("auto", "vmap", "map")
+FACTORS = ("auto", "ordinary", "square-root")
+_LINE_SEARCH_STEPS = 30  # nonlinear rollout: η, η/2, …, η/2²⁹
 
 Dynamics = Callable[[jax.Array, jax.Array], jax.Array]
 Cost = Callable[[jax.Array, jax.Array, jax.Array], jax.Array]
@@ -87,11 +118,27 @@ class Config:
       rollout: ``"linearized"`` (Algorithm 2) or ``"nonlinear"`` (the next linearisation point
         is the controller rolled out on the dynamics F itself).
       belief: also compute the forward messages and return the belief of the last iteration.
+      sweep: how the backward messages and the linearised rollout run over time:
+        ``"sequential"`` (one ``lax.scan`` step per time step, T steps deep: the reference),
+        ``"parallel"`` (``lax.associative_scan``, O(log T) deep and ~2–3× the arithmetic), or
+        ``"auto"``: parallel where JAX's default backend is not the CPU (a GPU runs a
+        sequential step at kernel-launch latency; a CPU core runs it at full speed).
+      loop: ``"while"`` (``lax.while_loop`` until converged: under ``vmap`` until the last
+        problem converges) or ``"scan"`` (always ``max_iterations`` iterations, a converged
+        problem masked: same results, no data-dependent trip count).
+      factor: the sequential backward pass in ``"ordinary"`` form (the information matrices
+        themselves) or ``"square-root"`` form (:mod:`mpjax.planning._sqrt_riccati`: QR updates of
+        their factors, which keeps about half the exponent of their condition numbers — the
+        4-link balancer's reach 10⁷, past float32's 1/ε); ``"auto"``: square-root in float32,
+        ordinary in float64. The parallel sweep has the ordinary form only.
     """
 
     max_iterations: int = 50
     rollout: str = "linearized"
     belief: bool = False
+    sweep: str = "auto"
+    loop: str = "while"
+    factor: str = "auto"
 
     def __post_init__(self) -> None:
         it = self.max_iterations
@@ -101,6 +148,28 @@ class Config:
             raise ValueError(f"aico.Config.rollout={self.rollout!r} is not known; allowed: {', '.join(ROLLOUTS)}")
         if not isinstance(self.belief, bool | np.bool_):
             raise ValueError(f"aico.Config.belief={self.belief!r} must be True or False")
+        if self.sweep not in SWEEPS:
+            raise ValueError(f"aico.Config.sweep={self.sweep!r} is not known; allowed: {', '.join(SWEEPS)}")
+        if self.loop not in LOOPS:
+            raise ValueError(f"aico.Config.loop={self.loop!r} is not known; allowed: {', '.join(LOOPS)}")
+        if self.factor not in FACTORS:
+            raise ValueError(f"aico.Config.factor={self.factor!r} is not known; allowed: {', '.join(FACTORS)}")
+        if self.factor == "square-root" and self.sweep == "parallel":
+            raise ValueError('aico.Config.factor="square-root" has no parallel sweep; use sweep="sequential" or "auto"')
+
+    def parallel_in_time(self) -> bool:
+        """Whether :func:`solve` runs the parallel-in-time sweeps (resolves ``sweep="auto"`` at trace time)."""
+        if self.sweep == "auto":
+            return jax.default_backend() != "cpu"
+        return self.sweep == "parallel"
+
+    def square_root(self, dtype: DTypeLike) -> bool:
+        """Whether the backward pass runs in square-root form for states of ``dtype``."""
+        if self.parallel_in_time():
+            return False
+        if self.factor == "auto":
+            return jnp.dtype(dtype) == jnp.float32
+        return self.factor == "square-root"
 
 
 @pytree_dataclass
@@ -230,13 +299,21 @@ class Plan:
 
     Attributes:
       controller: the damped controller (ô, Ô) of the last iteration, as executed.
-      states: (T + 1, n) its rollout from x₀ (the last linearisation point).
+      states: (T + 1, n) its rollout from x₀ on the model the solver rolls out on (the last
+        linearisation point): the linearised model for ``rollout="linearized"``, F for
+        ``"nonlinear"``.
       controls: (T, m) its controls along ``states``.
       cost: () intrinsic cost L of that rollout (limit penalties included).
-      costs: (max_iterations,) L after each iteration (NaN after the stop).
+      costs: (max_iterations,) L after each iteration (NaN after the stop and for a rejected iterate).
       iterations: int32 () iterations run.
       converged: () bool, the tolerance was met.
       nonfinite: () bool, an iteration produced non-finite numbers (it was rejected, see the module docstring).
+      stalled: () bool, ``rollout="nonlinear"`` only: no step size of the line search kept the
+        cost from rising, and the solve stopped at the last accepted iterate.
+      executed_states: (T + 1, n) the controller executed on the dynamics F from x₀ (no noise,
+        no clipping): what the plan does on the real system (= ``states`` for ``"nonlinear"``).
+      executed_controls: (T, m) its controls.
+      executed_cost: () its intrinsic cost (= ``cost`` for ``"nonlinear"``).
       belief_mean: (T + 1, n) belief means of the last iteration (zeros unless ``Config.belief``).
       belief_cov: (T + 1, n, n) belief covariances (zeros unless ``Config.belief``).
     """
@@ -249,6 +326,10 @@ class Plan:
     iterations: jax.Array
     converged: jax.Array
     nonfinite: jax.Array
+    stalled: jax.Array
+    executed_states: jax.Array
+    executed_controls: jax.Array
+    executed_cost: jax.Array
     belief_mean: jax.Array
     belief_cov: jax.Array
 
@@ -337,46 +418,162 @@ def intrinsic_cost(cost: Cost, xs: jax.Array, us: jax.Array, limits: Limits | No
     return jnp.sum(jax.vmap(cost)(xs, u_all, ts)) + _penalty(limits, xs, us)
 
 
-def _backward(A, B, a, R, r, H, h, q):
-    """Backward messages and the controller (Eqs. 8.22–8.26), t = T − 1 … 0.
+def _message_step(V, v, A_t, B_t, a_t, H_t, h_t, R_next, r_next, Q, elements: bool = False):
+    """One backward step (Eqs. 8.22–8.26) from the message (V, v) at t + 1 to t.
+
+    Args:
+      V, v: (n, n), (n,) the backward message β_{t+1} = N[x | v, V] (V = 0, v = 0 for an element).
+      A_t, B_t, a_t: (n, n), (n, m), (n,) the linearised dynamics at t.
+      H_t, h_t: (m, m), (m,) Ĥ_t and h_t (limit penalties included).
+      R_next, r_next: (n, n), (n,) the cost terms φ_{t+1}.
+      Q: (n, n) planning noise.
+      elements: also return the parallel-scan element of step t (see :func:`_backward_parallel`).
 
     Returns:
-      o (T, m), O (T, m, n), Qbar (T, n, n), ahat (T, n) (the last two for the forward pass).
+      o (m,), O (m, n), V_t (n, n), v_t (n,), and with ``elements`` the element's
+      (Ã (n, n), b̃ (n,), C (n, n)).
+    """
+    n = A_t.shape[-1]
+    eye = jnp.eye(n, dtype=A_t.dtype)
+    Vbar, vbar = V + R_next, v + r_next
+    # Controller, Eqs. 8.25–8.26: V* = (I + V̄Q)⁻¹ V̄ and w* = V* V̄⁻¹ v̄ = (I + V̄Q)⁻¹ v̄.
+    G = jnp.linalg.solve(eye + Vbar @ Q, jnp.concatenate([Vbar, vbar[:, None]], axis=1))
+    Vstar, wstar = _sym(G[:, :n]), G[:, n]
+    BtV = B_t.T @ Vstar  # (m, n)
+    M = _sym(BtV @ B_t + H_t)
+    rhs = [(B_t.T @ wstar - BtV @ a_t + h_t)[:, None], -BtV @ A_t, BtV, h_t[:, None]]
+    if elements:
+        rhs.append(B_t.T)
+    sol = jnp.linalg.solve(M, jnp.concatenate(rhs, axis=1))
+    o_t, O_t, MinvBtV, Minvh = sol[:, 0], sol[:, 1 : n + 1], sol[:, n + 1 : 2 * n + 1], sol[:, 2 * n + 1]
+    # Backward message, Eqs. 8.22–8.24, through the Woodbury identity with the controller's M:
+    # W := (Q̄ + V̄⁻¹)⁻¹ = (V*⁻¹ + B Ĥ⁻¹ Bᵀ)⁻¹ = V* − V*B M⁻¹ BᵀV*, and
+    # (Q̄ + V̄⁻¹)⁻¹ V̄⁻¹ v̄ = (I − V*B M⁻¹ Bᵀ) w*. Only the m × m matrix M is inverted (the
+    # Riccati form), and Ĥ⁻¹ never appears: W â = W a + V*B M⁻¹ h (as W B = V*B M⁻¹ Ĥ), so a
+    # tiny Ĥ (cheap control) does not put its 1/Ĥ scale into â or Q̄ (float32 would lose it).
+    W = _sym(Vstar - BtV.T @ MinvBtV)
+    msg = wstar - MinvBtV.T @ (B_t.T @ wstar + h_t) - W @ a_t
+    V_t = _sym(A_t.T @ W @ A_t)
+    v_t = A_t.T @ msg
+    if not elements:
+        return o_t, O_t, V_t, v_t
+    # The element's conditional x_{t+1} | x_t, φ_{t+1} ~ N(Ã x_t + b̃, C), from the prior
+    # N(A x_t + â, Q̄) and the information (r_{t+1}, R_{t+1}): with Q̄W = QW + B M⁻¹ BᵀV*,
+    # Ã = (I − Q̄W) A, b̃ = (I − Q̄W) a + (I − QV*) B M⁻¹ h + C r, C = (I − Q̄W) Q + (I − QV*) B M⁻¹ Bᵀ.
+    MinvBt = sol[:, 2 * n + 2 :]
+    gain = eye - Q @ W - B_t @ MinvBtV  # I − Q̄W
+    noise = eye - Q @ Vstar  # I − QV*
+    C = _sym(gain @ Q + noise @ B_t @ MinvBt)
+    A_el = gain @ A_t
+    b_el = gain @ a_t + noise @ (B_t @ Minvh) + C @ r_next
+    return o_t, O_t, V_t, v_t, A_el, b_el, C
+
+
+def _combine(earlier, later):
+    """The associative operator of the backward elements, (Ã, b̃, C, η, J) (Särkkä & García-Fernández).
+
+    An element e_{k:i} holds the conditional x_i | x_k ~ N(Ã x_k + b̃, C) given φ_{k+1 … i}, and
+    the information N[x_k | η, J] those terms carry about x_k (a backward message). With
+    Z = (I + C_k J_i)⁻¹ (k the earlier element, i the later one):
+
+      Ã = Ã_i Z Ã_k,  b̃ = Ã_i Z (b̃_k + C_k η_i) + b̃_i,  C = Ã_i Z C_k Ã_iᵀ + C_i,
+      η = Ã_kᵀ Zᵀ (η_i − J_i b̃_k) + η_k,  J = Ã_kᵀ Zᵀ J_i Ã_k + J_k.
+
+    Batched over a leading axis (``jax.lax.associative_scan`` calls it on slices).
+    """
+    Ak, bk, Ck, etak, Jk = earlier
+    Ai, bi, Ci, etai, Ji = later
+    n = Ak.shape[-1]
+    mT = lambda x: jnp.swapaxes(x, -1, -2)  # noqa: E731
+    K = Ck @ Ji + jnp.eye(n, dtype=Ak.dtype).reshape((1,) * (Ck.ndim - 2) + (n, n))  # batched I + C_k J_i
+    # one LU of K for both solves, K X = … and Kᵀ Y = … (half the factorisations of two solves,
+    # and a much smaller program: the scan unrolls this operator 2 log₂ T times)
+    lu, _, perm = jax.lax.linalg.lu(K)
+    X = _lu_solve(lu, perm, jnp.concatenate([Ak, (bk + _mv(Ck, etai))[..., None], Ck @ mT(Ai)], axis=-1))
+    Y = _lu_solve(lu, perm, jnp.concatenate([(etai - _mv(Ji, bk))[..., None], Ji @ Ak], axis=-1), transpose=True)
+    A = Ai @ X[..., :n]
+    b = _mv(Ai, X[..., n]) + bi
+    C = _sym(Ai @ X[..., n + 1 :] + Ci)
+    eta = _mv(mT(Ak), Y[..., 0]) + etak
+    J = _sym(mT(Ak) @ Y[..., 1:] + Jk)
+    return A, b, C, eta, J
+
+
+def _lu_solve(lu, perm, b, transpose: bool = False):
+    """X with K X = b (or Kᵀ X = b) from ``jax.lax.linalg.lu(K)``: P K = L U, perm the rows of P.
+
+    Batched over leading axes: lu (…, n, n), perm (…, n), b (…, n, k).
+    """
+    solve = jax.lax.linalg.triangular_solve
+    if not transpose:  # K = Pᵀ L U: X = U⁻¹ L⁻¹ P b
+        pb = jnp.take_along_axis(b, perm[..., None], axis=-2)
+        y = solve(lu, pb, left_side=True, lower=True, unit_diagonal=True)
+        return solve(lu, y, left_side=True, lower=False)
+    # Kᵀ = Uᵀ Lᵀ P: X = Pᵀ L⁻ᵀ U⁻ᵀ b
+    y = solve(lu, b, left_side=True, lower=False, transpose_a=True)
+    z = solve(lu, y, left_side=True, lower=True, unit_diagonal=True, transpose_a=True)
+    inverse = jnp.argsort(perm, axis=-1)
+    return jnp.take_along_axis(z, inverse[..., None], axis=-2)
+
+
+def _mv(M, x):
+    """Batched matrix–vector product (…, i, j) (…, j) -> (…, i)."""
+    return jnp.einsum("...ij,...j->...i", M, x)
+
+
+def _backward(A, B, a, R, r, H, h, q):
+    """Backward messages and the controller (Eqs. 8.22–8.26), t = T − 1 … 0, one step at a time.
+
+    Returns:
+      o (T, m), O (T, m, n), V (T + 1, n, n), v (T + 1, n) (V_T = 0, v_T = 0).
     """
     n = A.shape[-1]
-    eye = jnp.eye(n, dtype=A.dtype)
     Q = jnp.diag(q)
 
     def step(carry, inputs):
         V, v = carry
-        A_t, B_t, a_t, H_t, h_t, R_next, r_next = inputs
-        Vbar, vbar = V + R_next, v + r_next
-        Hinv = jnp.linalg.solve(H_t, jnp.concatenate([B_t.T, h_t[:, None]], axis=1))  # Ĥ⁻¹ [Bᵀ, h]
-        Qbar = Q + B_t @ Hinv[:, :n]  # Eq. 8.18
-        ahat = a_t + B_t @ Hinv[:, n]  # â = a + B Ĥ⁻¹ h
-        # Controller, Eqs. 8.25–8.26: V* = (I + V̄Q)⁻¹ V̄ and w* = V* V̄⁻¹ v̄ = (I + V̄Q)⁻¹ v̄.
-        G = jnp.linalg.solve(eye + Vbar @ Q, jnp.concatenate([Vbar, vbar[:, None]], axis=1))
-        Vstar, wstar = _sym(G[:, :n]), G[:, n]
-        BtV = B_t.T @ Vstar  # (m, n)
-        M = _sym(BtV @ B_t + H_t)
-        rhs = jnp.concatenate([(B_t.T @ wstar - BtV @ a_t + h_t)[:, None], -BtV @ A_t, BtV], axis=1)
-        sol = jnp.linalg.solve(M, rhs)
-        o_t, O_t, MinvBtV = sol[:, 0], sol[:, 1 : n + 1], sol[:, n + 1 :]
-        # Backward message, Eqs. 8.22–8.24, through the Woodbury identity with the controller's M:
-        # (Q̄ + V̄⁻¹)⁻¹ = (V*⁻¹ + B Ĥ⁻¹ Bᵀ)⁻¹ = V* − V*B M⁻¹ BᵀV* =: W, and
-        # (Q̄ + V̄⁻¹)⁻¹ V̄⁻¹ v̄ = (I − V*B M⁻¹ Bᵀ) w*. Only the m × m matrix M is inverted (the
-        # Riccati form): the n × n forms (I + V̄Q̄)⁻¹ lose float32 precision when Ĥ is small.
-        W = _sym(Vstar - BtV.T @ MinvBtV)
-        msg = wstar - MinvBtV.T @ (B_t.T @ wstar) - W @ ahat
-        V_t = _sym(A_t.T @ W @ A_t)
-        v_t = A_t.T @ msg
-        return (V_t, v_t), (o_t, O_t, Qbar, ahat, V_t, v_t)
+        o_t, O_t, V_t, v_t = _message_step(V, v, *inputs, Q)
+        return (V_t, v_t), (o_t, O_t, V_t, v_t)
 
     zeros = (jnp.zeros((n, n), A.dtype), jnp.zeros((n,), A.dtype))  # V_T = 0, v_T = 0
-    _, (o, O, Qbar, ahat, V, v) = jax.lax.scan(step, zeros, (A, B, a, H, h, R[1:], r[1:]), reverse=True)
+    _, (o, O, V, v) = jax.lax.scan(step, zeros, (A, B, a, H, h, R[1:], r[1:]), reverse=True)
     V = jnp.concatenate([V, zeros[0][None]], axis=0)
     v = jnp.concatenate([v, zeros[1][None]], axis=0)
-    return o, O, Qbar, ahat, V, v
+    return o, O, V, v
+
+
+def _backward_parallel(A, B, a, R, r, H, h, q):
+    """:func:`_backward` as a parallel-in-time scan (Särkkä & García-Fernández 2021, 2023).
+
+    Step t's element is :func:`_message_step` from the zero message (β_{t+1} = 1): its (J, η) is
+    the information φ_{t+1} carries about x_t through the transition, its (Ã, b̃, C) the
+    conditional of x_{t+1}. The suffix combinations e_t ⊕ … ⊕ e_{T−1} (:func:`_combine`, one
+    ``associative_scan``, O(log T) depth) are the backward messages (V_t, v_t) = (J, η); the
+    controller then follows at every t at once. Same returns as :func:`_backward`.
+    """
+    n = A.shape[-1]
+    Q = jnp.diag(q)
+    zeros = (jnp.zeros((n, n), A.dtype), jnp.zeros((n,), A.dtype))
+    one = lambda *inputs: _message_step(*zeros, *inputs, Q, elements=True)  # noqa: E731
+    _, _, J, eta, A_el, b_el, C = jax.vmap(one)(A, B, a, H, h, R[1:], r[1:])
+    # reverse=True hands the operator (suffix so far, next earlier element)
+    _, _, _, v, V = jax.lax.associative_scan(lambda lt, er: _combine(er, lt), (A_el, b_el, C, eta, J), reverse=True)
+    V = jnp.concatenate([V, zeros[0][None]], axis=0)
+    v = jnp.concatenate([v, zeros[1][None]], axis=0)
+    step = lambda *inputs: _message_step(*inputs, Q)[:2]  # noqa: E731
+    o, O = jax.vmap(step)(V[1:], v[1:], A, B, a, H, h, R[1:], r[1:])
+    return o, O, V, v
+
+
+def _transition(A, B, a, H, h, q):
+    """Q̄ (T, n, n) and â (T, n) of Eq. 8.18 (the controls integrated out), for the forward messages."""
+    Q = jnp.diag(q)
+
+    def one(A_t, B_t, a_t, H_t, h_t):
+        sol = jnp.linalg.solve(H_t, jnp.concatenate([B_t.T, h_t[:, None]], axis=1))  # Ĥ⁻¹ [Bᵀ, h]
+        return Q + B_t @ sol[:, :-1], a_t + B_t @ sol[:, -1]
+
+    return jax.vmap(one)(A, B, a, H, h)
 
 
 def _forward(A, Qbar, ahat, R, r, x0, s0_precision):
@@ -400,15 +597,49 @@ def _forward(A, Qbar, ahat, R, r, x0, s0_precision):
     return jnp.concatenate([S0[None], S], 0), jnp.concatenate([(S0 @ x0)[None], s], 0)
 
 
-def _rollout(config: Config, dynamics: Dynamics, A, B, a, offsets, gains, x0):
+def _rollout_nonlinear(dynamics: Dynamics, offsets, gains, x0):
+    """The controller u_t = o_t + O_t x_t executed on F from x₀: xs (T + 1, n), us (T, m)."""
+
+    def step(x, inputs):
+        o_t, O_t = inputs
+        u = o_t + O_t @ x
+        x_next = dynamics(x, u)
+        return x_next, (x_next, u)
+
+    _, (xs, us) = jax.lax.scan(step, x0, (offsets, gains))
+    return jnp.concatenate([x0[None], xs], axis=0), us
+
+
+def _rollout_linearized(A, B, a, offsets, gains, x0):
+    """The controller rolled out on the linearised model, one step at a time: xs (T + 1, n), us (T, m)."""
+
     def step(x, inputs):
         A_t, B_t, a_t, o_t, O_t = inputs
         u = o_t + O_t @ x
-        x_next = A_t @ x + a_t + B_t @ u if config.rollout == "linearized" else dynamics(x, u)
+        x_next = A_t @ x + a_t + B_t @ u
         return x_next, (x_next, u)
 
     _, (xs, us) = jax.lax.scan(step, x0, (A, B, a, offsets, gains))
     return jnp.concatenate([x0[None], xs], axis=0), us
+
+
+def _rollout_linearized_parallel(A, B, a, offsets, gains, x0):
+    """:func:`_rollout_linearized` as a parallel-in-time scan.
+
+    The closed loop is affine, x_{t+1} = (A_t + B_t O_t) x_t + (a_t + B_t o_t); the prefix
+    compositions of these maps (``associative_scan``, O(log T) depth) give every x_t from x₀.
+    """
+    closed = A + B @ gains
+    shift = a + _mv(B, offsets)
+
+    def compose(earlier, later):
+        (M1, c1), (M2, c2) = earlier, later
+        return M2 @ M1, _mv(M2, c1) + c2
+
+    maps, shifts = jax.lax.associative_scan(compose, (closed, shift))
+    xs = jnp.concatenate([x0[None], _mv(maps, x0[None]) + shifts], axis=0)
+    us = offsets + _mv(gains, xs[:-1])
+    return xs, us
 
 
 # ---------------------------------------------------------------------------------------
@@ -464,49 +695,82 @@ def solve(
     n_steps, (n, m) = controls.shape[0], (x0.shape[0], controls.shape[1])
     dtype = x0.dtype
     states = states.at[0].set(x0)
+    parallel = config.parallel_in_time()
+    backward = _backward_parallel if parallel else (backward_sqrt if config.square_root(dtype) else _backward)
+    rollout_linearized = _rollout_linearized_parallel if parallel else _rollout_linearized
+    nonlinear = config.rollout == "nonlinear"
 
-    def iterate(xs, us):
+    def linearize(xs, us):
         A, B, a = _linearize(dynamics, xs, us) if linearization is None else linearization(xs[:-1], us)
         R, r, H, h = _expand_cost(cost, xs, us, limits)
-        o, O, Qbar, ahat, V, v = _backward(A, B, a, R, r, H, h, params.planning_noise)
-        return (A, B, a, R, r, Qbar, ahat, V, v), o, O
+        return A, B, a, R, r, H, h
 
-    def cond(carry):
-        k, done = carry[0], carry[1]
-        return (k < config.max_iterations) & ~done
-
-    def body(carry):
-        k, _, converged, nonfinite, accepted, scale, xs, us, oh, Oh, L_prev, history = carry
-        (A, B, a, *_), o, O = iterate(xs, us)
-        eta = jnp.where(accepted, params.damping, 1.0) * scale
+    def attempt(lin, oh, Oh, o, O, eta):
+        """The damped controller at step size η, its rollout, cost and finiteness."""
+        A, B, a = lin[:3]
         oh_new, Oh_new = (1 - eta) * oh + eta * o, (1 - eta) * Oh + eta * O
-        xs_new, us_new = _rollout(config, dynamics, A, B, a, oh_new, Oh_new, x0)
+        if nonlinear:
+            xs_new, us_new = _rollout_nonlinear(dynamics, oh_new, Oh_new, x0)
+        else:
+            xs_new, us_new = rollout_linearized(A, B, a, oh_new, Oh_new, x0)
         L = intrinsic_cost(cost, xs_new, us_new, limits)
         finite = jnp.isfinite(L) & jnp.all(jnp.isfinite(xs_new)) & jnp.all(jnp.isfinite(Oh_new))
         finite = finite & jnp.all(jnp.isfinite(oh_new))
-        conv = accepted & finite & (jnp.abs(L - L_prev) <= params.tolerance * jnp.maximum(jnp.abs(L), 1e-30))
-        # A non-finite iterate is rejected and the step η halved (the solve stops after ten rejections).
-        scale = jnp.where(finite, scale, 0.5 * scale)
-        exhausted = scale < 2.0**-10
-        keep = lambda new, old: jnp.where(finite, new, old)  # noqa: E731
-        history = history.at[k].set(jnp.where(finite, L, jnp.nan))
-        return (
-            k + 1,
-            conv | exhausted,
-            converged | conv,
-            nonfinite | ~finite,
-            accepted | finite,
-            scale,
-            keep(xs_new, xs),
-            keep(us_new, us),
-            keep(oh_new, oh),
-            keep(Oh_new, Oh),
-            keep(L, L_prev),
-            history,
-        )
+        return (xs_new, us_new, oh_new, Oh_new, L), finite
+
+    def line_search(lin, oh, Oh, o, O, eta0, accepted, L_prev):
+        """Nonlinear rollout: halve η until the cost does not rise (beyond the tolerance) and is finite.
+
+        Before the first accepted iterate (no controller has been executed yet) any finite
+        candidate is taken. Returns the candidate, whether it was accepted, and whether a
+        non-finite candidate was met.
+        """
+        allowed = L_prev + params.tolerance * jnp.abs(L_prev)
+
+        def cond(c):
+            return (c[0] < _LINE_SEARCH_STEPS) & ~c[1]
+
+        def body(c):
+            j, _, met_nonfinite, _ = c
+            cand, finite = attempt(lin, oh, Oh, o, O, eta0 * 0.5 ** j.astype(dtype))
+            ok = finite & (~accepted | (cand[-1] <= allowed))
+            return j + 1, ok, met_nonfinite | ~finite, cand
+
+        blank = (jnp.zeros_like(states), jnp.zeros_like(controls), oh, Oh, jnp.zeros((), dtype))
+        c0 = (jnp.zeros((), jnp.int32), jnp.zeros((), bool), jnp.zeros((), bool), blank)
+        _, ok, met_nonfinite, cand = jax.lax.while_loop(cond, body, c0)
+        return cand, ok, met_nonfinite
+
+    def body(carry):
+        k, _, converged, nonfinite, stalled, accepted, scale, xs, us, oh, Oh, L_prev, history = carry
+        lin = linearize(xs, us)
+        o, O, _, _ = backward(*lin[:3], *lin[3:], params.planning_noise)
+        eta0 = jnp.where(accepted, params.damping, 1.0) * scale
+        if nonlinear:
+            # iLQR's line search: u_t = û_t + η k_t + O_t (x_t − x̂_t) with the new gains, k_t =
+            # o_t + O_t x̂_t − û_t; η → 0 retraces the current trajectory (blending the old gains
+            # in as well, as the linearised mode does, is not a descent direction in general).
+            base = us - jnp.einsum("tij,tj->ti", O, xs[:-1])
+            cand, ok, met_nonfinite = line_search(lin, base, O, o, O, eta0, accepted, L_prev)
+            exhausted = ~ok  # no step size lowered the cost: stop at the last accepted iterate
+            stalled = stalled | (~ok & accepted)
+        else:
+            cand, ok = attempt(lin, oh, Oh, o, O, eta0)
+            met_nonfinite = ~ok
+            # A non-finite iterate is rejected and the step η halved (the solve stops after ten rejections).
+            scale = jnp.where(ok, scale, 0.5 * scale)
+            exhausted = scale < 2.0**-10
+        L = cand[-1]
+        conv = accepted & ok & (jnp.abs(L - L_prev) <= params.tolerance * jnp.maximum(jnp.abs(L), 1e-30))
+        xs, us, oh, Oh, L_prev = jax.tree.map(lambda new, old: jnp.where(ok, new, old), cand, (xs, us, oh, Oh, L_prev))
+        history = history.at[k].set(jnp.where(ok, L, jnp.nan))
+        done = conv | exhausted
+        return (k + 1, done, converged | conv, nonfinite | met_nonfinite, stalled, accepted | ok, scale,
+                xs, us, oh, Oh, L_prev, history)  # fmt: skip
 
     carry0 = (
         jnp.zeros((), jnp.int32),
+        jnp.zeros((), bool),
         jnp.zeros((), bool),
         jnp.zeros((), bool),
         jnp.zeros((), bool),
@@ -519,9 +783,22 @@ def solve(
         intrinsic_cost(cost, states, controls, limits),
         jnp.full((config.max_iterations,), jnp.nan, dtype),
     )
-    k, _, converged, nonfinite, _, _, xs, us, oh, Oh, L, history = jax.lax.while_loop(cond, body, carry0)
+    if config.loop == "while":
+        carry = jax.lax.while_loop(lambda c: (c[0] < config.max_iterations) & ~c[1], body, carry0)
+    else:  # a fixed count of iterations; a finished problem's carry passes through unchanged
+        masked = lambda c, _: (jax.lax.cond(c[1], lambda c: c, body, c), None)  # noqa: E731
+        carry, _ = jax.lax.scan(masked, carry0, None, length=config.max_iterations)
+    _, _, converged, nonfinite, stalled, _, _, xs, us, oh, Oh, L, history = carry
+    k = carry[0]  # a masked iteration does not count
+    if nonlinear:
+        executed_states, executed_controls, executed_cost = xs, us, L
+    else:
+        executed_states, executed_controls = _rollout_nonlinear(dynamics, oh, Oh, x0)
+        executed_cost = intrinsic_cost(cost, executed_states, executed_controls, limits)
     if config.belief:
-        (A, _, _, R, r, Qbar, ahat, V, v), _, _ = iterate(xs, us)
+        A, B, a, R, r, H, h = linearize(xs, us)
+        _, _, V, v = backward(A, B, a, R, r, H, h, params.planning_noise)
+        Qbar, ahat = _transition(A, B, a, H, h, params.planning_noise)
         S, s = _forward(A, Qbar, ahat, R, r, x0, params.initial_precision)
         precision = _sym(S + V + R)
         cov = jax.vmap(jnp.linalg.inv)(precision)
@@ -537,9 +814,29 @@ def solve(
         iterations=k,
         converged=converged,
         nonfinite=nonfinite,
+        stalled=stalled,
+        executed_states=executed_states,
+        executed_controls=executed_controls,
+        executed_cost=executed_cost,
         belief_mean=mean,
         belief_cov=cov,
     )
+
+
+def map_problems(fn: Callable, problems, batching: str = "auto"):
+    """``fn`` over the leading axis of the pytree ``problems`` (e.g. one :func:`solve` per sample).
+
+    ``batching``: ``"vmap"`` solves all problems in lock-step (a batched ``while_loop`` runs
+    until its last problem converges: B × the slowest problem's iterations of work, in
+    parallel), ``"map"`` one after another (``lax.map``: each problem stops at its own
+    iteration count, Σ_b iterations_b of work, in sequence), ``"auto"``: ``"map"`` where JAX's
+    default backend is the CPU (one core gains little from lock-step), else ``"vmap"``.
+    """
+    if batching not in BATCHINGS:
+        raise ValueError(f"batching={batching!r} is not known; allowed: {', '.join(BATCHINGS)}")
+    if batching == "auto":
+        batching = "map" if jax.default_backend() == "cpu" else "vmap"
+    return jax.vmap(fn)(problems) if batching == "vmap" else jax.lax.map(fn, problems)
 
 
 def controller_policy(controller: Controller, obs: jax.Array, t: jax.Array, key: Key) -> jax.Array:

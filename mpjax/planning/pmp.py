@@ -413,6 +413,7 @@ def make_evaluate(
     mesh: Mesh | Literal["auto"] | None = None,
     record: ro.Record = "summary",
     linearization: Callable[[PyTree, jax.Array, jax.Array], tuple[jax.Array, jax.Array, jax.Array]] | None = None,
+    plan_batching: str = "auto",
 ) -> Callable[[Key, jax.Array, Problem], tuple[jax.Array, aico.Plan, Trajectory]]:
     """``evaluate(key, Z (λ, D), problem) -> (costs (λ,), plans, trajectories)`` for one generation of PMP learning.
 
@@ -433,7 +434,11 @@ def make_evaluate(
       record: the rollouts' record (``"full"`` to learn a model from them); trajectories (λ, n, …).
       linearization: with a problem that carries a model, ``linearization(model, xs, us)``, the
         batched linearisation :func:`aico.solve` uses instead of autodiff of ``dynamics``.
+      plan_batching: how the λ plans run (:func:`aico.map_problems`): ``"vmap"`` in lock-step,
+        ``"map"`` one after another, ``"auto"`` (default) map on the CPU, vmap elsewhere.
     """
+    if plan_batching not in aico.BATCHINGS:
+        raise ValueError(f"plan_batching={plan_batching!r} is not known; allowed: {', '.join(aico.BATCHINGS)}")
     if isinstance(n_rollouts, bool) or not isinstance(n_rollouts, int | np.integer) or n_rollouts < 1:
         raise ValueError(f"n_rollouts={n_rollouts!r} must be an integer ≥ 1")
     if abs(float(task.config.dt) - config.dt) > 1e-12:
@@ -469,7 +474,7 @@ def make_evaluate(
                 model_lin,
             )
 
-        plans = jax.vmap(one)(thetas)
+        plans = aico.map_problems(one, thetas, plan_batching)
         keys = ro.episode_keys(key, lam * n_rollouts)
         keys = keys.reshape(lam, n_rollouts, *keys.shape[1:])
         traj = ro.rollout_population(keys, task, aico.controller_policy, plans.controller, record=record, mesh=mesh)

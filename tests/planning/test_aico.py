@@ -14,6 +14,12 @@ from tests.conftest import float64
 DT, T_VIA = 0.01, 50
 
 
+def _rel(a, b) -> float:
+    """‖a − b‖ / ‖b‖ over a whole trajectory array."""
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    return float(np.linalg.norm(a - b) / np.linalg.norm(b))
+
+
 def _double_integrator():
     A = np.array([[1.0, DT], [0.0, 1.0]])
     B = np.array([[0.5 * DT * DT], [DT]])
@@ -46,17 +52,33 @@ def test_lqg_controller_equals_riccati():
     Rs[30], rs[30] = np.diag([1e5, 0.0]), np.array([-0.2e5, 0.0])
     Rs[T_VIA], rs[T_VIA] = np.diag([1e5, 1e4]), np.array([1e5, 0.0])
     K, k = _riccati(A, B, Rs, rs, np.array([[0.005]]))
+    plans = {}
     with float64():
         dyn = lambda x, u: jnp.asarray(A) @ x + jnp.asarray(B) @ u  # noqa: E731
         params = aico.default_params(2, dtype=jnp.float64)
-        plan = aico.solve(
-            aico.Config(), params, dyn, _via_cost, jnp.zeros(2), jnp.zeros((T_VIA + 1, 2)), jnp.zeros((T_VIA, 1))
-        )
-        gains, offsets = np.asarray(plan.controller.gains), np.asarray(plan.controller.offsets)
-    scale = np.abs(K).max()
-    assert np.abs(gains - K).max() <= 1e-6 * scale
-    assert np.abs(offsets - k).max() <= 1e-6 * np.abs(k).max()
-    assert bool(plan.converged) and int(plan.iterations) == 2  # linear: the second iteration repeats the first
+        for sweep in ("sequential", "parallel"):
+            plans[sweep] = plan = aico.solve(
+                aico.Config(sweep=sweep),
+                params,
+                dyn,
+                _via_cost,
+                jnp.zeros(2),
+                jnp.zeros((T_VIA + 1, 2)),
+                jnp.zeros((T_VIA, 1)),
+            )
+            gains, offsets = np.asarray(plan.controller.gains), np.asarray(plan.controller.offsets)
+            scale = np.abs(K).max()
+            assert np.abs(gains - K).max() <= 1e-6 * scale
+            assert np.abs(offsets - k).max() <= 1e-6 * np.abs(k).max()
+            assert bool(plan.converged) and int(plan.iterations) == 2  # linear: the second iteration repeats the first
+    # the parallel-in-time sweeps (associative scans) give the sequential plan to 1e-9
+    seq, par = plans["sequential"], plans["parallel"]
+    for x, y in (
+        (par.controller.gains, seq.controller.gains),
+        (par.controller.offsets, seq.controller.offsets),
+        (par.states, seq.states),
+    ):
+        assert _rel(x, y) <= 1e-9
 
 
 def test_forward_messages_propagate_the_gaussian_exactly():
@@ -255,6 +277,14 @@ def test_vmap_over_cost_parameters_equals_loop_and_compiles_once():
         np.testing.assert_allclose(np.asarray(plans.states[i, 30, 0]), float(one.states[30, 0]), atol=1e-4)
     batched(goals + 0.05)
     assert batched._cache_size() == 1
+    # one problem after another (lax.map) gives the lock-step batch's plans
+    mapped = jax.jit(lambda g: aico.map_problems(_solve_via, g, "map"))(goals)
+    np.testing.assert_array_equal(np.asarray(mapped.iterations), np.asarray(plans.iterations))
+    np.testing.assert_allclose(
+        np.asarray(mapped.controller.offsets), np.asarray(plans.controller.offsets), rtol=1e-5, atol=1e-5
+    )
+    with pytest.raises(ValueError, match="batching"):
+        aico.map_problems(_solve_via, goals, "pmap")
 
 
 def test_controller_policy_replays_the_plan():
@@ -283,6 +313,10 @@ def test_bad_input_raises():
         aico.Config(max_iterations=0)
     with pytest.raises(ValueError, match="rollout"):
         aico.Config(rollout="exact")
+    with pytest.raises(ValueError, match="sweep"):
+        aico.Config(sweep="fast")
+    with pytest.raises(ValueError, match="loop"):
+        aico.Config(loop="for")
     with pytest.raises(ValueError, match="damping"):
         aico.default_params(2, damping=0.0)
     with pytest.raises(ValueError, match="u_low"):
@@ -309,3 +343,75 @@ def test_default_dtype_follows_x64():
         with float64():
             assert all(leaf.dtype == jnp.float64 for leaf in jax.tree_util.tree_leaves(make()))
             assert all(leaf.dtype == jnp.float32 for leaf in jax.tree_util.tree_leaves(make(dtype=jnp.float32)))
+
+
+# ---------------------------------------------------------------------------------------
+# Parallel-in-time sweeps, the fixed-count loop, the nonlinear line search
+
+
+def _sweeps_agree(A, B, a, R, r, H, h, q, x0):
+    """max ‖·‖-relative difference of the parallel and sequential backward pass and rollout (jitted)."""
+    seq = jax.jit(aico._backward)(A, B, a, R, r, H, h, q)
+    par = jax.jit(aico._backward_parallel)(A, B, a, R, r, H, h, q)
+    errors = {name: _rel(x, y) for name, x, y in zip(("o", "O", "V", "v"), par, seq, strict=True)}
+    rolls = [
+        jax.jit(f)(A, B, a, seq[0], seq[1], x0) for f in (aico._rollout_linearized, aico._rollout_linearized_parallel)
+    ]
+    errors.update(xs=_rel(rolls[1][0], rolls[0][0]), us=_rel(rolls[1][1], rolls[0][1]))
+    return errors
+
+
+def test_parallel_sweeps_equal_the_sequential_ones_on_the_4link_balancer():
+    """One backward pass and one linearised rollout on the 4-link benchmark problem (T = 100,
+    float64), at its straight-line start."""
+    from benchmarks.aico import Problem
+
+    with float64():
+        prob = Problem(100, "float64")
+        g1 = prob.via_states(1)[0]
+        xs, us = prob.initial(g1)
+        lin = jax.jit(
+            lambda xs, us: (
+                aico._linearize(prob.dynamics, xs, us) + aico._expand_cost(prob.cost(g1), xs, us, prob.limits)
+            )
+        )
+        errors = _sweeps_agree(*lin(xs, us), jnp.zeros(8, jnp.float64), prob.x0)
+    assert max(errors.values()) <= 1e-9, errors
+
+
+def test_fixed_count_loop_equals_the_while_loop():
+    goals = jnp.array([-0.3, 0.1])  # two problems in one batch: one converges first and is masked
+    runs = {}
+    for loop in ("while", "scan"):
+        cfg = aico.Config(max_iterations=8, loop=loop)
+
+        def one(goal, cfg=cfg):
+            return aico.solve(cfg, aico.default_params(2), *_via_problem(goal), *_via_start())
+
+        runs[loop] = jax.jit(jax.vmap(one))(goals)
+    w, s = runs["while"], runs["scan"]
+    np.testing.assert_array_equal(np.asarray(w.iterations), np.asarray(s.iterations))
+    np.testing.assert_array_equal(np.asarray(w.controller.gains), np.asarray(s.controller.gains))
+    np.testing.assert_array_equal(np.asarray(w.costs), np.asarray(s.costs))
+
+
+def test_nonlinear_rollout_never_accepts_a_cost_increase(swing_up):
+    """rollout="nonlinear" has a line search: the accepted costs never rise (beyond the tolerance)."""
+    for eta in (1.0, 0.5):
+        costs = np.asarray(swing_up["plans"][eta].costs)
+        costs = costs[np.isfinite(costs)]
+        assert np.all(np.diff(costs[1:]) <= 1e-9 * np.abs(costs[2:])), eta
+
+
+def test_executed_rollout_reports_the_plan_on_the_dynamics(swing_up):
+    """For the linearised rollout, executed_* is the controller replayed on F itself."""
+    plan, dyn = swing_up["plans"]["linearized"], swing_up["dyn"]
+    with float64():
+        x, xs = swing_up["x0"], [swing_up["x0"]]
+        for t in range(SWING_T):
+            x = dyn(x, plan.controller(x, jnp.asarray(t)))
+            xs.append(x)
+    np.testing.assert_allclose(np.stack(xs), np.asarray(plan.executed_states), rtol=1e-9, atol=1e-12)
+    nonlinear = swing_up["plans"][1.0]
+    np.testing.assert_array_equal(np.asarray(nonlinear.executed_states), np.asarray(nonlinear.states))
+    assert float(nonlinear.executed_cost) == float(nonlinear.cost)

@@ -111,6 +111,10 @@ def test_bad_input_raises():
         )
     with pytest.raises(ValueError, match="n_rollouts"):
         pmp.make_evaluate(task, VIA, pmp.via_point_task_bounds(VIA), aico.Config(), aico.default_params(2), None, 0)
+    with pytest.raises(ValueError, match="plan_batching"):
+        pmp.make_evaluate(
+            task, VIA, pmp.via_point_task_bounds(VIA), aico.Config(), aico.default_params(2), None, plan_batching="all"
+        )
 
 
 def test_one_cma_generation_is_one_compiled_call():
