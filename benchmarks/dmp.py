@@ -3,10 +3,20 @@
 B2a — throughput. N = 4096 trajectories × T = 1000 steps × D = 7 DoF × K = 10 basis
 functions (Schaal form, α_z = 25, β_z = 6.25, α_x = −ln 0.01, Δt = 1 ms, τ = 1 s), random
 weights, goals and starts per trajectory, shared τ; positions *and* velocities written, i.e.
-N·(T+1)·D·2 float32 = 229 MB. Rate = rollout steps/s = N·T / time. mpjax rows:
-``solver="linear"`` (the closed form B(τ)θ; the response basis is computed once per call
-because τ is shared), ``"parallel"`` (associative scan) and ``"scan"`` (``lax.scan``), all
-through :func:`mpjax.primitives.dmp.rollout_batch`. Peers, in the same process:
+N·(T+1)·D·2 float32 = 229 MB (the same outputs and sizes in every row). Rate = rollout
+steps/s = N·T / time. mpjax rows, all through :func:`mpjax.primitives.dmp.rollout_batch`:
+
+* ``solver=linear``: the closed form with ``layout="bdt"``, i.e. outputs y, ẏ of shape
+  (N, D, T+1), time last: each is one GEMM Θ Y(τ) of the (N·D, K+4) parameter rows Θ against the
+  (K+4, T+1) output basis, written in the GEMM's own order; the basis (:func:`~mpjax.primitives.dmp.linear_basis`)
+  is computed once in the call, τ being shared;
+* ``solver=linear, basis once per τ``: the same with the basis computed once before the timed
+  calls and passed in (``basis=``), as a learner whose τ stays fixed does;
+* ``solver=linear, layout=btd``: outputs (N, T+1, D), the layout of :func:`~mpjax.primitives.dmp.rollout`
+  (one elementwise fusion per output; this row was ``solver=linear`` before the GEMM path);
+* ``solver=parallel`` (associative scan) and ``solver=scan`` (``lax.scan``), layout (N, T+1, D).
+
+Peers, in the same process (their outputs are (T+1, D) per trajectory and (N, T+1, D)):
 
 * ``movement_primitives`` DMP, its fastest stepper (``rk4-cython``), one trajectory at a time
   as the library works (``open_loop``, ``int_dt = Δt``), timed over a few trajectories and
@@ -17,9 +27,19 @@ through :func:`mpjax.primitives.dmp.rollout_batch`. Peers, in the same process:
   τ = 1); its basis (centres linear in time, its bandwidth rule) differs, which does not
   change the cost.
 
-On a GPU the row also reports the fraction of the memory roofline: bytes written / time
-against the card's peak bandwidth (``peak_gbs``: H100 SXM 3350, H200 4800 GB/s) and against
-the bandwidth of a same-sized device copy measured in the same run (``copy_gbs``).
+Memory roofline. Every B2a row reports ``achieved_gbs`` = (bytes read + bytes written) / time
+(read: the parameters, and the basis where it is passed in) and its fraction of the device's
+memory bandwidth, ``roofline_fraction_of_peak``: against the data sheet on a GPU (``peak_gbs``,
+found from the device kind: H100 SXM 3350, H100 PCIe 2000, H100 NVL 3900, H200 4800 GB/s),
+against a same-size device copy on a CPU (which has no such figure here). Two reference rows
+time, in the same run, a same-size device copy (the two outputs' arrays read and written,
+``x · 1.0001``: ``copy_gbs``; ``roofline_fraction_of_copy`` = a row's bandwidth / it) and a
+same-size fill (written only: the bound of a computation that only writes its output). The
+linear rows and the references are timed interleaved (A B C … A B C …), so that they see the
+same machine, and carry ``xla_bytes_accessed``, XLA's own count of the bytes the compiled call
+moves (``cost_analysis``): ≈ bytes read + written when the outputs are written in one pass,
+more where XLA adds one (a transpose). On a small CPU VM the rows that write 229 MB are
+dominated by the first-touch page faults of a fresh output, as the fill row shows.
 
 B2b — latency. One trajectory of T = 1000 steps for the movement_primitives JOSS-paper
 configurations D ∈ {3, 6, 15, 50} × K ∈ {10, 30, 60}: mpjax's jitted single rollout (the
@@ -31,12 +51,14 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mpjax.host.bench import Benchmark, register, row, time_jax, time_python
+from mpjax.host.bench import Benchmark, register, row, time_interleaved, time_jax, time_python
 from mpjax.primitives import dmp
 
 THROUGHPUT = dict(n=4096, steps=1000, dims=7, basis=10)
@@ -45,7 +67,8 @@ LATENCY_DIMS = (3, 6, 15, 50)
 LATENCY_BASIS = (10, 30, 60)
 QUICK_LATENCY = ((3, 10),)
 DT = 1e-3
-PEAK_GBS = {"h100": 3350.0, "h200": 4800.0}  # HBM3 SXM data-sheet bandwidths
+# data-sheet memory bandwidths (GB/s), the first whose words all occur in the device kind wins
+PEAK_GBS = (("h100 pcie", 2000.0), ("h100 nvl", 3900.0), ("h100", 3350.0), ("h200", 4800.0))
 
 
 def _config(dims: int, basis: int, steps: int, solver: str) -> dmp.Config:
@@ -69,7 +92,7 @@ def _batched_params(config, weights, y0, goal) -> dmp.Params:
         weights=jnp.asarray(weights),
         y0=jnp.asarray(y0),
         goal=jnp.asarray(goal),
-        tau=jnp.asarray(1.0, jnp.float32),
+        tau=jnp.asarray(config.n_steps * DT, jnp.float32),  # τ = T Δt: 1 s (quick: 0.1 s), as the peers
         amplitude=jnp.ones((config.n_dims,), jnp.float32),
         yd0=jnp.zeros((n, config.n_dims), jnp.float32),
     )
@@ -147,29 +170,37 @@ def _mp_pytorch(dims: int, basis: int, steps: int, weights, y0, goal, device: st
     return timing.median_s, f"mp_pytorch DMP (torch {torch.__version__}, {threads}, whole batch)"
 
 
-def _copy_bandwidth(nbytes: int) -> float:
-    """GB/s of a device copy of nbytes (read + write counted)."""
-    x = jnp.ones((nbytes // 4,), jnp.float32)
-    timing = time_jax(lambda a: a * 1.0001, x)
-    return 2 * nbytes / timing.median_s / 1e9
+def _nbytes(tree) -> int:
+    return sum(int(np.prod(np.shape(x))) * np.dtype(x.dtype).itemsize for x in jax.tree_util.tree_leaves(tree))
+
+
+def _xla_bytes(fn: Callable[..., Any], args: tuple) -> float | None:
+    """XLA's own count of the bytes a compiled call reads and writes (``cost_analysis``), or None:
+    close to ours when every array is touched once, larger where XLA adds a pass (a transpose)."""
+    cost = jax.jit(fn).lower(*args).compile().cost_analysis()
+    cost = cost[0] if isinstance(cost, list | tuple) and cost else cost
+    return float(cost["bytes accessed"]) if isinstance(cost, dict) and "bytes accessed" in cost else None
 
 
 def _peak_gbs(kind: str) -> float | None:
+    """The data-sheet memory bandwidth of a GPU named ``kind`` (GB/s), or None if not known."""
     kind = kind.lower()
-    for key, value in PEAK_GBS.items():
-        if key in kind:
+    for key, value in PEAK_GBS:
+        if all(word in kind for word in key.split()):
             return value
     return None
 
 
 def _throughput_rows(quick: bool, sizes) -> list[dict]:
     shape = dict(QUICK_THROUGHPUT if quick else THROUGHPUT)
-    platform = jax.devices()[0].platform
+    dev = jax.devices()[0]
+    platform = dev.platform
     rows = []
     for n in sizes or (shape["n"],):
         steps, dims, basis = shape["steps"], shape["dims"], shape["basis"]
         weights, y0, goal = _problem(n, dims, basis)
-        nbytes = n * (steps + 1) * dims * 2 * 4
+        out_shape = (n, dims, steps + 1)  # layout="bdt"; the scan and parallel rows: (n, steps + 1, dims)
+        nbytes = 2 * int(np.prod(out_shape)) * 4  # y and yd, float32
         peers = []
         mp_s, mp_name = _movement_primitives(dims, basis, steps, weights[:4], y0[:4], goal[:4])
         if mp_s is not None:
@@ -177,35 +208,95 @@ def _throughput_rows(quick: bool, sizes) -> list[dict]:
         torch_s, torch_name = _mp_pytorch(dims, basis, steps, weights, y0, goal, "cuda" if platform == "gpu" else "cpu")
         if torch_s is not None:
             peers.append((torch_name, torch_s))
-        extra_gpu = {}
-        if platform == "gpu":
-            extra_gpu = dict(copy_gbs=_copy_bandwidth(nbytes), peak_gbs=_peak_gbs(jax.devices()[0].device_kind))
-        for solver in ("linear", "parallel", "scan"):
-            config = _config(dims, basis, steps, solver)
-            params = _batched_params(config, weights, y0, goal)
-            # 11 runs: on a small VM a fresh 229 MB output is dominated by first-touch page
-            # faults, whose cost varies from call to call
-            timing = time_jax(lambda p, config=config: dmp.rollout_batch(config, p), params, repeats=11)
-            written_gbs = nbytes / timing.median_s / 1e9
-            common = dict(
-                solver=solver,
-                trajectories=n,
-                steps=steps,
-                dims=dims,
-                basis=basis,
+        case = f"B2a N={n} T={steps} D={dims} K={basis}"
+
+        linear = _config(dims, basis, steps, "linear")
+        params = _batched_params(linear, weights, y0, goal)
+        lin_basis = jax.block_until_ready(jax.jit(dmp.linear_basis, static_argnums=0)(linear, params.tau))  # once per τ
+        outputs = (jnp.ones(out_shape, jnp.float32), jnp.ones(out_shape, jnp.float32))
+        # (row name, fn, args, bytes read, extra fields); timed interleaved (A B C ... A B C ...)
+        # so that the rows and the copy they are compared with see the same machine
+        cases: list[tuple[str, Callable[..., Any], tuple, int, dict[str, Any]]] = [
+            (
+                f"{case}, solver=linear",
+                lambda p: dmp.rollout_batch(linear, p, layout="bdt"),
+                (params,),
+                _nbytes(params),
+                dict(solver="linear", layout="bdt", basis_from="in the call"),
+            ),
+            (
+                f"{case}, solver=linear, basis once per τ",
+                lambda p, b: dmp.rollout_batch(linear, p, layout="bdt", basis=b),
+                (params, lin_basis),
+                _nbytes((params, lin_basis)),
+                dict(solver="linear", layout="bdt", basis_from="precomputed"),
+            ),
+            (
+                f"{case}, solver=linear, layout=btd",
+                lambda p: dmp.rollout_batch(linear, p),
+                (params,),
+                _nbytes(params),
+                dict(solver="linear", layout="btd", basis_from="in the call"),
+            ),
+            (
+                f"{case}, same-size device copy",
+                lambda xs: tuple(x * 1.0001 for x in xs),  # not a bare copy, which XLA may elide
+                (outputs,),
+                nbytes,
+                dict(solver=None),
+            ),
+            (
+                f"{case}, same-size device fill (write only)",
+                lambda v: tuple(jnp.broadcast_to(v, out_shape) for _ in range(2)),
+                (jnp.float32(1.0),),
+                4,
+                dict(solver=None),
+            ),
+        ]
+        # 11 runs: on a small VM a fresh 229 MB output is dominated by first-touch page faults,
+        # whose cost varies from call to call
+        timings = time_interleaved([(fn, args) for _, fn, args, _, _ in cases], repeats=11)
+        timed = [
+            (name, timing, read, extra | dict(xla_bytes_accessed=_xla_bytes(fn, args)))
+            for (name, fn, args, read, extra), timing in zip(cases, timings, strict=True)
+        ]
+        del cases, outputs  # 229 MB, before the parallel solver's intermediates
+        copy_s = next(t.median_s for name, t, _, _ in timed if name.endswith("device copy"))
+        copy_gbs = 2 * nbytes / copy_s / 1e9  # read + written
+        sheet = _peak_gbs(dev.device_kind) if platform == "gpu" else None
+        peak_gbs = sheet or copy_gbs
+        peak_from = "data sheet" if sheet else "same-size device copy in this run"
+
+        def bandwidth(read: int, seconds: float) -> dict[str, Any]:
+            achieved = (read + nbytes) / seconds / 1e9
+            return dict(
+                bytes_read=read,
                 bytes_written=nbytes,
-                steps_per_s=n * steps / timing.median_s,
-                written_gbs=written_gbs,
+                achieved_gbs=achieved,
+                written_gbs=nbytes / seconds / 1e9,
+                roofline_fraction_of_peak=achieved / peak_gbs,
+                roofline_fraction_of_copy=achieved / copy_gbs,
+                copy_gbs=copy_gbs,
+                peak_gbs=peak_gbs,
+                peak_from=peak_from,
             )
-            if extra_gpu:
-                common.update(extra_gpu)
-                common["roofline_fraction_of_copy"] = written_gbs / extra_gpu["copy_gbs"]
-                if extra_gpu["peak_gbs"]:
-                    common["roofline_fraction_of_peak"] = written_gbs / extra_gpu["peak_gbs"]
-            case = f"B2a N={n} T={steps} D={dims} K={basis}, solver={solver}"
-            for name, peer_s in peers or [(None, None)]:
+
+        for solver in ("parallel", "scan"):
+            config = _config(dims, basis, steps, solver)
+            p = _batched_params(config, weights, y0, goal)
+            timing = time_jax(lambda p, config=config: dmp.rollout_batch(config, p), p, repeats=11)
+            timed.append((f"{case}, solver={solver}", timing, _nbytes(p), dict(solver=solver, layout="btd")))
+        for name, timing, read, extra in timed:
+            common = dict(
+                trajectories=n, steps=steps, dims=dims, basis=basis, **extra, **bandwidth(read, timing.median_s)
+            )
+            if extra["solver"] is None:  # the reference rows: no rollout, no peer
+                rows.append(row(name, timing, **common))
+                continue
+            common["steps_per_s"] = n * steps / timing.median_s
+            for peer, peer_s in peers or [(None, None)]:
                 rows.append(
-                    row(case, timing, name, peer_s, peer_steps_per_s=n * steps / peer_s if peer_s else None, **common)
+                    row(name, timing, peer, peer_s, peer_steps_per_s=n * steps / peer_s if peer_s else None, **common)
                 )
     return rows
 

@@ -38,9 +38,12 @@ Solvers (``Config.solver``), all over the time grid t_n = n Δt, n = 0 … N:
   per trajectory).
 * ``"linear"``: closed form. The trajectory is linear in θ = [y₀, z₀, α_zβ_z g, a w, −α_zβ_z(g − y₀)]:
   s_n = B_n(τ) θ, with the response basis B(τ) ∈ ℝ^{(N+1)×2×(K+4)} computed once per τ by an
-  associative scan. Under ``vmap`` with a shared τ the basis is computed once for the whole
-  batch and a rollout costs one pass over the output (the GPU fast path; see
-  :func:`rollout_batch`).
+  associative scan. With a τ shared by a batch the whole batch is one linear map: stacking θ of
+  every trajectory and DoF as the rows of Θ ∈ ℝ^{(B·D)×(K+4)}, the positions are the GEMM
+  Θ Y(τ) and the velocities Θ V(τ), with the output basis [Y, V] ∈ ℝ^{2×(K+4)×(N+1)}
+  (:func:`linear_basis`: B(τ)'s rows, ẏ = z/τ folded into V), written as (B, D, N+1) without a
+  transpose (:func:`rollout_batch` with ``layout="bdt"``, optionally with the basis computed
+  once per τ by the caller): the GPU fast path, a pass over the output at memory bandwidth.
 
 All three agree to float rounding for ``integrator="exact"`` (tests: 1e-5 relative in float32).
 
@@ -117,6 +120,7 @@ from mpjax.params import Layout, layout, ravel
 
 FORMULATIONS = ("schaal", "pastor", "amplitude")
 SOLVERS = ("scan", "parallel", "linear")
+LAYOUTS = ("btd", "bdt")
 INTEGRATORS = ("exact", "euler", "rk4")
 CENTERS = ("time", "phase")
 IMITATION_METHODS = ("lwr", "ridge")
@@ -229,7 +233,8 @@ class DMPTrajectory:
     """A rollout on the grid t_n = n Δt, n = 0 … N (batched: a leading episode axis).
 
     Attributes:
-      y: (N + 1, D) positions; yd: (N + 1, D) velocities.
+      y: (N + 1, D) positions; yd: (N + 1, D) velocities (batched: (B, N + 1, D), or
+        (B, D, N + 1) from :func:`rollout_batch` with ``layout="bdt"``).
     """
 
     y: jax.Array
@@ -361,10 +366,15 @@ def check_params(config: Config, params: Params, batched: bool = False) -> None:
                 + (" with an optional leading batch axis" if batched else "")
                 + f" for n_dims={d}, n_basis={k}"
             )
-    if not isinstance(params.tau, jax.core.Tracer):
-        tau = np.asarray(params.tau)
+    _check_tau(config, params.tau, "dmp.Params.tau")
+
+
+def _check_tau(config: Config, tau: ArrayLike, name: str) -> None:
+    """τ > 0 and finite, and a grid that covers the movement (:func:`check_grid`), when concrete."""
+    if not isinstance(tau, jax.core.Tracer):
+        tau = np.asarray(tau)
         if not np.all(np.isfinite(tau)) or np.any(tau <= 0):
-            raise ValueError(f"dmp.Params.tau={tau!r} must be positive and finite")
+            raise ValueError(f"{name}={tau!r} must be positive and finite")
         check_grid(config, float(np.max(tau)))
 
 
@@ -565,9 +575,37 @@ def _theta(config: Config, params: Params) -> jax.Array:
     )
 
 
-# Up to this many basis columns the combination B θ is an unrolled sum of broadcasts: one
-# elementwise fusion that writes the trajectory once (under vmap a dot_general writes it in
-# its own layout and transposes it afterwards: 1.4x slower for B2a on a 2-core CPU).
+def linear_basis(config: Config, tau: ArrayLike) -> jax.Array:
+    """The closed form's output basis [Y, V] for one τ: y_n = θ · Y[:, n], ẏ_n = θ · V[:, n].
+
+    Y and V are the position and internal-velocity rows of :func:`response_basis`, transposed,
+    with ẏ = z/τ folded into V; θ (K + 4 entries per DoF) as there. The basis depends only on τ
+    and the :class:`Config` (basis functions, α_z, β_z, α_x, Δt, N), not on the weights, start
+    or goal: compute it once per τ and pass it to :func:`rollout_batch` (``basis=``) for every
+    batch that shares that τ.
+
+    Args:
+      tau: () one τ > 0 (a per-trajectory τ has one basis per trajectory: :func:`rollout_batch`
+        computes those itself).
+
+    Returns:
+      (2, K + 4, N + 1): Y = [0], V = [1].
+
+    Raises:
+      ValueError: a τ that is not a scalar, or a concrete τ ≤ 0 or longer than the grid.
+    """
+    if np.ndim(tau) != 0:
+        raise ValueError(f"dmp.linear_basis: tau has shape {np.shape(tau)}; expected () (one τ shared by a batch)")
+    _check_tau(config, tau, "dmp.linear_basis: tau")
+    tau = jnp.asarray(tau)
+    basis = response_basis(config, tau)  # (N + 1, 2, K + 4)
+    return jnp.stack([basis[:, 0].T, (basis[:, 1] / tau).T])
+
+
+# Up to this many basis columns the combination B θ of one trajectory in (N + 1, D) order is
+# an unrolled sum of broadcasts: one elementwise fusion that writes the trajectory once (under
+# vmap a dot_general writes it in its own layout and transposes it afterwards: 1.4x slower for
+# B2a on a 2-core CPU; the transposition-free GEMM is rollout_batch's layout="bdt").
 _UNROLL_COLUMNS = 64
 
 
@@ -651,11 +689,28 @@ def _rollout_parallel(config: Config, params: Params) -> tuple[jax.Array, jax.Ar
     return s[:, 0], s[:, 1] / tau
 
 
-def _rollout_linear(config: Config, params: Params) -> tuple[jax.Array, jax.Array]:
-    basis, theta = response_basis(config, params.tau), _theta(config, params)
+def _rollout_linear(config: Config, params: Params, basis: jax.Array | None = None) -> tuple[jax.Array, jax.Array]:
+    basis = linear_basis(config, params.tau) if basis is None else basis
+    theta = _theta(config, params)
     # one output at a time, ẏ = z/τ folded into the (small) basis: each trajectory array is
     # written exactly once
-    return combine(basis[:, 0], theta), combine(basis[:, 1] / params.tau, theta)
+    return combine(basis[0].T, theta), combine(basis[1].T, theta)
+
+
+def _gemm_batch(config: Config, params: Params, axes: Params, basis: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Shared-τ closed form of a batch, (B, D, N + 1) each: one GEMM Θ Y, Θ V per output.
+
+    Θ (B·D, K + 4) holds θ of every trajectory and DoF as rows, so each GEMM writes its output
+    row after row in the order of the result; one GEMM over [Y V] would write both outputs into
+    one array, and splitting it into y and ẏ would copy each once more.
+    """
+    theta = jax.vmap(lambda p: _theta(config, p), in_axes=(axes,))(params)  # (B, D, K + 4)
+    b, d, p = theta.shape
+    rows = theta.reshape(b * d, p)
+    # HIGHEST: float32 GEMMs on a GPU default to TF32 (10-bit mantissa), which the other
+    # solvers and the per-trajectory path do not round to
+    y, yd = (jnp.matmul(rows, basis[i], precision=jax.lax.Precision.HIGHEST).reshape(b, d, -1) for i in (0, 1))
+    return y, yd
 
 
 _SOLVERS = {"scan": _rollout_scan, "parallel": _rollout_parallel, "linear": _rollout_linear}
@@ -686,25 +741,66 @@ def batch_axes(params: Params) -> Params:
     return Params(**axes)
 
 
-def rollout_batch(config: Config, params: Params) -> DMPTrajectory:
+def rollout_batch(
+    config: Config, params: Params, *, layout: str = "btd", basis: jax.Array | None = None
+) -> DMPTrajectory:
     """:func:`rollout` of a batch: every field may carry a leading axis B, or be shared.
 
     A shared τ (shape ()) keeps the solver's τ-dependent work (discretisation, the
-    ``"linear"`` response basis) out of the batch: it is computed once per call.
+    ``"linear"`` response basis) out of the batch: it is computed once per call, or not at all
+    when ``basis`` is given.
+
+    Args:
+      params: batched :class:`Params` (:func:`batch_axes`).
+      layout: ``"btd"`` (default): y, yd of shape (B, N + 1, D), as :func:`rollout`'s per
+        trajectory; ``"bdt"``: (B, D, N + 1), time last. With the ``"linear"`` solver and a
+        shared τ, ``"bdt"`` is the order in which the closed form's GEMMs Θ Y, Θ V
+        (:func:`linear_basis`; Θ (B·D, K + 4)) write their results, so the outputs are written
+        once, at memory bandwidth; ``"btd"`` is then one elementwise fusion per output (a GEMM
+        would need a transposing pass). Otherwise ``"bdt"`` transposes the (B, N + 1, D) result.
+      basis: optional (2, K + 4, N + 1) :func:`linear_basis` of the batch's shared τ, computed
+        once by the caller (it must be that τ's: not checked); ``"linear"`` solver and shared τ
+        only.
 
     Returns:
-      :class:`DMPTrajectory` with y, yd of shape (B, N + 1, D).
+      :class:`DMPTrajectory` with y, yd of shape (B, N + 1, D) (``layout="btd"``) or
+      (B, D, N + 1) (``"bdt"``).
+
+    Raises:
+      ValueError: params without a batch axis, an unknown ``layout``, or a ``basis`` of another
+        shape, solver or with a per-trajectory τ.
     """
     check_params(config, params, batched=True)
+    check_choice("dmp.rollout_batch layout", layout, LAYOUTS)
     axes = batch_axes(params)
     if all(a is None for a in jax.tree_util.tree_leaves(axes, is_leaf=lambda v: v is None)):
         raise ValueError("rollout_batch: no field of params has a batch axis; use rollout for one DMP")
+    shared_tau = axes.tau is None
+    if basis is not None:
+        want = (2, config.n_basis + 4, config.n_steps + 1)
+        if config.solver != "linear" or not shared_tau or tuple(np.shape(basis)) != want:
+            raise ValueError(
+                f"dmp.rollout_batch: basis of shape {tuple(np.shape(basis))} with solver={config.solver!r} and tau "
+                f"of shape {tuple(np.shape(params.tau))}; a basis needs solver='linear', one shared tau (shape ()) "
+                f"and shape {want} (dmp.linear_basis)"
+            )
+    if config.solver == "linear" and shared_tau:
+        basis = linear_basis(config, params.tau) if basis is None else basis
+        if layout == "bdt":
+            y, yd = _gemm_batch(config, params, axes, basis)
+            return DMPTrajectory(y=y, yd=yd)
 
     def one(p):
-        y, yd = _SOLVERS[config.solver](config, p)
+        if basis is not None:  # shared: computed once above, outside the vmap
+            y, yd = _rollout_linear(config, p, basis)
+        else:
+            y, yd = _SOLVERS[config.solver](config, p)
         return DMPTrajectory(y=y, yd=yd)
 
-    return jax.vmap(one, in_axes=(axes,))(params)
+    traj = jax.vmap(one, in_axes=(axes,))(params)
+    if layout == "bdt":
+        traj = DMPTrajectory(y=jnp.swapaxes(traj.y, 1, 2), yd=jnp.swapaxes(traj.yd, 1, 2))
+    return traj
 
 
 # ---------------------------------------------------------------------------------------------

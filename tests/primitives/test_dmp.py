@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -99,11 +101,67 @@ def test_rollout_batch_equals_loop():
             reference = loop(weights, goals, tau)
             for solver in dmp.SOLVERS:
                 out[solver, name] = (dmp.rollout_batch(config.replace(solver=solver), batch).y, reference)
+            # time last: the GEMM of the closed form (shared τ), a transposed result (per episode)
+            got = dmp.rollout_batch(config.replace(solver="linear"), batch, layout="bdt").y
+            out["linear bdt", name] = (jnp.swapaxes(got, 1, 2), reference)
+        linear = config.replace(solver="linear")
+        basis = dmp.linear_basis(linear, p.tau)
+        out["linear bdt, basis given", "shared"] = (
+            jnp.swapaxes(dmp.rollout_batch(linear, shared, layout="bdt", basis=basis).y, 1, 2),
+            out["linear", "shared"][0],
+        )
+        out["linear btd, basis given", "shared"] = (
+            dmp.rollout_batch(linear, shared, basis=basis).y,
+            out["linear", "shared"][0],
+        )
         return out
 
     for (solver, name), (got, reference) in batch_and_loop(weights, goals, taus).items():
         assert got.shape == (3, config.n_steps + 1, 2), (solver, name)
         np.testing.assert_allclose(got, reference, rtol=1e-5, atol=1e-5, err_msg=f"{solver}, {name} tau")
+
+
+@pytest.mark.parametrize(("dtype", "form"), [("float32", "amplitude"), ("float64", "pastor")])
+def test_closed_form_gemm_equals_per_trajectory(dtype, form):
+    """layout="bdt" with a shared τ (one GEMM per output over all B·D rows) equals the
+    per-trajectory closed form, positions and velocities, to float rounding (the amplitude and
+    the Pastor term are the θ entries the Schaal form lacks)."""
+    config = dmp.Config(n_dims=2, n_basis=4, formulation=form, dt=0.02, n_steps=60, solver="linear")
+    rng = np.random.default_rng(11)
+    b = 3
+    with float64() if dtype == "float64" else contextlib.nullcontext():
+        p = dmp.Params(
+            weights=jnp.asarray(rng.normal(size=(b, 2, 4)) * 40, dtype),
+            y0=jnp.asarray(rng.normal(size=(b, 2)), dtype),
+            goal=jnp.asarray(rng.normal(size=(b, 2)), dtype),
+            tau=jnp.asarray(0.9, dtype),
+            amplitude=jnp.asarray(rng.uniform(0.5, 2.0, size=(b, 2)), dtype),
+            yd0=jnp.asarray(rng.normal(size=(b, 2)), dtype),
+        )
+        gemm, per_trajectory = jax.jit(
+            lambda p: (dmp.rollout_batch(config, p, layout="bdt"), dmp.rollout_batch(config, p))
+        )(p)
+    assert gemm.y.dtype == dtype and gemm.y.shape == gemm.yd.shape == (b, 2, config.n_steps + 1)
+    rtol = 1e-5 if dtype == "float32" else 1e-12
+    for got, want in ((gemm.y, per_trajectory.y), (gemm.yd, per_trajectory.yd)):
+        want = np.swapaxes(want, 1, 2)
+        np.testing.assert_allclose(got, want, rtol=rtol, atol=rtol * float(np.max(np.abs(want))))
+
+
+def test_closed_form_batch_is_one_gemm_per_output():
+    """With a shared τ and the basis given, layout="bdt" is two (B·D, K + 4) @ (K + 4, N + 1)
+    products and nothing that transposes or copies the trajectories."""
+    config = dmp.Config(n_dims=3, n_basis=5, dt=0.02, n_steps=60, solver="linear")
+    b = 4
+    p = dmp.default_params(config).replace(weights=jnp.zeros((b, 3, 5)), goal=jnp.ones((b, 3)))
+    basis = jax.eval_shape(lambda tau: dmp.linear_basis(config, tau), p.tau)
+    assert basis.shape == (2, 5 + 4, 61)
+    jaxpr = jax.make_jaxpr(lambda p, basis: dmp.rollout_batch(config, p, layout="bdt", basis=basis))(p, basis)
+    eqns = jaxpr.jaxpr.eqns
+    dots = [e for e in eqns if e.primitive.name == "dot_general"]
+    assert [tuple(e.invars[0].aval.shape) + tuple(e.outvars[0].aval.shape) for e in dots] == [(b * 3, 9, b * 3, 61)] * 2
+    big = [e for e in eqns if any(np.prod(v.aval.shape) >= b * 3 * 61 for v in e.outvars)]
+    assert {e.primitive.name for e in big} <= {"dot_general", "reshape"}, [e.primitive.name for e in big]
 
 
 @pytest.mark.parametrize("form", ["schaal", "pastor", "amplitude"])
@@ -318,6 +376,21 @@ def test_bad_input():
         dmp.to_vector(dmp.default_params(config), ("weights", "nope"))
     with pytest.raises(ValueError, match="no field of params has a batch axis"):
         dmp.rollout_batch(config, dmp.default_params(config))
+    batch = dmp.default_params(config).replace(goal=jnp.ones((2, D)))
+    with pytest.raises(ValueError, match="layout='tbd' is not known; allowed: btd, bdt"):
+        dmp.rollout_batch(config, batch, layout="tbd")
+    linear = config.replace(solver="linear")
+    basis = jnp.zeros((2, K + 4, linear.n_steps + 1))
+    with pytest.raises(ValueError, match=r"basis of shape \(2, 14, 101\) with solver='scan'.* needs solver='linear'"):
+        dmp.rollout_batch(config, batch, basis=basis)
+    with pytest.raises(ValueError, match=r"tau of shape \(2,\); a basis needs .* one shared tau"):
+        dmp.rollout_batch(linear, batch.replace(tau=jnp.ones(2)), basis=basis)
+    with pytest.raises(ValueError, match=r"basis of shape \(14, 101\).* shape \(2, 14, 101\)"):
+        dmp.rollout_batch(linear, batch, basis=basis[0])
+    with pytest.raises(ValueError, match=r"linear_basis: tau has shape \(2,\); expected \(\)"):
+        dmp.linear_basis(linear, jnp.ones(2))
+    with pytest.raises(ValueError, match="linear_basis: tau=.* must be positive"):
+        dmp.linear_basis(linear, 0.0)
     # a grid shorter than the movement (t_end = τ for the default constants)
     with pytest.raises(ValueError, match=r"n_steps=100 with dt=0.01 covers 1 s.* 2 s.* n_steps ≥ 200"):
         dmp.make_params(config, np.zeros((D, K)), 0.0, 1.0, tau=2.0)
