@@ -121,8 +121,9 @@ class Config:
       sweep: how the backward messages and the linearised rollout run over time:
         ``"sequential"`` (one ``lax.scan`` step per time step, T steps deep: the reference),
         ``"parallel"`` (``lax.associative_scan``, O(log T) deep and ~2–3× the arithmetic), or
-        ``"auto"``: parallel where JAX's default backend is not the CPU (a GPU runs a
-        sequential step at kernel-launch latency; a CPU core runs it at full speed).
+        ``"auto"``: parallel in float64 where JAX's default backend is not the CPU (a GPU runs
+        a sequential step at kernel-launch latency; a CPU core runs it at full speed), see
+        :meth:`parallel_in_time`.
       loop: ``"while"`` (``lax.while_loop`` until converged: under ``vmap`` until the last
         problem converges) or ``"scan"`` (always ``max_iterations`` iterations, a converged
         problem masked: same results, no data-dependent trip count).
@@ -157,15 +158,21 @@ class Config:
         if self.factor == "square-root" and self.sweep == "parallel":
             raise ValueError('aico.Config.factor="square-root" has no parallel sweep; use sweep="sequential" or "auto"')
 
-    def parallel_in_time(self) -> bool:
-        """Whether :func:`solve` runs the parallel-in-time sweeps (resolves ``sweep="auto"`` at trace time)."""
+    def parallel_in_time(self, dtype: DTypeLike = jnp.float64) -> bool:
+        """Whether :func:`solve` runs the parallel-in-time sweeps for states of ``dtype``.
+
+        ``sweep="auto"`` (resolved at trace time): parallel where JAX's default backend is not
+        the CPU and the dtype is float64; float32 runs the sequential square-root form (the
+        parallel sweep has the ordinary form only, which float32 cannot hold on ill-conditioned
+        problems such as the 4-link balancer).
+        """
         if self.sweep == "auto":
-            return jax.default_backend() != "cpu"
+            return jax.default_backend() != "cpu" and jnp.dtype(dtype) == jnp.float64
         return self.sweep == "parallel"
 
     def square_root(self, dtype: DTypeLike) -> bool:
         """Whether the backward pass runs in square-root form for states of ``dtype``."""
-        if self.parallel_in_time():
+        if self.parallel_in_time(dtype):
             return False
         if self.factor == "auto":
             return jnp.dtype(dtype) == jnp.float32
@@ -695,7 +702,7 @@ def solve(
     n_steps, (n, m) = controls.shape[0], (x0.shape[0], controls.shape[1])
     dtype = x0.dtype
     states = states.at[0].set(x0)
-    parallel = config.parallel_in_time()
+    parallel = config.parallel_in_time(dtype)
     backward = _backward_parallel if parallel else (backward_sqrt if config.square_root(dtype) else _backward)
     rollout_linearized = _rollout_linearized_parallel if parallel else _rollout_linearized
     nonlinear = config.rollout == "nonlinear"
