@@ -22,8 +22,8 @@ iterations − time of 2) / 4, from one compiled program with ``max_iterations=6
 ``tolerance=0`` runs all 6, ``tolerance=1e30`` stops at the first convergence test (after
 iteration 2); the two are run interleaved, ``ours_s`` is the median of the per-run differences
 (≥ 5 runs), and every row checks that every problem ran exactly 2 and 6 iterations.
-``ours_f32_s`` is the same measurement in float32 (not in ``--quick``; ``None`` where a float32
-problem had a rejected iterate within the 6): the per-iteration cost a float32 solver would
+``ours_f32_s`` is the same measurement in float32 (largest batch only, not in ``--quick``;
+``None`` where a float32 problem had a rejected iterate within the 6): the per-iteration cost a float32 solver would
 have, although float32 does not solve this problem (below). Choices, measured on this problem
 (B = 1, up to 150 iterations):
 
@@ -63,6 +63,14 @@ the benchmark asserts that pinocchio's ABA, crocoddyl's forward dynamics and its
 mpjax's model (``peer_check_*``: max relative errors; a pinocchio that does not match the
 crocoddyl binary gives silently wrong dynamics: crocoddyl 3.2.1 with pinocchio 4.1.0 did).
 
+Sweeps (``aico.Config.sweep``): every row names its sweep, ``sequential`` (one ``lax.scan``
+step per time step) or ``parallel`` (associative scans, O(log T) deep); on the CPU the parallel
+sweep is timed at B = 1 only. At the largest batch the row also gives the parts of one iteration
+timed alone at the straight-line start (``linearize_s``: Jacobians of F and the cost expansion,
+parallel over t in both sweeps; ``backward_s``; ``rollout_s``), and ``ours_f32_s`` (float32; the
+sequential sweep then runs the square-root backward pass, ``aico.Config.factor="auto"``).
+Progress lines go to stderr as each case finishes.
+
 On the CPU the batch sizes are B ∈ {1, 256} (on a 2-core CPU one float64 iteration costs
 8–12 ms per problem at any B, so B = 4096 would take ~40 s per iteration and ~10 GB); on a GPU
 B ∈ {1, 256, 4096}. ``--quick``: B ∈ {1, 4}, T = 100 steps, float64 only.
@@ -73,6 +81,7 @@ from __future__ import annotations
 import contextlib
 import importlib.metadata
 import statistics
+import sys
 import time
 
 import jax
@@ -486,6 +495,10 @@ def _crocoddyl_available() -> bool:
 # ---------------------------------------------------------------------------------------
 
 
+def _progress(message: str) -> None:
+    print(f"[aico] {message}", file=sys.stderr, flush=True)
+
+
 def _sweeps(platform: str, batch: int) -> tuple[str, ...]:
     """The sweeps timed at a batch size: both on a GPU; on the CPU the parallel one at B = 1 only
     (it does ~2–3× the arithmetic of the sequential one, which a CPU runs at full speed)."""
@@ -502,20 +515,30 @@ def run(quick: bool, sizes: tuple[int, ...] | None = None) -> list[dict]:
             problem = Problem(horizon, "float64")
             common = dict(task=TASK, horizon=horizon, dt=problem.dt, substeps=1, damping=DAMPING, iterations=ITERS)
             common.update(_convergence(problem))
+            _progress(f"converged solve: {common}")
             peer = None
             if _crocoddyl_available():
                 common.update({f"peer_check_{k}": v for k, v in check_peer_dynamics(problem).items()})
                 peer = _peer(problem, QUICK_PEER_PROBLEMS if quick else PEER_PROBLEMS)
                 common.update({k: v for k, v in peer.items() if k.startswith(("croc_", "peer_"))})
-            timings = {c: _iteration_time(problem, problem.via_states(c[0]), c[1]) for c in cases}
-            phases = {c: _phase_times(problem, problem.via_states(c[0]), c[1]) for c in cases}
+            timings, phases = {}, {}
+            for c in cases:  # progress on stderr: a run cut off by a time limit still tells what it measured
+                t0 = time.perf_counter()
+                timings[c] = _iteration_time(problem, problem.via_states(c[0]), c[1])
+                if c[0] == max(batches):  # the parts of an iteration at the largest batch only (compiles)
+                    phases[c] = _phase_times(problem, problem.via_states(c[0]), c[1])
+                _progress(
+                    f"B={c[0]} {c[1]} float64: {timings[c][0].median_s:.4g} s/iteration, compile "
+                    f"{timings[c][0].compile_s:.3g} s, phases {phases.get(c)} ({time.perf_counter() - t0:.0f} s)"
+                )
         f32 = dict.fromkeys(cases)
         if not quick:  # the same code in float32 (the quick run checks the float64 path only)
             problem32 = Problem(horizon, "float32")
-            for c in cases:
+            for c in [c for c in cases if c[0] == max(batches)]:  # float32 at the largest batch only
                 # RuntimeError: a float32 problem went non-finite within the timed iterations
                 with contextlib.suppress(RuntimeError):
                     f32[c] = _iteration_time(problem32, problem32.via_states(c[0]), c[1])[0].median_s
+                _progress(f"B={c[0]} {c[1]} float32: {f32[c]} s/iteration")
     rows = []
     versions = {d: _version(d) for d in ("crocoddyl", "pin")}
     for b, sweep in cases:
@@ -530,7 +553,7 @@ def run(quick: bool, sizes: tuple[int, ...] | None = None) -> list[dict]:
                 sweep=sweep,
                 ours_f32_s=f32[b, sweep],
                 us_per_problem_iteration=timing.median_s / b * 1e6,
-                **phases[b, sweep],
+                **phases.get((b, sweep), {}),
                 **extra,
                 **common,
                 peer_versions=versions,
