@@ -1,4 +1,4 @@
-"""Benchmark ``regression``: exact GP evidence + posterior mean vs tinygp and SciPy, one-point GP updates, LWR.
+"""Benchmark ``regression``: exact GP evidence + posterior mean vs tinygp and SciPy, GP fit, one-point GP updates, LWR.
 
 GP rows (``mpjax.regression.gp``). One call = condition on N points (build C, Cholesky with
 the jitter ladder, α), the log marginal likelihood and the posterior mean at Q = 256 queries,
@@ -18,6 +18,26 @@ float64 rows run inside ``jax.enable_x64(True)`` (compile and runs), all JAX tim
 the peer's mean and log likelihood from ours (a check that the work is the same). Medians
 of 21 runs for N ≤ 1000 (interleaved with tinygp), of 5 above.
 
+Fit rows (``gp.fit``, float64): the hyperparameters σ_a², ℓ (ARD, d = 3) and σ_s² of a
+fresh problem, fitted by maximising the log marginal likelihood from scikit-learn's default
+start (σ_a² = 1, ℓ = 1, σ_s² = 1) within its default bounds [10⁻⁵, 10⁵] on each. Problem
+(seed 0): N = 150 inputs uniform in [−2, 2]³, targets sin(1.3 x₁) cos(0.7 x₂) + 0.3 x₃ plus
+N(0, 0.1²) noise; zero prior mean. Ours is one compiled call (``FitConfig()``: optax L-BFGS
+with the zoom line search in a ``lax.while_loop``, stopped by scipy L-BFGS-B's default tests);
+``compile_s`` is its compile time, ``ours_s`` the median run. Peers, timed interleaved with
+ours (median of 5 each), each from the same start and bounds:
+
+* **scikit-learn** ``GaussianProcessRegressor(ConstantKernel·RBF(ARD) + WhiteKernel,
+  alpha=0, n_restarts_optimizer=0).fit`` (scipy L-BFGS-B on its analytic gradient);
+* **tinygp + scipy**: the tinygp recipe — ``-GaussianProcess(...).log_probability(y)`` of the
+  log-parameters, ``jax.jit(jax.value_and_grad(...))`` handed to
+  ``scipy.optimize.minimize(method="L-BFGS-B", jac=True)``; ``peer_compile_s`` is the jit
+  compile, ``peer_s`` the median minimisation.
+
+Each row records the optimum log marginal likelihood that each side reaches (``ours_lml``,
+``peer_lml``), their relative difference and ``same_optimum`` (≤ 10⁻⁶ relative), and the
+iterations. Target ratio ≥ 1 (run time; compile apart).
+
 Add rows: adding one point to a GP of capacity N_max = 1000 that holds 999 points, by the
 rank-one Cholesky append (``gp.Config.update="rank_one"``, O(N²)) and by refactorisation
 (``"refactor"``, O(N³)); ``ratio`` = refactor time / append time (> 1: the append is faster).
@@ -30,12 +50,13 @@ from __future__ import annotations
 import contextlib
 import math
 import time
+from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mpjax.host.bench import Benchmark, register, row, time_interleaved, time_jax, time_python
+from mpjax.host.bench import Benchmark, Timing, register, row, time_interleaved, time_jax, time_python
 from mpjax.regression import gp
 
 SIZES = (100, 1000, 4000)
@@ -45,6 +66,14 @@ QUERIES = 256
 ADD_CAPACITY = 1000
 QUICK_ADD_CAPACITY = 200
 HYPER = dict(signal_var=0.5625, lengthscale=1.0, noise_var=1e-2)
+FIT_N, FIT_D = 150, 3
+FIT_BOUNDS = (1e-5, 1e5)  # scikit-learn's default hyperparameter bounds
+FIT_INIT = dict(signal_var=1.0, lengthscale=1.0, noise_var=1.0)  # scikit-learn's default kernel parameters
+FIT_REPEATS = 5
+SAME_OPTIMUM_RTOL = 1e-6
+
+# A fit peer: (run it → (optimum log ML, iterations or None), its name, its compile time)
+_FitPeer = tuple[Callable[[], tuple[float, int | None]], str, float]
 
 
 def _problem(n: int, d: int, dtype, seed: int = 0):
@@ -170,6 +199,123 @@ def _gp_rows(quick: bool, sizes) -> list[dict]:
     return rows
 
 
+def _fit_problem(seed: int = 0):
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(-2.0, 2.0, size=(FIT_N, FIT_D))
+    y = np.sin(1.3 * x[:, 0]) * np.cos(0.7 * x[:, 1]) + 0.3 * x[:, 2] + 0.1 * rng.normal(size=FIT_N)
+    return x, y
+
+
+def _sklearn_fit(x, y) -> _FitPeer:
+    """scikit-learn's GP fit from its defaults (no iteration count: it does not report one)."""
+    import sklearn
+    from sklearn.gaussian_process import GaussianProcessRegressor
+    from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
+
+    def fn() -> tuple[float, int | None]:
+        kernel = ConstantKernel(FIT_INIT["signal_var"], FIT_BOUNDS) * RBF(
+            np.full(FIT_D, FIT_INIT["lengthscale"]), FIT_BOUNDS
+        ) + WhiteKernel(FIT_INIT["noise_var"], FIT_BOUNDS)
+        reg = GaussianProcessRegressor(kernel, alpha=0.0, n_restarts_optimizer=0).fit(x, y)
+        return float(reg.log_marginal_likelihood_value_), None
+
+    return fn, f"scikit-learn {sklearn.__version__} GaussianProcessRegressor.fit (L-BFGS-B)", 0.0
+
+
+def _tinygp_fit(x, y) -> _FitPeer | None:
+    """tinygp's recipe: a jitted value_and_grad of −log p handed to scipy's L-BFGS-B."""
+    try:
+        import tinygp
+    except ImportError:
+        return None
+    import scipy.optimize
+
+    def loss(theta):
+        kernel = jnp.exp(theta[0]) * tinygp.transforms.Linear(
+            jnp.exp(-theta[1 : 1 + FIT_D]), tinygp.kernels.ExpSquared()
+        )
+        return -tinygp.GaussianProcess(kernel, x, diag=jnp.exp(theta[-1])).log_probability(y)
+
+    theta0 = np.log([FIT_INIT["signal_var"], *[FIT_INIT["lengthscale"]] * FIT_D, FIT_INIT["noise_var"]])
+    t0 = time.perf_counter()
+    value_and_grad = jax.jit(jax.value_and_grad(loss)).lower(jnp.asarray(theta0)).compile()
+    compile_s = time.perf_counter() - t0
+
+    def objective(theta):
+        value, grad = value_and_grad(jnp.asarray(theta))
+        return float(value), np.asarray(grad, np.float64)
+
+    bounds = [tuple(np.log(FIT_BOUNDS))] * theta0.size
+
+    def fn() -> tuple[float, int | None]:
+        res = scipy.optimize.minimize(objective, theta0, jac=True, method="L-BFGS-B", bounds=bounds)
+        return -float(res.fun), int(res.nit)
+
+    return fn, f"tinygp {tinygp.__version__} + scipy {scipy.__version__} L-BFGS-B (jit value_and_grad)", compile_s
+
+
+def _fit_rows(quick: bool) -> list[dict]:
+    """The hyperparameter fit on a d = 3, N = 150 problem against scikit-learn and tinygp."""
+    del quick  # one small problem: the same in both modes
+    x, y = _fit_problem()
+    with jax.enable_x64(True), jax.default_matmul_precision("highest"):
+        config = gp.Config(n_dims=FIT_D, capacity=FIT_N)
+        fit_config = gp.FitConfig(
+            signal_var_bounds=FIT_BOUNDS, lengthscale_bounds=FIT_BOUNDS, noise_var_bounds=FIT_BOUNDS
+        )
+        state = gp.condition(config, gp.make_params(FIT_D, **FIT_INIT, dtype=np.float64), x, y)
+        t0 = time.perf_counter()
+        compiled = jax.jit(lambda s: gp.fit(config, fit_config, s)).lower(state).compile()
+        compile_s = time.perf_counter() - t0
+        fitted, metrics = jax.block_until_ready(compiled(state))
+        peers = [_sklearn_fit(x, y)]
+        tiny = _tinygp_fit(jnp.asarray(x), jnp.asarray(y))
+        if tiny is not None:
+            peers.append(tiny)
+        peer_out = [fn() for fn, _, _ in peers]  # warm-up (and the optimum each reaches)
+        ours_t: list[float] = []
+        peer_t: list[list[float]] = [[] for _ in peers]
+        for _ in range(FIT_REPEATS):  # interleaved: ours, then each peer, every round
+            t0 = time.perf_counter()
+            jax.block_until_ready(compiled(state))
+            ours_t.append(time.perf_counter() - t0)
+            for i, (fn, _, _) in enumerate(peers):
+                t0 = time.perf_counter()
+                fn()
+                peer_t[i].append(time.perf_counter() - t0)
+        ours = Timing(compile_s, tuple(ours_t))
+        ours_lml = float(metrics["lml_best"])
+        rows = []
+        for (_, name, peer_compile_s), (peer_lml, peer_iters), times in zip(peers, peer_out, peer_t, strict=True):
+            dev = abs(ours_lml - peer_lml) / abs(peer_lml)
+            peer_timing = Timing(peer_compile_s, tuple(times))
+            rows.append(
+                row(
+                    f"GP fit d={FIT_D} N={FIT_N} float64: L-BFGS (one compiled call)",
+                    ours,
+                    name,
+                    peer_timing.median_s,
+                    peer_compile_s=peer_compile_s,
+                    target_ratio=1.0,
+                    ours_lml=ours_lml,
+                    peer_lml=peer_lml,
+                    lml_rel_dev=dev,
+                    same_optimum=bool(dev <= SAME_OPTIMUM_RTOL),
+                    iterations=int(metrics["iterations"]),
+                    converged=bool(metrics["converged"]),
+                    peer_iterations=peer_iters,
+                    lengthscale=np.asarray(fitted.params.lengthscale).tolist(),
+                    signal_var=float(fitted.params.signal_var),
+                    noise_var=float(fitted.params.noise_var),
+                    n=FIT_N,
+                    d=FIT_D,
+                    dtype="float64",
+                    work="fit σ_a², ℓ (ARD), σ_s² by max log ML",
+                )
+            )
+    return rows
+
+
 def _add_rows(quick: bool) -> list[dict]:
     cap = QUICK_ADD_CAPACITY if quick else ADD_CAPACITY
     rows = []
@@ -211,6 +357,7 @@ def _add_rows(quick: bool) -> list[dict]:
 def run(quick: bool, sizes: tuple[int, ...] | None = None) -> list[dict]:
     t0 = time.perf_counter()
     rows = _gp_rows(quick, sizes)
+    rows += _fit_rows(quick)
     rows += _add_rows(quick)
     try:  # the LWR half lives in its own module (written separately)
         from benchmarks.regression_lwr import lwr_rows
@@ -229,6 +376,7 @@ register(
     Benchmark(
         name="regression",
         description="Exact GP log marginal likelihood + posterior mean vs tinygp and SciPy cho_factor; "
+        "GP hyperparameter fit vs scikit-learn and tinygp + scipy; "
         "rank-one GP append vs refactorisation; LWR queries vs a NumPy reference.",
         run=run,
         notes=__doc__.split("\n\n", 1)[1].strip(),

@@ -36,17 +36,30 @@ with the old factor and one copy of the factor (none when ``jit`` donates the st
 ``add`` runs inside a ``scan``).
 
 Jitter escalation (:func:`condition`): a static ladder ε ∈ ``Config.jitters`` (relative to
-σ_a² + σ_s²) is tried in order inside a ``lax.while_loop`` and the first ε whose factor is
-finite is kept — normally the first try (ε = 0, made before the loop) succeeds and the loop
-runs no iteration, so the safety costs one diagonal check. (Two details keep it free: the
-factor crosses the loop in row-major order and every triangular solve is posed on U = Lᵀ,
-whose column-major layout — the one LAPACK's trsm takes — is the bytes of a row-major L, so
-no transposing copy is made; and an
-``optimization_barrier`` keeps XLA from hoisting K out of the loop, which would keep C alive
-past the in-place factorisation and cost a copy of it on every call.) The factor
-is differentiable (a custom JVP, dL = L Φ(L⁻¹ dC L⁻ᵀ), Φ = lower triangle with half the
-diagonal; the chosen jitter is treated as a constant), so :func:`fit` back-propagates through
-one factorisation per step.
+σ_a² + σ_s²) is tried in order and the first ε whose factor is finite is kept. The first try
+(ε = 0) is made outside any loop; only when its factor fails an O(N) check of the diagonal (a
+failed potrf is NaN everywhere, and a non-finite entry of C reaches the diagonal) does a
+``lax.cond`` enter the ``lax.while_loop`` over the rest of the ladder. Costs on the CPU
+(measured, the ``regression`` benchmark's work, one core): a while loop in the success path
+costs even when it runs no iteration — about a quarter of the call at N = 1000 — and the
+``cond`` that replaces it one copy of the factor. Layout: LAPACK's potrf writes L
+column-major and trsm reads it so, but XLA laid a factor that crosses a loop out row-major
+(after the triangle mask of ``jax.lax.linalg.cholesky``, which it hoists out of the loop),
+which cost a transposing pass over the N×N factor, strided writes — at N = 4000 the call
+was 0.72–0.83× tinygp's speed, and is 0.98–1.1× now (d = 1). So on the CPU the factor is pinned column-major
+(``with_layout_constraint``) where potrf makes it and the solves of :func:`condition` use it
+as L (``lower=True``): after potrf one straight pass is left, the mask-and-NaN select inside
+``jax.lax.linalg.cholesky`` that tinygp pays too. Functions that take a state from outside
+(:func:`predict`, :func:`posterior`, :func:`add`) receive a row-major L and pose their
+solves on U = Lᵀ, whose column-major layout is those bytes, so they copy nothing; a state
+returned from ``jit`` costs one transposing copy on the way out (as the old transposing
+pass did). Other platforms keep XLA's own layouts. An ``optimization_barrier`` keeps XLA
+from hoisting K out of the loop, which would keep C alive past the in-place factorisation
+and cost a copy of it.
+
+The factor is differentiable (a custom JVP, dL = L Φ(L⁻¹ dC L⁻ᵀ), Φ = lower triangle with
+half the diagonal; the chosen jitter is treated as a constant); :func:`fit` differentiates
+the evidence in closed form instead (RW Eq. 5.9, one C⁻¹ from the factor per evaluation).
 
 Choices where the texts are silent (grasping spec §2.2 marks the GP equations [R]):
 
@@ -63,16 +76,28 @@ Choices where the texts are silent (grasping spec §2.2 marks the GP equations [
   refactorisation puts its jitter on every point);
 * inside ``jit`` a full state ignores further points (``add`` is a no-op once n = N_max);
   with a concrete count it raises ``ValueError``;
-* :func:`fit`: Adam (optax) on log σ_a², log ℓ, log σ_s² (and m if asked), a fixed number of
-  steps in ``lax.scan``, optional bounds by projection (clipping the log-parameters) after
-  each step; the returned parameters are the iterate with the largest log marginal
+* :func:`fit` works on θ = (log σ_a², log ℓ, log σ_s², and m if asked), scikit-learn's
+  parametrisation. Default: optax's L-BFGS with its zoom (Wolfe) line search in one
+  ``lax.while_loop``, stopped as scipy's L-BFGS-B stops by default (largest projected gradient
+  component ≤ 10⁻⁵, relative decrease ≤ 2.2·10⁻⁹ — at least the dtype's eps — or the iteration
+  limit); a failed line search restarts from a steepest-descent step once, a second failure
+  ends the run unconverged. Bounds by clipping the log-parameters after each step (the
+  gradient test then ignores components that push out through an active bound). Measured
+  (``mpjax bench regression``, the fit rows, one CPU core): on a d = 3, N = 150 problem it
+  reaches scikit-learn's optimum to 10⁻¹² relative in 14 iterations and, once compiled, runs
+  4.4× faster than ``GaussianProcessRegressor.fit`` and 2.3× faster than tinygp + scipy's
+  L-BFGS-B; compiling it takes about 6 s (Adam's fit: 3.3 s, and 0.29 s to run 300 steps).
+  ``method="adam"`` keeps the fixed-step Adam
+  (``lax.scan``, ``learning_rate``). Both return the iterate with the largest log marginal
   likelihood seen (non-finite values count as −∞, non-finite gradients as 0).
 
 References: O. Kroemer, R. Detry, J. Piater, J. Peters, "Combining active learning and
 reactive control for robot grasping", RAS 58 (2010), §2.2–2.4 (spec grasping_cgb_reactive
 §2.2); C. Rasmussen, C. Williams, *Gaussian Processes for Machine Learning* (MIT Press 2006),
 §2.2, §5.4, Alg. 2.1 ("RW"); M. Seeger, "Low rank updates for the Cholesky decomposition"
-(tech. report 2004); I. Murray, "Differentiation of the Cholesky decomposition" (2016).
+(tech. report 2004); I. Murray, "Differentiation of the Cholesky decomposition" (2016);
+R. Byrd, P. Lu, J. Nocedal, C. Zhu, "A limited memory algorithm for bound constrained
+optimization", SIAM J. Sci. Comput. 16 (1995) (L-BFGS-B, the stopping rules of :func:`fit`).
 """
 
 from __future__ import annotations
@@ -86,6 +111,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
+from jax.experimental.layout import Layout, with_layout_constraint
 from jax.scipy.linalg import solve_triangular
 from jax.typing import ArrayLike, DTypeLike
 
@@ -113,6 +139,7 @@ __all__ = [
 
 JITTERS = (0.0, 1e-9, 1e-7, 1e-5, 1e-3, 1e-1)
 UPDATES = ("rank_one", "refactor")
+FIT_METHODS = ("lbfgs", "adam")
 SIGMA_A = 0.75  # grasping §2.2
 NOISE_VAR = 0.1**2 / 12  # grasping spec §2.2 [P], benchmark value
 _HIGHEST = jax.lax.Precision.HIGHEST  # no TF32 on a GPU for the few products of the posterior
@@ -227,18 +254,32 @@ class Posterior:
 
 @config_dataclass
 class FitConfig:
-    """Hyperparameter fitting by Adam on the log marginal likelihood (:func:`fit`).
+    """Hyperparameter fitting: maximise the log marginal likelihood (:func:`fit`).
 
     Attributes:
-      steps: number of Adam steps (a ``lax.scan``).
-      learning_rate: Adam step size on the log-parameters.
+      method: ``"lbfgs"`` (default; optax's L-BFGS with its zoom line search in one
+        ``lax.while_loop``, stopped by ``gtol``/``ftol``) or ``"adam"`` (a fixed number of
+        Adam steps in ``lax.scan``).
+      steps: L-BFGS: the most iterations; Adam: the number of steps.
+      learning_rate: Adam step size on the log-parameters (unused by L-BFGS).
+      gtol: L-BFGS stops once the largest |∂(−log p)/∂θ_i| (projected onto the bounds) is ≤
+        gtol, θ the fitted log-parameters (scipy L-BFGS-B's ``pgtol``, 1e-5).
+      ftol: L-BFGS stops once the relative decrease (f_k − f_{k+1}) / max(|f_k|, |f_{k+1}|, 1)
+        of f = −log p is ≤ ftol (scipy L-BFGS-B's ``factr`` · eps = 1e7 · 2.2e-16).
+      memory: L-BFGS memory, the number of (step, gradient change) pairs kept (scipy's m, 10).
+      linesearch_steps: the most zoom line-search steps per L-BFGS iteration.
       fit_signal_var, fit_lengthscale, fit_noise_var, fit_mean: which parameters move.
       signal_var_bounds, lengthscale_bounds, noise_var_bounds: optional (low, high), 0 < low < high,
         in natural units (variances, length scale); the iterate is clipped into them.
     """
 
+    method: str = "lbfgs"
     steps: int = 200
     learning_rate: float = 0.05
+    gtol: float = 1e-5
+    ftol: float = 1e7 * 2.220446049250313e-16
+    memory: int = 10
+    linesearch_steps: int = 20
     fit_signal_var: bool = True
     fit_lengthscale: bool = True
     fit_noise_var: bool = True
@@ -248,8 +289,15 @@ class FitConfig:
     noise_var_bounds: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
+        check_choice("FitConfig.method", self.method, FIT_METHODS)
         check_int("FitConfig.steps", self.steps, 1)
+        check_int("FitConfig.memory", self.memory, 1)
+        check_int("FitConfig.linesearch_steps", self.linesearch_steps, 1)
         check_float("FitConfig.learning_rate", self.learning_rate, 0.0)
+        for name in ("gtol", "ftol"):
+            check_float(f"FitConfig.{name}", getattr(self, name), 0.0, low_open=False)
+        if not any(getattr(self, f"fit_{name}") for name in ("signal_var", "lengthscale", "noise_var", "mean")):
+            raise ValueError("FitConfig: every fit_* flag is False; allowed: at least one parameter to fit")
         for name in ("signal_var_bounds", "lengthscale_bounds", "noise_var_bounds"):
             b = getattr(self, name)
             if b is None:
@@ -342,7 +390,7 @@ def make_params(
 
 
 def _lsolve(chol, b):
-    """L⁻¹ b for the lower factor L, b (N,) or (N, K).
+    """L⁻¹ b for the lower factor L of a state (row-major), b (N,) or (N, K).
 
     Solved as Uᵀ x = b with U = Lᵀ: a row-major L is a column-major U, the layout LAPACK's
     trsm takes, so XLA passes the factor without a transposing copy.
@@ -355,10 +403,34 @@ def _ltsolve(chol, b):
     return solve_triangular(chol.T, b, lower=False)
 
 
+_COLUMN_MAJOR = Layout(major_to_minor=(1, 0))
+
+
+def _pin(chol):
+    """A fresh factor kept column-major on the CPU (module docstring, "Layout"); as is elsewhere."""
+    return jax.lax.platform_dependent(chol, cpu=lambda c: with_layout_constraint(c, _COLUMN_MAJOR), default=lambda c: c)
+
+
+def _fsolve(chol, b, trans: str = "N"):
+    """L⁻¹ b (``trans="N"``) or L⁻ᵀ b (``"T"``) with a factor fresh from :func:`_factor`.
+
+    On the CPU that factor is column-major (:func:`_pin`), so it is passed to trsm as L;
+    elsewhere the solve is posed on U = Lᵀ as before.
+    """
+    other = "N" if trans == "T" else "T"
+    return jax.lax.platform_dependent(
+        chol,
+        b,
+        cpu=lambda c, v: solve_triangular(c, v, lower=True, trans=trans),
+        default=lambda c, v: solve_triangular(c.T, v, lower=False, trans=other),
+    )
+
+
 def _covariance(params: Params, x, mask, extra=0.0):
     """(N_max, N_max) C = K + (σ_s² + extra) I on the used slots, identity on the unused ones.
 
-    The diagonal is set exactly (the norm expansion makes q_ii only ≈ 0) by an O(N) scatter.
+    The diagonal is set exactly (the norm expansion makes q_ii only ≈ 0) by an O(N) scatter
+    (measured: faster on the CPU than a select on i = j fused into the kernel's pass).
     """
     n = x.shape[0]
     maskf = mask.astype(x.dtype)
@@ -374,13 +446,13 @@ def _chol(c):
 
 
 def _finite(chol):
-    # a failed potrf returns NaN everywhere, and a non-finite entry of C reaches the diagonal
+    # O(N): a failed potrf returns NaN everywhere, and a non-finite entry of C reaches the diagonal
     return jnp.all(jnp.isfinite(jnp.diagonal(chol)))
 
 
 def _factor_impl(jitters: tuple[float, ...], params: Params, x, mask):
     scale = jax.lax.stop_gradient(_scale(params))
-    chol0 = _chol(_covariance(params, x, mask, jitters[0] * scale if jitters[0] else 0.0))
+    chol0 = _pin(_chol(_covariance(params, x, mask, jitters[0] * scale if jitters[0] else 0.0)))
     if len(jitters) == 1:
         return chol0, jnp.asarray(jitters[0], scale.dtype) * scale
     ladder = jnp.asarray(jitters[1:], scale.dtype) * scale
@@ -388,18 +460,27 @@ def _factor_impl(jitters: tuple[float, ...], params: Params, x, mask):
     def body(carry):
         i, _, _ = carry
         # The barrier keeps XLA from hoisting K out of the loop: a K alive after the first
-        # (in-place) factorisation would cost a copy of C on every call, failing or not.
+        # (in-place) factorisation would cost a copy of C on every try.
         xb, jitter = jax.lax.optimization_barrier((x, ladder[i]))
-        chol = _chol(_covariance(params, xb, mask, jitter))
+        chol = _pin(_chol(_covariance(params, xb, mask, jitter)))
         return i + 1, chol, _finite(chol)
 
     def cond(carry):
         i, _, ok = carry
         return jnp.logical_and(jnp.logical_not(ok), i < ladder.shape[0])
 
-    i, chol, _ = jax.lax.while_loop(cond, body, (jnp.int32(0), chol0, _finite(chol0)))
-    jitter = jnp.where(i == 0, jitters[0] * scale, ladder[jnp.maximum(i - 1, 0)])
-    return chol, jitter
+    def escalate(chol):
+        # starts from the real test, not from "failed": under vmap both branches run, and the
+        # loop then runs only while some member of the batch needs it
+        i, chol, _ = jax.lax.while_loop(cond, body, (jnp.int32(0), chol, _finite(chol)))
+        return chol, jnp.where(i == 0, jitters[0] * scale, ladder[jnp.maximum(i - 1, 0)])
+
+    def keep(chol):
+        return chol, jnp.asarray(jitters[0], scale.dtype) * scale
+
+    # the loop sits in the failure branch (module docstring: a while loop in the success path
+    # costs about a quarter of the call at N = 1000 on the CPU even when it runs no iteration)
+    return jax.lax.cond(_finite(chol0), keep, escalate, chol0)
 
 
 @functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
@@ -416,8 +497,8 @@ def _factor_jvp(jitters, primals, tangents):
     _, dc = jax.jvp(lambda p, xx: _covariance(p, xx, mask), (params, x), (dparams, dx))
     # Murray (2016): dL = L Φ(L⁻¹ dC L⁻ᵀ), Φ = lower triangle with the diagonal halved; the
     # chosen jitter is piecewise constant in the parameters.
-    tmp = _lsolve(chol, dc)  # L⁻¹ dC
-    tmp = _lsolve(chol, tmp.T).T  # L⁻¹ dC L⁻ᵀ (dC symmetric)
+    tmp = _fsolve(chol, dc)  # L⁻¹ dC
+    tmp = _fsolve(chol, tmp.T).T  # L⁻¹ dC L⁻ᵀ (dC symmetric)
     phi = jnp.tril(tmp) - 0.5 * jnp.diag(jnp.diagonal(tmp))
     return (chol, jitter), (jnp.matmul(chol, phi, precision=_HIGHEST), jnp.zeros_like(jitter))
 
@@ -490,8 +571,8 @@ def condition(config: Config, params: Params, x: ArrayLike, y: ArrayLike, count:
     y = jnp.where(mask, jnp.pad(y.astype(dtype), (0, cap - n)), 0.0)
     chol, jitter = _factor(config.jitters, params, x, mask)
     resid = jnp.where(mask, y - params.mean, 0.0)
-    white = _lsolve(chol, resid)
-    alpha = _ltsolve(chol, white)
+    white = _fsolve(chol, resid)
+    alpha = _fsolve(chol, white, "T")
     return State(params=params, x=x, y=y, count=count, chol=chol, white=white, alpha=alpha, jitter=jitter)
 
 
@@ -720,46 +801,210 @@ def _from_theta(theta: dict, params: Params) -> Params:
     return dataclasses.replace(params, **changes)
 
 
-def fit(config: Config, fit_config: FitConfig, state: State) -> tuple[State, dict]:
-    """Fit hyperparameters to the state's data by Adam on the log marginal likelihood.
+@functools.partial(jax.custom_vjp, nondiff_argnums=(0,))
+def _evidence(config: Config, params: Params, x, y, count):
+    """log p(t | X, θ) of padded data (x (N_max, d), y (N_max,), n = count), for :func:`fit`.
 
-    Starts from ``state.params``; a fixed number of steps in ``lax.scan`` (jit it whole).
+    Differentiated in closed form (RW Eq. 5.9): ∂ log p/∂θ = ½ tr((ααᵀ − C⁻¹) ∂C/∂θ), the
+    trace taken by one VJP of C(θ, X), and ∂ log p/∂m = Σ α_i, ∂ log p/∂t = −α — one C⁻¹
+    from the factor instead of back-propagating through the factorisation's JVP (fewer
+    N × N solves per step, and a smaller graph to compile for each of the line search's
+    evaluation sites).
+    """
+    return log_marginal_likelihood(condition(config, params, x, y, count))
+
+
+def _evidence_fwd(config: Config, params: Params, x, y, count):
+    state = condition(config, params, x, y, count)
+    return log_marginal_likelihood(state), (state, x)
+
+
+def _evidence_bwd(config: Config, residuals, g):
+    state, x = residuals
+    mask, alpha = state.mask, state.alpha
+    eye = jnp.eye(state.capacity, dtype=alpha.dtype)
+    cinv = _fsolve(state.chol, _fsolve(state.chol, eye), "T")  # C⁻¹ (identity on unused slots)
+    weight = 0.5 * g * (jnp.outer(alpha, alpha) - cinv)
+    # the jitter is a constant of the parameters (module docstring): C's derivative without it
+    _, vjp = jax.vjp(lambda p, xx: _covariance(p, xx, mask, jax.lax.stop_gradient(state.jitter)), state.params, x)
+    params_bar, x_bar = vjp(weight)
+    params_bar = dataclasses.replace(params_bar, mean=params_bar.mean + g * jnp.sum(alpha))
+    return params_bar, x_bar, -g * alpha, None
+
+
+_evidence.defvjp(_evidence_fwd, _evidence_bwd)
+
+
+def _bounds(fit_config: FitConfig, theta: dict) -> tuple[dict, dict]:
+    """Lower and upper bounds of the log-parameters, ±inf where there are none."""
+    low, high = {}, {}
+    for name, _, bounds, _ in _FIELDS:
+        if name not in theta:
+            continue
+        b = getattr(fit_config, bounds) if bounds else None
+        lo, hi = (math.log(b[0]), math.log(b[1])) if b is not None else (-math.inf, math.inf)
+        low[name] = jnp.full_like(theta[name], lo)
+        high[name] = jnp.full_like(theta[name], hi)
+    return low, high
+
+
+def _finite_grad(grads: dict) -> dict:
+    return jax.tree_util.tree_map(lambda g: jnp.where(jnp.isfinite(g), g, 0.0), grads)
+
+
+def _projected_grad_norm(theta: dict, grad: dict, low: dict, high: dict) -> jax.Array:
+    """max_i |g_i| of the gradient of f = −log p, with the components that push the iterate
+    out through an active bound dropped (L-BFGS-B's projected gradient)."""
+
+    def proj(t, g, lo, hi):
+        blocked = ((t <= lo) & (g > 0)) | ((t >= hi) & (g < 0))
+        return jnp.max(jnp.abs(jnp.where(blocked, 0.0, g)))
+
+    return jnp.max(jnp.stack(jax.tree_util.tree_leaves(jax.tree_util.tree_map(proj, theta, grad, low, high))))
+
+
+def fit(config: Config, fit_config: FitConfig, state: State) -> tuple[State, dict]:
+    """Fit hyperparameters to the state's data by maximising the log marginal likelihood.
+
+    Starts from ``state.params`` and optimises log σ_a², log ℓ, log σ_s² (and m) as chosen
+    by ``fit_config``: by default optax's L-BFGS (zoom line search) in one ``lax.while_loop``
+    until the gradient or relative-decrease test of ``fit_config`` holds or ``steps``
+    iterations are spent; with ``method="adam"`` a fixed number of Adam steps in
+    ``lax.scan``. Jit it whole (config and fit_config static).
 
     Args:
       config: static sizes and the jitter ladder.
-      fit_config: steps, learning rate, which parameters move, bounds.
+      fit_config: method, iteration limits and tolerances, which parameters move, bounds.
       state: a conditioned state (its data and starting parameters).
 
     Returns:
       (state refactorised with the best parameters seen, metrics) with metrics
-      ``"lml"`` (steps,) the log marginal likelihood before each step, ``"lml_init"`` ()
-      and ``"lml_best"`` ().
+      ``"lml"`` (steps,) the log marginal likelihood at the iterate each iteration starts
+      from (NaN past the last L-BFGS iteration), ``"lml_init"`` (), ``"lml_best"`` (),
+      ``"iterations"`` () int32 (Adam: ``steps``), ``"converged"`` () bool (L-BFGS: a
+      stopping test held; Adam: the gradient test holds before the last step) and
+      ``"grad_norm"`` () the largest projected gradient component at the last test.
     """
     _check_params(state.params, config.n_dims)
     base = state.params
+
+    def neg_lml(theta):
+        return -_evidence(config, _from_theta(theta, base), state.x, state.y, state.count)
+
+    theta0 = _to_theta(fit_config, base)
+    low, high = _bounds(fit_config, theta0)
+    run = _fit_adam if fit_config.method == "adam" else _fit_lbfgs
+    best_theta, trace, best_lml, iterations, converged, gnorm = run(fit_config, neg_lml, theta0, low, high)
+    new = refit(config, state, _from_theta(best_theta, base))
+    metrics = {
+        "lml": trace,
+        "lml_init": trace[0],
+        "lml_best": best_lml,
+        "iterations": iterations,
+        "converged": converged,
+        "grad_norm": gnorm,
+    }
+    return new, metrics
+
+
+def _fit_adam(fit_config: FitConfig, neg_lml, theta0: dict, low: dict, high: dict):
+    """A fixed number of Adam steps; the best iterate seen (non-finite values count as −∞)."""
     opt = optax.adam(fit_config.learning_rate)
-
-    def lml_of(theta):
-        params = _from_theta(theta, base)
-        return log_marginal_likelihood(condition(config, params, state.x, state.y, state.count))
-
-    value_and_grad = jax.value_and_grad(lml_of)
+    value_and_grad = jax.value_and_grad(neg_lml)
 
     def step(carry, _):
-        theta, opt_state, best_theta, best_lml = carry
-        lml, grads = value_and_grad(theta)
-        lml = jnp.where(jnp.isfinite(lml), lml, -jnp.inf)  # a failed evaluation is the worst
+        theta, opt_state, best_theta, best_lml, _ = carry
+        value, grads = value_and_grad(theta)
+        lml = jnp.where(jnp.isfinite(value), -value, -jnp.inf)  # a failed evaluation is the worst
         better = lml > best_lml
         best_theta = jax.tree_util.tree_map(lambda a, b: jnp.where(better, a, b), theta, best_theta)
         best_lml = jnp.where(better, lml, best_lml)
-        grads = jax.tree_util.tree_map(lambda g: -jnp.where(jnp.isfinite(g), g, 0.0), grads)  # minimise −lml
+        grads = _finite_grad(grads)
+        gnorm = _projected_grad_norm(theta, grads, low, high)
         updates, opt_state = opt.update(grads, opt_state, theta)
-        theta = _project(fit_config, optax.apply_updates(theta, updates))
-        return (theta, opt_state, best_theta, best_lml), lml
+        theta = _project_to(optax.apply_updates(theta, updates), low, high)
+        return (theta, opt_state, best_theta, best_lml, gnorm), lml
 
-    theta0 = _to_theta(fit_config, base)
-    neg_inf = jnp.asarray(-jnp.inf, jnp.result_type(base.signal_var))
-    carry = (theta0, opt.init(theta0), theta0, neg_inf)
-    (_, _, best_theta, best_lml), trace = jax.lax.scan(step, carry, None, length=fit_config.steps)
-    new = refit(config, state, _from_theta(best_theta, base))
-    return new, {"lml": trace, "lml_init": trace[0], "lml_best": best_lml}
+    dtype = jnp.result_type(*jax.tree_util.tree_leaves(theta0))
+    neg_inf = jnp.asarray(-jnp.inf, dtype)
+    carry = (theta0, opt.init(theta0), theta0, neg_inf, jnp.asarray(jnp.inf, dtype))
+    (_, _, best_theta, best_lml, gnorm), trace = jax.lax.scan(step, carry, None, length=fit_config.steps)
+    return best_theta, trace, best_lml, jnp.asarray(fit_config.steps, jnp.int32), gnorm <= fit_config.gtol, gnorm
+
+
+def _project_to(theta: dict, low: dict, high: dict) -> dict:
+    return jax.tree_util.tree_map(jnp.clip, theta, low, high)
+
+
+def _fit_lbfgs(fit_config: FitConfig, neg_lml, theta0: dict, low: dict, high: dict):
+    """optax L-BFGS with the zoom line search in one ``lax.while_loop`` (optax's recipe).
+
+    Each iteration costs one value-and-gradient (more only when the line search's first
+    trial step fails): its last evaluation, at the new iterate, is read back from the
+    optimiser state by ``optax.value_and_grad_from_state`` and is what the stopping tests
+    use. With bounds, a step that leaves them is clipped back and the stored value is
+    invalidated, so that the next iteration evaluates at the clipped point (the L-BFGS pairs
+    are then taken between the points actually visited). A line search that fails (no step,
+    or a larger f) restarts L-BFGS from a steepest-descent step once; a second failure in a
+    row ends the run unconverged — L-BFGS-B's rule.
+    """
+    linesearch = optax.scale_by_zoom_linesearch(
+        max_linesearch_steps=fit_config.linesearch_steps, initial_guess_strategy="one"
+    )
+    opt = optax.lbfgs(memory_size=fit_config.memory, linesearch=linesearch)
+
+    def objective(theta):
+        value = neg_lml(theta)
+        return jnp.where(jnp.isnan(value), jnp.inf, value)  # a failed evaluation is the worst
+
+    value_and_grad = optax.value_and_grad_from_state(objective)
+    dtype = jnp.result_type(*jax.tree_util.tree_leaves(theta0))
+    inf = jnp.asarray(jnp.inf, dtype)
+    # below the dtype's resolution "no decrease" is convergence, not a failure (float32)
+    ftol = max(fit_config.ftol, float(jnp.finfo(dtype).eps))
+    leaves = jax.tree_util.tree_leaves
+
+    def cond(carry):
+        k, done = carry[2], carry[3]
+        return jnp.logical_and(k < fit_config.steps, jnp.logical_not(done))
+
+    def body(carry):
+        theta, opt_state, k, _, _, restarted, trace, best_theta, best_f, gnorm = carry
+        value, grad = value_and_grad(theta, state=opt_state)
+        grad = _finite_grad(grad)
+        trace = trace.at[k].set(-value)
+        better = value < best_f
+        best_theta = jax.tree_util.tree_map(lambda a, b: jnp.where(better, a, b), theta, best_theta)
+        best_f = jnp.where(better, value, best_f)
+        updates, new_state = opt.update(grad, opt_state, theta, value=value, grad=grad, value_fn=objective)
+        stepped = optax.apply_updates(theta, updates)
+        new = _project_to(stepped, low, high)
+        moved = jnp.any(jnp.stack([jnp.any(a != b) for a, b in zip(leaves(stepped), leaves(new), strict=True)]))
+        new_f = optax.tree.get(new_state, "value")
+        stepsize = optax.tree.get(new_state, "learning_rate")
+        ok = jnp.logical_and(stepsize > 0, new_f <= value)
+        # the stopping tests at θ_{k+1} (scipy L-BFGS-B's): |projected ∇f|_∞ ≤ gtol, or a
+        # relative decrease ≤ ftol; a clipped step has no valid value and is tested next time
+        new_g = _finite_grad(optax.tree.get(new_state, "grad"))
+        new_gnorm = _projected_grad_norm(new, new_g, low, high)
+        scale = jnp.maximum(jnp.maximum(jnp.abs(value), jnp.abs(new_f)), 1.0)
+        small = jnp.logical_or(new_gnorm <= fit_config.gtol, value - new_f <= ftol * scale)
+        converged = jnp.logical_and(jnp.logical_and(ok, jnp.logical_not(moved)), small)
+        failed = jnp.logical_and(jnp.logical_not(ok), restarted)
+        new_state = optax.tree.set(new_state, value=jnp.where(moved, inf, new_f))
+        # a failed line search: stay, and restart with an empty memory (one more evaluation)
+        theta = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), new, theta)
+        opt_state = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), new_state, opt.init(theta))
+        gnorm = jnp.where(ok, jnp.where(moved, gnorm, new_gnorm), gnorm)
+        done = jnp.logical_or(converged, failed)
+        return theta, opt_state, k + 1, done, converged, jnp.logical_not(ok), trace, best_theta, best_f, gnorm
+
+    trace0 = jnp.full((fit_config.steps,), jnp.nan, dtype)
+    false = jnp.asarray(False)
+    carry = (theta0, opt.init(theta0), jnp.int32(0), false, false, false, trace0, theta0, inf, inf)
+    theta, opt_state, k, _, converged, _, trace, best_theta, best_f, gnorm = jax.lax.while_loop(cond, body, carry)
+    # the last iterate has been evaluated (by the line search) but not yet compared
+    last_f = optax.tree.get(opt_state, "value")
+    better = last_f < best_f
+    best_theta = jax.tree_util.tree_map(lambda a, b: jnp.where(better, a, b), theta, best_theta)
+    return best_theta, trace, -jnp.where(better, last_f, best_f), k, converged, gnorm

@@ -1,4 +1,4 @@
-"""Exact GPs: scikit-learn reference, gradients, rank-one append, fitting, degenerate data, vmap, bad input."""
+"""Exact GPs: scikit-learn and NumPy references, gradients, rank-one append, fitting, degenerate data, vmap, errors."""
 
 from __future__ import annotations
 
@@ -56,6 +56,44 @@ def test_matches_sklearn(x64):
     mean, var = predict(state, XQ)
     np.testing.assert_allclose(post.mean, mean, rtol=1e-12)
     np.testing.assert_allclose(post.var, var, rtol=1e-10, atol=1e-14)
+
+
+def _dense_reference(x, t, params, jitter=0.0):
+    """log p(t | X) and the posterior mean at XQ from a dense NumPy solve of C + ε I (float64)."""
+    sv, nv, ls = (np.asarray(v, np.float64) for v in (params.signal_var, params.noise_var, params.lengthscale))
+
+    def k(a, b):
+        return sv * np.exp(-0.5 * (((a[:, None, :] - b[None, :, :]) / ls) ** 2).sum(-1))
+
+    c = k(x, x) + (nv + jitter) * np.eye(len(x))
+    alpha = np.linalg.solve(c, t)
+    lml = -0.5 * t @ alpha - 0.5 * np.linalg.slogdet(c)[1] - 0.5 * len(x) * np.log(2 * np.pi)
+    return lml, k(XQ, x) @ alpha
+
+
+@jax.jit
+def _fused(params, x, t, xq):
+    # condition + evidence + predictions in one call: the factor stays inside (CPU: column-major)
+    state = gp.condition(CONFIG, params, x, t)
+    return gp.log_marginal_likelihood(state), gp.predict(state, xq), state.jitter
+
+
+def test_fused_call_matches_dense_reference(x64):
+    lml, (mean, var), jitter = _fused(_params(), X, T, XQ)
+    lml_ref, mean_ref = _dense_reference(X, T, _params())
+    assert float(jitter) == 0.0
+    np.testing.assert_allclose(lml, lml_ref, rtol=1e-12)
+    np.testing.assert_allclose(mean, mean_ref, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(var, predict(condition(CONFIG, _params(), X, T), XQ)[1], rtol=1e-10, atol=1e-14)
+    # a singular covariance (duplicated inputs, no noise; the same shapes, so no recompile): the
+    # ladder's jitter, and the evidence and mean of C + ε I for that very ε
+    xd, td = np.concatenate([X[: N // 2], X[: N // 2]]), np.concatenate([T[: N // 2], T[: N // 2] + 0.1])
+    params = _params(noise_var=0.0)
+    lml, (mean, var), jitter = _fused(params, xd, td, XQ)
+    assert float(jitter) > 0.0 and bool(jnp.all(jnp.isfinite(var)))
+    lml_ref, mean_ref = _dense_reference(xd, td, params, float(jitter))
+    np.testing.assert_allclose(lml, lml_ref, rtol=1e-6)
+    np.testing.assert_allclose(mean, mean_ref, rtol=0, atol=1e-6)
 
 
 def test_constant_mean_and_prior(x64):
@@ -138,16 +176,39 @@ def test_full_state_inside_jit_ignores_points(x64):
         np.testing.assert_array_equal(a, b)
 
 
-def test_fit_recovers_length_scale(x64):
+def test_fit_lbfgs_reaches_sklearn_optimum(x64):
+    # scikit-learn's L-BFGS-B from the same start, in the same log-parameters and bounds
+    bounds = (1e-5, 1e5)
+    start = _params(signal_var=1.0, lengthscale=np.ones(D), noise_var=0.1)
+    kernel = ConstantKernel(1.0, bounds) * RBF(np.ones(D), bounds) + WhiteKernel(0.1, bounds)
+    ref = GaussianProcessRegressor(kernel, alpha=0.0, n_restarts_optimizer=0).fit(X, T)
+    fit_config = gp.FitConfig(signal_var_bounds=bounds, lengthscale_bounds=bounds, noise_var_bounds=bounds)
+    assert fit_config.method == "lbfgs"  # the default
+    fitted, metrics = jax.jit(gp.fit, static_argnums=(0, 1))(CONFIG, fit_config, condition(CONFIG, start, X, T))
+    assert bool(metrics["converged"]) and 0 < int(metrics["iterations"]) < fit_config.steps
+    np.testing.assert_allclose(metrics["lml_best"], ref.log_marginal_likelihood_value_, rtol=1e-6)
+    np.testing.assert_allclose(gp.log_marginal_likelihood(fitted), metrics["lml_best"], rtol=1e-12)
+    np.testing.assert_allclose(metrics["lml_init"], gp.log_marginal_likelihood(condition(CONFIG, start, X, T)))
+    trace = np.asarray(metrics["lml"])
+    assert np.all(np.isfinite(trace[: int(metrics["iterations"])])) and np.all(
+        np.isnan(trace[int(metrics["iterations"]) :])
+    )
+    theta = ref.kernel_.get_params()
+    np.testing.assert_allclose(fitted.params.signal_var, theta["k1__k1__constant_value"], rtol=1e-3)
+    np.testing.assert_allclose(fitted.params.lengthscale, theta["k1__k2__length_scale"], rtol=1e-3)
+    np.testing.assert_allclose(fitted.params.noise_var, theta["k2__noise_level"], rtol=1e-3)
+
+
+def test_fit_adam_recovers_length_scale(x64):
     rng = np.random.default_rng(3)
     x = rng.uniform(-3.0, 3.0, size=(CAP, D))
     true = _params(signal_var=1.0, lengthscale=np.array([0.6, 4.0]), noise_var=1e-3)
     cov = np.asarray(gp._covariance(true, jnp.asarray(x), jnp.ones(CAP, bool)))
     t = np.linalg.cholesky(cov) @ rng.normal(size=CAP)
     start = condition(CONFIG, _params(signal_var=0.5, lengthscale=np.array([1.5, 1.5]), noise_var=0.05), x, t)
-    fit_config = gp.FitConfig(steps=80, learning_rate=0.1, noise_var_bounds=(1e-4, 1.0))
+    fit_config = gp.FitConfig(method="adam", steps=80, learning_rate=0.1, noise_var_bounds=(1e-4, 1.0))
     fitted, metrics = jax.jit(gp.fit, static_argnums=(0, 1))(CONFIG, fit_config, start)
-    assert metrics["lml"].shape == (80,)
+    assert metrics["lml"].shape == (80,) and int(metrics["iterations"]) == 80
     lml0, lml1 = float(gp.log_marginal_likelihood(start)), float(gp.log_marginal_likelihood(fitted))
     np.testing.assert_allclose(metrics["lml_init"], lml0, rtol=1e-10)
     np.testing.assert_allclose(metrics["lml_best"], lml1, rtol=1e-10)
@@ -250,3 +311,9 @@ def test_bad_input():
         gp.Config(n_dims=D, capacity=5, jitters=(1e-3, 0.0))
     with pytest.raises(ValueError, match="bounds"):
         gp.FitConfig(noise_var_bounds=(0.0, 1.0))
+    with pytest.raises(ValueError, match="method"):
+        gp.FitConfig(method="bfgs")
+    with pytest.raises(ValueError, match="gtol"):
+        gp.FitConfig(gtol=-1.0)
+    with pytest.raises(ValueError, match="fit_"):
+        gp.FitConfig(fit_signal_var=False, fit_lengthscale=False, fit_noise_var=False)
