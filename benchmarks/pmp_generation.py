@@ -21,9 +21,13 @@ median of ≥ 5 generations of one pycma run (one untimed warm-up generation). B
 pycma runs trials one at a time, so ``peer_s`` = T × the single-trial generation time
 (extrapolated). ``ratio`` = peer_s / ours_s.
 
-Two effects besides dispatch separate the two: AICO's ``lax.while_loop`` under ``vmap`` runs
-all λ plans until the last one stops (``aico_iterations_max``; the peer's samples each stop
-at their own ``peer_aico_iterations_mean``), and the peer's samples come from a pycma run
+Two effects besides dispatch separate the two: with ``plan_batching="vmap"`` AICO's
+``lax.while_loop`` runs all λ plans in lock-step until the last one stops
+(``aico_iterations_max``; the peer's samples each stop at their own
+``peer_aico_iterations_mean``) — ``"map"`` (``lax.map``, the default on the CPU:
+:func:`mpjax.planning.aico.map_problems`) plans them one after another, each stopping at its
+own count; every row names its batching, and on the CPU a single-trial 4-link row with the
+other one (ours only) shows the difference — and the peer's samples come from a pycma run
 whose distribution moves a little over its timed generations while ours re-times the first
 generation. ``aico_iterations_mean/max`` and ``nonfinite_plans`` are of ours' first-generation
 samples (one extra untimed call).
