@@ -1,7 +1,7 @@
-"""Episodic rollout engine: ``lax.scan`` over time, ``vmap`` over episodes, sharded batches.
+"""Episodic rollout engine: a loop over time, ``vmap`` over episodes, sharded batches.
 
 Notation: B episodes, T steps (the task's horizon unless given), O observation size,
-A action size.
+A action size, C steps per chunk of the early-exit loop.
 
 A **policy** is either
 
@@ -63,12 +63,30 @@ Semantics of one step t (per episode):
    being poisoned by NaN), or when a stateful policy's ``stop`` says so.
 4. After T steps, ``task.terminal_reward(EpisodeEnd(...))`` is added to the return.
 
+**Early exit** (``early_exit=True``, the default): the loop over time is a
+``lax.while_loop`` over chunks of about C = ``chunk_steps`` steps (:data:`CHUNK_STEPS`,
+adjusted to T by :func:`check_early_exit`), each a ``lax.scan`` of the same step, that stops
+as soon as every episode of the batch has ended — one check per chunk, over the whole batch
+(under sharding an all-reduce, so every device runs the same number of chunks). A batch of
+falling episodes then costs its longest episode, rounded up to a chunk, instead of T steps;
+one whose episodes run to the horizon costs the check. After the exit nothing would change
+but the per-step records of ``record="full"``: they are preallocated to T and the skipped
+steps are filled as the masked steps would have filled them — the frozen state and its
+observation, reward 0, done, and the action and extras the policy gives at those steps (the
+policy is still evaluated there, the task is not stepped). The Trajectory is that of the plain
+``lax.scan`` over T steps (``early_exit=False``), bit for bit: the steps that run are the
+same compiled step, and the padding actions are recomputed from the same inputs (the tests
+check the bits). The scan is kept (i) for a stateful policy with ``observe``: the engine
+promises it every step, also those after the end, and their :class:`Transition` needs the
+task's step; (ii) where C ≥ T; (iii) on request: a ``while_loop`` cannot be differentiated in
+reverse mode, so differentiate through a rollout with ``early_exit=False``.
+
 Keys: the episode key is split into a reset key and a run key; step t uses
 ``fold_in(run_key, t)`` split into policy and environment keys (a stateful policy's ``init``
 gets ``fold_in(run_key, 2³¹ − 1)``, which no step uses), so an episode's random
 numbers do not depend on batching or sharding (its floats agree to rounding: XLA:CPU may
 vectorise sin/cos differently for another per-device batch size). Batched rollouts vmap the
-step **inside** the scan body (the CPU rule of DESIGN.md: few, large ops per step), and
+step **inside** the loop body (the CPU rule of DESIGN.md: few, large ops per step), and
 shard the episode axis over all local devices.
 
 **Host-driven rollouts** (:func:`rollout_host`): a policy that cannot be traced (a
@@ -98,6 +116,13 @@ from mpjax.types import EpisodeEnd, Key, Metrics, PyTree, Task, Trajectory
 Record = Literal["full", "summary"]
 RECORDS = ("full", "summary")
 EPISODE_AXIS = "episodes"
+# Steps between two "all ended?" checks of the early-exit loop: a fallen batch runs up to a
+# chunk past its longest episode, and each chunk costs one reduction over the batch (an
+# all-reduce when sharded; on a GPU a copy of the flag to the host) and one loop iteration.
+# CPU, balance-4link, B = 20000 random episodes (longest 58 of 500 steps): chunks of 4, 5 and
+# 10 (16 → 10 at T = 500) ran 60 steps in the same time, 25 ran 75 and took 30 % longer; on a
+# task that never terminates no chunk length costs measurably more than the scan.
+CHUNK_STEPS = 16
 _INIT_FOLD = 2**31 - 1  # fold_in data of a stateful policy's init key (steps use 0 … T−1)
 
 
@@ -168,7 +193,7 @@ class _Stops(Protocol):
 @pytree_dataclass
 class _Carry:
     state: PyTree
-    last_valid: PyTree
+    last_valid: PyTree  # None where the task's terminal reward does not read it (_reads_last_valid)
     done: jax.Array
     terminated: jax.Array
     nonfinite: jax.Array
@@ -223,6 +248,20 @@ def snapshot(task: Task, state: PyTree) -> PyTree:
     return task.record_state(state) if hasattr(task, "record_state") else state
 
 
+def _reads_last_valid(task: Task, end: EpisodeEnd) -> bool:
+    """Whether ``task.terminal_reward`` reads ``end.last_valid_state`` (its jaxpr uses it).
+
+    Where it does not, the engine carries no last valid state: XLA drops such a dead loop
+    variable from a ``lax.scan``, but not from the early-exit loop's scan nested in a while
+    loop, where updating it every step made the early exit ~15 % slower than the scan on
+    pendulum-swingup (a cheap step whose terminal reward ignores it).
+    """
+    terminal = lambda last_valid: task.terminal_reward(dataclasses.replace(end, last_valid_state=last_valid))  # noqa: E731
+    jaxpr = jax.make_jaxpr(terminal)(end.last_valid_state).jaxpr
+    inputs = {id(v) for v in jaxpr.invars}
+    return any(id(v) in inputs for eqn in jaxpr.eqns for v in eqn.invars) or any(id(v) in inputs for v in jaxpr.outvars)
+
+
 def _init_carry(task: Task, policy: Policy | None, params: PyTree, key: Key) -> _Carry:
     reset_key, run_key = jax.random.split(key)
     state = task.reset(reset_key)
@@ -231,13 +270,18 @@ def _init_carry(task: Task, policy: Policy | None, params: PyTree, key: Key) -> 
     policy_state = None
     if is_stateful(policy):
         policy_state = policy.init(jax.random.fold_in(run_key, _INIT_FOLD), params, task.observe(state))
+    first = snapshot(task, state)
+    length = jnp.zeros((), jnp.int32)
+    reads = _reads_last_valid(
+        task, EpisodeEnd(final_state=first, last_valid_state=first, length=length, terminated=false)
+    )
     return _Carry(
         state=state,
-        last_valid=snapshot(task, state),
+        last_valid=first if reads else None,
         done=false,
         terminated=false,
         nonfinite=false,
-        length=jnp.zeros((), jnp.int32),
+        length=length,
         total=jnp.zeros((), dtype),
         key=run_key,
         policy_state=policy_state,
@@ -285,6 +329,15 @@ class _Outcome:
     terminated: jax.Array  # () bool, the task's termination fired (active & finite)
 
 
+def _applied(task: Task, done: jax.Array, action: jax.Array) -> jax.Array:
+    """(A,) the action as applied and recorded: clipped to the task's bounds, in its dtype."""
+    # an ended episode's step is computed and thrown away; a non-finite action there (from a policy
+    # that went NaN) would make it NaN again at every step, which costs a vmapped batch dearly
+    # (MJX's solver runs to its iteration limit in every lane while one lane does not converge)
+    action = jnp.where(done & ~jnp.isfinite(action), jnp.zeros_like(action), action)
+    return jnp.clip(action, task.action_low, task.action_high).astype(task.action_low.dtype)
+
+
 def _advance(
     task: Task, carry: _Carry, action: jax.Array, env_key: Key, stop: jax.Array | None
 ) -> tuple[_Carry, _Outcome]:
@@ -293,11 +346,7 @@ def _advance(
     ``stop`` (() bool or None): the policy ends the episode before this step. Returns (carry
     with the task's part updated — the policy state is the caller's — and an :class:`_Outcome`).
     """
-    # an ended episode's step is computed and thrown away; a non-finite action there (from a policy
-    # that went NaN) would make it NaN again at every step, which costs a vmapped batch dearly
-    # (MJX's solver runs to its iteration limit in every lane while one lane does not converge)
-    action = jnp.where(carry.done & ~jnp.isfinite(action), jnp.zeros_like(action), action)
-    action = jnp.clip(action, task.action_low, task.action_high).astype(task.action_low.dtype)
+    action = _applied(task, carry.done, action)
     next_state, reward, terminated = task.step(env_key, carry.state, action)
 
     # Non-finite values anywhere in the physics reach the snapshot's state variables within a
@@ -313,7 +362,9 @@ def _advance(
     new = dataclasses.replace(
         carry,
         state=tree_where(keep_old, carry.state, next_state),
-        last_valid=tree_where(active & finite & ~terminated, next_snapshot, carry.last_valid),
+        last_valid=None
+        if carry.last_valid is None
+        else tree_where(active & finite & ~terminated, next_snapshot, carry.last_valid),
         done=done if stop is None else done | stop,
         terminated=carry.terminated | ends_ok,
         nonfinite=carry.nonfinite | ends_bad,
@@ -368,10 +419,100 @@ def _record(task: Task, carry: _Carry, obs: jax.Array, new: _Carry, out: _Outcom
     )
 
 
+def _idle_record(task: Task, policy: Policy, params: PyTree, carry: _Carry, t: jax.Array) -> dict:
+    """The per-step fields of step t of an ended episode (``carry.done``), without stepping the task.
+
+    What :func:`_step` records there: the frozen state and its observation, done, and the
+    action and extras the policy gives at t (it is asked with the frozen policy state, which
+    ``act`` cannot change once the episode has ended). The reward, 0, is left out: the
+    early-exit loop's buffers start at 0.
+    """
+    policy_key, _ = _step_keys(carry, t)
+    obs = task.observe(carry.state)
+    action, _, extras = _act(policy, params, carry, obs, t, policy_key, task)
+    return dict(
+        states=snapshot(task, carry.state),
+        observations=obs,
+        actions=_applied(task, carry.done, action),
+        dones=carry.done,
+        extras=extras,
+    )
+
+
+def _time_loop(step, idle, carry: _Carry, horizon: int, record: str, chunk: int | None):
+    """Run ``step`` over t = 0 … T−1: ``lax.scan`` (``chunk`` None) or the early-exit loop.
+
+    ``step(carry, t) -> (carry, record or None)`` and ``idle(carry, t) -> record`` (see
+    :func:`_idle_record`) act on the whole batch (or one episode); records come back stacked
+    over a leading time axis (T, ...), as ``lax.scan`` stacks them. The early-exit loop is a
+    ``while_loop`` over ⌈T/C⌉ chunks, each a ``lax.scan`` of C = ``chunk`` steps (a static
+    length: no per-step loop test, which a GPU would pay for with a copy to the host), that
+    stops once ``carry.done`` is all True; with ``record="full"`` a second loop of chunks fills
+    the records of the steps it skipped with ``idle`` (module docstring, Early exit). Where C
+    does not divide T the last chunk's steps past T run as steps after the end and their
+    records are dropped (:func:`check_early_exit` keeps them few).
+    """
+    times = jnp.arange(horizon, dtype=jnp.int32)
+    if chunk is None:
+        return jax.lax.scan(step, carry, times)
+    n_chunks = -(-horizon // chunk)
+    padded = n_chunks * chunk
+
+    def masked_step(c: _Carry, t: jax.Array):
+        if padded == horizon:
+            return step(c, t)
+        # past the horizon: an ended episode's step (nothing changes), then the real done flag back
+        past = t >= horizon
+        new, rec = step(dataclasses.replace(c, done=c.done | past), t)
+        return dataclasses.replace(new, done=jnp.where(past, c.done, new.done)), rec
+
+    def chunk_times(i: jax.Array) -> jax.Array:
+        return i * chunk + jnp.arange(chunk, dtype=jnp.int32)
+
+    def write(buffers: dict, recs: dict, i: jax.Array) -> dict:
+        put = lambda b, x: jax.lax.dynamic_update_slice_in_dim(b, x, i * chunk, 0)  # noqa: E731
+        # only recs' fields: an idle step's reward stays the buffer's 0
+        return buffers | {k: jax.tree.map(put, buffers[k], v) for k, v in recs.items()}
+
+    buffers = None
+    if record == "full":
+        template = jax.eval_shape(step, carry, times[0])[1]
+        buffers = jax.tree.map(lambda x: jnp.zeros((padded, *x.shape), x.dtype), template)
+
+    def running(state) -> jax.Array:
+        i, c, _ = state
+        return (i < n_chunks) & ~jnp.all(c.done)  # the whole batch: one reduction (all-reduce when sharded)
+
+    def run_chunk(state):
+        i, c, bufs = state
+        c, recs = jax.lax.scan(masked_step, c, chunk_times(i))
+        return i + 1, c, None if bufs is None else write(bufs, recs, i)
+
+    i_exit, carry, buffers = jax.lax.while_loop(running, run_chunk, (jnp.zeros((), jnp.int32), carry, buffers))
+    if record == "full":
+
+        def idle_step(c: _Carry, t: jax.Array):
+            # the barrier hides that c is loop-invariant: XLA would hoist the policy's arithmetic
+            # on the frozen observation out of the loop and round it differently (no fused
+            # multiply-add across the hoist) than the step, which computes it in one fusion
+            c = jax.lax.optimization_barrier(c)
+            return c, idle(c, t)
+
+        def idle_chunk(state):
+            i, bufs = state
+            _, recs = jax.lax.scan(idle_step, carry, chunk_times(i))
+            return i + 1, write(bufs, recs, i)
+
+        _, buffers = jax.lax.while_loop(lambda state: state[0] < n_chunks, idle_chunk, (i_exit, buffers))
+        buffers = jax.tree.map(lambda b: b[:horizon], buffers)
+    return carry, buffers
+
+
 def _finish(task: Task, carry: _Carry, steps: dict | None, time_axis: int) -> Trajectory:
     end = EpisodeEnd(
         final_state=snapshot(task, carry.state),
-        last_valid_state=carry.last_valid,
+        # a stand-in of the same structure where the terminal reward does not read it
+        last_valid_state=snapshot(task, carry.state) if carry.last_valid is None else carry.last_valid,
         length=carry.length,
         terminated=carry.terminated,
     )
@@ -408,18 +549,37 @@ def check_rollout_args(task: Any, record: str, horizon: int | None) -> int:
     return int(horizon)
 
 
-@partial(jax.jit, static_argnames=("policy", "horizon", "record"))
-def _rollout_one(task, policy, params, key, horizon, record):
+def check_early_exit(policy: Any, early_exit: bool, chunk_steps: int, horizon: int) -> int | None:
+    """Validate ``early_exit`` and ``chunk_steps`` (``ValueError``); returns the static chunk
+    length of the early-exit loop, or None where the plain scan runs (module docstring).
+
+    The chunk length is the largest divisor of T in [⌈C/2⌉, C] (T = 500, C = 16: 10), else
+    ⌈T / ⌈T/C⌉⌉, whose ⌈T/C⌉ chunks overrun T by fewer than T/C steps.
+    """
+    if not isinstance(early_exit, bool | np.bool_):
+        raise ValueError(f"early_exit={early_exit!r} must be a bool")
+    if isinstance(chunk_steps, bool) or not isinstance(chunk_steps, int | np.integer) or chunk_steps < 1:
+        raise ValueError(f"chunk_steps={chunk_steps!r} must be an integer >= 1")
+    if not early_exit or has_observe(policy) or chunk_steps >= horizon:
+        return None
+    c = int(chunk_steps)
+    divisors = [d for d in range(c, (c + 1) // 2 - 1, -1) if horizon % d == 0]
+    return divisors[0] if divisors else -(-horizon // -(-horizon // c))
+
+
+@partial(jax.jit, static_argnames=("policy", "horizon", "record", "chunk"))
+def _rollout_one(task, policy, params, key, horizon, record, chunk=None):
     carry = _init_carry(task, policy, params, key)
-    body = lambda c, t: _step(task, policy, params, record, c, t)  # noqa: E731
-    carry, steps = jax.lax.scan(body, carry, jnp.arange(horizon, dtype=jnp.int32))
+    step = lambda c, t: _step(task, policy, params, record, c, t)  # noqa: E731
+    idle = lambda c, t: _idle_record(task, policy, params, c, t)  # noqa: E731
+    carry, steps = _time_loop(step, idle, carry, horizon, record, chunk)
     return _finish(task, carry, steps, time_axis=0)
 
 
-@partial(jax.jit, static_argnames=("policy", "horizon", "record", "params_batched", "task_axes"))
-def _rollout_many(task, policy, params, keys, horizon, record, params_batched, task_axes=None):
+@partial(jax.jit, static_argnames=("policy", "horizon", "record", "params_batched", "task_axes", "chunk"))
+def _rollout_many(task, policy, params, keys, horizon, record, params_batched, task_axes=None, chunk=None):
     # task_axes: None (one task for all episodes) or the task's flattened in_axes (0 / None);
-    # params_batched: a _batch_spec (hashable)
+    # params_batched: a _batch_spec (hashable); chunk: check_early_exit's C, or None for the scan
     axes = None if task_axes is None else jax.tree.unflatten(jax.tree.structure(task), task_axes)
     params_axes = _params_axes(params_batched)
     init = lambda tk, p, k: _init_carry(tk, policy, p, k)  # noqa: E731
@@ -428,8 +588,15 @@ def _rollout_many(task, policy, params, keys, horizon, record, params_batched, t
         lambda tk, p, c, t: _step(tk, policy, p, record, c, t),
         in_axes=(axes, params_axes, 0, None),
     )
-    body = lambda c, t: step(task, params, c, t)  # noqa: E731  (vmap inside the scan body)
-    carry, steps = jax.lax.scan(body, carry, jnp.arange(horizon, dtype=jnp.int32))
+    idle = jax.vmap(
+        lambda tk, p, c, t: _idle_record(tk, policy, p, c, t),
+        in_axes=(axes, params_axes, 0, None),
+    )
+    # vmap inside the loop body (the CPU rule of DESIGN.md); the early exit's "all done" is then
+    # one reduction over the batch, not a batched predicate
+    carry, steps = _time_loop(
+        lambda c, t: step(task, params, c, t), lambda c, t: idle(task, params, c, t), carry, horizon, record, chunk
+    )
     return jax.vmap(lambda tk, c, s: _finish(tk, c, s, time_axis=0), in_axes=(axes, 0, 1))(task, carry, steps)
 
 
@@ -458,6 +625,8 @@ def rollout(
     *,
     horizon: int | None = None,
     record: Record = "full",
+    early_exit: bool = True,
+    chunk_steps: int = CHUNK_STEPS,
 ) -> Trajectory:
     """Roll out one episode.
 
@@ -469,12 +638,18 @@ def rollout(
       params: the policy's parameters (any pytree).
       horizon: number of steps; the task's horizon by default.
       record: ``"full"`` (time-indexed fields) or ``"summary"`` (returns and lengths only).
+      early_exit: stop the loop over time once every episode has ended (module docstring,
+        Early exit; the result is the same bit for bit). False runs the plain scan over T
+        steps (e.g. to differentiate through the rollout in reverse mode).
+      chunk_steps: C, steps between two "all ended?" checks of the early exit
+        (:data:`CHUNK_STEPS`).
 
     Returns:
       a :class:`~mpjax.types.Trajectory` with time-indexed fields of shape (T, ...).
     """
     horizon = check_rollout_args(task, record, horizon)
-    return _rollout_one(task, policy, params, key, horizon=horizon, record=record)
+    chunk = check_early_exit(policy, early_exit, chunk_steps, horizon)
+    return _rollout_one(task, policy, params, key, horizon=horizon, record=record, chunk=chunk)
 
 
 def episode_keys(key: Key, n_episodes: int) -> jax.Array:
@@ -501,6 +676,8 @@ def rollout_batch(
     record: Record = "full",
     mesh: Mesh | Literal["auto"] | None = "auto",
     task_axes: Any = None,
+    early_exit: bool = True,
+    chunk_steps: int = CHUNK_STEPS,
 ) -> Trajectory:
     """Roll out B episodes in one compiled call, sharded over the local devices.
 
@@ -523,6 +700,11 @@ def rollout_batch(
       task_axes: domain randomisation — a pytree like ``task`` with 0 at the fields that
         carry a leading (B,) axis (one value per episode) and None elsewhere, as returned
         by :meth:`mpjax.sim.MjxTask.randomized`.
+      early_exit: stop the loop over time once every episode of the batch has ended
+        (module docstring, Early exit; the result is the same bit for bit). False runs the
+        plain scan over T steps (e.g. to differentiate through the rollout in reverse mode).
+      chunk_steps: C, steps between two "all ended?" checks of the early exit
+        (:data:`CHUNK_STEPS`).
 
     Returns:
       a :class:`~mpjax.types.Trajectory` whose leaves have a leading (B,) axis
@@ -532,8 +714,15 @@ def rollout_batch(
     n = check_batch(params, keys, params_batched)
     flat_axes = _flat_task_axes(task, task_axes, n)
     spec = _batch_spec(params_batched)
+    chunk = check_early_exit(policy, early_exit, chunk_steps, horizon)
     run = partial(
-        _rollout_many, policy=policy, horizon=horizon, record=record, params_batched=spec, task_axes=flat_axes
+        _rollout_many,
+        policy=policy,
+        horizon=horizon,
+        record=record,
+        params_batched=spec,
+        task_axes=flat_axes,
+        chunk=chunk,
     )
     return _run_batch(run, task, params, keys, spec, flat_axes, mesh)
 
@@ -634,7 +823,8 @@ class CompiledRollout:
     which makes MJX rollouts ~3x faster on the CPU (see BENCHMARKS.md, ``mjx-rollout``).
     Learners that roll out the same task every iteration should build one of these once.
 
-    Call it as ``compiled(keys, params) -> Trajectory`` (shapes as in :func:`rollout_batch`).
+    Call it as ``compiled(keys, params) -> Trajectory`` (shapes as in :func:`rollout_batch`);
+    the constructor's keywords are :func:`rollout_batch`'s.
     """
 
     def __init__(
@@ -646,6 +836,8 @@ class CompiledRollout:
         horizon: int | None = None,
         record: Record = "summary",
         mesh: Mesh | Literal["auto"] | None = "auto",
+        early_exit: bool = True,
+        chunk_steps: int = CHUNK_STEPS,
     ):
         self.task = task
         self.horizon = check_rollout_args(task, record, horizon)
@@ -659,6 +851,7 @@ class CompiledRollout:
             record=record,
             params_batched=self.params_batched,
             task_axes=None,
+            chunk=check_early_exit(policy, early_exit, chunk_steps, self.horizon),
         )
         self._compiled = jax.jit(lambda params, keys: body(params, keys))
 
@@ -682,6 +875,8 @@ def rollout_population(
     horizon: int | None = None,
     record: Record = "summary",
     mesh: Mesh | Literal["auto"] | None = "auto",
+    early_exit: bool = True,
+    chunk_steps: int = CHUNK_STEPS,
 ) -> Trajectory:
     """Roll out n episodes of each of λ parameter vectors in one compiled call.
 
@@ -691,7 +886,8 @@ def rollout_population(
     Args:
       keys: (λ, n) episode keys: ``episode_keys(key, λ * n).reshape(λ, n)`` for typed keys
         (``jax.random.key``), ``.reshape(λ, n, 2)`` for raw ``PRNGKey`` keys.
-      task, policy, horizon, record, mesh: as in :func:`rollout_batch`.
+      task, policy, horizon, record, mesh, early_exit, chunk_steps: as in :func:`rollout_batch`
+        (the early exit waits for all λ·n episodes).
       population: policy parameters with a leading (λ,) axis on every leaf.
 
     Returns:
@@ -714,6 +910,8 @@ def rollout_population(
         horizon=horizon,
         record=record,
         mesh=mesh,
+        early_exit=early_exit,
+        chunk_steps=chunk_steps,
     )
     return jax.tree.map(lambda x: x.reshape(lam, n, *x.shape[1:]), flat)
 

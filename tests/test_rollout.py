@@ -179,8 +179,10 @@ SHARDED_SCRIPT = textwrap.dedent("""
     from mpjax import policies, rollout as ro
     from tasks import registry
     assert jax.device_count() == 4, jax.devices()
-    for name in ("via-point", "balance-2link"):
-        task = registry.make(name, horizon=30)
+    # balance-4link falls: the early exit's "all ended?" spans the devices (an all-reduce) and
+    # skips the last chunks (T = 60: 4 chunks of 15)
+    for name, config in (("via-point", {}), ("balance-4link", {"integrator": "euler", "substeps": 1})):
+        task = registry.make(name, horizon=60, **config)
         params = policies.uniform_params(task)
         keys = ro.episode_keys(jax.random.PRNGKey(7), 10)   # 10 is not a multiple of 4: padded
         sharded = ro.rollout_batch(keys, task, policies.uniform_random, params)
@@ -197,6 +199,7 @@ SHARDED_SCRIPT = textwrap.dedent("""
         np.testing.assert_allclose(np.asarray(compiled.states.x), np.asarray(plain.states.x), rtol=1e-5, atol=1e-5)
         big = ro.rollout_batch(ro.episode_keys(jax.random.PRNGKey(7), 8), task, policies.uniform_random, params)
         assert len(big.episode_return.sharding.device_set) == 4, big.episode_return.sharding
+        assert name == "via-point" or int(sharded.length.max()) <= 45, sharded.length
     print("OK")
 """)
 
