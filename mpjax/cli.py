@@ -193,7 +193,10 @@ def cmd_rollout(args: argparse.Namespace) -> int:
         "terminated_rate": float(np.concatenate(terminated).mean()),
         "wall_s": wall,
         "first_call_s": compile_s,
-        "steps_per_s": n_chunks * chunk * task.spec.horizon / wall,
+        # steps the episodes took (Σ lengths; the engine stops stepping a batch whose episodes all
+        # ended), and the episode × horizon slots of the batches run
+        "steps_per_s": float(np.concatenate(lengths).sum()) / wall,
+        "step_slots_per_s": n_chunks * chunk * task.spec.horizon / wall,
     }
     if args.json:
         print(_dump(stats))
