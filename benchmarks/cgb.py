@@ -188,7 +188,7 @@ def _case(n: int, d: int) -> dict:
     def decide(state):
         return cgb.ask(key, config, params, state)
 
-    timing = time_jax(decide, state)
+    timing = time_jax(decide, state, repeats=15)  # cheap; 2-core CPU runs are bimodal (16 vs 30 ms)
     action, info = jax.jit(decide)(state)
     gp = params.gp
     peer_args = (config, x, t, LENGTHSCALE[d], float(gp.signal_var), float(gp.noise_var))
