@@ -2,12 +2,22 @@
 
 An experiment is ``run(args: ExperimentArgs) -> mpjax.host.report.Report``; the CLI times
 it and writes the report. Later issues register their reproductions here.
+
+Where an experiment keeps its run checkpoints and metrics (resumable runs): under
+:func:`runs_root`, ``runs/reproduce`` unless the caller chose another folder with
+:func:`runs_under` (``mpjax reproduce NAME --out DIR`` runs the experiment under ``DIR``, so a
+reproduction writes nothing outside its ``--out``). Experiment modules name their folder as a
+:class:`RunsPath`, which reads the root when a path is built from it, not when the module is
+imported.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
-from collections.abc import Callable
+import os
+from collections.abc import Callable, Iterator
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 from mpjax._registry import Registry
@@ -32,6 +42,45 @@ class Experiment:
 
 
 EXPERIMENTS: Registry[Experiment] = Registry("experiment")
+
+DEFAULT_RUNS = Path("runs") / "reproduce"
+_runs_root = DEFAULT_RUNS
+
+
+def runs_root() -> Path:
+    """The folder under which experiments keep their run checkpoints (default ``runs/reproduce``)."""
+    return _runs_root
+
+
+@contextlib.contextmanager
+def runs_under(folder: str | os.PathLike) -> Iterator[Path]:
+    """Run the experiments of the block with their checkpoints under ``folder``."""
+    global _runs_root
+    previous, _runs_root = _runs_root, Path(folder)
+    try:
+        yield _runs_root
+    finally:
+        _runs_root = previous
+
+
+class RunsPath:
+    """``runs_root() / *parts``, resolved each time a path is built from it (``RUNS / tag``,
+    ``RUNS.joinpath(...)``), so that :func:`runs_under` moves runs of modules imported earlier."""
+
+    def __init__(self, *parts: str) -> None:
+        self.parts = parts
+
+    def __truediv__(self, other: str | os.PathLike) -> Path:
+        return runs_root().joinpath(*self.parts, other)
+
+    def joinpath(self, *others: str | os.PathLike) -> Path:
+        return runs_root().joinpath(*self.parts, *others)
+
+    def __fspath__(self) -> str:
+        return str(runs_root().joinpath(*self.parts))
+
+    def __repr__(self) -> str:
+        return f"RunsPath({os.fspath(self)!r})"
 
 
 def register(exp: Experiment) -> Experiment:

@@ -28,8 +28,9 @@ from mpjax._struct import field_names
 from mpjax.host import runloop
 from mpjax.host.bench import code_id, commit
 from mpjax.search import base
+from tasks.experiments import RunsPath
 
-RUNS = Path("runs") / "reproduce"
+RUNS = RunsPath()  # runs_root(): runs/reproduce, or the --out of `mpjax reproduce`
 
 
 @dataclasses.dataclass(frozen=True)

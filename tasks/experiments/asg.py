@@ -63,11 +63,11 @@ from mpjax.host.bench import code_id, commit
 from mpjax.host.claims import AtMost, ClaimSpec, Holds, Ordering, Within, evaluate, table
 from mpjax.host.report import Report
 from mpjax.value import prioritized_sweeping, rbf_td
-from tasks.experiments import Experiment, ExperimentArgs, register
+from tasks.experiments import Experiment, ExperimentArgs, RunsPath, register
 
 NAME = "asg"
 PARTS = ("prediction", "puddle", "arm", "dynamic")
-RUNS = Path("runs") / "reproduce" / NAME
+RUNS = RunsPath(NAME)  # under runs_root(): runs/reproduce, or the --out of `mpjax reproduce`
 REASONABLE = 1.25  # "reasonable performance": within 25 % of the reference optimum
 OPTIMAL_TOL = 0.02  # Fig. 3.3's "optimal policy": within 2 % of the graph optimum
 GRID_POINTS = 121

@@ -71,7 +71,7 @@ from mpjax.host.claims import AtMost, ClaimSpec, Holds, Ordering, evaluate, tabl
 from mpjax.host.report import Report
 from mpjax.regression import gp as gp_lib
 from tasks import grasp_scene, grasp_task
-from tasks.experiments import Experiment, ExperimentArgs, register
+from tasks.experiments import Experiment, ExperimentArgs, RunsPath, register
 from tasks.experiments._ch8 import run_id
 
 NAME = "grasp-learning"
@@ -147,7 +147,7 @@ class _Setup:
 
 
 ARMS = ("cgb", "random", "no_reactive")  # the learner and the two ablations (module docstring)
-RUNS = Path("runs") / "reproduce" / NAME
+RUNS = RunsPath(NAME)  # under runs_root(): runs/reproduce, or the --out of `mpjax reproduce`
 ENGINES, default_engine = grasp_task.ENGINES, grasp_task.default_engine
 CHUNK = 5  # trials per compiled scan between checkpoints in the full mode (divides 40 and 55)
 

@@ -84,7 +84,6 @@ from __future__ import annotations
 import dataclasses
 import time
 from collections.abc import Callable, Iterable
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -96,13 +95,13 @@ from mpjax.host.claims import REST, AtLeast, AtMost, ClaimSpec, Holds, Ordering,
 from mpjax.host.report import Report
 from mpjax.value import ce_fqi, lawer, online
 from tasks import registry
-from tasks.experiments import Experiment, ExperimentArgs, register
+from tasks.experiments import Experiment, ExperimentArgs, RunsPath, register
 from tasks.experiments._ch8 import run_id
 
 NAME = "lawer"
 PARTS = ("pendulum", "tau", "acrobot", "puddle", "runtime")
 METHODS = ("LAWER", "CE-Tree", "CE-LWR", "CE-Net")
-RUNS = Path("runs") / "reproduce" / NAME
+RUNS = RunsPath(NAME)  # under runs_root(): runs/reproduce, or the --out of `mpjax reproduce`
 TAUS = (1.0, 2.0, 4.0, 8.0, 16.0)
 TAU = 4.0
 RIDGE = 1e-3

@@ -83,7 +83,6 @@ import dataclasses
 import itertools
 import time
 from collections.abc import Callable, Iterable
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -97,13 +96,13 @@ from mpjax.primitives import motion_templates as mt
 from mpjax.primitives import smdp
 from mpjax.value import mt_fqi
 from tasks import base, registry
-from tasks.experiments import Experiment, ExperimentArgs, register
+from tasks.experiments import Experiment, ExperimentArgs, RunsPath, register
 from tasks.experiments import lawer as ch4
 from tasks.experiments._ch8 import run_id
 
 NAME = "mt-rl"
 PARTS = ("mt-swingup", "mt-sweep", "mt-swingup2", "mt-balance2")
-RUNS = Path("runs") / "reproduce" / NAME
+RUNS = RunsPath(NAME)  # under runs_root(): runs/reproduce, or the --out of `mpjax reproduce`
 C2S = (0.005, 0.025, 0.075)
 PAPER = {"swingup-0.075": (-38.5, -48.6), "swingup2": (-15.6, -28.7)}  # (MT, flat), thesis §7.9
 FORCES = (10.0, 15.0, 20.0, 25.0)
