@@ -24,10 +24,14 @@ def check_choice(name: str, value: Any, allowed: tuple) -> None:
         raise ValueError(f"{name}={value!r} is not known; allowed: {', '.join(map(str, allowed))}")
 
 
-def check_int(name: str, value: Any, minimum: int) -> None:
-    """``ValueError`` unless ``value`` is a Python/NumPy integer (not a bool) ≥ ``minimum``."""
+def check_int(name: str, value: Any, minimum: int, maximum: int | None = None) -> None:
+    """``ValueError`` unless ``value`` is a Python/NumPy integer (not a bool) ≥ ``minimum``
+    (and ≤ ``maximum`` when given)."""
     if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
-        raise ValueError(f"{name}={value!r} must be an integer ≥ {minimum}")
+        allowed = f"≥ {minimum}" if maximum is None else f"in [{minimum}, {maximum}]"
+        raise ValueError(f"{name}={value!r} must be an integer {allowed}")
+    if maximum is not None and value > maximum:
+        raise ValueError(f"{name}={value!r} must be an integer in [{minimum}, {maximum}]")
 
 
 def check_bool(name: str, value: Any) -> None:

@@ -11,27 +11,73 @@
     mpjax render grasp [--object box] [--grasp I] [--seed S] [--counterfactual | --pair]
                        [--out PATH.gif|.mp4|.html] [--width W] [--height H] [--fps F] [--camera ...]
 
-Unknown task, experiment, benchmark or policy names exit with status 2 and list the valid
-names. User runs write under ``runs/`` by default.
+Every bad argument (an unknown task, experiment, benchmark or policy name, a count below one, a
+seed outside [0, 2³² − 1], a malformed or non-finite ``--set``, an output folder that cannot be
+created or written) exits with status 2 and one line on stderr naming the argument, its value
+and what is allowed, before any work starts. User runs write under ``runs/`` by default;
+``reproduce`` and ``demo`` write everything, run checkpoints included, under ``--out``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 from mpjax.host import jsonio
 
 DEFAULT_RUNS = Path("runs")
+MAX_SEED = 2**32 - 1  # jax.random.PRNGKey keeps the low 32 bits: 2³² would repeat seed 0's key
 
 
 class CliError(Exception):
     """A user error: printed without a traceback, exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with its usage errors on one line (the program, the argument, the problem)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _check_int(flag: str, value: Any, minimum: int, maximum: int | None = None) -> None:
+    from mpjax._checks import check_int
+
+    try:
+        check_int(flag, value, minimum, maximum)
+    except ValueError as err:
+        raise CliError(str(err)) from None
+
+
+def _output_folder(flag: str, path: str | os.PathLike) -> Path:
+    """``path`` as a folder the command can write into, created now (before any work starts)."""
+    if not str(path).strip():
+        raise CliError(f"{flag}={str(path)!r}: must name a folder")
+    folder = Path(os.path.normpath(path))  # "sub/../out": make out, not an empty sub/ beside it
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise CliError(f"{flag}={str(path)!r}: cannot create this folder ({err.strerror or err})") from None
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise CliError(f"{flag}={str(path)!r}: this folder is not writable")
+    return folder
+
+
+def _output_file(flag: str, path: str) -> Path:
+    """``path`` as a file the command can write (its folder created now); not an existing folder."""
+    if not path.strip():
+        raise CliError(f"{flag}={path!r}: must name a file")
+    target = Path(os.path.normpath(path))
+    if target.is_dir() or path.endswith(("/", os.sep)):
+        raise CliError(f"{flag}={path!r}: is a folder; allowed: a file path")
+    _output_folder(flag, target.parent)
+    return target
 
 
 def _console():
@@ -40,10 +86,17 @@ def _console():
     return Console()
 
 
+# ``nan``/``inf`` as Python spells them are numbers (JSON only reads NaN, Infinity): a config
+# check then refuses them as non-finite numbers rather than as strings
+_NONFINITE = {"nan": math.nan, "+nan": math.nan, "-nan": math.nan, "inf": math.inf, "+inf": math.inf, "-inf": -math.inf}
+
+
 def _parse_value(text: str) -> Any:
+    if text.strip().lower() in _NONFINITE:
+        return _NONFINITE[text.strip().lower()]
     try:
         return json.loads(text)
-    except json.JSONDecodeError:
+    except (json.JSONDecodeError, RecursionError):
         return text
 
 
@@ -51,7 +104,7 @@ def _parse_overrides(items: list[str] | None) -> dict[str, Any]:
     out = {}
     for item in items or []:
         key, sep, value = item.partition("=")
-        if not sep or not key:
+        if not sep or not key.strip():
             raise CliError(f"--set {item!r}: expected KEY=VALUE")
         value = _parse_value(value)
         out[key] = tuple(value) if isinstance(value, list) and key == "push_links" else value
@@ -69,7 +122,7 @@ def _dump(obj: Any) -> str:
 def cmd_tasks(args: argparse.Namespace) -> int:
     from tasks import registry
 
-    if args.name:
+    if args.name is not None:  # "" too: an unknown task, not the list
         constants = registry.entry(args.name).constants(**_parse_overrides(args.set))
         if args.json:
             print(_dump(constants))
@@ -143,8 +196,11 @@ def cmd_rollout(args: argparse.Namespace) -> int:
     from mpjax import rollout as ro
     from tasks import registry
 
-    if args.episodes < 1:
-        raise CliError(f"--episodes={args.episodes} must be >= 1")
+    _check_int("--episodes", args.episodes, 1)
+    _check_int("--batch-size", args.batch_size, 1)
+    _check_int("--seed", args.seed, 0, MAX_SEED)
+    if args.policy not in policies.BUILTIN:  # before building the task (an MJX model takes seconds)
+        raise CliError(f"unknown policy {args.policy!r}; valid policies: {', '.join(policies.BUILTIN)}")
     task = registry.make(args.task, **_parse_overrides(args.set))
     policy, params = policies.builtin(args.policy, task)
     chunk = min(args.episodes, args.batch_size)
@@ -218,20 +274,27 @@ def cmd_rollout(args: argparse.Namespace) -> int:
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from mpjax.host import report as rep
-    from tasks.experiments import ExperimentArgs, load_all
+    from tasks.experiments import ExperimentArgs, load_all, runs_under
 
     experiments = load_all()
     if args.list or not args.name:
         for name, exp in experiments.items():
             print(f"{name:24s} {exp.description}  [{exp.source}]")
-        return 0 if args.list else 2
+        if args.list:
+            return 0
+        raise CliError("give an experiment NAME or --list; the experiments are listed above")
     exp = experiments.get(args.name)
+    if args.trials is not None:
+        _check_int("--trials", args.trials, 1)
+    _check_int("--seed", args.seed, 0, MAX_SEED)
+    out = _output_folder("--out", args.out)
     from mpjax.host.bench import commit
 
     rev = commit()  # the code that runs: HEAD may move while a long reproduction runs
     t0 = time.perf_counter()
-    result = exp.run(ExperimentArgs(quick=args.quick, trials=args.trials, seed=args.seed))
-    folder, markdown = rep.write(result, args.out, time.perf_counter() - t0, rev=rev)
+    with runs_under(out):  # the run checkpoints too: nothing outside --out
+        result = exp.run(ExperimentArgs(quick=args.quick, trials=args.trials, seed=args.seed))
+    folder, markdown = rep.write(result, out, time.perf_counter() - t0, rev=rev)
     print(markdown)
     print(f"written to {folder}/")
     return 0
@@ -249,13 +312,22 @@ def cmd_bench(args: argparse.Namespace) -> int:
         for name, b in bench.BENCHMARKS.items():
             print(f"{name:16s} {b.description}")
         return 0
-    if args.name:
-        sizes = tuple(int(s) for s in args.sizes.split(",")) if args.sizes else None
+    if args.write_md:  # checked before a benchmark runs
+        _check_results_dir(args.results_dir)
+        md = _output_file("--md", args.md)
+    if args.name is not None:
+        bench.BENCHMARKS.get(args.name)  # an unknown name: before the other checks
+        sizes = _parse_sizes(args.sizes)
+        folder = target = None
+        if args.json is not None:
+            if args.json.endswith(("/", os.sep)) or Path(args.json).is_dir():  # a folder: NAME-DEVICE.json inside it
+                folder = _output_folder("--json", args.json)
+            else:
+                target = _output_file("--json", args.json)
         result = bench.run_benchmark(args.name, quick=args.quick, sizes=sizes)
-        if args.json:
-            target = Path(args.json)
-            if args.json.endswith("/") or target.is_dir():  # a folder: NAME-DEVICE.json inside it
-                target = target / f"{result['benchmark']}-{bench.device_slug(result['device'])}.json"
+        if folder is not None:
+            target = folder / f"{result['benchmark']}-{bench.device_slug(result['device'])}.json"
+        if target is not None:
             path = bench.write_json(result, target)
             print(f"wrote {path}", file=sys.stderr)
         print(
@@ -269,9 +341,31 @@ def cmd_bench(args: argparse.Namespace) -> int:
             + ", ".join(bench.BENCHMARKS.names())
         )
     if args.write_md:
-        path = bench.write_markdown(args.results_dir, args.md)
+        try:
+            path = bench.write_markdown(args.results_dir, md)
+        except (ValueError, KeyError, TypeError, AttributeError) as err:  # a JSON file that is no benchmark result
+            raise CliError(
+                f"--results-dir={args.results_dir!r}: holds a file that is not a benchmark result ({err!r})"
+            ) from None
         print(f"regenerated {path}", file=sys.stderr)
     return 0
+
+
+def _parse_sizes(text: str | None) -> tuple[int, ...] | None:
+    if text is None:
+        return None
+    try:
+        sizes = tuple(int(s) for s in text.split(","))
+    except ValueError:
+        sizes = ()
+    if not sizes or min(sizes) < 1:
+        raise CliError(f"--sizes={text!r}: allowed are comma-separated integers ≥ 1 (e.g. 64,1024)")
+    return sizes
+
+
+def _check_results_dir(path: str) -> None:
+    if not path.strip() or not Path(path).is_dir():
+        raise CliError(f"--results-dir={path!r}: no such folder; allowed: a folder of benchmark JSON results")
 
 
 # ---------------------------------------------------------------------------------------
@@ -346,21 +440,21 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from mpjax.host import report as rep
     from mpjax.host.study import markdown_table, plot_study, rollout_study
     from tasks import registry
-    from tasks.experiments import ExperimentArgs, load_all
+    from tasks.experiments import ExperimentArgs, load_all, runs_under
 
-    episodes = DEMO_QUICK["episodes"] if args.quick and args.episodes is None else (args.episodes or 1024)
+    if args.episodes is not None:
+        _check_int("--episodes", args.episodes, 1)
+    episodes = args.episodes if args.episodes is not None else DEMO_QUICK["episodes"] if args.quick else 1024
     mjx_episodes = DEMO_QUICK["mjx_episodes"] if args.quick else min(episodes, 64)
     trials = DEMO_QUICK["trials"] if args.quick else None
-    for flag, value in (("--episodes", episodes), ("--n-plot", args.n_plot)):
-        if value < 1:
-            raise CliError(f"{flag}={value} must be >= 1")
+    _check_int("--n-plot", args.n_plot, 1)
+    _check_int("--seed", args.seed, 0, MAX_SEED)
+    out = _output_folder("--out", args.out)
     built = {n: registry.make(n) for n in registry.names()}
     mjx_names = [n for n, task in built.items() if task.spec.backend == "mjx"]
     # Each MJX program takes 9-30 s to compile on a 2-core CPU: by default the demo shows one
     # twin beside its analytic task; --all-mjx shows all of them.
     shown_mjx = mjx_names if args.all_mjx else mjx_names[:1]
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     console = _console()
     console.print(
         f"[bold]mpjax demo[/]{' --quick' if args.quick else ''}: every registered task rolled out in one "
@@ -400,7 +494,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     experiments = load_all()
     for name in DEMO_REPRODUCTIONS:
         t1 = time.perf_counter()
-        result = experiments.get(name).run(ExperimentArgs(quick=True, trials=trials, seed=args.seed))
+        with runs_under(out):  # the run checkpoints too: nothing outside --out
+            result = experiments.get(name).run(ExperimentArgs(quick=True, trials=trials, seed=args.seed))
         wall = time.perf_counter() - t1
         folder, _ = rep.write(result, out, wall)
         claims = [c.to_json() for c in result.claims]
@@ -439,8 +534,8 @@ def _parse_camera(text: str | None) -> Any:
         if len(parts) == 1:
             return text  # a named camera of the model
         raise CliError(f"--camera {text!r}: expected AZIMUTH,ELEVATION,DISTANCE[,X,Y,Z] or a camera name") from None
-    if len(values) not in (3, 6) or values[2] <= 0:
-        raise CliError(f"--camera {text!r}: expected AZIMUTH,ELEVATION,DISTANCE[,X,Y,Z] with DISTANCE > 0")
+    if len(values) not in (3, 6) or not all(math.isfinite(v) for v in values) or values[2] <= 0:
+        raise CliError(f"--camera {text!r}: expected AZIMUTH,ELEVATION,DISTANCE[,X,Y,Z], finite, with DISTANCE > 0")
     from tasks import grasp_render
 
     lookat = (values[3], values[4], values[5]) if len(values) == 6 else grasp_render.GRASP_CAMERA.lookat
@@ -451,10 +546,18 @@ def cmd_render(args: argparse.Namespace) -> int:
     from tasks import grasp_render
 
     mode = "counterfactual" if args.counterfactual else "pair" if args.pair else "reactive"
-    out = args.out or str(DEFAULT_RUNS / "render" / f"{args.object}-{args.grasp}-seed{args.seed}-{mode}.gif")
+    out = args.out
+    if out is None:  # "" is refused below, not read as the default
+        out = str(DEFAULT_RUNS / "render" / f"{args.object}-{args.grasp}-seed{args.seed}-{mode}.gif")
     # before the minute of compiling
     grasp_render.check_args(args.object, args.grasp, mode, out, width=args.width, height=args.height, fps=args.fps)
+    _check_int("--seed", args.seed, 0, MAX_SEED)
+    _check_int("--key", args.key, 0, MAX_SEED)
+    from tasks import grasp_scene
+
+    grasp_scene.scene_xml(args.object, seed=args.seed, n_clutter=args.n_clutter)  # checks --n-clutter (cheap)
     camera = _parse_camera(args.camera)
+    out = str(_output_file("--out", out))
     print(f"running the {mode} attempt(s) of {args.object} grasp {args.grasp} (compiling takes about a minute)...")
     summary = grasp_render.render_grasp(
         out,
@@ -483,7 +586,7 @@ def cmd_render(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="mpjax", description="Batched movement-skill learning in JAX.")
+    parser = _Parser(prog="mpjax", description="Batched movement-skill learning in JAX.")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("tasks", help="list registered tasks, or every constant of one")

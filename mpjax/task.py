@@ -42,7 +42,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.typing import DTypeLike
 
-from mpjax._checks import check_choice
+from mpjax._checks import check_choice, check_float, check_int
 from mpjax._struct import config_dataclass, field_names, pytree_dataclass
 from mpjax.dynamics.integrators import check_integrator, integrate
 from mpjax.types import EpisodeEnd, Key, PyTree, TaskSpec
@@ -78,8 +78,8 @@ class TaskConfig:
     dtype: str = "float32"
 
     def validate(self) -> None:
-        if not isinstance(self.horizon, int) or self.horizon < 1:
-            raise ValueError(f"horizon={self.horizon!r} must be an integer >= 1")
+        check_int("horizon", self.horizon, 1)
+        check_float("dt", self.dt, 0.0)  # a number (a list or a string would reach the integrator)
         check_integrator(self.integrator, self.substeps, self.dt)
         resolve_dtype(self.dtype)
 
@@ -327,7 +327,18 @@ def _override_params(params: Any, key: str, value: Any, dtype: DTypeLike, path: 
     current = getattr(params, head)
     if rest:
         return dataclasses.replace(params, **{head: _override_params(current, rest, value, dtype, path)})
-    new = jnp.asarray(value, dtype if jnp.issubdtype(jnp.asarray(current).dtype, jnp.floating) else None)
+    floating = jnp.issubdtype(jnp.asarray(current).dtype, jnp.floating)
+    try:
+        given = np.asarray(value, dtype=np.float64 if floating else None)
+        if np.asarray(value).dtype.kind not in "iuf" and not (np.asarray(value).dtype.kind == "b" and not floating):
+            raise TypeError(given.dtype)  # strings, objects, or True/False for a number
+        new = jnp.asarray(given, dtype if floating else jnp.asarray(current).dtype)
+    except (TypeError, ValueError, OverflowError):
+        raise ValueError(f"parameter {path}={value!r} must be a number or a (nested) list of numbers") from None
+    # a non-finite weight, mass or bound where the seed's value is finite would turn every
+    # return into NaN; a parameter whose default holds ±inf (an open bound) may take one
+    if floating and np.all(np.isfinite(np.asarray(current))) and not np.all(np.isfinite(given)):
+        raise ValueError(f"parameter {path}={value!r} must be finite")
     if new.shape != jnp.shape(current):
         new = jnp.broadcast_to(new, jnp.shape(current)) if new.ndim == 0 else new
     if new.shape != jnp.shape(current):
@@ -355,7 +366,8 @@ def build_task(entry: TaskEntry, overrides: dict[str, Any]) -> Any:
         try:
             params = _override_params(params, key, value, config.jnp_dtype, key)
         except ValueError as err:
-            raise ValueError(f"task {entry.name!r}: {err}. Config fields: {', '.join(sorted(config_fields))}") from None
+            fields = f". Config fields: {', '.join(sorted(config_fields))}" if str(err).startswith("unknown") else ""
+            raise ValueError(f"task {entry.name!r}: {err}{fields}") from None
     task = entry.task_cls(config=config, params=params)
     check_bounds(f"task {entry.name!r} action bounds", task.action_low, task.action_high)
     task.validate_params()

@@ -88,7 +88,12 @@ class BalanceConfig(TaskConfig):
         super().validate()
         check_choice("n_links", self.n_links, (2, 4))
         check_choice("reward", self.reward, REWARDS)
-        if not self.push_links or any(not 0 <= k < self.n_links for k in self.push_links):
+        links = self.push_links
+        if (
+            not isinstance(links, tuple)
+            or not links
+            or any(isinstance(k, bool) or not isinstance(k, int) or not 0 <= k < self.n_links for k in links)
+        ):
             raise ValueError(
                 f"push_links={self.push_links!r} must be a non-empty tuple of link indices in [0, {self.n_links})"
             )

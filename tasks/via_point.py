@@ -21,6 +21,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from mpjax._checks import check_float
 from mpjax._struct import config_dataclass, pytree_dataclass, static_field
 from mpjax.dynamics import point_mass
 from mpjax.task import AnalyticTask, TaskConfig, TaskEntry
@@ -34,6 +35,7 @@ class ViaPointConfig(TaskConfig):
 
     def validate(self) -> None:
         super().validate()
+        check_float("via_time", self.via_time, 0.0)  # a number before the arithmetic below
         steps = self.via_time / self.dt
         if not (0 < round(steps) <= self.horizon) or abs(steps - round(steps)) > 1e-6:
             raise ValueError(
