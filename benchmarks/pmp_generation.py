@@ -86,19 +86,21 @@ class Setup:
     plan_batching: str = "auto"  # aico.map_problems: "auto" = map on the CPU, vmap elsewhere
 
 
-def via_point(rollouts: int = 20, popsize: int | None = None) -> Setup:
+def via_point(rollouts: int = 20, popsize: int | None = None, mesh=None) -> Setup:
+    """``mesh``: passed to :func:`mpjax.planning.pmp.make_evaluate` (the ``scaling`` benchmark)."""
     from tasks import registry
 
     task = registry.make("via-point")
     cfg = pmp.Config(n_state=2, n_control=1, n_steps=task.config.horizon, dt=task.config.dt)
     bounds = pmp.via_point_task_bounds(cfg)
     dynamics = lambda x, u: task.advance(task.derivative, x, u)  # noqa: E731  (the true model)
-    ev = pmp.make_evaluate(task, cfg, bounds, aico.Config(), aico.default_params(2), dynamics, rollouts)
+    ev = pmp.make_evaluate(task, cfg, bounds, aico.Config(), aico.default_params(2), dynamics, rollouts, mesh=mesh)
     problem = pmp.Problem(x0=jnp.zeros(2), final_state=jnp.array([1.0, 0.0]), limits=None)
     return Setup("via-point", ev, problem, np.full(cfg.n_search, 0.5, np.float32), rollouts, popsize)
 
 
-def balance_4link(plan_batching: str = "auto") -> Setup:
+def balance_4link(plan_batching: str = "auto", mesh=None) -> Setup:
+    """``mesh``: passed to :func:`mpjax.planning.pmp.make_evaluate` (the ``scaling`` benchmark)."""
     from tasks import registry
 
     task = registry.make("balance-4link")
@@ -127,6 +129,7 @@ def balance_4link(plan_batching: str = "auto") -> Setup:
         dynamics,
         1,
         plan_batching=plan_batching,
+        mesh=mesh,
     )
     problem = pmp.Problem(x0=task.reset(jax.random.PRNGKey(0)).x, final_state=jnp.zeros(2 * n), limits=limits)
     theta0 = pmp.make_theta(cfg, 0.5, [[0.0, 0.2, -0.3, 0.0]], [[2.0] * n + [0.0] * n] * 2, [[-5.0] * n] * 2)

@@ -87,7 +87,8 @@ gets ``fold_in(run_key, 2³¹ − 1)``, which no step uses), so an episode's ran
 numbers do not depend on batching or sharding (its floats agree to rounding: XLA:CPU may
 vectorise sin/cos differently for another per-device batch size). Batched rollouts vmap the
 step **inside** the loop body (the CPU rule of DESIGN.md: few, large ops per step), and
-shard the episode axis over all local devices.
+shard the episode axis over all local devices (``mesh``; :mod:`mpjax.sharding` pads and places
+it, as a sharding constraint when the rollout is traced inside a learner's ``jit``).
 
 **Host-driven rollouts** (:func:`rollout_host`): a policy that cannot be traced (a
 scikit-learn regressor) is run by a Python loop over t that calls the engine's own jitted,
@@ -108,8 +109,9 @@ from typing import Any, Literal, Protocol, TypeGuard, cast, runtime_checkable
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.sharding import Mesh, NamedSharding, PartitionSpec
+from jax.sharding import Mesh
 
+from mpjax import sharding
 from mpjax._struct import pytree_dataclass
 from mpjax.types import EpisodeEnd, Key, Metrics, PyTree, Task, Trajectory
 
@@ -660,9 +662,9 @@ def episode_keys(key: Key, n_episodes: int) -> jax.Array:
 
 
 def default_mesh() -> Mesh | None:
-    """A 1-D mesh over all local devices, or None with a single device."""
-    devices = jax.local_devices()
-    return Mesh(np.asarray(devices), (EPISODE_AXIS,)) if len(devices) > 1 else None
+    """A 1-D mesh over all local devices along ``"episodes"``, or None with a single device
+    (:func:`mpjax.sharding.default_mesh`)."""
+    return sharding.default_mesh(EPISODE_AXIS)
 
 
 def rollout_batch(
@@ -788,31 +790,26 @@ def _run_batch(run, task, params, keys, params_batched: BatchSpec, flat_axes, me
     """
     keys = jnp.asarray(keys)
     n = keys.shape[0]
-    mesh = default_mesh() if mesh == "auto" else mesh
+    mesh = sharding.resolve_mesh(mesh, EPISODE_AXIS)
     if mesh is None:
         return run(task, params=params, keys=keys)
-    if len(mesh.axis_names) != 1:
-        raise ValueError(f"mesh must be 1-D; got axes {mesh.axis_names}")
-    pad = (-n) % mesh.devices.size
-    pad_leading = lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)]) if pad else x  # noqa: E731
-    sharded = NamedSharding(mesh, PartitionSpec(mesh.axis_names[0]))
-    keys = jax.device_put(pad_leading(keys), sharded)
+    pad = sharding.padding(n, mesh)
+    keys = sharding.place_rows(sharding.pad_rows(keys, pad), mesh)
     parts, flags, rebuild = _split_params(params, params_batched)
-    replicated = NamedSharding(mesh, PartitionSpec())
     params = rebuild(
         [
-            jax.device_put(jax.tree.map(pad_leading, part), sharded) if flag else jax.device_put(part, replicated)
+            sharding.place_rows(sharding.pad_rows(part, pad), mesh) if flag else sharding.place_replicated(part, mesh)
             for part, flag in zip(parts, flags, strict=True)
         ]
     )
     if flat_axes is not None:
         leaves, treedef = jax.tree.flatten(task)
         leaves = [
-            jax.device_put(pad_leading(x), sharded) if a == 0 else x for x, a in zip(leaves, flat_axes, strict=True)
+            sharding.place_rows(sharding.pad_rows(x, pad), mesh) if a == 0 else x
+            for x, a in zip(leaves, flat_axes, strict=True)
         ]
         task = jax.tree.unflatten(treedef, leaves)
-    out = run(task, params=params, keys=keys)
-    return jax.tree.map(lambda x: x[:n], out) if pad else out
+    return sharding.drop_rows(run(task, params=params, keys=keys), n, pad)
 
 
 class CompiledRollout:

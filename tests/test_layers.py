@@ -20,7 +20,7 @@ PACKAGE = ROOT / "mpjax"
 
 # Lowest first. A module of mpjax/ is placed by its first name below the package.
 LAYERS: tuple[frozenset[str], ...] = (
-    frozenset({"_struct", "_checks", "_linalg", "_registry", "types"}),
+    frozenset({"_struct", "_checks", "_linalg", "_registry", "types", "sharding"}),
     frozenset({"dynamics", "regression"}),
     frozenset({"task", "sim", "rollout", "params", "policies", "brax_env"}),
     frozenset({"primitives", "planning", "search", "value", "grasping", "graphs"}),

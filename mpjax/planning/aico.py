@@ -87,6 +87,7 @@ parallelization of dynamic programming and linear quadratic control, IEEE TAC 68
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -94,6 +95,7 @@ import numpy as np
 import numpy.typing as npt
 from jax.typing import DTypeLike
 
+from mpjax import sharding
 from mpjax._struct import config_dataclass, pytree_dataclass
 from mpjax.planning._sqrt_riccati import backward_sqrt
 from mpjax.types import Key
@@ -830,7 +832,7 @@ def solve(
     )
 
 
-def map_problems(fn: Callable, problems, batching: str = "auto"):
+def map_problems(fn: Callable, problems, batching: str = "auto", mesh: Any = None):
     """``fn`` over the leading axis of the pytree ``problems`` (e.g. one :func:`solve` per sample).
 
     ``batching``: ``"vmap"`` solves all problems in lock-step (a batched ``while_loop`` runs
@@ -838,12 +840,18 @@ def map_problems(fn: Callable, problems, batching: str = "auto"):
     parallel), ``"map"`` one after another (``lax.map``: each problem stops at its own
     iteration count, Σ_b iterations_b of work, in sequence), ``"auto"``: ``"map"`` where JAX's
     default backend is the CPU (one core gains little from lock-step), else ``"vmap"``.
+
+    ``mesh`` (``"auto"``, None or a 1-D :class:`jax.sharding.Mesh`): the problems sharded over its
+    devices (:func:`mpjax.sharding.map_rows`; ``"map"`` is then one ``lax.map`` per device over its
+    block, the blocks in lock-step row by row). A plan's floats equal the unsharded ones to
+    rounding (float32 rtol ≈ 10⁻⁵; an iteration count may differ by one where a rounding
+    difference crosses the stopping tolerance).
     """
     if batching not in BATCHINGS:
         raise ValueError(f"batching={batching!r} is not known; allowed: {', '.join(BATCHINGS)}")
     if batching == "auto":
         batching = "map" if jax.default_backend() == "cpu" else "vmap"
-    return jax.vmap(fn)(problems) if batching == "vmap" else jax.lax.map(fn, problems)
+    return sharding.map_rows(fn, problems, mesh, batching)
 
 
 def controller_policy(controller: Controller, obs: jax.Array, t: jax.Array, key: Key) -> jax.Array:

@@ -68,6 +68,7 @@ from jax.sharding import Mesh
 from jax.typing import ArrayLike, DTypeLike
 
 from mpjax import rollout as ro
+from mpjax import sharding
 from mpjax._struct import config_dataclass, pytree_dataclass
 from mpjax.params import Box, Layout, layout, ravel, tree_box
 from mpjax.planning import aico
@@ -430,7 +431,12 @@ def make_evaluate(
       dynamics: the planner's model (module docstring of :mod:`mpjax.planning.aico`).
       n_rollouts: rollouts per sample (thesis: 20 for the noisy via-point task, else 1).
       normalized: samples are z ∈ [0, 1]^D (True) or :func:`to_vector` θ (False).
-      mesh: passed to :func:`mpjax.rollout.rollout_population`.
+      mesh: ``None`` (default: one device), ``"auto"`` (all local devices) or a 1-D
+        :class:`jax.sharding.Mesh`: the λ plans (:func:`aico.map_problems`) and the λ·n rollouts
+        (:func:`mpjax.rollout.rollout_population`) sharded over its devices, inside the caller's
+        ``jit`` too (:mod:`mpjax.sharding`). The costs equal the one-device ones to float32
+        rounding (rtol 10⁻⁴ measured on 4 forced host devices; a plan whose AICO stopping test
+        sits at the tolerance may take one iteration more or less).
       record: the rollouts' record (``"full"`` to learn a model from them); trajectories (λ, n, …).
       linearization: with a problem that carries a model, ``linearization(model, xs, us)``, the
         batched linearisation :func:`aico.solve` uses instead of autodiff of ``dynamics``.
@@ -448,6 +454,7 @@ def make_evaluate(
             f"the task's horizon={task.config.horizon} differs from the planner's n_steps={config.n_steps}"
         )
     box = _box(config, bounds)  # raveled once for every generation and sample
+    mesh = sharding.resolve_mesh(mesh)  # "auto" resolved once: every call traces the same placement
 
     def evaluate(key: Key, samples: jax.Array, problem: Problem) -> tuple[jax.Array, aico.Plan, Trajectory]:
         if samples.ndim != 2 or samples.shape[1] != config.n_search:
@@ -474,7 +481,7 @@ def make_evaluate(
                 model_lin,
             )
 
-        plans = aico.map_problems(one, thetas, plan_batching)
+        plans = aico.map_problems(one, thetas, plan_batching, mesh=mesh)
         keys = ro.episode_keys(key, lam * n_rollouts)
         keys = keys.reshape(lam, n_rollouts, *keys.shape[1:])
         traj = ro.rollout_population(keys, task, aico.controller_policy, plans.controller, record=record, mesh=mesh)

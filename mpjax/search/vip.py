@@ -93,12 +93,14 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 from jax import lax
 from jax.typing import ArrayLike
 
+from mpjax import sharding
 from mpjax._checks import check_bool, check_choice, check_int, check_nonnegative, check_positive
 from mpjax._linalg import jittered_cholesky
 from mpjax._struct import config_dataclass, pytree_dataclass
@@ -660,6 +662,7 @@ def step(
     config: Config,
     params: Params,
     batch: int,
+    mesh: Any = None,
 ) -> tuple[History, Metrics]:
     """One estimate-and-execute step of the learning loop (spec §2.4.5, "outer learning loop").
 
@@ -667,18 +670,37 @@ def step(
     parameter vectors, clips them into [0, 1], executes them by ``cost_fn(k, w (B, d_w)) -> (B,)``
     (the same key k: one situation for the batch) and appends the triples to the history.
 
+    ``mesh`` (None: one device; ``"auto"``: all local devices; or a 1-D
+    :class:`jax.sharding.Mesh`): the sampling is sharded — the B samples are padded to a multiple
+    of the device count (copies of the last, dropped after) and placed along the mesh, so that
+    ``cost_fn``'s rollouts run B / P per device (:mod:`mpjax.sharding`); the update itself, over
+    the whole history, runs replicated. ``cost_fn`` must then be row-wise (sample i's cost depends
+    on w[i] and the key only, as a batch of episodes is). The samples are the same; the costs
+    equal the one-device ones to float32 rounding (rtol 10⁻⁵ for rollouts, :mod:`mpjax.sharding`).
+
     Returns:
       (history, metrics of :func:`update` plus ``cost_mean``, ``cost_min`` of the batch).
     """
     check_int("batch", batch, 1)
+    mesh = sharding.resolve_mesh(mesh)
     k_situation, k_sample = jax.random.split(key)
     situation = situation_fn(k_situation)
     estimate, metrics = update(history, situation, config, params)
     w = jnp.clip(sample(k_sample, estimate, batch), 0.0, 1.0)
-    costs = cost_fn(k_situation, w)
+    costs = _sharded_costs(cost_fn, k_situation, w, mesh)
     history = contextual.append(history, situation, w, costs)
     finite = jnp.where(jnp.isfinite(costs), costs, jnp.nan)
     return history, {**metrics, "cost_mean": jnp.nanmean(finite), "cost_min": jnp.nanmin(finite)}
+
+
+def _sharded_costs(cost_fn: Callable[[Key, jax.Array], jax.Array], key: Key, w: jax.Array, mesh) -> jax.Array:
+    """``cost_fn(key, w)`` with the B rows of w sharded over ``mesh`` (None: as is)."""
+    if mesh is None:
+        return cost_fn(key, w)
+    n = w.shape[0]
+    pad = sharding.padding(n, mesh)
+    costs = cost_fn(sharding.place_replicated(key, mesh), sharding.place_rows(sharding.pad_rows(w, pad), mesh))
+    return sharding.drop_rows(sharding.place_rows(costs, mesh), n, pad)
 
 
 def empty_history(config: Config, dtype: jax.typing.DTypeLike = jnp.float32) -> History:

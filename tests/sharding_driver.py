@@ -1,0 +1,44 @@
+"""Driver of ``tests/test_sharding.py``: the four sharded workloads at tiny sizes on 4 forced host devices.
+
+Run as a script in a fresh interpreter (the device count is fixed when jax starts):
+
+    XLA_FLAGS=--xla_force_host_platform_device_count=4 JAX_PLATFORMS=cpu python tests/sharding_driver.py
+
+For each workload of :data:`benchmarks.scaling.TINY` (a ``balance-4link`` rollout, one PMP/CMA
+generation, one VIP step's sampling, one CGB grasp-learning trial batch) it runs the
+one-device program and the program sharded over all 4 devices, and prints one JSON line per
+workload: its name, the devices of the sharded result and the agreement
+(:func:`benchmarks.scaling.compare`); the test asserts the tolerances. One interpreter for all
+four pays JAX's start-up once.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import jax
+
+from benchmarks import scaling
+from mpjax import sharding
+
+
+def main() -> int:
+    mesh = sharding.default_mesh()
+    if mesh is None or mesh.devices.size != 4:
+        print(json.dumps({"error": f"expected 4 devices, got {jax.devices()}"}))
+        return 1
+    names = sys.argv[1:] or list(scaling.TINY)
+    for name in names:
+        build = scaling.TINY[name]
+        one, many = build(None), build(mesh)
+        out_one, out_many = scaling.run_both(one, many, mesh)
+        record = {"workload": name, "case": one.name, "devices_used": scaling.devices_used(out_many)}
+        rtol, atol = scaling.TOLERANCE[name]
+        record |= scaling.compare(one.view(out_one), one.view(out_many), rtol, atol)
+        print(json.dumps(record), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
