@@ -2,4 +2,18 @@
 
 import benchmarks.lawer
 import benchmarks.pmp_generation  # noqa: F401
-from benchmarks import aico, asg, cgb, cmaes, dmp, grasp, mjx_rollout, mt_fqi, regression, rollout, synergies, vip  # noqa: F401
+from benchmarks import (  # noqa: F401
+    aico,
+    asg,
+    cgb,
+    cmaes,
+    dmp,
+    grasp,
+    mjx_rollout,
+    mt_fqi,
+    regression,
+    rollout,
+    scaling,
+    synergies,
+    vip,
+)

@@ -279,6 +279,7 @@ def _fmt(value: Any) -> str:
 
 MD_COLUMNS = (
     "case",
+    "devices",
     "ours_s",
     "compile_s",
     "steps_per_s",
@@ -290,6 +291,7 @@ MD_COLUMNS = (
     "peer_queries_per_s",
     "us_per_generation",
     "ratio",
+    "scaling",
     "overhead_pct",
     "roofline_fraction_of_peak",
 )
