@@ -22,8 +22,12 @@ Workloads (the batch axis sharded in brackets):
   → update), as the ``pmp-generation`` benchmark builds it (:mod:`benchmarks.pmp_generation`).
   *1 trial* [the λ samples: plans and λ·n rollouts], :func:`mpjax.planning.pmp.make_evaluate` with
   ``mesh``; *T trials* [trials], ``jit(vmap(generation))`` over T independent carries,
-  :func:`mpjax.sharding.vmap_sharded`. via-point (λ = 10, n = 20; T = 16) everywhere; on a GPU
-  also the 4-link (λ = 14, n = 1; T = 20, the thesis' trials).
+  :func:`mpjax.sharding.vmap_sharded`. via-point (λ = 10, n = 20) 1 trial and T = 16 on a CPU,
+  T = 1024 on a GPU; on a GPU also the 4-link (λ = 14, n = 1) at T = 80 trials. On one H100 a
+  generation of 20 4-link trials took 6.1 s against 4.98 s for one (``pmp-generation``), and 15
+  via-point trials as long as one: at the thesis' trial counts a GPU is latency-bound (AICO's
+  sequential sweeps), and halving the trials per GPU cannot halve the time; the larger T are
+  there for work that fills a GPU (the 1-trial via-point row shows the latency-bound case).
 * ``vip``: one VIP estimate-and-execute step (:func:`mpjax.search.vip.step` with ``mesh``) on the
   thesis' 2-link balancer (``balance-2link``, velocity templates run by the SMDP executor,
   d_w = 21, pushes F ~ U[0, 25] N·s): the update over a full synthetic history of N = 1000
@@ -299,9 +303,9 @@ def cases(quick: bool, sizes: tuple[int, ...] | None, on_cpu: bool) -> list[Call
         return list(TINY.values())
     episodes = sizes or ((100_000,) if on_cpu else (10_000_000,))
     out: list[Callable[[Any], Case]] = [partial(rollout_case, b) for b in episodes]
-    out += [partial(pmp_case, "via-point"), partial(pmp_case, "via-point", trials=16)]
+    out += [partial(pmp_case, "via-point"), partial(pmp_case, "via-point", trials=16 if on_cpu else 1024)]
     if not on_cpu:  # one 4-link generation takes seconds on a 2-core CPU (benchmarks/pmp_generation.py)
-        out += [partial(pmp_case, "balance-4link"), partial(pmp_case, "balance-4link", trials=20)]
+        out += [partial(pmp_case, "balance-4link", trials=80)]
     out += [partial(vip_case, 1024 if on_cpu else 16384), partial(grasp_case, 64 if on_cpu else 4096)]
     return out
 
