@@ -36,6 +36,9 @@
 # against NumPy/SciPy on the host, and the quick maze trial); the reproduction's heavy parts run on
 # the host CPU (they are sequential small-array programs): reproduce=asg-puddle:560,
 # reproduce=asg-arm:560, reproduce=asg-dynamic:560 (resumable: carry runs/reproduce/asg).
+# Scaling past one GPU (issue 23; not yet run): on an nvidia-h100-x2 (or -x4) kind, scaling:590 times
+# each workload (balance-4link rollout of 10^7 episodes, PMP generations, VIP step, CGB grasp trial) on
+# 1 GPU and on all GPUs of the machine in one process; rows carry devices and scaling (target >= 1.8x on 2).
 # One GPU sweep (issue 22): every GPU row of BENCHMARKS.md at one commit in two device calls,
 #   MPJAX_COMMIT=<sha> bash scripts/gpu_bench.sh all 1     (then: ... all 2)
 # Each part stops starting benchmarks at its deadline (MPJAX_DEADLINE_S, default 570 s from the
