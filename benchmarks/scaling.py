@@ -30,9 +30,10 @@ Workloads (the batch axis sharded in brackets):
   there for work that fills a GPU (the 1-trial via-point row shows the latency-bound case).
 * ``vip``: one VIP estimate-and-execute step (:func:`mpjax.search.vip.step` with ``mesh``) on the
   thesis' 2-link balancer (``balance-2link``, velocity templates run by the SMDP executor,
-  d_w = 21, pushes F ~ U[0, 25] N·s): the update over a full synthetic history of N = 1000
-  (:func:`benchmarks.vip.synthetic_history`, VIP-diag; replicated on every device), then B
-  samples of π executed [samples]. B = 1024 on a CPU, 16384 on a GPU.
+  d_w = 21, pushes F ~ U[0, 25] N·s): the update over a full synthetic history of N = max(1000,
+  B) (:func:`benchmarks.vip.synthetic_history`, VIP-diag; replicated on every device; the history
+  must hold the B new triples), then B samples of π executed [samples]. B = 1024 on a CPU, 16384
+  on a GPU (where an update takes ~0.04 s, ``vip``'s GPU rows, and the B episodes dominate).
 * ``grasp``: one grasp-learning trial batch — R learning runs side by side, each CGB ``ask``
   (the merit's gradient ascents from every tried grasp, 6-D pose, capacity 47 = the box's 7
   demonstrations + 40 trials, 27 filled), the attempt, ``tell`` (:mod:`mpjax.grasping.cgb`) [runs],
@@ -153,7 +154,7 @@ def _without_eigenvectors(out):
 
 
 def vip_case(
-    samples: int, mesh: Any, capacity: int = VIP_CAPACITY, problem: str = "balance-2link", projection: str = "I"
+    samples: int, mesh: Any, capacity: int | None = None, problem: str = "balance-2link", projection: str = "I"
 ) -> Case:
     """One :func:`mpjax.search.vip.step` executing ``samples`` samples over ``mesh``: on the 2-link
     balancer (``"balance-2link"``) or, cheap for tests, the cannon (``"cannon"``); ``projection``
@@ -172,6 +173,7 @@ def vip_case(
     else:
         raise ValueError(f"problem={problem!r} is not known; allowed: balance-2link, cannon")
     d_s, d_w = contextual.situation_dim, contextual.param_dim
+    capacity = max(VIP_CAPACITY, samples) if capacity is None else capacity
     config = vip.Config(
         situation_dim=d_s, param_dim=d_w, capacity=capacity, learn_variances=False, projection=projection
     )

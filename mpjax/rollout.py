@@ -88,7 +88,8 @@ numbers do not depend on batching or sharding (its floats agree to rounding: XLA
 vectorise sin/cos differently for another per-device batch size). Batched rollouts vmap the
 step **inside** the loop body (the CPU rule of DESIGN.md: few, large ops per step), and
 shard the episode axis over all local devices (``mesh``; :mod:`mpjax.sharding` pads and places
-it, as a sharding constraint when the rollout is traced inside a learner's ``jit``).
+it; a Mesh given explicitly is a sharding constraint also when the rollout is traced inside a
+learner's ``jit``, where the default ``"auto"`` keeps the caller's placement).
 
 **Host-driven rollouts** (:func:`rollout_host`): a policy that cannot be traced (a
 scikit-learn regressor) is run by a Python loop over t that calls the engine's own jitted,
@@ -696,9 +697,11 @@ def rollout_batch(
         ``(True, False)`` for per-episode parameters and a shared hyperparameter).
       horizon: steps per episode; the task's horizon by default.
       record: ``"full"`` or ``"summary"``.
-      mesh: ``"auto"`` (all local devices along axis ``"episodes"`` when there are several),
-        ``None`` (no sharding) or a 1-D :class:`jax.sharding.Mesh`. B need not divide the
-        device count: the batch is padded and the padding dropped.
+      mesh: ``"auto"`` (all local devices along axis ``"episodes"`` when there are several;
+        traced inside a caller's ``jit``, the caller's placement is kept), ``None`` (no
+        sharding) or a 1-D :class:`jax.sharding.Mesh` (the episode axis constrained onto it,
+        inside a ``jit`` too). B need not divide the device count: the batch is padded and the
+        padding dropped.
       task_axes: domain randomisation — a pytree like ``task`` with 0 at the fields that
         carry a leading (B,) axis (one value per episode) and None elsewhere, as returned
         by :meth:`mpjax.sim.MjxTask.randomized`.
@@ -790,6 +793,11 @@ def _run_batch(run, task, params, keys, params_batched: BatchSpec, flat_axes, me
     """
     keys = jnp.asarray(keys)
     n = keys.shape[0]
+    if isinstance(mesh, str) and mesh == "auto" and sharding.traced(keys):
+        # the default inside a caller's jit: keep the caller's placement. A constraint onto all
+        # devices would fail where an input of the caller is committed to one device (eager GP
+        # factors are), and the caller decides what its program spreads (an explicit Mesh does)
+        mesh = None
     mesh = sharding.resolve_mesh(mesh, EPISODE_AXIS)
     if mesh is None:
         return run(task, params=params, keys=keys)

@@ -17,7 +17,9 @@ all-reduce or all-gather that XLA inserts).
   sharded entry point. ``"auto"`` is all local devices along one axis when there are several
   (None with one: the single-device program, unchanged), ``None`` no sharding, a ``Mesh`` must be
   1-D. With ``jax.distributed`` initialised, pass a mesh over ``jax.devices()`` (all processes'
-  devices) to shard over hosts: ``"auto"`` stays on the local devices.
+  devices) to shard over hosts: ``"auto"`` stays on the local devices. Where ``"auto"`` is a
+  *default* (:func:`mpjax.rollout.rollout_batch`), a call traced inside the caller's ``jit`` keeps
+  the caller's placement (:func:`traced`): the constraint is for a caller who asks for it.
 * :func:`pad_rows`: B rows to B' by repeating the last row. A copy of a real row, not zeros:
   its results are finite and are dropped, where a zero row could make a planner iterate to its
   limit or a rollout non-finite (the padding's cost is that of real rows).
@@ -93,6 +95,11 @@ def resolve_mesh(mesh: Any, axis_name: str = BATCH_AXIS) -> Mesh | None:
     if len(mesh.axis_names) != 1:
         raise ValueError(f"mesh must be 1-D; got axes {mesh.axis_names}")
     return mesh
+
+
+def traced(tree: PyTree) -> bool:
+    """Whether any leaf of ``tree`` is a tracer (the call is being traced, e.g. inside ``jit``)."""
+    return _TRACER is not None and any(isinstance(x, _TRACER) for x in jax.tree.leaves(tree))
 
 
 def padding(n: int, mesh: Mesh | None) -> int:
@@ -239,5 +246,6 @@ __all__ = [
     "place_replicated",
     "place_rows",
     "resolve_mesh",
+    "traced",
     "vmap_sharded",
 ]

@@ -8,8 +8,8 @@ For each workload of :data:`benchmarks.scaling.TINY` (a ``balance-4link`` rollou
 generation, one VIP step's sampling, one CGB grasp-learning trial batch) it runs the
 one-device program and the program sharded over all 4 devices, and prints one JSON line per
 workload: its name, the devices of the sharded result and the agreement
-(:func:`benchmarks.scaling.compare`); the test asserts the tolerances. One interpreter for all
-four pays JAX's start-up once.
+(:func:`benchmarks.scaling.compare`); the test asserts the tolerances. Then one line for
+:func:`auto_mesh_inside_jit`. One interpreter for all pays JAX's start-up once.
 """
 
 from __future__ import annotations
@@ -21,6 +21,28 @@ import jax
 
 from benchmarks import scaling
 from mpjax import sharding
+
+
+def auto_mesh_inside_jit() -> dict:
+    """``rollout_batch``'s default ``mesh="auto"`` traced inside a caller's ``jit`` with an input
+    committed to one device (as eager GP factors are): it must run (a constraint onto all 4
+    devices would be refused) and equal ``mesh=None`` (the same program)."""
+    from mpjax import policies
+    from mpjax import rollout as ro
+    from tasks import registry
+
+    task = registry.make("pendulum-swingup", horizon=20)
+    params = jax.device_put(policies.uniform_params(task), jax.devices()[0])  # committed to device 0
+    keys = ro.episode_keys(jax.random.PRNGKey(0), 6)
+
+    def returns(mesh):
+        run = lambda p, k: ro.rollout_batch(k, task, policies.uniform_random, p, record="summary", mesh=mesh)  # noqa: E731
+        return jax.jit(run)(params, keys).episode_return
+
+    out = returns("auto")
+    return {"workload": "rollout-auto-in-jit", "devices_used": scaling.devices_used(out)} | scaling.compare(
+        returns(None), out
+    )
 
 
 def main() -> int:
@@ -37,6 +59,8 @@ def main() -> int:
         rtol, atol = scaling.TOLERANCE[name]
         record |= scaling.compare(one.view(out_one), one.view(out_many), rtol, atol)
         print(json.dumps(record), flush=True)
+    if not sys.argv[1:]:
+        print(json.dumps(auto_mesh_inside_jit()), flush=True)
     return 0
 
 

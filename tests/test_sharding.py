@@ -124,6 +124,8 @@ def test_four_workloads_on_four_devices():
     )
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
     records = {r["workload"]: r for r in map(json.loads, proc.stdout.strip().splitlines())}
+    auto = records.pop("rollout-auto-in-jit")  # the default mesh inside a caller's jit: unchanged
+    assert auto["devices_used"] == 1 and auto["max_tolerance_ratio"] == 0.0 and auto["int_mismatches"] == 0, auto
     assert set(records) == set(TOLERANCE), records
     for name, r in records.items():
         assert r["devices_used"] == 4, r  # the sharded result lives on all 4 devices
