@@ -39,22 +39,32 @@
 # Scaling past one GPU (issue 23; not yet run): on an nvidia-h100-x2 (or -x4) kind, scaling:590 times
 # each workload (balance-4link rollout of 10^7 episodes, PMP generations, VIP step, CGB grasp trial) on
 # 1 GPU and on all GPUs of the machine in one process; rows carry devices and scaling (target >= 1.8x on 2).
-# One GPU sweep (issue 22): every GPU row of BENCHMARKS.md at one commit in two device calls,
-#   MPJAX_COMMIT=<sha> bash scripts/gpu_bench.sh all 1     (then: ... all 2)
+# One GPU sweep (issue 22): every GPU row of BENCHMARKS.md at one commit, one device call per part,
+#   MPJAX_COMMIT=<sha> bash scripts/gpu_bench.sh all 1     (then: ... all 2, all 3, all 4)
 # Each part stops starting benchmarks at its deadline (MPJAX_DEADLINE_S, default 570 s from the
 # start, so a part fits one 600 s call); a benchmark is given min(its limit, the time left) and is
 # skipped when less than 40 s is left. Every JSON lands in $OUT/ whole (sizes or not). To measure
 # the commit itself whatever the working tree holds, carry `git archive HEAD | gzip` as
 # runs/head.tgz and unpack it into a fresh folder first (README, "Benchmarks": the GPU sweep).
-SWEEP_1=(dmp:70 cgb:70 aico:220 regression:240 rollout:110 lawer:110 cmaes:200 mt-fqi@1000:150)
-SWEEP_2=(pmp-generation:250 mjx-rollout:300 vip:330 synergies:300)
+# Measured on an H200 at b1c187e (2026-12-24, fresh machine): dmp 48 s, rollout 95 s; cgb > 141 s
+# (its two N = 10 cases alone 33 s: GPU compiles take 4-7 s a case), aico > 221 s, regression
+# > 197 s, lawer > 121 s, mt-fqi@1000 > 123 s -- all stopped at these limits, so as the benchmarks
+# stand the sweep needs about 45 min of calls, not two; a fresh machine's start also costs ~5 min
+# of the session's 30 min of device time. The limits below are those measured durations; a
+# benchmark stopped at its limit still writes the rows it finished ("partial": true).
+SWEEP_1=(dmp:70 rollout:110 aico:300 regression:300)
+SWEEP_2=(cgb:200 lawer:180 mt-fqi@1000:180 cmaes:200)
+SWEEP_3=(pmp-generation:250 mjx-rollout:300)
+SWEEP_4=(vip:330 synergies:300)
 set -u
 sweep=0
 if [ "${1:-}" = "all" ]; then
   case "${2:-}" in
     1) set -- "${SWEEP_1[@]}" "${@:3}" ;;
     2) set -- "${SWEEP_2[@]}" "${@:3}" ;;
-    *) echo "usage: gpu_bench.sh all 1|2 (the sweep's two parts)" >&2; exit 2 ;;
+    3) set -- "${SWEEP_3[@]}" "${@:3}" ;;
+    4) set -- "${SWEEP_4[@]}" "${@:3}" ;;
+    *) echo "usage: gpu_bench.sh all 1|2|3|4 (the sweep's parts, one device call each)" >&2; exit 2 ;;
   esac
   sweep=1; : "${MPJAX_DEADLINE_S:=570}"
 fi
@@ -91,6 +101,6 @@ while [ $# -gt 0 ]; do
   fi
   echo "== $head (limit ${limit}s)"
   start=$(date +%s)
-  timeout "$limit" python3 -m mpjax.cli bench "$name" "${extra[@]}" --json "$dest" 2>&1 | tail -30 | cut -c1-400
+  timeout -k 30 "$limit" python3 -m mpjax.cli bench "$name" "${extra[@]}" --json "$dest" 2>&1 | tail -30 | cut -c1-400
   echo "== $head took $(( $(date +%s) - start ))s"
 done

@@ -135,3 +135,21 @@ def test_reproduce_runs_single_threaded_eigen_unless_told(monkeypatch):
     monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=true")
     assert not cli.single_threaded_eigen()  # the user's own setting wins
     assert cli.os.environ["XLA_FLAGS"] == "--xla_cpu_multi_thread_eigen=true"
+
+
+def test_bench_stopped_run_writes_its_finished_rows(monkeypatch, tmp_path):
+    """A benchmark stopped mid-run (here an exception; on a GPU a time limit's SIGTERM) keeps its rows."""
+    from mpjax.host import bench
+
+    def run(quick, sizes):
+        bench.row("first", bench.Timing(0.1, (1.0,) * 5))
+        raise RuntimeError("out of time")
+
+    monkeypatch.setitem(bench.BENCHMARKS._entries, "stops", bench.Benchmark("stops", "a stopped run", run))
+    target = tmp_path / "stops.json"
+    with pytest.raises(RuntimeError, match="out of time"):
+        bench.run_benchmark("stops", partial_path=target)
+    result = json.loads(target.read_text())
+    assert result["partial"] is True and [r["case"] for r in result["rows"]] == ["first"]
+    assert bench._LIVE_ROWS is None  # collection ends with the run
+    assert "**partial**" in bench.write_markdown(tmp_path, tmp_path / "B.md").read_text()
