@@ -32,15 +32,25 @@ Workloads (the batch axis sharded in brackets):
   thesis' 2-link balancer (``balance-2link``, velocity templates run by the SMDP executor,
   d_w = 21, pushes F ~ U[0, 25] N·s): the update over a full synthetic history of N = max(1000,
   B) (:func:`benchmarks.vip.synthetic_history`, VIP-diag; replicated on every device; the history
-  must hold the B new triples), then B samples of π executed [samples]. B = 1024 on a CPU, 16384
-  on a GPU (where an update takes ~0.04 s, ``vip``'s GPU rows, and the B episodes dominate).
+  must hold the B new triples), then B samples of π executed [samples]. B = 16384 on a GPU (where
+  an update takes ~0.04 s, ``vip``'s GPU rows, and the B episodes dominate). On the CPU B = 256
+  with the M-projection (no I-projection descent): with the I-projection the sharded program on
+  4 forced host devices stalled (0 % CPU, XLA:CPU's execution threads blocked) in two of four
+  runs at B = 64, N = 128, and its estimate differed from the one-device one (KL 0.0528 vs
+  0.0557: the replicated update is another compiled program, and 10 × 10 grid line-search steps
+  amplify its rounding), hence different samples and, the balancer's costs being discontinuous
+  in the fall time, costs that differ by up to 10³.
 * ``grasp``: one grasp-learning trial batch — R learning runs side by side, each CGB ``ask``
   (the merit's gradient ascents from every tried grasp, 6-D pose, capacity 47 = the box's 7
   demonstrations + 40 trials, 27 filled), the attempt, ``tell`` (:mod:`mpjax.grasping.cgb`) [runs],
   :func:`mpjax.sharding.vmap_sharded`. The attempt's reward is a smooth surrogate, exp(−½‖(a −
   a*_r)/ℓ‖²) with ℓ = 1 cm / 10° (the reward's own length scale, :mod:`tasks.grasp_task`) about a
   per-run target a*_r: the learner's work, not MJX's (an MJX attempt is a rollout of the one
-  engine, sharded as the ``rollout`` rows are). R = 64 on a CPU, 4096 on a GPU.
+  engine, sharded as the ``rollout`` rows are). R = 16 on a CPU, 4096 on a GPU. The ascents
+  (Newton steps, up to 200 per start) amplify rounding: at these sizes the chosen grasps agree to
+  ~10⁻³ of the box, and where two maxima's merits nearly tie the other one may win (measured, 8
+  runs: 7 within 6·10⁻³, one 0.13 apart); the tolerance of :data:`TOLERANCE` holds for the
+  test's short ascents (20 steps).
 
 **Forced host devices** (``XLA_FLAGS=--xla_force_host_platform_device_count=4`` on the CPU) split
 one CPU into P XLA devices that share its cores: on the 2-core CI machine they cannot show a real
@@ -308,7 +318,10 @@ def cases(quick: bool, sizes: tuple[int, ...] | None, on_cpu: bool) -> list[Call
     out += [partial(pmp_case, "via-point"), partial(pmp_case, "via-point", trials=16 if on_cpu else 1024)]
     if not on_cpu:  # one 4-link generation takes seconds on a 2-core CPU (benchmarks/pmp_generation.py)
         out += [partial(pmp_case, "balance-4link", trials=80)]
-    out += [partial(vip_case, 1024 if on_cpu else 16384), partial(grasp_case, 64 if on_cpu else 4096)]
+    if on_cpu:  # module docstring: the M-projection and fewer grasp runs on the 2-core CPU
+        out += [partial(vip_case, 256, projection="M"), partial(grasp_case, 16)]
+    else:
+        out += [partial(vip_case, 16384), partial(grasp_case, 4096)]
     return out
 
 

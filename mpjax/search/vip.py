@@ -675,19 +675,30 @@ def step(
     of the device count (copies of the last, dropped after) and placed along the mesh, so that
     ``cost_fn``'s rollouts run B / P per device (:mod:`mpjax.sharding`); the update itself, over
     the whole history, runs replicated. ``cost_fn`` must then be row-wise (sample i's cost depends
-    on w[i] and the key only, as a batch of episodes is). The samples are the same; the costs
-    equal the one-device ones to float32 rounding (rtol 10⁻⁵ for rollouts, :mod:`mpjax.sharding`).
+    on w[i] and the key only, as a batch of episodes is). Given the same estimate, samples and
+    costs equal the one-device ones to float32 rounding (rtol 10⁻⁵ with the M-projection,
+    measured on 4 forced host devices). The replicated update is, however, another compiled
+    program, and the I-projection's grid line searches (L × I steps) can amplify its rounding:
+    on the 2-link balancer (N = 128) the estimates differed (KL 0.0528 vs 0.0557), so did the
+    samples (by 0.02) and, the costs being discontinuous in the fall time, the costs.
 
     Returns:
       (history, metrics of :func:`update` plus ``cost_mean``, ``cost_min`` of the batch).
     """
     check_int("batch", batch, 1)
     mesh = sharding.resolve_mesh(mesh)
+    if mesh is not None:
+        # the update is replicated: pinned so, or the partitioner carries the samples' row sharding
+        # back through the history's append into the update's N axis (its n_act while_loop then
+        # hung on 4 forced host devices, balance-2link, I-projection)
+        history = sharding.place_replicated(history, mesh)
     k_situation, k_sample = jax.random.split(key)
     situation = situation_fn(k_situation)
     estimate, metrics = update(history, situation, config, params)
     w = jnp.clip(sample(k_sample, estimate, batch), 0.0, 1.0)
     costs = _sharded_costs(cost_fn, k_situation, w, mesh)
+    if mesh is not None:
+        w, costs = sharding.place_replicated((w, costs), mesh)
     history = contextual.append(history, situation, w, costs)
     finite = jnp.where(jnp.isfinite(costs), costs, jnp.nan)
     return history, {**metrics, "cost_mean": jnp.nanmean(finite), "cost_min": jnp.nanmin(finite)}
