@@ -544,7 +544,7 @@ def _fake_report(name: str):
     return run
 
 
-def _fake_benchmark(name: str, quick: bool = False, sizes=None) -> dict:
+def _fake_benchmark(name: str, quick: bool = False, sizes=None, partial_path=None) -> dict:
     from mpjax.host import bench
 
     bench.BENCHMARKS.get(name)

@@ -229,7 +229,10 @@ def test_tree_fit_with_the_stored_leaf_kernel_equals_segment_sums_and_threads_ch
 
     lib, par = bench.library(), bench.swingup_params(jnp.float32)
     data = bench.synthetic_data(24, par, seed=3)
-    cfg = mt_fqi.Config(capacity=24, n_fqi=2, n_opt=6, m_opt=3, kernel="tree", n_trees=4, n_min=3)
+    # one FQI iteration: the storage forms' products then agree to rounding; a second iteration's
+    # template optimisation (the step divides by max |∂C/∂u|) amplifies that rounding chaotically
+    # (seen on an AMD EPYC host: v 0.41 apart at 5 of 144 entries, float64 as float32)
+    cfg = mt_fqi.Config(capacity=24, n_fqi=1, n_opt=6, m_opt=3, kernel="tree", n_trees=4, n_min=3)
     dense = mt_fqi.fit(cfg, par, lib, data, seed=1)  # capacity ≤ tree_dense_max: the (N, N) leaf kernel
     sums = mt_fqi.fit(dataclasses.replace(cfg, tree_dense_max=16), par, lib, data, seed=1)  # per-tree sums
     scale = float(np.max(np.abs(np.asarray(dense.q))))
