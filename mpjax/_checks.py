@@ -12,6 +12,7 @@ Checks of array values run only where the value is concrete: a traced value (ins
 from __future__ import annotations
 
 import math
+import warnings
 from typing import Any
 
 import jax
@@ -48,6 +49,58 @@ def check_float(name: str, value: Any, low: float, high: float = math.inf, *, lo
     if not ok:
         bracket = "(" if low_open else "["
         raise ValueError(f"{name}={value!r} must be a finite number in {bracket}{low}, {high}]")
+
+
+def real_array(name: str, value: Any) -> jax.Array:
+    """``value`` as a JAX array of real numbers (bool, integer or float), or ``ValueError`` (a
+    string, None, a ragged list or a complex array is no such array)."""
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)  # NumPy on a list of strings
+            array = jax.numpy.asarray(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}={value!r:.80} must be an array of real numbers") from None
+    if array.dtype.kind not in "biuf":
+        raise ValueError(f"{name} has dtype {array.dtype}; allowed: real numbers (bool, integer, float)")
+    return array
+
+
+def host_real_array(name: str, value: Any) -> np.ndarray:
+    """``value`` as a float64 NumPy array (a setting read on the host, never traced), or
+    ``ValueError`` naming ``name`` for what is no array of real numbers."""
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)
+            array = np.asarray(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}={value!r:.80} must be an array of real numbers") from None
+    if array.dtype.kind not in "biuf":
+        raise ValueError(f"{name}={value!r:.80} has dtype {array.dtype}; allowed: real numbers")
+    return array.astype(np.float64)
+
+
+def real_scalar_or_array(name: str, value: Any, dtype: Any) -> jax.Array:
+    """``value`` cast to ``dtype`` (a float dtype), or ``ValueError`` naming ``name`` for what is no
+    array of real numbers or overflows the dtype (1e39 to float32)."""
+    array = real_array(name, value)
+    if not isinstance(value, jax.core.Tracer):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            host = np.asarray(value, dtype=np.float64)
+            cast = host.astype(jax.numpy.dtype(dtype))
+        if np.any(np.isfinite(host) & ~np.isfinite(cast)):
+            raise ValueError(f"{name}={value!r:.80} overflows {jax.numpy.dtype(dtype).name}")
+    return array.astype(dtype)
+
+
+def check_finite(name: str, value: Any) -> None:
+    """``ValueError`` for a concrete value with a NaN or ±inf entry."""
+    v = concrete(value)
+    if v is not None and not np.all(np.isfinite(v)):
+        bad = np.flatnonzero(~np.isfinite(v.ravel()))
+        raise ValueError(
+            f"{name} has {bad.size} non-finite entries (first at flat index {int(bad[0])}); must be finite"
+        )
 
 
 def concrete(value: Any) -> np.ndarray | None:

@@ -773,6 +773,13 @@ def check_batch(params: PyTree, keys: jax.Array, params_batched: bool | PyTree) 
     otherwise); returns B."""
     if getattr(keys, "ndim", 0) < 1:
         raise ValueError(f"keys must have a leading episode axis (B,); got shape {jnp.shape(keys)}")
+    typed = jax.dtypes.issubdtype(keys.dtype, jax.dtypes.prng_key)
+    raw_size = jax.random.key_data(jax.random.key(0)).shape[-1]  # the default key impl's uint32 words
+    if not typed and (keys.dtype != jnp.uint32 or keys.ndim != 2 or keys.shape[1] != raw_size):
+        raise ValueError(
+            f"keys has dtype {keys.dtype} and shape {tuple(keys.shape)}; allowed: (B,) typed PRNG keys or "
+            f"raw uint32 keys of shape (B, {raw_size}) (see episode_keys)"
+        )
     n = keys.shape[0]
     parts, flags, _ = _split_params(params, _batch_spec(params_batched))
     if any(flags):

@@ -96,6 +96,7 @@ import numpy.typing as npt
 from jax.typing import DTypeLike
 
 from mpjax import sharding
+from mpjax._checks import check_finite, check_float, host_real_array, real_array, real_scalar_or_array
 from mpjax._struct import config_dataclass, pytree_dataclass
 from mpjax.planning._sqrt_riccati import backward_sqrt
 from mpjax.types import Key
@@ -211,17 +212,18 @@ def default_params(
     dtype: float dtype of every field; default: JAX's default float, float64 under
     ``jax_enable_x64`` (resolved at call time).
     """
-    if not 0.0 < float(damping) <= 1.0:
-        raise ValueError(f"damping={damping!r} must be in (0, 1]")
-    if float(tolerance) < 0:
-        raise ValueError(f"tolerance={tolerance!r} must be ≥ 0")
-    q = np.broadcast_to(np.asarray(planning_noise, float), (n_state,))
-    if np.any(q < 0):
-        raise ValueError(f"planning_noise={planning_noise!r} must be ≥ 0")
+    check_float("damping", damping, 0.0, 1.0)
+    check_float("tolerance", tolerance, 0.0, low_open=False)
+    q = host_real_array("planning_noise", planning_noise)
+    if q.shape not in ((), (n_state,)):
+        raise ValueError(f"planning_noise has shape {q.shape}; allowed: () or ({n_state},)")
+    q = np.broadcast_to(q, (n_state,))
+    if not np.all(np.isfinite(q) & (q >= 0)):
+        raise ValueError(f"planning_noise={planning_noise!r} must be finite and ≥ 0")
     dtype = jnp.result_type(float) if dtype is None else dtype
     return Params(
-        damping=jnp.asarray(damping, dtype),
-        tolerance=jnp.asarray(tolerance, dtype),
+        damping=real_scalar_or_array("damping", damping, dtype),
+        tolerance=real_scalar_or_array("tolerance", tolerance, dtype),
         planning_noise=jnp.asarray(q, dtype),
         initial_precision=jnp.asarray(1e10, dtype),
     )
@@ -265,9 +267,14 @@ def make_limits(
     """
 
     def vec(name, v, n, fill):
-        a = np.full((n,), fill, float) if v is None else np.broadcast_to(np.asarray(v, float), (n,)).copy()
-        if a.shape != (n,):
-            raise ValueError(f"{name} has shape {np.shape(v)}; expected ({n},)")
+        if v is None:
+            return np.full((n,), fill, float)
+        a = host_real_array(name, v)
+        if a.shape not in ((), (n,)):
+            raise ValueError(f"{name} has shape {a.shape}; expected () or ({n},)")
+        a = np.broadcast_to(a, (n,)).copy()
+        if np.any(np.isnan(a) | (a == -fill)):  # NaN, or a lower bound of +inf / an upper one of −inf
+            raise ValueError(f"{name}={a.tolist()} must be numbers, ±inf only for no bound ({fill} here)")
         return a
 
     ul, uh = vec("u_low", u_low, n_control, -np.inf), vec("u_high", u_high, n_control, np.inf)
@@ -277,11 +284,17 @@ def make_limits(
     if np.any(xl > xh):
         raise ValueError(f"x_low={xl.tolist()} must be ≤ x_high={xh.tolist()}")
     for name, w in (("u_weight", u_weight), ("x_weight", x_weight)):
-        if not float(w) >= 0:
-            raise ValueError(f"{name}={w!r} must be ≥ 0")
+        check_float(name, w, 0.0, low_open=False)
     dtype = jnp.result_type(float) if dtype is None else dtype
-    c = lambda v: jnp.asarray(v, dtype)  # noqa: E731
-    return Limits(c(ul), c(uh), c(u_weight), c(xl), c(xh), c(x_weight))
+    c = lambda name, v: real_scalar_or_array(name, v, dtype)  # noqa: E731  (1e39 overflows float32)
+    return Limits(
+        c("u_low", ul),
+        c("u_high", uh),
+        c("u_weight", u_weight),
+        c("x_low", xl),
+        c("x_high", xh),
+        c("x_weight", x_weight),
+    )
 
 
 @pytree_dataclass
@@ -662,7 +675,10 @@ def _check(x0, states, controls):
     if controls.ndim != 2 or controls.shape[0] < 1:
         raise ValueError(f"controls has shape {controls.shape}; expected (T, m) with T ≥ 1")
     if states.shape != (controls.shape[0] + 1, n):
-        raise ValueError(f"states has shape {states.shape}; expected (T + 1, n) = {(controls.shape[0] + 1, n)}")
+        raise ValueError(
+            f"states has shape {states.shape}; expected (T + 1, n) = {(controls.shape[0] + 1, n)} "
+            f"(T from controls {controls.shape}, n from x0 {x0.shape})"
+        )
 
 
 def solve(
@@ -697,8 +713,13 @@ def solve(
       :class:`Plan`. Jittable (``config``, ``dynamics`` and ``cost`` static) and vmappable over
       any array argument (cost parameters closed over in ``cost`` vmap with it).
     """
-    x0, states, controls = jnp.asarray(x0), jnp.asarray(states), jnp.asarray(controls)
+    x0, states, controls = real_array("x0", x0), real_array("states", states), real_array("controls", controls)
     _check(x0, states, controls)
+    if not jnp.issubdtype(x0.dtype, jnp.floating):  # integer or bool inputs plan in the default float
+        x0 = x0.astype(jnp.result_type(float))
+    states, controls = states.astype(x0.dtype), controls.astype(x0.dtype)
+    for name, value in (("x0", x0), ("states", states), ("controls", controls)):
+        check_finite(name, value)  # concrete values only: a NaN start plans NaN
     if params.planning_noise.shape != x0.shape:
         raise ValueError(f"params.planning_noise has shape {params.planning_noise.shape}; expected {x0.shape}")
     n_steps, (n, m) = controls.shape[0], (x0.shape[0], controls.shape[1])

@@ -114,7 +114,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.typing import ArrayLike, DTypeLike
 
-from mpjax._checks import check_choice, check_int
+from mpjax._checks import check_choice, check_finite, check_int, real_array, real_scalar_or_array
 from mpjax._struct import config_dataclass, field_names, pytree_dataclass
 from mpjax.params import Layout, layout, ravel
 
@@ -325,17 +325,20 @@ def make_params(
       ValueError: mismatched shapes or a non-positive ``tau`` (when concrete).
     """
     d = config.n_dims
-    weights = jnp.asarray(weights)
+    weights = real_array("weights", weights)
+    check_finite("weights", weights)
     dtype = weights.dtype if jnp.issubdtype(weights.dtype, jnp.floating) else jnp.result_type(float)
 
     def vec(name: str, value: ArrayLike | None, default: float) -> jax.Array:
-        value = jnp.asarray(default if value is None else value, dtype)
+        value = real_scalar_or_array(name, default if value is None else value, dtype)
+        check_finite(name, value)
         if value.ndim == 0:
             value = jnp.full((d,), value, dtype)
         if value.shape != (d,):
             raise ValueError(f"{name} has shape {value.shape}; expected ({d},) for n_dims={d}")
         return value
 
+    tau = real_scalar_or_array("tau", tau, dtype)
     params = Params(
         weights=weights.astype(dtype),
         y0=vec("y0", y0, 0.0),

@@ -115,7 +115,17 @@ from jax.experimental.layout import Layout, with_layout_constraint
 from jax.scipy.linalg import solve_triangular
 from jax.typing import ArrayLike, DTypeLike
 
-from mpjax._checks import check_choice, check_float, check_int, check_nonnegative, check_positive, concrete
+from mpjax._checks import (
+    check_choice,
+    check_finite,
+    check_float,
+    check_int,
+    check_nonnegative,
+    check_positive,
+    concrete,
+    real_array,
+    real_scalar_or_array,
+)
 from mpjax._struct import config_dataclass, pytree_dataclass
 from mpjax.regression import kernels
 
@@ -342,7 +352,7 @@ def _check_query(state: State, xq: ArrayLike, ndim: int, name: str) -> jax.Array
 def _check_count(count: ArrayLike, capacity: int, name: str, limit: int | None = None) -> None:
     value = concrete(count)
     limit = capacity if limit is None else limit
-    if value is not None and not (value.shape == () and 0 <= int(value) <= limit):
+    if value is not None and not (value.shape == () and np.isfinite(value) and 0 <= int(value) <= limit):
         raise ValueError(f"{name}={value!r} must be a scalar integer in [0, {limit}] (capacity N_max={capacity})")
 
 
@@ -372,14 +382,14 @@ def make_params(
       The parameters; ``lengthscale`` has shape (d,), the others ().
     """
     dtype = dtype or jnp.asarray(0.0).dtype
-    ls = np.asarray(lengthscale, dtype=np.float64)
+    ls = real_scalar_or_array("lengthscale", lengthscale, dtype)
     if ls.ndim > 1 or (ls.ndim == 1 and ls.shape != (n_dims,)):
         raise ValueError(f"lengthscale has shape {ls.shape}; allowed: () or ({n_dims},)")
     params = Params(
-        signal_var=jnp.asarray(signal_var, dtype),
-        lengthscale=jnp.broadcast_to(jnp.asarray(ls, dtype), (n_dims,)),
-        noise_var=jnp.asarray(noise_var, dtype),
-        mean=jnp.asarray(mean, dtype),
+        signal_var=real_scalar_or_array("signal_var", signal_var, dtype),
+        lengthscale=jnp.broadcast_to(ls, (n_dims,)),
+        noise_var=real_scalar_or_array("noise_var", noise_var, dtype),
+        mean=real_scalar_or_array("mean", mean, dtype),
     )
     _check_params(params, n_dims)
     return params
@@ -551,7 +561,7 @@ def condition(config: Config, params: Params, x: ArrayLike, y: ArrayLike, count:
     Returns:
       The state with the data in slots 0 … count−1.
     """
-    x, y = jnp.asarray(x), jnp.asarray(y)
+    x, y = real_array("x", x), real_array("y", y)
     cap, d = config.capacity, config.n_dims
     if x.ndim != 2 or x.shape[1] != d:
         raise ValueError(f"x has shape {x.shape}; allowed: (n, {d}) with n ≤ capacity {cap}")
@@ -564,6 +574,10 @@ def condition(config: Config, params: Params, x: ArrayLike, y: ArrayLike, count:
     if count is None:
         count = n
     _check_count(count, cap, "count", limit=n)
+    used = concrete(count)
+    if used is not None:  # the data in use (rows past count may be anything)
+        check_finite("x", x[: int(used)])
+        check_finite("y", y[: int(used)])
     count = jnp.asarray(count, jnp.int32)
     dtype = jnp.result_type(params.signal_var)
     mask = jnp.arange(cap) < count

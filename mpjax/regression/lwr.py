@@ -86,7 +86,7 @@ import numpy as np
 from jax import lax
 from jax.typing import ArrayLike, DTypeLike
 
-from mpjax._checks import check_choice, check_float, check_int, check_nonnegative, concrete
+from mpjax._checks import check_choice, check_float, check_int, check_nonnegative, concrete, real_array
 from mpjax._linalg import BATCHED_UNROLL_MAX, map_chunks, spd_solve_batched
 from mpjax._struct import config_dataclass, pytree_dataclass
 
@@ -232,6 +232,10 @@ def _check_data(
     config: Config, params: Params, x: ArrayLike, y: ArrayLike, queries: ArrayLike, weights: ArrayLike | None
 ) -> None:
     check_params(config, params)
+    for name, value in (("x", x), ("y", y), ("queries", queries)):
+        real_array(name, value)
+    if weights is not None:
+        real_array("weights", weights)
     d = config.n_inputs
     xs, ys, qs = np.shape(x), np.shape(y), np.shape(queries)
     if len(xs) != 2 or xs[1] != d:

@@ -43,8 +43,10 @@ class GaussianState:
 
 
 def isotropic_gaussian(mean: jax.Array, sigma0: ArrayLike) -> GaussianState:
-    """The start distribution N(mean, σ₀² I) at generation 0."""
+    """The start distribution N(mean, σ₀² I) at generation 0 (σ₀ a scalar)."""
     sigma0 = jnp.asarray(sigma0, mean.dtype)
+    if sigma0.shape != ():
+        raise ValueError(f"params.sigma0 has shape {sigma0.shape}; expected () (one σ₀ for every coordinate)")
     eye = jnp.eye(mean.shape[0], dtype=mean.dtype)
     return GaussianState(mean=mean, cov=sigma0**2 * eye, chol=sigma0 * eye, generation=jnp.zeros((), jnp.int32))
 
@@ -92,10 +94,11 @@ check_interval = _checks.check_interval
 
 
 def check_mean(mean: ArrayLike, n: int) -> jax.Array:
-    """The initial mean as a float array of shape (n,), or ``ValueError``."""
-    mean = jnp.asarray(mean)
+    """The initial mean as a float array of shape (n,), finite where concrete, or ``ValueError``."""
+    mean = _checks.real_array("mean", mean)
     if tuple(mean.shape) != (n,):
         raise ValueError(f"mean has shape {tuple(mean.shape)}; expected (n={n},)")
+    _checks.check_finite("mean", mean)  # a NaN mean would sample NaN forever
     if not jnp.issubdtype(mean.dtype, jnp.floating):
         mean = mean.astype(jnp.result_type(float))
     return mean

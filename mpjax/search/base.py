@@ -52,6 +52,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import warnings
 from collections.abc import Callable
 from typing import Any
 
@@ -61,6 +62,7 @@ import numpy as np
 import numpy.typing as npt
 from jax.typing import ArrayLike
 
+from mpjax import _checks
 from mpjax._registry import Registry
 from mpjax._struct import field_names, pytree_dataclass, static_field
 from mpjax.search import _common
@@ -201,7 +203,17 @@ def params_with(params: PyTree, **values: Any) -> PyTree:
     unknown = [k for k in values if k not in names]
     if unknown:
         raise ValueError(f"{type(params).__name__} has no field(s) {unknown}; fields: {', '.join(names)}")
-    cast = {k: jnp.asarray(v, dtype=jnp.asarray(getattr(params, k)).dtype) for k, v in values.items()}
+    cast = {}
+    for k, v in values.items():
+        dtype = jnp.asarray(getattr(params, k)).dtype
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("error", RuntimeWarning)  # an overflow in the cast: 1e39 to float32
+                cast[k] = jnp.asarray(v, dtype=dtype)
+        except (TypeError, ValueError, RuntimeWarning):
+            raise ValueError(
+                f"{type(params).__name__}.{k}={v!r:.80} must be a number or an array of numbers within {dtype}'s range"
+            ) from None
     return dataclasses.replace(params, **cast) if cast else params
 
 
@@ -249,9 +261,12 @@ class Method:
         """The initial State at ``mean`` (n,) (its float dtype is the state's).
 
         Raises:
-          ValueError: ``mean`` not of shape (n,), or the method's own checks of ``params``.
+          ValueError: ``mean`` not a finite (n,) array, a Params field of another shape than
+            (), its default's or (n,), or the method's own checks of ``params``.
         """
-        return self.start(key, _common.check_mean(mean, config.n), config, params)
+        mean = _common.check_mean(mean, config.n)
+        _check_param_shapes(self, config, params)
+        return self.start(key, mean, config, params)
 
     def tell(
         self, state: PyTree, samples: jax.Array, evaluation: Any, config: Any, params: PyTree
@@ -265,12 +280,18 @@ class Method:
           (state with ``generation`` advanced, metrics of the method plus ``nonfinite``).
 
         Raises:
-          ValueError: samples not (λ, n), fitness not (λ,), or a record of other sizes.
+          ValueError: samples not a real (λ, n) array or (when concrete) with a non-finite entry,
+            fitness not a real (λ,) array (non-finite costs are fine), or a record of other sizes.
         """
+        samples = _checks.real_array("samples", samples)
         check_samples(samples, config.popsize, config.n)
+        # a concrete non-finite sample is refused here; under jit a method must mask it (CMA-ES
+        # rejects the update), as a NaN/inf cost ranks worst
+        _checks.check_finite("samples", samples)
         dtype = state.mean.dtype
         p = _common.float_params(params, dtype)
         if self.prepare is None:  # a fitness method (__post_init__ pairs prepare with rollout methods)
+            evaluation = _checks.real_array("fitness", evaluation)
             check_fitness(evaluation, config.popsize)
             raw = evaluation.astype(dtype)
             clean, nonfinite = sanitize(raw)
@@ -283,6 +304,18 @@ class Method:
 
 
 METHODS: Registry[Method] = Registry("search method")
+
+
+def _check_param_shapes(method: Method, config: Any, params: PyTree) -> None:
+    """``ValueError`` for a Params field whose shape is none of (), its default's and (n,) (a
+    per-coordinate value): such a value would fail, or broadcast wrongly, deep in the maths."""
+    reference = method.default_params(config)
+    for name in field_names(params):
+        shape, default = jnp.shape(getattr(params, name)), jnp.shape(getattr(reference, name))
+        if shape not in ((), default, (config.n,)):
+            raise ValueError(
+                f"{method.name} params.{name} has shape {shape}; allowed: (), {default} or (n={config.n},)"
+            )
 
 
 def register(method: Method) -> Method:

@@ -116,6 +116,9 @@ def start(key: Key, mean: jax.Array, config: Config, params: Params) -> State:
       ValueError: ``mean`` not (n,), or a concrete δ or α that is not positive.
     """
     del key
+    for name in ("delta", "learning_rate"):
+        if jnp.shape(getattr(params, name)) != ():
+            raise ValueError(f"params.{name} has shape {jnp.shape(getattr(params, name))}; expected () (a scalar)")
     _common.check_positive("params.delta", params.delta)
     _common.check_positive("params.learning_rate", params.learning_rate)
     return State(
@@ -144,14 +147,17 @@ def gradient(samples: jax.Array, fitness: jax.Array) -> jax.Array:
     non-finite, J(w) is estimated as the intercept of the regression on the perturbations.
     Returns (n,).
     """
-    dw = samples[1:] - samples[:1]
-    finite = jnp.isfinite(fitness)
-    keep = finite[1:].astype(samples.dtype)[:, None]
+    # a row with a non-finite sample is left out like one with a non-finite cost; masked by a
+    # select, not a product (inf · 0 = NaN, and LAPACK's least squares never returns on NaN input)
+    row_finite = jnp.all(jnp.isfinite(samples), axis=1)
+    finite = jnp.isfinite(fitness) & row_finite
+    keep = (finite[1:] & row_finite[0])[:, None]
+    dw = jnp.where(keep, samples[1:] - samples[:1], 0.0)
     cost = jnp.where(finite, fitness, 0.0)
-    dj = cost[1:] - cost[0]
-    g_centre = jnp.linalg.lstsq(keep * dw, keep[:, 0] * dj)[0]  # (ΔWᵀΔW)⁻¹ΔWᵀΔJ (Sec. 9.3.1.1)
-    design = keep * jnp.concatenate([dw, jnp.ones((dw.shape[0], 1), dw.dtype)], axis=1)
-    g_intercept = jnp.linalg.lstsq(design, keep[:, 0] * cost[1:])[0][:-1]
+    dj = jnp.where(keep[:, 0], cost[1:] - cost[0], 0.0)
+    g_centre = jnp.linalg.lstsq(dw, dj)[0]  # (ΔWᵀΔW)⁻¹ΔWᵀΔJ (Sec. 9.3.1.1)
+    design = jnp.where(keep, jnp.concatenate([dw, jnp.ones((dw.shape[0], 1), dw.dtype)], axis=1), 0.0)
+    g_intercept = jnp.linalg.lstsq(design, jnp.where(keep[:, 0], cost[1:], 0.0))[0][:-1]
     return jnp.where(finite[0], g_centre, g_intercept)
 
 
