@@ -324,10 +324,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
                 folder = _output_folder("--json", args.json)
             else:
                 target = _output_file("--json", args.json)
-        if folder is not None:  # a run stopped at a time limit still writes its finished rows there
+        partial: Any = target  # a run stopped at a time limit still writes its finished rows there
+        if folder is not None:
             partial = lambda r: folder / f"{r['benchmark']}-{bench.device_slug(r['device'])}.json"  # noqa: E731
-        else:
-            partial = target
         result = bench.run_benchmark(args.name, quick=args.quick, sizes=sizes, partial_path=partial)
         if folder is not None:
             target = folder / f"{result['benchmark']}-{bench.device_slug(result['device'])}.json"
