@@ -2,7 +2,7 @@
 
     python scripts/fuzz.py                 # ~500 cases per target (a few minutes on a laptop CPU)
     python scripts/fuzz.py --examples 2000 # more
-    python scripts/fuzz.py --quick         # a smoke run (tests)
+    python scripts/fuzz.py --quick         # a smoke run (tests/reliability/test_fuzz_script.py)
     python scripts/fuzz.py --only cli.rollout,api.gp --out /tmp/fuzz.json
 
 The strategies and checks are those of ``tests/reliability/`` (``cli_cases.py``: every subcommand
@@ -18,12 +18,12 @@ generated cases, not of shrunk examples.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import tempfile
 import time
 import traceback
+import warnings
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -55,7 +55,9 @@ def run_target(name: str, strategy, check, examples: int, seed: int) -> dict:
         nonlocal tried, failed
         tried += 1
         try:
-            check(case)
+            with warnings.catch_warnings():
+                warnings.simplefilter("error")  # as in the test suite: a silent overflow in a cast fails
+                check(case)
         except Exception as err:  # a broken contract: counted, and the search goes on
             failed += 1
             if len(first) < FAILURES_KEPT:
@@ -68,12 +70,12 @@ def run_target(name: str, strategy, check, examples: int, seed: int) -> dict:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--examples", type=int, default=500, help="cases per target")
-    parser.add_argument("--quick", action="store_true", help="10 cases per target (a smoke run)")
+    parser.add_argument("--quick", action="store_true", help="5 cases per target, rollouts on two tasks (a smoke run)")
     parser.add_argument("--only", default=None, help="comma-separated target names (default: all)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=str(ROOT / "results" / "reliability" / "fuzz.json"))
     args = parser.parse_args(argv)
-    examples = 10 if args.quick else args.examples
+    examples = 5 if args.quick else args.examples
     if examples < 1:
         parser.error(f"--examples={examples} must be ≥ 1")
 
@@ -82,7 +84,8 @@ def main(argv: list[str] | None = None) -> int:
     results: dict[str, dict] = {}
     t0 = time.perf_counter()
     with cli_cases.stubbed_work() as names, tempfile.TemporaryDirectory(prefix="mpjax-fuzz-") as tmp:
-        cli_targets = cli_cases.targets(names, rollout_tasks=cli_cases.full_rollout_tasks(names))
+        rollout_tasks = cli_cases.ROLLOUT_TASKS if args.quick else cli_cases.full_rollout_tasks(names)
+        cli_targets = cli_cases.targets(names, rollout_tasks=rollout_tasks)
         counter = iter(range(10**9))
 
         def cli_check(case):
@@ -101,7 +104,10 @@ def main(argv: list[str] | None = None) -> int:
             except Exception:  # the strategy itself broke: report it, run the others
                 results[name] = {"tried": 0, "failed": 1, "failures": [{"error": traceback.format_exc()[-600:]}]}
             r = results[name]
-            print(f"{name:24s} tried {r['tried']:6d}  failed {r['failed']:4d}  {r.get('wall_s', 0):7.1f} s", file=sys.stderr)
+            print(
+                f"{name:24s} tried {r['tried']:6d}  failed {r['failed']:4d}  {r.get('wall_s', 0):7.1f} s",
+                file=sys.stderr,
+            )
     totals = {"tried": sum(r["tried"] for r in results.values()), "failed": sum(r["failed"] for r in results.values())}
     report = {
         "what": "fuzzing the public surface (issue 26, item 1): cases tried and failed per target",
