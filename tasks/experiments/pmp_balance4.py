@@ -25,6 +25,17 @@ Claims (thesis §8.8; spec part 3 §4 items 7–9):
 * Budget per trial: 3000 episodes (full), 30 (``--quick``, with 2 trials); the thesis' axis is
   not recoverable (spec §5 item 20). "Episodes to a good cost": first episode count at which
   the trials' mean best-so-far cost is ≤ 1.1 × DMP-CMA's final mean cost.
+* Best policies (Figs. 8.7/8.8: "100 noisy roll-outs each"): each trial's best search point is
+  re-evaluated on ``REEVAL_ROLLOUTS`` = 100 noisy rollouts (``reevaluated``), and the "best"
+  claims use the best trial's re-evaluated mean. The learning curves' best-so-far values are
+  minima over single noisy episodes and so biased low (a θ that falls in 15 % of its rollouts can
+  show a balancing episode). The re-evaluation also splits eq. 8.6 into its terms: the fall and
+  terminal-state term and the control term Σ uᵀH_E u, and gives the cost with the control term
+  summed on a 1 ms grid (``cost_1ms``, the same torques: 10 × the control term at dt = 10 ms). The
+  thesis does not give its time step; its best PMP cost, 307, is about what a balancing policy
+  of ours costs with the sum on a 1 ms grid (one found in a 2-trial quick run, re-evaluated:
+  no falls in 100 rollouts, 36.3 = 29.6 control + 6.7 terminal at 10 ms, 303 at 1 ms). The full
+  study decides whether the thesis' cost scale is its time step.
 * Model learning: LWR on inputs [x, u] (12-D) predicting ẋ ≈ (x_{t+1} − x_t)/dt from the
   executed rollouts (commanded, clipped torques; steps before a fall), FIFO of 10⁵ samples
   (``--quick``: 5000), bandwidths 0.1 rad, 0.5 rad/s and 20 N·m per input (metric D = 1/h²),
@@ -58,6 +69,8 @@ ARM = 3  # chain order: ankle, knee, hip, shoulder
 LIMIT_MARGIN = 0.05
 AICO_CONFIG = aico.Config(max_iterations=50)
 LWR_BANDWIDTH = (0.1, 0.5, 20.0)  # per angle, velocity, torque input
+REEVAL_ROLLOUTS = 100  # Figs. 8.7/8.8: the best policies' costs over 100 noisy rollouts
+FINE_DT = 1e-3  # the grid on which ``cost_1ms`` sums the control term (module docstring)
 FALL_COST = 2e3 * 0.5**2  # a fall 0.5 s before the end already costs 500; a fall near t = 0 ≈ 5·10⁴
 
 # The claims, read from the results of :func:`run`: ``fig8_9`` as reported (per learner
@@ -80,17 +93,17 @@ CLAIMS = table(
     ),
     ClaimSpec(
         "fig8.9-pmp-best",
-        "best PMP policy (cost)",
+        "best PMP policy (cost over 100 noisy rollouts)",
         PAPER["best_pmp"],
         Within(rel=0.5),
-        ours=("fig8_9", "PMP-CMA", "best"),
+        ours=("reevaluated", "PMP-CMA", "best"),
     ),
     ClaimSpec(
         "fig8.9-dmp-best",
-        "best DMP policy (cost)",
+        "best DMP policy (cost over 100 noisy rollouts)",
         PAPER["best_dmp"],
         Within(rel=0.5),
-        ours=("fig8_9", "DMP-CMA", "best"),
+        ours=("reevaluated", "DMP-CMA", "best"),
     ),
     ClaimSpec(
         "fig8.9-order",
@@ -291,6 +304,7 @@ def run(args: ExperimentArgs) -> Report:
     curves = _learning_curves(task, trials, budget, args.seed, quick)
     finals = {k: c["best"][-1] for k, c in curves.items()}  # (trials,) final best-so-far costs
     data = {"fig8_9": _fig89_data(curves, finals)}
+    data["reevaluated"] = _reevaluate(task, curves, jax.random.PRNGKey(args.seed + 1))
     valid_pmp, valid_dmp = _generalisation(task, free, curves, finals, jax.random.PRNGKey(args.seed))
     data["fig8_10"] = {"targets": list(ARM_TARGETS), "pmp_valid": valid_pmp.tolist(), "dmp_valid": valid_dmp.tolist()}
     results = data | {"valid": {"PMP": int(valid_pmp.sum()), "DMP": int(valid_dmp.sum())}}
@@ -344,6 +358,41 @@ def _fig89_data(curves: dict, finals: dict) -> dict:
     return out | {"threshold": threshold, "episodes_pmp": e_pmp, "episodes_dmp": e_dmp, "speedup": speedup}
 
 
+def _cost_terms(task, traj) -> dict:
+    """Per θ (leading axis) the means over its rollouts of eq. 8.6's terms, the fall rate and the
+    cost with the control term summed on the ``FINE_DT`` grid."""
+    control = -np.asarray(traj.rewards, np.float64).sum(-1).mean(-1)  # Σ_t uᵀH_E u (per-step rewards)
+    terminal = -np.asarray(traj.terminal_reward, np.float64).mean(-1)  # fall + terminal-state terms
+    fall_rate = np.asarray(traj.terminated).mean(-1)
+    return {
+        "cost": (control + terminal).tolist(),
+        "control": control.tolist(),
+        "terminal": terminal.tolist(),
+        "fall_rate": fall_rate.tolist(),
+        "cost_1ms": (terminal + control * float(task.config.dt) / FINE_DT).tolist(),
+    }
+
+
+def _reevaluate(task, curves: dict, key) -> dict:
+    """Each trial's best point of PMP-CMA and DMP-CMA on ``REEVAL_ROLLOUTS`` noisy rollouts."""
+    cfg, bounds, dynamics, problem, ap = setup(task)
+    ev = pmp.make_evaluate(task, cfg, bounds, AICO_CONFIG, ap, dynamics, REEVAL_ROLLOUTS, record="full")
+    k_pmp, k_dmp = jax.random.split(key)
+    _, _, traj = ev(k_pmp, jnp.asarray(curves["PMP-CMA"]["best_x"], jnp.float32), problem)
+    out = {"PMP-CMA": _cost_terms(task, traj)}
+    dcfg, dparams = dmp_presets.balance_4link_setup(task)
+    dmp_x = np.asarray(curves["DMP-CMA"]["best_x"])
+    trajs = [
+        db.rollouts(k_dmp, task, dcfg, dparams, db.from_normalized(dcfg, jnp.asarray(x)), REEVAL_ROLLOUTS)
+        for x in dmp_x
+    ]
+    out["DMP-CMA"] = _cost_terms(task, jax.tree.map(lambda *a: np.stack(a), *trajs))
+    for r in out.values():
+        r["best"] = float(np.min(r["cost"]))
+        r["mean"] = float(np.mean(r["cost"]))
+    return out
+
+
 def _generalisation(task, free, curves: dict, finals: dict, key) -> tuple[np.ndarray, np.ndarray]:
     """Fig. 8.10: (10,) whether the best PMP and the best DMP keep balance for each arm target
     (noise-free execution; only the final arm angle, resp. the DMP's attractor, changes)."""
@@ -384,6 +433,20 @@ def _summary(data: dict, trials: int, budget: int, quick: bool) -> str:
                 f"| {k} | {r['final_mean']:.0f} ± {r['final_std']:.0f} | {r['best']:.0f} | "
                 f"{r['episodes']:.0f} | {r['wall_s']:.1f} |"
             )
+    lines += [
+        "",
+        f"Each trial's best point re-evaluated on {REEVAL_ROLLOUTS} noisy rollouts (eq. 8.6 split into its "
+        "terms; `cost at 1 ms`: the control term summed on a 1 ms grid, the same torques):",
+        "",
+        "| learner | cost (mean, best) | fall rate | control term | fall + terminal | cost at 1 ms (best) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for k, r in data["reevaluated"].items():
+        i = int(np.argmin(r["cost"]))
+        lines.append(
+            f"| {k} | {r['mean']:.0f}, {r['best']:.0f} | {np.mean(r['fall_rate']):.2f} | "
+            f"{np.mean(r['control']):.1f} | {np.mean(r['terminal']):.1f} | {r['cost_1ms'][i]:.0f} |"
+        )
     f10 = data["fig8_10"]
     lines += [
         "",
