@@ -724,6 +724,8 @@ def solve(
         raise ValueError(f"params.planning_noise has shape {params.planning_noise.shape}; expected {x0.shape}")
     n_steps, (n, m) = controls.shape[0], (x0.shape[0], controls.shape[1])
     dtype = x0.dtype
+    # the plan's dtype is x0's; parameters built from Python floats under jax_enable_x64 are float64
+    params = jax.tree.map(lambda v: v.astype(dtype) if jnp.issubdtype(v.dtype, jnp.floating) else v, params)
     states = states.at[0].set(x0)
     parallel = config.parallel_in_time(dtype)
     backward = _backward_parallel if parallel else (backward_sqrt if config.square_root(dtype) else _backward)
@@ -733,7 +735,9 @@ def solve(
     def linearize(xs, us):
         A, B, a = _linearize(dynamics, xs, us) if linearization is None else linearization(xs[:-1], us)
         R, r, H, h = _expand_cost(cost, xs, us, limits)
-        return A, B, a, R, r, H, h
+        # the plan's dtype is x0's: under jax_enable_x64 a cost or model that closes over float64
+        # constants (Python floats) would otherwise mix dtypes in the sweeps' scan carries
+        return tuple(v.astype(dtype) for v in (A, B, a, R, r, H, h))
 
     def attempt(lin, oh, Oh, o, O, eta):
         """The damped controller at step size η, its rollout, cost and finiteness."""
@@ -743,7 +747,7 @@ def solve(
             xs_new, us_new = _rollout_nonlinear(dynamics, oh_new, Oh_new, x0)
         else:
             xs_new, us_new = rollout_linearized(A, B, a, oh_new, Oh_new, x0)
-        L = intrinsic_cost(cost, xs_new, us_new, limits)
+        L = intrinsic_cost(cost, xs_new, us_new, limits).astype(dtype)
         finite = jnp.isfinite(L) & jnp.all(jnp.isfinite(xs_new)) & jnp.all(jnp.isfinite(Oh_new))
         finite = finite & jnp.all(jnp.isfinite(oh_new))
         return (xs_new, us_new, oh_new, Oh_new, L), finite

@@ -344,6 +344,15 @@ def test_default_dtype_follows_x64():
             assert all(leaf.dtype == jnp.float64 for leaf in jax.tree_util.tree_leaves(make()))
             assert all(leaf.dtype == jnp.float32 for leaf in jax.tree_util.tree_leaves(make(dtype=jnp.float32)))
 
+    # a float32 plan under x64: float64 params and a cost with float64 constants plan in x0's dtype
+    with float64():
+        dyn, cost = _via_problem(jnp.float64(0.3))
+        x0, xs, us = (v.astype(jnp.float32) for v in _via_start())
+        for factor in ("ordinary", "square-root"):
+            plan = aico.solve(aico.Config(factor=factor), aico.default_params(2), dyn, cost, x0, xs, us)
+            assert plan.states.dtype == jnp.float32 and plan.controller.offsets.dtype == jnp.float32
+            assert np.isfinite(float(plan.cost))
+
 
 # ---------------------------------------------------------------------------------------
 # Parallel-in-time sweeps, the fixed-count loop, the nonlinear line search
