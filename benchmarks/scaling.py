@@ -46,7 +46,11 @@ Workloads (the batch axis sharded in brackets):
   :func:`mpjax.sharding.vmap_sharded`. The attempt's reward is a smooth surrogate, exp(−½‖(a −
   a*_r)/ℓ‖²) with ℓ = 1 cm / 10° (the reward's own length scale, :mod:`tasks.grasp_task`) about a
   per-run target a*_r: the learner's work, not MJX's (an MJX attempt is a rollout of the one
-  engine, sharded as the ``rollout`` rows are). R = 16 on a CPU, 4096 on a GPU. The ascents
+  engine, sharded as the ``rollout`` rows are). R = 4096 on a GPU; on the CPU the test's trial
+  (R = 3, capacity 12, 6 filled, ≤ 20 ascent steps): at R = 16 (4 runs per device) XLA:CPU's
+  in-process all-reduce in the ascents' ``while_loop`` predicate stalled on 4 forced host devices
+  of the 2-core machine ("expected 4 threads to join the rendezvous, but only 2 of them arrived",
+  then XLA aborts after 40 s), where one run per device completes. The ascents
   (Newton steps, up to 200 per start) amplify rounding: at these sizes the chosen grasps agree to
   ~10⁻³ of the box, and where two maxima's merits nearly tie the other one may win (measured, 8
   runs: 7 within 6·10⁻³, one 0.13 apart); the tolerance of :data:`TOLERANCE` holds for the
@@ -243,10 +247,11 @@ def grasp_case(
 
 # the tolerance (rtol, atol) to which a sharded result equals the one-device one, per workload
 # (np.allclose's |Δ| ≤ atol + rtol |a|; measured on 4 forced host devices, XLA:CPU, float32): a
-# rollout's and a VIP step's floats to rounding; a PMP generation's through AICO's iterations and
+# rollout's floats to rounding; a VIP step's (M-projection) 2-link costs ~10⁴ summed over 500 steps
+# to 3·10⁻⁵ (B = 256); a PMP generation's through AICO's iterations and
 # the CMA-ES update (costs ~10⁵); a CGB trial's chosen grasp to the ascent's stopping tolerance
 # (10⁻⁴ whitened: a rounding difference moves where it stops, ~10⁻⁵ of the box)
-TOLERANCE = {"rollout": (1e-5, 1e-5), "pmp-generation": (1e-4, 1e-4), "vip": (1e-5, 1e-5), "grasp": (1e-4, 1e-5)}
+TOLERANCE = {"rollout": (1e-5, 1e-5), "pmp-generation": (1e-4, 1e-4), "vip": (1e-4, 1e-5), "grasp": (1e-4, 1e-5)}
 
 
 def compare(one: Any, many: Any, rtol: float = 0.0, atol: float = 0.0) -> dict:
@@ -318,8 +323,8 @@ def cases(quick: bool, sizes: tuple[int, ...] | None, on_cpu: bool) -> list[Call
     out += [partial(pmp_case, "via-point"), partial(pmp_case, "via-point", trials=16 if on_cpu else 1024)]
     if not on_cpu:  # one 4-link generation takes seconds on a 2-core CPU (benchmarks/pmp_generation.py)
         out += [partial(pmp_case, "balance-4link", trials=80)]
-    if on_cpu:  # module docstring: the M-projection and fewer grasp runs on the 2-core CPU
-        out += [partial(vip_case, 256, projection="M"), partial(grasp_case, 16)]
+    if on_cpu:  # module docstring: the M-projection, and the test's grasp trial, on the 2-core CPU
+        out += [partial(vip_case, 256, projection="M"), TINY["grasp"]]
     else:
         out += [partial(vip_case, 16384), partial(grasp_case, 4096)]
     return out
