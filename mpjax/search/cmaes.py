@@ -69,7 +69,11 @@ Choices where the texts are silent or differ (**chosen**):
   max eig(C) · max(1/``max_condition``, ε_dtype) (so float32 runs cap the condition of C near
   8·10⁶); the log step change per generation is clipped to ±``max_delta_log_sigma`` (= 1, as
   pycma) and σ to [tiny, √max] of the dtype; the negative-weight Mahalanobis norm is floored at
-  tiny. Non-finite costs rank worst (:func:`mpjax.search.base.sanitize`, counted as metric
+  tiny. Flat fitness (the best cost equals the ⌈0.1 + λ/4⌉-th best, 0-based index, as in Hansen's
+  cmaes.m and pycma): σ is multiplied by exp(0.2 + c_σ/d_σ) after the clipped step, metric
+  ``flat_fitness``; without it σ random-walks on a plateau (measured on a constant objective,
+  n = 10: σ 0.89 → 0.008 in 500 generations and back to 0.9 by 2000).
+  Non-finite costs rank worst (:func:`mpjax.search.base.sanitize`, counted as metric
   ``nonfinite``). If an update would still produce a non-finite state (e.g. from non-finite
   samples), the previous distribution is kept and metric ``rejected`` is 1.
 * ``Config.popsize`` is resolved to an int when the Config is made (so ``config.popsize`` is
@@ -346,7 +350,8 @@ def update(state: State, samples: jax.Array, told: base.Fitness, config: Config,
     Returns:
       (new state, metrics): ``sigma`` (new σ), ``hsig`` (0/1), ``condition`` (condition
       number of C from the current D), ``rejected`` (1 when a non-finite update was
-      discarded), ``eigen_updated`` (0/1).
+      discarded), ``eigen_updated`` (0/1), ``flat_fitness`` (1 when the best and the
+      ⌈0.1 + λ/4⌉-th best costs were equal and σ was raised, module docstring).
     """
     lam, n = config.popsize, config.n
     dt = state.mean.dtype
@@ -381,6 +386,12 @@ def update(state: State, samples: jax.Array, told: base.Fitness, config: Config,
 
     log_step = (cs / p.d_sigma) * (ps_norm / p.chi_n - 1)  # Eq. 44
     log_step = jnp.clip(log_step, -p.max_delta_log_sigma, p.max_delta_log_sigma)
+    # flat fitness (Hansen's cmaes.m and pycma): the best cost equals the ⌈0.1 + λ/4⌉-th best,
+    # so the ranking carries no information and σ would random-walk (on a constant objective
+    # it drifts over decades); σ grows by exp(0.2 + c_σ/d_σ) instead, counted as flat_fitness
+    ranked = clean[order]
+    flat = ranked[0] == ranked[min(math.ceil(0.1 + lam / 4), lam - 1)]
+    log_step = log_step + jnp.where(flat, 0.2 + cs / p.d_sigma, 0.0)
     new_sigma = jnp.clip(sigma * jnp.exp(log_step), tiny, jnp.sqrt(jnp.finfo(dt).max))
 
     generation = state.generation + 1
@@ -415,6 +426,7 @@ def update(state: State, samples: jax.Array, told: base.Fitness, config: Config,
         "condition": (jnp.max(new.D) / jnp.min(new.D)) ** 2,
         "rejected": (~ok).astype(jnp.int32),
         "eigen_updated": (due & ok).astype(jnp.int32),
+        "flat_fitness": flat.astype(jnp.int32),
     }
     return new, metrics
 

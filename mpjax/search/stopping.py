@@ -17,6 +17,11 @@ fires is the reason; a stopped search keeps its carry frozen):
                        generations
   ``max_condition``    the condition number of the search covariance (``Method.condition``)
                        exceeds max_condition (pycma ``tolconditioncov``, default 1e14 there)
+  ``tolflatfitness``   the last ``tolflatfitness`` generations each had a flat fitness: the
+                       best cost equal to the ⌈0.1 + λ/4⌉-th best (0-based; pycma
+                       ``tolflatfitness``, default 1 there). CMA-ES raises σ on each flat
+                       generation (:mod:`mpjax.search.cmaes`), so on a plateau without this
+                       test σ grows until the samples leave it (or σ reaches its clip)
 
 The reason is reported as metric ``stop_reason`` (an index into :data:`REASONS`, 0 while
 running) and ``stopped`` (0/1).
@@ -42,7 +47,16 @@ from jax.typing import DTypeLike
 from mpjax._checks import check_float, check_int
 from mpjax._struct import config_dataclass, pytree_dataclass
 
-REASONS = ("running", "max_evaluations", "target_f", "tolfun", "tolx", "tolstagnation", "max_condition")
+REASONS = (
+    "running",
+    "max_evaluations",
+    "target_f",
+    "tolfun",
+    "tolx",
+    "tolstagnation",
+    "max_condition",
+    "tolflatfitness",
+)
 
 
 @config_dataclass
@@ -56,6 +70,7 @@ class Stopping:
       tolx: > 0; needs a method with ``spread``.
       tolstagnation: generations without improvement (≥ 1).
       max_condition: > 1; needs a method with ``condition``.
+      tolflatfitness: consecutive flat-fitness generations (≥ 1).
     """
 
     max_evaluations: int | None = None
@@ -65,6 +80,7 @@ class Stopping:
     tolx: float | None = None
     tolstagnation: int | None = None
     max_condition: float | None = None
+    tolflatfitness: int | None = None
 
     def __post_init__(self) -> None:
         if self.max_evaluations is not None:
@@ -81,6 +97,8 @@ class Stopping:
             check_int("Stopping.tolstagnation", self.tolstagnation, 1)
         if self.max_condition is not None:
             check_float("Stopping.max_condition", self.max_condition, 1.0)
+        if self.tolflatfitness is not None:
+            check_int("Stopping.tolflatfitness", self.tolflatfitness, 1)
 
 
 @pytree_dataclass
@@ -91,6 +109,7 @@ class StopState:
       history: (W,) per-generation best costs of the last W generations (ring buffer).
       filled: () int32 generations recorded (saturates at W).
       since_improvement: () int32 generations since the best-so-far cost improved.
+      flat_run: () int32 consecutive flat-fitness generations up to the last one.
       stopped: () bool.
       reason: () int32 index into :data:`REASONS`.
     """
@@ -98,6 +117,7 @@ class StopState:
     history: jax.Array
     filled: jax.Array
     since_improvement: jax.Array
+    flat_run: jax.Array
     stopped: jax.Array
     reason: jax.Array
 
@@ -126,6 +146,7 @@ def init(stopping: Stopping, config: Any, dtype: DTypeLike) -> StopState:
         history=jnp.full((window(stopping, config) if stopping.tolfun is not None else 1,), jnp.inf, dtype),
         filled=zero,
         since_improvement=zero,
+        flat_run=zero,
         stopped=jnp.zeros((), bool),
         reason=zero,
     )
@@ -157,6 +178,10 @@ def update(
     history = jnp.roll(record.history, 1).at[0].set(jnp.min(clean).astype(record.history.dtype))
     filled = jnp.minimum(record.filled + 1, size)
     since = jnp.where(improved, 0, record.since_improvement + 1)
+    ranked = jnp.sort(clean)
+    lam = clean.shape[0]
+    flat = ranked[0] == ranked[min(math.ceil(0.1 + lam / 4), lam - 1)]
+    flat_run = jnp.where(flat, record.flat_run + 1, 0)
     tests = []  # (fires () bool, reason index)
     if stopping.max_evaluations is not None:
         tests.append((evaluations >= stopping.max_evaluations, 1))
@@ -172,6 +197,8 @@ def update(
         tests.append((since >= stopping.tolstagnation, 5))
     if stopping.max_condition is not None:
         tests.append((method.condition(state) > stopping.max_condition, 6))
+    if stopping.tolflatfitness is not None:
+        tests.append((flat_run >= stopping.tolflatfitness, 7))
     reason = jnp.zeros((), jnp.int32)
     for fires, index in reversed(tests):  # the first test in the documented order wins
         reason = jnp.where(fires, index, reason)
@@ -179,6 +206,7 @@ def update(
         history=history,
         filled=filled,
         since_improvement=since,
+        flat_run=flat_run,
         stopped=reason > 0,
         reason=reason,
     )

@@ -169,3 +169,23 @@ def test_every_method_builds_from_the_registry_alone():
     assert params.sigma0.dtype == jnp.float32 and float(params.sigma0) == pytest.approx(0.3)
     with pytest.raises(ValueError, match="mean has shape"):
         METHODS.get("cem").init(jax.random.key(0), jnp.zeros(4), METHODS.get("cem").config(n=3), None)
+
+
+def test_flat_fitness_raises_sigma_and_stops_with_its_reason():
+    """A constant objective (issue 26): CMA-ES raises σ on every flat generation (cmaes.m, pycma)
+    instead of letting it random-walk, counts it, and tolflatfitness stops with its reason."""
+    run = jax.jit(
+        lambda key, rules: base.minimize(
+            key, "cmaes", lambda x: jnp.zeros(()), jnp.zeros(3), cmaes.Config(n=3), None, 12, stopping=rules
+        ),
+        static_argnums=1,
+    )
+    free = run(jax.random.key(0), stopping.Stopping(max_evaluations=10**6))
+    assert np.all(np.asarray(free.metrics["flat_fitness"]) == 1)
+    sigma = np.asarray(free.metrics["sigma"])
+    assert np.all(np.diff(np.log(sigma)) > 0.2) and np.all(np.isfinite(sigma))  # grows, never vanishes
+    stopped = run(jax.random.key(0), stopping.Stopping(tolflatfitness=3))
+    g = _first_stop(stopped)
+    assert g == 2 and stopping.REASONS[int(stopped.metrics["stop_reason"][g])] == "tolflatfitness"
+    with pytest.raises(ValueError, match="tolflatfitness"):
+        stopping.Stopping(tolflatfitness=0)
