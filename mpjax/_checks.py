@@ -82,15 +82,15 @@ def host_real_array(name: str, value: Any) -> np.ndarray:
 def real_scalar_or_array(name: str, value: Any, dtype: Any) -> jax.Array:
     """``value`` cast to ``dtype`` (a float dtype), or ``ValueError`` naming ``name`` for what is no
     array of real numbers or overflows the dtype (1e39 to float32)."""
-    array = real_array(name, value)
-    if not isinstance(value, jax.core.Tracer):
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            host = np.asarray(value, dtype=np.float64)
-            cast = host.astype(jax.numpy.dtype(dtype))
-        if np.any(np.isfinite(host) & ~np.isfinite(cast)):
-            raise ValueError(f"{name}={value!r:.80} overflows {jax.numpy.dtype(dtype).name}")
-    return array.astype(dtype)
+    if isinstance(value, jax.core.Tracer):
+        return real_array(name, value).astype(dtype)
+    host = host_real_array(name, value)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # the overflow is the error below
+        cast = host.astype(jax.numpy.dtype(dtype))
+    if np.any(np.isfinite(host) & ~np.isfinite(cast)):
+        raise ValueError(f"{name}={value!r:.80} overflows {jax.numpy.dtype(dtype).name}")
+    return jax.numpy.asarray(cast)
 
 
 def check_finite(name: str, value: Any) -> None:

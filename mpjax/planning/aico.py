@@ -224,7 +224,7 @@ def default_params(
     return Params(
         damping=real_scalar_or_array("damping", damping, dtype),
         tolerance=real_scalar_or_array("tolerance", tolerance, dtype),
-        planning_noise=jnp.asarray(q, dtype),
+        planning_noise=real_scalar_or_array("planning_noise", q, dtype),
         initial_precision=jnp.asarray(1e10, dtype),
     )
 
