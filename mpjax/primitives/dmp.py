@@ -120,6 +120,7 @@ from mpjax.params import Layout, layout, ravel
 
 FORMULATIONS = ("schaal", "pastor", "amplitude")
 SOLVERS = ("scan", "parallel", "linear")
+MAX_STIFFNESS = 2.5e4  # the largest α_z Δt/τ accepted (:func:`_check_tau`)
 LAYOUTS = ("btd", "bdt")
 INTEGRATORS = ("exact", "euler", "rk4")
 CENTERS = ("time", "phase")
@@ -378,6 +379,15 @@ def _check_tau(config: Config, tau: ArrayLike, name: str) -> None:
         tau = np.asarray(tau)
         if not np.all(np.isfinite(tau)) or np.any(tau <= 0):
             raise ValueError(f"{name}={tau!r} must be positive and finite")
+        # the step's exponential exp(F Δt/τ) (:func:`discretize`) is NaN in float32 once
+        # α_z Δt/τ passes ~8·10⁴ (measured: 2.5·10⁴ fine); such a τ ends the movement within a
+        # thousandth of one time step, so it is refused rather than rolled out as NaN
+        tau_min = config.alpha_z * config.dt / MAX_STIFFNESS
+        if np.any(tau < tau_min * (1 - 1e-6)):  # float32 τ = 1e-5 is 9.99999997e-6
+            raise ValueError(
+                f"{name}={float(np.min(tau))!r} is below α_z·dt/{MAX_STIFFNESS:g} = {tau_min:.3g} s: the movement "
+                f"would end within a fraction of one time step dt={config.dt}; allowed: tau ≥ {tau_min:.3g}"
+            )
         check_grid(config, float(np.max(tau)))
 
 

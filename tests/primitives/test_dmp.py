@@ -360,6 +360,10 @@ def test_bad_input():
         dmp.make_params(config, np.zeros((D, K)), 0.0, 1.0, tau=0.0)
     with pytest.raises(ValueError, match="tau"):
         dmp.rollout(config, dmp.default_params(config, tau=-1.0))
+    # τ ending the movement within a fraction of a step (issue 26): refused, not a NaN rollout
+    with pytest.raises(ValueError, match=r"below α_z·dt/25000 = 1e-05 s.*allowed: tau ≥ 1e-05"):
+        dmp.rollout(config, dmp.default_params(config, tau=3e-6))
+    assert np.all(np.isfinite(np.asarray(dmp.rollout(config, dmp.default_params(config, tau=1e-5)).y)))
     with pytest.raises(ValueError, match="at least max"):
         dmp.imitate(config, np.zeros((5, D)))
     with pytest.raises(ValueError, match=r"expected \(T, 3\)"):
