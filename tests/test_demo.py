@@ -25,11 +25,11 @@ from tasks import registry
 
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory):
-    """``(exit code, stdout, out dir, runs dir)`` of one ``mpjax demo --quick --all-mjx``."""
+    """``(exit code, stdout, out dir, working dir)`` of one ``mpjax demo --quick --all-mjx``."""
     root = tmp_path_factory.mktemp("demo")
     out = root / "out"
     with pytest.MonkeyPatch.context() as mp:
-        mp.chdir(root)  # the learning runs' checkpoints go to runs/ under the working directory
+        mp.chdir(root)  # nothing may appear here: the run checkpoints go under --out
         mp.setenv("COLUMNS", "80")  # what a pipe, CI or a default terminal gets
         import io
         from contextlib import redirect_stdout
@@ -37,7 +37,7 @@ def demo(tmp_path_factory):
         buffer = io.StringIO()
         with redirect_stdout(buffer):
             code = cli.main(["demo", "--quick", "--all-mjx", "--out", str(out)])
-    return code, buffer.getvalue(), out, root / "runs"
+    return code, buffer.getvalue(), out, root
 
 
 @pytest.mark.xdist_group("demo")
@@ -84,7 +84,7 @@ def test_demo_output_fits_80_columns_and_says_where_things_are(demo):
 
 @pytest.mark.xdist_group("demo")
 def test_demo_writes_the_pmp_via_point_report(demo):
-    _, _, out, runs = demo
+    _, _, out, cwd = demo
     folder = out / "pmp-via-point"
     results = json.loads((folder / "results.json").read_text())
     assert results["quick"] is True
@@ -95,7 +95,8 @@ def test_demo_writes_the_pmp_via_point_report(demo):
     for name in ("fig8_3", "fig8_4_noise", "fig8_4_no-noise", "fig8_5"):
         assert (folder / f"{name}.png").stat().st_size > 1000
     assert "PMP-CMA" in (folder / "report.md").read_text()
-    assert (runs / "reproduce").is_dir()  # checkpoints of the learning runs
+    assert any(p.is_dir() for p in out.glob("pmp-via-point-*"))  # checkpoints of the learning runs, under --out
+    assert not (cwd / "runs").exists()  # and nothing in the working directory
 
 
 @pytest.mark.xdist_group("demo")
