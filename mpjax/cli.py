@@ -324,9 +324,11 @@ def cmd_bench(args: argparse.Namespace) -> int:
                 folder = _output_folder("--json", args.json)
             else:
                 target = _output_file("--json", args.json)
-        partial: Any = target  # a run stopped at a time limit still writes its finished rows there
+        # a run stopped at a time limit still writes its finished rows, beside (never over) a
+        # complete result: NAME-DEVICE.partial.json
+        partial: Any = None if target is None else target.with_name(target.stem + ".partial.json")
         if folder is not None:
-            partial = lambda r: folder / f"{r['benchmark']}-{bench.device_slug(r['device'])}.json"  # noqa: E731
+            partial = lambda r: folder / f"{r['benchmark']}-{bench.device_slug(r['device'])}.partial.json"  # noqa: E731
         result = bench.run_benchmark(args.name, quick=args.quick, sizes=sizes, partial_path=partial)
         if folder is not None:
             target = folder / f"{result['benchmark']}-{bench.device_slug(result['device'])}.json"

@@ -51,7 +51,8 @@
 # > 197 s, lawer > 121 s, mt-fqi@1000 > 123 s -- all stopped at these limits, so as the benchmarks
 # stand the sweep needs about 45 min of calls, not two; a fresh machine's start also costs ~5 min
 # of the session's 30 min of device time. The limits below are those measured durations; a
-# benchmark stopped at its limit still writes the rows it finished ("partial": true).
+# benchmark stopped at its limit still writes the rows it finished ("partial": true) to
+# NAME-DEVICE.partial.json (rename it to NAME-DEVICE.json to let it replace an older full result).
 SWEEP_1=(dmp:70 rollout:110 aico:300 regression:300)
 SWEEP_2=(cgb:200 lawer:180 mt-fqi@1000:180 cmaes:200)
 SWEEP_3=(pmp-generation:250 mjx-rollout:300)
