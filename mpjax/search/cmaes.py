@@ -98,7 +98,7 @@ import numpy as np
 from jax.typing import ArrayLike
 
 from mpjax._struct import config_dataclass, pytree_dataclass
-from mpjax.search import base
+from mpjax.search import base, stopping
 from mpjax.types import Key, Metrics
 
 NAME = "cmaes"
@@ -389,8 +389,7 @@ def update(state: State, samples: jax.Array, told: base.Fitness, config: Config,
     # flat fitness (Hansen's cmaes.m and pycma): the best cost equals the ⌈0.1 + λ/4⌉-th best,
     # so the ranking carries no information and σ would random-walk (on a constant objective
     # it drifts over decades); σ grows by exp(0.2 + c_σ/d_σ) instead, counted as flat_fitness
-    ranked = clean[order]
-    flat = ranked[0] == ranked[min(math.ceil(0.1 + lam / 4), lam - 1)]
+    flat = stopping.flat_fitness(clean[order])
     log_step = log_step + jnp.where(flat, 0.2 + cs / p.d_sigma, 0.0)
     new_sigma = jnp.clip(sigma * jnp.exp(log_step), tiny, jnp.sqrt(jnp.finfo(dt).max))
 

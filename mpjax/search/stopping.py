@@ -122,6 +122,16 @@ class StopState:
     reason: jax.Array
 
 
+def flat_fitness(ranked: jax.Array) -> jax.Array:
+    """() bool: the best cost equals the ⌈0.1 + λ/4⌉-th best (0-based; Hansen's cmaes.m, pycma).
+
+    Args:
+      ranked: (λ,) the generation's sanitised costs in ascending order.
+    """
+    lam = ranked.shape[0]
+    return ranked[0] == ranked[min(math.ceil(0.1 + lam / 4), lam - 1)]
+
+
 def window(stopping: Stopping, config: Any) -> int:
     """W, the ``tolfun`` history length for a method config with ``n`` and ``popsize``."""
     if stopping.tolfun_window is not None:
@@ -178,10 +188,7 @@ def update(
     history = jnp.roll(record.history, 1).at[0].set(jnp.min(clean).astype(record.history.dtype))
     filled = jnp.minimum(record.filled + 1, size)
     since = jnp.where(improved, 0, record.since_improvement + 1)
-    ranked = jnp.sort(clean)
-    lam = clean.shape[0]
-    flat = ranked[0] == ranked[min(math.ceil(0.1 + lam / 4), lam - 1)]
-    flat_run = jnp.where(flat, record.flat_run + 1, 0)
+    flat_run = jnp.where(flat_fitness(jnp.sort(clean)), record.flat_run + 1, 0)
     tests = []  # (fires () bool, reason index)
     if stopping.max_evaluations is not None:
         tests.append((evaluations >= stopping.max_evaluations, 1))
