@@ -61,10 +61,7 @@ set -u
 sweep=0
 if [ "${1:-}" = "all" ]; then
   case "${2:-}" in
-    1) set -- "${SWEEP_1[@]}" "${@:3}" ;;
-    2) set -- "${SWEEP_2[@]}" "${@:3}" ;;
-    3) set -- "${SWEEP_3[@]}" "${@:3}" ;;
-    4) set -- "${SWEEP_4[@]}" "${@:3}" ;;
+    1|2|3|4) declare -n part="SWEEP_$2"; set -- "${part[@]}" "${@:3}" ;;
     *) echo "usage: gpu_bench.sh all 1|2|3|4 (the sweep's parts, one device call each)" >&2; exit 2 ;;
   esac
   sweep=1; : "${MPJAX_DEADLINE_S:=570}"
