@@ -324,14 +324,24 @@ def cmd_bench(args: argparse.Namespace) -> int:
                 folder = _output_folder("--json", args.json)
             else:
                 target = _output_file("--json", args.json)
-        # a run stopped at a time limit still writes its finished rows, beside (never over) a
-        # complete result: NAME-DEVICE.partial.json
-        partial: Any = None if target is None else target.with_name(target.stem + ".partial.json")
-        if folder is not None:
-            partial = lambda r: folder / f"{r['benchmark']}-{bench.device_slug(r['device'])}.partial.json"  # noqa: E731
-        result = bench.run_benchmark(args.name, quick=args.quick, sizes=sizes, partial_path=partial)
-        if folder is not None:
-            target = folder / f"{result['benchmark']}-{bench.device_slug(result['device'])}.json"
+
+        def json_path(result: dict) -> Path | None:  # where the complete result goes
+            if folder is None:
+                return target
+            return folder / f"{result['benchmark']}-{bench.device_slug(result['device'])}.json"
+
+        def partial_path(result: dict) -> Path:
+            # a run stopped at a time limit still writes its finished rows, beside (never over) a
+            # complete result: NAME-DEVICE.partial.json
+            path = json_path(result)
+            assert path is not None
+            return path.with_name(path.stem + ".partial.json")
+
+        written = folder is not None or target is not None
+        result = bench.run_benchmark(
+            args.name, quick=args.quick, sizes=sizes, partial_path=partial_path if written else None
+        )
+        target = json_path(result)
         if target is not None:
             path = bench.write_json(result, target)
             print(f"wrote {path}", file=sys.stderr)
