@@ -196,6 +196,18 @@ def _scalar_params(task_name: str) -> tuple[str, ...]:
 # the subcommands
 
 
+def _draw_overrides(draw, argv: list[str], bad: list[tuple[str, ...]], params, odd_config_of: str | None) -> None:
+    """Append ``--set`` pairs to ``argv``: up to two hostile ones (each naming its parameter in
+    ``bad``), then, if the case is still good, valid ones and odd config values of ``odd_config_of``."""
+    for pair, names in draw(st.lists(_set_pairs(params), max_size=2)):
+        argv += [f"--set={pair}"]
+        bad.append(names)
+    if not bad:
+        argv += [f"--set={p}" for p in draw(_valid_sets(params))]
+        if odd_config_of is not None:
+            argv += [f"--set={p}" for p in draw(_odd_config(odd_config_of))]
+
+
 def tasks_cases(analytic: tuple[str, ...]):
     @st.composite
     def build(draw):
@@ -205,12 +217,7 @@ def tasks_cases(analytic: tuple[str, ...]):
         bad: list[tuple[str, ...]] = [] if name in analytic else [("task", name)]
         argv = ["tasks", "--json"]
         params = _scalar_params(name) if name in analytic else ()
-        for pair, names in draw(st.lists(_set_pairs(params), max_size=2)):
-            argv += [f"--set={pair}"]
-            bad.append(names)
-        if not bad:
-            argv += [f"--set={p}" for p in draw(_valid_sets(params))]
-            argv += [f"--set={p}" for p in draw(_odd_config(name))]
+        _draw_overrides(draw, argv, bad, params, name)
         return Case(tuple(_positional(argv, name)), tuple(bad))
 
     return build()
@@ -247,13 +254,7 @@ def rollout_cases(tasks: tuple[str, ...], others: tuple[str, ...]):
         if name in tasks:
             argv += [f"--set=horizon={_short_horizon(name)}"]
         params = _scalar_params(name) if name in tasks else ()
-        for pair, names in draw(st.lists(_set_pairs(params), max_size=2)):
-            argv += [f"--set={pair}"]
-            bad.append(names)
-        if not bad:
-            argv += [f"--set={p}" for p in draw(_valid_sets(params))]
-            if name in tasks:
-                argv += [f"--set={p}" for p in draw(_odd_config(name))]
+        _draw_overrides(draw, argv, bad, params, name if name in tasks else None)
         if name in others and not refused_before_build:  # an MJX task (seconds to build): refuse first
             argv += ["--episodes=0"]
             bad.append(("--episodes",))

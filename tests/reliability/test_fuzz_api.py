@@ -11,9 +11,10 @@ errors here, so a silent overflow in a cast fails too. ``scripts/fuzz.py`` runs 
 from __future__ import annotations
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given
 
 from tests.reliability import api_cases
+from tests.reliability.fuzz_settings import suite_settings
 
 pytestmark = pytest.mark.reliability
 
@@ -31,13 +32,7 @@ EXAMPLES = {
 
 @pytest.mark.parametrize("target", sorted(EXAMPLES))
 def test_fuzz_api(target):
-    @settings(
-        max_examples=EXAMPLES[target],
-        deadline=None,
-        database=None,
-        derandomize=True,  # the same cases on every run: CI time and failures are reproducible
-        suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much, HealthCheck.data_too_large],
-    )
+    @suite_settings(EXAMPLES[target])
     @given(api_cases.targets()[target])
     def probe(case):
         api_cases.check(case)

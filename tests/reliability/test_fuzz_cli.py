@@ -12,9 +12,10 @@ from __future__ import annotations
 import itertools
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given
 
 from tests.reliability import cli_cases
+from tests.reliability.fuzz_settings import suite_settings
 
 pytestmark = pytest.mark.reliability
 
@@ -43,13 +44,7 @@ def test_fuzz_cli(target, stubbed, tmp_path_factory):
     root = tmp_path_factory.mktemp(target.replace(".", "-"))
     counter = itertools.count()
 
-    @settings(
-        max_examples=EXAMPLES[target],
-        deadline=None,
-        database=None,
-        derandomize=True,  # the same cases on every run: CI time and failures are reproducible
-        suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much, HealthCheck.data_too_large],
-    )
+    @suite_settings(EXAMPLES[target])
     @given(strategy)
     def probe(case):
         cli_cases.check(case, root / f"case{next(counter)}")
