@@ -32,6 +32,7 @@ from typing import Any, NoReturn
 from mpjax.host import jsonio
 
 DEFAULT_RUNS = Path("runs")
+COMMITTED_REPRODUCTIONS = Path("results") / "reproduce"  # the reproductions committed with a checkout
 MAX_SEED = 2**32 - 1  # jax.random.PRNGKey keeps the low 32 bits: 2³² would repeat seed 0's key
 
 
@@ -278,11 +279,12 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
     experiments = load_all()
     if args.list or not args.name:
-        for name, exp in experiments.items():
-            print(f"{name:24s} {exp.description}  [{exp.source}]")
+        _list_reproductions(experiments, args.out)
         if args.list:
             return 0
         raise CliError("give an experiment NAME or --list; the experiments are listed above")
+    if args.out is None:
+        args.out = str(DEFAULT_RUNS / "reproduce")
     exp = experiments.get(args.name)
     if args.trials is not None:
         _check_int("--trials", args.trials, 1)
@@ -298,6 +300,30 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     print(markdown)
     print(f"written to {folder}/")
     return 0
+
+
+def _list_reproductions(experiments: Any, out: str | None) -> None:
+    """Every experiment with the standing of its last run: mode, commit, device, wall time, claims.
+
+    The runs are read from ``--out`` when given, else from the committed ``results/reproduce`` (when
+    this is a checkout), else from the default ``runs/reproduce``. Plain aligned lines (grep-able)."""
+    from mpjax.host import report as rep
+
+    if out is None:
+        out = next((str(d) for d in (COMMITTED_REPRODUCTIONS, DEFAULT_RUNS / "reproduce") if d.is_dir()), None)
+    standing = {res["experiment"]: rep.status(res) for res in rep.read_all(out)} if out else {}
+    print(f"last runs read from: {out or 'none found'}")
+    w = max(map(len, experiments), default=10)
+    print(f"{'experiment':{w}s} {'mode':7s} {'commit':8s} {'device':22s} {'wall':>7s} {'claims':>6s}  description")
+    for name, exp in experiments.items():
+        st = standing.get(name)
+        if st:
+            wall = f"{st['wall_s']:.0f} s"
+            score = f"{st['passed']:>3d}/{st['claims']:<2d}"
+            head = f"{st['mode']:7s} {st['commit']:8s} {st['device'][:22]:22s} {wall:>7s} {score}"
+        else:
+            head = f"{'not run':7s} {'':8s} {'':22s} {'':>7s} {'':>6s}"
+        print(f"{name:{w}s} {head}  {exp.description} [{exp.source}]")
 
 
 # ---------------------------------------------------------------------------------------
@@ -626,7 +652,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true")
     p.add_argument("--trials", type=int, default=None)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default=str(DEFAULT_RUNS / "reproduce"))
+    p.add_argument("--out", default=None, help="output folder (default runs/reproduce)")
     p.set_defaults(func=cmd_reproduce)
 
     p = sub.add_parser("bench", help="run a registered benchmark")

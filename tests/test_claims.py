@@ -16,6 +16,7 @@ from mpjax.host.claims import (
     ClaimSpec,
     Holds,
     Ordering,
+    Spread,
     Within,
     evaluate,
     markdown_table,
@@ -111,8 +112,8 @@ def test_holds_a_predicate_and_rows_read_paths_templates_functions_and_when():
     assert (claims[1].description, claims[1].ours, claims[1].passed) == ("2 counts", "3 of 4", True)
     assert [c.passed for c in claims[2:]] == [True, True] and claims[2].ours == "x"
     lines = markdown_table(claims)
-    assert lines[0] == "| claim | description | paper | ours | band | pass |"
-    assert lines[4] == "| path-0 | a key path | 1 | x | ±1 absolute (tolerance 1) | ✅ |"
+    assert lines[0] == "| claim | description | paper | ours | band | pass | why it misses |"
+    assert lines[4] == "| path-0 | a key path | 1 | x | ±1 absolute (tolerance 1) | ✅ |  |"
 
 
 @pytest.mark.parametrize(
@@ -155,3 +156,55 @@ def test_a_bad_table_or_check_raises(make, match):
 def test_a_claim_that_cannot_be_evaluated_raises(check, results, shown, match):
     with pytest.raises(ValueError, match=match):
         evaluate([ClaimSpec("c", "", 1.0, check, ours="x", shown=shown)], results)
+
+
+def test_spread_interval_is_student_t_and_converts_ddof():
+    from scipy import stats
+
+    draws = np.array([1.0, 2.0, 4.0, 7.0])
+    sp = Spread.of(draws)
+    half = stats.t.ppf(0.975, 3) * draws.std(ddof=1) / 2.0
+    assert sp.interval() == pytest.approx((draws.mean() - half, draws.mean() + half))
+    # the same draws summarised as NumPy's default (ddof = 0) std give the same interval
+    assert Spread(draws.mean(), draws.std(), 4).interval() == pytest.approx(sp.interval())
+    assert Spread(3.0, 9.0, 1).interval() == (3.0, 3.0)  # one draw: no interval
+    assert "95% CI, n = 4" in sp.text()
+    for bad, match in (
+        (lambda: Spread(1.0, 1.0, 0), "Spread.n"),
+        (lambda: Spread(1.0, -1.0, 3), "Spread.std"),
+        (lambda: Spread.of([]), "empty"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            bad()
+
+
+def test_spreads_pass_on_the_whole_interval_and_flag_seed_sensitive_verdicts():
+    tight, wide = Spread(1189.0, 30.0, 15, ddof=1), Spread(1189.0, 300.0, 15, ddof=1)
+    assert judge(AtMost(1250.0), tight).passed  # [1172, 1206] ≤ 1250
+    claim = judge(AtMost(1250.0), wide)  # [1023, 1355] straddles 1250: the mean alone would pass
+    assert not claim.passed and claim.seed_sensitive and "seed-sensitive" in claim.reason
+    assert claim.to_json()["seed_sensitive"] is True and "CI" in claim.ours
+    far = judge(AtMost(500.0), tight)
+    assert not far.passed and not far.seed_sensitive and far.reason == ""
+    assert judge(Within(rel=0.15), tight, paper=1173.0).passed
+    inside_mean = judge(Within(rel=0.15), wide, paper=1173.0)
+    assert not inside_mean.passed and inside_mean.seed_sensitive
+    assert judge(Holds(AtLeast(1000.0)), tight).passed
+    # orderings of spreads: the intervals must be ordered; overlapping ones with ordered means are seed-sensitive
+    order = Ordering(("PMP", "DMP"), "<")
+    assert judge(order, {"PMP": tight, "DMP": Spread(1500.0, 30.0, 15, ddof=1)}).passed
+    overlap = judge(order, {"PMP": wide, "DMP": Spread(1300.0, 300.0, 15, ddof=1)})
+    assert not overlap.passed and overlap.seed_sensitive and overlap.ours.startswith("PMP 1189 [")
+    assert not judge(Within(abs=1.0), Spread(float("nan"), 1.0, 5), paper=0.0).passed
+
+
+def test_miss_reason_is_shown_only_when_the_claim_misses():
+    spec = dict(miss_reason="the budget: {budget} episodes of the thesis' 2000")
+    missed = evaluate([ClaimSpec("c", "d", 1.0, AtMost(1.0), ours="x", **spec)], {"x": 2.0, "budget": 200})[0]
+    assert missed.reason == "the budget: 200 episodes of the thesis' 2000"
+    assert missed.to_json()["reason"] == missed.reason
+    passed = evaluate([ClaimSpec("c", "d", 1.0, AtMost(1.0), ours="x", **spec)], {"x": 0.5, "budget": 200})[0]
+    assert passed.reason == "" and "reason" not in passed.to_json()
+    assert markdown_table([missed])[2].endswith("| ❌ miss | the budget: 200 episodes of the thesis' 2000 |")
+    with pytest.raises(ValueError, match="miss_reason"):
+        ClaimSpec("c", "d", 1.0, AtMost(1.0), ours="x", miss_reason=3)

@@ -104,6 +104,13 @@ def test_reproduce_writes_the_report_of_a_registered_experiment(capsys, tmp_path
     results = json.loads((tmp_path / "tiny" / "results.json").read_text())
     assert results["experiment"] == "tiny" and results["claims"][0]["pass"] is True
     assert (tmp_path / "tiny" / "report.md").exists() and (tmp_path / "README.md").exists()
+    index = (tmp_path / "README.md").read_text()
+    assert "| [tiny](tiny/report.md) | quick |" in index and "| 1/1 | 0 | 0/0 |" in index
+    # --list: every experiment with the standing of its last run in --out
+    code, out, _ = run_cli(capsys, "reproduce", "--list", "--out", str(tmp_path))
+    line = next(t for t in out.splitlines() if t.startswith("tiny "))
+    assert code == 0 and "quick" in line and "cpu" in line and "1/1" in line
+    assert any(t.split()[:3] == ["pmp-via-point", "not", "run"] for t in out.splitlines())
 
 
 def test_bench_contract_and_markdown(capsys, tmp_path):

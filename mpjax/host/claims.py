@@ -27,6 +27,25 @@ Notation (one row, :class:`ClaimSpec`):
 * ``when`` — a predicate of the results: the row applies only when it holds (a sub-experiment
   or a method that a run mode leaves out).
 
+* ``miss_reason`` — one line saying why the claim misses where the cause is known (a template
+  or a function of the results, so the reason carries its number); shown only when it fails.
+
+**Spreads** (issue 24, "judge claims by their spread, not one draw"). Where ours is a mean over
+trials (or seeds, or noisy rollouts), ``ours`` returns a :class:`Spread` (mean, standard
+deviation, number of draws) and the check judges its two-sided 95 % Student-t confidence
+interval for the mean, not the mean alone:
+
+* a bound (``AtLeast``/``AtMost``, also inside ``Holds``) passes when the whole interval meets it;
+* ``Within`` passes when the whole interval lies inside the band;
+* an ``Ordering`` of spreads passes when the intervals are ordered (a's lower end above b's upper
+  end for ``>``, with the factor applied to b's interval);
+* the claim is **seed-sensitive** when the interval straddles the band's edge (the mean alone
+  could pass or fail depending on the draw): it then fails — a verdict that depends on the seed
+  is not a reproduction — and the report says so (``Claim.seed_sensitive``).
+
+A plain number is judged as before (a spread of one draw). The interval is printed with ours
+(``1189 [1108, 1270] (95% CI, n = 15)``).
+
 A NaN fails every check: comparisons with NaN are false, and ``Within`` asks for a finite ours
 (a bound takes ±inf as it compares: an infinite cost is above every bound). Ordering values are
 compared as given, not converted, so a R f·b keeps their precision.
@@ -65,9 +84,11 @@ class Claim:
     ours: Any
     band: str
     passed: bool
+    seed_sensitive: bool = False  # a spread straddling the band's edge (the verdict depends on the draw)
+    reason: str = ""  # why it misses, where known (ClaimSpec.miss_reason); "" for a pass
 
     def to_json(self) -> dict:
-        return {
+        out = {
             "id": self.id,
             "description": self.description,
             "paper": json_safe(self.paper),
@@ -75,10 +96,88 @@ class Claim:
             "band": self.band,
             "pass": bool(self.passed),
         }
+        if self.seed_sensitive:
+            out["seed_sensitive"] = True
+        if self.reason:
+            out["reason"] = self.reason
+        return out
+
+
+@dataclasses.dataclass(frozen=True)
+class Spread:
+    """A mean over ``n`` independent draws (trials, seeds, noisy rollouts) and their spread.
+
+    Attributes:
+      mean: the sample mean.
+      std: the draws' standard deviation (``ddof`` as computed by the experiment; with ``ddof=0``
+        it is converted to the unbiased estimate before the interval is formed).
+      n: the number of draws (≥ 1; one draw has no interval: it is judged as a plain number).
+      ddof: the delta degrees of freedom ``std`` was computed with (NumPy's default is 0).
+      level: the interval's confidence level.
+    """
+
+    mean: float
+    std: float
+    n: int
+    ddof: int = 0
+    level: float = 0.95
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.n, int | np.integer) or isinstance(self.n, bool) or self.n < 1:
+            raise ValueError(f"Spread.n={self.n!r} must be an integer >= 1")
+        if self.ddof not in (0, 1):
+            raise ValueError(f"Spread.ddof={self.ddof!r} must be 0 or 1")
+        check_float("Spread.level", self.level, 0.0, 1.0)
+        object.__setattr__(self, "mean", _number(self.mean, "Spread.mean"))
+        object.__setattr__(self, "std", _number(self.std, "Spread.std"))
+        if not self.std >= 0:
+            raise ValueError(f"Spread.std={self.std!r} must be >= 0")
+
+    @classmethod
+    def of(cls, draws: Any, level: float = 0.95) -> Spread:
+        """The spread of a 1-D sequence of draws (NaN/inf draws make the mean non-finite)."""
+        x = np.asarray(draws, dtype=float).ravel()
+        if x.size == 0:
+            raise ValueError("Spread.of(draws): draws is empty; give at least one draw")
+        return cls(float(x.mean()), float(x.std(ddof=1)) if x.size > 1 else 0.0, int(x.size), ddof=1, level=level)
+
+    def interval(self) -> tuple[float, float]:
+        """The two-sided ``level`` Student-t confidence interval for the mean."""
+        if self.n == 1 or not math.isfinite(self.mean):
+            return self.mean, self.mean
+        from scipy import stats  # a dependency of jax; imported on use
+
+        s = self.std * math.sqrt(self.n / (self.n - 1)) if self.ddof == 0 else self.std
+        half = float(stats.t.ppf(0.5 + self.level / 2, self.n - 1)) * s / math.sqrt(self.n)
+        return self.mean - half, self.mean + half
+
+    def text(self, fmt: str = ".4g") -> str:
+        """``"mean [lo, hi] (95% CI, n = N)"``; a single draw prints as its value."""
+        if self.n == 1:
+            return f"{self.mean:{fmt}}"
+        lo, hi = self.interval()
+        return f"{self.mean:{fmt}} [{lo:{fmt}}, {hi:{fmt}}] ({self.level:.0%} CI, n = {self.n})"
+
+
+def _ends(value: Any, what: str = "ours") -> tuple[float, float]:
+    """(lower, upper) of ours: a Spread's interval, or a plain number twice."""
+    if isinstance(value, Spread):
+        return value.interval()
+    x = _number(value, what)
+    return x, x
+
+
+def _point(value: Any, what: str = "ours") -> float:
+    return value.mean if isinstance(value, Spread) else _number(value, what)
+
+
+def _shown(value: Any) -> Any:
+    """What the report prints as ours: a Spread as its text, a number as a float."""
+    return value.text() if isinstance(value, Spread) and value.n > 1 else _point(value)
 
 
 # ---------------------------------------------------------------------------------------
-# Checks: judge(paper, value) -> (ours as recorded, band, passed); ValueError if it cannot
+# Checks: judge(paper, value) -> (ours as recorded, band, passed, seed_sensitive); ValueError if it cannot
 
 
 def _number(value: Any, what: str = "ours") -> float:
@@ -101,13 +200,16 @@ class Within:
         check_float("Within.rel", self.rel, 0.0, low_open=False)
         check_float("Within.abs", self.abs, 0.0, low_open=False)
 
-    def judge(self, paper: Any, value: Any) -> tuple[float, str, bool]:
-        ours = _number(value)
+    def judge(self, paper: Any, value: Any) -> tuple[Any, str, bool, bool]:
+        lo, hi = _ends(value)
         tol = max(self.rel * abs(paper), self.abs)
         parts = (f"±{self.rel:.0%} relative" if self.rel else "", f"±{self.abs:g} absolute" if self.abs else "")
         band = " or ".join(b for b in parts if b)
-        passed = math.isfinite(ours) and abs(ours - paper) <= tol
-        return ours, f"{band} (tolerance {tol:.3g})", passed
+        inside = lambda x: math.isfinite(x) and abs(x - paper) <= tol  # noqa: E731
+        passed = inside(lo) and inside(hi)
+        # straddling: the interval meets the band but is not inside it
+        sensitive = not passed and math.isfinite(lo) and math.isfinite(hi) and lo <= paper + tol and hi >= paper - tol
+        return _shown(value), f"{band} (tolerance {tol:.3g})", passed, sensitive
 
 
 @dataclasses.dataclass(frozen=True)
@@ -126,12 +228,13 @@ class _Bound:
         check_float(f"{type(self).__name__}.bound", self.bound, -math.inf, low_open=False)
         check_bool(f"{type(self).__name__}.strict", self.strict)
 
-    def judge(self, paper: Any, value: Any) -> tuple[float, str, bool]:
-        ours = _number(value)
+    def judge(self, paper: Any, value: Any) -> tuple[Any, str, bool, bool]:
+        lo, hi = _ends(value)
         symbol, test = self._relations[self.strict]
         band = f"{symbol} {self.bound:{self.fmt}}" + (f" {self.unit}" if self.unit else "")
         band += f" ({self.note})" if self.note else ""
-        return ours, band, bool(test(ours, self.bound))
+        ok_lo, ok_hi = bool(test(lo, self.bound)), bool(test(hi, self.bound))
+        return _shown(value), band, ok_lo and ok_hi, ok_lo != ok_hi
 
 
 @dataclasses.dataclass(frozen=True)
@@ -196,21 +299,33 @@ class Ordering:
             groups.append(names)
         return groups
 
-    def judge(self, paper: Any, value: Any) -> tuple[str, str, bool]:
+    def judge(self, paper: Any, value: Any) -> tuple[str, str, bool, bool]:
         if not isinstance(value, Mapping):
             raise ValueError(f"ours={value!r} must be a mapping name -> number for an Ordering")
         for name, v in value.items():
-            _number(v, f"ours[{name!r}]")
+            if not isinstance(v, Spread):
+                _number(v, f"ours[{name!r}]")
         test = _RELATIONS[self.relation]
         groups = self.groups(value)
-        # Values are compared as given (not converted to float): a R factor·b in their own precision.
-        passed = all(
-            test(value[a], self.factor * value[b])
-            for first, second in itertools.pairwise(groups)
-            for a in first
-            for b in second
+        pairs = [(a, b) for first, second in itertools.pairwise(groups) for a in first for b in second]
+        if not any(isinstance(v, Spread) for v in value.values()):
+            # Values are compared as given (not converted to float): a R factor·b in their own precision.
+            passed = all(test(value[a], self.factor * value[b]) for a, b in pairs)
+            return _listing(value, self.fmt), AS_STATED, bool(passed), False
+        # Spreads: every pair's intervals ordered (the worst ends), seed-sensitive where the means are
+        # ordered but the intervals overlap.
+        greater = self.relation in (">", ">=")
+        worst = [
+            test(_ends(value[a])[0 if greater else 1], self.factor * _ends(value[b])[1 if greater else 0])
+            for a, b in pairs
+        ]
+        means = [test(_point(value[a]), self.factor * _point(value[b])) for a, b in pairs]
+        passed = all(worst)
+        shown = ", ".join(
+            f"{k} {_shown(v) if isinstance(v, Spread) else format(v, self.fmt)}"
+            for k, v in value.items()
         )
-        return _listing(value, self.fmt), AS_STATED, bool(passed)
+        return shown, AS_STATED, passed, not passed and all(means)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -228,12 +343,12 @@ class Holds:
         if not (isinstance(self.test, _Bound) or callable(self.test)):
             raise ValueError(f"Holds.test={self.test!r} must be AtLeast, AtMost or a predicate of ours")
 
-    def judge(self, paper: Any, value: Any) -> tuple[Any, str, bool]:
+    def judge(self, paper: Any, value: Any) -> tuple[Any, str, bool, bool]:
         if isinstance(self.test, _Bound):
-            ours, _, passed = self.test.judge(paper, value)
-            return ours, AS_STATED, passed
+            ours, _, passed, sensitive = self.test.judge(paper, value)
+            return ours, AS_STATED, passed, sensitive
         shown = _listing(value, self.fmt) if isinstance(value, Mapping) else value
-        return shown, AS_STATED, bool(self.test(value))
+        return shown, AS_STATED, bool(self.test(value)), False
 
 
 Check = Within | AtLeast | AtMost | Ordering | Holds
@@ -254,6 +369,7 @@ class ClaimSpec:
     ours: str | tuple | Callable[[Results], Any]
     shown: str | Callable[[Results], Any] | None = None
     when: Callable[[Results], bool] | None = None
+    miss_reason: str | Callable[[Results], str] | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.id, str) or not self.id:
@@ -275,6 +391,10 @@ class ClaimSpec:
             raise ValueError(f"claim {self.id!r}: shown={self.shown!r} must be a template string or a function")
         if self.when is not None and not callable(self.when):
             raise ValueError(f"claim {self.id!r}: when={self.when!r} must be a function of the results")
+        if self.miss_reason is not None and not (isinstance(self.miss_reason, str) or callable(self.miss_reason)):
+            raise ValueError(
+                f"claim {self.id!r}: miss_reason={self.miss_reason!r} must be a template string or a function"
+            )
 
 
 def table(*specs: ClaimSpec | Iterable[ClaimSpec]) -> tuple[ClaimSpec, ...]:
@@ -323,13 +443,22 @@ def evaluate(specs: Sequence[ClaimSpec], results: Results) -> list[Claim]:
             continue
         value = _read(spec, "ours", spec.ours, results)
         try:
-            ours, band, passed = spec.check.judge(spec.paper, value)
+            ours, band, passed, sensitive = spec.check.judge(spec.paper, value)
         except ValueError as e:
             raise ValueError(f"claim {spec.id!r}: {type(spec.check).__name__} cannot judge it: {e}") from None
         if spec.shown is not None:
             ours = _read(spec, "shown", spec.shown, results)
+            if isinstance(value, Spread) and value.n > 1 and isinstance(ours, str) and "CI" not in ours:
+                ours = f"{ours} ({value.text()})"  # a custom text still shows the interval judged
         description = spec.description if isinstance(spec.description, str) else spec.description(results)
-        claims.append(Claim(spec.id, description, spec.paper, ours, band, bool(passed)))
+        reason = ""
+        if not passed:
+            if sensitive:
+                reason = "seed-sensitive: the 95% interval straddles the band's edge"
+            if spec.miss_reason is not None:
+                known = _read(spec, "shown", spec.miss_reason, results)  # a template like shown's
+                reason = f"{reason}; {known}" if reason else str(known)
+        claims.append(Claim(spec.id, description, spec.paper, ours, band, bool(passed), bool(sensitive), reason))
     return claims
 
 
@@ -353,15 +482,22 @@ def _read(spec: ClaimSpec, name: str, how: Any, results: Results) -> Any:
 
 
 def markdown_table(claims: Sequence[Claim]) -> list[str]:
-    """The claims as the lines of a markdown table (id, description, paper, ours, band, pass)."""
-    lines = ["| claim | description | paper | ours | band | pass |", "|---|---|---|---|---|---|"]
+    """The claims as the lines of a markdown table (id, description, paper, ours, band, pass, why it misses)."""
+    lines = ["| claim | description | paper | ours | band | pass | why it misses |", "|---|---|---|---|---|---|---|"]
     for c in claims:
         j = c.to_json()
         lines.append(
             f"| {j['id']} | {j['description']} | {cell(j['paper'])} | {cell(j['ours'])} | {j['band']} | "
-            f"{'✅' if j['pass'] else '❌ miss'} |"
+            f"{mark(j)} | {j.get('reason', '')} |"
         )
     return lines
+
+
+def mark(claim_json: Mapping) -> str:
+    """The pass cell of a judged claim (its JSON form): ✅, ❌ miss, or ❌ seed-sensitive."""
+    if claim_json["pass"]:
+        return "✅"
+    return "❌ seed-sensitive" if claim_json.get("seed_sensitive") else "❌ miss"
 
 
 def cell(v: Any) -> str:

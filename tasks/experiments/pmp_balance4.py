@@ -83,6 +83,13 @@ CLAIMS = table(
         PAPER["final_pmp"],
         Within(rel=0.5),
         ours=("fig8_9", "PMP-CMA", "final_mean"),
+        miss_reason=lambda r: (
+            f"the learning curve's cost is a {r['fig8_9']['PMP-CMA']['episodes']:.0f}-episode estimate; "
+            f"re-evaluated on 100 noisy rollouts the final policies cost {r['reevaluated']['PMP-CMA']['mean']:.0f} "
+            f"(best {r['reevaluated']['PMP-CMA']['best']:.0f}: control {r['reevaluated']['PMP-CMA']['control'][0]:.0f} "
+            f"+ terminal {r['reevaluated']['PMP-CMA']['terminal'][0]:.0f}, falls "
+            f"{r['reevaluated']['PMP-CMA']['fall_rate'][0]:.0%})"
+        ),
     ),
     ClaimSpec(
         "fig8.9-dmp-final",
@@ -90,6 +97,10 @@ CLAIMS = table(
         PAPER["final_dmp"],
         Within(rel=0.5),
         ours=("fig8_9", "DMP-CMA", "final_mean"),
+        miss_reason=lambda r: (
+            f"every DMP policy falls (fall rate {min(r['reevaluated']['DMP-CMA']['fall_rate']):.0%} over 100 noisy "
+            "rollouts): cause not yet found (issue 24 item 1)"
+        ),
     ),
     ClaimSpec(
         "fig8.9-pmp-best",
@@ -104,6 +115,7 @@ CLAIMS = table(
         PAPER["best_dmp"],
         Within(rel=0.5),
         ours=("reevaluated", "DMP-CMA", "best"),
+        miss_reason="every DMP policy falls (fig8.9-dmp-final)",
     ),
     ClaimSpec(
         "fig8.9-order",

@@ -27,8 +27,13 @@ the final-velocity term 10⁴ φ̇_T² dominates (≈ 8.7·10³; reported beside
 (Fig. 8.4) use the thesis' law without feed-forward. "Episodes to a
 good cost": the episodes after which the trials' mean best-so-far cost is first within 10 %
 of DMP-CMA's final mean cost (a cost both reach). Budgets: 10⁴ episodes without noise and
-2·10⁵ with noise per trial (the thesis' x-axes); PI² gets the same episodes as CMA up to
-2000 updates. ``--quick``: 3 trials and 1/20 of the budgets.
+2·10⁵ with noise per trial (the thesis' x-axes); PI² gets the same episodes as CMA (one noisy
+rollout per sample, so 2·10⁴ updates of 10 with noise; until 2026-12-24 it was capped at 2000
+updates, a tenth of CMA's episodes). ``--quick``: 3 trials and 1/20 of the budgets.
+
+**Spreads** (issue 24 item 5): every claim on a mean is judged on its 95 % interval — over the
+trials for the learning results (final costs, d[1], g[1]), over the 1000 noisy rollouts for a
+fixed policy's cost — so a verdict that one seed's draw decides is reported as seed-sensitive.
 """
 
 from __future__ import annotations
@@ -38,7 +43,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mpjax import rollout as ro
-from mpjax.host.claims import AtLeast, ClaimSpec, Holds, Ordering, Within, evaluate, table
+from mpjax.host.claims import AtLeast, ClaimSpec, Holds, Ordering, Spread, Within, evaluate, table
 from mpjax.host.report import Report
 from mpjax.planning import aico, pmp
 from mpjax.planning import dmp_baseline as db
@@ -64,6 +69,16 @@ TABLE_8_1 = dict(durations=0.3, via_points=-0.2, log_r1=(5.0, 0.0), log_h1=-2.3)
 GOALS = (1.5, 1.25, 1.0, 0.75, 0.5)
 
 
+def _over_trials(results, setting: str, name: str) -> Spread:
+    """A learner's final costs over the trials of a setting."""
+    return Spread.of(results[f"fig8_4_{setting}"][name]["final"])
+
+
+def _over_rollouts(pair, n: int) -> Spread:
+    """A fixed policy's cost ``[mean, std]`` over ``n`` noisy rollouts (NumPy's std, ddof = 0)."""
+    return Spread(pair[0], pair[1], int(n))
+
+
 def _learning_claims(setting: str) -> tuple[ClaimSpec, ...]:
     """Fig. 8.4's claims of one setting ("no-noise" or "noise"), read from ``results["fig8_4_<setting>"]``."""
     key = f"fig8_4_{setting}"
@@ -84,8 +99,11 @@ def _learning_claims(setting: str) -> tuple[ClaimSpec, ...]:
             "DMP-PI2 ends worse than DMP-CMA",
             "PI2 worse",
             Ordering(("DMP-PI2", "DMP-CMA")),
-            ours=lambda r: {k: r[key][k]["final_mean"] for k in ("DMP-PI2", "DMP-CMA")},
-            shown=lambda r: f"{r[key]['DMP-PI2']['final_mean']:.0f} vs {r[key]['DMP-CMA']['final_mean']:.0f}",
+            ours=lambda r: {k: _over_trials(r, setting, k) for k in ("DMP-PI2", "DMP-CMA")},
+            miss_reason=lambda r: (
+                f"PI² ({r[key]['DMP-PI2']['episodes']:.0f} episodes) ends below CMA "
+                f"({r[key]['DMP-CMA']['episodes']:.0f}) on the same budget"
+            ),
         ),
     )
 
@@ -99,22 +117,30 @@ CLAIMS = table(
         "optimal PMP (Table 8.1 θ), mean cost over noisy rollouts",
         PAPER["optimal_pmp"][0],
         Within(rel=0.15),
-        ours=("fig8_3", "pmp_cost", 0),
+        ours=lambda r: _over_rollouts(r["fig8_3"]["pmp_cost"], r["fig8_3"]["n_eval"]),
+        miss_reason=lambda r: (
+            f"Table 8.1 gives phase 1 only; with our best phase 2 the PMP scores {r['fig8_3']['pmp_cost'][0]:.0f}, "
+            f"the task's exact LQG optimum is {r['fig8_3']['lqg_optimum_cost'][0]:.0f}: the thesis' 1173 is "
+            f"{1173 / r['fig8_3']['lqg_optimum_cost'][0] - 1:+.0%} from the optimum, its phase 2 is not given"
+        ),
     ),
     ClaimSpec(
         "fig8.3-dmp-mean",
         "imitation-fitted DMP with optimised gains, mean cost",
         PAPER["imitation_dmp"][0],
         Within(rel=0.15),
-        ours=("fig8_3", "imitation_dmp_cost", 0),
+        ours=lambda r: _over_rollouts(r["fig8_3"]["imitation_dmp_cost"], r["fig8_3"]["n_eval"]),
+        miss_reason="it imitates our optimal PMP's trajectory, whose own cost misses (fig8.3-pmp-mean)",
     ),
     ClaimSpec(
         "fig8.3-order",
         "the optimal PMP beats the best imitation DMP",
         "1173 < 1286",
         Ordering(("PMP", "DMP"), "<"),
-        ours=lambda r: {"PMP": r["fig8_3"]["pmp_cost"][0], "DMP": r["fig8_3"]["imitation_dmp_cost"][0]},
-        shown="{fig8_3[pmp_cost][0]:.0f} vs {fig8_3[imitation_dmp_cost][0]:.0f}",
+        ours=lambda r: {
+            "PMP": _over_rollouts(r["fig8_3"]["pmp_cost"], r["fig8_3"]["n_eval"]),
+            "DMP": _over_rollouts(r["fig8_3"]["imitation_dmp_cost"], r["fig8_3"]["n_eval"]),
+        },
     ),
     ClaimSpec(
         "fig8.3-variance",
@@ -130,8 +156,7 @@ CLAIMS = table(
         "final PMP-CMA and DMP-CMA costs are similar",
         "similar",
         Ordering(("PMP-CMA", "DMP-CMA"), "<=", factor=1.5),
-        ours=lambda r: {k: r["fig8_4_no-noise"][k]["final_mean"] for k in ("PMP-CMA", "DMP-CMA")},
-        shown="{fig8_4_no-noise[PMP-CMA][final_mean]:.0f} vs {fig8_4_no-noise[DMP-CMA][final_mean]:.0f}",
+        ours=lambda r: {k: _over_trials(r, "no-noise", k) for k in ("PMP-CMA", "DMP-CMA")},
     ),
     _learning_claims("noise"),
     ClaimSpec(
@@ -139,42 +164,44 @@ CLAIMS = table(
         "final PMP-CMA cost (20-rollout estimate)",
         PAPER["final_pmp_noise"],
         Within(rel=0.15),
-        ours=("fig8_4_noise", "PMP-CMA", "final_mean"),
+        ours=lambda r: _over_trials(r, "noise", "PMP-CMA"),
     ),
     ClaimSpec(
         "fig8.4-noise-dmp-final",
         "final DMP-CMA cost (20-rollout estimate)",
         PAPER["final_dmp_noise"],
         Within(rel=0.25),
-        ours=("fig8_4_noise", "DMP-CMA", "final_mean"),
+        ours=lambda r: _over_trials(r, "noise", "DMP-CMA"),
+        miss_reason="our DMP-CMA learns far less than the thesis' (issue 24 item 2: cause not yet found)",
     ),
     ClaimSpec(
         "fig8.4-best-pmp",
         "best learned PMP re-evaluated (mean cost)",
         PAPER["best_pmp_1000"][0],
         Within(rel=0.15),
-        ours=("best_learned", "pmp", 0),
+        ours=lambda r: _over_rollouts(r["best_learned"]["pmp"], r["best_learned"]["n_eval"]),
     ),
     ClaimSpec(
         "fig8.4-best-dmp",
         "best learned DMP re-evaluated (mean cost)",
         PAPER["best_dmp_1000"][0],
         Within(rel=0.25),
-        ours=("best_learned", "dmp", 0),
+        ours=lambda r: _over_rollouts(r["best_learned"]["dmp"], r["best_learned"]["n_eval"]),
+        miss_reason="the DMP-CMA learning miss (fig8.4-noise-dmp-final) carried to its best policy",
     ),
     ClaimSpec(
         "table8.1-d1",
         "learned d[1] with noise (mean over trials)",
         PAPER["d1"],
         Within(abs=0.03),
-        ours=("best_learned", "d1", 0),
+        ours=lambda r: Spread.of(r["best_learned"]["d1_trials"]),
     ),
     ClaimSpec(
         "table8.1-g1",
         "learned g[1] with noise (mean over trials)",
         PAPER["g1"],
         Within(abs=0.1),
-        ours=("best_learned", "g1", 0),
+        ours=lambda r: Spread.of(r["best_learned"]["g1_trials"]),
     ),
     ClaimSpec(
         "fig8.5-generalisation",
@@ -407,6 +434,7 @@ def _best_available(noisy, free, k_opt, k_dmp, k_eval, n_eval: int) -> tuple[dic
         "imitation_dmp_gains": gains,
         "imitation_dmp_without_feedforward_cost": [float(c_imit_pd.mean()), float(c_imit_pd.std())],
         "imitation_dmp_without_feedforward_gains": gains_pd,
+        "n_eval": n_eval,
         "variance_pmp": phi_opt.var(axis=0).tolist(),
         "variance_dmp": phi_imit.var(axis=0).tolist(),
     }
@@ -423,10 +451,9 @@ def _learning_curves(task, n_rollouts: int, budget: int, trials: int, seed: int,
         (dmp_l, cmaes.default_popsize(dmp_l.n)),
         (pi2_l, 10),
     ):
-        gens = max(2, min(budget // (popsize * learner.rollouts_per_sample), 2000))
-        curves[learner.name] = learn(
-            learner, trials, gens, seed, f"{NAME}-{setting}-{trials}", chunk=20 if gens >= 100 else 1
-        )
+        gens = max(2, budget // (popsize * learner.rollouts_per_sample))  # the same episodes for every learner
+        chunk = 1 if gens < 100 else 20 if gens < 5000 else 200
+        curves[learner.name] = learn(learner, trials, gens, seed, f"{NAME}-{setting}-{trials}", chunk=chunk)
     return curves
 
 
@@ -438,6 +465,7 @@ def _learning_data(curves: dict) -> dict:
         name: {
             "final_mean": float(np.mean(f)),
             "final_std": float(np.std(f)),
+            "final": np.asarray(f, dtype=float).tolist(),  # per trial: the claims judge their spread
             "wall_s": curves[name]["wall_s"],
             "episodes": float(curves[name]["episodes"][-1]),
         }
@@ -467,6 +495,9 @@ def _best_learned(noisy, curves: dict, key, n_eval: int) -> tuple[dict, pmp.Thet
         "dmp": [float(c_dmp_best.mean()), float(c_dmp_best.std())],
         "d1": [float(d1.mean()), float(d1.std())],
         "g1": [float(g1.mean()), float(g1.std())],
+        "d1_trials": d1.astype(float).tolist(),
+        "g1_trials": g1.astype(float).tolist(),
+        "n_eval": n_eval,
         "log_r": np.asarray(thetas.log_r).mean(0).tolist(),
         "log_h": np.asarray(thetas.log_h).mean(0).tolist(),
     }
