@@ -46,16 +46,16 @@
 # skipped when less than 40 s is left. Every JSON lands in $OUT/ whole (sizes or not). To measure
 # the commit itself whatever the working tree holds, carry `git archive HEAD | gzip` as
 # runs/head.tgz and unpack it into a fresh folder first (README, "Benchmarks": the GPU sweep).
-# Measured on an H200 at b1c187e (2026-12-24, fresh machine): dmp 48 s, rollout 95 s; cgb > 141 s
-# (its two N = 10 cases alone 33 s: GPU compiles take 4-7 s a case), aico > 221 s, regression
-# > 197 s, lawer > 121 s, mt-fqi@1000 > 123 s -- all stopped at these limits, so as the benchmarks
-# stand the sweep needs about 45 min of calls, not two; a fresh machine's start also costs ~5 min
-# of the session's 30 min of device time. The limits below are those measured durations; a
-# benchmark stopped at its limit still writes the rows it finished ("partial": true) to
-# NAME-DEVICE.partial.json (rename it to NAME-DEVICE.json to let it replace an older full result).
-SWEEP_1=(dmp:70 rollout:110 aico:300 regression:300)
-SWEEP_2=(cgb:200 lawer:180 mt-fqi@1000:180 cmaes:200)
-SWEEP_3=(pmp-generation:250 mjx-rollout:300)
+# Measured on an H200 at a5d2ab5 (2026-12-24, the sweep's first three calls, one warm machine):
+# dmp 23 s, rollout 36 s, aico 150 s, regression 158 s, cgb 93 s, lawer 127 s, mt-fqi@1000 178 s,
+# cmaes 20 s; pmp-generation > 141 s (stopped with 2 of its rows) and mjx-rollout > 301 s (6 rows);
+# vip and synergies not reached. As the benchmarks stand the sweep is four calls (~35 min of device
+# time with the machine's ~5 min start), not the two: more than one session's 30 min, so
+# the later parts measure the same commit through runs/head.tgz (MPJAX_COMMIT names it).
+# The limits below are those durations with ~30 % margin; the part's deadline trims the last one.
+SWEEP_1=(dmp:60 rollout:80 aico:220 regression:220 cgb:150)
+SWEEP_2=(lawer:180 mt-fqi@1000:240 cmaes:60 pmp-generation:400)
+SWEEP_3=(mjx-rollout:560)
 SWEEP_4=(vip:330 synergies:300)
 set -u
 sweep=0
