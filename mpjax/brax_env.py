@@ -5,7 +5,8 @@
     env = TaskEnv(registry.make("pendulum-swingup"))
     make_policy, params, metrics = es.train(env, num_timesteps=..., episode_length=env.horizon)
 
-Mapping of the protocol onto brax's ``State``:
+Mapping of the protocol onto brax's ``State`` (the step itself is :mod:`mpjax.rl_env`'s, shared
+with the gymnasium wrapper :mod:`mpjax.gym_env`; its module docstring gives the conventions):
 
 * ``pipeline_state`` is the task's state; ``obs = task.observe(state)``.
 * brax policies act in [−1, 1]; with ``rescale_actions`` (default) finite task bounds are
@@ -24,16 +25,15 @@ import jax
 import jax.numpy as jnp
 from brax.envs.base import Env, State
 
-from mpjax.types import EpisodeEnd, Task
+from mpjax import rl_env
+from mpjax.types import Task
 
 
 class TaskEnv(Env):
     """Wrap ``task`` (see the module docstring)."""
 
     def __init__(self, task: Task, rescale_actions: bool = True):
-        if not isinstance(task, Task):
-            raise ValueError(f"task={task!r} does not implement the Task protocol")
-        self._task = task
+        self._task = rl_env.check_task(task)
         self._rescale = rescale_actions
 
     @property
@@ -57,40 +57,21 @@ class TaskEnv(Env):
         return f"mpjax-{self._task.spec.backend}"
 
     def _action(self, action: jax.Array) -> jax.Array:
-        if not self._rescale:
-            return action
-        low, high = self._task.action_low, self._task.action_high
-        finite = jnp.isfinite(low) & jnp.isfinite(high)
-        scaled = low + (jnp.clip(action, -1.0, 1.0) + 1.0) * 0.5 * (high - low)
-        return jnp.where(finite, scaled, action).astype(low.dtype)
+        return rl_env.scale_action(self._task, action, self._rescale)
 
     def reset(self, rng: jax.Array) -> State:
-        reset_key, run_key = jax.random.split(rng)
-        state = self._task.reset(reset_key)
+        state, obs, run_key = rl_env.reset(self._task, rng)
         zero = jnp.zeros((), self._task.action_low.dtype)
-        return State(
-            pipeline_state=state,
-            obs=self._task.observe(state),
-            reward=zero,
-            done=zero,
-            metrics={},
-            info={"rng": run_key},
-        )
+        return State(pipeline_state=state, obs=obs, reward=zero, done=zero, metrics={}, info={"rng": run_key})
 
     def step(self, state: State, action: jax.Array) -> State:
-        rng, key = jax.random.split(state.info["rng"])
-        task = self._task
-        nxt, reward, terminated = task.step(key, state.pipeline_state, self._action(action))
-        steps = nxt.t  # the task state's own step counter (brax's wrappers own info["steps"])
-        ends = terminated | (steps >= task.spec.horizon)
-        last_valid = jax.tree.map(lambda a, b: jnp.where(terminated, a, b), state.pipeline_state, nxt)
-        end = EpisodeEnd(final_state=nxt, last_valid_state=last_valid, length=steps, terminated=terminated)
-        reward = reward + jnp.where(ends, task.terminal_reward(end), 0.0)
-        info = {**state.info, "rng": rng}
+        nxt, obs, reward, terminated, _, rng = rl_env.step(
+            self._task, state.pipeline_state, state.info["rng"], action, self._rescale
+        )
         return state.replace(
             pipeline_state=nxt,
-            obs=task.observe(nxt),
+            obs=obs,
             reward=reward.astype(state.reward.dtype),
             done=terminated.astype(state.done.dtype),
-            info=info,
+            info={**state.info, "rng": rng},
         )

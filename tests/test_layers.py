@@ -22,7 +22,7 @@ PACKAGE = ROOT / "mpjax"
 LAYERS: tuple[frozenset[str], ...] = (
     frozenset({"_struct", "_checks", "_linalg", "_registry", "types", "sharding"}),
     frozenset({"dynamics", "regression"}),
-    frozenset({"task", "sim", "rollout", "params", "policies", "brax_env"}),
+    frozenset({"task", "sim", "rollout", "params", "policies", "rl_env", "brax_env", "gym_env"}),
     frozenset({"primitives", "planning", "search", "value", "grasping", "graphs"}),
     frozenset({"host"}),
     frozenset({"cli"}),
