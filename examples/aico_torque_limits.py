@@ -17,11 +17,11 @@ from __future__ import annotations
 
 import sys
 
+import _gallery
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from examples import _gallery
 from mpjax.dynamics import pendulum
 from mpjax.dynamics.integrators import integrate
 from mpjax.planning import aico

@@ -16,11 +16,11 @@ from __future__ import annotations
 import dataclasses
 import sys
 
+import _gallery
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from examples import _gallery
 from mpjax.primitives import dmp
 
 NAME = "dmp_imitation"
@@ -40,18 +40,20 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
     dt = 1.0 / n_steps
     config = dmp.SCHAAL.config(2, n_basis=n_basis, dt=dt, n_steps=n_steps)
     demo = demonstration(n_steps, dt)
-    params = dmp.imitate(config, jnp.asarray(demo))
-    replay = dmp.rollout(config, params)
+    # jitted (config static): one compiled program each instead of many small op-by-op dispatches
+    params = jax.jit(dmp.imitate, static_argnums=0)(config, jnp.asarray(demo))
+    rollout = jax.jit(dmp.rollout, static_argnums=0)
+    replay = rollout(config, params)
 
     # new goals: the same weights, a batch of point attractors in one call
     goals = jnp.asarray([[1.0, 0.5], [0.8, 1.0], [1.2, 0.0], [0.5, 0.8]], jnp.float32)
     batch = jax.tree.map(lambda v: jnp.broadcast_to(v, (goals.shape[0], *jnp.shape(v))), params)
     batch = dataclasses.replace(batch, goal=goals)
-    moved = dmp.rollout_batch(config, batch)
+    moved = jax.jit(dmp.rollout_batch, static_argnums=0)(config, batch)
 
     # slower: τ × 1.5 on a grid long enough for it
     slow_config = dataclasses.replace(config, n_steps=int(1.5 * n_steps))
-    slow = dmp.rollout(slow_config, dataclasses.replace(params, tau=params.tau * 1.5))
+    slow = rollout(slow_config, dataclasses.replace(params, tau=params.tau * 1.5))
 
     y, ym, ys = np.asarray(replay.y), np.asarray(moved.y), np.asarray(slow.y)
     fig, axes = _gallery.figure(3)

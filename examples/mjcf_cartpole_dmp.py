@@ -22,12 +22,13 @@ stick figures of the cart-pole along the episode.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import sys
 import time
+from functools import partial
 from pathlib import Path
 
+import _gallery
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -39,7 +40,7 @@ from mpjax.primitives import dmp
 from mpjax.search import base, cmaes
 
 ASSET = Path(__file__).resolve().parents[1] / "tasks" / "assets" / "cartpole.xml"
-FIGURE = Path(__file__).resolve().parent / "figures" / "mjcf_cartpole_dmp.png"
+NAME = "mjcf_cartpole_dmp"
 KP, KD, WEIGHT_SCALE = 2.0, 0.5, 300.0
 
 
@@ -76,6 +77,7 @@ def dmp_setup(task: CartpoleSwingup, n_basis: int) -> tuple[dmp.Config, dmp.Para
     return config, template
 
 
+@partial(jax.jit, static_argnums=0)  # one program, not hundreds of op-by-op dispatches outside the generation
 def desired(config: dmp.Config, template: dmp.Params, theta: jax.Array) -> tuple[jax.Array, jax.Array]:
     """(y, ẏ), each (T+1,), of one search vector θ (K,)."""
     traj = dmp.rollout(config, dataclasses.replace(template, weights=WEIGHT_SCALE * theta[None, :]))
@@ -114,14 +116,9 @@ def train(horizon: int, n_basis: int, popsize: int, generations: int, seed: int 
 
 
 def plot(task, best, mean, y, x, out: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     # x (T, 4): [x, θ, ẋ, θ̇] before each step of the best episode
     t = np.arange(x.shape[0]) * task.dt
-    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+    fig, axes = _gallery.figure(3)
     axes[0].plot(np.arange(1, len(best) + 1), best, label="best so far")
     axes[0].plot(np.arange(1, len(mean) + 1), mean, label="population mean")
     axes[0].set(xlabel="CMA-ES generation", ylabel="episode return", title="learning curve")
@@ -133,23 +130,19 @@ def plot(task, best, mean, y, x, out: Path) -> None:
     axes[1].legend(fontsize=8)
     ax = axes[2]
     frames = np.linspace(0, len(t) - 1, 12).astype(int)
+    import matplotlib.pyplot as plt
+
     colors = plt.cm.viridis(np.linspace(0, 1, len(frames)))
     for i, c in zip(frames, colors, strict=True):
         cx, th = x[i, 0], x[i, 1]
         ax.plot([cx - 0.2, cx + 0.2], [0, 0], color=c, lw=4)
         ax.plot([cx, cx + np.sin(th)], [0, np.cos(th)], color=c, lw=1.5)  # pole tip at (x + sin θ, cos θ)
     ax.set(aspect="equal", xlabel="x (m)", ylabel="height (m)", title="cart-pole, dark → light = time")
-    fig.tight_layout()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=80)
-    plt.close(fig)
+    _gallery.save(fig, out)
 
 
 def main(argv: list[str] | None = None) -> dict[str, float]:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="a seconds-long run (the test's)")
-    parser.add_argument("--out", type=Path, default=FIGURE, help="the figure's path (PNG)")
-    args = parser.parse_args(argv)
+    args = _gallery.parse(__doc__, NAME, argv)
     sizes = dict(horizon=40, n_basis=6, popsize=8, generations=3) if args.quick else {}
     sizes = dict(horizon=150, n_basis=8, popsize=16, generations=40) | sizes
     start = time.perf_counter()
@@ -161,9 +154,9 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
         "upright_fraction": float(np.mean(np.cos(x[:, 1]) > 0.9)),  # of the best episode's steps
         "seconds": time.perf_counter() - start,
     }
-    print(" ".join(f"{k}={v:.3f}" for k, v in result.items()), f"figure={args.out}")
-    return result
+    return _gallery.report(result, args.out)
 
 
 if __name__ == "__main__":
-    sys.exit(main() and 0)
+    main()
+    sys.exit(0)
