@@ -6,17 +6,23 @@
     result = base.minimize(key, evosax_adapter.METHOD, f, x0, config, params)
 
 Any distribution-based strategy of ``evosax.algorithms`` (``CMA_ES``, ``SNES``, ``Sep_CMA_ES``,
-``xNES``, ``Open_ES``, ...) then runs through the same drivers as mpjax's own methods
+``xNES``, ``PGPE``, ``Open_ES``, ...) then runs through the same drivers as mpjax's own methods
 (:func:`~mpjax.search.base.run`, :func:`~mpjax.search.base.minimize`,
 :func:`~mpjax.search.base.generation`, vmapped over keys for independent runs), with the base's
 box repair, non-finite hygiene (evosax sees the sanitised costs) and best-so-far record.
 
 Mapping (n the dimension, λ the population size):
 
-* ``Config(n, popsize, strategy)`` is static; the evosax strategy object is built once per
-  config (:func:`strategy`) with an (n,) zero template, so samples are flat (λ, n) vectors.
-* ``Params(sigma0)``: evosax's ``std_init`` (every other evosax hyperparameter keeps the
-  strategy's default: its ``default_params`` with ``std_init`` replaced).
+* ``Config(n, popsize, strategy, options)`` is static; the evosax strategy object is built once
+  per config (:func:`strategy`) as ``cls(population_size=popsize, solution=zeros(n), **options)``,
+  so samples are flat (λ, n) vectors; ``options`` holds the constructor's further arguments as
+  (name, value) pairs (e.g. Open_ES's ``std_schedule`` and ``optimizer``, SV_CMA_ES's
+  ``num_populations``).
+* ``Params(sigma0)``: evosax's ``std_init`` where the strategy has one (CMA_ES, SNES, xNES,
+  Sep_CMA_ES, PGPE, ARS, MA_ES, ...; every other evosax hyperparameter keeps the strategy's
+  default). Strategies whose initial scale is a constructor argument instead (Open_ES,
+  GuidedES, ESMC, ...) take it through ``options``, and refuse a concrete ``sigma0`` ≠ 1 rather
+  than ignore it.
 * ``State(mean (n,), generation (), key, inner)``: ``inner`` is evosax's state; ``mean`` mirrors
   ``inner.mean`` (what :func:`center` returns); ``key`` is drawn in ``ask`` for evosax's ``tell``
   (the protocol's ``tell`` takes no key, evosax's does).
@@ -59,9 +65,9 @@ def _algorithms() -> Any:
 
 
 def strategies() -> tuple[str, ...]:
-    """Names of evosax's distribution-based strategies (those with a mean and ``std_init``)."""
+    """Names of evosax's distribution-based strategies (those with a search mean)."""
     algorithms = _algorithms()
-    return tuple(sorted(algorithms.distribution_based_algorithms))
+    return tuple(sorted(n for n in algorithms.distribution_based_algorithms if hasattr(algorithms, n)))
 
 
 @config_dataclass
@@ -71,12 +77,21 @@ class Config:
     n: int
     popsize: int
     strategy: str = "CMA_ES"
+    options: tuple[tuple[str, Any], ...] = ()
 
     def __post_init__(self) -> None:
         _common.check_int("evosax_adapter.Config", "n", self.n, 1)
         _common.check_int("evosax_adapter.Config", "popsize", self.popsize, 2)
         object.__setattr__(self, "n", int(self.n))
         object.__setattr__(self, "popsize", int(self.popsize))
+        if not (
+            isinstance(self.options, tuple)
+            and all(isinstance(o, tuple) and len(o) == 2 and isinstance(o[0], str) for o in self.options)
+        ):
+            raise ValueError(
+                f"evosax_adapter.Config.options={self.options!r} must be a tuple of (name, value) pairs "
+                "(the strategy constructor's keyword arguments)"
+            )
         names = strategies()  # imports evosax: a config names a strategy only where evosax is
         if self.strategy not in names:
             raise ValueError(
@@ -108,7 +123,7 @@ def strategy(config: Config) -> Any:
     # evosax computes arrays in __init__ and default_params (cached here): build them as
     # concrete values even when first asked for inside a trace, or they would leak its tracers
     with jax.ensure_compile_time_eval():
-        return cls(population_size=config.popsize, solution=jnp.zeros((config.n,), jnp.float32))
+        return cls(population_size=config.popsize, solution=jnp.zeros((config.n,), jnp.float32), **dict(config.options))
 
 
 @functools.cache
@@ -129,14 +144,29 @@ def _evosax_numerics() -> Any:
     return jax.numpy_rank_promotion("allow")
 
 
+def _has_std_init(config: Config) -> bool:
+    return hasattr(_default_inner_params(config), "std_init")
+
+
 def _evosax_params(config: Config, params: Params, dtype: Any) -> Any:
-    inner = _default_inner_params(config).replace(std_init=jnp.asarray(params.sigma0, dtype))
+    inner = _default_inner_params(config)
+    if _has_std_init(config):
+        inner = inner.replace(std_init=jnp.asarray(params.sigma0, dtype))
     return _common.float_params(inner, dtype)
 
 
 def start(key: Key, mean: jax.Array, config: Config, params: Params) -> State:
-    """evosax's ``init`` at ``mean`` (n,) with ``std_init = σ₀``."""
+    """evosax's ``init`` at ``mean`` (n,) with ``std_init = σ₀``.
+
+    Raises:
+      ValueError: σ₀ not positive, or a concrete σ₀ ≠ 1 for a strategy without ``std_init``.
+    """
     base.check_sigma(params.sigma0)
+    if not _has_std_init(config) and not isinstance(params.sigma0, jax.core.Tracer) and float(params.sigma0) != 1.0:
+        raise ValueError(
+            f"params.sigma0={float(params.sigma0)} cannot be applied: evosax's {config.strategy} has no std_init; "
+            "pass its initial scale as a constructor argument in Config.options (e.g. std_schedule for Open_ES)"
+        )
     init_key, next_key = jax.random.split(key)
     es = strategy(config)
     with _evosax_numerics():

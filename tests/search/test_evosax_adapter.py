@@ -62,11 +62,28 @@ def test_cma_es_converges_over_vmapped_runs_and_ranks_nan_worst():
     np.testing.assert_allclose(result.state.mean, np.ones((3, N)), atol=1e-2)
 
 
+def test_strategy_options_reach_the_constructor():
+    """Open_ES takes its scale from a constructor argument (no std_init): through Config.options."""
+    import optax
+
+    options = (("std_schedule", optax.constant_schedule(0.3)), ("optimizer", optax.sgd(0.05)))
+    config = ea.Config(n=N, popsize=POP, strategy="Open_ES", options=options)
+    assert float(ea.strategy(config).std_schedule(0)) == pytest.approx(0.3)
+    result = jax.jit(lambda k: base.minimize(k, ea.METHOD, sphere, jnp.zeros(N), config, n_generations=30))(
+        jax.random.PRNGKey(0)
+    )
+    assert float(result.best_f) < float(sphere(jnp.zeros(N)))  # it searched: below the start's cost 4
+    with pytest.raises(ValueError, match="has no std_init; pass its initial scale"):
+        ea.METHOD.init(jax.random.PRNGKey(0), jnp.zeros(N), config, ea.default_params(config, sigma0=0.5))
+
+
 def test_bad_config_names_the_argument():
     with pytest.raises(ValueError, match=r"strategy='NoSuchES' is not known; allowed: .*CMA_ES"):
         ea.Config(n=3, popsize=4, strategy="NoSuchES")
     with pytest.raises(ValueError, match="popsize"):
         ea.Config(n=3, popsize=1)
+    with pytest.raises(ValueError, match="options=.*must be a tuple of"):
+        ea.Config(n=3, popsize=4, options={"std_schedule": 0.3})
     with pytest.raises(ValueError, match="sigma0"):
         config = ea.Config(n=3, popsize=4)
         ea.METHOD.init(jax.random.PRNGKey(0), jnp.zeros(3), config, ea.default_params(config, sigma0=-1.0))
