@@ -22,8 +22,12 @@ The input is a compiled ``mujoco.MjModel`` and a (T, nq) array of joint position
 * :func:`write_video`: ``.gif`` (Pillow, always available) or ``.mp4`` (piped to an ``ffmpeg``
   found on ``PATH``; ``ValueError`` without one).
 * :func:`write_html`: an interactive 3-D view (brax's HTML viewer, ``brax.io.html``: orbit with
-  the mouse, play, pause, scrub). No GL is needed to write it; the page loads three.js and
-  brax's viewer from public CDNs, so *viewing* it needs a browser with network access. Geoms
+  the mouse, play, pause, scrub). No GL is needed to write it. The page is self-contained
+  (``offline=True``, the default; about 1 MB): three.js r150.1, its OrbitControls, lil-gui and
+  pako (vendored in ``viewer_js/`` with their licences by ``scripts/vendor_viewer_js.sh``, the
+  versions brax's page loads) and brax's viewer modules (from the installed brax) are inlined
+  as ``data:`` URLs, so it opens without network access; ``offline=False`` writes brax's own
+  small page, which loads them from public CDNs. Geoms
   with alpha 0 (collision-only shapes) are left out of it, as MuJoCo's renderer leaves them out
   of the frames; brax's viewer ignores the other alphas and MuJoCo's geom groups.
 
@@ -40,16 +44,19 @@ The grasp task's use of it (one attempt, or an attempt and its counterfactual si
 
 from __future__ import annotations
 
+import base64
 import copy
 import dataclasses
 import functools
 import importlib
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
 import warnings
+import zlib
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -330,7 +337,7 @@ def write_video(path: str | os.PathLike, frames: np.ndarray, fps: float = 15.0) 
     return path
 
 
-def html_view(model: Any, qpos: Any, dt: float) -> str:
+def html_view(model: Any, qpos: Any, dt: float, *, offline: bool = True) -> str:
     """The HTML text of :func:`write_html` (a page whose view fills the browser window)."""
     import mujoco
     from brax.io import html as brax_html
@@ -356,7 +363,79 @@ def html_view(model: Any, qpos: Any, dt: float) -> str:
     for link, geoms in list(view["geoms"].items()):
         kept = [g for g in geoms if float(g["rgba"][3]) > 0.0]  # collision-only shapes are invisible
         view["geoms"][link] = kept
-    return brax_html.render_from_json(json.dumps(view), "100vh", False, None)
+    if not offline:
+        return brax_html.render_from_json(json.dumps(view), "100vh", False, None)
+    return _offline_page(json.dumps(view))
+
+
+VIEWER_JS = Path(__file__).resolve().parent / "viewer_js"
+
+
+def _data_url(text: str) -> str:
+    return "data:text/javascript;base64," + base64.b64encode(text.encode()).decode("ascii")
+
+
+@functools.cache
+def _offline_scripts() -> tuple[str, str, str]:
+    """(classic scripts, import map, the system decoder) of a page that needs no network: the
+    vendored three.js/lil-gui/pako (``viewer_js/``, ``scripts/vendor_viewer_js.sh``) and brax's
+    viewer modules from the installed brax, each inlined as a ``data:`` URL (base64: no text of
+    theirs can end the page's ``<script>``). brax's modules import each other by relative path,
+    which a ``data:`` URL cannot resolve: they are renamed to bare names of the import map."""
+    import brax
+
+    brax_js = Path(brax.__file__).resolve().parent / "visualizer" / "js"
+    classic = "\n".join(
+        f'<script src="{_data_url((VIEWER_JS / name).read_text())}"></script>'
+        for name in ("three.min.js", "pako_inflate.min.js")
+    )
+    imports = {
+        "three": _data_url((VIEWER_JS / "three-shim.js").read_text()),
+        "three/addons/controls/OrbitControls.js": _data_url((VIEWER_JS / "OrbitControls.js").read_text()),
+        "lilgui": _data_url((VIEWER_JS / "lil-gui.esm.min.js").read_text()),
+    }
+    for module in ("viewer", "animator", "selector", "system"):
+        text = (brax_js / f"{module}.js").read_text()
+        text = re.sub(r"from '\./(\w+)\.js'", r"from 'brax-\1'", text)
+        imports[f"brax-{module}"] = _data_url(text)
+    importmap = '<script type="importmap">' + json.dumps({"imports": imports}) + "</script>"
+    return classic, importmap, _DECODE
+
+
+# brax/visualizer/index.html's decoding of the system: base64 → zlib (pako) → JSON
+_DECODE = """system = atob(system);
+  system = system.split('').map(function(x){return x.charCodeAt(0);});
+  system = pako.inflate(system);
+  system = new TextDecoder("utf-8").decode(system);
+  system = JSON.parse(system);"""
+
+
+def _offline_page(system_json: str) -> str:
+    classic, importmap, decode = _offline_scripts()
+    b64 = base64.b64encode(zlib.compress(system_json.encode())).decode("ascii")
+    return f"""<!DOCTYPE html>
+<html>
+<head>
+<meta charset="utf-8">
+<title>mpjax rollout</title>
+<style>body {{ margin: 0; padding: 0; }} #brax-viewer {{ height: 100vh; width: 100vw; overflow: hidden; }}</style>
+{classic}
+{importmap}
+<script>
+  var system = "{b64}";
+  {decode}
+</script>
+</head>
+<body>
+<div id="brax-viewer"></div>
+<script type="module">
+  import {{Viewer}} from 'brax-viewer';
+  const domElement = document.getElementById("brax-viewer");
+  window.viewer = new Viewer(domElement, system);
+</script>
+</body>
+</html>
+"""
 
 
 @dataclasses.dataclass
@@ -370,12 +449,12 @@ class _BraxState:  # what brax.io.json reads of a brax State: x
     x: _BraxFrame
 
 
-def write_html(path: str | os.PathLike, model: Any, qpos: Any, dt: float) -> Path:
+def write_html(path: str | os.PathLike, model: Any, qpos: Any, dt: float, *, offline: bool = True) -> Path:
     """Write an interactive 3-D view of the poses ``qpos`` (T, nq), one per ``dt`` seconds
     (brax's HTML viewer; module docstring). Needs no GL. Returns the path."""
     path = Path(path)
     _check_suffix(path, HTML_SUFFIXES)
-    text = html_view(model, qpos, dt)
+    text = html_view(model, qpos, dt, offline=offline)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(text)
     return path
