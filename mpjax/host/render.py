@@ -17,6 +17,7 @@ The input is a compiled ``mujoco.MjModel`` and a (T, nq) array of joint position
   ``mujoco.Renderer``'s, whose backend is fixed by ``MUJOCO_GL`` when ``mujoco`` is first
   imported. Frames larger than the model's ``<visual><global offwidth offheight>`` are
   rendered on a copy of the model with a larger offscreen buffer.
+* :func:`fit_camera`: a free camera that keeps a sequence of poses in view (a planar chain face on).
 * :func:`label_frames`, :func:`side_by_side`: a caption on each frame; videos next to each
   other (the shorter ones hold their last frame).
 * :func:`write_video`: ``.gif`` (Pillow, always available) or ``.mp4`` (piped to an ``ffmpeg``
@@ -67,6 +68,7 @@ BACKENDS = ("egl", "osmesa", "glfw")
 VIDEO_SUFFIXES = (".gif", ".mp4")
 HTML_SUFFIXES = (".html",)
 _OFF = ("disable", "disabled", "off", "false", "0")
+BRAX_FOVY = 40.0  # the vertical field of view (degrees) of brax's HTML viewer
 
 # the subprocess that tries one backend: a 16×16 picture of a red box must come back
 _PROBE = """
@@ -186,6 +188,54 @@ def check_camera(model: Any, camera: Camera | str | int | None) -> None:
     import mujoco
 
     _set_camera(model, mujoco.MjvCamera(), camera)
+
+
+def fit_camera(
+    model: Any,
+    qpos: Any,
+    *,
+    azimuth: float = 90.0,
+    elevation: float = 0.0,
+    aspect: float = 4 / 3,
+    margin: float = 1.15,
+    fovy: float | None = None,
+) -> Camera:
+    """A free camera from ``azimuth``/``elevation`` that keeps every body, site and geom (its
+    bounding sphere; planes left out) of every pose ``qpos`` (T, nq) in view: it looks at the
+    centre of their bounding box from the distance at which the box, ``margin`` times larger,
+    fills the vertical field of view ``fovy`` (degrees; default the model's ``<visual><global
+    fovy>``) or the horizontal one of a frame ``aspect`` = width / height. The defaults (looking
+    along +y, level) show a planar chain of the x-z plane face on."""
+    import mujoco
+
+    q = _check_qpos(model, qpos)
+    data = mujoco.MjData(model)
+    bounded = np.asarray(model.geom_rbound) > 0  # a plane's rbound is 0: unbounded
+    radius = np.asarray(model.geom_rbound)[bounded, None]
+    lows, highs = [np.zeros(3)], [np.zeros(3)]
+    for pose in q:
+        data.qpos[:] = pose
+        mujoco.mj_kinematics(model, data)
+        geoms = np.asarray(data.geom_xpos)[bounded]
+        for p in (np.asarray(data.xpos[1:]), np.asarray(data.site_xpos), geoms - radius, geoms + radius):
+            if p.size:
+                lows.append(p.min(axis=0))
+                highs.append(p.max(axis=0))
+    low, high = np.min(lows, axis=0), np.max(highs, axis=0)
+    center = 0.5 * (low + high)
+    a, e = np.deg2rad(azimuth), np.deg2rad(elevation)
+    forward = np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
+    right = np.cross(forward, [0.0, 0.0, 1.0])
+    right = right / (np.linalg.norm(right) + 1e-12)
+    up = np.cross(right, forward)
+    corners = np.array([[x, y, z] for x in (low[0], high[0]) for y in (low[1], high[1]) for z in (low[2], high[2])])
+    rel = corners - center
+    half_w = float(np.abs(rel @ right).max()) * margin
+    half_h = float(np.abs(rel @ up).max()) * margin
+    depth = float(np.abs(rel @ forward).max())
+    tan = np.tan(np.deg2rad(float(model.vis.global_.fovy if fovy is None else fovy)) / 2)
+    distance = max(half_h / tan, half_w / (tan * aspect), 0.1) + depth
+    return Camera(lookat=tuple(float(v) for v in center), distance=distance, azimuth=azimuth, elevation=elevation)
 
 
 def render_frames(
@@ -337,7 +387,7 @@ def write_video(path: str | os.PathLike, frames: np.ndarray, fps: float = 15.0) 
     return path
 
 
-def html_view(model: Any, qpos: Any, dt: float, *, offline: bool = True) -> str:
+def html_view(model: Any, qpos: Any, dt: float, *, offline: bool = True, camera: Camera | None = None) -> str:
     """The HTML text of :func:`write_html` (a page whose view fills the browser window)."""
     import mujoco
     from brax.io import html as brax_html
@@ -365,7 +415,7 @@ def html_view(model: Any, qpos: Any, dt: float, *, offline: bool = True) -> str:
         view["geoms"][link] = kept
     if not offline:
         return brax_html.render_from_json(json.dumps(view), "100vh", False, None)
-    return _offline_page(json.dumps(view))
+    return _offline_page(json.dumps(view), camera)
 
 
 VIEWER_JS = Path(__file__).resolve().parent / "viewer_js"
@@ -410,7 +460,25 @@ _DECODE = """system = atob(system);
   system = JSON.parse(system);"""
 
 
-def _offline_page(system_json: str) -> str:
+def _camera_js(camera: Camera | None) -> str:
+    """Where the page's viewer starts: ``camera``'s eye and look-at point, held there (brax's
+    viewer otherwise starts at (5, 8, 2) m and follows the first body: a 1 m chain is small)."""
+    if camera is None:
+        return ""
+    a, e = np.deg2rad(camera.azimuth), np.deg2rad(camera.elevation)
+    forward = np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
+    eye = np.asarray(camera.lookat, float) - camera.distance * forward
+    look = ", ".join(f"{v:.6g}" for v in camera.lookat)
+    return f"""
+  viewer.camera.follow = false;
+  viewer.camera.followDistance = {camera.distance:.6g};
+  viewer.camera.position.set({", ".join(f"{v:.6g}" for v in eye)});
+  viewer.controls.target.set({look});
+  viewer.controls.update();
+  viewer.setDirty();"""
+
+
+def _offline_page(system_json: str, camera: Camera | None = None) -> str:
     classic, importmap, decode = _offline_scripts()
     b64 = base64.b64encode(zlib.compress(system_json.encode())).decode("ascii")
     return f"""<!DOCTYPE html>
@@ -431,7 +499,8 @@ def _offline_page(system_json: str) -> str:
 <script type="module">
   import {{Viewer}} from 'brax-viewer';
   const domElement = document.getElementById("brax-viewer");
-  window.viewer = new Viewer(domElement, system);
+  const viewer = new Viewer(domElement, system);
+  window.viewer = viewer;{_camera_js(camera)}
 </script>
 </body>
 </html>
@@ -449,12 +518,16 @@ class _BraxState:  # what brax.io.json reads of a brax State: x
     x: _BraxFrame
 
 
-def write_html(path: str | os.PathLike, model: Any, qpos: Any, dt: float, *, offline: bool = True) -> Path:
+def write_html(
+    path: str | os.PathLike, model: Any, qpos: Any, dt: float, *, offline: bool = True, camera: Camera | None = None
+) -> Path:
     """Write an interactive 3-D view of the poses ``qpos`` (T, nq), one per ``dt`` seconds
-    (brax's HTML viewer; module docstring). Needs no GL. Returns the path."""
+    (brax's HTML viewer; module docstring). Needs no GL. ``camera``: where the self-contained
+    page's view starts (e.g. :func:`fit_camera` with ``fovy=BRAX_FOVY``), else brax's default.
+    Returns the path."""
     path = Path(path)
     _check_suffix(path, HTML_SUFFIXES)
-    text = html_view(model, qpos, dt, offline=offline)
+    text = html_view(model, qpos, dt, offline=offline, camera=camera)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(text)
     return path
@@ -462,10 +535,12 @@ def write_html(path: str | os.PathLike, model: Any, qpos: Any, dt: float, *, off
 
 __all__ = [
     "BACKENDS",
+    "BRAX_FOVY",
     "HTML_SUFFIXES",
     "VIDEO_SUFFIXES",
     "Camera",
     "check_camera",
+    "fit_camera",
     "gl_available",
     "html_view",
     "label_frames",

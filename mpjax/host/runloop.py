@@ -189,6 +189,20 @@ class Checkpointer:
         )
         return state, _restore_key(payload["key"], key_like), int(payload["iteration"]), restored["config"]
 
+    def restore_raw(self, iteration: int | None = None) -> tuple[dict, Any]:
+        """``(payload, config)`` of a checkpoint (latest by default) read without a template:
+        ``payload`` is ``{"state", "key", "iteration"}`` with the state as saved, nested dicts of
+        NumPy arrays (a dataclass state by its field names), for readers that do not rebuild the
+        learner (``mpjax render``)."""
+        ocp = self._ocp
+        step = self.latest() if iteration is None else iteration
+        if step is None:
+            raise FileNotFoundError(f"no checkpoint in {self.directory}")
+        restored = self.manager.restore(
+            step, args=ocp.args.Composite(payload=ocp.args.StandardRestore(), config=ocp.args.JsonRestore())
+        )
+        return restored["payload"], restored["config"]
+
     def close(self) -> None:
         self.manager.close()
 
