@@ -6,7 +6,7 @@ STAMP := $(VENV)/.mpjax-installed
 # pytest-xdist workers of `make test` (CI has 2 cores; the suite is compile-bound, one core per worker)
 TEST_WORKERS ?= 2
 
-.PHONY: demo test lint bench venv clean
+.PHONY: demo test lint bench venv clean render
 
 venv: $(STAMP)
 
@@ -30,6 +30,18 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	JAX_PLATFORMS=cpu $(BIN)/mpjax bench rollout --json results/bench/rollout-cpu.json
+
+# Optional: the system packages behind `mpjax render` -- EGL and OSMesa (MuJoCo's offscreen
+# OpenGL), ffmpeg (.mp4) and Chromium (the test that screenshots the HTML view). Debian/Ubuntu
+# with apt-get, as root or through sudo; elsewhere install the equivalents by hand.
+RENDER_PACKAGES := libegl1 libgl1 libosmesa6 ffmpeg chromium
+render: $(STAMP)
+	@if command -v apt-get >/dev/null; then \
+	  SUDO=$$(test "$$(id -u)" = 0 || echo sudo); \
+	  $$SUDO apt-get install -y --no-install-recommends $(RENDER_PACKAGES) || \
+	  { $$SUDO apt-get update && $$SUDO apt-get install -y --no-install-recommends $(RENDER_PACKAGES); }; \
+	else echo "make render: no apt-get here; install EGL or OSMesa, ffmpeg and chromium yourself"; fi
+	$(BIN)/python -c "from mpjax.host import render; print('offscreen OpenGL backend:', render.gl_available())"
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache .ruff_cache .mypy_cache

@@ -8,6 +8,8 @@
     mpjax bench NAME [--quick] [--json FILE] [--write-md]
     mpjax bench --list | --write-md
     mpjax demo [--quick] [--all-mjx] [--out DIR] [--episodes N]   the main job (``make demo``)
+    mpjax render TASK [--policy zero|random|RUN_DIR] [--episodes N] [--trial R] [--set KEY=VALUE ...]
+                      [--seed S] [--out PATH.gif|.mp4|.html|.png] [--width W] [--height H] [--fps F] [--camera ...]
     mpjax render grasp [--object box] [--grasp I] [--seed S] [--counterfactual | --pair]
                        [--out PATH.gif|.mp4|.html] [--width W] [--height H] [--fps F] [--camera ...]
 
@@ -536,8 +538,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
 # render
 
 
-def _parse_camera(text: str | None) -> Any:
-    """``--camera``: ``AZIMUTH,ELEVATION,DISTANCE[,X,Y,Z]`` (degrees, m) or a camera's name."""
+def _parse_camera(text: str | None, lookat: tuple[float, float, float] | None = None) -> Any:
+    """``--camera``: ``AZIMUTH,ELEVATION,DISTANCE[,X,Y,Z]`` (degrees, m) or a camera's name;
+    without X,Y,Z it looks at ``lookat`` (default: the grasp scene's)."""
     if text is None:
         return None
     from mpjax.host import render
@@ -551,15 +554,89 @@ def _parse_camera(text: str | None) -> Any:
         raise CliError(f"--camera {text!r}: expected AZIMUTH,ELEVATION,DISTANCE[,X,Y,Z] or a camera name") from None
     if len(values) not in (3, 6) or not all(math.isfinite(v) for v in values) or values[2] <= 0:
         raise CliError(f"--camera {text!r}: expected AZIMUTH,ELEVATION,DISTANCE[,X,Y,Z], finite, with DISTANCE > 0")
-    from tasks import grasp_render
+    if len(values) == 6:
+        lookat = (values[3], values[4], values[5])
+    elif lookat is None:
+        from tasks import grasp_render
 
-    lookat = (values[3], values[4], values[5]) if len(values) == 6 else grasp_render.GRASP_CAMERA.lookat
+        lookat = grasp_render.GRASP_CAMERA.lookat
     return render.Camera(lookat=lookat, distance=values[2], azimuth=values[0], elevation=values[1])
 
 
+GRASP_ONLY = {"object": "box", "grasp": 0, "n_clutter": None, "key": 0, "counterfactual": False, "pair": False}
+
+
 def cmd_render(args: argparse.Namespace) -> int:
+    if args.task == "grasp":
+        return _render_grasp(args)
+    used = [f"--{k.replace('_', '-')}" for k in GRASP_ONLY if getattr(args, k) not in (None, False)]
+    if used:
+        raise CliError(f"{', '.join(used)}: only for `mpjax render grasp`, not for task {args.task!r}")
+    return _render_task(args)
+
+
+def _render_task(args: argparse.Namespace) -> int:
+    from mpjax import policies
+    from tasks import registry, task_render
+
+    if args.task not in registry.names():
+        raise CliError(f"unknown task {args.task!r}; valid: grasp, {', '.join(registry.names())}")
+    _check_int("--seed", args.seed, 0, MAX_SEED)
+    if args.episodes is not None:
+        _check_int("--episodes", args.episodes, 1, 10_000)
+    if args.trial is not None:
+        _check_int("--trial", args.trial, 0)
+    overrides = _parse_overrides(args.set)
+    policy = "zero" if args.policy is None else args.policy
+    # the task (a run directory's, or checked against it) before any rollout
+    task_name, _, run = task_render.resolve_policy(policy, args.task, args.trial)
+    registry.entry(task_name)
+    out = args.out
+    if out is None:  # "" is refused below, not read as the default
+        label = policy if run is None else Path(policy).name or "run"
+        suffix = ".gif" if task_render.has_mjcf(task_name) else ".png"
+        out = str(DEFAULT_RUNS / "render" / f"{task_name}-{label}-seed{args.seed}{suffix}")
+    task_render.check_args(task_name, out, episodes=args.episodes, width=args.width, height=args.height, fps=args.fps)
+    camera = _parse_camera(args.camera, lookat=(0.0, 0.0, 0.0))
+    out = str(_output_file("--out", out))
+    kind = "built-in" if policy in policies.BUILTIN else "checkpointed"
+    print(f"rolling out {task_name} under the {kind} policy {policy} (compiling takes a few seconds)...")
+    summary = task_render.render_task(
+        out,
+        task_name,
+        policy=policy,
+        overrides=overrides,
+        episodes=args.episodes,
+        seed=args.seed,
+        trial=args.trial,
+        width=args.width,
+        height=args.height,
+        fps=args.fps,
+        camera=camera,
+    )
+    returns = [r for r in summary["returns"] if math.isfinite(r)]
+    mean = f"{sum(returns) / len(returns):.4g}" if returns else "none finite"
+    print(f"  {summary['episodes']} episode(s), mean return {mean}, episode 0: {summary['length'][0]} steps")
+    if "run" in summary:
+        r = summary["run"]
+        print(f"  θ: {r['source']} of trial {r['trial']} at iteration {r['iteration']}")
+    note = f" ({summary['note']})" if summary.get("note") else ""
+    print(f"backend: {summary['backend']}{note}; {summary['frames']} frames")
+    for path in summary["paths"]:
+        print(f"wrote {path}")
+    return 0
+
+
+def _render_grasp(args: argparse.Namespace) -> int:
     from tasks import grasp_render
 
+    if args.policy is not None or args.episodes is not None or args.set or args.trial is not None:
+        raise CliError(
+            "--policy, --episodes, --set, --trial: not for `mpjax render grasp` (it runs the reactive controller)"
+        )
+    for k, v in GRASP_ONLY.items():
+        if getattr(args, k) is None:
+            setattr(args, k, v)
     mode = "counterfactual" if args.counterfactual else "pair" if args.pair else "reactive"
     out = args.out
     if out is None:  # "" is refused below, not read as the default
@@ -655,22 +732,40 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=cmd_demo)
 
-    p = sub.add_parser("render", help="write a video or an interactive HTML view of a grasp attempt")
-    p.add_argument("what", choices=["grasp"], help="what to render (the MJX grasp task)")
-    p.add_argument("--object", default="box", help="box, can or paddle")
-    p.add_argument("--grasp", type=int, default=0, help="index of the object's designed grasp")
-    p.add_argument("--seed", type=int, default=0, help="seed of the scene's clutter")
-    p.add_argument("--n-clutter", type=int, default=None, help="clutter items (3..6, 0: none; default: from the seed)")
-    p.add_argument("--key", type=int, default=0, help="seed of the attempt's placement and perception noise")
-    which = p.add_mutually_exclusive_group()
+    p = sub.add_parser(
+        "render",
+        help="a video, an interactive HTML view or a stick-figure/torque PNG of a rollout (or a grasp attempt)",
+    )
+    p.add_argument("task", help="a registered task (mpjax tasks), or grasp (the MJX grasp task's attempts)")
+    p.add_argument(
+        "--policy",
+        default=None,
+        help="zero, random, or a run directory of mpjax train (its checkpointed θ; default zero)",
+    )
+    p.add_argument("--episodes", type=int, default=None, help="episodes rolled out (default 1; a PNG 10)")
+    p.add_argument("--trial", type=int, default=None, help="which trial of a run (default: the lowest best cost)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="task config/parameter override")
+    p.add_argument("--seed", type=int, default=0, help="seed of the episodes (grasp: of the scene's clutter)")
+    g = p.add_argument_group("grasp only")
+    g.add_argument("--object", default=None, help="box, can or paddle (default box)")
+    g.add_argument("--grasp", type=int, default=None, help="index of the object's designed grasp (default 0)")
+    g.add_argument("--n-clutter", type=int, default=None, help="clutter items (3..6, 0: none; default: from the seed)")
+    g.add_argument("--key", type=int, default=None, help="seed of the attempt's placement and perception noise")
+    which = g.add_mutually_exclusive_group()
     which.add_argument("--counterfactual", action="store_true", help="the attempt with the reactive parts off")
     which.add_argument("--pair", action="store_true", help="the reactive attempt and its counterfactual side by side")
-    p.add_argument("--out", default=None, help="PATH.gif, .mp4 (needs ffmpeg) or .html (default: runs/render/...gif)")
+    p.add_argument(
+        "--out",
+        default=None,
+        help="PATH.gif, .mp4 (needs ffmpeg), .html (tasks with an MJCF) or .png (any task; default runs/render/...)",
+    )
     p.add_argument("--width", type=int, default=320)
     p.add_argument("--height", type=int, default=240)
     p.add_argument("--fps", type=float, default=15.0, help="frames per second (control steps are subsampled)")
     p.add_argument(
-        "--camera", default=None, help="AZIMUTH,ELEVATION,DISTANCE[,X,Y,Z] (degrees, m; default 270,-30,0.68,0,0,0.14)"
+        "--camera",
+        default=None,
+        help="AZIMUTH,ELEVATION,DISTANCE[,X,Y,Z] (degrees, m; default: fitted; grasp 270,-30,0.68,0,0,0.14)",
     )
     p.set_defaults(func=cmd_render)
     return parser

@@ -172,6 +172,5 @@ def test_render_command_errors_are_one_line(capsys, argv, message):
 
 
 def test_render_command_needs_a_known_subject(capsys):
-    with pytest.raises(SystemExit) as exc:
-        cli.main(["render", "mesh"])
-    assert exc.value.code == 2 and "invalid choice" in capsys.readouterr().err
+    assert cli.main(["render", "mesh"]) == 2
+    assert "unknown task 'mesh'; valid: grasp, " in capsys.readouterr().err
