@@ -1,8 +1,8 @@
 """Pictures of task rollouts (tasks.task_render, ``mpjax render TASK``): a GIF of the pendulum in
 its MJCF (frame count, moving frames), its HTML view screenshotted in headless Chromium (the
 robot on the canvas), a policy read from a checkpoint that runloop wrote rolled out into the
-stick-figure/torque PNG of a chain, the states/actions PNG of a point mass, the kinematics of the stick figures against MuJoCo's, the
-fallback without OpenGL and the one-line CLI errors.
+stick-figure/torque PNG of a chain, the states/actions PNG of a point mass, the kinematics of
+the stick figures against MuJoCo's, the fallback without OpenGL and the one-line CLI errors.
 
 One rollout program per task and batch shape: the pendulum's (1 episode, 20 steps) serves the
 GIF, the HTML view and the fallback. The MJX twins take 20-60 s to compile on the 2-core CPU and

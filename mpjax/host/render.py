@@ -235,7 +235,8 @@ def fit_camera(
     depth = float(np.abs(rel @ forward).max())
     tan = np.tan(np.deg2rad(float(model.vis.global_.fovy if fovy is None else fovy)) / 2)
     distance = max(half_h / tan, half_w / (tan * aspect), 0.1) + depth
-    return Camera(lookat=tuple(float(v) for v in center), distance=distance, azimuth=azimuth, elevation=elevation)
+    lookat = (float(center[0]), float(center[1]), float(center[2]))
+    return Camera(lookat=lookat, distance=distance, azimuth=azimuth, elevation=elevation)
 
 
 def render_frames(
