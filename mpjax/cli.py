@@ -563,6 +563,15 @@ def _parse_camera(text: str | None, lookat: tuple[float, float, float] | None = 
     return render.Camera(lookat=lookat, distance=values[2], azimuth=values[0], elevation=values[1])
 
 
+def _print_written(summary: dict) -> int:
+    """The backend (and why it replaced a video, if it did), the frame count and the files."""
+    note = f" ({summary['note']})" if summary.get("note") else ""
+    print(f"backend: {summary['backend']}{note}; {summary['frames']} frames")
+    for path in summary["paths"]:
+        print(f"wrote {path}")
+    return 0
+
+
 GRASP_ONLY = {"object": "box", "grasp": 0, "n_clutter": None, "key": 0, "counterfactual": False, "pair": False}
 
 
@@ -620,11 +629,7 @@ def _render_task(args: argparse.Namespace) -> int:
     if "run" in summary:
         r = summary["run"]
         print(f"  θ: {r['source']} of trial {r['trial']} at iteration {r['iteration']}")
-    note = f" ({summary['note']})" if summary.get("note") else ""
-    print(f"backend: {summary['backend']}{note}; {summary['frames']} frames")
-    for path in summary["paths"]:
-        print(f"wrote {path}")
-    return 0
+    return _print_written(summary)
 
 
 def _render_grasp(args: argparse.Namespace) -> int:
@@ -667,11 +672,7 @@ def _render_grasp(args: argparse.Namespace) -> int:
     for a in summary["attempts"]:
         verdict = "success" if a["success"] else "no success"
         print(f"  {a['mode']}: reward {a['reward']:.3f}, {verdict}, rise {100 * a['rise']:.1f} cm")
-    note = f" ({summary['note']})" if summary.get("note") else ""
-    print(f"backend: {summary['backend']}{note}; {summary['frames']} frames")
-    for path in summary["paths"]:
-        print(f"wrote {path}")
-    return 0
+    return _print_written(summary)
 
 
 # ---------------------------------------------------------------------------------------

@@ -492,31 +492,14 @@ def _write_png(out: Path, task: Task, name: str, label: str, rec: Recording) -> 
     finite = rec.returns[np.isfinite(rec.returns)]
     mean = f"mean return {finite.mean():.4g}" if finite.size else "no finite return"
     title = f"{name}, policy {label}: {mean}"
-    if points is None:
-        motion_plot.plot_motion(
-            out,
-            times,
-            states,
-            rec.actions,
-            rec.valid,
-            title=title,
-            state_names=[f"x[{i}]" for i in range(states.shape[-1])],
-            action_names=[f"a[{i}]" for i in range(rec.actions.shape[-1])],
-        )
-    else:
+    if points is None:  # a point mass, a bandit: its states and actions
+        names: dict[str, Any] = {"state_names": [f"x[{i}]" for i in range(states.shape[-1])], "prefix": "a[{}]"}
+    else:  # a chain: its postures, joint angles and torques
         k = n_angles(task)
-        motion_plot.plot_motion(
-            out,
-            times,
-            states,
-            rec.actions,
-            rec.valid,
-            points=points,
-            n_angles=k,
-            title=title,
-            state_names=[f"q{i + 1}" for i in range(k)],
-            action_names=[f"u{i + 1}" for i in range(rec.actions.shape[-1])],
-        )
+        names = {"points": points, "n_angles": k, "state_names": [f"q{i + 1}" for i in range(k)], "prefix": "u{}"}
+    prefix = names.pop("prefix")
+    action_names = [prefix.format(i + (points is not None)) for i in range(rec.actions.shape[-1])]
+    motion_plot.plot_motion(out, times, states, rec.actions, rec.valid, title=title, action_names=action_names, **names)
     return {"backend": "matplotlib", "paths": [str(out)], "frames": int(rec.length[0])}
 
 

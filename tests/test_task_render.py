@@ -27,16 +27,10 @@ from mpjax import cli
 from mpjax.host import render, runloop
 from mpjax.search import base
 from tasks import registry, task_render
+from tests import test_render
 
+gl = test_render.gl  # the fixture: the OpenGL backend, or skip
 PEND = {"horizon": 20}  # 1 s of the pendulum at dt = 0.05
-
-
-@pytest.fixture(scope="module")
-def gl():
-    backend = render.gl_available()
-    if backend is None:
-        pytest.skip("no OpenGL backend (EGL, OSMesa, GLFW) can render offscreen here")
-    return backend
 
 
 @pytest.fixture(scope="module")
@@ -71,6 +65,18 @@ def test_the_video_has_one_frame_per_step_and_moves(pendulum_gif, gl):
     blue = (body[0][..., 2] > body[0][..., 0] + 40).sum()
     red = ((body[0][..., 0] > 180) & (body[0][..., 1] < 110)).sum()
     assert blue > 300 and red > 20
+
+
+@pytest.mark.skipif(shutil.which("ffprobe") is None, reason="no ffmpeg/ffprobe on PATH (make render installs them)")
+def test_an_mp4_has_every_frame(pendulum_gif, tmp_path):
+    _, gif_summary = pendulum_gif
+    out = tmp_path / "pendulum.mp4"
+    summary = task_render.render_task(out, "pendulum-swingup", policy="random", overrides=PEND, fps=20.0, seed=3)
+    probe = ["ffprobe", "-v", "error", "-count_frames", "-select_streams", "v:0"]
+    probe += ["-show_entries", "stream=nb_read_frames,width,height", "-of", "json", str(out)]
+    stream = json.loads(subprocess.run(probe, capture_output=True, text=True, check=True).stdout)["streams"][0]
+    assert int(stream["nb_read_frames"]) == summary["frames"] == gif_summary["frames"]
+    assert (stream["width"], stream["height"]) == (320, 240)
 
 
 @pytest.fixture(scope="module")

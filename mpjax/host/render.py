@@ -40,7 +40,8 @@ Example::
     write_html("out.html", model, qpos, dt=stride * dt)
 
 The grasp task's use of it (one attempt, or an attempt and its counterfactual side by side) is
-``tasks.grasp_render`` and ``mpjax render grasp``.
+``tasks.grasp_render`` and ``mpjax render grasp``; any registered task's rollout,
+``tasks.task_render`` and ``mpjax render TASK``.
 """
 
 from __future__ import annotations
