@@ -17,13 +17,18 @@ The input is a compiled ``mujoco.MjModel`` and a (T, nq) array of joint position
   ``mujoco.Renderer``'s, whose backend is fixed by ``MUJOCO_GL`` when ``mujoco`` is first
   imported. Frames larger than the model's ``<visual><global offwidth offheight>`` are
   rendered on a copy of the model with a larger offscreen buffer.
+* :func:`fit_camera`: a free camera that keeps a sequence of poses in view (a planar chain face on).
 * :func:`label_frames`, :func:`side_by_side`: a caption on each frame; videos next to each
   other (the shorter ones hold their last frame).
 * :func:`write_video`: ``.gif`` (Pillow, always available) or ``.mp4`` (piped to an ``ffmpeg``
   found on ``PATH``; ``ValueError`` without one).
 * :func:`write_html`: an interactive 3-D view (brax's HTML viewer, ``brax.io.html``: orbit with
-  the mouse, play, pause, scrub). No GL is needed to write it; the page loads three.js and
-  brax's viewer from public CDNs, so *viewing* it needs a browser with network access. Geoms
+  the mouse, play, pause, scrub). No GL is needed to write it. The page is self-contained
+  (``offline=True``, the default; about 1 MB): three.js r150.1, its OrbitControls, lil-gui and
+  pako (vendored in ``viewer_js/`` with their licences by ``scripts/vendor_viewer_js.sh``, the
+  versions brax's page loads) and brax's viewer modules (from the installed brax) are inlined
+  as ``data:`` URLs, so it opens without network access; ``offline=False`` writes brax's own
+  small page, which loads them from public CDNs. Geoms
   with alpha 0 (collision-only shapes) are left out of it, as MuJoCo's renderer leaves them out
   of the frames; brax's viewer ignores the other alphas and MuJoCo's geom groups.
 
@@ -35,21 +40,25 @@ Example::
     write_html("out.html", model, qpos, dt=stride * dt)
 
 The grasp task's use of it (one attempt, or an attempt and its counterfactual side by side) is
-``tasks.grasp_render`` and ``mpjax render grasp``.
+``tasks.grasp_render`` and ``mpjax render grasp``; any registered task's rollout,
+``tasks.task_render`` and ``mpjax render TASK``.
 """
 
 from __future__ import annotations
 
+import base64
 import copy
 import dataclasses
 import functools
 import importlib
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
 import warnings
+import zlib
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -60,6 +69,7 @@ BACKENDS = ("egl", "osmesa", "glfw")
 VIDEO_SUFFIXES = (".gif", ".mp4")
 HTML_SUFFIXES = (".html",)
 _OFF = ("disable", "disabled", "off", "false", "0")
+BRAX_FOVY = 40.0  # the vertical field of view (degrees) of brax's HTML viewer
 
 # the subprocess that tries one backend: a 16×16 picture of a red box must come back
 _PROBE = """
@@ -179,6 +189,55 @@ def check_camera(model: Any, camera: Camera | str | int | None) -> None:
     import mujoco
 
     _set_camera(model, mujoco.MjvCamera(), camera)
+
+
+def fit_camera(
+    model: Any,
+    qpos: Any,
+    *,
+    azimuth: float = 90.0,
+    elevation: float = 0.0,
+    aspect: float = 4 / 3,
+    margin: float = 1.15,
+    fovy: float | None = None,
+) -> Camera:
+    """A free camera from ``azimuth``/``elevation`` that keeps every body, site and geom (its
+    bounding sphere; planes left out) of every pose ``qpos`` (T, nq) in view: it looks at the
+    centre of their bounding box from the distance at which the box, ``margin`` times larger,
+    fills the vertical field of view ``fovy`` (degrees; default the model's ``<visual><global
+    fovy>``) or the horizontal one of a frame ``aspect`` = width / height. The defaults (looking
+    along +y, level) show a planar chain of the x-z plane face on."""
+    import mujoco
+
+    q = _check_qpos(model, qpos)
+    data = mujoco.MjData(model)
+    bounded = np.asarray(model.geom_rbound) > 0  # a plane's rbound is 0: unbounded
+    radius = np.asarray(model.geom_rbound)[bounded, None]
+    lows, highs = [np.zeros(3)], [np.zeros(3)]
+    for pose in q:
+        data.qpos[:] = pose
+        mujoco.mj_kinematics(model, data)
+        geoms = np.asarray(data.geom_xpos)[bounded]
+        for p in (np.asarray(data.xpos[1:]), np.asarray(data.site_xpos), geoms - radius, geoms + radius):
+            if p.size:
+                lows.append(p.min(axis=0))
+                highs.append(p.max(axis=0))
+    low, high = np.min(lows, axis=0), np.max(highs, axis=0)
+    center = 0.5 * (low + high)
+    a, e = np.deg2rad(azimuth), np.deg2rad(elevation)
+    forward = np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
+    right = np.cross(forward, [0.0, 0.0, 1.0])
+    right = right / (np.linalg.norm(right) + 1e-12)
+    up = np.cross(right, forward)
+    corners = np.array([[x, y, z] for x in (low[0], high[0]) for y in (low[1], high[1]) for z in (low[2], high[2])])
+    rel = corners - center
+    half_w = float(np.abs(rel @ right).max()) * margin
+    half_h = float(np.abs(rel @ up).max()) * margin
+    depth = float(np.abs(rel @ forward).max())
+    tan = np.tan(np.deg2rad(float(model.vis.global_.fovy if fovy is None else fovy)) / 2)
+    distance = max(half_h / tan, half_w / (tan * aspect), 0.1) + depth
+    lookat = (float(center[0]), float(center[1]), float(center[2]))
+    return Camera(lookat=lookat, distance=distance, azimuth=azimuth, elevation=elevation)
 
 
 def render_frames(
@@ -330,7 +389,7 @@ def write_video(path: str | os.PathLike, frames: np.ndarray, fps: float = 15.0) 
     return path
 
 
-def html_view(model: Any, qpos: Any, dt: float) -> str:
+def html_view(model: Any, qpos: Any, dt: float, *, offline: bool = True, camera: Camera | None = None) -> str:
     """The HTML text of :func:`write_html` (a page whose view fills the browser window)."""
     import mujoco
     from brax.io import html as brax_html
@@ -356,7 +415,98 @@ def html_view(model: Any, qpos: Any, dt: float) -> str:
     for link, geoms in list(view["geoms"].items()):
         kept = [g for g in geoms if float(g["rgba"][3]) > 0.0]  # collision-only shapes are invisible
         view["geoms"][link] = kept
-    return brax_html.render_from_json(json.dumps(view), "100vh", False, None)
+    if not offline:
+        return brax_html.render_from_json(json.dumps(view), "100vh", False, None)
+    return _offline_page(json.dumps(view), camera)
+
+
+VIEWER_JS = Path(__file__).resolve().parent / "viewer_js"
+
+
+def _data_url(text: str) -> str:
+    return "data:text/javascript;base64," + base64.b64encode(text.encode()).decode("ascii")
+
+
+@functools.cache
+def _offline_scripts() -> tuple[str, str, str]:
+    """(classic scripts, import map, the system decoder) of a page that needs no network: the
+    vendored three.js/lil-gui/pako (``viewer_js/``, ``scripts/vendor_viewer_js.sh``) and brax's
+    viewer modules from the installed brax, each inlined as a ``data:`` URL (base64: no text of
+    theirs can end the page's ``<script>``). brax's modules import each other by relative path,
+    which a ``data:`` URL cannot resolve: they are renamed to bare names of the import map."""
+    import brax
+
+    brax_js = Path(brax.__file__).resolve().parent / "visualizer" / "js"
+    classic = "\n".join(
+        f'<script src="{_data_url((VIEWER_JS / name).read_text())}"></script>'
+        for name in ("three.min.js", "pako_inflate.min.js")
+    )
+    imports = {
+        "three": _data_url((VIEWER_JS / "three-shim.js").read_text()),
+        "three/addons/controls/OrbitControls.js": _data_url((VIEWER_JS / "OrbitControls.js").read_text()),
+        "lilgui": _data_url((VIEWER_JS / "lil-gui.esm.min.js").read_text()),
+    }
+    for module in ("viewer", "animator", "selector", "system"):
+        text = (brax_js / f"{module}.js").read_text()
+        text = re.sub(r"from '\./(\w+)\.js'", r"from 'brax-\1'", text)
+        imports[f"brax-{module}"] = _data_url(text)
+    importmap = '<script type="importmap">' + json.dumps({"imports": imports}) + "</script>"
+    return classic, importmap, _DECODE
+
+
+# brax/visualizer/index.html's decoding of the system: base64 → zlib (pako) → JSON
+_DECODE = """system = atob(system);
+  system = system.split('').map(function(x){return x.charCodeAt(0);});
+  system = pako.inflate(system);
+  system = new TextDecoder("utf-8").decode(system);
+  system = JSON.parse(system);"""
+
+
+def _camera_js(camera: Camera | None) -> str:
+    """Where the page's viewer starts: ``camera``'s eye and look-at point, held there (brax's
+    viewer otherwise starts at (5, 8, 2) m and follows the first body: a 1 m chain is small)."""
+    if camera is None:
+        return ""
+    a, e = np.deg2rad(camera.azimuth), np.deg2rad(camera.elevation)
+    forward = np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
+    eye = np.asarray(camera.lookat, float) - camera.distance * forward
+    look = ", ".join(f"{v:.6g}" for v in camera.lookat)
+    return f"""
+  viewer.camera.follow = false;
+  viewer.camera.followDistance = {camera.distance:.6g};
+  viewer.camera.position.set({", ".join(f"{v:.6g}" for v in eye)});
+  viewer.controls.target.set({look});
+  viewer.controls.update();
+  viewer.setDirty();"""
+
+
+def _offline_page(system_json: str, camera: Camera | None = None) -> str:
+    classic, importmap, decode = _offline_scripts()
+    b64 = base64.b64encode(zlib.compress(system_json.encode())).decode("ascii")
+    return f"""<!DOCTYPE html>
+<html>
+<head>
+<meta charset="utf-8">
+<title>mpjax rollout</title>
+<style>body {{ margin: 0; padding: 0; }} #brax-viewer {{ height: 100vh; width: 100vw; overflow: hidden; }}</style>
+{classic}
+{importmap}
+<script>
+  var system = "{b64}";
+  {decode}
+</script>
+</head>
+<body>
+<div id="brax-viewer"></div>
+<script type="module">
+  import {{Viewer}} from 'brax-viewer';
+  const domElement = document.getElementById("brax-viewer");
+  const viewer = new Viewer(domElement, system);
+  window.viewer = viewer;{_camera_js(camera)}
+</script>
+</body>
+</html>
+"""
 
 
 @dataclasses.dataclass
@@ -370,12 +520,16 @@ class _BraxState:  # what brax.io.json reads of a brax State: x
     x: _BraxFrame
 
 
-def write_html(path: str | os.PathLike, model: Any, qpos: Any, dt: float) -> Path:
+def write_html(
+    path: str | os.PathLike, model: Any, qpos: Any, dt: float, *, offline: bool = True, camera: Camera | None = None
+) -> Path:
     """Write an interactive 3-D view of the poses ``qpos`` (T, nq), one per ``dt`` seconds
-    (brax's HTML viewer; module docstring). Needs no GL. Returns the path."""
+    (brax's HTML viewer; module docstring). Needs no GL. ``camera``: where the self-contained
+    page's view starts (e.g. :func:`fit_camera` with ``fovy=BRAX_FOVY``), else brax's default.
+    Returns the path."""
     path = Path(path)
     _check_suffix(path, HTML_SUFFIXES)
-    text = html_view(model, qpos, dt)
+    text = html_view(model, qpos, dt, offline=offline, camera=camera)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(text)
     return path
@@ -383,10 +537,12 @@ def write_html(path: str | os.PathLike, model: Any, qpos: Any, dt: float) -> Pat
 
 __all__ = [
     "BACKENDS",
+    "BRAX_FOVY",
     "HTML_SUFFIXES",
     "VIDEO_SUFFIXES",
     "Camera",
     "check_camera",
+    "fit_camera",
     "gl_available",
     "html_view",
     "label_frames",
