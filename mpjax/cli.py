@@ -3,6 +3,9 @@
     mpjax tasks [--json]                                 list registered tasks
     mpjax tasks NAME [--set KEY=VALUE] [--json]          every constant of one task
     mpjax rollout TASK --episodes N [--policy zero|random] [--set KEY=VALUE ...] [--json]
+    mpjax train [--config FILE.json|.toml] [--task T] [--representation R] [--method M] [--trials N]
+                [--generations G] [--seed S] [--set KEY=VALUE ...] [--run-dir DIR] [--resume | --eval-only]
+    mpjax train --list                                   representation × task combinations, methods
     mpjax reproduce NAME [--quick] [--trials N] [--seed S] [--out DIR]
     mpjax reproduce --list
     mpjax bench NAME [--quick] [--json FILE] [--write-md]
@@ -265,6 +268,86 @@ def cmd_rollout(args: argparse.Namespace) -> int:
         for k, v in stats.items():
             table.add_row(k, f"{v:.6g}" if isinstance(v, float) else str(v))
         _console().print(table)
+    return 0
+
+
+# ---------------------------------------------------------------------------------------
+# train
+
+
+def _flat(prefix: str, value: Any) -> list[tuple[str, Any]]:
+    if isinstance(value, dict) and value:
+        return [item for k, v in value.items() for item in _flat(f"{prefix}.{k}" if prefix else k, v)]
+    return [(prefix, value)]
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from mpjax.search import METHODS
+    from tasks.experiments import train as tr
+
+    if args.list:
+        print("representations × tasks: " + tr.combinations())
+        print("methods: " + ", ".join(METHODS.names()))
+        return 0
+    file_values = tr.load_file(args.config) if args.config is not None else {}
+    overrides = _parse_overrides(args.set)
+    for flag, key in (
+        ("task", "task"),
+        ("representation", "representation"),
+        ("method", "method"),
+        ("trials", "trials"),
+        ("generations", "generations"),
+        ("seed", "seed"),
+    ):
+        if getattr(args, flag) is not None:
+            overrides[key] = getattr(args, flag)
+    if args.run_dir is not None:
+        overrides["output.run_dir"] = str(_output_folder("--run-dir", args.run_dir))
+    if args.no_progress:
+        overrides["output.progress"] = False
+    config = tr.resolve(file_values, overrides)
+    run_dir = config.run_dir()
+    checkpoints = run_dir / "checkpoints"
+    has_run = checkpoints.is_dir() and any(p.name.isdigit() for p in checkpoints.iterdir())
+    if args.eval_only and not has_run:
+        raise CliError(f"--eval-only: no checkpoint in {run_dir}; train there first (or give its --run-dir)")
+    if not (args.resume or args.eval_only) and has_run:
+        raise CliError(
+            f"{run_dir} holds a run's checkpoints: pass --resume to continue it, --eval-only to "
+            "evaluate it, or another --run-dir"
+        )
+    _output_folder("--run-dir", run_dir)
+    console = _console()
+    mode = "evaluating" if args.eval_only else "resuming" if args.resume and has_run else "training"
+    console.print(
+        f"[bold]mpjax train[/]: {mode} {config.representation} on {config.task} with {config.method}, "
+        f"{config.trials} trials × {config.iterations * config.chunk} generations; resolved config:",
+        highlight=False,
+    )
+    for key, value in _flat("", tr.to_dict(config)):
+        console.print(f"  {key} = {json.dumps(value)}", highlight=False, markup=False)
+    compiled, result = tr.run(config, resume=args.resume, eval_only=args.eval_only)
+    ev = result.eval_metrics or {}
+    from rich.table import Table
+
+    table = Table(
+        title=f"{compiled.problem.name}: {config.method} after {result.iteration * config.chunk} "
+        f"generations, cost over {config.output.eval_episodes} episodes (lower is better)"
+    )
+    for col in ("trial", "best sample", "search centre"):
+        table.add_column(col, justify="right")
+    best, center = ev.get("best_cost", []), ev.get("center_cost", [])
+    for i, (b, c) in enumerate(zip(best, center, strict=True)):  # type: ignore[arg-type]
+        table.add_row(str(i), f"{b:.6g}", f"{c:.6g}")
+    console.print(table)
+    lines = [f"  eval:     {run_dir / 'eval.json'}", f"  config:   {run_dir / 'config.json'}"]
+    if not args.eval_only:
+        lines = [f"  metrics:  {run_dir / 'metrics.jsonl'}", f"  curve:    {run_dir / 'learning_curve.png'}", *lines]
+        if config.output.tensorboard:
+            lines.append(f"  tensorboard --logdir {run_dir / 'tensorboard'}")
+    console.print(f"outputs in {run_dir}/:", highlight=False)
+    for line in lines:
+        console.print(line, soft_wrap=True, highlight=False, markup=False)
     return 0
 
 
@@ -619,6 +702,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="task config/parameter override")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_rollout)
+
+    p = sub.add_parser("train", help="train a task with a movement representation and a search method")
+    p.add_argument("--config", default=None, metavar="FILE", help="a JSON or TOML config (see --set keys)")
+    p.add_argument("--list", action="store_true", help="list the representation × task combinations and methods")
+    p.add_argument("--task", default=None, help="a registered task (mpjax tasks)")
+    p.add_argument("--representation", default=None, help="linear, dmp, pmp or templates")
+    p.add_argument("--method", default=None, help="a search method (cmaes, pi2, ...)")
+    p.add_argument("--trials", type=int, default=None, help="independent searches in one call")
+    p.add_argument("--generations", type=int, default=None, help="generations per trial")
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="config override (dotted: dmp.centers=time)")
+    p.add_argument("--run-dir", default=None, help="run directory (default runs/train/TASK-REPRESENTATION-METHOD)")
+    which = p.add_mutually_exclusive_group()
+    which.add_argument("--resume", action="store_true", help="continue the run in --run-dir from its last checkpoint")
+    which.add_argument("--eval-only", action="store_true", help="roll out the run's best policies; save eval.json")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("reproduce", help="reproduce a seed experiment and compare with its numbers")
     p.add_argument("name", nargs="?")

@@ -3,8 +3,10 @@
 The library cores are pure ``step(state, key) -> (state, metrics)`` functions; this module
 is the one place that iterates them on the host:
 
-* a rich progress bar (iteration, best cost, env steps/s);
-* ``metrics.jsonl`` in the run directory, one line per iteration;
+* a rich progress bar (iteration, best and mean cost, env steps/s);
+* ``metrics.jsonl`` in the run directory, one line per iteration; optionally TensorBoard event
+  files (``tensorboard/``, tensorboardX; a resumed run purges the events after its checkpoint)
+  and a Weights & Biases run (off by default; ``wandb`` is imported only when enabled);
 * periodic checkpoints of the full learner state, the PRNG key, the iteration and the run
   config with orbax-checkpoint. Orbax writes each checkpoint to a temporary directory and
   renames it when complete, so a kill mid-write never corrupts the last good checkpoint;
@@ -59,7 +61,12 @@ class RunOptions:
       eval_only: load the latest checkpoint and only evaluate.
       progress: show a progress bar.
       cost_key: metric shown as "best" (minimum so far) on the progress bar, if present.
+      mean_key: metric shown as "mean" (its latest value) on the progress bar, if present.
       steps_key: metric counting environment steps per iteration, for steps/s.
+      tensorboard: also write every record's metrics as TensorBoard scalars under
+        ``run_dir/tensorboard`` (a vector metric as its ``/mean`` and ``/min``).
+      wandb: ``None`` (off) or the keyword arguments of ``wandb.init`` (``project``, ...): log
+        every record to Weights & Biases. Needs the ``wandb`` package.
     """
 
     run_dir: str | os.PathLike
@@ -70,7 +77,10 @@ class RunOptions:
     eval_only: bool = False
     progress: bool = True
     cost_key: str | None = "cost"
+    mean_key: str | None = None
     steps_key: str | None = "env_steps"
+    tensorboard: bool = False
+    wandb: dict | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.iterations, int) or self.iterations < 0:
@@ -278,13 +288,15 @@ def run(
         history = _truncate_log(log_path, iteration)
         (run_dir / "config.json").write_text(json.dumps(config, indent=2, sort_keys=True))
 
-        with _Progress(options, start=iteration) as bar, log_path.open("a") as log:
+        writers = _open_writers(options, run_dir, iteration, config)
+        with _Progress(options, start=iteration) as bar, log_path.open("a") as log, writers:
             while iteration < options.iterations:
                 key, sub = jax.random.split(key)
                 state, metrics = step_fn(state, sub)
                 record = {"iteration": iteration, **_floats(metrics)}
                 log.write(jsonio.dumps(record) + "\n")
                 log.flush()
+                writers.write(record)
                 history.append(record)
                 iteration += 1
                 bar.update(record)
@@ -312,6 +324,7 @@ class _Progress:
         self.options = options
         self.start = start
         self.best = math.inf
+        self.mean = math.nan
         self.steps = 0.0
         self.t0 = time.perf_counter()
         self._progress = None
@@ -337,6 +350,10 @@ class _Progress:
         cost = record.get(cost_key) if cost_key else None
         if isinstance(cost, float) and math.isfinite(cost):
             self.best = min(self.best, cost)
+        mean_key = self.options.mean_key
+        mean = record.get(mean_key) if mean_key else None
+        if isinstance(mean, float):
+            self.mean = mean
         steps = record.get(steps_key) if steps_key else None
         if isinstance(steps, float):
             self.steps += steps
@@ -344,6 +361,8 @@ class _Progress:
             info = []
             if math.isfinite(self.best):
                 info.append(f"best {cost_key} {self.best:.4g}")
+            if not math.isnan(self.mean):
+                info.append(f"mean {self.mean:.4g}")
             if self.steps:
                 info.append(f"{self.steps / (time.perf_counter() - self.t0):.3g} steps/s")
             self._progress.update(self._task, advance=1, info="  ".join(info))
@@ -352,3 +371,89 @@ class _Progress:
         if self._progress is not None:
             self._progress.stop()
         return False
+
+
+# ---------------------------------------------------------------------------------------
+# Metric writers besides metrics.jsonl
+
+
+class _Writers:
+    """The optional metric sinks of a run (TensorBoard, Weights & Biases), written per record."""
+
+    def __init__(self, sinks: list[Any]):
+        self.sinks = sinks
+
+    def write(self, record: LogRecord) -> None:
+        step = int(record["iteration"])
+        scalars = _scalars(record)
+        for sink in self.sinks:
+            sink.write(step, scalars)
+
+    def __enter__(self) -> _Writers:
+        return self
+
+    def __exit__(self, *exc: Any) -> bool:
+        for sink in self.sinks:
+            sink.close()
+        return False
+
+
+def _scalars(record: LogRecord) -> dict[str, float]:
+    """The record as scalars: a vector metric as its mean and minimum over the finite entries."""
+    out: dict[str, float] = {}
+    for name, value in record.items():
+        if name == "iteration":
+            continue
+        if isinstance(value, list):
+            finite = [v for v in value if math.isfinite(v)]
+            if finite:
+                out[f"{name}/mean"] = float(np.mean(finite))
+                out[f"{name}/min"] = float(np.min(finite))
+        else:
+            out[name] = float(value)
+    return out
+
+
+class _TensorBoard:
+    """tensorboardX event files under ``run_dir/tensorboard``; a run resumed at iteration k
+    purges the events of steps ≥ k (those of the interrupted run after its checkpoint)."""
+
+    def __init__(self, run_dir: Path, start: int):
+        from tensorboardX import SummaryWriter  # brax's dependency too; imported only when used
+
+        self.writer = SummaryWriter(logdir=str(run_dir / "tensorboard"), purge_step=start if start > 0 else None)
+
+    def write(self, step: int, scalars: dict[str, float]) -> None:
+        for name, value in scalars.items():
+            self.writer.add_scalar(name, value, global_step=step)
+
+    def close(self) -> None:
+        self.writer.close()
+
+
+class _Wandb:
+    """A Weights & Biases run (``wandb.init(**kwargs, config=config)``); ``wandb.log`` per record."""
+
+    def __init__(self, kwargs: dict, config: dict, run_dir: Path):
+        try:
+            import wandb
+        except ImportError:
+            raise ValueError(
+                "wandb logging is enabled but the wandb package is not installed (pip install wandb)"
+            ) from None
+        self.run = wandb.init(**{"dir": str(run_dir), "config": config, **kwargs})
+
+    def write(self, step: int, scalars: dict[str, float]) -> None:
+        self.run.log(scalars, step=step)
+
+    def close(self) -> None:
+        self.run.finish()
+
+
+def _open_writers(options: RunOptions, run_dir: Path, start: int, config: dict) -> _Writers:
+    sinks: list[Any] = []
+    if options.wandb is not None:
+        sinks.append(_Wandb(options.wandb, config, run_dir))
+    if options.tensorboard:
+        sinks.append(_TensorBoard(run_dir, start))
+    return _Writers(sinks)

@@ -172,6 +172,36 @@ def identity_features(aux: Any, obs: jax.Array, t: jax.Array) -> tuple[jax.Array
 
 
 @config_dataclass
+class LinearFeedbackFeatures:
+    """F_t = I_A ⊗ [o_tᵀ, 1] (A, A·(O + 1)), k_t = 0: linear feedback a = K o + k as a
+    linear-Gaussian policy, w = [K_1, k_1, …, K_A, k_A] (row a of K (O,), then k_a).
+
+    Attributes:
+      obs_dim, action_dim: O and A of the task (checked by ``check_task``).
+    """
+
+    obs_dim: int
+    action_dim: int
+
+    @property
+    def n_params(self) -> int:
+        return self.action_dim * (self.obs_dim + 1)
+
+    def check_task(self, task: Task) -> None:
+        spec = task.spec
+        if (spec.obs_dim, spec.action_dim) != (self.obs_dim, self.action_dim):
+            raise ValueError(
+                f"LinearFeedbackFeatures(obs_dim={self.obs_dim}, action_dim={self.action_dim}) does not fit task "
+                f"{spec.name!r} (obs_dim={spec.obs_dim}, action_dim={spec.action_dim})"
+            )
+
+    def __call__(self, aux: Any, obs: jax.Array, t: jax.Array) -> tuple[jax.Array, jax.Array]:
+        row = jnp.concatenate([obs, jnp.ones((1,), obs.dtype)])  # [o, 1]
+        eye = jnp.eye(self.action_dim, dtype=obs.dtype)
+        return jnp.kron(eye, row[None, :]), jnp.zeros((self.action_dim,), obs.dtype)
+
+
+@config_dataclass
 class LinearGaussianPolicy:
     """a_t = F_t w + k_t + ε_a (Eq. 9.2) or F_t (w + ε_w) + k_t (Eq. 9.3); a rollout-engine policy.
 
@@ -486,6 +516,7 @@ __all__ = [
     "HOLDS",
     "NOISE_MODELS",
     "DMPFeatures",
+    "LinearFeedbackFeatures",
     "LinearGaussianPolicy",
     "PolicyParams",
     "Prepared",
