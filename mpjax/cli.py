@@ -337,7 +337,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     for col in ("trial", "best sample", "search centre"):
         table.add_column(col, justify="right")
     best, center = ev.get("best_cost", []), ev.get("center_cost", [])
-    for i, (b, c) in enumerate(zip(best, center, strict=True)):  # type: ignore[arg-type]
+    for i, (b, c) in enumerate(zip(best, center, strict=True)):
         table.add_row(str(i), f"{b:.6g}", f"{c:.6g}")
     console.print(table)
     lines = [f"  eval:     {run_dir / 'eval.json'}", f"  config:   {run_dir / 'config.json'}"]

@@ -384,7 +384,7 @@ class _Writers:
         self.sinks = sinks
 
     def write(self, record: LogRecord) -> None:
-        step = int(record["iteration"])
+        step = int(record["iteration"])  # type: ignore[arg-type]  # a scalar: run() writes it
         scalars = _scalars(record)
         for sink in self.sinks:
             sink.write(step, scalars)
@@ -392,10 +392,9 @@ class _Writers:
     def __enter__(self) -> _Writers:
         return self
 
-    def __exit__(self, *exc: Any) -> bool:
+    def __exit__(self, *exc: Any) -> None:
         for sink in self.sinks:
             sink.close()
-        return False
 
 
 def _scalars(record: LogRecord) -> dict[str, float]:
@@ -419,9 +418,13 @@ class _TensorBoard:
     purges the events of steps ≥ k (those of the interrupted run after its checkpoint)."""
 
     def __init__(self, run_dir: Path, start: int):
-        from tensorboardX import SummaryWriter  # brax's dependency too; imported only when used
+        from tensorboardX import SummaryWriter  # type: ignore[import-untyped]  # imported only when used
 
-        self.writer = SummaryWriter(logdir=str(run_dir / "tensorboard"), purge_step=start if start > 0 else None)
+        # the suffix keeps a resumed run's file apart from the first one's when both start within
+        # the same second (the file name holds the time in seconds)
+        self.writer = SummaryWriter(
+            logdir=str(run_dir / "tensorboard"), purge_step=start if start > 0 else None, filename_suffix=f".{start}"
+        )
 
     def write(self, step: int, scalars: dict[str, float]) -> None:
         for name, value in scalars.items():
@@ -436,7 +439,7 @@ class _Wandb:
 
     def __init__(self, kwargs: dict, config: dict, run_dir: Path):
         try:
-            import wandb
+            import wandb  # type: ignore[import-not-found]  # optional: not a dependency
         except ImportError:
             raise ValueError(
                 "wandb logging is enabled but the wandb package is not installed (pip install wandb)"

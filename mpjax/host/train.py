@@ -108,7 +108,7 @@ def make_learner(
             f"{problem.evaluation.value}"
         )
     extra = dict(method_config or {})
-    fields = {f.name for f in dataclasses.fields(m.config)}
+    fields = {f.name for f in dataclasses.fields(m.config)}  # type: ignore[arg-type]  # Configs are dataclasses
     unknown = sorted(set(extra) - fields)
     if unknown:
         raise ValueError(f"method_config has {unknown}; {method}.Config fields: {', '.join(sorted(fields))}")

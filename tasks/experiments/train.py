@@ -75,6 +75,30 @@ TEMPLATE_SEQUENCES = {
 }
 
 
+# A smoke-sized run (the scripts' --quick and the tests): 2 trials × 4 generations of 6 samples,
+# 2 generations per compiled call, 4 evaluation episodes, and short episodes where a task allows
+QUICK: dict[str, Any] = {
+    "trials": 2,
+    "generations": 4,
+    "chunk": 2,
+    "popsize": 6,
+    "rollouts_per_sample": 1,
+    "output.eval_episodes": 4,
+    "output.progress": False,
+}
+QUICK_TASK_SET: dict[str, dict[str, Any]] = {
+    "via-point": {"horizon": 10, "via_time": 0.05},
+    "balance-4link": {"horizon": 20},
+    "balance-2link": {"horizon": 20},
+    "pendulum-swingup": {"horizon": 20},
+}
+
+
+def quick_overrides(task: str) -> dict[str, Any]:
+    """:data:`QUICK` with the task's short episodes (dotted ``task_set.*`` keys, as ``--set`` takes them)."""
+    return {**QUICK, **{f"task_set.{k}": v for k, v in QUICK_TASK_SET.get(task, {}).items()}}
+
+
 # ---------------------------------------------------------------------------------------------
 # The config
 
@@ -482,18 +506,28 @@ def _dmp_problem(task: Task, config: TrainConfig, step: bool) -> host_train.Prob
             horizon=horizon,
         )
     sigma = db.pi2_sigma(cfg, min(config.exploration_rate, 1.0))
-    aux = db.step_aux(cfg, params)
-    noise_free = step_based.make_fitness(task, db.pi2_policy(cfg), aux)
+    aux = _STEP_AUX(cfg, params)  # the tracked DMP's features, once for learning and evaluation
+    policy = db.pi2_policy(cfg)
+    noise_free = step_based.make_fitness(task, policy, aux)
     return host_train.Problem(
         name=name,
         n=cfg.n_weights,
         mean=np.asarray(db.pi2_initial_mean(cfg)),
-        evaluate=db.make_pi2_evaluate(task, cfg, params, sigma),
+        evaluate=step_based.make_evaluate(task, policy, aux, sigma),  # db.make_pi2_evaluate with this aux
         evaluation=base.Evaluation.ROLLOUTS,
         bounds=db.weight_bounds(cfg),
         make_fitness=lambda e: _repeat_mean(noise_free, e),
         horizon=horizon,
     )
+
+
+def _step_aux(config: Any, params: Any) -> Any:
+    from mpjax.planning import dmp_baseline as db
+
+    return db.step_aux(config, params)
+
+
+_STEP_AUX = jax.jit(_step_aux, static_argnums=0)  # one compiled call instead of an eager Jacobian
 
 
 def _pmp_problem(task: Task, config: TrainConfig) -> host_train.Problem:
@@ -683,6 +717,7 @@ def run(config: TrainConfig, *, resume: bool = False, eval_only: bool = False):
 
 
 __all__ = [
+    "QUICK",
     "REPRESENTATIONS",
     "SUPPORTED",
     "DMPConfig",
@@ -698,6 +733,7 @@ __all__ = [
     "load_file",
     "make_learner",
     "make_problem",
+    "quick_overrides",
     "resolve",
     "run",
 ]
