@@ -100,6 +100,7 @@ CLAIMS = table(
             PAPER[k],
             Within(abs=tol),
             ours=("first50", k),
+            miss_reason=lambda r, k=k: _untuned_reason(r, k),
         )
         for k, tol in (("CGB", 0.05), ("UCBC", 0.10), ("Zooming", 0.10), ("CAB1", 0.10))
     ),
@@ -119,6 +120,13 @@ CLAIMS = table(
         PAPER["exploit_trial"],
         Within(abs=5),
         ours=("cgb", "exploit_first_mean"),
+        miss_reason=lambda r: (
+            "'on average at trial n' read as the mean of per-function first trials "
+            f"({r['cgb']['exploit_first_mean']:.1f}, "
+            f"median {r['cgb']['exploit_first_median']:.0f}); the mean exploitation curve crosses 97.5 % at trial "
+            f"{r['cgb']['mean_exploitation_crosses']} (paper 33); both depend on σ_s² (not given; ours "
+            f"{r['cgb']['gp_noise_var']:.3g})"
+        ),
     ),
     ClaimSpec(
         "sec4.1.2-convergence",
@@ -126,6 +134,11 @@ CLAIMS = table(
         PAPER["converge_trial"],
         Within(abs=5),
         ours=("cgb", "converged_first_mean"),
+        miss_reason=lambda r: (
+            f"the criterion first holds at {r['cgb']['converged_first_mean']:.1f} on average but holds to the end only "
+            f"from {r['cgb']['converged_stays_mean']:.1f} (paper 37; {r['cgb']['converged_never']} of "
+            f"{r['n_functions']} functions never meet it); which reading the paper used is not stated"
+        ),
     ),
     ClaimSpec(
         "sec4.1.2-zooming-best-1000",
@@ -153,6 +166,21 @@ CLAIMS = table(
         shown="{cgb[converged_onto_both]} of {cgb[two_peak_functions]} two-peak functions (of {n_functions})",
     ),
 )
+
+
+def _untuned_reason(results, label: str) -> str:
+    """Why a baseline's first-50 mean misses: the paper's tuning is unknown; its score with the
+    references' constants (the first grid point) beside the tuned one."""
+    if label == "CGB":
+        return ""
+    reference = results["tuning"][label][0]  # the grid's first point: the references' constants
+    constants = ", ".join(f"{k} = {v:g}" for k, v in reference.items() if not k.startswith(("tune_", "eval_")))
+    tuned = ", ".join(f"{k} = {v:g}" for k, v in results["tuned"][label].items())
+    return (
+        f"tuned here ({tuned}): {results['first50'][label]:.3f}; with the references' constants ({constants}) "
+        f"{reference['eval_mean_first50']:.3f} — the paper's {PAPER[label]} matches untuned play; "
+        "its tuning is not given"
+    )
 
 
 # ---------------------------------------------------------------------------------------
