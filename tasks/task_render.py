@@ -25,22 +25,25 @@ twin's MJCF (generated from the task's own, possibly overridden, parameters), wh
 same joint layout. The other tasks have none: a video or HTML path is refused (``.png`` only).
 
 **Policies** (``policy``): ``"zero"`` / ``"random"`` (:data:`mpjax.policies.BUILTIN`), or a run
-directory of :func:`mpjax.host.runloop.run` (what ``mpjax train`` writes). What is accepted of a
-run directory (:func:`load_run`):
+directory of ``mpjax train`` (:mod:`tasks.experiments.train`). What is read of it (:func:`load_run`):
 
-* ``config.json`` (the run's config, also stored with each checkpoint) holds ``"task"`` (a
-  registry name), optionally ``"task_overrides"`` (a dict of ``--set`` overrides), and
-  ``"representation"``: the name of an entry of :data:`REPRESENTATIONS`, which turns the task
-  and the config into a policy whose parameters are the searched vector θ (n,);
+* ``config.json``: the run's :class:`~tasks.experiments.train.TrainConfig` (the whole resolved
+  config, or the identity part the run loop writes first), resolved again by
+  :func:`tasks.experiments.train.resolve`: its ``task``, ``task_set`` overrides,
+  ``representation`` (linear, dmp, pmp, templates) and the representation's settings;
 * ``checkpoints/`` (orbax, :class:`mpjax.host.runloop.Checkpointer`): the latest checkpoint's
-  state is read without a template; θ is its leaf ``best_x`` (a
-  :class:`mpjax.search.base.SearchCarry`'s best sample), else the leaf ``mean`` (a search
+  state is read without a template; θ is its leaf ``best_x`` (the trials' stacked
+  :class:`mpjax.search.base.SearchCarry` best samples), else the leaf ``mean`` (a search
   State's mean), found at any depth (the first in key order). A leading trials axis (R, n) is
   allowed: the trial with the lowest finite ``best_f`` is taken unless ``trial`` names one.
 
-:data:`REPRESENTATIONS` holds ``"linear"`` (linear feedback, θ = [vec K (A·O, row-major), k (A)],
-a = K o + k) and ``"constant"`` (θ = the action (A,)); a trainer registers its own
-representations there with :func:`register_representation`.
+θ is the searched vector as the search saw it (z ∈ [0, 1]ⁿ of a fitness method, w of a
+step-based one). It is rolled out by the run's own :class:`~mpjax.host.train.Problem`
+(:func:`tasks.experiments.train.make_problem`): ``Problem.make_rollout(E)(key, θ)``, the E
+episodes, with ``record="full"``, whose mean cost ``Problem.make_fitness(E)(key, θ[None])`` is
+(the closed-loop policies of the one rollout loop; a PMP's planned controller; a motion-template
+sequence through the SMDP executor). Episode keys: ``episode_keys(PRNGKey(seed), E)``, as
+for the built-in policies.
 """
 
 from __future__ import annotations
@@ -60,7 +63,7 @@ import numpy as np
 
 from mpjax import policies
 from mpjax.host import motion_plot, render
-from mpjax.types import Key, Task
+from mpjax.types import Task
 from tasks import mjcf, registry
 
 PNG_SUFFIXES = (".png",)
@@ -70,55 +73,31 @@ HOLD_S = 1.0  # the last frame, captioned with the return, is held this long in 
 
 
 # ---------------------------------------------------------------------------------------
-# Representations of a run directory's θ
-
-
-@dataclasses.dataclass(frozen=True)
-class LinearFeedback:
-    """a = K o + k with θ = [vec K (A·O, row-major), k (A)] (:func:`mpjax.policies.linear`)."""
-
-    action_dim: int
-    obs_dim: int
-
-    @property
-    def n(self) -> int:
-        return self.action_dim * self.obs_dim + self.action_dim
-
-    def __call__(self, theta: jax.Array, obs: jax.Array, t: jax.Array, key: Key) -> jax.Array:
-        a, o = self.action_dim, self.obs_dim
-        return policies.linear((theta[: a * o].reshape(a, o), theta[a * o :]), obs, t, key)
-
-
-def _linear(task: Task, config: dict) -> LinearFeedback:
-    return LinearFeedback(task.spec.action_dim, task.spec.obs_dim)
-
-
-def _constant(task: Task, config: dict) -> Callable:
-    return policies.constant
-
-
-REPRESENTATIONS: dict[str, Callable[[Task, dict], Callable]] = {"linear": _linear, "constant": _constant}
-
-
-def register_representation(name: str, build: Callable[[Task, dict], Callable]) -> None:
-    """Add ``build(task, run_config) -> policy`` (a hashable policy whose params are θ (n,))."""
-    if name in REPRESENTATIONS:
-        raise ValueError(f"representation {name!r} is registered already")
-    REPRESENTATIONS[name] = build
+# A run directory of mpjax train
 
 
 @dataclasses.dataclass(frozen=True)
 class RunPolicy:
-    """What :func:`load_run` read: the task (name, overrides), the policy, θ and where it came from."""
+    """What :func:`load_run` read: the run's config (``TrainConfig``), θ and where it came from."""
 
-    task: str
-    overrides: dict
-    representation: str
+    config: Any  # tasks.experiments.train.TrainConfig
     theta: np.ndarray
     source: str  # "best_x" or "mean"
     trial: int | None
     iteration: int
     run_dir: Path
+
+    @property
+    def task(self) -> str:
+        return str(self.config.task)
+
+    @property
+    def overrides(self) -> dict:
+        return dict(self.config.task_set)
+
+    @property
+    def representation(self) -> str:
+        return str(self.config.representation)
 
 
 def _find(tree: Any, name: str) -> Any:
@@ -135,30 +114,34 @@ def _find(tree: Any, name: str) -> Any:
 
 
 def load_run(run_dir: str | Path, trial: int | None = None) -> RunPolicy:
-    """Read a run directory's task, representation and θ (module docstring: what is accepted).
+    """Read a run directory's config and θ (module docstring: what is accepted).
 
     Raises:
-      ValueError: no ``config.json`` or checkpoint, a config without ``task`` or with an unknown
-        ``representation``, a state without ``best_x`` or ``mean``, a ``trial`` out of range.
+      ValueError: no ``config.json`` or checkpoint, a config that is not an ``mpjax train``
+        config (no or an unknown ``representation``, or one :func:`~tasks.experiments.train.resolve`
+        refuses), a state without ``best_x`` or ``mean``, a ``trial`` out of range.
     """
     from mpjax.host import runloop
+    from tasks.experiments import train
 
     run_dir = Path(run_dir)
     config_path = run_dir / "config.json"
     if not config_path.is_file():
         raise ValueError(f"policy={str(run_dir)!r}: not zero, random or a run directory (no {config_path.name})")
-    config = json.loads(config_path.read_text())
-    if not isinstance(config, dict) or not isinstance(config.get("task"), str):
-        raise ValueError(f"policy={str(run_dir)!r}: its config.json names no task (key 'task')")
-    rep = config.get("representation")
-    if rep not in REPRESENTATIONS:
+    try:
+        values = json.loads(config_path.read_text())
+    except ValueError as err:
+        raise ValueError(f"policy={str(run_dir)!r}: its config.json is not valid JSON ({err})") from None
+    rep = values.get("representation") if isinstance(values, dict) else None
+    if rep not in train.REPRESENTATIONS:
         raise ValueError(
-            f"policy={str(run_dir)!r}: its config.json has representation={rep!r}; "
-            f"allowed: {', '.join(REPRESENTATIONS)}"
+            f"policy={str(run_dir)!r}: its config.json has representation={rep!r}; render shows runs of "
+            f"`mpjax train` with representation {', '.join(train.REPRESENTATIONS)}"
         )
-    overrides = config.get("task_overrides") or {}
-    if not isinstance(overrides, dict):
-        raise ValueError(f"policy={str(run_dir)!r}: task_overrides={overrides!r} must be a dict")
+    try:
+        config = train.resolve(values)
+    except ValueError as err:
+        raise ValueError(f"policy={str(run_dir)!r}: its config.json is not a valid mpjax train config: {err}") from None
     ckpt = runloop.Checkpointer(run_dir / "checkpoints")
     try:
         if ckpt.latest() is None:
@@ -190,9 +173,7 @@ def load_run(run_dir: str | Path, trial: int | None = None) -> RunPolicy:
     elif trial not in (None, 0):
         raise ValueError(f"trial={trial!r}: the run has one search (allowed: 0)")
     return RunPolicy(
-        task=config["task"],
-        overrides=dict(overrides),
-        representation=rep,
+        config=config,
         theta=theta,
         source=source,
         trial=chosen,
@@ -356,6 +337,40 @@ def record(task: Task, policy: Any, params: Any, *, episodes: int = 1, seed: int
 
     keys = ro.episode_keys(jax.random.PRNGKey(seed), episodes)
     traj = jax.block_until_ready(ro.rollout_batch(keys, task, policy, params, record="full", mesh=None))
+    return recording(traj, float(task.spec.dt))
+
+
+# the jitted rollouts of this process, keyed by the run's identity and the episode count: a second
+# picture of the same run (another suffix, another seed) compiles nothing new
+_RUN_ROLLOUTS: dict[str, Callable] = {}
+
+
+def record_run(config: Any, theta: Any, *, task: Task | None = None, episodes: int = 1, seed: int = 0) -> Recording:
+    """Roll out ``episodes`` episodes (keys from ``seed``) of θ (n,) of an ``mpjax train``
+    config (a ``TrainConfig``; ``task``: its task, built once by the caller) through the run's
+    own problem, ``Problem.make_rollout`` (module docstring), in one call.
+
+    Raises:
+      ValueError: the config's representation has no rollout to show (``make_rollout`` None).
+    """
+    from tasks.experiments import train
+
+    key = json.dumps({"identity": config.identity(), "episodes": episodes}, sort_keys=True)
+    if key not in _RUN_ROLLOUTS:
+        problem = train.make_problem(config, task)
+        if problem.make_rollout is None:
+            raise ValueError(
+                f"representation={config.representation!r}: its problem has no rollout that render can show"
+            )
+        _RUN_ROLLOUTS[key] = jax.jit(problem.make_rollout(episodes))
+    rollout = _RUN_ROLLOUTS[key]
+    traj = jax.block_until_ready(rollout(jax.random.PRNGKey(seed), jnp.asarray(theta)))
+    dt = float((task or train.make_task(config)).spec.dt)
+    return recording(traj, dt)
+
+
+def recording(traj: Any, dt: float) -> Recording:
+    """The :class:`Recording` of a batched ``record="full"`` trajectory (E, …) at step ``dt``."""
     states, final = np.asarray(traj.states.x), np.asarray(traj.final_state.x)
     length = np.asarray(traj.length)
     horizon = states.shape[1]
@@ -370,7 +385,7 @@ def record(task: Task, policy: Any, params: Any, *, episodes: int = 1, seed: int
         valid=valid,
         length=length,
         returns=np.asarray(traj.episode_return),
-        dt=float(task.spec.dt),
+        dt=dt,
     )
 
 
@@ -416,20 +431,24 @@ def render_task(
     task_name, run_overrides, run = resolve_policy(policy, name, trial)
     check_args(task_name, out, episodes=episodes, width=width, height=height, fps=fps)
     merged = {**run_overrides, **(overrides or {})}
-    task = registry.make(task_name, **merged)
     suffix = out.suffix.lower()
     n_episodes = episodes if episodes is not None else (10 if suffix == ".png" else 1)
     if run is None:
-        pol, params = policies.builtin(policy, task)
+        task = registry.make(task_name, **merged)
         label = policy
     else:
-        pol = REPRESENTATIONS[run.representation](task, {"task": run.task})
-        params = jnp.asarray(run.theta, task.action_low.dtype)
+        from tasks.experiments import train
+
+        run_config = dataclasses.replace(run.config, task_set=merged)
+        task = train.make_task(run_config)  # as the run built it (list-valued overrides as tuples)
         label = f"{run.representation} θ from {run.run_dir} ({run.source}, iteration {run.iteration})"
     model = picture_model(task_name, merged) if suffix != ".png" else None
     if model is not None and camera is not None and not isinstance(camera, render.Camera):
         render.check_camera(model, camera)  # a named camera: is it there? (before the rollout)
-    rec = record(task, pol, params, episodes=n_episodes, seed=seed)
+    if run is None:
+        rec = record(task, *policies.builtin(policy, task), episodes=n_episodes, seed=seed)
+    else:
+        rec = record_run(run_config, run.theta, task=task, episodes=n_episodes, seed=seed)
     summary: dict[str, Any] = {
         "task": task_name,
         "policy": label,
@@ -505,8 +524,6 @@ def _write_png(out: Path, task: Task, name: str, label: str, rec: Recording) -> 
 
 __all__ = [
     "OUT_SUFFIXES",
-    "REPRESENTATIONS",
-    "LinearFeedback",
     "Recording",
     "RunPolicy",
     "chain_points",
@@ -516,7 +533,8 @@ __all__ = [
     "mjcf_text",
     "picture_model",
     "record",
-    "register_representation",
+    "record_run",
+    "recording",
     "render_task",
     "resolve_policy",
 ]

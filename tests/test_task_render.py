@@ -1,8 +1,9 @@
 """Pictures of task rollouts (tasks.task_render, ``mpjax render TASK``): a GIF of the pendulum in
 its MJCF (frame count, moving frames), its HTML view screenshotted in headless Chromium (the
-robot on the canvas), a policy read from a checkpoint that runloop wrote rolled out into the
-stick-figure/torque PNG of a chain, the states/actions PNG of a point mass, the kinematics of
-the stick figures against MuJoCo's, the fallback without OpenGL and the one-line CLI errors.
+robot on the canvas), the stick-figure/torque PNG of a chain, the states/actions PNG of a point
+mass, the kinematics of the stick figures against MuJoCo's, the fallback without OpenGL and the
+one-line CLI errors. A run directory of ``mpjax train`` rendered: tests/test_train.py (it reuses
+that module's compiled training programs).
 
 One rollout program per task and batch shape: the pendulum's (1 episode, 20 steps) serves the
 GIF, the HTML view and the fallback. The MJX twins take 20-60 s to compile on the 2-core CPU and
@@ -16,16 +17,13 @@ import os
 import shutil
 import subprocess
 
-import jax
-import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
 from PIL import Image
 
 from mpjax import cli
-from mpjax.host import render, runloop
-from mpjax.search import base
+from mpjax.host import render
 from tasks import registry, task_render
 from tests import test_render
 
@@ -171,83 +169,16 @@ def test_no_gl_writes_the_html_view_instead(pendulum_gif, monkeypatch, tmp_path)
     assert summary["paths"] == [str(tmp_path / "p.html")] and (tmp_path / "p.html").stat().st_size > 0
 
 
-# ---------------------------------------------------------------------------------------
-# a policy from a run directory
-
-
-TARGET = np.array([-2.0, -0.5, 0.3], np.float32)  # a linear feedback θ = [K (1×2), k] of the pendulum
-
-
-@pytest.fixture(scope="module")
-def run_dir(tmp_path_factory):
-    """Two CMA-ES searches of θ towards TARGET through runloop.run, checkpointed at iteration 3."""
-    method = base.METHODS.get("cmaes")
-    config = method.config(n=3, popsize=6)
-    params = method.default_params(config)
-    keys = jax.random.split(jax.random.PRNGKey(0), 2)
-    carries = jax.vmap(lambda k: base.start(k, method, jnp.zeros(3), config, params))(keys)
-
-    def cost(key, x):
-        return jnp.sum((x - TARGET[None]) ** 2, axis=-1)
-
-    def step(c, key):
-        c, _ = jax.vmap(lambda k, cc: base.generation(k, method, cost, config, params, cc))(jax.random.split(key, 2), c)
-        return c, {"cost": jnp.min(c.best_f)}
-
-    folder = tmp_path_factory.mktemp("run")
-    run_config = {"task": "pendulum-swingup", "task_overrides": PEND, "representation": "linear", "method": "cmaes"}
-    options = runloop.RunOptions(run_dir=folder, iterations=3, checkpoint_every=3, progress=False)
-    result = runloop.run(jax.random.PRNGKey(1), jax.jit(step), carries, options, config=run_config)
-    return folder, result
-
-
-def test_a_checkpointed_policy_is_rolled_out(run_dir, tmp_path, capsys):
-    folder, result = run_dir
-    best_f = np.asarray(result.state.best_f)
-    trial = int(np.argmin(best_f))
-    run = task_render.load_run(folder)
-    assert (run.task, run.representation, run.source, run.trial, run.iteration) == (
-        "pendulum-swingup",
-        "linear",
-        "best_x",
-        trial,
-        3,
-    )
-    np.testing.assert_array_equal(run.theta, np.asarray(result.state.best_x)[trial])
-    assert task_render.load_run(folder, trial=1 - trial).trial == 1 - trial
-    out = tmp_path / "run.png"
-    argv = ["render", "pendulum-swingup", "--policy", str(folder), "--episodes", "3", "--out", str(out)]
-    assert cli.main(argv) == 0
-    printed = capsys.readouterr().out
-    assert f"best_x of trial {trial} at iteration 3" in printed and f"wrote {out}" in printed
-    # the same θ rolled out directly gives the returns the command reports
-    task = registry.make("pendulum-swingup", **PEND)
-    policy = task_render.REPRESENTATIONS["linear"](task, {})
-    rec = task_render.record(task, policy, jnp.asarray(run.theta), episodes=3, seed=0)
-    assert f"mean return {rec.returns.mean():.4g}" in printed
-    zero = task_render.record(task, policy, jnp.zeros(3), episodes=3, seed=0)
-    assert not np.allclose(zero.returns, rec.returns)  # θ changed the motion
-    # the figure of a chain: the strip of postures (black links on white), angles and torques
+def test_stick_figure_png_of_a_chain(tmp_path):
+    """The figure of a chain: the strip of postures (black links on white), angles and torques
+    (a run directory of ``mpjax train`` rendered to PNG: tests/test_train.py)."""
+    out = tmp_path / "pendulum.png"
+    summary = task_render.render_task(out, "pendulum-swingup", policy="random", overrides=PEND, episodes=3)
+    assert summary["backend"] == "matplotlib" and len(summary["returns"]) == 3
     img = _rgb(out)
     assert img.shape == (820, 900, 3)
     assert (img[90:300].max(axis=-1) < 60).sum() > 500
     assert (np.ptp(img[330:], axis=-1) > 80).sum() > 2000
-
-
-def test_run_directory_errors(run_dir, tmp_path):
-    folder, _ = run_dir
-    with pytest.raises(ValueError, match="not 'acrobot-swingup'"):
-        task_render.resolve_policy(str(folder), "acrobot-swingup")
-    with pytest.raises(ValueError, match=r"trial=5: allowed is 0..1"):
-        task_render.load_run(folder, trial=5)
-    bad = tmp_path / "bad"
-    bad.mkdir()
-    (bad / "config.json").write_text(json.dumps({"task": "pendulum-swingup", "representation": "dmp-magic"}))
-    with pytest.raises(ValueError, match="representation='dmp-magic'; allowed: linear, constant"):
-        task_render.load_run(bad)
-    (bad / "config.json").write_text(json.dumps({"task": "pendulum-swingup", "representation": "linear"}))
-    with pytest.raises(ValueError, match="no checkpoint"):
-        task_render.load_run(bad)
 
 
 @pytest.mark.parametrize(

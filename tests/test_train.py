@@ -1,6 +1,7 @@
 """``mpjax train`` end to end, in-process (``cli.main``): train → checkpoint → resume → eval-only
 for two representations × two methods, resume bit-identical to an uninterrupted run, the
-TensorBoard events read back with ``tensorboard``'s EventAccumulator, and bad configs.
+TensorBoard events read back with ``tensorboard``'s EventAccumulator, bad configs, and a run
+directory rendered by ``mpjax render`` (the episodes train's evaluation scores).
 
 One tiny set-up for all of them (via-point, 10 steps, 2 trials × 6 samples, 2 generations per
 compiled call); the compiled programs are kept per process (``tasks.experiments.train``), so
@@ -12,11 +13,14 @@ from __future__ import annotations
 import json
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
+from PIL import Image
 
 from mpjax import cli
 from mpjax.host import runloop
+from tasks import task_render
 from tasks.experiments import train as tr
 
 TINY = [
@@ -183,3 +187,71 @@ def test_train_scripts_quick(tmp_path, capsys, name, extra):
     costs = evaluation.get("best_cost", evaluation.get("regret"))
     assert len(costs) > 0 and np.all(np.isfinite(costs))
     assert len(_lines(tmp_path / "metrics.jsonl")) == 2 and (tmp_path / "learning_curve.png").exists()
+
+
+# ---------------------------------------------------------------------------------------------
+# mpjax render of a run directory (after the tests above: their compiled programs are reused)
+
+
+@pytest.fixture(scope="module")
+def render_runs(tmp_path_factory):
+    """One tiny run (1 iteration) per representation, CMA-ES: the set-ups compiled above."""
+    runs = {}
+    for representation in ("linear", "dmp"):
+        runs[representation] = tmp_path_factory.mktemp(representation)
+        assert _train(runs[representation], representation, "cmaes", 2) == 0
+    return runs
+
+
+@pytest.mark.parametrize("representation", ["linear", "dmp"])
+def test_render_shows_the_trained_policy(render_runs, tmp_path, capsys, representation):
+    run_dir = render_runs[representation]
+    state, _, iteration = _state(run_dir, representation, "cmaes")
+    trial = int(np.argmin(np.asarray(state.best_f)))
+    run = task_render.load_run(run_dir)
+    assert (run.task, run.representation, run.source, run.trial, run.iteration) == (
+        "via-point",
+        representation,
+        "best_x",
+        trial,
+        iteration,
+    )
+    assert run.config == tr.resolve(json.loads((run_dir / "config.json").read_text()))
+    assert run.overrides == {"horizon": 10, "via_time": 0.05}
+    np.testing.assert_array_equal(run.theta, np.asarray(state.best_x)[trial])
+    assert task_render.load_run(run_dir, trial=1 - trial).trial == 1 - trial
+    out = tmp_path / "run.png"
+    capsys.readouterr()
+    assert cli.main(["render", "via-point", "--policy", str(run_dir), "--episodes", "3", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert f"best_x of trial {trial} at iteration {iteration}" in printed and f"wrote {out}" in printed
+    # the episodes shown are those train's own evaluation scores: −(mean return) is its cost of θ
+    rec = task_render.record_run(run.config, run.theta, episodes=3, seed=0)  # the command's compiled rollout
+    assert f"mean return {rec.returns.mean():.4g}" in printed
+    problem = tr.compile_setup(run.config).problem
+    cost = jax.jit(problem.make_fitness(3))(jax.random.PRNGKey(0), jnp.asarray(run.theta)[None])
+    np.testing.assert_allclose(-rec.returns.mean(), float(cost[0]), rtol=1e-5)
+    with Image.open(out) as img:  # a point mass: its states and actions over time
+        rgb = np.asarray(img.convert("RGB"), np.int16)
+    assert rgb.shape == (560, 800, 3) and (np.ptp(rgb, axis=-1) > 80).sum() > 2000
+
+
+def test_render_run_directory_errors(render_runs, tmp_path, capsys):
+    run_dir = render_runs["linear"]
+    with pytest.raises(ValueError, match="not 'acrobot-swingup'"):
+        task_render.resolve_policy(str(run_dir), "acrobot-swingup")
+    with pytest.raises(ValueError, match=r"trial=5: allowed is 0..1"):
+        task_render.load_run(run_dir, trial=5)
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    cases = [
+        ({"task": "via-point", "representation": "dmp-magic"}, "representation='dmp-magic'; render shows runs of"),
+        ({"task": "via-point", "experiment": "mt-rl"}, "representation=None"),  # a reproduction's run directory
+        ({"task": "pendulum-swingup", "representation": "dmp"}, "not a valid mpjax train config: representation="),
+        ({"task": "via-point", "representation": "linear"}, "no checkpoint"),
+    ]
+    for config, needle in cases:
+        (bad / "config.json").write_text(json.dumps(config))
+        assert cli.main(["render", "via-point", "--policy", str(bad)]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("mpjax render: error:") and err.count("\n") == 1 and needle in err, err

@@ -45,7 +45,7 @@ import numpy as np
 
 from mpjax.host import runloop
 from mpjax.search import base
-from mpjax.types import Key, Metrics, PyTree
+from mpjax.types import Key, Metrics, PyTree, Trajectory
 
 
 @dataclasses.dataclass(frozen=True)
@@ -64,6 +64,10 @@ class Problem:
         cost over ``episodes`` rollouts of each row, exploration-free (evaluation).
       rollouts_per_sample: episodes behind one evaluation of ``evaluate``.
       horizon: steps per episode (steps/s).
+      make_rollout: ``make_rollout(episodes) -> rollout(key, x (n,)) -> Trajectory`` with a
+        leading (episodes,) axis and ``record="full"``: the episodes whose mean cost is
+        ``make_fitness(episodes)(key, x[None])`` (the same keys and policy), what ``mpjax
+        render`` shows of a run; None where the representation has no such rollout.
     """
 
     name: str
@@ -75,6 +79,7 @@ class Problem:
     make_fitness: Callable[[int], Callable[[Key, jax.Array], jax.Array]]
     rollouts_per_sample: int = 1
     horizon: int = 1
+    make_rollout: Callable[[int], Callable[[Key, jax.Array], Trajectory]] | None = None
 
 
 @dataclasses.dataclass(frozen=True)

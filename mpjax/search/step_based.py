@@ -382,33 +382,48 @@ def make_evaluate(
     return evaluate
 
 
-def make_fitness(
-    task: Task, policy: LinearGaussianPolicy, aux: PyTree, *, horizon: int | None = None, mesh: Any = None
-) -> Callable[[Key, jax.Array], jax.Array]:
-    """``fitness(key, samples (λ, P)) -> costs (λ,)`` of the deterministic policy F w + k.
-
-    The episode-based evaluation of the same policy class: one noise-free rollout per sample
-    (the key only drives the task's own randomness), cost = −return (+inf when non-finite).
-    """
+def make_rollouts(
+    task: Task,
+    policy: LinearGaussianPolicy,
+    aux: PyTree,
+    *,
+    horizon: int | None = None,
+    mesh: Any = None,
+    record: ro.Record = "full",
+) -> Callable[[Key, jax.Array], Trajectory]:
+    """``rollouts(key, samples (λ, P)) -> Trajectory (λ, …)``: one rollout per sample of the
+    deterministic policy F w + k (the episodes :func:`make_fitness` scores; the key only drives
+    the task's own randomness)."""
     _check_policy(task, policy)
     policy = dataclasses.replace(policy, noise="none", hold="step")
 
-    def fitness(key: Key, samples: jax.Array) -> jax.Array:
+    def rollouts(key: Key, samples: jax.Array) -> Trajectory:
         lam = samples.shape[0]
         params = _batched_params(samples, jnp.zeros((), samples.dtype), jax.random.split(key, lam), aux)
-        traj = ro.rollout_batch(
+        return ro.rollout_batch(
             ro.episode_keys(key, lam),
             task,
             policy,
             params,
             params_batched=True,
             horizon=horizon,
-            record="summary",
+            record=record,
             mesh=mesh,
         )
-        return -traj.episode_return
 
-    return fitness
+    return rollouts
+
+
+def make_fitness(
+    task: Task, policy: LinearGaussianPolicy, aux: PyTree, *, horizon: int | None = None, mesh: Any = None
+) -> Callable[[Key, jax.Array], jax.Array]:
+    """``fitness(key, samples (λ, P)) -> costs (λ,)`` of the deterministic policy F w + k.
+
+    The episode-based evaluation of the same policy class: one noise-free rollout per sample
+    (:func:`make_rollouts`), cost = −return (+inf when non-finite).
+    """
+    rollouts = make_rollouts(task, policy, aux, horizon=horizon, mesh=mesh, record="summary")
+    return lambda key, samples: -rollouts(key, samples).episode_return
 
 
 # ---------------------------------------------------------------------------------------------
@@ -527,6 +542,7 @@ __all__ = [
     "identity_features",
     "make_evaluate",
     "make_fitness",
+    "make_rollouts",
     "prepare",
     "prepare_for",
     "replicate",

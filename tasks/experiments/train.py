@@ -25,6 +25,12 @@ Representations (n = search dimension; O, A observation and action sizes; D DoFs
   ``mt-rl``), on ``pendulum-swingup``, ``double-pendulum-swingup`` and ``balance-2link``;
   fitness methods only.
 
+Each problem also gives ``make_rollout(E)(key, θ)``: the E episodes (``record="full"``) that
+``make_fitness(E)`` scores for one θ — the closed-loop policy of the one rollout loop (linear,
+dmp), the PMP's planned controller, the template sequence through the SMDP executor. It is what
+``mpjax render TASK --policy RUN_DIR`` rolls out (:mod:`tasks.task_render`): this module is the
+one place that turns a task, a representation config and θ into a rollout.
+
 Fitness problems search z ∈ [0, 1]ⁿ (the box normalised, thesis §8.5), and ``exploration_rate``
 is σ₀ of the methods that have one (CMA-ES, CEM, PGPE, RWR) unless ``method_params`` sets
 ``sigma0``. Step-based problems search w itself; their exploration std is ``exploration_rate``
@@ -429,6 +435,11 @@ def _repeat_mean(
     return mean_fitness
 
 
+def _first(rollouts: Callable[[Key, jax.Array], Any]) -> Callable[[Key, jax.Array], Any]:
+    """``rollouts(key, X (λ, n)) -> tree (λ, …)`` as ``rollout(key, x (n,)) -> tree (…)`` (λ = 1)."""
+    return lambda key, x: jax.tree.map(lambda a: a[0], rollouts(key, x[None]))
+
+
 def _linear_problem(task: Task, config: TrainConfig, step: bool) -> host_train.Problem:
     spec = task.spec
     o, a = spec.obs_dim, spec.action_dim
@@ -444,16 +455,19 @@ def _linear_problem(task: Task, config: TrainConfig, step: bool) -> host_train.P
         rows = w.reshape(w.shape[0], a, o + 1)
         return rows[..., :o], rows[..., o]
 
-    def fitness_of(episodes: int, normalized: bool) -> Callable[[Key, jax.Array], jax.Array]:
-        def fitness(key: Key, x: jax.Array) -> jax.Array:
+    def rollouts_of(episodes: int, normalized: bool, record: ro.Record) -> Callable[[Key, jax.Array], Any]:
+        def rollouts(key: Key, x: jax.Array) -> Any:  # (λ, n) → Trajectory (λ, episodes, …)
             lam = x.shape[0]
             w = box.from_unit(x) if normalized else x.astype(dtype)
             keys = ro.episode_keys(key, lam * episodes)
             keys = keys.reshape(lam, episodes, *keys.shape[1:])
-            traj = ro.rollout_population(keys, task, policies.linear, split(w), record="summary", mesh=None)
-            return _mean_cost(-traj.episode_return.astype(x.dtype))
+            return ro.rollout_population(keys, task, policies.linear, split(w), record=record, mesh=None)
 
-        return fitness
+        return rollouts
+
+    def fitness_of(episodes: int, normalized: bool) -> Callable[[Key, jax.Array], jax.Array]:
+        rollouts = rollouts_of(episodes, normalized, "summary")
+        return lambda key, x: _mean_cost(-rollouts(key, x).episode_return.astype(x.dtype))
 
     name = f"linear feedback on {spec.name}"
     if not step:
@@ -467,6 +481,7 @@ def _linear_problem(task: Task, config: TrainConfig, step: bool) -> host_train.P
             make_fitness=lambda e: fitness_of(e, True),
             rollouts_per_sample=config.rollouts_per_sample,
             horizon=spec.horizon,
+            make_rollout=lambda e: _first(rollouts_of(e, True, "full")),
         )
     policy = step_based.LinearGaussianPolicy(
         features=step_based.LinearFeedbackFeatures(obs_dim=o, action_dim=a), noise="parameter", hold="episode"
@@ -482,6 +497,7 @@ def _linear_problem(task: Task, config: TrainConfig, step: bool) -> host_train.P
         bounds=base.make_bounds(rows_low.ravel(), rows_high.ravel()),
         make_fitness=lambda e: fitness_of(e, False),
         horizon=spec.horizon,
+        make_rollout=lambda e: _first(rollouts_of(e, False, "full")),
     )
 
 
@@ -504,11 +520,18 @@ def _dmp_problem(task: Task, config: TrainConfig, step: bool) -> host_train.Prob
             make_fitness=lambda e: db.make_evaluate(task, cfg, params, e),
             rollouts_per_sample=config.rollouts_per_sample,
             horizon=horizon,
+            # the episodes db.make_evaluate(…, e)(key, z[None]) scores (λ = 1: the same keys)
+            make_rollout=lambda e: (
+                lambda key, z: db.rollouts(
+                    key, task, cfg, params, db.from_normalized(cfg, z), e, record="full", mesh=None
+                )
+            ),
         )
     sigma = db.pi2_sigma(cfg, min(config.exploration_rate, 1.0))
     aux = _STEP_AUX(cfg, params)  # the tracked DMP's features, once for learning and evaluation
     policy = db.pi2_policy(cfg)
     noise_free = step_based.make_fitness(task, policy, aux)
+    noise_free_full = step_based.make_rollouts(task, policy, aux, record="full")
     return host_train.Problem(
         name=name,
         n=cfg.n_weights,
@@ -518,6 +541,7 @@ def _dmp_problem(task: Task, config: TrainConfig, step: bool) -> host_train.Prob
         bounds=db.weight_bounds(cfg),
         make_fitness=lambda e: _repeat_mean(noise_free, e),
         horizon=horizon,
+        make_rollout=lambda e: lambda key, w: noise_free_full(key, jnp.repeat(w[None], e, axis=0)),
     )
 
 
@@ -553,6 +577,10 @@ def _pmp_problem(task: Task, config: TrainConfig) -> host_train.Problem:
         ev = pmp.make_evaluate(task, cfg, bounds, aico_config, aico_params, dynamics, episodes)
         return lambda key, z: ev(key, z, problem)[0]
 
+    def rollout_of(episodes: int) -> Callable[[Key, jax.Array], Any]:  # the plan's controller executed
+        ev = pmp.make_evaluate(task, cfg, bounds, aico_config, aico_params, dynamics, episodes, record="full")
+        return _first(lambda key, z: ev(key, z, problem)[2])
+
     return host_train.Problem(
         name=f"PMP on {config.task}",
         n=cfg.n_search,
@@ -563,6 +591,7 @@ def _pmp_problem(task: Task, config: TrainConfig) -> host_train.Problem:
         make_fitness=fitness_of,
         rollouts_per_sample=config.rollouts_per_sample,
         horizon=task.spec.horizon,
+        make_rollout=rollout_of,
     )
 
 
@@ -603,13 +632,23 @@ def _templates_problem(task: Task, config: TrainConfig) -> host_train.Problem:
             o += k
         return smdp.Schedule(templates=templates, params=jnp.stack(rows))
 
-    def fitness_of(episodes: int) -> Callable[[Key, jax.Array], jax.Array]:
-        def fitness(key: Key, z: jax.Array) -> jax.Array:
-            lam = z.shape[0]
+    def episodes_of(episodes: int, record: str) -> Callable[[Key, jax.Array], Any]:
+        run_config = dataclasses.replace(exec_config, record=record)
+
+        def run(key: Key, z: jax.Array) -> Any:  # (λ, n) → Trajectory (λ · episodes, …), row-major
             sched = jax.vmap(schedule)(jnp.repeat(z, episodes, axis=0))
-            keys = ro.episode_keys(key, lam * episodes)
-            ep = smdp.run_episodes(keys, task, lib, smdp.fixed_schedule, sched, params_batched=True, config=exec_config)
-            return _mean_cost(-ep.trajectory.episode_return.reshape(lam, episodes).astype(z.dtype))
+            keys = ro.episode_keys(key, z.shape[0] * episodes)
+            ep = smdp.run_episodes(keys, task, lib, smdp.fixed_schedule, sched, params_batched=True, config=run_config)
+            return ep.trajectory
+
+        return run
+
+    def fitness_of(episodes: int) -> Callable[[Key, jax.Array], jax.Array]:
+        run = episodes_of(episodes, "summary")
+
+        def fitness(key: Key, z: jax.Array) -> jax.Array:
+            returns = run(key, z).episode_return.reshape(z.shape[0], episodes)
+            return _mean_cost(-returns.astype(z.dtype))
 
         return fitness
 
@@ -624,6 +663,7 @@ def _templates_problem(task: Task, config: TrainConfig) -> host_train.Problem:
         make_fitness=fitness_of,
         rollouts_per_sample=config.rollouts_per_sample,
         horizon=task.spec.horizon,
+        make_rollout=lambda e: lambda key, z: episodes_of(e, "full")(key, z[None]),
     )
 
 
