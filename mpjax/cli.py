@@ -707,7 +707,10 @@ def _render_task(args: argparse.Namespace) -> int:
     overrides = _parse_overrides(args.set)
     policy = "zero" if args.policy is None else args.policy
     # the task (a run directory's, or checked against it) before any rollout
-    task_name, _, run = task_render.resolve_policy(policy, args.task, args.trial)
+    from tasks.experiments import train_runs
+
+    task_name, source = train_runs.resolve_policy(policy, args.task, args.trial)
+    run = None if isinstance(source, str) else source
     registry.entry(task_name)
     out = args.out
     if out is None:  # "" is refused below, not read as the default
@@ -722,11 +725,10 @@ def _render_task(args: argparse.Namespace) -> int:
     summary = task_render.render_task(
         out,
         task_name,
-        policy=policy,
+        policy=source,
         overrides=overrides,
         episodes=args.episodes,
         seed=args.seed,
-        trial=args.trial,
         width=args.width,
         height=args.height,
         fps=args.fps,

@@ -24,37 +24,19 @@ they mirror (:data:`tasks.mjcf.GENERATORS`): an analytic rollout of those is sho
 twin's MJCF (generated from the task's own, possibly overridden, parameters), which uses the
 same joint layout. The other tasks have none: a video or HTML path is refused (``.png`` only).
 
-**Policies** (``policy``): ``"zero"`` / ``"random"`` (:data:`mpjax.policies.BUILTIN`), or a run
-directory of ``mpjax train`` (:mod:`tasks.experiments.train`). What is read of it (:func:`load_run`):
-
-* ``config.json``: the run's :class:`~tasks.experiments.train.TrainConfig` (the whole resolved
-  config, or the identity part the run loop writes first), resolved again by
-  :func:`tasks.experiments.train.resolve`: its ``task``, ``task_set`` overrides,
-  ``representation`` (linear, dmp, pmp, templates) and the representation's settings;
-* ``checkpoints/`` (orbax, :class:`mpjax.host.runloop.Checkpointer`): the latest checkpoint's
-  state is read without a template; θ is its leaf ``best_x`` (the trials' stacked
-  :class:`mpjax.search.base.SearchCarry` best samples), else the leaf ``mean`` (a search
-  State's mean), found at any depth (the first in key order). A leading trials axis (R, n) is
-  allowed: the trial with the lowest finite ``best_f`` is taken unless ``trial`` names one.
-
-θ is the searched vector as the search saw it (z ∈ [0, 1]ⁿ of a fitness method, w of a
-step-based one). It is rolled out by the run's own :class:`~mpjax.host.train.Problem`
-(:func:`tasks.experiments.train.make_problem`): ``Problem.make_rollout(E)(key, θ)``, the E
-episodes, with ``record="full"``, whose mean cost ``Problem.make_fitness(E)(key, θ[None])`` is
-(the closed-loop policies of the one rollout loop; a PMP's planned controller; a motion-template
-sequence through the SMDP executor). Episode keys: ``episode_keys(PRNGKey(seed), E)``, as
-for the built-in policies.
+**Policies** (``policy``): ``"zero"`` / ``"random"`` (:data:`mpjax.policies.BUILTIN`), or a
+:class:`RunSource`: what rolls out a trained θ and names its task. A run directory of ``mpjax
+train`` is one (:func:`tasks.experiments.train_runs.load_run`, one layer up: it rolls θ out
+through the run's own training problem); ``mpjax render TASK --policy RUN_DIR`` reads it there.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import shutil
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import jax
 import jax.numpy as jnp
@@ -73,113 +55,28 @@ HOLD_S = 1.0  # the last frame, captioned with the return, is held this long in 
 
 
 # ---------------------------------------------------------------------------------------
-# A run directory of mpjax train
+# A policy that is not built in
 
 
-@dataclasses.dataclass(frozen=True)
-class RunPolicy:
-    """What :func:`load_run` read: the run's config (``TrainConfig``), θ and where it came from."""
-
-    config: Any  # tasks.experiments.train.TrainConfig
-    theta: np.ndarray
-    source: str  # "best_x" or "mean"
-    trial: int | None
-    iteration: int
-    run_dir: Path
+class RunSource(Protocol):
+    """A trained policy to show: its task (a registry name), its task overrides, a label, what
+    the summary reports of it (``info``), and ``record(overrides, episodes, seed) -> (task,
+    Recording)``: the task built with ``{**overrides-of-the-run, **overrides}`` and
+    ``episodes`` episodes (keys from ``seed``) of the policy on it."""
 
     @property
-    def task(self) -> str:
-        return str(self.config.task)
+    def task(self) -> str: ...
 
     @property
-    def overrides(self) -> dict:
-        return dict(self.config.task_set)
+    def overrides(self) -> dict: ...
 
     @property
-    def representation(self) -> str:
-        return str(self.config.representation)
+    def label(self) -> str: ...
 
+    @property
+    def info(self) -> dict: ...
 
-def _find(tree: Any, name: str) -> Any:
-    """The first leaf called ``name`` at any depth of a nested dict (key order), else None."""
-    if not isinstance(tree, dict):
-        return None
-    if name in tree and not isinstance(tree[name], dict):
-        return tree[name]
-    for key in sorted(tree):
-        found = _find(tree[key], name)
-        if found is not None:
-            return found
-    return None
-
-
-def load_run(run_dir: str | Path, trial: int | None = None) -> RunPolicy:
-    """Read a run directory's config and θ (module docstring: what is accepted).
-
-    Raises:
-      ValueError: no ``config.json`` or checkpoint, a config that is not an ``mpjax train``
-        config (no or an unknown ``representation``, or one :func:`~tasks.experiments.train.resolve`
-        refuses), a state without ``best_x`` or ``mean``, a ``trial`` out of range.
-    """
-    from mpjax.host import runloop
-    from tasks.experiments import train
-
-    run_dir = Path(run_dir)
-    config_path = run_dir / "config.json"
-    if not config_path.is_file():
-        raise ValueError(f"policy={str(run_dir)!r}: not zero, random or a run directory (no {config_path.name})")
-    try:
-        values = json.loads(config_path.read_text())
-    except ValueError as err:
-        raise ValueError(f"policy={str(run_dir)!r}: its config.json is not valid JSON ({err})") from None
-    rep = values.get("representation") if isinstance(values, dict) else None
-    if rep not in train.REPRESENTATIONS:
-        raise ValueError(
-            f"policy={str(run_dir)!r}: its config.json has representation={rep!r}; render shows runs of "
-            f"`mpjax train` with representation {', '.join(train.REPRESENTATIONS)}"
-        )
-    try:
-        config = train.resolve(values)
-    except ValueError as err:
-        raise ValueError(f"policy={str(run_dir)!r}: its config.json is not a valid mpjax train config: {err}") from None
-    ckpt = runloop.Checkpointer(run_dir / "checkpoints")
-    try:
-        if ckpt.latest() is None:
-            raise ValueError(f"policy={str(run_dir)!r}: no checkpoint in {ckpt.directory}")
-        payload, _ = ckpt.restore_raw()
-    finally:
-        ckpt.close()
-    state = payload["state"]
-    source = "best_x" if _find(state, "best_x") is not None else "mean"
-    theta = _find(state, source)
-    if theta is None:
-        raise ValueError(f"policy={str(run_dir)!r}: its checkpoint's state has no best_x or mean")
-    theta = np.asarray(theta)
-    chosen = None
-    if theta.ndim == 2:
-        n_trials = theta.shape[0]
-        if trial is None:
-            best_f = _find(state, "best_f")
-            f = np.asarray(best_f, float) if best_f is not None else np.zeros(n_trials)
-            f = np.where(np.isfinite(f), f, np.inf) if f.shape == (n_trials,) else np.zeros(n_trials)
-            chosen = int(np.argmin(f))
-        elif not 0 <= trial < n_trials:
-            raise ValueError(f"trial={trial!r}: allowed is 0..{n_trials - 1} (the run has {n_trials} trials)")
-        else:
-            chosen = int(trial)
-        theta = theta[chosen]
-    elif theta.ndim != 1:
-        raise ValueError(f"policy={str(run_dir)!r}: its {source} has shape {theta.shape}: allowed are (n,), (R, n)")
-    elif trial not in (None, 0):
-        raise ValueError(f"trial={trial!r}: the run has one search (allowed: 0)")
-    return RunPolicy(
-        config=config,
-        theta=theta,
-        source=source,
-        trial=chosen,
-        iteration=int(payload["iteration"]),
-        run_dir=run_dir,
-    )
+    def record(self, overrides: dict, episodes: int, seed: int) -> tuple[Task, Recording]: ...
 
 
 # ---------------------------------------------------------------------------------------
@@ -340,35 +237,6 @@ def record(task: Task, policy: Any, params: Any, *, episodes: int = 1, seed: int
     return recording(traj, float(task.spec.dt))
 
 
-# the jitted rollouts of this process, keyed by the run's identity and the episode count: a second
-# picture of the same run (another suffix, another seed) compiles nothing new
-_RUN_ROLLOUTS: dict[str, Callable] = {}
-
-
-def record_run(config: Any, theta: Any, *, task: Task | None = None, episodes: int = 1, seed: int = 0) -> Recording:
-    """Roll out ``episodes`` episodes (keys from ``seed``) of θ (n,) of an ``mpjax train``
-    config (a ``TrainConfig``; ``task``: its task, built once by the caller) through the run's
-    own problem, ``Problem.make_rollout`` (module docstring), in one call.
-
-    Raises:
-      ValueError: the config's representation has no rollout to show (``make_rollout`` None).
-    """
-    from tasks.experiments import train
-
-    key = json.dumps({"identity": config.identity(), "episodes": episodes}, sort_keys=True)
-    if key not in _RUN_ROLLOUTS:
-        problem = train.make_problem(config, task)
-        if problem.make_rollout is None:
-            raise ValueError(
-                f"representation={config.representation!r}: its problem has no rollout that render can show"
-            )
-        _RUN_ROLLOUTS[key] = jax.jit(problem.make_rollout(episodes))
-    rollout = _RUN_ROLLOUTS[key]
-    traj = jax.block_until_ready(rollout(jax.random.PRNGKey(seed), jnp.asarray(theta)))
-    dt = float((task or train.make_task(config)).spec.dt)
-    return recording(traj, dt)
-
-
 def recording(traj: Any, dt: float) -> Recording:
     """The :class:`Recording` of a batched ``record="full"`` trajectory (E, …) at step ``dt``."""
     states, final = np.asarray(traj.states.x), np.asarray(traj.final_state.x)
@@ -389,66 +257,56 @@ def recording(traj: Any, dt: float) -> Recording:
     )
 
 
-def resolve_policy(policy: str, task_name: str | None, trial: int | None = None) -> tuple[str, dict, Any]:
-    """``(task name, task overrides from the run, (policy, params, label, info))`` of ``policy``:
-    a built-in name for ``task_name``, or a run directory (whose task is used; ``task_name``,
-    when given, must be it)."""
-    if policy in policies.BUILTIN:
-        if task_name is None:
-            raise ValueError(f"policy={policy!r} needs a task")
-        return task_name, {}, None
-    run = load_run(policy, trial=trial)
-    if task_name is not None and task_name != run.task:
-        raise ValueError(f"policy={policy!r} is a run of task {run.task!r}, not {task_name!r}")
-    return run.task, run.overrides, run
-
-
 def render_task(
     out: str | Path,
     name: str | None,
     *,
-    policy: str = "zero",
+    policy: str | RunSource = "zero",
     overrides: dict | None = None,
     episodes: int | None = None,
     seed: int = 0,
-    trial: int | None = None,
     width: int = 320,
     height: int = 240,
     fps: float = 20.0,
     camera: render.Camera | str | int | None = None,
 ) -> dict[str, Any]:
-    """Roll out and write ``out`` (module docstring). ``name``: the task (None: the run
-    directory's); ``overrides``: task overrides on top of the run's; ``episodes``: default 1
-    for a video or HTML view (episode 0 is shown), 10 for a PNG.
+    """Roll out and write ``out`` (module docstring). ``name``: the task (None: a RunSource's);
+    ``overrides``: task overrides on top of the run's; ``episodes``: default 1 for a video or
+    HTML view (episode 0 is shown), 10 for a PNG.
 
     Returns:
       ``{"task", "policy", "paths", "backend": "egl" | "osmesa" | "glfw" | "html" | "matplotlib",
       "frames": F (video frames, HTML poses or plotted steps of episode 0), "episodes",
-      "returns": [...], "length": [...], "note", "run": {…} (a run directory's θ source, trial,
-      iteration)}``.
+      "returns": [...], "length": [...], "note", "run": a RunSource's ``info``}``.
     """
     out = Path(out)
-    task_name, run_overrides, run = resolve_policy(policy, name, trial)
+    if isinstance(policy, str):
+        if policy not in policies.BUILTIN:
+            raise ValueError(
+                f"policy={policy!r}: allowed are {', '.join(policies.BUILTIN)} or a RunSource "
+                "(a run directory: tasks.experiments.train_runs.load_run)"
+            )
+        if name is None:
+            raise ValueError(f"policy={policy!r} needs a task")
+        task_name, run_overrides = name, {}
+    else:
+        if name is not None and name != policy.task:
+            raise ValueError(f"policy={policy.label!r} is a run of task {policy.task!r}, not {name!r}")
+        task_name, run_overrides = policy.task, dict(policy.overrides)
     check_args(task_name, out, episodes=episodes, width=width, height=height, fps=fps)
     merged = {**run_overrides, **(overrides or {})}
     suffix = out.suffix.lower()
     n_episodes = episodes if episodes is not None else (10 if suffix == ".png" else 1)
-    if run is None:
-        task = registry.make(task_name, **merged)
-        label = policy
-    else:
-        from tasks.experiments import train
-
-        run_config = dataclasses.replace(run.config, task_set=merged)
-        task = train.make_task(run_config)  # as the run built it (list-valued overrides as tuples)
-        label = f"{run.representation} θ from {run.run_dir} ({run.source}, iteration {run.iteration})"
     model = picture_model(task_name, merged) if suffix != ".png" else None
     if model is not None and camera is not None and not isinstance(camera, render.Camera):
         render.check_camera(model, camera)  # a named camera: is it there? (before the rollout)
-    if run is None:
+    if isinstance(policy, str):
+        task = registry.make(task_name, **merged)
         rec = record(task, *policies.builtin(policy, task), episodes=n_episodes, seed=seed)
+        label = policy
     else:
-        rec = record_run(run_config, run.theta, task=task, episodes=n_episodes, seed=seed)
+        task, rec = policy.record(overrides or {}, n_episodes, seed)
+        label = policy.label
     summary: dict[str, Any] = {
         "task": task_name,
         "policy": label,
@@ -457,8 +315,8 @@ def render_task(
         "length": [int(v) for v in rec.length],
         "note": "",
     }
-    if run is not None:
-        summary["run"] = {"source": run.source, "trial": run.trial, "iteration": run.iteration}
+    if not isinstance(policy, str):
+        summary["run"] = dict(policy.info)
     if suffix == ".png":
         return {**summary, **_write_png(out, task, task_name, label, rec)}
     qpos = rec.poses(0)[:, : model.nq]
@@ -525,16 +383,13 @@ def _write_png(out: Path, task: Task, name: str, label: str, rec: Recording) -> 
 __all__ = [
     "OUT_SUFFIXES",
     "Recording",
-    "RunPolicy",
+    "RunSource",
     "chain_points",
     "check_args",
     "has_mjcf",
-    "load_run",
     "mjcf_text",
     "picture_model",
     "record",
-    "record_run",
     "recording",
     "render_task",
-    "resolve_policy",
 ]

@@ -20,8 +20,8 @@ from PIL import Image
 
 from mpjax import cli
 from mpjax.host import runloop
-from tasks import task_render
 from tasks.experiments import train as tr
+from tasks.experiments import train_runs
 
 TINY = [
     "--task",
@@ -208,7 +208,7 @@ def test_render_shows_the_trained_policy(render_runs, tmp_path, capsys, represen
     run_dir = render_runs[representation]
     state, _, iteration = _state(run_dir, representation, "cmaes")
     trial = int(np.argmin(np.asarray(state.best_f)))
-    run = task_render.load_run(run_dir)
+    run = train_runs.load_run(run_dir)
     assert (run.task, run.representation, run.source, run.trial, run.iteration) == (
         "via-point",
         representation,
@@ -219,14 +219,14 @@ def test_render_shows_the_trained_policy(render_runs, tmp_path, capsys, represen
     assert run.config == tr.resolve(json.loads((run_dir / "config.json").read_text()))
     assert run.overrides == {"horizon": 10, "via_time": 0.05}
     np.testing.assert_array_equal(run.theta, np.asarray(state.best_x)[trial])
-    assert task_render.load_run(run_dir, trial=1 - trial).trial == 1 - trial
+    assert train_runs.load_run(run_dir, trial=1 - trial).trial == 1 - trial
     out = tmp_path / "run.png"
     capsys.readouterr()
     assert cli.main(["render", "via-point", "--policy", str(run_dir), "--episodes", "3", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert f"best_x of trial {trial} at iteration {iteration}" in printed and f"wrote {out}" in printed
     # the episodes shown are those train's own evaluation scores: −(mean return) is its cost of θ
-    rec = task_render.record_run(run.config, run.theta, episodes=3, seed=0)  # the command's compiled rollout
+    rec = train_runs.record_run(run.config, run.theta, episodes=3, seed=0)  # the command's compiled rollout
     assert f"mean return {rec.returns.mean():.4g}" in printed
     problem = tr.compile_setup(run.config).problem
     cost = jax.jit(problem.make_fitness(3))(jax.random.PRNGKey(0), jnp.asarray(run.theta)[None])
@@ -239,9 +239,9 @@ def test_render_shows_the_trained_policy(render_runs, tmp_path, capsys, represen
 def test_render_run_directory_errors(render_runs, tmp_path, capsys):
     run_dir = render_runs["linear"]
     with pytest.raises(ValueError, match="not 'acrobot-swingup'"):
-        task_render.resolve_policy(str(run_dir), "acrobot-swingup")
+        train_runs.resolve_policy(str(run_dir), "acrobot-swingup")
     with pytest.raises(ValueError, match=r"trial=5: allowed is 0..1"):
-        task_render.load_run(run_dir, trial=5)
+        train_runs.load_run(run_dir, trial=5)
     bad = tmp_path / "bad"
     bad.mkdir()
     cases = [

@@ -28,8 +28,9 @@ Representations (n = search dimension; O, A observation and action sizes; D DoFs
 Each problem also gives ``make_rollout(E)(key, θ)``: the E episodes (``record="full"``) that
 ``make_fitness(E)`` scores for one θ — the closed-loop policy of the one rollout loop (linear,
 dmp), the PMP's planned controller, the template sequence through the SMDP executor. It is what
-``mpjax render TASK --policy RUN_DIR`` rolls out (:mod:`tasks.task_render`): this module is the
-one place that turns a task, a representation config and θ into a rollout.
+``mpjax render TASK --policy RUN_DIR`` rolls out (:mod:`tasks.experiments.train_runs` reads the
+run directory, :mod:`tasks.task_render` draws): this module is the one place that turns a task,
+a representation config and θ into a rollout.
 
 Fitness problems search z ∈ [0, 1]ⁿ (the box normalised, thesis §8.5), and ``exploration_rate``
 is σ₀ of the methods that have one (CMA-ES, CEM, PGPE, RWR) unless ``method_params`` sets
