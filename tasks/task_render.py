@@ -24,34 +24,19 @@ they mirror (:data:`tasks.mjcf.GENERATORS`): an analytic rollout of those is sho
 twin's MJCF (generated from the task's own, possibly overridden, parameters), which uses the
 same joint layout. The other tasks have none: a video or HTML path is refused (``.png`` only).
 
-**Policies** (``policy``): ``"zero"`` / ``"random"`` (:data:`mpjax.policies.BUILTIN`), or a run
-directory of :func:`mpjax.host.runloop.run` (what ``mpjax train`` writes). What is accepted of a
-run directory (:func:`load_run`):
-
-* ``config.json`` (the run's config, also stored with each checkpoint) holds ``"task"`` (a
-  registry name), optionally ``"task_overrides"`` (a dict of ``--set`` overrides), and
-  ``"representation"``: the name of an entry of :data:`REPRESENTATIONS`, which turns the task
-  and the config into a policy whose parameters are the searched vector θ (n,);
-* ``checkpoints/`` (orbax, :class:`mpjax.host.runloop.Checkpointer`): the latest checkpoint's
-  state is read without a template; θ is its leaf ``best_x`` (a
-  :class:`mpjax.search.base.SearchCarry`'s best sample), else the leaf ``mean`` (a search
-  State's mean), found at any depth (the first in key order). A leading trials axis (R, n) is
-  allowed: the trial with the lowest finite ``best_f`` is taken unless ``trial`` names one.
-
-:data:`REPRESENTATIONS` holds ``"linear"`` (linear feedback, θ = [vec K (A·O, row-major), k (A)],
-a = K o + k) and ``"constant"`` (θ = the action (A,)); a trainer registers its own
-representations there with :func:`register_representation`.
+**Policies** (``policy``): ``"zero"`` / ``"random"`` (:data:`mpjax.policies.BUILTIN`), or a
+:class:`RunSource`: what rolls out a trained θ and names its task. A run directory of ``mpjax
+train`` is one (:func:`tasks.experiments.train_runs.load_run`, one layer up: it rolls θ out
+through the run's own training problem); ``mpjax render TASK --policy RUN_DIR`` reads it there.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import shutil
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import jax
 import jax.numpy as jnp
@@ -60,7 +45,7 @@ import numpy as np
 
 from mpjax import policies
 from mpjax.host import motion_plot, render
-from mpjax.types import Key, Task
+from mpjax.types import Task
 from tasks import mjcf, registry
 
 PNG_SUFFIXES = (".png",)
@@ -70,135 +55,28 @@ HOLD_S = 1.0  # the last frame, captioned with the return, is held this long in 
 
 
 # ---------------------------------------------------------------------------------------
-# Representations of a run directory's θ
+# A policy that is not built in
 
 
-@dataclasses.dataclass(frozen=True)
-class LinearFeedback:
-    """a = K o + k with θ = [vec K (A·O, row-major), k (A)] (:func:`mpjax.policies.linear`)."""
-
-    action_dim: int
-    obs_dim: int
+class RunSource(Protocol):
+    """A trained policy to show: its task (a registry name), its task overrides, a label, what
+    the summary reports of it (``info``), and ``record(overrides, episodes, seed) -> (task,
+    Recording)``: the task built with ``{**overrides-of-the-run, **overrides}`` and
+    ``episodes`` episodes (keys from ``seed``) of the policy on it."""
 
     @property
-    def n(self) -> int:
-        return self.action_dim * self.obs_dim + self.action_dim
+    def task(self) -> str: ...
 
-    def __call__(self, theta: jax.Array, obs: jax.Array, t: jax.Array, key: Key) -> jax.Array:
-        a, o = self.action_dim, self.obs_dim
-        return policies.linear((theta[: a * o].reshape(a, o), theta[a * o :]), obs, t, key)
+    @property
+    def overrides(self) -> dict: ...
 
+    @property
+    def label(self) -> str: ...
 
-def _linear(task: Task, config: dict) -> LinearFeedback:
-    return LinearFeedback(task.spec.action_dim, task.spec.obs_dim)
+    @property
+    def info(self) -> dict: ...
 
-
-def _constant(task: Task, config: dict) -> Callable:
-    return policies.constant
-
-
-REPRESENTATIONS: dict[str, Callable[[Task, dict], Callable]] = {"linear": _linear, "constant": _constant}
-
-
-def register_representation(name: str, build: Callable[[Task, dict], Callable]) -> None:
-    """Add ``build(task, run_config) -> policy`` (a hashable policy whose params are θ (n,))."""
-    if name in REPRESENTATIONS:
-        raise ValueError(f"representation {name!r} is registered already")
-    REPRESENTATIONS[name] = build
-
-
-@dataclasses.dataclass(frozen=True)
-class RunPolicy:
-    """What :func:`load_run` read: the task (name, overrides), the policy, θ and where it came from."""
-
-    task: str
-    overrides: dict
-    representation: str
-    theta: np.ndarray
-    source: str  # "best_x" or "mean"
-    trial: int | None
-    iteration: int
-    run_dir: Path
-
-
-def _find(tree: Any, name: str) -> Any:
-    """The first leaf called ``name`` at any depth of a nested dict (key order), else None."""
-    if not isinstance(tree, dict):
-        return None
-    if name in tree and not isinstance(tree[name], dict):
-        return tree[name]
-    for key in sorted(tree):
-        found = _find(tree[key], name)
-        if found is not None:
-            return found
-    return None
-
-
-def load_run(run_dir: str | Path, trial: int | None = None) -> RunPolicy:
-    """Read a run directory's task, representation and θ (module docstring: what is accepted).
-
-    Raises:
-      ValueError: no ``config.json`` or checkpoint, a config without ``task`` or with an unknown
-        ``representation``, a state without ``best_x`` or ``mean``, a ``trial`` out of range.
-    """
-    from mpjax.host import runloop
-
-    run_dir = Path(run_dir)
-    config_path = run_dir / "config.json"
-    if not config_path.is_file():
-        raise ValueError(f"policy={str(run_dir)!r}: not zero, random or a run directory (no {config_path.name})")
-    config = json.loads(config_path.read_text())
-    if not isinstance(config, dict) or not isinstance(config.get("task"), str):
-        raise ValueError(f"policy={str(run_dir)!r}: its config.json names no task (key 'task')")
-    rep = config.get("representation")
-    if rep not in REPRESENTATIONS:
-        raise ValueError(
-            f"policy={str(run_dir)!r}: its config.json has representation={rep!r}; "
-            f"allowed: {', '.join(REPRESENTATIONS)}"
-        )
-    overrides = config.get("task_overrides") or {}
-    if not isinstance(overrides, dict):
-        raise ValueError(f"policy={str(run_dir)!r}: task_overrides={overrides!r} must be a dict")
-    ckpt = runloop.Checkpointer(run_dir / "checkpoints")
-    try:
-        if ckpt.latest() is None:
-            raise ValueError(f"policy={str(run_dir)!r}: no checkpoint in {ckpt.directory}")
-        payload, _ = ckpt.restore_raw()
-    finally:
-        ckpt.close()
-    state = payload["state"]
-    source = "best_x" if _find(state, "best_x") is not None else "mean"
-    theta = _find(state, source)
-    if theta is None:
-        raise ValueError(f"policy={str(run_dir)!r}: its checkpoint's state has no best_x or mean")
-    theta = np.asarray(theta)
-    chosen = None
-    if theta.ndim == 2:
-        n_trials = theta.shape[0]
-        if trial is None:
-            best_f = _find(state, "best_f")
-            f = np.asarray(best_f, float) if best_f is not None else np.zeros(n_trials)
-            f = np.where(np.isfinite(f), f, np.inf) if f.shape == (n_trials,) else np.zeros(n_trials)
-            chosen = int(np.argmin(f))
-        elif not 0 <= trial < n_trials:
-            raise ValueError(f"trial={trial!r}: allowed is 0..{n_trials - 1} (the run has {n_trials} trials)")
-        else:
-            chosen = int(trial)
-        theta = theta[chosen]
-    elif theta.ndim != 1:
-        raise ValueError(f"policy={str(run_dir)!r}: its {source} has shape {theta.shape}: allowed are (n,), (R, n)")
-    elif trial not in (None, 0):
-        raise ValueError(f"trial={trial!r}: the run has one search (allowed: 0)")
-    return RunPolicy(
-        task=config["task"],
-        overrides=dict(overrides),
-        representation=rep,
-        theta=theta,
-        source=source,
-        trial=chosen,
-        iteration=int(payload["iteration"]),
-        run_dir=run_dir,
-    )
+    def record(self, overrides: dict, episodes: int, seed: int) -> tuple[Task, Recording]: ...
 
 
 # ---------------------------------------------------------------------------------------
@@ -356,6 +234,11 @@ def record(task: Task, policy: Any, params: Any, *, episodes: int = 1, seed: int
 
     keys = ro.episode_keys(jax.random.PRNGKey(seed), episodes)
     traj = jax.block_until_ready(ro.rollout_batch(keys, task, policy, params, record="full", mesh=None))
+    return recording(traj, float(task.spec.dt))
+
+
+def recording(traj: Any, dt: float) -> Recording:
+    """The :class:`Recording` of a batched ``record="full"`` trajectory (E, …) at step ``dt``."""
     states, final = np.asarray(traj.states.x), np.asarray(traj.final_state.x)
     length = np.asarray(traj.length)
     horizon = states.shape[1]
@@ -370,66 +253,60 @@ def record(task: Task, policy: Any, params: Any, *, episodes: int = 1, seed: int
         valid=valid,
         length=length,
         returns=np.asarray(traj.episode_return),
-        dt=float(task.spec.dt),
+        dt=dt,
     )
-
-
-def resolve_policy(policy: str, task_name: str | None, trial: int | None = None) -> tuple[str, dict, Any]:
-    """``(task name, task overrides from the run, (policy, params, label, info))`` of ``policy``:
-    a built-in name for ``task_name``, or a run directory (whose task is used; ``task_name``,
-    when given, must be it)."""
-    if policy in policies.BUILTIN:
-        if task_name is None:
-            raise ValueError(f"policy={policy!r} needs a task")
-        return task_name, {}, None
-    run = load_run(policy, trial=trial)
-    if task_name is not None and task_name != run.task:
-        raise ValueError(f"policy={policy!r} is a run of task {run.task!r}, not {task_name!r}")
-    return run.task, run.overrides, run
 
 
 def render_task(
     out: str | Path,
     name: str | None,
     *,
-    policy: str = "zero",
+    policy: str | RunSource = "zero",
     overrides: dict | None = None,
     episodes: int | None = None,
     seed: int = 0,
-    trial: int | None = None,
     width: int = 320,
     height: int = 240,
     fps: float = 20.0,
     camera: render.Camera | str | int | None = None,
 ) -> dict[str, Any]:
-    """Roll out and write ``out`` (module docstring). ``name``: the task (None: the run
-    directory's); ``overrides``: task overrides on top of the run's; ``episodes``: default 1
-    for a video or HTML view (episode 0 is shown), 10 for a PNG.
+    """Roll out and write ``out`` (module docstring). ``name``: the task (None: a RunSource's);
+    ``overrides``: task overrides on top of the run's; ``episodes``: default 1 for a video or
+    HTML view (episode 0 is shown), 10 for a PNG.
 
     Returns:
       ``{"task", "policy", "paths", "backend": "egl" | "osmesa" | "glfw" | "html" | "matplotlib",
       "frames": F (video frames, HTML poses or plotted steps of episode 0), "episodes",
-      "returns": [...], "length": [...], "note", "run": {…} (a run directory's θ source, trial,
-      iteration)}``.
+      "returns": [...], "length": [...], "note", "run": a RunSource's ``info``}``.
     """
     out = Path(out)
-    task_name, run_overrides, run = resolve_policy(policy, name, trial)
+    if isinstance(policy, str):
+        if policy not in policies.BUILTIN:
+            raise ValueError(
+                f"policy={policy!r}: allowed are {', '.join(policies.BUILTIN)} or a RunSource "
+                "(a run directory: tasks.experiments.train_runs.load_run)"
+            )
+        if name is None:
+            raise ValueError(f"policy={policy!r} needs a task")
+        task_name, run_overrides = name, {}
+    else:
+        if name is not None and name != policy.task:
+            raise ValueError(f"policy={policy.label!r} is a run of task {policy.task!r}, not {name!r}")
+        task_name, run_overrides = policy.task, dict(policy.overrides)
     check_args(task_name, out, episodes=episodes, width=width, height=height, fps=fps)
     merged = {**run_overrides, **(overrides or {})}
-    task = registry.make(task_name, **merged)
     suffix = out.suffix.lower()
     n_episodes = episodes if episodes is not None else (10 if suffix == ".png" else 1)
-    if run is None:
-        pol, params = policies.builtin(policy, task)
-        label = policy
-    else:
-        pol = REPRESENTATIONS[run.representation](task, {"task": run.task})
-        params = jnp.asarray(run.theta, task.action_low.dtype)
-        label = f"{run.representation} θ from {run.run_dir} ({run.source}, iteration {run.iteration})"
     model = picture_model(task_name, merged) if suffix != ".png" else None
     if model is not None and camera is not None and not isinstance(camera, render.Camera):
         render.check_camera(model, camera)  # a named camera: is it there? (before the rollout)
-    rec = record(task, pol, params, episodes=n_episodes, seed=seed)
+    if isinstance(policy, str):
+        task = registry.make(task_name, **merged)
+        rec = record(task, *policies.builtin(policy, task), episodes=n_episodes, seed=seed)
+        label = policy
+    else:
+        task, rec = policy.record(overrides or {}, n_episodes, seed)
+        label = policy.label
     summary: dict[str, Any] = {
         "task": task_name,
         "policy": label,
@@ -438,8 +315,8 @@ def render_task(
         "length": [int(v) for v in rec.length],
         "note": "",
     }
-    if run is not None:
-        summary["run"] = {"source": run.source, "trial": run.trial, "iteration": run.iteration}
+    if not isinstance(policy, str):
+        summary["run"] = dict(policy.info)
     if suffix == ".png":
         return {**summary, **_write_png(out, task, task_name, label, rec)}
     qpos = rec.poses(0)[:, : model.nq]
@@ -505,18 +382,14 @@ def _write_png(out: Path, task: Task, name: str, label: str, rec: Recording) -> 
 
 __all__ = [
     "OUT_SUFFIXES",
-    "REPRESENTATIONS",
-    "LinearFeedback",
     "Recording",
-    "RunPolicy",
+    "RunSource",
     "chain_points",
     "check_args",
     "has_mjcf",
-    "load_run",
     "mjcf_text",
     "picture_model",
     "record",
-    "register_representation",
+    "recording",
     "render_task",
-    "resolve_policy",
 ]
