@@ -87,6 +87,12 @@ GRIDS = {  # the references' constants first (UCB1: c = 2; KSU: c_r = 8), then s
     "cab1": {"exploration": (2.0, 0.5, 0.1, 0.02, 0.005), "arm_scale": (0.5, 1.0, 2.0, 4.0)},
     "zooming": {"radius_constant": (8.0, 2.0, 0.5, 0.2, 0.1, 0.05, 0.02, 0.01)},
 }
+# the references' own constants (UCB1's c = 2 in Auer et al. 2002, Kleinberg's a = 1, KSU's c_r = 8)
+REFERENCE_CONSTANTS = {
+    "UCBC": {"exploration": 2.0},
+    "CAB1": {"exploration": 2.0, "arm_scale": 1.0},
+    "Zooming": {"radius_constant": 8.0},
+}
 ORDER = ("CGB", "UCBC", "Zooming", "CAB1")
 MAX_REWARD = bandit_1d.max_expected_reward()  # the dashed line of Fig. 8: 0.9875
 
@@ -173,8 +179,9 @@ def _untuned_reason(results, label: str) -> str:
     references' constants (the first grid point) beside the tuned one."""
     if label == "CGB":
         return ""
-    reference = results["tuning"][label][0]  # the grid's first point: the references' constants
-    constants = ", ".join(f"{k} = {v:g}" for k, v in reference.items() if not k.startswith(("tune_", "eval_")))
+    wanted = REFERENCE_CONSTANTS[label]
+    reference = next(g for g in results["tuning"][label] if all(g[k] == v for k, v in wanted.items()))
+    constants = ", ".join(f"{k} = {v:g}" for k, v in wanted.items())
     tuned = ", ".join(f"{k} = {v:g}" for k, v in results["tuned"][label].items())
     return (
         f"tuned here ({tuned}): {results['first50'][label]:.3f}; with the references' constants ({constants}) "
