@@ -172,7 +172,12 @@ CLAIMS = table(
         PAPER["final_dmp_noise"],
         Within(rel=0.25),
         ours=lambda r: _over_trials(r, "noise", "DMP-CMA"),
-        miss_reason="our DMP-CMA learns far less than the thesis' (issue 24 item 2: cause not yet found)",
+        miss_reason=(
+            "the basis centres: equally spaced in s (the thesis' words; s(0.5 s) = e⁻⁵ leaves two centres after "
+            "0.2 s) CMA ends in local optima (15 trials: 5783 with noise, 2561 without); equally spaced in time "
+            "1309 and 735 (thesis 1876, ≈ PMP) — scripts/dmp_centres_via_point.py, "
+            "results/compare/dmp-centres-via-point.json"
+        ),
     ),
     ClaimSpec(
         "fig8.4-best-pmp",
