@@ -292,7 +292,10 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
     rev = commit()  # the code that runs: HEAD may move while a long reproduction runs
     t0 = time.perf_counter()
-    with runs_under(out):  # the run checkpoints too: nothing outside --out
+    from mpjax.host.runloop import RunLock
+
+    # one process per --out (a second one gets RunDirLocked: exit 2); the run checkpoints go under it too
+    with RunLock(out), runs_under(out):
         result = exp.run(ExperimentArgs(quick=args.quick, trials=args.trials, seed=args.seed))
     folder, markdown = rep.write(result, out, time.perf_counter() - t0, rev=rev)
     print(markdown)
@@ -705,6 +708,13 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return args.func(args)
     except (CliError, ValueError) as err:
+        print(f"mpjax {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    except RuntimeError as err:  # a run folder in use, a full disk: one line, not a traceback
+        from mpjax.host.runloop import CheckpointWriteError, RunDirLocked
+
+        if not isinstance(err, (RunDirLocked, CheckpointWriteError)):
+            raise
         print(f"mpjax {args.command}: error: {err}", file=sys.stderr)
         return 2
 

@@ -23,12 +23,16 @@ Example::
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
+import logging
 import math
 import os
+import re
+import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -134,8 +138,139 @@ def _to_host(tree: PyTree) -> PyTree:
     return jax.tree.map(np.asarray, jax.device_get(tree))
 
 
+class RunDirLocked(RuntimeError):
+    """Another live process holds the run folder's lock (:class:`RunLock`)."""
+
+
+class CheckpointWriteError(RuntimeError):
+    """A checkpoint (or the metrics log) could not be written, e.g. a full disk; the last good
+    checkpoint is intact. The message is one line: the folder, the step, the OS error."""
+
+
+LOCK_NAME = ".mpjax-lock"
+MANIFEST_NAME = "mpjax-manifest.json"  # inside a step folder: size and sha256 of each file
+CORRUPT_DIR = "corrupt"  # DIR-corrupt/ beside a checkpoint DIR: steps that failed their check
+
+# This process's locks, path -> depth: a run inside a command that already holds the folder
+# (``flock`` locks are per open file, so a second open in the same process would fail).
+_HELD: dict[Path, list] = {}
+
+
+def _note(message: str) -> None:
+    """A one-line notice of the host side (recovery, stale lock): to stderr, never a warning
+    (the test suite turns warnings into errors; these are expected events)."""
+    print(f"mpjax: {message}", file=sys.stderr, flush=True)
+
+
+class RunLock:
+    """An exclusive lock of a folder for one process: ``FOLDER/.mpjax-lock`` holds the owner's pid.
+
+    The lock itself is an ``flock`` on that file, which the kernel drops when the owner dies
+    (SIGKILL included), so a lock file left by a dead process is stale and is taken over (with
+    a notice); a live owner makes :meth:`acquire` raise :class:`RunDirLocked` naming its pid.
+    Released locks leave an empty file (unlinking it would let two processes lock two inodes).
+    Re-entrant within a process. POSIX only (``fcntl``).
+    """
+
+    def __init__(self, folder: str | os.PathLike):
+        self.folder = Path(folder).absolute()
+        self.path = self.folder / LOCK_NAME
+
+    def acquire(self) -> RunLock:
+        import fcntl
+
+        held = _HELD.get(self.path)
+        if held is not None:
+            held[1] += 1
+            return self
+        self.folder.mkdir(parents=True, exist_ok=True)
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            owner = os.pread(fd, 64, 0).decode(errors="replace").strip() or "unknown"
+            os.close(fd)
+            raise RunDirLocked(
+                f"{self.folder} is in use by process {owner} (lock {self.path}); "
+                "wait for it to finish or choose another folder"
+            ) from None
+        previous = os.pread(fd, 64, 0).decode(errors="replace").strip()
+        if previous and previous != str(os.getpid()):
+            _note(f"{self.folder}: taking over the stale lock of process {previous} (no longer running)")
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        _HELD[self.path] = [fd, 1]
+        return self
+
+    def release(self) -> None:
+        held = _HELD.get(self.path)
+        if held is None:
+            return
+        held[1] -= 1
+        if held[1] == 0:
+            del _HELD[self.path]
+            os.ftruncate(held[0], 0)
+            os.close(held[0])  # closing drops the flock
+
+    def __enter__(self) -> RunLock:
+        return self.acquire()
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+
+def _digest(path: Path) -> str:
+    import hashlib
+
+    with path.open("rb") as f:
+        return hashlib.file_digest(f, "sha256").hexdigest()
+
+
+def _write_failure(err: BaseException) -> str | None:
+    """The I/O failure behind ``err``, as ``"strerror (errno N)"``, or None if it is not one.
+
+    Orbax's writers fail in two ways: an ``OSError`` (Python's files), or tensorstore's
+    ``ValueError("RESOURCE_EXHAUSTED: ... [os_error_code='28']")`` from its writer threads.
+    """
+    seen: BaseException | None = err
+    for _ in range(20):
+        if seen is None:
+            break
+        if isinstance(seen, OSError):
+            return f"{seen.strerror or seen} (errno {seen.errno})"
+        found = re.search(r"os_error_code='?(\d+)", str(seen))
+        if found:
+            code = int(found.group(1))
+            return f"{os.strerror(code)} (errno {code})"
+        seen = seen.__cause__ or seen.__context__
+    return None
+
+
+@contextlib.contextmanager
+def _quiet_orbax_threads() -> Iterator[None]:
+    """Mute absl's ERROR tracebacks of orbax's writer threads during a save: the failure is
+    raised in the caller too, and :meth:`Checkpointer.save` turns a write failure into one line."""
+    absl = logging.getLogger("absl")
+    drop = logging.Filter("absl-never-matches")  # a named filter passes only its own logger's records
+    absl.addFilter(drop)
+    try:
+        yield
+    finally:
+        absl.removeFilter(drop)
+
+
 class Checkpointer:
-    """Orbax checkpoints of ``{state, key, iteration}`` plus the run config (JSON)."""
+    """Orbax checkpoints of ``{state, key, iteration}`` plus the run config (JSON), checked.
+
+    Orbax writes a step to a temporary folder and renames it when complete (a kill mid-write
+    leaves no half step). On top of that each finished step gets a manifest (size and sha256
+    of its files, written atomically after orbax's rename), so that a step damaged later — a
+    truncated or overwritten file — is detected on :meth:`restore`, set aside under
+    ``checkpoints-corrupt/`` (beside the steps' folder) with a notice, and the previous good
+    step is used. A step without a manifest (killed between orbax's rename and the manifest,
+    or written by an older mpjax) is checked by restoring it. A failed write (a full disk) raises
+    :class:`CheckpointWriteError` and leaves the earlier steps as they were.
+    """
 
     def __init__(self, directory: str | os.PathLike, keep: int = 3):
         import orbax.checkpoint as ocp  # heavy import; only runs that checkpoint pay it
@@ -156,24 +291,105 @@ class Checkpointer:
         return self.manager.latest_step()
 
     def save(self, iteration: int, state: PyTree, key: Key, config: dict) -> None:
+        """Write step ``iteration``; raises :class:`CheckpointWriteError` when it cannot."""
         ocp = self._ocp
         payload = {
             "state": _to_host(state),
             "key": np.asarray(_raw_key(key)),
             "iteration": np.asarray(iteration, np.int64),
         }
-        self.manager.save(
-            iteration,
-            args=ocp.args.Composite(payload=ocp.args.StandardSave(payload), config=ocp.args.JsonSave(config)),
-        )
-        self.manager.wait_until_finished()
+        try:
+            with _quiet_orbax_threads():
+                self.manager.save(
+                    iteration,
+                    args=ocp.args.Composite(payload=ocp.args.StandardSave(payload), config=ocp.args.JsonSave(config)),
+                )
+                self.manager.wait_until_finished()
+            self._write_manifest(iteration)
+        except Exception as err:
+            failure = _write_failure(err)
+            if failure is None:
+                raise
+            self._discard(iteration)
+            good = [s for s in self.manager.all_steps() if s != iteration]
+            kept = f"the last good checkpoint (step {max(good)}) is intact" if good else "no earlier checkpoint"
+            where = f"checkpoint {iteration} in {self.directory}"
+            raise CheckpointWriteError(f"cannot write {where}: {failure}; {kept}") from None
+
+    def _step_dir(self, step: int) -> Path:
+        return self.directory / str(step)
+
+    def _write_manifest(self, step: int) -> None:
+        folder = self._step_dir(step)
+        files = sorted(p for p in folder.rglob("*") if p.is_file() and p.name != MANIFEST_NAME)
+        manifest = {str(p.relative_to(folder)): [p.stat().st_size, _digest(p)] for p in files}
+        tmp = folder / (MANIFEST_NAME + ".tmp")
+        with tmp.open("w") as f:
+            json.dump(manifest, f)
+            f.flush()
+            os.fsync(f.fileno())
+        tmp.replace(folder / MANIFEST_NAME)
+
+    def verify(self, step: int) -> str | None:
+        """What is wrong with step ``step``'s files per its manifest (None: nothing found, or no manifest)."""
+        folder = self._step_dir(step)
+        path = folder / MANIFEST_NAME
+        if not path.exists():
+            return None
+        try:
+            manifest = json.loads(path.read_text())
+        except (OSError, ValueError) as err:
+            return f"unreadable manifest ({err})"
+        for name, (size, digest) in manifest.items():
+            file = folder / name
+            if not file.is_file():
+                return f"{name} is missing"
+            if file.stat().st_size != size:
+                return f"{name} has {file.stat().st_size} bytes, {size} written"
+            if _digest(file) != digest:
+                return f"{name} differs from what was written (sha256)"
+        return None
+
+    def _discard(self, step: int) -> None:
+        """Remove a failed write's leftovers (orbax's temporary folder or a partial step)."""
+        import shutil
+
+        for leftover in self.directory.glob(f"{step}*"):
+            if leftover.name == str(step) or ".orbax-checkpoint-tmp" in leftover.name:
+                shutil.rmtree(leftover, ignore_errors=True)
+        self.manager.reload()
+
+    def _set_aside(self, step: int, problem: str) -> None:
+        target = self.directory.parent / f"{self.directory.name}-{CORRUPT_DIR}" / f"{step}-{time.time_ns()}"
+        target.parent.mkdir(parents=True, exist_ok=True)
+        os.replace(self._step_dir(step), target)
+        self.manager.reload()
+        _note(f"checkpoint {step} in {self.directory} is damaged ({problem}); moved to {target}")
 
     def restore(self, state_like: PyTree, key_like: Key, iteration: int | None = None) -> tuple[PyTree, Key, int, Any]:
-        """Returns ``(state, key, iteration, config)`` of a checkpoint (latest by default)."""
+        """Returns ``(state, key, iteration, config)`` of a checkpoint: step ``iteration``, or by
+        default the latest good one (damaged later steps are set aside with a notice)."""
+        if iteration is not None:
+            problem = self.verify(iteration)
+            if problem is not None:
+                raise ValueError(f"checkpoint {iteration} in {self.directory} is damaged: {problem}")
+            return self._restore(iteration, state_like, key_like)
+        for step in sorted(self.manager.all_steps(), reverse=True):
+            problem = self.verify(step)
+            if problem is None:
+                try:
+                    restored = self._restore(step, state_like, key_like)
+                except Exception as err:  # unreadable by orbax: a damaged step, whatever the error
+                    problem = f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}"[:300]
+                else:
+                    return restored
+            self._set_aside(step, problem)
+            others = [s for s in self.manager.all_steps() if s < step]
+            _note(f"using checkpoint {max(others)} instead" if others else "no earlier checkpoint: starting afresh")
+        raise FileNotFoundError(f"no checkpoint in {self.directory}")
+
+    def _restore(self, step: int, state_like: PyTree, key_like: Key) -> tuple[PyTree, Key, int, Any]:
         ocp = self._ocp
-        step = self.latest() if iteration is None else iteration
-        if step is None:
-            raise FileNotFoundError(f"no checkpoint in {self.directory}")
         abstract = {
             "state": _to_host(state_like),
             "key": np.asarray(_raw_key(key_like)),
@@ -210,7 +426,15 @@ def _truncate_log(path: Path, iteration: int) -> list[LogRecord]:
     returns their records as :func:`run` records them (non-finite values back to floats)."""
     if not path.exists():
         return []
-    kept = [line for line in path.read_text().splitlines() if line and json.loads(line)["iteration"] < iteration]
+    kept = []
+    for number, line in enumerate(path.read_text().splitlines(), 1):
+        try:
+            record = json.loads(line) if line else None
+        except ValueError:  # a line cut short by a kill or a full disk: the checkpoint covers less
+            _note(f"{path}: line {number} is incomplete ({line[:40]!r}...); dropped")
+            continue
+        if record is not None and record["iteration"] < iteration:
+            kept.append(line)
     tmp = path.with_suffix(".tmp")
     tmp.write_text("".join(line + "\n" for line in kept))
     tmp.replace(path)
@@ -254,20 +478,29 @@ def run(
     Raises:
       ValueError: resuming with a different config.
       FileNotFoundError: ``eval_only`` without a checkpoint.
+      RunDirLocked: another live process runs in ``options.run_dir`` (:class:`RunLock`).
+      CheckpointWriteError: a checkpoint or the log could not be written (a full disk); the
+        last good checkpoint is intact.
     """
     config = dict(config or {})
     run_dir = Path(options.run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
+    with RunLock(run_dir):  # a second process on this folder stops here (RunDirLocked)
+        return _run_locked(key, step_fn, init_state, options, run_dir, config, eval_fn)
+
+
+def _run_locked(key, step_fn, init_state, options: RunOptions, run_dir: Path, config: dict, eval_fn) -> RunResult:
     log_path = run_dir / "metrics.jsonl"
     ckpt = Checkpointer(run_dir / "checkpoints", keep=options.keep)
     state, iteration = init_state, 0
     try:
         if options.resume or options.eval_only:
-            if ckpt.latest() is None:
-                if options.eval_only:
-                    raise FileNotFoundError(f"--eval-only: no checkpoint in {ckpt.directory}")
-            else:
+            try:  # the latest good checkpoint: damaged ones are set aside with a notice
                 state, key, iteration, stored = ckpt.restore(init_state, key)
+            except FileNotFoundError:
+                if options.eval_only:
+                    raise FileNotFoundError(f"--eval-only: no checkpoint in {ckpt.directory}") from None
+            else:
                 if stored != json.loads(json.dumps(config)):
                     raise ValueError(f"cannot resume {run_dir}: its config {stored} differs from this run's {config}")
         if options.eval_only:
@@ -283,8 +516,14 @@ def run(
                 key, sub = jax.random.split(key)
                 state, metrics = step_fn(state, sub)
                 record = {"iteration": iteration, **_floats(metrics)}
-                log.write(jsonio.dumps(record) + "\n")
-                log.flush()
+                try:
+                    log.write(jsonio.dumps(record) + "\n")
+                    log.flush()
+                except OSError as err:  # a full disk: one clear line; the checkpoints are untouched
+                    raise CheckpointWriteError(
+                        f"cannot write {log_path}: {err.strerror or err} (errno {err.errno}); "
+                        f"the last good checkpoint ({ckpt.latest()}) is intact"
+                    ) from err
                 history.append(record)
                 iteration += 1
                 bar.update(record)
