@@ -139,10 +139,32 @@ def finite_or_zero(x: jax.Array) -> jax.Array:
     return jnp.where(jnp.isfinite(x), x, jnp.zeros_like(x))
 
 
+# costs above this magnitude are scaled down (by a power of two) before they are added or
+# subtracted: 2¹⁰⁰ leaves float32 (max ≈ 2¹²⁸) room for sums of 2²⁷ terms and products with
+# temperatures up to 2²⁷ without overflow
+SAFE_MAGNITUDE = 2.0**100
+
+
+def overflow_scale(*values: jax.Array) -> jax.Array:
+    """() a power of two s with every finite ``|v| / s`` ≤ 2¹⁰⁰ (:data:`SAFE_MAGNITUDE`); 1 unless
+    some value is larger. Dividing by it is exact, so ratios and ranks of the scaled values are
+    those of the originals: costs near the float range's end (1e38 in float32, where ``c − c'``
+    or ``β c`` would overflow to inf) then give the normalised updates they give at any scale."""
+    big = jnp.zeros((), values[0].dtype)
+    for v in values:
+        v = jnp.asarray(v, values[0].dtype)
+        big = jnp.maximum(big, jnp.max(jnp.where(jnp.isfinite(v), jnp.abs(v), 0.0), initial=0.0))
+    exponent = jnp.ceil(jnp.log2(jnp.maximum(big, SAFE_MAGNITUDE) / SAFE_MAGNITUDE)).astype(jnp.int32)
+    return jnp.ldexp(jnp.ones((), big.dtype), exponent)
+
+
 def minmax_scale(x: jax.Array, axis: int, mask: jax.Array | None = None) -> tuple[jax.Array, jax.Array]:
-    """(x − min) and (max − min) along ``axis`` over the entries where ``mask`` holds."""
+    """(x − min) and (max − min) along ``axis`` over the entries where ``mask`` holds, both divided
+    by :func:`overflow_scale` of x (1 unless |x| > 2¹⁰⁰): callers use their ratio, which the
+    exact power-of-two scaling leaves unchanged, and 3e38 − (−3e38) no longer overflows."""
     if mask is None:
         mask = jnp.ones(x.shape, bool)
+    x = x / overflow_scale(jnp.where(mask, x, 0.0))
     lo = jnp.min(jnp.where(mask, x, jnp.inf), axis=axis, keepdims=True)
     hi = jnp.max(jnp.where(mask, x, -jnp.inf), axis=axis, keepdims=True)
     lo = jnp.where(jnp.isfinite(lo), lo, 0.0)

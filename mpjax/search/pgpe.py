@@ -195,14 +195,22 @@ def update(state: State, samples: jax.Array, told: base.Fitness, config: Config,
     x = samples
     eps = 0.5 * (x[:h] - x[h:])  # (P, n)
     c_plus, c_minus = clean[:h], clean[h:]
-    c_bar = 0.5 * (c_plus + c_minus)
+    c_bar = 0.5 * c_plus + 0.5 * c_minus  # = (c₊ + c₋)/2 exactly (halving is exact), without overflow
+    # the costs' mean in units of an exact power of two (1 unless costs exceed 2¹⁰⁰): a sum of
+    # costs near 1e38 would overflow to inf
+    s_clean = _common.overflow_scale(clean)
+    mean_clean = jnp.mean(clean / s_clean) * s_clean
     first = state.generation == 0
-    b = jnp.where(first, jnp.mean(clean), state.baseline)
+    b = jnp.where(first, mean_clean, state.baseline)
     best = jnp.minimum(state.best, jnp.min(clean))
     tiny = jnp.finfo(dtype).tiny
     if config.normalize:  # Sehnke et al. 2010, reward normalisation
-        coef_mu = (c_minus - c_plus) / jnp.maximum(c_plus + c_minus - 2 * best, tiny)
-        coef_sigma = (b - c_bar) / jnp.maximum(b - best, tiny)
+        # ratios of cost differences: computed in units of an exact power of two s (1 unless
+        # costs exceed 2¹⁰⁰), so that costs near 1e38 do not overflow c₊ + c₋ − 2b* to inf
+        s = _common.overflow_scale(clean, b, best)
+        cp, cm, cb, bs, best_s = c_plus / s, c_minus / s, c_bar / s, b / s, best / s
+        coef_mu = (cm - cp) / jnp.maximum(cp + cm - 2 * best_s, tiny)
+        coef_sigma = (bs - cb) / jnp.maximum(bs - best_s, tiny)
     else:  # Sehnke et al. 2010, symmetric sampling
         coef_mu = 0.5 * (c_minus - c_plus)
         coef_sigma = b - c_bar
@@ -212,7 +220,7 @@ def update(state: State, samples: jax.Array, told: base.Fitness, config: Config,
     mean, opt_mean, step_mu = _common.descend(config.optimizer, p.lr_mean, -ascent_mu, state.opt_mean, state.mean)
     sigma, opt_sigma, _ = _common.descend(config.optimizer, p.lr_sigma, -ascent_sigma, state.opt_sigma, sigma)
     sigma = jnp.maximum(sigma, p.sigma_min)
-    baseline = p.baseline_decay * b + (1 - p.baseline_decay) * jnp.mean(clean)
+    baseline = p.baseline_decay * b + (1 - p.baseline_decay) * mean_clean
     new = State(
         mean=mean,
         sigma=sigma,
