@@ -377,7 +377,10 @@ def update(state: State, samples: jax.Array, told: base.Fitness, config: Config,
 
     tiny = jnp.finfo(dt).tiny
     maha2 = jnp.sum(u * u, axis=1)
-    w_circ = jnp.where(w >= 0, w, w * n / jnp.maximum(maha2, tiny))  # Eq. 46
+    # Eq. 46. A sample at the mean (‖C^{-1/2} y‖ = 0: an injected one, or a non-finite sample
+    # that base.Method.tell replaced by the mean) adds nothing: its term w° y yᵀ → 0 as y → 0
+    # (y yᵀ/‖C^{-1/2} y‖² is bounded by C's largest eigenvalue), where w·n/tiny · 0 was −inf·0 = NaN
+    w_circ = jnp.where(w >= 0, w, jnp.where(maha2 > 0, w * n / jnp.maximum(maha2, tiny), 0.0))
     delta = (1 - h) * cc * (2 - cc)
     decay = 1 + p.c_1 * delta - p.c_1 - p.c_mu * jnp.sum(p.weights)
     rank_mu = (y * w_circ[:, None]).T @ y
