@@ -38,7 +38,9 @@ Conventions (**chosen**, one for the whole project):
   always a cost.
 * **Non-finite fitness is worst.** :func:`sanitize` replaces NaN/±inf costs by the worst
   finite cost of the generation plus one (or 0 when none is finite), so ranks and weighted
-  averages stay finite; the count is reported as metric ``nonfinite``.
+  averages stay finite; the count is reported as metric ``nonfinite``. A traced sample with a
+  NaN/inf entry is told as the centre with the worst cost (``nonfinite_samples``), and a
+  state update that is not finite is not taken (``rejected``): the one place for all methods.
 * **Box bounds** (the thesis scales parameters to [0, 1]) are applied by the driver, not the
   methods: ``"clip"`` evaluates the sample clipped into the box and tells the method the
   sample itself (Hansen's repair: the search distribution is not distorted);
@@ -274,10 +276,13 @@ class Method:
         """One update from the samples (λ, n) and their evaluation (costs (λ,) or a record).
 
         Non-finite costs rank worst (:func:`sanitize`); the samples need not come from ``ask``
-        (repaired or injected samples are fine).
+        (repaired or injected samples are fine). Under ``jit`` a sample with a NaN/inf entry is
+        told as the current centre with the worst cost, and an update that would leave a NaN/inf
+        anywhere in the state is not taken (the state is kept): the parameters stay finite.
 
         Returns:
-          (state with ``generation`` advanced, metrics of the method plus ``nonfinite``).
+          (state with ``generation`` advanced, metrics of the method plus ``nonfinite`` (costs),
+          ``nonfinite_samples`` (sample rows) and ``rejected`` (1: the update was not taken)).
 
         Raises:
           ValueError: samples not a real (λ, n) array or (when concrete) with a non-finite entry,
@@ -290,20 +295,55 @@ class Method:
         _checks.check_finite("samples", samples)
         dtype = state.mean.dtype
         p = _common.float_params(params, dtype)
+        samples = samples.astype(dtype)
+        # a (traced) sample row with a NaN/inf entry: told as the current centre with the worst
+        # cost, so that no method's maths sees it (counted as ``nonfinite_samples``)
+        bad_rows = ~jnp.all(jnp.isfinite(samples), axis=-1)
+        samples = jnp.where(bad_rows[:, None], self.center(state)[None, :].astype(dtype), samples)
         if self.prepare is None:  # a fitness method (__post_init__ pairs prepare with rollout methods)
             evaluation = _checks.real_array("fitness", evaluation)
             check_fitness(evaluation, config.popsize)
             raw = evaluation.astype(dtype)
-            clean, nonfinite = sanitize(raw)
+            nonfinite = jnp.sum(~jnp.isfinite(raw)).astype(jnp.int32)
+            raw = jnp.where(bad_rows, jnp.nan, raw)
+            clean, _ = sanitize(raw)
             told = Fitness(raw=raw, clean=clean)
         else:
             told = self.prepare(evaluation, config, dtype)
             nonfinite = told.nonfinite
-        new, metrics = self.update(state, samples.astype(dtype), told, config, p)
-        return new.replace(generation=state.generation + 1), {**metrics, "nonfinite": nonfinite}
+        new, metrics = self.update(state, samples, told, config, p)
+        # the last guard: an update that still produced NaN/inf anywhere in the state is not
+        # taken (the state before it is kept, metric ``rejected``), so a search's parameters
+        # stay finite whatever the costs and samples were (CMA-ES also rejects on its own)
+        ok = _all_finite(new)
+        new = jax.tree.map(_keep_if_not(ok), new, state)
+        rejected = jnp.maximum(jnp.asarray(metrics.get("rejected", 0), jnp.int32), (~ok).astype(jnp.int32))
+        metrics = {**metrics, "nonfinite": nonfinite, "nonfinite_samples": jnp.sum(bad_rows).astype(jnp.int32)}
+        return new.replace(generation=state.generation + 1), {**metrics, "rejected": rejected}
 
 
 METHODS: Registry[Method] = Registry("search method")
+
+
+def _keep_if_not(ok: jax.Array) -> Callable[[jax.Array, jax.Array], jax.Array]:
+    """Per leaf: the fresh value where ``ok``, else the old; integer leaves (counters, never
+    NaN) always take the fresh value, so a counter that is unbatched under ``vmap`` stays so
+    (CMA-ES's lazy eigendecomposition branches on one with ``lax.cond``)."""
+
+    def pick(fresh: jax.Array, old: jax.Array) -> jax.Array:
+        if not jnp.issubdtype(jnp.asarray(fresh).dtype, jnp.inexact):
+            return fresh
+        return jnp.where(ok, fresh, old)
+
+    return pick
+
+
+def _all_finite(tree: PyTree) -> jax.Array:
+    """() bool: every floating leaf of ``tree`` is finite."""
+    checks = [
+        jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree) if jnp.issubdtype(jnp.asarray(x).dtype, jnp.inexact)
+    ]
+    return jnp.all(jnp.stack(checks)) if checks else jnp.asarray(True)
 
 
 def _check_param_shapes(method: Method, config: Any, params: PyTree) -> None:

@@ -338,12 +338,15 @@ def test_tell_is_robust_to_nonfinite_fitness_and_samples(x64):
     order = [1, 0, *range(2, config.mu)]
     expected_step = sum(w[i] * y[k] for i, k in enumerate(order))
     np.testing.assert_allclose((new.mean - state.mean) / state.sigma, expected_step, rtol=1e-12, atol=1e-14)
-    # non-finite samples cannot poison the state: the update is rejected, the distribution kept
-    new, metrics = _tell(state, samples.at[0, 0].set(jnp.nan), jnp.arange(lam) * 1.0, config, params)
-    assert int(metrics["rejected"]) == 1
-    np.testing.assert_array_equal(new.C, state.C)
-    np.testing.assert_array_equal(new.mean, state.mean)
-    assert int(new.generation) == 1
+    # a non-finite sample cannot poison the state: it is told as the mean with the worst cost
+    # (base.Method.tell), and the update learns from the other samples
+    costs = jnp.arange(lam) * 1.0
+    new, metrics = _tell(state, samples.at[0, 0].set(jnp.nan), costs, config, params)
+    assert int(metrics["nonfinite_samples"]) == 1 and int(metrics["rejected"]) == 0
+    same, _ = _tell(state, samples.at[0].set(state.mean), costs.at[0].set(jnp.nan), config, params)
+    for a, b in zip(jax.tree.leaves(new), jax.tree.leaves(same), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert int(new.generation) == 1 and not np.array_equal(new.mean, state.mean)
 
 
 # ---------------------------------------------------------------------------------------

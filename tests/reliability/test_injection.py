@@ -1,0 +1,129 @@
+"""NaN and overflow injection (issue 26, item 3): the learners keep finite parameters, count the
+bad samples in their metrics, and still improve on the clean part.
+
+Each learner runs a few iterations of one compiled program in which a random 5–20 % of its
+samples are made bad: NaN/±inf costs, NaN/inf sample rows (under ``jit``, where ``tell``
+cannot refuse them), costs near float32's end (1e36 · sphere), NaN/inf dynamics, inf regression
+targets, queries far from all data. The search methods share :meth:`mpjax.search.base.Method.tell`'s
+hygiene; the other learners (PMP, LAWER/FQI, CGB, VIP) their own.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mpjax.search import METHODS
+
+pytestmark = pytest.mark.reliability
+
+# the programs here are small and run for milliseconds: XLA's backend optimisation costs more than it saves
+FAST = {"xla_backend_optimization_level": 0}
+jit = functools.partial(jax.jit, compiler_options=FAST)
+
+N, GENERATIONS = 4, 40
+X0 = jnp.full((N,), 2.0)
+
+
+def _all_finite(tree) -> bool:
+    return all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree.leaves(tree) if jnp.issubdtype(x.dtype, jnp.inexact))
+
+
+def sphere(x):
+    return jnp.sum(x**2, axis=-1)
+
+
+# fitness methods whose update is invariant to the scale of the costs (ranks or normalised
+# differences): at 1e36 · sphere they must learn as at 1 · sphere; the others (finite
+# differences: a gradient step proportional to the costs) must stay finite
+SCALE_FREE = ("cmaes", "cem", "rwr", "pgpe")
+FITNESS = [n for n in METHODS.names() if METHODS.get(n).evaluation == "fitness"]
+SETTINGS = {"finite_difference": dict(learning_rate=0.05)}
+
+
+@functools.cache
+def search_program(name: str):
+    """``(key, scale) -> (state, metrics (G,), injected (G, 2))``: G generations of ask →
+    inject → tell; each generation a rate r ~ U[5 %, 20 %] of the sample rows become NaN/inf
+    and (independently) r of the costs NaN, +inf or −inf; costs are ``scale`` · sphere."""
+    method = METHODS.get(name)
+    config = method.config(n=N, popsize=12)
+    params = method.default_params(config, **SETTINGS.get(name, {}))
+
+    def run(key, scale):
+        def generation(state, key):
+            k_ask, k_rate, k_rows, k_costs, k_kind = jax.random.split(key, 5)
+            samples, state = method.ask(k_ask, state, config, params)
+            lam = samples.shape[0]
+            rate = jax.random.uniform(k_rate, (), minval=0.05, maxval=0.2)
+            bad_rows = jax.random.uniform(k_rows, (lam,)) < rate
+            bad_costs = (jax.random.uniform(k_costs, (lam,)) < rate) & ~bad_rows
+            poison = jnp.array([jnp.nan, jnp.inf, -jnp.inf])[jax.random.randint(k_kind, (lam,), 0, 3)]
+            costs = scale * sphere(samples)
+            samples = jnp.where(bad_rows[:, None], poison[:, None], samples)
+            costs = jnp.where(bad_costs, poison, costs)
+            state, metrics = method.tell(state, samples, costs, config, params)
+            return state, (metrics, jnp.stack([bad_costs.sum(), bad_rows.sum()]))
+
+        state = method.init(jax.random.PRNGKey(0), X0, config, params)
+        state, (metrics, injected) = jax.lax.scan(generation, state, jax.random.split(key, GENERATIONS))
+        return state, metrics, injected
+
+    return method, jit(run)
+
+
+@pytest.mark.parametrize("name", FITNESS)
+def test_search_methods_keep_finite_parameters_and_count_injected_samples(name):
+    method, run = search_program(name)
+    for scale in (1.0, 1e36):
+        state, metrics, injected = run(jax.random.PRNGKey(3), jnp.float32(scale))
+        assert _all_finite(state), (name, scale)
+        if scale > 1.0 and name not in SCALE_FREE:
+            # a gradient step proportional to 1e36-sized cost differences: the method's maths,
+            # which tell only keeps finite (its samples then overflow the objective itself)
+            continue
+        injected = np.asarray(injected)
+        assert injected.sum() > 0
+        np.testing.assert_array_equal(np.asarray(metrics["nonfinite"]), injected[:, 0])
+        np.testing.assert_array_equal(np.asarray(metrics["nonfinite_samples"]), injected[:, 1])
+        assert int(np.asarray(metrics["rejected"]).sum()) == 0, (name, scale)
+        improved = float(sphere(method.center(state)) / sphere(X0))
+        assert improved < 0.1, (name, scale, improved)
+
+
+def _one_tell(name: str, costs_of, samples_of=lambda x, mean: x, n: int = N):
+    method = METHODS.get(name)
+    config = method.config(n=n, popsize=12)
+    params = method.default_params(config)
+    state = method.init(jax.random.PRNGKey(0), jnp.full((n,), 2.0), config, params)
+    samples, state = method.ask(jax.random.PRNGKey(1), state, config, params)
+    samples = samples_of(samples, method.center(state))
+    return jax.jit(lambda s, x, f: method.tell(s, x, f, config, params))(state, samples, costs_of(samples))
+
+
+@pytest.mark.parametrize("name", ["rwr", "pgpe"])
+def test_costs_near_the_float_range_end_give_the_update_of_any_scale(name):
+    """Found here: RWR's exp(−β (c − min)/span) and PGPE's normalised differences overflowed to
+    NaN for costs ~1e38 (β·(c − min), c₊ + c₋, the costs' mean); they now work in units of an
+    exact power of two, so the update is that of the same costs at a small scale."""
+    ramp = jnp.linspace(-3e38, 3e38, 12, dtype=jnp.float32)
+    huge, _ = _one_tell(name, lambda x: ramp + 0 * x[:, 0])
+    small, _ = _one_tell(name, lambda x: ramp * 2.0**-100 + 0 * x[:, 0])
+    assert _all_finite(huge)
+    for a, b in zip(jax.tree.leaves(huge), jax.tree.leaves(small), strict=True):
+        if jnp.issubdtype(a.dtype, jnp.inexact) and a.shape == METHODS.get(name).center(huge).shape:
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-6)
+
+
+def test_cmaes_sample_at_the_mean_is_not_a_nan_update():
+    """Found here: a sample exactly at the mean with a negative (active) weight made Eq. 46's
+    w·n/‖C^{-1/2}y‖² · y yᵀ = −inf · 0 = NaN (w·n/tiny overflows once |w|·n > 4), and the
+    whole update was rejected."""
+    worst_at_mean = lambda x: sphere(x).at[0].set(1e3)  # noqa: E731  (ranked last: the most negative weight)
+    state, metrics = _one_tell("cmaes", worst_at_mean, lambda x, mean: x.at[0].set(mean), n=10)
+    assert int(metrics["rejected"]) == 0 and _all_finite(state)
+    assert not np.array_equal(np.asarray(state.mean), np.full(10, 2.0))
