@@ -145,16 +145,17 @@ def finite_or_zero(x: jax.Array) -> jax.Array:
 SAFE_MAGNITUDE = 2.0**100
 
 
-def overflow_scale(*values: jax.Array) -> jax.Array:
-    """() a power of two s with every finite ``|v| / s`` ≤ 2¹⁰⁰ (:data:`SAFE_MAGNITUDE`); 1 unless
-    some value is larger. Dividing by it is exact, so ratios and ranks of the scaled values are
-    those of the originals: costs near the float range's end (1e38 in float32, where ``c − c'``
-    or ``β c`` would overflow to inf) then give the normalised updates they give at any scale."""
+def overflow_scale(*values: jax.Array, limit: float = SAFE_MAGNITUDE) -> jax.Array:
+    """() a power of two s with every finite ``|v| / s`` ≤ ``limit`` (2¹⁰⁰: :data:`SAFE_MAGNITUDE`;
+    2⁵⁰ before squaring); 1 unless some value is larger. Dividing by it is exact, so ratios and
+    ranks of the scaled values are those of the originals: costs near the float range's end
+    (1e38 in float32, where ``c − c'`` or ``β c`` would overflow to inf) then give the
+    normalised updates they give at any scale."""
     big = jnp.zeros((), values[0].dtype)
     for v in values:
         v = jnp.asarray(v, values[0].dtype)
         big = jnp.maximum(big, jnp.max(jnp.where(jnp.isfinite(v), jnp.abs(v), 0.0), initial=0.0))
-    exponent = jnp.ceil(jnp.log2(jnp.maximum(big, SAFE_MAGNITUDE) / SAFE_MAGNITUDE)).astype(jnp.int32)
+    exponent = jnp.ceil(jnp.log2(jnp.maximum(big, limit) / limit)).astype(jnp.int32)
     return jnp.ldexp(jnp.ones((), big.dtype), exponent)
 
 

@@ -130,7 +130,10 @@ def centered_costs(cost: jax.Array, normalize: bool) -> tuple[jax.Array, jax.Arr
     """(cost (E,) or cost / std, the std used (1 when not normalising))."""
     if not normalize:
         return cost, jnp.ones((), cost.dtype)
-    std = jnp.std(cost)
+    # in units of an exact power of two (1 unless |c| > 2⁵⁰): the squares of costs ~1e36
+    # overflowed, the std was inf, and the normalised costs 0 (no step at all)
+    s = _common.overflow_scale(cost, limit=2.0**50)
+    std = jnp.std(cost / s) * s
     scale = jnp.where(std > 0, std, 1.0)
     return cost / scale, scale
 

@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mpjax.search import METHODS
+from mpjax.search import METHODS, base
 
 pytestmark = pytest.mark.reliability
 
@@ -127,3 +127,42 @@ def test_cmaes_sample_at_the_mean_is_not_a_nan_update():
     state, metrics = _one_tell("cmaes", worst_at_mean, lambda x, mean: x.at[0].set(mean), n=10)
     assert int(metrics["rejected"]) == 0 and _all_finite(state)
     assert not np.array_equal(np.asarray(state.mean), np.full(10, 2.0))
+
+
+@functools.cache
+def step_based_program(name: str):
+    """``(key, scale) -> SearchResult, injected (G,)``: the step-based method on
+    ``tests/search/test_methods.py``'s bandit (its settings), a random 5–20 % of the episodes with
+    a +inf cost and NaN step costs, every cost times ``scale``."""
+    from tests.search import test_methods as tm
+
+    method, config, params, s = tm._make(name, "quadratic", tm.N)
+    evaluate = tm._evaluate(name, "quadratic", s)
+
+    def run(key, scale):
+        def poisoned(key, samples):
+            k_eval, k_rate, k_bad = jax.random.split(key, 3)
+            record = evaluate(k_eval, samples)
+            rate = jax.random.uniform(k_rate, (), minval=0.05, maxval=0.2)
+            bad = jax.random.uniform(k_bad, (samples.shape[0],)) < rate
+            return record.replace(
+                cost=jnp.where(bad, jnp.inf, scale * record.cost),
+                step_costs=jnp.where(bad[:, None], jnp.nan, scale * record.step_costs),
+            )
+
+        return base.run(key, method, poisoned, tm.X0, config, params, s["generations"])
+
+    return method, tm.quadratic, tm.X0, jit(run)
+
+
+@pytest.mark.parametrize("name", [n for n in METHODS.names() if METHODS.get(n).evaluation == "rollouts"])
+def test_step_based_methods_learn_past_infinite_episodes_at_any_cost_scale(name):
+    """Found here: REINFORCE's and eNAC's cost standardisation squared costs ~1e36 to inf, so the
+    normalised costs were 0 and the search silently stood still; the std is now taken in units
+    of an exact power of two."""
+    method, quadratic, x0, run = step_based_program(name)
+    for scale in (1.0, 1e36):
+        result = run(jax.random.PRNGKey(0), jnp.float32(scale))
+        assert _all_finite(result.state) and int(np.asarray(result.metrics["nonfinite"]).sum()) > 0
+        assert int(np.asarray(result.metrics["rejected"]).sum()) == 0
+        assert float(quadratic(method.center(result.state)) / quadratic(x0)) < 0.1, (name, scale)
