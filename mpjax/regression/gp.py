@@ -559,7 +559,8 @@ def condition(config: Config, params: Params, x: ArrayLike, y: ArrayLike, count:
       count: () number of leading rows of x that are data (≤ n); default n. May be traced.
 
     Returns:
-      The state with the data in slots 0 … count−1.
+      The state with the data in slots 0 … count−1 (traced data: rows with a NaN/inf input or
+      target dropped, the others in order, count reduced).
     """
     x, y = real_array("x", x), real_array("y", y)
     cap, d = config.capacity, config.n_dims
@@ -580,9 +581,16 @@ def condition(config: Config, params: Params, x: ArrayLike, y: ArrayLike, count:
         check_finite("y", y[: int(used)])
     count = jnp.asarray(count, jnp.int32)
     dtype = jnp.result_type(params.signal_var)
+    x, y = x.astype(dtype), y.astype(dtype)
+    # traced data (the concrete check above refuses them): a row with a NaN/inf input or target
+    # is dropped (the finite rows move to the front, in order; count shrinks), where one inf
+    # target made every prediction NaN
+    ok = (jnp.arange(n) < count) & jnp.all(jnp.isfinite(x), axis=1) & jnp.isfinite(y)
+    order = jnp.argsort(~ok, stable=True)
+    x, y, count = x[order], y[order], jnp.sum(ok).astype(jnp.int32)
     mask = jnp.arange(cap) < count
-    x = jnp.where(mask[:, None], jnp.pad(x.astype(dtype), ((0, cap - n), (0, 0))), 0.0)
-    y = jnp.where(mask, jnp.pad(y.astype(dtype), (0, cap - n)), 0.0)
+    x = jnp.where(mask[:, None], jnp.pad(x, ((0, cap - n), (0, 0))), 0.0)
+    y = jnp.where(mask, jnp.pad(y, (0, cap - n)), 0.0)
     chol, jitter = _factor(config.jitters, params, x, mask)
     resid = jnp.where(mask, y - params.mean, 0.0)
     white = _fsolve(chol, resid)
@@ -609,7 +617,7 @@ def add(config: Config, state: State, x: ArrayLike, y: ArrayLike) -> State:
     """Add one data point, by a rank-one Cholesky append or a refactorisation (``config.update``).
 
     Shapes never change, so a jitted ``add`` never recompiles. Inside ``jit`` a full state
-    (n = N_max) is returned unchanged.
+    (n = N_max), or a point with a NaN/inf input or target, is returned unchanged.
 
     Args:
       config: static sizes; ``config.update`` picks the method.
@@ -634,10 +642,13 @@ def add(config: Config, state: State, x: ArrayLike, y: ArrayLike) -> State:
     dtype = state.x.dtype
     x, y = x.astype(dtype), y.astype(dtype)
     n = state.count
+    # a NaN/inf input or target is not added (the state is returned unchanged, as a full one):
+    # one inf target made every later prediction NaN
+    bad = ~(jnp.all(jnp.isfinite(x)) & jnp.isfinite(y))
     if config.update == "rank_one":
-        return _append(config, state, x, y)
+        return _append(config, state, jnp.where(bad, 0.0, x), jnp.where(bad, 0.0, y), skip=bad)
     new = condition(config, state.params, state.x.at[n].set(x), state.y.at[n].set(y), n + 1)
-    full = n >= cap
+    full = (n >= cap) | bad
     return jax.tree_util.tree_map(lambda old, nw: jnp.where(full, old, nw), state, new)
 
 
@@ -647,14 +658,14 @@ def _append_floor(config: Config, dtype) -> float:
     return max([100.0 * float(jnp.finfo(dtype).eps), *positive[:1]])
 
 
-def _append(config: Config, state: State, x, y) -> State:
+def _append(config: Config, state: State, x, y, skip: jax.Array | bool = False) -> State:
     """Rank-one Cholesky append of one point in slot n (module docstring), O(N_max²).
 
-    A full state is left unchanged by gating the O(N) pieces (row n, z_n, x_n, t_n, n), not
-    by a select over the whole factor.
+    A full state (or ``skip``: a non-finite point) is left unchanged by gating the O(N)
+    pieces (row n, z_n, x_n, t_n, n), not by a select over the whole factor.
     """
     p, n, mask = state.params, state.count, state.mask
-    full = n >= state.capacity
+    full = (n >= state.capacity) | skip
     slot_n = jnp.minimum(n, state.capacity - 1)  # a full state rewrites its last row unchanged
     kvec = jax.vmap(kernels.rbf, (None, 0, None, None))(x, state.x, p.metric, p.signal_var)
     kvec = jnp.where(mask, kvec, 0.0)
@@ -667,7 +678,7 @@ def _append(config: Config, state: State, x, y) -> State:
     row = jnp.where(full, state.chol[slot_n], jnp.where(slot, delta, l))
     chol = state.chol.at[slot_n].set(row)
     z_new = (y - p.mean - jnp.dot(l, state.white)) / delta
-    white = jnp.where(slot, z_new, state.white)  # no slot matches when full
+    white = jnp.where(slot & ~full, z_new, state.white)  # a skipped point's slot n stays unused (z_n = 0)
     # α' = L'⁻ᵀ z' with L'⁻ᵀ = [[L⁻ᵀ, −L⁻ᵀl/δ], [0, 1/δ]]: α' = α − (L⁻ᵀ l) z_n/δ + e_n z_n/δ.
     # Solving with the old factor (not the updated one) spares XLA a second copy of it.
     a_new = jnp.where(full, 0.0, z_new / delta)
