@@ -48,7 +48,9 @@ Choices where the texts are silent (**chosen**):
   same prediction and slope.
 * Default ridge λ = 1e-6 (absolute, in the units of Σ w_i; the thesis gives no value) and
   metric D = I. A query far from all data (Σw → 0) then predicts 0 with zero slope instead of
-  NaN; with λ = 0 a locally rank-deficient design gives NaN for that query only.
+  NaN — also one so far that |q − c|²_D overflows (|q| ≳ 1e19 in float32: its weights are set
+  to 0), and a sample that far contributes nothing; with λ = 0 a locally rank-deficient
+  design gives NaN for that query only.
 * Samples with u_i = 0, a negative or non-finite u_i, or a non-finite x_i or y_i contribute
   nothing (masked before any arithmetic, so NaN in an empty slot cannot poison a result).
 * Moments are accumulated per block (query chunk × data chunk) about a block expansion point
@@ -315,7 +317,8 @@ def _fit_chunk(config: Config, params: Params, data, queries: jax.Array):
     iu, ju = np.triu_indices(n)
     index = np.zeros((n, n), np.int64)
     index[iu, ju] = index[ju, iu] = np.arange(len(iu))
-    q_centre, q_spread = _centre_spread(queries, jnp.all(jnp.isfinite(queries), axis=-1), params.metric)
+    q_usable = jnp.all(jnp.isfinite(queries), axis=-1) & _in_range(queries, params.metric)
+    q_centre, q_spread = _centre_spread(queries, q_usable, params.metric)
     expansion = queries if config.centering == "query" else jnp.zeros_like(queries)
 
     def body(carry, chunk):
@@ -327,17 +330,23 @@ def _fit_chunk(config: Config, params: Params, data, queries: jax.Array):
         qd = _metric_apply(params.metric, qc)
         qq = jnp.sum(qd * qc, axis=-1)  # (Mq,) |q − c|²_D
         xx = jnp.sum(_metric_apply(params.metric, xc) * xc, axis=-1)  # (Nc,)
-        cross = jnp.matmul(qd, xc.T, precision=_HIGHEST)  # (Mq, Nc)
+        # a query or sample whose |· − c|²_D overflows (|q| ~ 1e19 and beyond) is beyond every
+        # kernel's reach: its weights are 0 and its moments are not formed (inf − inf and
+        # 0 · inf in them made such a query's prediction NaN)
+        q_far, x_far = ~jnp.isfinite(qq), ~jnp.isfinite(xx)
+        cross = jnp.matmul(qd, jnp.where(x_far[:, None], 0.0, xc).T, precision=_HIGHEST)  # (Mq, Nc)
         sq = jnp.maximum(qq[:, None] + xx[None, :] - 2.0 * cross, 0.0)
         w = u[None, :] * jnp.exp(-sq)  # (Mq, Nc) thesis Ch. 4 kernel w_i(q) times u_i (Eq. 4.16)
+        w = jnp.where(q_far[:, None] | x_far[None, :], 0.0, w)
         z = jnp.concatenate([jnp.ones((x.shape[0], 1), dtype), xc], axis=-1)[:, :n]  # (Nc, n)
         feats = jnp.concatenate(
             [z[:, iu] * z[:, ju], (z[:, :, None] * y[:, None, :]).reshape(x.shape[0], n * k)], axis=-1
         )
+        feats = jnp.where(x_far[:, None], 0.0, feats)
         acc = jnp.matmul(w, feats, precision=_HIGHEST)  # (Mq, P) moments about c
         a, b = acc[:, index], acc[:, len(iu) :].reshape(mq, n, k)
         if linear:
-            a, b = shift_moments(a, b, c[None, :] - expansion)
+            a, b = shift_moments(a, b, jnp.where(q_far[:, None], 0.0, c[None, :] - expansion))
         return (carry[0] + a, carry[1] + b), None
 
     init = (jnp.zeros((mq, n, n), dtype), jnp.zeros((mq, n, k), dtype))
@@ -354,10 +363,16 @@ def _fit_chunk(config: Config, params: Params, data, queries: jax.Array):
     return value, jnp.swapaxes(beta[:, 1:, :], 1, 2), weight_sum
 
 
-def _sanitise(x, y, weights, dtype):
-    """Mask unusable samples (weight ≤ 0 or non-finite anything) to x = y = u = 0."""
+def _in_range(points: jax.Array, metric: jax.Array) -> jax.Array:
+    """(...,) bool: |p|²_D is finite (beyond |p|_D ≈ 1e19 in float32 no distance can be formed)."""
+    return jnp.isfinite(jnp.sum(_metric_apply(metric, points) * points, axis=-1))
+
+
+def _sanitise(x, y, weights, dtype, metric):
+    """Mask unusable samples (weight ≤ 0, non-finite anything, or out of range) to x = y = u = 0."""
     u = jnp.ones((x.shape[0],), dtype) if weights is None else jnp.asarray(weights, dtype)
     valid = jnp.isfinite(u) & (u > 0) & jnp.all(jnp.isfinite(x), axis=-1) & jnp.all(jnp.isfinite(y), axis=-1)  # (N,)
+    valid = valid & _in_range(jnp.where(valid[:, None], x, 0.0), metric)
     x = jnp.where(valid[:, None], x, 0.0)
     y = jnp.where(valid[:, None], y, 0.0)
     return x, y, jnp.where(valid, u, 0.0)
@@ -372,7 +387,7 @@ def _prepare(config, params, x, y, queries, weights):
     params = Params(metric=jnp.asarray(params.metric, dtype), ridge=jnp.asarray(params.ridge, dtype))
     y = y[:, None] if y.ndim == 1 else y
     queries = queries[None, :] if queries.ndim == 1 else queries
-    x, y, u = _sanitise(x, y, weights, dtype)
+    x, y, u = _sanitise(x, y, weights, dtype, params.metric)
     n = x.shape[0]
     nc = min(config.data_chunk, n)
     blocks = math.ceil(n / nc)

@@ -166,3 +166,62 @@ def test_step_based_methods_learn_past_infinite_episodes_at_any_cost_scale(name)
         assert _all_finite(result.state) and int(np.asarray(result.metrics["nonfinite"]).sum()) > 0
         assert int(np.asarray(result.metrics["rejected"]).sum()) == 0
         assert float(quadratic(method.center(result.state)) / quadratic(x0)) < 0.1, (name, scale)
+
+
+# ---------------------------------------------------------------------------------------
+# regression: GP targets that are inf, LWR queries far from all data
+
+
+def _data():
+    x = jax.random.uniform(jax.random.PRNGKey(0), (16, 2))
+    return x, jnp.sin(3 * x[:, 0]) + x[:, 1]
+
+
+FAR = jnp.array([[0.5, 0.5], [30.0, 30.0], [1e20, -1e20], [3e38, 3e38]])
+
+
+def test_gp_drops_infinite_targets_under_jit():
+    """Found here: inside ``jit`` (where ``condition`` cannot refuse them) one inf target made every
+    prediction NaN, and ``add`` of an inf target poisoned the state for good; such rows are
+    dropped now (``condition``: the finite rows in order, count reduced; ``add``: unchanged)."""
+    from mpjax.regression import gp
+
+    x, y = _data()
+    rate = 3 / 16  # 19 % of the targets
+    bad = jnp.zeros(16, bool).at[jnp.array([2, 7, 11])].set(True)
+    assert float(bad.mean()) == rate
+    config = gp.Config(n_dims=2, capacity=16)
+    params = gp.make_params(2, lengthscale=0.3, signal_var=1.0, noise_var=1e-2)
+    poisoned = jax.jit(lambda y: gp.condition(config, params, x, y))(jnp.where(bad, jnp.inf, y))
+    clean = gp.condition(config, params, x[~bad], y[~bad])
+    assert int(poisoned.count) == 13
+    for a, b in zip(gp.predict(poisoned, FAR), gp.predict(clean, FAR), strict=True):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
+    for update in gp.UPDATES:
+        cfg = gp.Config(n_dims=2, capacity=16, update=update)
+        add = jax.jit(lambda s, xi, yi, cfg=cfg: gp.add(cfg, s, xi, yi))
+        start = gp.condition(cfg, params, x[:8], y[:8])
+        after = add(start, x[8], jnp.float32(jnp.inf))
+        for a, b in zip(jax.tree.leaves(after), jax.tree.leaves(start), strict=True):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_lwr_queries_and_samples_far_from_all_data_predict_zero():
+    """Found here: a query at 3e38 predicted NaN (|q − c|²_D overflowed: inf − inf in the kernel,
+    0 · inf in the moments' shift), and one such sample made its data block's predictions wrong."""
+    from mpjax.regression import lwr
+
+    x, y = _data()
+    for centering in lwr.CENTERINGS:
+        config = lwr.Config(n_inputs=2, query_chunk=4, data_chunk=4, centering=centering)
+        params = lwr.default_params(config, bandwidth=0.5)
+        fit = lwr.fit(config, params, x, y, FAR)
+        assert _all_finite(fit)
+        np.testing.assert_array_equal(np.asarray(fit.value[1:]), 0.0)
+        np.testing.assert_array_equal(np.asarray(fit.jacobian[1:]), 0.0)
+        near = lwr.fit(config, params, x, y, FAR[:1])  # the far queries of its chunk change nothing
+        np.testing.assert_allclose(np.asarray(fit.value[0]), np.asarray(near.value[0]), rtol=1e-5)
+        assert float(near.weight_sum[0]) > 1.0
+        far_sample = lwr.fit(config, params, x.at[5].set(jnp.array([3e38, -3e38])), y, FAR[:1])
+        without = lwr.fit(config, params, jnp.delete(x, 5, axis=0), jnp.delete(y, 5), FAR[:1])
+        np.testing.assert_allclose(np.asarray(far_sample.value), np.asarray(without.value), rtol=1e-5)
