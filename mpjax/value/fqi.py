@@ -41,6 +41,7 @@ M. Riedmiller, "Neural fitted Q iteration", ECML 2005.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from typing import Any
 
@@ -58,6 +59,7 @@ __all__ = [
     "Transitions",
     "append",
     "discount_factors",
+    "drop_nonfinite",
     "empty_transitions",
     "fitted_q_iteration",
     "make_transitions",
@@ -100,7 +102,8 @@ class FQIResult:
       v_next: (N,) V_L(s'_i) = greedy value of Q_L at the successor states (sanitised).
       q_targets: (N,) the targets Q̃_L(i) that Q_L was fitted to.
       metrics: dict of (L,) arrays per iteration: ``delta_v`` (mean |V_k(s') − V_{k−1}(s')| over
-        valid rows), ``max_delta_v``, ``n_nonfinite`` (greedy values replaced as worst).
+        valid rows), ``max_delta_v``, ``n_nonfinite`` (greedy values replaced as worst),
+        ``n_dropped`` (rows with a NaN/inf entry left out: :func:`drop_nonfinite`).
     """
 
     model: Any
@@ -190,6 +193,27 @@ def empty_transitions(capacity: int, ds: int, da: int, dtype: DTypeLike = jnp.fl
         valid=jnp.zeros((capacity,), bool),
         stamp=jnp.full((capacity,), -1, jnp.int32),
     )
+
+
+def drop_nonfinite(transitions: Transitions) -> tuple[Transitions, jax.Array]:
+    """The transitions with every row holding a NaN/inf (state, action, reward, duration, or a
+    non-terminal successor) marked invalid and its entries zeroed, and () int32 how many valid
+    rows were dropped. What :func:`fitted_q_iteration` and LAWER's fit learn from: one NaN
+    reward (a simulation that blew up) made every value NaN, and a NaN successor made the
+    targets of its neighbours pessimistic through the worst-value replacement."""
+    t = transitions
+    finite = (
+        jnp.all(jnp.isfinite(t.s), axis=1)
+        & jnp.all(jnp.isfinite(t.a), axis=1)
+        & jnp.isfinite(t.r)
+        & jnp.isfinite(t.duration)
+        & (t.terminal | jnp.all(jnp.isfinite(t.s_next), axis=1))
+    )
+    keep = t.valid & finite
+    zero = lambda x: jnp.where(keep.reshape((-1,) + (1,) * (x.ndim - 1)), x, 0.0)  # noqa: E731
+    s_next = jnp.where(jnp.isfinite(t.s_next), t.s_next, 0.0)  # a terminal row's successor is never read
+    dropped = jnp.sum((t.valid & ~finite).astype(jnp.int32))
+    return t.replace(s=zero(t.s), a=zero(t.a), r=zero(t.r), s_next=zero(s_next), valid=keep), dropped
 
 
 def n_valid(transitions: Transitions) -> jax.Array:
@@ -352,10 +376,12 @@ def fitted_q_iteration(
         raise ValueError(f"factors has shape {_shape(factors)}; expected ({n},)")
     if init is not None and _shape(init) != (n,):
         raise ValueError(f"init has shape {_shape(init)}; expected ({n},), V_0 at each s'_i")
+    transitions, n_dropped = drop_nonfinite(transitions)
     x = jnp.concatenate([transitions.s, transitions.a], axis=1)
     v0 = jnp.zeros((n,), transitions.r.dtype) if init is None else jnp.asarray(init, transitions.r.dtype)
     if host:
-        return _fqi_host(fit_q, greedy_value, transitions, int(n_iterations), factors, x, v0)
+        result = _fqi_host(fit_q, greedy_value, transitions, int(n_iterations), factors, x, v0)
+        return dataclasses.replace(result, metrics={**result.metrics, "n_dropped": _repeat(n_dropped, n_iterations)})
 
     def one(v):
         y = targets(transitions, v, factors)  # thesis Eq. 4.1
@@ -378,7 +404,13 @@ def fitted_q_iteration(
         metrics = {k: jnp.concatenate([m0[k][None], ms[k]]) for k in m0}
     else:
         metrics = {k: m0[k][None] for k in m0}
+    metrics["n_dropped"] = _repeat(n_dropped, n_iterations)
     return FQIResult(model=model, v_next=v, q_targets=y, metrics=metrics)
+
+
+def _repeat(count: jax.Array, n_iterations: int) -> jax.Array:
+    """(L,) the rows :func:`drop_nonfinite` dropped, as a per-iteration metric."""
+    return jnp.full((int(n_iterations),), count, jnp.int32)
 
 
 def _fqi_host(fit_q, greedy_value, transitions, n_iterations, factors, x, v0) -> FQIResult:

@@ -266,7 +266,8 @@ class Result:
       metrics: dict of (L,) arrays per iteration: ``delta_v`` (mean |V_{k+1}(s_i) − V_k(s_i)|),
         ``max_delta_v``, ``v_mean``, ``n_nonfinite`` (V estimates replaced as worst),
         ``n_bounded`` (V estimates lowered by the upper bound), ``n_lower_bounded`` (raised by the
-        lower bound, 0 unless ``Config.lower_bound``), ``n_exp_capped`` (τĀ capped).
+        lower bound, 0 unless ``Config.lower_bound``), ``n_exp_capped`` (τĀ capped), ``n_dropped``
+        (rows with a NaN/inf entry left out of the fit: :func:`mpjax.value.fqi.drop_nonfinite`).
     """
 
     v_s: jax.Array
@@ -522,6 +523,7 @@ def iteration(
 
 @partial(jax.jit, static_argnums=0)
 def _fit(config: Config, params: Params, t: Transitions) -> Result:
+    t, n_dropped = fqi.drop_nonfinite(t)  # rows with a NaN/inf entry are left out (counted)
     cache = prepare(config, params, t)
     n = t.r.shape[0]
     zeros = jnp.zeros((n,), t.r.dtype)
@@ -532,6 +534,7 @@ def _fit(config: Config, params: Params, t: Transitions) -> Result:
         return (v_s, v_n, u, aux["q_targets"], aux["q_fit"]), aux["metrics"]
 
     (v_s, v_n, u, y, q), metrics = lax.scan(step, (zeros, zeros, zeros, zeros, zeros), None, length=config.n_iterations)
+    metrics = {**metrics, "n_dropped": jnp.full((config.n_iterations,), n_dropped, jnp.int32)}
     # Policy mean at the data states (for the variance of Eq. 4.17), same kernel as V.
     a = jnp.where(t.valid[:, None], t.a, 0.0)
     xs = cache.kernels.samples.xs

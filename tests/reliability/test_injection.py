@@ -225,3 +225,62 @@ def test_lwr_queries_and_samples_far_from_all_data_predict_zero():
         far_sample = lwr.fit(config, params, x.at[5].set(jnp.array([3e38, -3e38])), y, FAR[:1])
         without = lwr.fit(config, params, jnp.delete(x, 5, axis=0), jnp.delete(y, 5), FAR[:1])
         np.testing.assert_allclose(np.asarray(far_sample.value), np.asarray(without.value), rtol=1e-5)
+
+
+# ---------------------------------------------------------------------------------------
+# LAWER / FQI: NaN and inf rewards and successors
+
+
+def test_lawer_iterations_leave_out_nonfinite_transitions_and_learn_from_the_rest():
+    """Found here: one NaN or inf reward made every LAWER value NaN (600 of 600 non-finite), and
+    NaN successors biased the values through the worst-value replacement; such rows are now
+    dropped before the fit (``fqi.drop_nonfinite``, metric ``n_dropped``), so the fit equals
+    the fit without them."""
+    from mpjax.value import fqi, lawer
+
+    rng = np.random.default_rng(0)
+    n = 240
+    s = rng.uniform(-1, 1, (n, 2)).astype(np.float32)
+    a = rng.uniform(-1, 1, (n, 1)).astype(np.float32)
+    s_next = np.clip(s + 0.2 * np.concatenate([s[:, 1:], a], axis=1), -1, 1)
+    r = -(s**2).sum(1) - 0.1 * a[:, 0] ** 2
+    bad = rng.uniform(size=n) < rng.uniform(0.05, 0.2)
+    poison = np.array([np.nan, np.inf, -np.inf], np.float32)[rng.integers(0, 3, n)]
+    which = rng.integers(0, 2, n).astype(bool)  # the reward, or the successor state
+    r_bad = np.where(bad & which, poison, r)
+    s_next_bad = np.where((bad & ~which)[:, None], np.nan, s_next)
+    config = lawer.Config(n_iterations=15)
+    params = lawer.default_params(config, [3.0, 3.0], [2.0], -1.0, 1.0)
+    poisoned = lawer.fit(config, params, fqi.make_transitions(s, a, r_bad, s_next_bad))
+    without = lawer.fit(config, params, fqi.make_transitions(s, a, r, s_next, valid=~bad))
+    assert _all_finite(poisoned)
+    assert np.all(np.asarray(poisoned.metrics["n_dropped"]) == bad.sum()) and bad.sum() > 0
+    np.testing.assert_allclose(np.asarray(poisoned.v_s)[~bad], np.asarray(without.v_s)[~bad], rtol=1e-4, atol=1e-4)
+    assert int(np.asarray(poisoned.metrics["n_nonfinite"]).sum()) == 0
+
+
+def test_generic_fqi_leaves_out_nonfinite_transitions():
+    from mpjax.value import fqi
+
+    rng = np.random.default_rng(1)
+    n = 50
+    s = rng.uniform(-1, 1, (n, 1)).astype(np.float32)
+    r = rng.uniform(-1, 0, n).astype(np.float32)
+    bad = np.arange(n) % 7 == 3  # 14 %
+    t_bad = fqi.make_transitions(s, s, np.where(bad, np.inf, r), np.where(bad[:, None], np.nan, s))
+    t_without = fqi.make_transitions(s, s, r, s, valid=~bad)
+
+    def fit_q(x, y, valid):  # the constant model: the mean target of the valid rows
+        return jnp.sum(jnp.where(valid, y, 0.0)) / jnp.sum(valid)
+
+    def greedy(model, s_next):
+        return jnp.full((s_next.shape[0],), model)
+
+    for host in (False, True):
+        runs = [
+            fqi.fitted_q_iteration(fit_q, greedy, t, 5, fqi.discount_factors(t, 0.9), host=host)
+            for t in (t_bad, t_without)
+        ]
+        assert np.isfinite(float(runs[0].model))
+        np.testing.assert_allclose(float(runs[0].model), float(runs[1].model), rtol=1e-6)
+        assert list(np.asarray(runs[0].metrics["n_dropped"])) == [bad.sum()] * 5
