@@ -105,7 +105,7 @@ from mpjax._checks import check_bool, check_choice, check_int, check_nonnegative
 from mpjax._linalg import jittered_cholesky
 from mpjax._struct import config_dataclass, pytree_dataclass
 from mpjax.search import base, contextual
-from mpjax.search._common import finite_or_zero, scalar
+from mpjax.search._common import finite_or_zero, overflow_scale, scalar
 from mpjax.search.contextual import History
 from mpjax.types import Key, Metrics
 
@@ -572,6 +572,11 @@ def update(history: History, situation: ArrayLike, config: Config, params: Param
     params = jax.tree.map(lambda p: jnp.asarray(p, dtype), params)
     valid = history.valid
     costs, nonfinite = contextual.clean_costs(history)
+    # the cost model works in units of an exact power of two (1 unless |C| > 2⁵⁰): its
+    # covariance squares the costs, which overflowed to inf for costs ~1e36 and left p_R flat;
+    # (C − V)/ρ is the same in any units (a fixed temperature is rescaled with them)
+    unit = overflow_scale(costs, limit=2.0**50)
+    costs = costs / unit
     situations = history.situations.astype(dtype)
     n_outer, d = config.outer_iterations, config.dim
     omega = _initial_omega(x, valid, situation, config, params)
@@ -584,6 +589,7 @@ def update(history: History, situation: ArrayLike, config: Config, params: Param
         omega = dataclasses.replace(omega, log_c=jnp.full((n_outer,), -jnp.log(n_available), dtype))
         _, _, v = q_gaussian(omega, x, valid, situation, previous, available, config, params)
         value, rho = cost_model(situations, costs, v, config, params)
+        rho = rho if config.adaptive_temperature else rho / unit
         log_v = jnp.log(jnp.where(valid, v, 1.0))
         log_p = jnp.where(valid & (v > 0), log_v - (costs - value) / rho, -jnp.inf)
         log_p, powers, effective = flatten_to_effective(log_p, valid, params.n_act, config.max_flattening)
@@ -604,7 +610,7 @@ def update(history: History, situation: ArrayLike, config: Config, params: Param
             )
         mu, sigma, _ = q_gaussian(omega, x, valid, situation, previous, available, config, params)
         previous = previous.at[l_index].set(sigma)
-        metrics = dict(kl=kl, effective=effective, flattening=powers, rho=rho)
+        metrics = dict(kl=kl, effective=effective, flattening=powers, rho=rho * unit)
         return (omega, previous), (mu, sigma, metrics)
 
     (omega, _), (mus, sigmas, per_outer) = lax.scan(outer, (omega, previous), jnp.arange(n_outer))

@@ -284,3 +284,73 @@ def test_generic_fqi_leaves_out_nonfinite_transitions():
         assert np.isfinite(float(runs[0].model))
         np.testing.assert_allclose(float(runs[0].model), float(runs[1].model), rtol=1e-6)
         assert list(np.asarray(runs[0].metrics["n_dropped"])) == [bad.sum()] * 5
+
+
+# ---------------------------------------------------------------------------------------
+# CGB decisions and VIP updates
+
+
+def test_cgb_decisions_stay_finite_and_find_the_peak_past_nonfinite_rewards():
+    """20 jitted CGB decisions on a 1-D bump, a random 5–20 % of the rewards NaN/±inf: each is
+    stored as ``nonfinite_reward`` and counted, and the decisions still climb to the peak."""
+    from mpjax.grasping import cgb
+
+    trials = 20
+    config = cgb.Config(n_dims=1, capacity=trials + 2)
+    params = cgb.default_params(config, 0.0, 1.0, lengthscale=0.15, noise_var=1e-2)
+
+    def reward(x):
+        return jnp.exp(-((x[0] - 0.7) ** 2) / 0.02)
+
+    def run(key):
+        starts = jnp.array([[0.2], [0.5]])
+        state = cgb.init(config, params, starts, jax.vmap(reward)(starts))
+        k_rate, key = jax.random.split(key)
+        rate = jax.random.uniform(k_rate, (), minval=0.05, maxval=0.2)
+
+        def decide(state, key):
+            k_ask, k_bad, k_kind = jax.random.split(key, 3)
+            action, _ = cgb.ask(k_ask, config, params, state)
+            bad = jax.random.uniform(k_bad) < rate
+            poison = jnp.array([jnp.nan, jnp.inf, -jnp.inf])[jax.random.randint(k_kind, (), 0, 3)]
+            state = cgb.tell(config, params, state, action, jnp.where(bad, poison, reward(action)))
+            return state, (action, reward(action), bad)
+
+        return jax.lax.scan(decide, state, jax.random.split(key, trials))
+
+    state, (actions, rewards, bad) = jit(run)(jax.random.PRNGKey(0))
+    assert _all_finite(state) and np.all(np.isfinite(np.asarray(actions)))
+    assert int(state.nonfinite) == int(bad.sum()) > 0
+    assert float(rewards[-5:].mean()) > 0.95  # found the peak at 0.7 (the start points score ≤ 0.73)
+
+
+def test_vip_updates_stay_finite_count_and_learn_past_nonfinite_costs_at_any_scale():
+    """VIP's estimate from a history with a random 5–20 % of NaN/±inf costs: finite, counted, and
+    better than the history's average sample; found here: at costs ~1e36 the cost model's
+    covariance overflowed (its squares) and the estimate ignored the costs — it now works in
+    units of an exact power of two, giving the estimate of the same costs at scale 1."""
+    from mpjax.search import contextual, vip
+
+    config = vip.Config(
+        situation_dim=1, param_dim=2, capacity=40, outer_iterations=2, inner_iterations=2, line_search=4
+    )
+    params = vip.default_params(config)
+    rng = np.random.default_rng(3)
+    s = rng.uniform(0, 1, (40, 1)).astype(np.float32)
+    w = rng.uniform(0, 1, (40, 2)).astype(np.float32)
+    costs = 50 * np.sum((w - np.concatenate([s, 1 - s], 1)) ** 2, axis=1)
+    bad = np.zeros(40, bool)
+    bad[rng.choice(40, rng.integers(2, 9), replace=False)] = True  # 5–20 % of the 40
+    poisoned = np.where(bad, np.array([np.nan, np.inf, -np.inf], np.float32)[rng.integers(0, 3, 40)], costs)
+
+    @jit
+    def estimate(scale):
+        history = contextual.append(vip.empty_history(config), s, w, scale * poisoned)
+        return vip.update(history, jnp.array([0.5]), config, params)
+
+    (small, m_small), (huge, m_huge) = estimate(jnp.float32(1.0)), estimate(jnp.float32(1e36))
+    assert _all_finite(small) and _all_finite(huge)
+    assert int(m_small["nonfinite"]) == int(m_huge["nonfinite"]) == int(bad.sum()) > 0
+    target = np.array([0.5, 0.5])  # w*(0.5)
+    assert np.sum((np.asarray(small.mean) - target) ** 2) < 0.5 * np.mean(np.sum((w - target) ** 2, axis=1))
+    np.testing.assert_allclose(np.asarray(huge.mean), np.asarray(small.mean), rtol=1e-3, atol=1e-4)
