@@ -354,3 +354,53 @@ def test_vip_updates_stay_finite_count_and_learn_past_nonfinite_costs_at_any_sca
     target = np.array([0.5, 0.5])  # w*(0.5)
     assert np.sum((np.asarray(small.mean) - target) ** 2) < 0.5 * np.mean(np.sum((w - target) ** 2, axis=1))
     np.testing.assert_allclose(np.asarray(huge.mean), np.asarray(small.mean), rtol=1e-3, atol=1e-4)
+
+
+# ---------------------------------------------------------------------------------------
+# PMP generations on dynamics that blow up
+
+
+def test_pmp_generations_learn_past_episodes_whose_dynamics_turn_nan():
+    """PMP-CMA on the via-point task whose executed dynamics turn NaN at a random step of a random
+    5–20 % of the episodes (the planner's model stays clean): those samples cost +inf, are counted
+    as ``nonfinite`` and rank worst; CMA's state stays finite and the best cost falls."""
+    from mpjax._struct import pytree_dataclass
+    from mpjax.planning import aico, pmp
+    from mpjax.search import cmaes
+    from tasks import registry
+    from tasks.via_point import ViaPoint
+
+    config = pmp.Config(n_state=2, n_control=1, n_steps=50, dt=0.01)
+    episode_rate = float(np.random.default_rng(0).uniform(0.05, 0.2))
+    step_rate = 1.0 - (1.0 - episode_rate) ** (1.0 / config.n_steps)
+
+    @pytree_dataclass
+    class BlowingUp(ViaPoint):
+        def applied_control(self, key, u):
+            k_noise, k_nan = jax.random.split(key)
+            u = super().applied_control(k_noise, u)
+            return jnp.where(jax.random.uniform(k_nan) < step_rate, jnp.nan, u)
+
+    clean = registry.make("via-point")
+    task = BlowingUp(config=clean.config, params=clean.params)
+    dynamics = lambda x, u: clean.advance(clean.derivative, x, u)  # noqa: E731
+    bounds = pmp.via_point_task_bounds(config)
+    evaluate = pmp.make_evaluate(task, config, bounds, aico.Config(), aico.default_params(2), dynamics, n_rollouts=2)
+    problem = pmp.Problem(x0=jnp.zeros(2), final_state=jnp.array([1.0, 0.0]), limits=None)
+    method = base.METHODS.get("cmaes")
+    cma_config = cmaes.Config(n=config.n_search, popsize=8)
+    params = cmaes.default_params(cma_config, sigma0=0.1)
+    box = base.make_bounds(0.0, 1.0, n=config.n_search)
+
+    @jit
+    def run(key):
+        def objective(k, z):
+            return evaluate(k, z, problem)[0]
+
+        return base.run(key, method, objective, jnp.full(config.n_search, 0.5), cma_config, params, 6, bounds=box)
+
+    result = run(jax.random.PRNGKey(0))
+    nonfinite = np.asarray(result.metrics["nonfinite"])
+    assert nonfinite.sum() > 0 and _all_finite(result.state)
+    best = np.asarray(result.metrics["best_f"])
+    assert np.all(np.isfinite(best)) and best[-1] < best[0]
