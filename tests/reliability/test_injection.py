@@ -187,21 +187,29 @@ def test_gp_drops_infinite_targets_under_jit():
     from mpjax.regression import gp
 
     x, y = _data()
-    rate = 3 / 16  # 19 % of the targets
-    bad = jnp.zeros(16, bool).at[jnp.array([2, 7, 11])].set(True)
-    assert float(bad.mean()) == rate
-    config = gp.Config(n_dims=2, capacity=16)
+    bad = jnp.zeros(16, bool).at[jnp.array([2, 7, 11])].set(True)  # 19 % of the targets
     params = gp.make_params(2, lengthscale=0.3, signal_var=1.0, noise_var=1e-2)
-    poisoned = jax.jit(lambda y: gp.condition(config, params, x, y))(jnp.where(bad, jnp.inf, y))
-    clean = gp.condition(config, params, x[~bad], y[~bad])
-    assert int(poisoned.count) == 13
-    for a, b in zip(gp.predict(poisoned, FAR), gp.predict(clean, FAR), strict=True):
+
+    @jit
+    def predictions(x, y, count):
+        state = gp.condition(gp.Config(n_dims=2, capacity=16), params, x, y, count)
+        return gp.predict(state, FAR), state.count
+
+    poisoned = predictions(x, jnp.where(bad, jnp.inf, y), 16)
+    order = jnp.argsort(bad, stable=True)  # the 13 good rows first, in order: the GP of them alone
+    clean = predictions(x[order], y[order], 13)
+    assert int(poisoned[1]) == 13
+    for a, b in zip(poisoned[0], clean[0], strict=True):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
     for update in gp.UPDATES:
-        cfg = gp.Config(n_dims=2, capacity=16, update=update)
-        add = jax.jit(lambda s, xi, yi, cfg=cfg: gp.add(cfg, s, xi, yi))
-        start = gp.condition(cfg, params, x[:8], y[:8])
-        after = add(start, x[8], jnp.float32(jnp.inf))
+        config = gp.Config(n_dims=2, capacity=16, update=update)
+
+        @jit
+        def add_inf(x, y, config=config):
+            start = gp.condition(config, params, x, y, 8)
+            return start, gp.add(config, start, x[8], jnp.float32(jnp.inf))
+
+        start, after = add_inf(x, y)
         for a, b in zip(jax.tree.leaves(after), jax.tree.leaves(start), strict=True):
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
