@@ -8,7 +8,8 @@ For each workload of :data:`benchmarks.scaling.TINY` (a ``balance-4link`` rollou
 generation, one VIP step's sampling, one CGB grasp-learning trial batch) it runs the
 one-device program and the program sharded over all 4 devices, and prints one JSON line per
 workload: its name, the devices of the sharded result and the agreement
-(:func:`benchmarks.scaling.compare`); the test asserts the tolerances. Then one line for
+(:func:`benchmarks.scaling.compare`), and the agreement of a second run of each program with
+its first (same seed: bit-identical, issue 26 item 5); the test asserts the tolerances. Then one line for
 :func:`auto_mesh_inside_jit`. One interpreter for all pays JAX's start-up once.
 """
 
@@ -58,6 +59,10 @@ def main() -> int:
         record = {"workload": name, "case": one.name, "devices_used": scaling.devices_used(out_many)}
         rtol, atol = scaling.TOLERANCE[name]
         record |= scaling.compare(one.view(out_one), one.view(out_many), rtol, atol)
+        # same seed, same 4 devices -> bit-identical (issue 26 item 5; one device: the quick
+        # reproductions' repeated runs, tests/reliability/test_kill_resume.py)
+        again = jax.block_until_ready(jax.jit(many.fn)(*sharding.place_replicated(many.args, mesh)))
+        record["repeat_4_devices"] = scaling.compare(one.view(out_many), one.view(again))
         print(json.dumps(record), flush=True)
     if not sys.argv[1:]:
         print(json.dumps(auto_mesh_inside_jit()), flush=True)

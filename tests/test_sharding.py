@@ -5,7 +5,8 @@ code path: placement, constraints, blocked map). The 4-device test runs
 ``tests/sharding_driver.py`` in one fresh interpreter with
 ``XLA_FLAGS=--xla_force_host_platform_device_count=4`` (the device count is fixed when jax
 starts) and checks each workload's sharded result against its one-device result within
-:data:`benchmarks.scaling.TOLERANCE`, and that the sharded result lives on all 4 devices.
+:data:`benchmarks.scaling.TOLERANCE`, that the sharded result lives on all 4 devices, and that
+a second run of the sharded program with the same seed is bit-identical to the first.
 """
 
 from __future__ import annotations
@@ -131,3 +132,5 @@ def test_four_workloads_on_four_devices():
         assert r["devices_used"] == 4, r  # the sharded result lives on all 4 devices
         assert r["int_mismatches"] == 0, r  # lengths, flags, counts exactly
         assert r["max_tolerance_ratio"] <= 1.0, (name, TOLERANCE[name], r)
+        again = r["repeat_4_devices"]  # the sharded program again, same seed: bit-identical (issue 26)
+        assert again["max_tolerance_ratio"] == 0.0 and again["int_mismatches"] == 0, (name, r)
