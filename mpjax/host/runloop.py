@@ -7,7 +7,14 @@ is the one place that iterates them on the host:
 * ``metrics.jsonl`` in the run directory, one line per iteration;
 * periodic checkpoints of the full learner state, the PRNG key, the iteration and the run
   config with orbax-checkpoint. Orbax writes each checkpoint to a temporary directory and
-  renames it when complete, so a kill mid-write never corrupts the last good checkpoint;
+  renames it when complete, so a kill mid-write never corrupts the last good checkpoint; each
+  finished step also gets a sha256 manifest, so a step damaged later (truncated, overwritten)
+  is detected on resume, set aside with a notice, and the previous good one used
+  (:class:`Checkpointer`); a write that fails (a full disk) is one clear
+  :class:`CheckpointWriteError` and leaves the earlier steps intact;
+* one process per run directory: :func:`run` holds :class:`RunLock` (``.mpjax-lock`` with the
+  owner's pid); a second process gets :class:`RunDirLocked` naming it, and the lock of a
+  killed process is taken over (``mpjax reproduce`` locks its ``--out`` the same way);
 * ``resume=True`` continues from the latest checkpoint **bit-identically** on the same
   device (the state, key and iteration are restored exactly, and the metrics log is cut
   back to the checkpoint); the returned history still holds every iteration's metrics

@@ -213,7 +213,7 @@ def drop_nonfinite(transitions: Transitions) -> tuple[Transitions, jax.Array]:
     zero = lambda x: jnp.where(keep.reshape((-1,) + (1,) * (x.ndim - 1)), x, 0.0)  # noqa: E731
     s_next = jnp.where(jnp.isfinite(t.s_next), t.s_next, 0.0)  # a terminal row's successor is never read
     dropped = jnp.sum((t.valid & ~finite).astype(jnp.int32))
-    return t.replace(s=zero(t.s), a=zero(t.a), r=zero(t.r), s_next=zero(s_next), valid=keep), dropped
+    return dataclasses.replace(t, s=zero(t.s), a=zero(t.a), r=zero(t.r), s_next=zero(s_next), valid=keep), dropped
 
 
 def n_valid(transitions: Transitions) -> jax.Array:
