@@ -16,6 +16,9 @@ seed outside [0, 2³² − 1], a malformed or non-finite ``--set``, an output fo
 created or written) exits with status 2 and one line on stderr naming the argument, its value
 and what is allowed, before any work starts. User runs write under ``runs/`` by default;
 ``reproduce`` and ``demo`` write everything, run checkpoints included, under ``--out``.
+One process at a time per run folder (and per ``reproduce --out``): a second one exits with
+status 2 and one line naming the owner's pid (:class:`mpjax.host.runloop.RunLock`); a full disk
+is one line, status 2, the last good checkpoint intact.
 """
 
 from __future__ import annotations
