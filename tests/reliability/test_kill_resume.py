@@ -216,12 +216,12 @@ def test_full_tmpfs_gives_one_line_and_keeps_the_last_good_checkpoint(tmp_path):
     mount.mkdir()
     script = tmp_path / "job.py"
     script.write_text(TMPFS_JOB)
-    shell = f"mount -t tmpfs -o size=1m none {mount} && exec {sys.executable} {script} {mount}"
+    shell = f"mount -t tmpfs -o size=1m none {mount} && echo MOUNTED && exec {sys.executable} {script} {mount}"
     proc = subprocess.run(
         ["unshare", "-r", "-m", "sh", "-c", shell], env=kr.environment(), capture_output=True, text=True, timeout=120
     )
-    if proc.returncode != 0 and "mount" in proc.stderr and "ERROR" not in proc.stdout:
-        pytest.skip(f"cannot mount a tmpfs here: {proc.stderr.strip()[-200:]}")
+    if "MOUNTED" not in proc.stdout:  # no user namespaces or no tmpfs here (unshare or mount refused)
+        pytest.skip(f"cannot mount a private tmpfs here: {proc.stderr.strip()[-200:]}")
     lines = proc.stdout.splitlines()
     error = next(line for line in lines if line.startswith("ERROR"))
     assert "cannot write checkpoint 2" in error and "No space left on device (errno 28)" in error, proc.stdout
