@@ -362,7 +362,7 @@ class Checkpointer:
         import shutil
 
         for leftover in self.directory.glob(f"{step}*"):
-            if leftover.name == str(step) or ".orbax-checkpoint-tmp" in leftover.name:
+            if leftover.name == str(step) or leftover.name.startswith(f"{step}.orbax-checkpoint-tmp"):
                 shutil.rmtree(leftover, ignore_errors=True)
         self.manager.reload()
 
