@@ -21,6 +21,9 @@ seed outside [0, 2³² − 1], a malformed or non-finite ``--set``, an output fo
 created or written) exits with status 2 and one line on stderr naming the argument, its value
 and what is allowed, before any work starts. User runs write under ``runs/`` by default;
 ``reproduce`` and ``demo`` write everything, run checkpoints included, under ``--out``.
+One process at a time per run folder (and per ``reproduce --out``): a second one exits with
+status 2 and one line naming the owner's pid (:class:`mpjax.host.runloop.RunLock`); a full disk
+is one line, status 2, the last good checkpoint intact.
 """
 
 from __future__ import annotations
@@ -379,7 +382,10 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
     rev = commit()  # the code that runs: HEAD may move while a long reproduction runs
     t0 = time.perf_counter()
-    with runs_under(out):  # the run checkpoints too: nothing outside --out
+    from mpjax.host.runloop import RunLock
+
+    # one process per --out (a second one gets RunDirLocked: exit 2); the run checkpoints go under it too
+    with RunLock(out), runs_under(out):
         result = exp.run(ExperimentArgs(quick=args.quick, trials=args.trials, seed=args.seed))
     folder, markdown = rep.write(result, out, time.perf_counter() - t0, rev=rev)
     print(markdown)
@@ -929,6 +935,13 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return args.func(args)
     except (CliError, ValueError) as err:
+        print(f"mpjax {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    except RuntimeError as err:  # a run folder in use, a full disk: one line, not a traceback
+        from mpjax.host.runloop import CheckpointWriteError, RunDirLocked
+
+        if not isinstance(err, (RunDirLocked, CheckpointWriteError)):
+            raise
         print(f"mpjax {args.command}: error: {err}", file=sys.stderr)
         return 2
 
