@@ -62,9 +62,15 @@ class Target:
 
 
 def environment(extra: dict[str, str] | None = None) -> dict[str, str]:
+    """The runs' environment: this tree first on the path, the CPU, and the code id pinned
+    (``MPJAX_COMMIT``), so that a commit made while a campaign runs does not move the
+    reproductions' run folders (named by the code id) and turn a resume into a fresh start."""
+    from mpjax.host.bench import code_id
+
     env = dict(os.environ)
     env["PYTHONPATH"] = str(ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     env.setdefault("JAX_PLATFORMS", "cpu")
+    env.setdefault("MPJAX_COMMIT", code_id())
     env.update(extra or {})
     return env
 

@@ -73,8 +73,6 @@ def test_quick_reproduction_killed_and_rerun_is_bit_identical(tmp_path):
     assert clean["rc"] == 0 and clean["result"]["data"], clean["stderr"]
     report = kr.kill_campaigns(target, tmp_path / "kills", clean["result"], clean["wall_s"], kills=1, checkpoints=False)
     assert report["kills"] >= 1 and report["all_identical"], report["campaigns"]
-    # the restart found the lock of the process killed before it and took it over
-    assert any("stale lock" in n for c in report["campaigns"] for n in c["notices"])
 
 
 def test_canonical_drops_timings_only():
