@@ -10,7 +10,8 @@ one-device program and the program sharded over all 4 devices, and prints one JS
 workload: its name, the devices of the sharded result and the agreement
 (:func:`benchmarks.scaling.compare`), and the agreement of a second run of each program with
 its first (same seed: bit-identical, issue 26 item 5); the test asserts the tolerances. Then one line for
-:func:`auto_mesh_inside_jit`. One interpreter for all pays JAX's start-up once.
+:func:`auto_mesh_inside_jit` and one for :func:`rollout_padded_with_early_exit`. One interpreter for all
+pays JAX's start-up once.
 """
 
 from __future__ import annotations
@@ -46,6 +47,41 @@ def auto_mesh_inside_jit() -> dict:
     )
 
 
+def rollout_padded_with_early_exit() -> dict:
+    """``rollout_batch`` sharded over 4 devices with a batch that is not a multiple of 4 (padded),
+    on a task that falls (the early exit's "all ended?" is an all-reduce over the devices) and one
+    that does not, against ``mesh=None`` and against ``compile_rollout``'s full record; measured
+    here, asserted by tests/test_sharding.py (formerly a subprocess of its own in test_rollout)."""
+    import numpy as np
+
+    from mpjax import policies
+    from mpjax import rollout as ro
+    from tasks import registry
+
+    out: dict = {"workload": "rollout-padded-early-exit", "float_max_rel": 0.0, "int_mismatches": 0}
+    for name, config in (("via-point", {}), ("balance-4link", {"integrator": "euler", "substeps": 1})):
+        task = registry.make(name, horizon=60, **config)
+        params = policies.uniform_params(task)
+        keys = ro.episode_keys(jax.random.PRNGKey(7), 10)  # 10 is not a multiple of 4: padded
+        sharded = ro.rollout_batch(keys, task, policies.uniform_random, params)
+        plain = ro.rollout_batch(keys, task, policies.uniform_random, params, mesh=None)
+        compiled = ro.compile_rollout(task, policies.uniform_random, record="full")(keys, params)
+        pairs = [*zip(jax.tree.leaves(sharded), jax.tree.leaves(plain), strict=True)]
+        pairs.append((compiled.states.x, plain.states.x))
+        for a, b in pairs:
+            a, b = np.asarray(a), np.asarray(b)
+            if np.issubdtype(a.dtype, np.floating):
+                # XLA:CPU vectorises sin/cos differently for other per-device batch sizes: float32 rounding
+                err = np.abs(a - b) / (1e-5 + 1e-5 * np.abs(b))
+                out["float_max_rel"] = max(out["float_max_rel"], float(np.nanmax(err, initial=0.0)))
+            else:
+                out["int_mismatches"] += int((a != b).sum())
+        big = ro.rollout_batch(ro.episode_keys(jax.random.PRNGKey(7), 8), task, policies.uniform_random, params)
+        out[f"{name}_devices"] = len(big.episode_return.sharding.device_set)
+        out[f"{name}_max_length"] = int(sharded.length.max())
+    return out
+
+
 def main() -> int:
     mesh = sharding.default_mesh()
     if mesh is None or mesh.devices.size != 4:
@@ -66,6 +102,7 @@ def main() -> int:
         print(json.dumps(record), flush=True)
     if not sys.argv[1:]:
         print(json.dumps(auto_mesh_inside_jit()), flush=True)
+        print(json.dumps(rollout_padded_with_early_exit()), flush=True)
     return 0
 
 

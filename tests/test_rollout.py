@@ -1,6 +1,3 @@
-import subprocess
-import sys
-import textwrap
 
 import jax
 import jax.numpy as jnp
@@ -174,44 +171,8 @@ def test_value_errors():
         ro.episode_keys(key, 0)
 
 
-SHARDED_SCRIPT = textwrap.dedent("""
-    import jax, numpy as np
-    from mpjax import policies, rollout as ro
-    from tasks import registry
-    assert jax.device_count() == 4, jax.devices()
-    # balance-4link falls: the early exit's "all ended?" spans the devices (an all-reduce) and
-    # skips the last chunks (T = 60: 4 chunks of 15)
-    for name, config in (("via-point", {}), ("balance-4link", {"integrator": "euler", "substeps": 1})):
-        task = registry.make(name, horizon=60, **config)
-        params = policies.uniform_params(task)
-        keys = ro.episode_keys(jax.random.PRNGKey(7), 10)   # 10 is not a multiple of 4: padded
-        sharded = ro.rollout_batch(keys, task, policies.uniform_random, params)
-        plain = ro.rollout_batch(keys, task, policies.uniform_random, params, mesh=None)
-        for a, b in zip(jax.tree.leaves(sharded), jax.tree.leaves(plain)):
-            a, b = np.asarray(a), np.asarray(b)
-            if np.issubdtype(a.dtype, np.floating):
-                # XLA:CPU vectorises sin/cos differently for other per-device batch sizes:
-                # equal up to float32 rounding, not bit for bit.
-                np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5)
-            else:
-                np.testing.assert_array_equal(a, b)
-        compiled = ro.compile_rollout(task, policies.uniform_random, record="full")(keys, params)
-        np.testing.assert_allclose(np.asarray(compiled.states.x), np.asarray(plain.states.x), rtol=1e-5, atol=1e-5)
-        big = ro.rollout_batch(ro.episode_keys(jax.random.PRNGKey(7), 8), task, policies.uniform_random, params)
-        assert len(big.episode_return.sharding.device_set) == 4, big.episode_return.sharding
-        assert name == "via-point" or int(sharded.length.max()) <= 45, sharded.length
-    print("OK")
-""")
-
-
-def test_sharded_equals_unsharded_on_four_devices():
-    env = {"XLA_FLAGS": "--xla_force_host_platform_device_count=4", "JAX_PLATFORMS": "cpu", "PATH": "/usr/bin:/bin"}
-    import os
-
-    env = {**os.environ, **env}
-    proc = subprocess.run([sys.executable, "-c", SHARDED_SCRIPT], capture_output=True, text=True, env=env, timeout=300)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    assert "OK" in proc.stdout
+# The sharded rollout on 4 forced devices (padding, the early exit's all-reduce, compile_rollout) is
+# checked in the one 4-device interpreter of tests/test_sharding.py (tests/sharding_driver.py).
 
 
 # --- stateful policies ----------------------------------------------------------------------

@@ -125,6 +125,10 @@ def test_four_workloads_on_four_devices():
     )
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
     records = {r["workload"]: r for r in map(json.loads, proc.stdout.strip().splitlines())}
+    padded = records.pop("rollout-padded-early-exit")  # a batch of 10 on 4 devices; the early exit's all-reduce
+    assert padded["float_max_rel"] <= 1.0 and padded["int_mismatches"] == 0, padded
+    assert padded["via-point_devices"] == padded["balance-4link_devices"] == 4, padded
+    assert padded["balance-4link_max_length"] <= 45, padded  # the balancer falls: the last chunks are skipped
     auto = records.pop("rollout-auto-in-jit")  # the default mesh inside a caller's jit: unchanged
     assert auto["devices_used"] == 1 and auto["max_tolerance_ratio"] == 0.0 and auto["int_mismatches"] == 0, auto
     assert set(records) == set(TOLERANCE), records

@@ -29,7 +29,7 @@ good cost": the episodes after which the trials' mean best-so-far cost is first 
 of DMP-CMA's final mean cost (a cost both reach). Budgets: 10⁴ episodes without noise and
 2·10⁵ with noise per trial (the thesis' x-axes); PI² gets the same episodes as CMA (one noisy
 rollout per sample, so 2·10⁴ updates of 10 with noise; until 2026-12-24 it was capped at 2000
-updates, a tenth of CMA's episodes). ``--quick``: 3 trials and 1/20 of the budgets.
+updates, a tenth of CMA's episodes). ``--quick``: 3 trials, 1/40 of the budgets, 100 evaluation rollouts.
 
 **Spreads** (issue 24 item 5): every claim on a mean is judged on its 95 % interval — over the
 trials for the learning results (final costs, d[1], g[1]), over the 1000 noisy rollouts for a
@@ -379,8 +379,8 @@ def _imitation_dmp(task, pmp_positions, key, n_eval=200, feedforward=True):
 def run(args: ExperimentArgs) -> Report:
     quick = args.quick
     trials = args.trials or (3 if quick else 15)
-    n_eval = 200 if quick else 1000
-    scale = 20 if quick else 1
+    n_eval = 100 if quick else 1000
+    scale = 40 if quick else 1
     key = jax.random.PRNGKey(args.seed)
     k_opt, k_dmp, k_eval = jax.random.split(key, 3)
     noisy = registry.make("via-point")
@@ -523,7 +523,7 @@ def _goal_generalisation(free, theta_best, theta_dmp, key) -> tuple[np.ndarray, 
 def _summary(data, trials, quick):
     f3, b = data["fig8_3"], data["best_learned"]
     lines = [
-        f"Trials: {trials}{' (quick: budgets ÷ 20)' if quick else ''}.",
+        f"Trials: {trials}{' (quick: budgets ÷ 40)' if quick else ''}.",
         f"Fig. 8.3: optimal PMP {f3['pmp_cost'][0]:.0f} ± {f3['pmp_cost'][1]:.0f} (paper 1173 ± 596); exact LQG "
         f"optimum (AICO on the extrinsic cost) {f3['lqg_optimum_cost'][0]:.0f} ± {f3['lqg_optimum_cost'][1]:.0f}; "
         f"imitation DMP {f3['imitation_dmp_cost'][0]:.0f} ± {f3['imitation_dmp_cost'][1]:.0f} (paper 1286 ± 556), "
