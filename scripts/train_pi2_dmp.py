@@ -43,11 +43,7 @@ def main(argv: list[str] | None = None) -> int:
         overrides |= train.quick_overrides("via-point")
     config = train.resolve({}, overrides)  # the per-task defaults, then these overrides (checked)
     compiled, result = train.run(config, resume=args.resume)
-
-    costs = result.eval_metrics or {}
-    print(f"{compiled.problem.name}: {result.iteration * config.chunk} generations of {config.trials} trials")
-    print(f"best policy per trial, mean cost over {config.output.eval_episodes} episodes: {costs['best_cost']}")
-    print(f"outputs in {config.run_dir()}/ (metrics.jsonl, learning_curve.png, eval.json, tensorboard/)")
+    train.print_summary(config, compiled, result)
     return 0
 
 

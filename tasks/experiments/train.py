@@ -757,6 +757,15 @@ def run(config: TrainConfig, *, resume: bool = False, eval_only: bool = False):
     return compiled, result
 
 
+def print_summary(config: TrainConfig, compiled: host_train.Compiled, result: Any) -> None:
+    """The three closing lines of a ``scripts/train_*.py`` run: what ran, the evaluated best
+    policies' costs (``eval.json``'s ``best_cost``), where the outputs are."""
+    costs = result.eval_metrics or {}
+    print(f"{compiled.problem.name}: {result.iteration * config.chunk} generations of {config.trials} trials")
+    print(f"best policy per trial, mean cost over {config.output.eval_episodes} episodes: {costs['best_cost']}")
+    print(f"outputs in {config.run_dir()}/ (metrics.jsonl, learning_curve.png, eval.json, tensorboard/)")
+
+
 __all__ = [
     "QUICK",
     "REPRESENTATIONS",
@@ -774,6 +783,7 @@ __all__ = [
     "load_file",
     "make_learner",
     "make_problem",
+    "print_summary",
     "quick_overrides",
     "resolve",
     "run",
