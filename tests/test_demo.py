@@ -1,8 +1,10 @@
 """The main job (``make demo``) runs end to end for every registered task.
 
-One module-scoped run of ``mpjax demo --quick --all-mjx`` — every registered task through
-the demo's own code path, both quick reproductions — is shared by the tests below, so a new
-task or reproduction that breaks the demo fails here. It also carries the checks of the two
+One module-scoped run of ``mpjax demo --quick`` — every registered analytic task and the first
+MJX twin (the demo's default; ``--all-mjx`` adds the other twins, whose float32 programs cost
+15–40 s each to compile on a 2-core CPU and whose physics tests/test_sim.py cross-checks in
+float64) through the demo's own code path, both quick reproductions — is shared by the tests
+below, so a new task or reproduction that breaks the demo fails here. It also carries the checks of the two
 reproductions' output contracts (``pmp-via-point`` and ``balance-push``), which is why no
 other test runs them.
 
@@ -22,10 +24,13 @@ from mpjax import cli
 from mpjax.host import study
 from tasks import registry
 
+MJX_TWINS = [n for n in registry.names() if n.endswith("-mjx")]  # tasks.mjx_tasks' entries
+DEMO_TASKS = [n for n in registry.names() if n not in MJX_TWINS[1:]]  # what ``demo`` shows without --all-mjx
+
 
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory):
-    """``(exit code, stdout, out dir, working dir)`` of one ``mpjax demo --quick --all-mjx``."""
+    """``(exit code, stdout, out dir, working dir)`` of one ``mpjax demo --quick``."""
     root = tmp_path_factory.mktemp("demo")
     out = root / "out"
     with pytest.MonkeyPatch.context() as mp:
@@ -36,16 +41,18 @@ def demo(tmp_path_factory):
 
         buffer = io.StringIO()
         with redirect_stdout(buffer):
-            code = cli.main(["demo", "--quick", "--all-mjx", "--out", str(out)])
+            code = cli.main(["demo", "--quick", "--out", str(out)])
     return code, buffer.getvalue(), out, root
 
 
 @pytest.mark.xdist_group("demo")
-def test_demo_quick_covers_every_registered_task(demo):
+def test_demo_quick_covers_every_analytic_task_and_the_first_mjx_twin(demo):
     code, text, out, _ = demo
     assert code == 0, text
     rows = json.loads((out / "rollout_study.json").read_text())
-    assert {r["task"] for r in rows} == set(registry.names())
+    assert {r["task"] for r in rows} == set(DEMO_TASKS)
+    hidden = [n for n in registry.names() if n not in DEMO_TASKS]
+    assert f"not shown (MJX compiles are slow; run with --all-mjx): {', '.join(hidden)}" in " ".join(text.split())
     for r in rows:
         assert r["episodes"] == (4 if r["backend"] == "mjx" else 8)
         assert r["panel"] in study.PANEL_KINDS and r["nonfinite_count"] == 0
@@ -70,7 +77,7 @@ def test_demo_output_fits_80_columns_and_says_where_things_are(demo):
     assert not too_wide, too_wide
     assert "…" not in text  # nothing truncated
     # every task's row is printed with untruncated numbers
-    for name in registry.names():
+    for name in DEMO_TASKS:
         assert re.search(rf"^{re.escape(name)}\s+(zero|random)\s+-?[0-9]", text, re.M), name
     assert tail[0].startswith("done in ") and tail[1] == f"  summary: {out / 'summary.md'}"
     assert f"  report:  {out / 'pmp-via-point' / 'report.md'}" in tail
@@ -78,7 +85,7 @@ def test_demo_output_fits_80_columns_and_says_where_things_are(demo):
     assert f"  figure:  {out / 'rollout_study.png'}" in tail
     assert any(line.startswith(f"  figures: {out / 'pmp-via-point'}/*.png (fig8_3") for line in tail)
     summary = (out / "summary.md").read_text()
-    assert summary.count("\n| ") >= len(registry.names()) + 1  # every row, plus the header
+    assert summary.count("\n| ") >= len(DEMO_TASKS) + 1  # every row, plus the header
     assert "| non-finite |" in summary and "### pmp-via-point" in summary and "### balance-push" in summary
 
 

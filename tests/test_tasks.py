@@ -36,11 +36,19 @@ def _check_spec(task, name, dtype):
     return spec
 
 
+# the tasks ``mpjax demo`` shows by default: every analytic task and the first MJX twin (the other
+# twins' float32 programs cost 15-40 s each to compile on a 2-core CPU; their physics is
+# cross-checked in float64 by tests/test_sim.py, their float32 episodes run in the mjx-rollout
+# benchmark and ``mpjax demo --all-mjx``)
+DEMO_NAMES = [n for n in NAMES if not n.endswith("-mjx")] + [n for n in NAMES if n.endswith("-mjx")][:1]
+
+
 @pytest.mark.xdist_group("demo")  # on the demo's worker: these reuse its compiled rollouts
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", DEMO_NAMES)
 def test_float32_episodes_through_the_demo_program(name):
-    """Every task's float32 episodes, through the one program the demo's rollout study
-    compiles for it (so the demo test reuses this compilation, and the other way round)."""
+    """Every task's float32 episodes that the demo shows, through the one program the demo's
+    rollout study compiles for it (so the demo test reuses this compilation, and the other way
+    round)."""
     task = registry.make(name)
     spec = _check_spec(task, name, "float32")
     n = DEMO_QUICK["mjx_episodes"] if spec.backend == "mjx" else DEMO_QUICK["episodes"]

@@ -1,9 +1,13 @@
 """The reactive grasp controller (mpjax.grasping.controller) on the MJX grasp task (tasks.grasp_task).
 
-One compiled rollout serves the MJX tests: four attempts over two cluttered box scenes (a designed
+One compiled rollout serves the MJX tests: five attempts over two cluttered box scenes (a designed
 grasp, the same grasp 10 cm to the side, the designed grasp's counterfactual, the designed grasp in
-the other scene), run twice with the same program: once as is, once with a NaN in the second
-attempt's detractor gain.
+the other scene, and the 10 cm one again with a NaN detractor gain, so the others run beside a
+member that turns non-finite), run twice with the same program: once as is, once with every
+detractor gain NaN (every attempt ends at its first step, so the second call costs ~2 s and shows
+that new attempts in the same scenes reuse the program). That a non-finite member leaves the
+others' episodes bit for bit unchanged is tests/test_rollout.py's (the batched rollout is the
+same code for every backend).
 """
 
 from __future__ import annotations
@@ -29,23 +33,24 @@ pytestmark = pytest.mark.xdist_group("mjx-grasp")
 def box():
     scenes = [grasp_scene.make_scene("box", seed=s) for s in (0, 1)]
     config = grasp_task.controller_config(scenes[0])
-    which = np.array([0, 0, 0, 1])
+    which = np.array([0, 0, 0, 1, 0])
     task, task_axes, scene_edgels = grasp_task.scene_batch(scenes, config, which)
     # no noise: the test grasps must not depend on a lucky draw (the noise has tests of its own)
     params, task = grasp_task.noise_free(grasp_task.default_params(config), task)
     policy = C.ReactiveGrasp(config)
     p, r = grasp_task.designed_grasp("box", 0)
-    pos = np.stack([p, p + np.array([0.0, 0.10, 0.0]), p, p])
-    rot = np.stack([r] * 4)
-    flags = np.array([1.0, 1.0, 0.0, 1.0])
-    keys = jax.random.split(jax.random.PRNGKey(3), 4)
-    keys = keys.at[2].set(keys[0])  # the counterfactual shares attempt 0's key
+    away = p + np.array([0.0, 0.10, 0.0])
+    pos = np.stack([p, away, p, p, away])
+    rot = np.stack([r] * 5)
+    flags = np.array([1.0, 1.0, 0.0, 1.0, 1.0])
+    keys = jax.random.split(jax.random.PRNGKey(3), 5)
+    keys = keys.at[2].set(keys[0]).at[4].set(keys[1])  # the counterfactual shares attempt 0's key, 4 is 1
     batch = grasp_task.attempts(scene_edgels, pos, rot, flags)
+    # attempt 4's detractor gain is NaN: its commands, then its physics go non-finite
+    batch = dataclasses.replace(batch, reactive=batch.reactive.at[4].set(jnp.nan))
     out, traj = grasp_task.run(keys, task, policy, params, batch, task_axes=task_axes)
     compiled = rollout._rollout_many._cache_size()
-    # attempt 1's detractor gain turns NaN: its commands, then its physics go non-finite, and the
-    # others must not notice
-    bad = dataclasses.replace(batch, reactive=batch.reactive.at[1].set(jnp.nan))
+    bad = dataclasses.replace(batch, reactive=batch.reactive * jnp.nan)
     out_bad, traj_bad = grasp_task.run(keys, task, policy, params, bad, task_axes=task_axes)
     return {
         "config": config,
@@ -63,7 +68,7 @@ def test_a_designed_box_grasp_lifts_the_box_and_one_10_cm_away_gets_nothing(box)
     assert float(out.reward[0]) > 0.5
     assert float(out.rise[0]) > 0.05 and int(out.fingers_on_object[0]) >= 2
     assert float(out.reward[1]) == 0.0 and not bool(out.success[1])
-    assert bool(jnp.all(out.feasible))
+    assert bool(jnp.all(out.feasible[:4]))
     assert not bool(out.object_contact[0])  # the fingers did not touch the box before closing
     assert bool(jnp.any(out.used_line[0]))  # some preshape came from the box's edges
 
@@ -79,13 +84,15 @@ def test_the_counterfactual_keeps_the_demonstrated_preshape(box):
 
 
 def test_one_compiled_program_serves_a_batch_of_scenes_and_a_nan_attempt_stays_alone(box):
-    out, bad, traj_bad = box["out"], box["out_bad"], box["traj_bad"]
-    assert bool(traj_bad.nonfinite[1]) and not bool(jnp.any(traj_bad.nonfinite[jnp.array([0, 2, 3])]))
-    assert float(bad.reward[1]) == 0.0 and not bool(bad.finished[1]) and bool(out.finished[1])
-    keep = np.array([0, 2, 3])
-    for name in ("reward", "rise", "finger_motion", "clutter_steps"):
-        np.testing.assert_array_equal(np.asarray(getattr(out, name))[keep], np.asarray(getattr(bad, name))[keep])
+    out, traj, bad, traj_bad = box["out"], box["traj"], box["out_bad"], box["traj_bad"]
+    # attempt 4 (attempt 1 with a NaN gain) ends non-finite at its first step; its clean twin and
+    # the others run to the end beside it (and pass the tests above)
+    assert bool(traj.nonfinite[4]) and not bool(jnp.any(traj.nonfinite[:4]))
+    assert int(traj.length[4]) == 1 and bool(jnp.all(traj.length[:4] == traj.length[0]))
+    assert float(out.reward[4]) == 0.0 and not bool(out.finished[4]) and bool(out.finished[1])
     assert bool(jnp.isfinite(out.reward[3]))
+    # every gain NaN: every attempt flagged, nothing rewarded, and no new program
+    assert bool(jnp.all(traj_bad.nonfinite)) and bool(jnp.all(bad.reward == 0.0)) and not bool(jnp.any(bad.finished))
     assert box["new_programs"] == 0  # new attempts in the same scenes: no new program
 
 
