@@ -390,6 +390,116 @@ def write_markdown(
         if r.get("notes"):
             out += ["", r["notes"]]
         out += ["", markdown_table(r)]
+    out += reliability_markdown(Path(results_dir).parent / "reliability")
     path = Path(md_path)
     path.write_text("\n".join(out) + "\n")
     return path
+
+
+def _load(path: Path) -> dict | None:
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+def reliability_markdown(folder: str | os.PathLike = "results/reliability") -> list[str]:
+    """The RELIABILITY section of BENCHMARKS.md (issue 26), from the reports in ``folder``:
+    ``fuzz.json`` (scripts/fuzz.py), ``kill_resume.json`` (scripts/kill_resume.py),
+    ``injection.json`` (scripts/injection.py) and ``soak.json`` (scripts/soak.py); a report
+    that is absent is named as not run. Returns the section's lines."""
+    folder = Path(folder)
+    out = [
+        "",
+        "# Reliability",
+        "",
+        f"Generated from `{folder.as_posix()}/*.json` (issue 26); each part names its script, commit and host.",
+    ]
+
+    def provenance(r: dict) -> str:
+        ver = r.get("versions", {})
+        return f"`{r.get('command', '?')}` at commit `{str(r.get('commit', '?'))[:12]}`, jax {ver.get('jax')}"
+
+    fuzz = _load(folder / "fuzz.json")
+    out += ["", "## Fuzzing the public surface", ""]
+    if fuzz is None:
+        out += ["Not run (`python scripts/fuzz.py`)."]
+    else:
+        t = fuzz["totals"]
+        out += [
+            f"{t['tried']} cases, {t['failed']} failed ({provenance(fuzz)}, {fuzz['wall_s']} s). A case fails on",
+            "a traceback, an exit code other than 0/2, a write outside `--out`, or an exception other than",
+            "a `ValueError` naming the argument.",
+            "",
+            "| target | tried | failed |",
+            "|---|---|---|",
+        ]
+        out += [f"| {name} | {v['tried']} | {v['failed']} |" for name, v in fuzz["targets"].items()]
+
+    kills = _load(folder / "kill_resume.json")
+    out += ["", "## Kill and resume, determinism", ""]
+    if kills is None:
+        out += ["Not run (`python scripts/kill_resume.py`)."]
+    else:
+        t = kills["totals"]
+        out += [
+            f"{t['kills']} SIGKILLs survived ({t['kills_during_write']} during a checkpoint write) over {t['targets']} "
+            f"quick reproductions; resumed results bit-identical to an uninterrupted run: {t['resumed_identical']} "
+            f"of {t['targets']}; same seed, same results: {t['deterministic']} of {t['targets']} "
+            f"({provenance(kills)}, {kills.get('host_cpus')} CPU threads).",
+            "",
+            "| target | kills | during a write | starts | resumed identical | deterministic |",
+            "|---|---|---|---|---|---|",
+        ]
+        out += [
+            f"| {name} | {v['kills']} | {v['kills_during_write']} | {v['starts']} | {v['all_identical']} | "
+            f"{v['deterministic']} |"
+            for name, v in kills["targets"].items()
+        ]
+
+    injection = _load(folder / "injection.json")
+    out += ["", "## NaN and overflow injection", ""]
+    if injection is None:
+        out += ["Not run (`python scripts/injection.py`)."]
+    else:
+        t = injection["totals"]
+        out += [
+            f"{t['tests']} tests ({t['passed']} passed, {t['failed']} failed), {t['cases']} cases; "
+            f"{t['counted']} non-finite samples counted by the learners ({provenance(injection)}). "
+            "`injected` is blank where the bad samples are drawn inside the learner's own program "
+            "(the step-based methods, PMP), so only the learner's count is seen; `counted` exceeds `injected` "
+            "where the clean samples overflow too (finite differences at cost scale 1e36: a gradient step "
+            "proportional to 1e36-sized differences, which the method's update only keeps finite).",
+            "",
+            "| case | injected | counted | of samples | test |",
+            "|---|---|---|---|---|",
+        ]
+        for test in injection["tests"]:
+            for rec in test["records"]:
+                out.append(
+                    f"| {rec['case']} | {_fmt(rec['injected'])} | {_fmt(rec['counted'])} | {_fmt(rec['samples'])} | "
+                    f"{test.get('outcome', '?')} |"
+                )
+
+    soak = _load(folder / "soak.json")
+    out += ["", "## Soaks", ""]
+    if soak is None:
+        out += ["Not run (`python scripts/soak.py`)."]
+    else:
+        dev = soak.get("device", {})
+        out += [
+            f"Long runs of one compiled call each (`scripts/soak.py`, {dev.get('kind')}, "
+            f"{dev.get('host_cpus')} CPU threads). Criteria: no NaN; no XLA compilation after the first call "
+            "(`jax_log_compiles`); the fitted resident-memory drift after the warm-up below "
+            f"{soak['soaks'][next(iter(soak['soaks']))]['memory']['threshold_mb'] if soak['soaks'] else '?'} MB. "
+            "Figure: `results/reliability/soak.png`.",
+            "",
+            "| soak | iterations | wall s | NaN | compiles after 1st call | RSS slope MB/1000 | drift MB | ok "
+            "| commit |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
+        for name, r in soak["soaks"].items():
+            m = r["memory"]
+            out.append(
+                f"| {name} | {r['iterations']:,} {r['unit']} | {r['wall_s']} | {r['nan']} | "
+                f"{r['compiles_after_first_call']} | {_fmt(m['slope_mb_per_1000'])} | {_fmt(m['drift_mb'])} | "
+                f"{r['ok']} | `{str(r['commit'])[:12]}` |"
+            )
+    return out

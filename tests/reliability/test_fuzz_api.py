@@ -21,13 +21,13 @@ pytestmark = pytest.mark.reliability
 # cases per target; the shapes are fixed per target, so after the first few cases the calls
 # reuse compiled programs (measured: the file takes ~25 s on one core, half of it compiling)
 EXAMPLES = {
-    "api.search": 80,
-    "api.aico": 30,
-    "api.gp": 50,
-    "api.lwr": 40,
+    "api.search": 50,
+    "api.aico": 15,
+    "api.gp": 25,
+    "api.lwr": 25,
     "api.rollout": 20,
     "api.dmp": 30,
-}
+}  # scripts/fuzz.py runs 500 of each (results/reliability/fuzz.json)
 
 
 @pytest.mark.parametrize("target", sorted(EXAMPLES))

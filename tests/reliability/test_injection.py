@@ -33,6 +33,17 @@ def _all_finite(tree) -> bool:
     return all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree.leaves(tree) if jnp.issubdtype(x.dtype, jnp.inexact))
 
 
+def _record(record_property, case: str, injected, counted, samples) -> None:
+    """What a test injected and what the learner counted, for ``scripts/injection.py``'s report
+    (pytest's ``record_property``: the report's ``user_properties``; None where the test draws
+    the bad samples inside the learner's program and only the learner's count is seen)."""
+    as_int = lambda v: None if v is None else int(np.asarray(v))  # noqa: E731
+    record_property(
+        "injection",
+        {"case": case, "injected": as_int(injected), "counted": as_int(counted), "samples": as_int(samples)},
+    )
+
+
 def sphere(x):
     return jnp.sum(x**2, axis=-1)
 
@@ -77,11 +88,18 @@ def search_program(name: str):
 
 
 @pytest.mark.parametrize("name", FITNESS)
-def test_search_methods_keep_finite_parameters_and_count_injected_samples(name):
+def test_search_methods_keep_finite_parameters_and_count_injected_samples(name, record_property):
     method, run = search_program(name)
     for scale in (1.0, 1e36):
         state, metrics, injected = run(jax.random.PRNGKey(3), jnp.float32(scale))
         assert _all_finite(state), (name, scale)
+        _record(
+            record_property,
+            f"{name}, cost scale {scale:g}",
+            np.asarray(injected).sum(),
+            np.asarray(metrics["nonfinite"]).sum() + np.asarray(metrics["nonfinite_samples"]).sum(),
+            None,
+        )
         if scale > 1.0 and name not in SCALE_FREE:
             # a gradient step proportional to 1e36-sized cost differences: the method's maths,
             # which tell only keeps finite (its samples then overflow the objective itself)
@@ -156,7 +174,7 @@ def step_based_program(name: str):
 
 
 @pytest.mark.parametrize("name", [n for n in METHODS.names() if METHODS.get(n).evaluation == "rollouts"])
-def test_step_based_methods_learn_past_infinite_episodes_at_any_cost_scale(name):
+def test_step_based_methods_learn_past_infinite_episodes_at_any_cost_scale(name, record_property):
     """Found here: REINFORCE's and eNAC's cost standardisation squared costs ~1e36 to inf, so the
     normalised costs were 0 and the search silently stood still; the std is now taken in units
     of an exact power of two."""
@@ -164,6 +182,8 @@ def test_step_based_methods_learn_past_infinite_episodes_at_any_cost_scale(name)
     for scale in (1.0, 1e36):
         result = run(jax.random.PRNGKey(0), jnp.float32(scale))
         assert _all_finite(result.state) and int(np.asarray(result.metrics["nonfinite"]).sum()) > 0
+        counted = np.asarray(result.metrics["nonfinite"]).sum()  # the injected episodes are those the method counts
+        _record(record_property, f"{name}, cost scale {scale:g}", None, counted, None)
         assert int(np.asarray(result.metrics["rejected"]).sum()) == 0
         assert float(quadratic(method.center(result.state)) / quadratic(x0)) < 0.1, (name, scale)
 
@@ -180,7 +200,7 @@ def _data():
 FAR = jnp.array([[0.5, 0.5], [30.0, 30.0], [1e20, -1e20], [3e38, 3e38]])
 
 
-def test_gp_drops_infinite_targets_under_jit():
+def test_gp_drops_infinite_targets_under_jit(record_property):
     """Found here: inside ``jit`` (where ``condition`` cannot refuse them) one inf target made every
     prediction NaN, and ``add`` of an inf target poisoned the state for good; such rows are
     dropped now (``condition``: the finite rows in order, count reduced; ``add``: unchanged)."""
@@ -199,6 +219,7 @@ def test_gp_drops_infinite_targets_under_jit():
     order = jnp.argsort(bad, stable=True)  # the 13 good rows first, in order: the GP of them alone
     clean = predictions(x[order], y[order], 13)
     assert int(poisoned[1]) == 13
+    _record(record_property, "GP condition, inf targets", 3, 16 - int(poisoned[1]), 16)
     for a, b in zip(poisoned[0], clean[0], strict=True):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
     for update in gp.UPDATES:
@@ -239,7 +260,7 @@ def test_lwr_queries_and_samples_far_from_all_data_predict_zero():
 # LAWER / FQI: NaN and inf rewards and successors
 
 
-def test_lawer_iterations_leave_out_nonfinite_transitions_and_learn_from_the_rest():
+def test_lawer_iterations_leave_out_nonfinite_transitions_and_learn_from_the_rest(record_property):
     """Found here: one NaN or inf reward made every LAWER value NaN (600 of 600 non-finite), and
     NaN successors biased the values through the worst-value replacement; such rows are now
     dropped before the fit (``fqi.drop_nonfinite``, metric ``n_dropped``), so the fit equals
@@ -263,6 +284,7 @@ def test_lawer_iterations_leave_out_nonfinite_transitions_and_learn_from_the_res
     without = lawer.fit(config, params, fqi.make_transitions(s, a, r, s_next, valid=~bad))
     assert _all_finite(poisoned)
     assert np.all(np.asarray(poisoned.metrics["n_dropped"]) == bad.sum()) and bad.sum() > 0
+    _record(record_property, "LAWER, NaN/inf rewards and successors", bad.sum(), poisoned.metrics["n_dropped"][-1], n)
     np.testing.assert_allclose(np.asarray(poisoned.v_s)[~bad], np.asarray(without.v_s)[~bad], rtol=1e-4, atol=1e-4)
     assert int(np.asarray(poisoned.metrics["n_nonfinite"]).sum()) == 0
 
@@ -298,7 +320,7 @@ def test_generic_fqi_leaves_out_nonfinite_transitions():
 # CGB decisions and VIP updates
 
 
-def test_cgb_decisions_stay_finite_and_find_the_peak_past_nonfinite_rewards():
+def test_cgb_decisions_stay_finite_and_find_the_peak_past_nonfinite_rewards(record_property):
     """20 jitted CGB decisions on a 1-D bump, a random 5–20 % of the rewards NaN/±inf: each is
     stored as ``nonfinite_reward`` and counted, and the decisions still climb to the peak."""
     from mpjax.grasping import cgb
@@ -329,10 +351,11 @@ def test_cgb_decisions_stay_finite_and_find_the_peak_past_nonfinite_rewards():
     state, (actions, rewards, bad) = jit(run)(jax.random.PRNGKey(0))
     assert _all_finite(state) and np.all(np.isfinite(np.asarray(actions)))
     assert int(state.nonfinite) == int(bad.sum()) > 0
+    _record(record_property, "CGB decisions, NaN/inf rewards", bad.sum(), state.nonfinite, trials)
     assert float(rewards[-5:].mean()) > 0.95  # found the peak at 0.7 (the start points score ≤ 0.73)
 
 
-def test_vip_updates_stay_finite_count_and_learn_past_nonfinite_costs_at_any_scale():
+def test_vip_updates_stay_finite_count_and_learn_past_nonfinite_costs_at_any_scale(record_property):
     """VIP's estimate from a history with a random 5–20 % of NaN/±inf costs: finite, counted, and
     better than the history's average sample; found here: at costs ~1e36 the cost model's
     covariance overflowed (its squares) and the estimate ignored the costs — it now works in
@@ -359,6 +382,13 @@ def test_vip_updates_stay_finite_count_and_learn_past_nonfinite_costs_at_any_sca
     (small, m_small), (huge, m_huge) = estimate(jnp.float32(1.0)), estimate(jnp.float32(1e36))
     assert _all_finite(small) and _all_finite(huge)
     assert int(m_small["nonfinite"]) == int(m_huge["nonfinite"]) == int(bad.sum()) > 0
+    _record(
+        record_property,
+        "VIP update, NaN/inf costs (scales 1 and 1e36)",
+        2 * bad.sum(),
+        2 * int(m_small["nonfinite"]),
+        80,
+    )
     target = np.array([0.5, 0.5])  # w*(0.5)
     assert np.sum((np.asarray(small.mean) - target) ** 2) < 0.5 * np.mean(np.sum((w - target) ** 2, axis=1))
     np.testing.assert_allclose(np.asarray(huge.mean), np.asarray(small.mean), rtol=1e-3, atol=1e-4)
@@ -368,7 +398,7 @@ def test_vip_updates_stay_finite_count_and_learn_past_nonfinite_costs_at_any_sca
 # PMP generations on dynamics that blow up
 
 
-def test_pmp_generations_learn_past_episodes_whose_dynamics_turn_nan():
+def test_pmp_generations_learn_past_episodes_whose_dynamics_turn_nan(record_property):
     """PMP-CMA on the via-point task whose executed dynamics turn NaN at a random step of a random
     5–20 % of the episodes (the planner's model stays clean): those samples cost +inf, are counted
     as ``nonfinite`` and rank worst; CMA's state stays finite and the best cost falls."""
@@ -410,5 +440,6 @@ def test_pmp_generations_learn_past_episodes_whose_dynamics_turn_nan():
     result = run(jax.random.PRNGKey(0))
     nonfinite = np.asarray(result.metrics["nonfinite"])
     assert nonfinite.sum() > 0 and _all_finite(result.state)
+    _record(record_property, "PMP-CMA generations, NaN dynamics", None, nonfinite.sum(), 6 * 8)
     best = np.asarray(result.metrics["best_f"])
     assert np.all(np.isfinite(best)) and best[-1] < best[0]
