@@ -15,19 +15,49 @@ import contextlib
 import os
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
-# The suite is compile-bound (thousands of small programs, run once each): XLA:CPU's LLVM
-# backend at -O0 compiles them ~20 % faster (measured: tests/grasping/test_cgb.py 106 s -> 88 s;
-# the whole suite on 2 cores 19.6 -> 15.8 min). The HLO passes are XLA's usual ones; the machine
-# code is not optimised, so float results may differ from the default build in the last bits
-# (e.g. no FMA contraction) and two *different* programs that agree bit for bit at -O2 may not at
-# -O0: tests compare different programs with a tolerance, runs of one program bit for bit.
-# Reproductions and benchmarks run with the default flags. Set before jax initialises its
-# backend; subprocess tests inherit it.
-if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} --xla_backend_optimization_level=0".strip()
+# The suite is compile-bound (thousands of small programs, run once each), so two XLA:CPU
+# settings that trade the programs' speed for compile time are set for it:
+#
+# * the LLVM backend at -O0: ~20 % faster compiles (measured: tests/grasping/test_cgb.py 106 s ->
+#   88 s; the whole suite on 2 cores 19.6 -> 15.8 min);
+# * XLA:CPU's older loop emitters instead of its MLIR fusion emitters
+#   (``--xla_cpu_use_fusion_emitters=false``): about half the compile time again (measured on one
+#   core, jax 0.10.2: tests/planning/test_dmp_baseline.py 50.6 -> 23.9 s, test_online.py +
+#   test_cmaes.py 83.4 -> 40.9 s; the whole suite on 2 cores see the Makefile). Added only where
+#   this jaxlib knows the flag: XLA aborts on an unknown one.
+#
+# The HLO passes are XLA's usual ones; the machine code is not optimised, so float results may
+# differ from the default build in the last bits (e.g. no FMA contraction) and two *different*
+# programs that agree bit for bit at -O2 may not here: tests compare different programs with a
+# tolerance, runs of one program bit for bit. Reproductions and benchmarks run with the default
+# flags. Set before jax initialises its backend; subprocess tests inherit them.
+FAST_COMPILE_FLAGS = ("--xla_backend_optimization_level=0", "--xla_cpu_use_fusion_emitters=false")
 
-import jax
-import pytest
+
+def _jaxlib_knows(flag: str) -> bool:
+    """Whether the installed jaxlib's XLA defines ``flag`` (its name is in the shared library)."""
+    import importlib.util
+    import mmap
+    import pathlib
+
+    spec = importlib.util.find_spec("jaxlib")
+    if spec is None or spec.origin is None:
+        return False
+    name = flag.lstrip("-").split("=")[0].encode()
+    for lib in sorted(pathlib.Path(spec.origin).parent.glob("*.so"), key=lambda p: -p.stat().st_size):
+        with open(lib, "rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as m:
+            if m.find(name) >= 0:
+                return True
+    return False
+
+
+for _flag in FAST_COMPILE_FLAGS:
+    _name = _flag.lstrip("-").split("=")[0]
+    if _name not in os.environ.get("XLA_FLAGS", "") and (_flag == FAST_COMPILE_FLAGS[0] or _jaxlib_knows(_flag)):
+        os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {_flag}".strip()
+
+import jax  # noqa: E402  (after XLA_FLAGS are set)
+import pytest  # noqa: E402
 
 jax.config.update("jax_numpy_rank_promotion", "raise")
 
