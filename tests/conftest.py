@@ -51,6 +51,17 @@ def _jaxlib_knows(flag: str) -> bool:
     return False
 
 
+def with_fusion_emitters(flags: str) -> str:
+    """``flags`` without the loop-emitter setting: XLA:CPU's default emitters, as users run.
+
+    For the subprocess tests that compare two *differently partitioned* programs of a chaotic
+    learner (1 vs 4 devices, 1 vs 2 processes): with the default emitters the partitions round
+    alike (measured: agreement within float32 rounding), with the loop emitters a batch of 2
+    and one of 4 round differently and a PMP learning run's best cost after 2 generations
+    differs by up to 50 % (tests/test_distributed_trials.py, measured on jax 0.10.2)."""
+    return " ".join(f for f in flags.split() if not f.startswith("--xla_cpu_use_fusion_emitters"))
+
+
 for _flag in FAST_COMPILE_FLAGS:
     _name = _flag.lstrip("-").split("=")[0]
     if _name not in os.environ.get("XLA_FLAGS", "") and (_flag == FAST_COMPILE_FLAGS[0] or _jaxlib_knows(_flag)):

@@ -17,6 +17,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from tests.conftest import with_fusion_emitters
+
 ROOT = Path(__file__).resolve().parents[1]
 SIZES = ["--trials", "3", "--generations", "2", "--popsize", "4", "--rollouts", "2"]
 
@@ -29,7 +31,9 @@ def _free_port() -> int:
 
 def test_two_processes_equal_one(tmp_path):
     # one CPU device per process (a forced device count in the caller's flags would add more)
-    flags = " ".join(f for f in os.environ.get("XLA_FLAGS", "").split() if "device_count" not in f)
+    # and XLA's default emitters: the agreement users get (tests/conftest.py, with_fusion_emitters)
+    flags = with_fusion_emitters(os.environ.get("XLA_FLAGS", ""))
+    flags = " ".join(f for f in flags.split() if "device_count" not in f)
     env = {**os.environ, "JAX_PLATFORMS": "cpu", "XLA_FLAGS": flags}
     out = tmp_path / "trials.json"
     base = [sys.executable, str(ROOT / "scripts" / "distributed_trials.py"), "--coordinator"]

@@ -24,6 +24,7 @@ import pytest
 from jax.sharding import Mesh
 
 from mpjax import sharding
+from tests.conftest import with_fusion_emitters
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -113,7 +114,8 @@ def test_learner_mesh_options_are_validated():
 def test_four_workloads_on_four_devices():
     from benchmarks.scaling import TOLERANCE
 
-    env = {**os.environ, "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count=4"}
+    flags = with_fusion_emitters(os.environ.get("XLA_FLAGS", ""))  # the agreement users get (conftest)
+    env = {**os.environ, "XLA_FLAGS": f"{flags} --xla_force_host_platform_device_count=4"}
     env["JAX_PLATFORMS"] = "cpu"
     proc = subprocess.run(
         [sys.executable, str(ROOT / "tests" / "sharding_driver.py")],

@@ -116,8 +116,9 @@ def test_no_stopping_leaves_the_search_as_it_was():
         )
     )(key)
     # two programs (with and without the rules' bookkeeping): equal up to float32 rounding (bit
-    # for bit with XLA's default -O2; the suite compiles at -O0, tests/conftest.py)
-    np.testing.assert_allclose(plain.best_x, never.best_x, rtol=1e-5, atol=1e-7)
+    # for bit with XLA's default flags; with the suite's -O0 and loop emitters, tests/conftest.py,
+    # 10 generations moved one coordinate by 3.3e-5 relative)
+    np.testing.assert_allclose(plain.best_x, never.best_x, rtol=1e-4, atol=1e-7)
     np.testing.assert_allclose(plain.metrics["best_f"], never.metrics["best_f"], rtol=1e-5, atol=1e-9)
 
 

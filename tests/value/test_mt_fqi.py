@@ -150,8 +150,11 @@ def test_one_constant_unit_template_is_flat_fqi():
         u0 = first if k == 0 else jnp.stack([u, u_exp], 1)
         uu, _ = mt_fqi.optimize_weights(cfg, kern, q, u0, par.lam, par.eta_exp, par.ridge)
         u, u_exp = uu[:, 0], uu[:, 1]
-    np.testing.assert_allclose(model.q[0], q, rtol=2e-5, atol=2e-4)
-    np.testing.assert_allclose(model.u[0], u, rtol=2e-4, atol=2e-5)
+    # float32, two programs over 3 FQI iterations of weight optimisation (whose step rule
+    # amplifies rounding, benchmarks/mt_fqi.py): Q 5e-5 relative and u 8e-5 absolute seen with
+    # the suite's loop emitters (tests/conftest.py)
+    np.testing.assert_allclose(model.q[0], q, rtol=1e-4, atol=2e-4)
+    np.testing.assert_allclose(model.u[0], u, rtol=2e-4, atol=2e-4)  # 8e-5 seen there, u ≤ 0.5
 
 
 # ---------------------------------------------------------------------------------------------
