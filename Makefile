@@ -3,7 +3,10 @@ PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.mpjax-installed
-# pytest-xdist workers of `make test` (CI has 2 cores; the suite is compile-bound, one core per worker)
+# pytest-xdist workers of `make test` (CI has 2 cores; the suite is compile-bound, one core per worker).
+# Measured in a fresh clone on the 2-core host (make test, venv included): 23:37 at 9789f29; 24:03
+# with 3 workers at d7d7409 (slower: three compiles share two cores); 10:42 with 2 workers once the
+# suite compiles with XLA:CPU's loop emitters (tests/conftest.py; pytest 10:03).
 TEST_WORKERS ?= 2
 
 .PHONY: demo test lint bench venv clean render

@@ -23,8 +23,8 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 # * XLA:CPU's older loop emitters instead of its MLIR fusion emitters
 #   (``--xla_cpu_use_fusion_emitters=false``): about half the compile time again (measured on one
 #   core, jax 0.10.2: tests/planning/test_dmp_baseline.py 50.6 -> 23.9 s, test_online.py +
-#   test_cmaes.py 83.4 -> 40.9 s; the whole suite on 2 cores see the Makefile). Added only where
-#   this jaxlib knows the flag: XLA aborts on an unknown one.
+#   test_cmaes.py 83.4 -> 40.9 s; a fresh clone's ``make test`` on 2 cores 23:37 -> 10:42, the
+#   Makefile). Added only where this jaxlib knows the flag: XLA aborts on an unknown one.
 #
 # The HLO passes are XLA's usual ones; the machine code is not optimised, so float results may
 # differ from the default build in the last bits (e.g. no FMA contraction) and two *different*

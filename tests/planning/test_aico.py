@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -226,18 +228,51 @@ def test_damping_makes_the_cost_monotone(swing_up):
     assert np.all(np.diff(costs) <= 1e-6 * np.abs(costs[1:]))
 
 
-def test_torque_limits_are_respected(swing_up):
+@pytest.fixture(scope="module")
+def limited_solve(swing_up):
+    """One compiled swing-up solve with the torque limits as an argument (shared by the limit tests)."""
     dyn, cost, x0, xs0, us0 = (swing_up[k] for k in ("dyn", "cost", "x0", "xs0", "us0"))
+    cfg = aico.Config(max_iterations=150, rollout="nonlinear")
+    solve = jax.jit(lambda p, lim: aico.solve(cfg, p, dyn, cost, x0, xs0, us0, lim))
+
+    @functools.cache
+    def plan(limit: float):
+        with float64():
+            limits = aico.make_limits(2, 1, u_low=-limit, u_high=limit, u_weight=1e4, dtype=jnp.float64)
+            params = aico.default_params(2, damping=0.5, tolerance=1e-9, dtype=jnp.float64)
+            return solve(params, limits)
+
+    return plan
+
+
+def _loose_limit(swing_up) -> float:
+    """60 % of the free plan's largest torque: the free plan exceeds it."""
+    return 0.6 * float(np.abs(np.asarray(swing_up["plans"][0.5].controls)).max())
+
+
+def test_torque_limits_are_respected(swing_up, limited_solve):
     free = swing_up["plans"][0.5]
-    limit = 0.6 * float(np.abs(np.asarray(free.controls)).max())  # the free plan exceeds it
-    with float64():
-        limits = aico.make_limits(2, 1, u_low=-limit, u_high=limit, u_weight=1e4, dtype=jnp.float64)
-        params = aico.default_params(2, damping=0.5, tolerance=1e-9, dtype=jnp.float64)
-        cfg = aico.Config(max_iterations=150, rollout="nonlinear")
-        plan = jax.jit(lambda p, lim: aico.solve(cfg, p, dyn, cost, x0, xs0, us0, lim))(params, limits)
+    limit = _loose_limit(swing_up)
+    plan = limited_solve(limit)
     u = np.asarray(plan.controls)
     assert np.abs(u).max() <= limit * 1.01  # switched penalty of Eq. 8.17: violations vanish to ~w⁻¹
     assert float(plan.cost) >= float(free.cost)  # the constrained optimum costs more
+
+
+def test_torque_limits_tighter_than_gravity_give_a_finite_plan_within_them(swing_up, limited_solve):
+    """Issue 26 edge case: |u| ≤ 1 N·m where gravity pulls with up to m·g = 9.81 N·m (the
+    pendulum held level), so no torque can hold the pendulum anywhere but near the vertical, and
+    in the 2 s horizon (1.4 natural periods) pumping cannot gain the 2·m·g = 19.6 J to the top.
+    The plan must stay finite, keep the limit, and end with a stated reason, not silently."""
+    plan = limited_solve(1.0)
+    finite = [plan.states, plan.controls, plan.cost, plan.executed_states, plan.executed_cost]
+    finite += jax.tree_util.tree_leaves(plan.controller)
+    assert all(bool(np.all(np.isfinite(np.asarray(v)))) for v in finite)
+    assert not bool(plan.nonfinite)
+    assert bool(plan.converged) or bool(plan.stalled)  # the stop reason is reported
+    assert np.abs(np.asarray(plan.controls)).max() <= 1.01
+    assert abs(float(plan.states[-1, 0])) > 1.0  # not upright: the limit is binding
+    assert float(plan.cost) > float(limited_solve(_loose_limit(swing_up)).cost)
 
 
 def _via_problem(goal):

@@ -364,6 +364,9 @@ def test_bad_input():
     with pytest.raises(ValueError, match=r"below α_z·dt/25000 = 1e-05 s.*allowed: tau ≥ 1e-05"):
         dmp.rollout(config, dmp.default_params(config, tau=3e-6))
     assert np.all(np.isfinite(np.asarray(dmp.rollout(config, dmp.default_params(config, tau=1e-5)).y)))
+    # τ huge (10⁶ s on a 1 s grid, issue 26): refused, the rollout would stop before the movement ends
+    with pytest.raises(ValueError, match=r"n_steps=100 with dt=0.01 covers 1 s, but with tau=1e\+06.*n_steps ≥ 1"):
+        dmp.rollout(config, dmp.default_params(config, tau=1e6))
     with pytest.raises(ValueError, match="at least max"):
         dmp.imitate(config, np.zeros((5, D)))
     with pytest.raises(ValueError, match=r"expected \(T, 3\)"):
