@@ -305,8 +305,14 @@ def goals(config: Config, theta: Theta, final_state: jax.Array) -> jax.Array:
     return jnp.concatenate([vias, final_state[None].astype(vias.dtype)], axis=0)
 
 
-def make_cost(config: Config, theta: Theta, final_state: jax.Array) -> aico.Cost:
-    """The intrinsic cost ``l(x (n,), u (m,), t () int32) -> ()`` of Eq. 8.3 for :func:`aico.solve`."""
+def make_cost(
+    config: Config, theta: Theta, final_state: jax.Array, state_scales: tuple[ArrayLike, ArrayLike] | None = None
+) -> aico.Cost:
+    """The intrinsic cost ``l(x (n,), u (m,), t () int32) -> ()`` of Eq. 8.3 for :func:`aico.solve`.
+
+    ``state_scales=(in_phase, via_point)`` replaces the factors on the state cost that
+    ``config.state_weighting`` sets (``"integrated"``: (Δt, 1), ``"literal"``: (1, 1/Δt)); scalars,
+    traced or not — for studies of the reading (``tasks/experiments/pmp_via_point.py``)."""
     _check_theta_shapes(config, theta)
     ks = phase_steps(config, theta)
     g = goals(config, theta, final_state)
@@ -318,7 +324,9 @@ def make_cost(config: Config, theta: Theta, final_state: jax.Array) -> aico.Cost
         e = x - g[i]
         via = jnp.any(t == ks)
         # The via-point step weighs 1/Δt times an in-phase step (module docstring).
-        if config.state_weighting == "integrated":
+        if state_scales is not None:
+            scale = jnp.where(via, jnp.asarray(state_scales[1], R.dtype), jnp.asarray(state_scales[0], R.dtype))
+        elif config.state_weighting == "integrated":
             scale = jnp.where(via, 1.0, config.dt)
         else:
             scale = jnp.where(via, 1.0 / config.dt, 1.0)

@@ -17,7 +17,17 @@ Claims (thesis §8.8; spec part 3 §4 items 4–6, 8):
 final phase (r[2], h[2]) is chosen by a short CMA search over those three numbers with the
 first phase fixed (mean cost of 200 noisy rollouts, common random numbers). As a second
 reference, AICO planning on the *extrinsic* cost itself gives the exact LQG optimum of this
-task. The imitation DMP imitates the optimal PMP's noise-free trajectory (ridge regression,
+task. Why the optimal PMP misses the thesis' 1173 (issue 24 item 2; the full run's
+``phase2_sweep``): on a grid over the whole box of Table 8.4 for phase 2 (1287 points, 200
+common rollouts) no phase 2 gets near it under our reading of Eq. 8.3 (best ≈ 1670, +57 % from
+the LQG optimum on the same rollouts, 1064) nor the literal one (≈ 4100); the in-phase pull
+towards g[1] (R[1]·Δt = 10³ per step on (φ + 0.2)²) is what costs. With the in-phase factor
+weakened to Δt^1.5 the best phase 2 scores +4 % (≈ the thesis' +5 %), with Δt² +1.4 %, with no
+in-phase state cost the LQG optimum itself (r[2] = [10⁵, 10⁴], h[2] = 10^−2.25: the extrinsic
+weights) — so the thesis' number fits a far weaker in-phase cost than its text's 1/Δt ratio
+at the via-point weight that Table 8.1 implies; we keep the text's ratio.
+
+The imitation DMP imitates the optimal PMP's noise-free trajectory (ridge regression,
 the preset's τ = 0.1, basis centres equally spaced in time — with the learners' phase-spaced
 centres no weights reproduce it) and its gains (k_pos, k_vel) are chosen on a grid over
 [0, 100]² by the mean cost of 200 noisy rollouts. This "best
@@ -118,11 +128,7 @@ CLAIMS = table(
         PAPER["optimal_pmp"][0],
         Within(rel=0.15),
         ours=lambda r: _over_rollouts(r["fig8_3"]["pmp_cost"], r["fig8_3"]["n_eval"]),
-        miss_reason=lambda r: (
-            f"Table 8.1 gives phase 1 only; with our best phase 2 the PMP scores {r['fig8_3']['pmp_cost'][0]:.0f}, "
-            f"the task's exact LQG optimum is {r['fig8_3']['lqg_optimum_cost'][0]:.0f}: the thesis' 1173 is "
-            f"{1173 / r['fig8_3']['lqg_optimum_cost'][0] - 1:+.0%} from the optimum, its phase 2 is not given"
-        ),
+        miss_reason=lambda r: _phase2_reason(r),
     ),
     ClaimSpec(
         "fig8.3-dmp-mean",
@@ -329,6 +335,92 @@ def _final_phase_search(task, key, n_rollouts=200) -> pmp.Theta:
     return theta_of(result.best_x)
 
 
+# Readings of Eq. 8.3's state cost for the phase-2 sweep: (name, in-phase factor, via-point factor)
+# on (x − g[i])ᵀR[i](x − g[i]). The text fixes the ratio (the via-point step × 1/Δt); "integrated"
+# (ours) is the only scale at which Table 8.1's θ puts the extrinsic 10⁵ on the via-point; the
+# weaker in-phase factors keep that and show how much in-phase pull the thesis' 1173 allows.
+PHASE2_READINGS = (
+    ("literal (R in phase, R/Δt at the via-point)", 1.0, 100.0),
+    ("integrated (R·Δt in phase, R at the via-point; ours)", 1e-2, 1.0),
+    ("R·Δt^1.5 in phase, R at the via-point", 1e-3, 1.0),
+    ("R·Δt² in phase, R at the via-point", 1e-4, 1.0),
+    ("R·Δt³ in phase, R at the via-point", 1e-6, 1.0),
+    ("via-point only (no in-phase state cost)", 0.0, 1.0),
+)
+# the grid over Table 8.4's bounds of phase 2 (log10): r[2] position, r[2] velocity, h[2]
+PHASE2_GRID = (np.linspace(0.0, 6.0, 13), np.linspace(-6.0, 4.0, 11), np.linspace(-4.0, -2.0, 9))
+
+
+def _phase2_sweep(task, key, n_rollouts: int = 200) -> dict:
+    """Issue 24 item 2: with Table 8.1's first phase fixed, the mean cost (``n_rollouts`` noisy
+    rollouts, common random numbers) of every phase 2 on :data:`PHASE2_GRID` — the whole box of
+    Table 8.4 — under each reading of :data:`PHASE2_READINGS`: whether any phase 2 in the bounds
+    gives the thesis' 1173, and which reading could."""
+    cfg, _, dynamics = _pmp_setup(task)
+    prob = _problem()
+    keys = ro.episode_keys(key, n_rollouts)
+    a, b, c = np.meshgrid(*PHASE2_GRID, indexing="ij")
+    log_r2 = jnp.asarray(np.stack([a.ravel(), b.ravel()], axis=1), jnp.float32)
+    log_h2 = jnp.asarray(c.ravel()[:, None], jnp.float32)
+
+    def cost(r2, h2, scales):
+        theta = pmp.make_theta(
+            cfg,
+            TABLE_8_1["durations"],
+            TABLE_8_1["via_points"],
+            jnp.stack([jnp.asarray(TABLE_8_1["log_r1"]), r2]),
+            jnp.stack([jnp.asarray([TABLE_8_1["log_h1"]]), h2]),
+        )
+        states, controls = pmp.initial_trajectory(cfg, theta, prob.x0, prob.final_state)
+        intrinsic = pmp.make_cost(cfg, theta, prob.final_state, state_scales=scales)
+        plan = aico.solve(aico.Config(), aico.default_params(2), dynamics, intrinsic, prob.x0, states, controls)
+        traj = ro.rollout_batch(keys, task, aico.controller_policy, plan.controller)
+        return -jnp.mean(traj.episode_return)
+
+    grid_costs = jax.jit(jax.vmap(cost, in_axes=(0, 0, None)))  # one program for every reading
+    readings = []
+    for name, in_phase, via in PHASE2_READINGS:
+        costs = np.asarray(grid_costs(log_r2, log_h2, (jnp.float32(in_phase), jnp.float32(via))))
+        best = int(np.nanargmin(costs))
+        readings.append(
+            {
+                "reading": name,
+                "in_phase": in_phase,
+                "via_point": via,
+                "min_cost": float(costs[best]),
+                "argmin_log_r2": np.asarray(log_r2[best]).tolist(),
+                "argmin_log_h2": float(log_h2[best, 0]),
+                "nonfinite": int(np.sum(~np.isfinite(costs))),
+            }
+        )
+    return {
+        "grid_points": int(log_r2.shape[0]),
+        "n_rollouts": n_rollouts,
+        "lqg_optimum_same_rollouts": float(_lqg_optimum(task, key, n_rollouts).mean()),
+        "readings": readings,
+    }
+
+
+def _phase2_reason(r) -> str:
+    """The fig8.3-pmp-mean miss, with the sweep's numbers where the full run made them."""
+    f3 = r["fig8_3"]
+    text = (
+        f"Table 8.1 gives phase 1 only; with our best phase 2 the PMP scores {f3['pmp_cost'][0]:.0f}, "
+        f"the task's exact LQG optimum is {f3['lqg_optimum_cost'][0]:.0f}: the thesis' 1173 is "
+        f"{1173 / f3['lqg_optimum_cost'][0] - 1:+.0%} from the optimum"
+    )
+    sweep = r.get("phase2_sweep")
+    if not sweep:
+        return text + ", its phase 2 is not given"
+    by = {row["in_phase"]: row["min_cost"] for row in sweep["readings"]}
+    return (
+        text + f"; no phase 2 in Table 8.4's bounds reaches it ({sweep['grid_points']} on a grid, the same "
+        f"{sweep['n_rollouts']} rollouts each, LQG optimum on them {sweep['lqg_optimum_same_rollouts']:.0f}): "
+        f"best {by[1e-2]:.0f} (ours), {by[1.0]:.0f} (literal); a weaker in-phase pull than the text's 1/Δt "
+        f"ratio would: R·Δt^1.5 {by[1e-3]:.0f}, R·Δt² {by[1e-4]:.0f}, via-point only {by[0.0]:.0f}"
+    )
+
+
 def _lqg_optimum(task, key, n):
     """AICO on the extrinsic cost itself (exact for this LQG task): the optimal controller's score."""
     p, via_step = task.params, task.config.via_step
@@ -389,6 +481,8 @@ def run(args: ExperimentArgs) -> Report:
 
     data = {}
     data["fig8_3"], (phi_opt, phi_imit) = _best_available(noisy, free, k_opt, k_dmp, k_eval, n_eval)
+    if not quick:  # issue 24 item 2 (seconds; the quick run, in CI, keeps to the claims' inputs)
+        data["phase2_sweep"] = _phase2_sweep(noisy, k_opt)
     curves, figures = {}, {}
     for setting, task, n_rollouts, budget in (("no-noise", free, 1, 10_000), ("noise", noisy, 20, 200_000)):
         curves[setting] = _learning_curves(task, n_rollouts, budget // scale, trials, args.seed, setting)

@@ -66,6 +66,10 @@ def test_via_point_cost_reproduces_the_extrinsic_weights():
     assert final == pytest.approx(1e4, rel=1e-5)
     literal = pmp.make_cost(pmp.Config(2, 1, 50, 0.01, state_weighting="literal"), theta, jnp.array([1.0, 0.0]))
     assert float(literal(jnp.array([0.8, 0.0]), jnp.zeros(1), jnp.asarray(30))) == pytest.approx(1e7, rel=1e-5)
+    # explicit (in-phase, via-point) factors, the reproduction's sweep of readings: 0 in phase leaves u² only
+    scaled = pmp.make_cost(VIA, theta, jnp.array([1.0, 0.0]), state_scales=(0.0, 2.0))
+    assert float(scaled(jnp.array([0.8, 0.0]), jnp.zeros(1), jnp.asarray(30))) == pytest.approx(2e5, rel=1e-5)
+    assert float(scaled(jnp.array([0.8, 0.0]), jnp.ones(1), jnp.asarray(10))) == pytest.approx(10**-2.3, rel=1e-5)
 
 
 def test_plan_passes_the_via_point_and_the_evaluation_compiles_once():
