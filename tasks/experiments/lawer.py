@@ -9,7 +9,8 @@ Sub-experiments (each also registered on its own, ``mpjax reproduce lawer-<part>
 * ``puddle`` — Fig. 4.3: LAWER vs CE-Tree on the dynamic puddle worlds, 2-D and 3-D; 3-D
   force profiles.
 * ``runtime`` — the run-time table (thesis §4.6): one full pendulum learning run (c₂ = 0.005)
-  of LAWER and of CE-Tree in this process, wall time and ratio.
+  of LAWER and of CE-Tree in this process, wall time (compilation included) and ratio; LAWER
+  then runs once more, its wall time without compilation (``compiled_s``).
 
 Claims (thesis §4.5–4.6; spec part 1 §3.11 and §4 items 2–8): the tables :data:`CLAIMS`, one
 per part, judged against the part's results; every ordering claim compares trial means of the
@@ -443,6 +444,11 @@ CLAIMS = {
             PAPER_RUNTIME["pendulum"][0] / 100.0,
             AtMost(PAPER_RUNTIME["pendulum"][0] / 100.0, unit="s"),
             ours=("runtime_s", "LAWER"),
+            miss_reason=lambda r: (
+                f"compilation: the first run {r['runtime_s']['LAWER']:.1f} s, the next one in the same process "
+                f"{r['compiled_s']['LAWER']:.1f} s ({PAPER_RUNTIME['pendulum'][0] / r['compiled_s']['LAWER']:.0f}× "
+                "the thesis)"
+            ),
         ),
     ),
 }
@@ -526,12 +532,15 @@ def _puddle(mode: Mode, seed: int, trials: int | None) -> tuple[dict, dict, dict
 
 def _runtime(mode: Mode, seed: int, trials: int | None) -> tuple[dict, dict, dict]:
     setting = SETTINGS["pendulum"]
-    walls = {}
+    walls, again = {}, {}
     for m in ("LAWER", "CE-Tree"):
-        c = learn(setting, m, dataclasses.replace(mode, vmap=False), seed, f"{mode.name}/runtime", trials or 1)
-        walls[m] = float(np.mean(c["wall_s"]))
-    results = {"runtime_s": walls, "ratio": walls["CE-Tree"] / walls["LAWER"]}
-    data = {"runtime_s": walls, "thesis_s": PAPER_RUNTIME, "mode": mode.name}
+        # LAWER runs one more trial in the same process: its wall time without compilation
+        n = (trials or 1) + (m == "LAWER")
+        c = learn(setting, m, dataclasses.replace(mode, vmap=False), seed, f"{mode.name}/runtime", n)
+        walls[m] = float(c["wall_s"][0])  # the first run, compilation included
+        again[m] = float(np.mean(c["wall_s"][1:])) if n > 1 else walls[m]
+    results = {"runtime_s": walls, "ratio": walls["CE-Tree"] / walls["LAWER"], "compiled_s": again}
+    data = {"runtime_s": walls, "compiled_s": again, "thesis_s": PAPER_RUNTIME, "mode": mode.name}
     return results, {}, data
 
 
