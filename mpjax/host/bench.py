@@ -379,8 +379,11 @@ def write_markdown(
             "",
             f"- file: `results/bench/{r['_file']}`; date {r['date']}; commit `{r['commit']}`"
             + ("; **quick mode**" if r.get("quick") else "")
-            + ("; **partial**: stopped at its time limit; the rows below are those it finished"
-              if r.get("partial") else ""),
+            + (
+                "; **partial**: stopped at its time limit; the rows below are those it finished"
+                if r.get("partial")
+                else ""
+            ),
             "- versions: " + ", ".join(f"{k} {v}" for k, v in ver.items() if v),
             f"- host: {dev.get('host_cpus')} CPU threads ({dev.get('host')})"
             + (f"; XLA_FLAGS `{dev['xla_flags']}`" if dev.get("xla_flags") else ""),

@@ -322,8 +322,7 @@ class Ordering:
         means = [test(_point(value[a]), self.factor * _point(value[b])) for a, b in pairs]
         passed = all(worst)
         shown = ", ".join(
-            f"{k} {_shown(v) if isinstance(v, Spread) else format(v, self.fmt)}"
-            for k, v in value.items()
+            f"{k} {_shown(v) if isinstance(v, Spread) else format(v, self.fmt)}" for k, v in value.items()
         )
         return shown, AS_STATED, passed, not passed and all(means)
 
