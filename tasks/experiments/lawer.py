@@ -382,6 +382,12 @@ CLAIMS = {
             "works for a large range",
             AtMost(0.25, fmt=".2f"),
             ours="shortfall",
+            miss_reason=lambda r: (
+                "final returns (trial means) "
+                + ", ".join(f"τ = {t:g}: {r['final'][t]:.0f}" for t in r["taus"])
+                + f"; within 25 % of the best: τ ∈ {{{', '.join(f'{t:g}' for t in r['working'])}}} "
+                "(the thesis' τ values are not given)"
+            ),
         )
     ),
     # results: {"early" | "final": {method: mean return}}, in the order each claim prints them
@@ -493,7 +499,13 @@ def _tau(mode: Mode, seed: int, trials: int | None) -> tuple[dict, dict, dict]:
     }
     fin = {tau: _final(c) for tau, c in curves.items()}
     best = max(fin.values())
-    results = {"taus": taus, "shortfall": max((best - v) / max(abs(best), 1e-9) for v in fin.values())}
+    short = {tau: (best - v) / max(abs(best), 1e-9) for tau, v in fin.items()}
+    results = {
+        "taus": taus,
+        "shortfall": max(short.values()),
+        "final": fin,
+        "working": [tau for tau in taus if short[tau] <= 0.25],
+    }
     figures = {"fig4_2a": _fig_curves({f"τ={t}": c for t, c in curves.items()}, "pendulum, c2=0.005: τ sweep")}
     return results, figures, {f"tau={t}": _summary(c) for t, c in curves.items()}
 
