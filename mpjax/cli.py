@@ -402,7 +402,8 @@ def _list_reproductions(experiments: Any, out: str | None) -> None:
 
     if out is None:
         out = next((str(d) for d in (COMMITTED_REPRODUCTIONS, DEFAULT_RUNS / "reproduce") if d.is_dir()), None)
-    standing = {res["experiment"]: rep.status(res) for res in rep.read_all(out)} if out else {}
+    # by folder: a part run alone lies in "lawer/tau", registered as "lawer-tau"
+    standing = {res["_folder"].replace("/", "-"): rep.status(res) for res in rep.read_all(out)} if out else {}
     print(f"last runs read from: {out or 'none found'}")
     w = max(map(len, experiments), default=10)
     print(f"{'experiment':{w}s} {'mode':7s} {'commit':8s} {'device':22s} {'wall':>7s} {'claims':>6s}  description")

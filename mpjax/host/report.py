@@ -96,16 +96,18 @@ def status(res: dict) -> dict[str, Any]:
 
 
 def read_all(out_dir: str | os.PathLike) -> list[dict]:
-    """Every ``*/results.json`` under ``out_dir``, by experiment name (unreadable files are skipped)."""
+    """Every ``*/results.json`` under ``out_dir`` and the sub-experiments' ``*/*/results.json`` (a
+    part run alone, e.g. ``lawer/tau``), by path (unreadable files are skipped)."""
     found = []
-    for path in sorted(Path(out_dir).glob("*/results.json")):
+    root = Path(out_dir)
+    for path in sorted([*root.glob("*/results.json"), *root.glob("*/*/results.json")]):
         try:
             res = json.loads(path.read_text())
             if not isinstance(res["claims"], list):  # not a reproduction's results file
                 continue
         except (OSError, ValueError, KeyError, TypeError):
             continue
-        res["_folder"] = path.parent.name
+        res["_folder"] = path.parent.relative_to(root).as_posix()
         found.append(res)
     return found
 
@@ -129,7 +131,7 @@ def write_index(out_dir: str | os.PathLike) -> Path:
         st = status(res)
         misses = st["claims"] - st["passed"]
         lines.append(
-            f"| [{st['experiment']}]({res['_folder']}/report.md) | {st['mode']} | `{st['commit']}` | {st['device']} | "
+            f"| [{res['_folder']}]({res['_folder']}/report.md) | {st['mode']} | `{st['commit']}` | {st['device']} | "
             f"{st['wall_s']:.0f} s | {st['passed']}/{st['claims']} | {st['seed_sensitive']} | "
             f"{st['explained']}/{misses} |"
         )
@@ -139,7 +141,7 @@ def write_index(out_dir: str | os.PathLike) -> Path:
         "|---|---|---|---|---|---|",
     ]
     for res in found:
-        name = f"[{res['experiment']}]({res['_folder']}/report.md)"
+        name = f"[{res['_folder']}]({res['_folder']}/report.md)"
         for i, c in enumerate(res["claims"]):
             head = name if i == 0 else ""
             lines.append(
