@@ -295,6 +295,17 @@ def _positions(traj) -> np.ndarray:
     return np.concatenate([phi, np.asarray(traj.final_state.x[..., :1])], axis=-1)
 
 
+def _table_8_1_theta(cfg, log_r2, log_h2) -> pmp.Theta:
+    """θ with Table 8.1's first phase and the final phase's log10 r[2] (2,), h[2] (1,)."""
+    return pmp.make_theta(
+        cfg,
+        TABLE_8_1["durations"],
+        TABLE_8_1["via_points"],
+        jnp.stack([jnp.asarray(TABLE_8_1["log_r1"]), log_r2]),
+        jnp.stack([jnp.asarray([TABLE_8_1["log_h1"]]), log_h2]),
+    )
+
+
 def _final_phase_search(task, key, n_rollouts=200) -> pmp.Theta:
     """Choose r[2], h[2] of the optimal θ (Table 8.1 fixes the first phase) by CMA on the noisy task
     (the mean cost of ``n_rollouts`` rollouts with common random numbers)."""
@@ -304,13 +315,7 @@ def _final_phase_search(task, key, n_rollouts=200) -> pmp.Theta:
     def theta_of(z):
         r2 = lo[4:6] + z[:2] * (hi[4:6] - lo[4:6])
         h2 = lo[7:8] + z[2:3] * (hi[7:8] - lo[7:8])
-        return pmp.make_theta(
-            cfg,
-            TABLE_8_1["durations"],
-            TABLE_8_1["via_points"],
-            jnp.stack([jnp.asarray(TABLE_8_1["log_r1"]), r2]),
-            jnp.stack([jnp.asarray([TABLE_8_1["log_h1"]]), h2]),
-        )
+        return _table_8_1_theta(cfg, r2, h2)
 
     def cost(z):
         theta = theta_of(z)
@@ -364,13 +369,7 @@ def _phase2_sweep(task, key, n_rollouts: int = 200) -> dict:
     log_h2 = jnp.asarray(c.ravel()[:, None], jnp.float32)
 
     def cost(r2, h2, scales):
-        theta = pmp.make_theta(
-            cfg,
-            TABLE_8_1["durations"],
-            TABLE_8_1["via_points"],
-            jnp.stack([jnp.asarray(TABLE_8_1["log_r1"]), r2]),
-            jnp.stack([jnp.asarray([TABLE_8_1["log_h1"]]), h2]),
-        )
+        theta = _table_8_1_theta(cfg, r2, h2)
         states, controls = pmp.initial_trajectory(cfg, theta, prob.x0, prob.final_state)
         intrinsic = pmp.make_cost(cfg, theta, prob.final_state, state_scales=scales)
         plan = aico.solve(aico.Config(), aico.default_params(2), dynamics, intrinsic, prob.x0, states, controls)
