@@ -5,7 +5,9 @@
 # Each benchmark runs under its own time limit and writes $OUT/NAME-DEVICE.json; with @SIZES
 # (comma-separated batch sizes, to split a long benchmark into parts that each fit a call) it
 # writes $OUT/NAME-sizes-S1-S2/NAME-DEVICE.json. reproduce=NAME:SECONDS runs a full reproduction
-# into $OUT/reproduce/NAME/. Arguments after `--` run pytest on the host CPU.
+# into runs/reproduce/ (kept between calls on a warm machine) and copies its report to $OUT/reproduce/NAME/.
+# Full 4-link PMP study (issues 22, 24): reproduce=pmp-balance4:590, then the same call again while
+# the machine is warm (it resumes from runs/reproduce; the PMP learners plan in float64 there). Arguments after `--` run pytest on the host CPU.
 # VIP update rows and whole 2-link trial rows (issue 17; ~5 min, most of it the NumPy peer on the
 # host CPU): vip:570
 # One SMDP-FQI iteration over the swing-up motion templates (Gaussian and tree kernels; most of it
@@ -84,11 +86,17 @@ while [ $# -gt 0 ]; do
   if [ "${spec%%=*}" = "reproduce" ]; then  # reproduce=NAME:SECONDS: a full reproduction, timed
     what=${spec#reproduce=}; rname=${what%%:*}; limit=$(budget "${what##*:}")
     echo "== reproduce $rname (limit ${limit}s)"; start=$(date +%s)
-    timeout "$limit" python3 -m mpjax.cli reproduce "$rname" --out "${OUT:-runs}/reproduce" 2>&1 | tail -40 | cut -c1-300
+    # --out runs/reproduce (ignored by git): the run checkpoints stay on the machine while it is
+    # warm, so the next call resumes an interrupted reproduction where this one stopped
+    timeout "$limit" python3 -m mpjax.cli reproduce "$rname" --out runs/reproduce 2>&1 | tail -40 | cut -c1-300
     echo "== reproduce $rname took $(( $(date +%s) - start ))s"
-    # the per-trial checkpoints (runs/reproduce/, resumable): back to the caller, whose next call
-    # resumes an interrupted reproduction by carrying runs/reproduce (unpacked there)
-    [ -n "${OUT:-}" ] && [ -d runs/reproduce ] && tar czf "$OUT/runs-reproduce.tgz" runs/reproduce
+    if [ -n "${OUT:-}" ] && [ -d runs/reproduce ]; then
+      # the report, and the per-trial checkpoints (resumable on a fresh machine: unpack the tgz
+      # here and carry runs/reproduce); files over 20 MB (a learned model's buffers) stay behind
+      [ -d "runs/reproduce/$rname" ] && mkdir -p "$OUT/reproduce" && cp -r "runs/reproduce/$rname" "$OUT/reproduce/"
+      find runs/reproduce -type f -size +20M -printf '== not in runs-reproduce.tgz: %p (%s bytes)\n'
+      find runs/reproduce -type f -size -20M -print0 | tar czf "$OUT/runs-reproduce.tgz" --null -T -
+    fi
     continue
   fi
   head=${spec%%:*}; limit=$(budget "${spec##*:}"); name=${head%%@*}; dest="${OUT:-results/bench}/"; extra=()

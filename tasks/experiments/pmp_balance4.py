@@ -14,10 +14,16 @@ Claims (thesis §8.8; spec part 3 §4 items 7–9):
 **Chosen** (the texts are silent; see also :mod:`mpjax.planning.pmp`, :mod:`mpjax.planning.aico`):
 
 * Planning on the true model at the task's dt = 10 ms over T = 5 s (500 steps), Algorithm 2 with
-  η = 0.5, tolerance 10⁻³ relative, at most 50 iterations. Torque limits: the switched penalty
-  of Eq. 8.17 with w_u = 10⁻²; joint limits c^q with w_x = 10⁴ on the valid ranges shrunk by
-  0.05 rad (the knee's range starts at −0.05 rad, 0.05 rad from upright: a plan that only
-  touches it falls under noise).
+  η = 0.5, tolerance 10⁻³ relative, at most 50 iterations. Precision of the PMP learners (plans,
+  their task, CMA-ES over θ; ``MPJAX_PMP_BALANCE4_DTYPE`` = ``auto`` | ``float32`` | ``float64``):
+  ``auto`` is float32 on a CPU and float64 elsewhere — AICO's ``sweep="auto"`` runs the
+  parallel-in-time sweeps in float64 only (float32 needs the square-root form, which is
+  sequential: on a GPU one 4-link generation of 20 trials then takes ≈ 5 s, 50 iterations at
+  kernel-launch latency). The results record it (``plan_dtype``). The DMP learners run in float32
+  everywhere; the LWR model's buffer and fits stay float32 (its inputs and outputs are cast).
+  Torque limits: the switched penalty of Eq. 8.17 with w_u = 10⁻²; joint limits c^q with
+  w_x = 10⁴ on the valid ranges shrunk by 0.05 rad (the knee's range starts at −0.05 rad,
+  0.05 rad from upright: a plan that only touches it falls under noise).
 * CMA starts from a hand-set θ₀: d[1] = 0.5 s, g[1] = (ankle 0, knee 0.2, hip −0.3, arm 0)
   (a slight crouch), log₁₀ r = 2 for angles and 0 for velocities, log₁₀ h = −5, in both
   phases; σ₀ = 0.1 on the normalised θ (exploration rate 0.1, §8.5). The DMPs start from w = 0
@@ -41,9 +47,18 @@ Claims (thesis §8.8; spec part 3 §4 items 7–9):
   (``--quick``: 5000), bandwidths 0.1 rad, 0.5 rad/s and 20 N·m per input (metric D = 1/h²),
   ridge 10⁻⁶; the planner's model is x + dt·ŷ(x, u), linearised with the local model's slope
   (the LWR Jacobian, thesis §8.4). The first generation plans with an empty model (ŷ = 0).
+  Trials: ``MODEL_TRIALS`` = 5 in the full run (the thesis: 20). A budget: each of its
+  generations plans λ = 14 problems per trial whose every AICO iteration linearises the model
+  at 500 points against 10⁵ samples (2·10¹⁰ flops a plan and iteration, 0.34 s on one 2-core-host
+  core), ≈ 7 s a generation for 20 trials on one H100 by that count — 214 generations, more
+  than a session's 30 min of device time, and its checkpoints (the buffers, 170 MB for 20 trials)
+  are too large to carry to the next session. ``--quick`` runs all its trials.
 """
 
 from __future__ import annotations
+
+import contextlib
+import os
 
 import jax
 import jax.numpy as jnp
@@ -69,8 +84,10 @@ ARM = 3  # chain order: ankle, knee, hip, shoulder
 LIMIT_MARGIN = 0.05
 AICO_CONFIG = aico.Config(max_iterations=50)
 LWR_BANDWIDTH = (0.1, 0.5, 20.0)  # per angle, velocity, torque input
+MODEL_TRIALS = 5  # Fig. 8.11's trials in the full run (module docstring: a budget)
 REEVAL_ROLLOUTS = 100  # Figs. 8.7/8.8: the best policies' costs over 100 noisy rollouts
 FINE_DT = 1e-3  # the grid on which ``cost_1ms`` sums the control term (module docstring)
+PLAN_DTYPES = ("auto", "float32", "float64")
 FALL_COST = 2e3 * 0.5**2  # a fall 0.5 s before the end already costs 500; a fall near t = 0 ≈ 5·10⁴
 
 # The claims, read from the results of :func:`run`: ``fig8_9`` as reported (per learner
@@ -161,11 +178,23 @@ CLAIMS = table(
 )
 
 
+def plan_dtype() -> str:
+    """The PMP learners' precision: ``MPJAX_PMP_BALANCE4_DTYPE``, ``auto`` (default) resolved to
+    float32 on a CPU backend and float64 elsewhere (module docstring)."""
+    name = os.environ.get("MPJAX_PMP_BALANCE4_DTYPE", "auto")
+    if name not in PLAN_DTYPES:
+        raise ValueError(f"MPJAX_PMP_BALANCE4_DTYPE={name!r} is not known; allowed: {', '.join(PLAN_DTYPES)}")
+    if name == "auto":
+        return "float32" if jax.default_backend() == "cpu" else "float64"
+    return name
+
+
 def setup(task):
-    """(pmp config, bounds, planner dynamics, problem, aico params) for the 4-link balancer."""
+    """(pmp config, bounds, planner dynamics, problem, aico params) for the 4-link balancer, in
+    the task's dtype."""
     chain = task.params.chain
     cfg = pmp.Config(n_state=8, n_control=4, n_steps=task.config.horizon, dt=task.config.dt)
-    bounds = pmp.balance_bounds(cfg, chain.joint_low, chain.joint_high)
+    bounds = pmp.balance_bounds(cfg, chain.joint_low, chain.joint_high, dtype=chain.joint_low.dtype)
     dynamics = lambda x, u: task.advance(task.derivative, x, u)  # noqa: E731
     inf = jnp.full((4,), jnp.inf)
     limits = aico.make_limits(
@@ -183,8 +212,8 @@ def setup(task):
     return cfg, bounds, dynamics, problem, aico.default_params(8, damping=0.5, tolerance=1e-3)
 
 
-def initial_theta(cfg) -> pmp.Theta:
-    return pmp.make_theta(cfg, 0.5, [[0.0, 0.2, -0.3, 0.0]], [[2.0] * 4 + [0.0] * 4] * 2, [[-5.0] * 4] * 2)
+def initial_theta(cfg, dtype=jnp.float32) -> pmp.Theta:
+    return pmp.make_theta(cfg, 0.5, [[0.0, 0.2, -0.3, 0.0]], [[2.0] * 4 + [0.0] * 4] * 2, [[-5.0] * 4] * 2, dtype)
 
 
 def _pmp_learner(task) -> Learner:
@@ -194,7 +223,7 @@ def _pmp_learner(task) -> Learner:
         name="PMP-CMA",
         method="cmaes",
         n=cfg.n_search,
-        mean=np.asarray(pmp.to_normalized(cfg, bounds, initial_theta(cfg))),
+        mean=np.asarray(pmp.to_normalized(cfg, bounds, initial_theta(cfg, problem.x0.dtype))),
         sigma0=0.1,
         evaluate=lambda k, z: ev(k, z, problem)[0],
         bounds=base.make_bounds(0.0, 1.0, n=cfg.n_search),
@@ -233,18 +262,23 @@ def lwr_model(dt: float, config: lwr.Config, params: lwr.Params):
 
     Returns ``(dynamics(buffer, x, u), linearization(buffer, xs (T, n), us (T, m)))``; the
     linearisation takes A = I + dt·J_x, B = dt·J_u from the local models' slopes J at all T
-    points in one batched fit (thesis §8.4), a = F − A x − B u.
+    points in one batched fit (thesis §8.4), a = F − A x − B u. The fits run in the buffer's
+    dtype whatever the planner's (its queries are cast to it, the results back).
     """
 
+    def fit(buffer, queries):
+        out = lwr.fit_buffer(config, params, buffer, queries.astype(buffer.x.dtype))
+        return jax.tree.map(lambda v: v.astype(queries.dtype), out)
+
     def dynamics(buffer, x, u):
-        return x + dt * lwr.fit_buffer(config, params, buffer, jnp.concatenate([x, u])[None]).value[0]
+        return x + dt * fit(buffer, jnp.concatenate([x, u])[None]).value[0]
 
     def linearization(buffer, xs, us):
         n = xs.shape[1]
-        fit = lwr.fit_buffer(config, params, buffer, jnp.concatenate([xs, us], axis=1))
-        A = jnp.eye(n, dtype=xs.dtype)[None] + dt * fit.jacobian[:, :, :n]
-        B = dt * fit.jacobian[:, :, n:]
-        f = xs + dt * fit.value
+        fit_ = fit(buffer, jnp.concatenate([xs, us], axis=1))
+        A = jnp.eye(n, dtype=xs.dtype)[None] + dt * fit_.jacobian[:, :, :n]
+        B = dt * fit_.jacobian[:, :, n:]
+        f = xs + dt * fit_.value
         a = f - jnp.einsum("tij,tj->ti", A, xs) - jnp.einsum("tij,tj->ti", B, us)
         return A, B, a
 
@@ -281,7 +315,7 @@ def learn_with_model(task, trials: int, generations: int, seed: int, capacity: i
     ccfg = cmaes.Config(n=cfg.n_search)
     cparams = cmaes.default_params(ccfg, sigma0=0.1)
     box = base.make_bounds(0.0, 1.0, n=cfg.n_search)
-    mean0 = pmp.to_normalized(cfg, bounds, initial_theta(cfg))
+    mean0 = pmp.to_normalized(cfg, bounds, initial_theta(cfg, problem.x0.dtype))
 
     def one(carry, key):
         search, buffer = carry
@@ -293,6 +327,7 @@ def learn_with_model(task, trials: int, generations: int, seed: int, capacity: i
 
         search, metrics, traj = base.generation(key, method, evaluate, ccfg, cparams, search, bounds=box, has_aux=True)
         inputs, targets, mask = _transitions(traj, task.config.dt)
+        inputs, targets = inputs.astype(buffer.x.dtype), targets.astype(buffer.x.dtype)
         return (search, lwr.add_batch(buffer, inputs, targets, mask=mask)), metrics
 
     keys = jax.random.split(jax.random.PRNGKey(seed), trials)
@@ -308,16 +343,23 @@ def learn_with_model(task, trials: int, generations: int, seed: int, capacity: i
 
 
 def run(args: ExperimentArgs) -> Report:
+    dtype = plan_dtype()
+    with jax.enable_x64(True) if dtype == "float64" else contextlib.nullcontext():
+        return _run(args, dtype)
+
+
+def _run(args: ExperimentArgs, dtype: str) -> Report:
     quick = args.quick
     trials = args.trials or (2 if quick else 20)
     budget = 30 if quick else 3000
-    task = registry.make("balance-4link")
-    free = registry.make("balance-4link", control_noise_std=0.0)
-    curves = _learning_curves(task, trials, budget, args.seed, quick)
+    # the PMP learners' task in their precision, the DMP learners' in float32 (module docstring)
+    task = registry.make("balance-4link", dtype=dtype)
+    task_dmp = registry.make("balance-4link", dtype="float32")
+    curves = _learning_curves(task, task_dmp, trials, budget, args.seed, quick)
     finals = {k: c["best"][-1] for k, c in curves.items()}  # (trials,) final best-so-far costs
-    data = {"fig8_9": _fig89_data(curves, finals)}
-    data["reevaluated"] = _reevaluate(task, curves, jax.random.PRNGKey(args.seed + 1))
-    valid_pmp, valid_dmp = _generalisation(task, free, curves, finals, jax.random.PRNGKey(args.seed))
+    data = {"fig8_9": _fig89_data(curves, finals), "plan_dtype": dtype}
+    data["reevaluated"] = _reevaluate(task, task_dmp, curves, jax.random.PRNGKey(args.seed + 1))
+    valid_pmp, valid_dmp = _generalisation(task, task_dmp, curves, finals, jax.random.PRNGKey(args.seed))
     data["fig8_10"] = {"targets": list(ARM_TARGETS), "pmp_valid": valid_pmp.tolist(), "dmp_valid": valid_dmp.tolist()}
     results = data | {"valid": {"PMP": int(valid_pmp.sum()), "DMP": int(valid_dmp.sum())}}
     figures = {
@@ -336,11 +378,12 @@ def run(args: ExperimentArgs) -> Report:
     )
 
 
-def _learning_curves(task, trials: int, budget: int, seed: int, quick: bool) -> dict[str, dict]:
-    """Fig. 8.9 and 8.11: the three learners and PMP-CMA on a learned model, ``budget`` episodes per trial."""
+def _learning_curves(task, task_dmp, trials: int, budget: int, seed: int, quick: bool) -> dict[str, dict]:
+    """Fig. 8.9 and 8.11: the three learners and PMP-CMA on a learned model, ``budget`` episodes
+    per trial; the PMP learners on ``task``, the DMP learners on ``task_dmp``."""
     curves = {}
     pmp_l = _pmp_learner(task)
-    dmp_l, pi2_l = _dmp_learners(task)
+    dmp_l, pi2_l = _dmp_learners(task_dmp)
     for learner, popsize in (
         (pmp_l, cmaes.default_popsize(pmp_l.n)),
         (dmp_l, cmaes.default_popsize(dmp_l.n)),
@@ -350,7 +393,8 @@ def _learning_curves(task, trials: int, budget: int, seed: int, quick: bool) -> 
         curves[learner.name] = learn(learner, trials, gens, seed, f"{NAME}-{trials}", chunk=5 if gens >= 50 else 1)
     capacity = 5000 if quick else 100_000
     gens_model = max(2, budget // cmaes.default_popsize(pmp_l.n))
-    curves["PMP-CMA (LWR model)"] = learn_with_model(task, trials, gens_model, seed, capacity, f"{NAME}-{trials}")
+    model_trials = trials if quick else min(trials, MODEL_TRIALS)
+    curves["PMP-CMA (LWR model)"] = learn_with_model(task, model_trials, gens_model, seed, capacity, f"{NAME}-{trials}")
     return curves
 
 
@@ -362,6 +406,7 @@ def _fig89_data(curves: dict, finals: dict) -> dict:
             "final_std": float(np.std(f)),
             "best": float(np.min(f)),
             "episodes": float(curves[k]["episodes"][-1]),
+            "trials": int(np.size(f)),
             "wall_s": curves[k]["wall_s"],
         }
         for k, f in finals.items()
@@ -385,17 +430,18 @@ def _cost_terms(task, traj) -> dict:
     }
 
 
-def _reevaluate(task, curves: dict, key) -> dict:
-    """Each trial's best point of PMP-CMA and DMP-CMA on ``REEVAL_ROLLOUTS`` noisy rollouts."""
+def _reevaluate(task, task_dmp, curves: dict, key) -> dict:
+    """Each trial's best point of PMP-CMA (on ``task``) and DMP-CMA (on ``task_dmp``) on
+    ``REEVAL_ROLLOUTS`` noisy rollouts."""
     cfg, bounds, dynamics, problem, ap = setup(task)
     ev = pmp.make_evaluate(task, cfg, bounds, AICO_CONFIG, ap, dynamics, REEVAL_ROLLOUTS, record="full")
     k_pmp, k_dmp = jax.random.split(key)
-    _, _, traj = ev(k_pmp, jnp.asarray(curves["PMP-CMA"]["best_x"], jnp.float32), problem)
+    _, _, traj = ev(k_pmp, jnp.asarray(curves["PMP-CMA"]["best_x"], problem.x0.dtype), problem)
     out = {"PMP-CMA": _cost_terms(task, traj)}
-    dcfg, dparams = dmp_presets.balance_4link_setup(task)
+    dcfg, dparams = dmp_presets.balance_4link_setup(task_dmp)
     dmp_x = np.asarray(curves["DMP-CMA"]["best_x"])
     trajs = [
-        db.rollouts(k_dmp, task, dcfg, dparams, db.from_normalized(dcfg, jnp.asarray(x)), REEVAL_ROLLOUTS)
+        db.rollouts(k_dmp, task_dmp, dcfg, dparams, db.from_normalized(dcfg, jnp.asarray(x)), REEVAL_ROLLOUTS)
         for x in dmp_x
     ]
     out["DMP-CMA"] = _cost_terms(task, jax.tree.map(lambda *a: np.stack(a), *trajs))
@@ -405,13 +451,16 @@ def _reevaluate(task, curves: dict, key) -> dict:
     return out
 
 
-def _generalisation(task, free, curves: dict, finals: dict, key) -> tuple[np.ndarray, np.ndarray]:
+def _generalisation(task, task_dmp, curves: dict, finals: dict, key) -> tuple[np.ndarray, np.ndarray]:
     """Fig. 8.10: (10,) whether the best PMP and the best DMP keep balance for each arm target
-    (noise-free execution; only the final arm angle, resp. the DMP's attractor, changes)."""
+    (noise-free execution of ``task`` / ``task_dmp``; only the final arm angle, resp. the DMP's
+    attractor, changes)."""
+    free = registry.make("balance-4link", control_noise_std=0.0, dtype=task.config.dtype)
+    free_dmp = registry.make("balance-4link", control_noise_std=0.0, dtype=task_dmp.config.dtype)
     cfg, bounds, dynamics, problem, ap = setup(task)
     i_best = int(np.argmin(finals["PMP-CMA"]))
     theta = pmp.from_normalized(cfg, bounds, jnp.asarray(curves["PMP-CMA"]["best_x"][i_best]))
-    dcfg, _ = dmp_presets.balance_4link_setup(task)
+    dcfg, _ = dmp_presets.balance_4link_setup(task_dmp)
     j_best = int(np.argmin(finals["DMP-CMA"]))
     theta_dmp = db.from_normalized(dcfg, jnp.asarray(curves["DMP-CMA"]["best_x"][j_best]))
     targets = jnp.asarray(ARM_TARGETS)
@@ -426,23 +475,24 @@ def _generalisation(task, free, curves: dict, finals: dict, key) -> tuple[np.nda
     valid_pmp = np.array([bool(pmp_valid(t)) for t in targets])
     valid_dmp = []
     for t in ARM_TARGETS:
-        gcfg, gparams = dmp_presets.balance_4link_setup(free, goal=jnp.zeros(4).at[ARM].set(t))
-        tr = db.rollouts(key, free, gcfg, gparams, theta_dmp, 1, record="summary")
+        gcfg, gparams = dmp_presets.balance_4link_setup(free_dmp, goal=jnp.zeros(4, jnp.float32).at[ARM].set(t))
+        tr = db.rollouts(key, free_dmp, gcfg, gparams, theta_dmp, 1, record="summary")
         valid_dmp.append(not bool(np.asarray(tr.terminated)[0]))
     return valid_pmp, np.array(valid_dmp)
 
 
 def _summary(data: dict, trials: int, budget: int, quick: bool) -> str:
     lines = [
-        f"Trials: {trials}; {budget} episodes per trial{' (quick)' if quick else ''}.",
+        f"Trials: {trials}; {budget} episodes per trial{' (quick)' if quick else ''}; "
+        f"PMP learners in {data.get('plan_dtype', 'float32')}.",
         "",
-        "| learner | final cost (mean ± std) | best | episodes | wall s |",
-        "|---|---|---|---|---|",
+        "| learner | trials | final cost (mean ± std) | best | episodes | wall s |",
+        "|---|---|---|---|---|---|",
     ]
     for k, r in data["fig8_9"].items():
         if isinstance(r, dict):
             lines.append(
-                f"| {k} | {r['final_mean']:.0f} ± {r['final_std']:.0f} | {r['best']:.0f} | "
+                f"| {k} | {r.get('trials', trials)} | {r['final_mean']:.0f} ± {r['final_std']:.0f} | {r['best']:.0f} | "
                 f"{r['episodes']:.0f} | {r['wall_s']:.1f} |"
             )
     lines += [
