@@ -266,7 +266,7 @@ def _reads_last_valid(task: Task, end: EpisodeEnd) -> bool:
 
 
 def _init_carry(task: Task, policy: Policy | None, params: PyTree, key: Key) -> _Carry:
-    reset_key, run_key = jax.random.split(key)
+    reset_key, run_key = _episode_split(key)
     state = task.reset(reset_key)
     dtype = task.action_low.dtype
     false = jnp.zeros((), bool)
@@ -315,10 +315,36 @@ def _stop(policy: Any, params: PyTree, policy_state: PyTree) -> jax.Array | None
     return stop
 
 
-def _step_keys(carry: _Carry, t: jax.Array) -> tuple[Key, Key]:
+def _episode_split(key: Key) -> tuple[Key, Key]:
+    """(reset key, run key) of the episode with key ``key``: the run key seeds every step."""
+    reset_key, run_key = jax.random.split(key)
+    return reset_key, run_key
+
+
+def _step_keys_of(run_key: Key, t: jax.Array) -> tuple[Key, Key]:
     """(policy key, environment key) of step t: ``fold_in(run_key, t)`` split in two."""
-    policy_key, env_key = jax.random.split(jax.random.fold_in(carry.key, t))
+    policy_key, env_key = jax.random.split(jax.random.fold_in(run_key, t))
     return policy_key, env_key
+
+
+def _step_keys(carry: _Carry, t: jax.Array) -> tuple[Key, Key]:
+    return _step_keys_of(carry.key, t)
+
+
+def environment_keys(key: Key, n_steps: int) -> jax.Array:
+    """(T, …) the keys the engine passes to ``task.step`` at t = 0 … T−1 of the episode with key ``key``.
+
+    ``key`` is one episode's key as :func:`rollout_batch` receives it (one of
+    :func:`episode_keys`). A full record's ``actions`` are the clipped actions the policy gave;
+    what reached the plant can differ (a task's control noise and saturation,
+    ``task.applied_control(key, u)``): ``task.applied_control(environment_keys(key, T)[t],
+    actions[t])`` recomputes it exactly — e.g. to learn a dynamics model on the torques that
+    moved the system (:mod:`tasks.experiments.pmp_balance4`).
+    """
+    if isinstance(n_steps, bool) or not isinstance(n_steps, int | np.integer) or n_steps < 1:
+        raise ValueError(f"n_steps={n_steps!r} must be an integer >= 1")
+    run_key = _episode_split(key)[1]
+    return jax.vmap(lambda t: _step_keys_of(run_key, t)[1])(jnp.arange(int(n_steps)))
 
 
 @pytree_dataclass

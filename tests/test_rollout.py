@@ -126,6 +126,15 @@ def test_population_of_parameters_times_noisy_episodes():
     np.testing.assert_array_equal(out.actions[:, :, 0, 0], np.repeat(np.arange(3)[:, None], 4, axis=1))
     one = ro.rollout(keys[1, 2], task, policies.constant, population[1])
     assert float(out.episode_return[1, 2]) == pytest.approx(float(one.episode_return), rel=1e-5)
+    # what reached the plant (σ = 20 control noise): the engine's environment keys recompute it,
+    # and the recorded states follow from it exactly
+    applied = jax.vmap(task.applied_control)(ro.environment_keys(keys[1, 2], 40), out.actions[1, 2])
+    assert float(jnp.std(applied - out.actions[1, 2])) > 5.0
+    x = out.states.x[1, 2]
+    follows = jax.vmap(lambda x_, u_: task.constrain(task.advance(task.derivative, x_, u_)))(x[:-1], applied[:-1])
+    np.testing.assert_allclose(follows, x[1:], rtol=1e-6, atol=1e-6)
+    with pytest.raises(ValueError, match="n_steps=0"):
+        ro.environment_keys(keys[0, 0], 0)
     with pytest.raises(ValueError, match="population needs a leading axis of size λ=3"):
         ro.rollout_population(keys, task, policies.constant, jnp.zeros((2, 1)))
 

@@ -409,6 +409,13 @@ class _ConfiguredTask(Task, Protocol):
     def config(self) -> Any: ...
 
 
+def rollout_keys(key: Key, n_samples: int, n_rollouts: int) -> jax.Array:
+    """(λ, n, …) the episode keys of the λ·n rollouts that :func:`make_evaluate`'s ``evaluate``
+    runs under ``key`` (with :func:`mpjax.rollout.environment_keys`, what reached the plant)."""
+    keys = ro.episode_keys(key, n_samples * n_rollouts)
+    return keys.reshape(n_samples, n_rollouts, *keys.shape[1:])
+
+
 def make_evaluate(
     task: _ConfiguredTask,
     config: Config,
@@ -490,8 +497,7 @@ def make_evaluate(
             )
 
         plans = aico.map_problems(one, thetas, plan_batching, mesh=mesh)
-        keys = ro.episode_keys(key, lam * n_rollouts)
-        keys = keys.reshape(lam, n_rollouts, *keys.shape[1:])
+        keys = rollout_keys(key, lam, n_rollouts)
         traj = ro.rollout_population(keys, task, aico.controller_policy, plans.controller, record=record, mesh=mesh)
         cost = -traj.episode_return.astype(samples.dtype)
         cost = jnp.where(jnp.isnan(cost), jnp.inf, cost)

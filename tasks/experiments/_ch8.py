@@ -9,12 +9,16 @@ host step (a ``lax.scan`` inside the call) and iterated by :mod:`mpjax.host.runl
 logs every chunk and checkpoints the trials' state, so an interrupted reproduction resumes
 where it stopped; the run directory is named after the commit, so a changed code base starts
 afresh (uncommitted changes are part of the name). The learning curves are the metrics the run loop
-returns (a resumed run's earlier chunks included).
+returns (a resumed run's earlier chunks included), and so is its wall time: each process that
+runs a part of it adds a segment (device, seconds) to ``wall.json`` in the run directory, and
+``wall_s`` is their sum (``wall_segments`` the list: a study learned on a GPU over several calls
+and finished on a CPU says so).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -114,7 +118,7 @@ def run_trials(
     result = runloop.run(
         jax.random.PRNGKey(seed + 1), jax.jit(chunk_step), carry0, options, config=run_config | {"chunk": chunk}
     )
-    wall = time.perf_counter() - t0
+    segments = _add_wall_segment(run_dir, time.perf_counter() - t0)
     if len(result.history) != n_chunks:  # a resumed run whose log lost lines its checkpoint covers
         raise RuntimeError(
             f"{run_dir}: the run loop returned metrics of {len(result.history)} chunks for {n_chunks}; "
@@ -126,7 +130,17 @@ def run_trials(
         return np.concatenate(chunks)[:generations]
 
     curve = {"best": series("best_f"), "mean": series("mean_f"), "evaluations": series("evaluations")[:, 0]}
-    return result.state, curve | {"wall_s": wall}
+    return result.state, curve | {"wall_s": sum(s["wall_s"] for s in segments), "wall_segments": segments}
+
+
+def _add_wall_segment(run_dir: Path, seconds: float) -> list[dict]:
+    """Append this process's (device, seconds) to ``run_dir/wall.json``; the segments so far."""
+    path = Path(run_dir) / "wall.json"
+    segments = json.loads(path.read_text())["segments"] if path.exists() else []
+    device = jax.devices()[0]
+    segments.append({"device": getattr(device, "device_kind", device.platform), "wall_s": round(seconds, 3)})
+    path.write_text(json.dumps({"segments": segments}, indent=1))
+    return segments
 
 
 def learn(learner: Learner, trials: int, generations: int, seed: int, tag: str, chunk: int = 10) -> dict:
@@ -156,6 +170,7 @@ def learn(learner: Learner, trials: int, generations: int, seed: int, tag: str, 
         "best_x": np.asarray(carry.best_x),
         "center": np.asarray(method.center(carry.state)),
         "wall_s": curve["wall_s"],
+        "wall_segments": curve["wall_segments"],
     }
 
 

@@ -43,7 +43,8 @@ Claims (thesis §8.8; spec part 3 §4 items 7–9):
   no falls in 100 rollouts, 36.3 = 29.6 control + 6.7 terminal at 10 ms, 303 at 1 ms). The full
   study decides whether the thesis' cost scale is its time step.
 * Model learning: LWR on inputs [x, u] (12-D) predicting ẋ ≈ (x_{t+1} − x_t)/dt from the
-  executed rollouts (commanded, clipped torques; steps before a fall), FIFO of 10⁵ samples
+  executed rollouts (steps before a fall; u the torque that reached the plant, control noise
+  included: :func:`_transitions`), FIFO of 10⁵ samples
   (``--quick``: 5000), bandwidths 0.1 rad, 0.5 rad/s and 20 N·m per input (metric D = 1/h²),
   ridge 10⁻⁶; the planner's model is x + dt·ŷ(x, u), linearised with the local model's slope
   (the LWR Jacobian, thesis §8.4). The first generation plans with an empty model (ŷ = 0).
@@ -100,13 +101,7 @@ CLAIMS = table(
         PAPER["final_pmp"],
         Within(rel=0.5),
         ours=("fig8_9", "PMP-CMA", "final_mean"),
-        miss_reason=lambda r: (
-            f"the learning curve's cost is a {r['fig8_9']['PMP-CMA']['episodes']:.0f}-episode estimate; "
-            f"re-evaluated on 100 noisy rollouts the final policies cost {r['reevaluated']['PMP-CMA']['mean']:.0f} "
-            f"(best {r['reevaluated']['PMP-CMA']['best']:.0f}: control {r['reevaluated']['PMP-CMA']['control'][0]:.0f} "
-            f"+ terminal {r['reevaluated']['PMP-CMA']['terminal'][0]:.0f}, falls "
-            f"{r['reevaluated']['PMP-CMA']['fall_rate'][0]:.0%})"
-        ),
+        miss_reason=lambda r: _pmp_final_reason(r["reevaluated"]["PMP-CMA"]),
     ),
     ClaimSpec(
         "fig8.9-dmp-final",
@@ -125,6 +120,7 @@ CLAIMS = table(
         PAPER["best_pmp"],
         Within(rel=0.5),
         ours=("reevaluated", "PMP-CMA", "best"),
+        miss_reason=lambda r: _pmp_best_reason(r["reevaluated"]["PMP-CMA"]),
     ),
     ClaimSpec(
         "fig8.9-dmp-best",
@@ -166,6 +162,7 @@ CLAIMS = table(
         Ordering(("PMP-CMA (LWR model)", "PMP-CMA"), "<=", factor=1.25),
         ours=lambda r: {k: r["fig8_9"][k]["final_mean"] for k in ("PMP-CMA (LWR model)", "PMP-CMA")},
         shown="{fig8_9[PMP-CMA (LWR model)][final_mean]:.0f} vs {fig8_9[PMP-CMA][final_mean]:.0f}",
+        miss_reason=lambda r: _model_reason(r["fig8_9"]["PMP-CMA (LWR model)"]),
     ),
     ClaimSpec(
         "fig8.10-generalisation",
@@ -187,6 +184,38 @@ def plan_dtype() -> str:
     if name == "auto":
         return "float32" if jax.default_backend() == "cpu" else "float64"
     return name
+
+
+def _pmp_final_reason(re: dict) -> str:
+    i = int(np.argmin(re["cost"]))
+    return (
+        f"ours is far lower; re-evaluated on {REEVAL_ROLLOUTS} noisy rollouts the final policies cost "
+        f"{re['mean']:.0f} on average (falls {np.mean(re['fall_rate']):.0%}) and the best {re['best']:.0f} "
+        f"(control {re['control'][i]:.0f} + fall and terminal {re['terminal'][i]:.0f}, falls {re['fall_rate'][i]:.0%})"
+    )
+
+
+def _pmp_best_reason(re: dict) -> str:
+    i = int(np.argmin(re["cost"]))
+    return (
+        f"the control term is {re['control'][i]:.1f} of {re['cost'][i]:.1f} at dt = 10 ms; the thesis does not give "
+        f"its time step — summed on a 1 ms grid the same torques cost {re['cost_1ms'][i]:.0f} (paper 307)"
+    )
+
+
+def _model_reason(model: dict) -> str:
+    fill, spread = model.get("buffer_fill", float("nan")), model.get("buffer_torque_std", float("nan"))
+    reason = (
+        f"the model's buffers hold {fill:.0f} transitions after {model['episodes']:.0f} episodes "
+        f"({fill / model['episodes']:.1f} steps an episode: the plans on the model fall at once), "
+        f"their torque inputs spread {spread:.3g} N·m"
+    )
+    if spread < 1e-6:
+        reason += (
+            " — the commanded torques were recorded: a planner on an empty model commands 0 and the model never"
+            " saw a torque vary; the inputs are now the torques that reached the plant (control noise included)"
+        )
+    return reason
 
 
 def setup(task):
@@ -285,17 +314,37 @@ def lwr_model(dt: float, config: lwr.Config, params: lwr.Params):
     return dynamics, linearization
 
 
-def _transitions(traj, dt):
-    """(inputs (N, 12), targets (N, 8), mask (N,)) of a batch of full records (λ, n, T, ...)."""
+def _transitions(task, traj, keys):
+    """(inputs (N, 12), targets (N, 8), mask (N,)) of a batch of full records (λ, n, T, ...).
+
+    ``keys`` (λ, n, …): the rollouts' episode keys (:func:`mpjax.planning.pmp.rollout_keys`). The
+    torque inputs are those that reached the plant — the commanded, clipped torque with the
+    task's control noise, recomputed from the engine's keys (:func:`mpjax.rollout.environment_keys`)
+    — not the commanded torque alone: a planner on an empty model commands u = 0 (its B is 0),
+    and a model learned on those commands never sees a torque vary (the full run at c597b7a: every
+    torque in the buffers 0, the LWR-model PMP falling within 4 steps for all 3000 episodes).
+    """
+    dt = task.config.dt
     x = traj.states.x  # (λ, n, T, 8), the state before each step
     x_next = jnp.concatenate([x[..., 1:, :], traj.final_state.x[..., None, :]], axis=-2)
-    u = traj.actions
+    n_steps = x.shape[-2]
+    env_keys = jax.vmap(jax.vmap(lambda k: ro.environment_keys(k, n_steps)))(keys)  # (λ, n, T, …)
+    u = jax.vmap(jax.vmap(jax.vmap(task.applied_control)))(env_keys, traj.actions)
     executed = ~traj.dones if traj.dones is not None else jnp.ones(x.shape[:-1], bool)
     # The last executed step's successor is the final state; a step after the end is masked.
     inputs = jnp.concatenate([x, u], axis=-1).reshape(-1, 12)
     targets = ((x_next - x) / dt).reshape(-1, 8)
     mask = executed.reshape(-1) & jnp.all(jnp.isfinite(targets), axis=-1)
     return inputs, targets, mask
+
+
+def _buffer_stats(buffers) -> dict:
+    """What the trials' final FIFO buffers hold: transitions (mean over trials) and the spread of
+    their torque inputs (N·m, the std over each trial's samples, mean over trials)."""
+    count = np.asarray(buffers.count)
+    torques = np.asarray(buffers.x)[..., 8:]
+    spread = [float(torques[i, : min(int(c), torques.shape[1])].std()) if c else 0.0 for i, c in enumerate(count)]
+    return {"buffer_fill": float(count.mean()), "buffer_torque_std": float(np.mean(spread))}
 
 
 def learn_with_model(task, trials: int, generations: int, seed: int, capacity: int, tag: str) -> dict:
@@ -323,10 +372,12 @@ def learn_with_model(task, trials: int, generations: int, seed: int, capacity: i
 
         def evaluate(k, z):
             costs, _, traj = ev(k, z, with_model)
-            return costs, traj
+            return costs, (traj, pmp.rollout_keys(k, z.shape[0], 1))
 
-        search, metrics, traj = base.generation(key, method, evaluate, ccfg, cparams, search, bounds=box, has_aux=True)
-        inputs, targets, mask = _transitions(traj, task.config.dt)
+        search, metrics, (traj, keys) = base.generation(
+            key, method, evaluate, ccfg, cparams, search, bounds=box, has_aux=True
+        )
+        inputs, targets, mask = _transitions(task, traj, keys)
         inputs, targets = inputs.astype(buffer.x.dtype), targets.astype(buffer.x.dtype)
         return (search, lwr.add_batch(buffer, inputs, targets, mask=mask)), metrics
 
@@ -335,8 +386,14 @@ def learn_with_model(task, trials: int, generations: int, seed: int, capacity: i
     buffers = jax.vmap(lambda _: lwr.init_buffer(capacity, 12, 8))(jnp.arange(trials))
     run_dir = RUNS / tag / "PMP-CMA-LWR" / run_id()
     config = {"trials": trials, "generations": generations, "seed": seed, "capacity": capacity, "commit": commit()}
-    _, curve = run_trials(jax.vmap(one), (search0, buffers), trials, generations, seed, run_dir, config, chunk=1)
-    return {"episodes": curve["evaluations"], "best": curve["best"], "wall_s": curve["wall_s"]}
+    carry = (search0, buffers)
+    (_, buffers), curve = run_trials(jax.vmap(one), carry, trials, generations, seed, run_dir, config, chunk=1)
+    return _buffer_stats(buffers) | {
+        "episodes": curve["evaluations"],
+        "best": curve["best"],
+        "wall_s": curve["wall_s"],
+        "wall_segments": curve["wall_segments"],
+    }
 
 
 # ---------------------------------------------------------------------------------------
@@ -408,9 +465,12 @@ def _fig89_data(curves: dict, finals: dict) -> dict:
             "episodes": float(curves[k]["episodes"][-1]),
             "trials": int(np.size(f)),
             "wall_s": curves[k]["wall_s"],
+            "wall_segments": curves[k].get("wall_segments", []),
         }
         for k, f in finals.items()
     }
+    for k, c in curves.items():
+        out[k] |= {s: c[s] for s in ("buffer_fill", "buffer_torque_std") if s in c}
     threshold, e_pmp, e_dmp, speedup = learning_speedup(curves)
     return out | {"threshold": threshold, "episodes_pmp": e_pmp, "episodes_dmp": e_dmp, "speedup": speedup}
 
@@ -481,19 +541,27 @@ def _generalisation(task, task_dmp, curves: dict, finals: dict, key) -> tuple[np
     return valid_pmp, np.array(valid_dmp)
 
 
+def _devices(segments: list[dict]) -> str:
+    """'NVIDIA H100 80GB HBM3: 3 runs, 1091 s; cpu: 1 run, 0.1 s' from :mod:`._ch8`'s wall segments."""
+    parts: dict[str, list[float]] = {}
+    for seg in segments:
+        parts.setdefault(seg["device"], []).append(seg["wall_s"])
+    return "; ".join(f"{d}: {len(v)} run{'s' * (len(v) > 1)}, {sum(v):.0f} s" for d, v in parts.items())
+
+
 def _summary(data: dict, trials: int, budget: int, quick: bool) -> str:
     lines = [
         f"Trials: {trials}; {budget} episodes per trial{' (quick)' if quick else ''}; "
         f"PMP learners in {data.get('plan_dtype', 'float32')}.",
         "",
-        "| learner | trials | final cost (mean ± std) | best | episodes | wall s |",
-        "|---|---|---|---|---|---|",
+        "| learner | trials | final cost (mean ± std) | best | episodes | wall s | learned on |",
+        "|---|---|---|---|---|---|---|",
     ]
     for k, r in data["fig8_9"].items():
         if isinstance(r, dict):
             lines.append(
                 f"| {k} | {r.get('trials', trials)} | {r['final_mean']:.0f} ± {r['final_std']:.0f} | {r['best']:.0f} | "
-                f"{r['episodes']:.0f} | {r['wall_s']:.1f} |"
+                f"{r['episodes']:.0f} | {r['wall_s']:.1f} | {_devices(r.get('wall_segments', []))} |"
             )
     lines += [
         "",
