@@ -160,3 +160,21 @@ def test_bench_stopped_run_writes_its_finished_rows(monkeypatch, tmp_path):
     assert result["partial"] is True and [r["case"] for r in result["rows"]] == ["first"]
     assert bench._LIVE_ROWS is None  # collection ends with the run
     assert "**partial**" in bench.write_markdown(tmp_path, tmp_path / "B.md").read_text()
+
+
+def test_full_studies_section_sums_each_learners_processes(tmp_path):
+    """BENCHMARKS.md's FULL STUDIES rows: per learner, its wall segments summed per device; quick runs left out."""
+    from mpjax.host import bench
+
+    segments = [{"device": "H100", "wall_s": 100.0}, {"device": "H100", "wall_s": 50.5}]
+    segments.append({"device": "cpu", "wall_s": 1.0})
+    data = {"fig": {"PMP": {"wall_segments": segments}}}
+    full = {"experiment": "study", "quick": False, "commit": "abc", "data": data}
+    for name, result in (("study", full), ("quick", full | {"experiment": "q", "quick": True})):
+        (tmp_path / "reproduce" / name).mkdir(parents=True)
+        (tmp_path / "reproduce" / name / "results.json").write_text(json.dumps(result))
+    lines = bench.studies_markdown(tmp_path / "reproduce")
+    assert lines[1] == "# Full studies"
+    assert lines[-1] == "| study | fig/PMP | `abc` | H100: 150 s in 2 process(es); cpu: 1 s in 1 process(es) | 152 |"
+    assert not any("| q |" in line for line in lines)
+    assert bench.studies_markdown(tmp_path / "nothing") == []

@@ -33,7 +33,7 @@ import statistics
 import subprocess
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -394,9 +394,51 @@ def write_markdown(
             out += ["", r["notes"]]
         out += ["", markdown_table(r)]
     out += reliability_markdown(Path(results_dir).parent / "reliability")
+    out += studies_markdown(Path(results_dir).parent / "reproduce")
     path = Path(md_path)
     path.write_text("\n".join(out) + "\n")
     return path
+
+
+def _wall_segments(tree: Any, where: str = "") -> Iterator[tuple[str, list[dict]]]:
+    """(path, segments) of every dict in a results tree that carries ``wall_segments``."""
+    if isinstance(tree, dict):
+        if isinstance(tree.get("wall_segments"), list) and tree["wall_segments"]:
+            yield where, tree["wall_segments"]
+        for k, v in tree.items():
+            yield from _wall_segments(v, f"{where}/{k}" if where else str(k))
+
+
+def studies_markdown(folder: str | os.PathLike = "results/reproduce") -> list[str]:
+    """The FULL STUDIES section of BENCHMARKS.md: the wall time of every full reproduction whose
+    learners record where they ran (``wall_segments``: one per process, e.g. the calls of a study
+    learned on a GPU and finished on a CPU), from the ``results.json`` files under ``folder``."""
+    rows = []
+    for path in sorted(Path(folder).glob("**/results.json")):
+        r = _load(path)
+        if not r or r.get("quick"):
+            continue
+        for where, segments in _wall_segments(r.get("data", {})):
+            devices: dict[str, list[float]] = {}
+            for seg in segments:
+                devices.setdefault(seg["device"], []).append(float(seg["wall_s"]))
+            on = "; ".join(f"{d}: {sum(v):.0f} s in {len(v)} process(es)" for d, v in devices.items())
+            total = sum(sum(v) for v in devices.values())
+            rows.append(f"| {r.get('experiment')} | {where} | `{str(r.get('commit'))[:12]}` | {on} | {total:.0f} |")
+    if not rows:
+        return []
+    return [
+        "",
+        "# Full studies",
+        "",
+        "Wall time of the learners of full reproductions (`results/reproduce/*/results.json`), summed over",
+        "the processes that ran each (a study learned over several GPU calls resumes from its checkpoints);",
+        "compilation included, evaluation after learning not included.",
+        "",
+        "| experiment | learner | commit | device: seconds | total s |",
+        "|---|---|---|---|---|",
+        *rows,
+    ]
 
 
 def _load(path: Path) -> dict | None:

@@ -422,7 +422,8 @@ def _run(args: ExperimentArgs, dtype: str) -> Report:
     figures = {
         "fig8_9": curve_figure({k: v for k, v in curves.items() if "LWR" not in k}, f"4-link, {trials} trials"),
         "fig8_11": curve_figure(
-            {k: curves[k] for k in ("PMP-CMA", "PMP-CMA (LWR model)")}, f"4-link, model learning ({trials} trials)"
+            {k: curves[k] for k in ("PMP-CMA", "PMP-CMA (LWR model)")},
+            f"4-link, model learning ({trials} trials; LWR model {data['fig8_9']['PMP-CMA (LWR model)']['trials']})",
         ),
     }
     return Report(
