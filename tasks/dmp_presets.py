@@ -25,6 +25,17 @@ goal (via-point g_T = ``params.final_goal``; balance upright, 0) and its control
 point mass is tracked by its acceleration; the 4-link chain by torque-constrained inverse
 dynamics with the task's true model ``params.chain``).
 
+**Chosen** for the 4-link chain: the constrained inverse dynamics runs 25 iterations of projected
+*Newton* (:class:`~mpjax.primitives.tracking.ConstrainedIDConfig` ``(25, "newton")``), which
+reaches the constrained optimum, rather than the projected gradient with the safe step 1/L. The
+thesis (§8.6) writes only "an iterative gradient ascent … stopped after at most 25 iterations"
+(step size not given) for a controller that "incorporates control constraints"; with the step
+1/L, L = ‖M⁻¹‖²_F, 25 iterations stay near clipped inverse dynamics on this ill-conditioned
+chain. Measured at the post-push state (q̈_des = −10 q̇): desired [−3.1, 18.3, −11.1, 1.2] rad/s²,
+gradient ×25 [−26, 38, 17, −26], gradient ×10⁵ and Newton ×25 [−5.1, 17.2, −11.8, 1.2]; and
+DMP-CMA (2 trials, 1500 episodes, the pmp-balance4 learner) ends at a mean best-so-far cost of
+27033 with the gradient, 1971 with Newton (the thesis' final DMP cost: 993 ± 449).
+
 References: G. Neumann, PhD thesis (TU Graz 2012), Ch. 8, Tables 8.2 and 8.5, §8.5;
 O. Kroemer et al. (RAS 2010), Eq. 3.
 """
@@ -36,7 +47,7 @@ from typing import Any
 from jax.typing import ArrayLike
 
 from mpjax.planning import dmp_baseline
-from mpjax.primitives import dmp
+from mpjax.primitives import dmp, tracking
 from mpjax.types import Task
 from tasks.balance import Balance
 from tasks.via_point import ViaPoint
@@ -46,6 +57,9 @@ VIA_POINT = dmp.Preset(formulation="pastor", n_basis=10, alpha_x=1.0, alpha_z=2.
 
 BALANCE_4LINK = dmp.Preset(formulation="pastor", n_basis=10, alpha_x=1.0, alpha_z=5.0, beta_z=5.0, tau=1.0)
 """Thesis Table 8.5: the 4-link balancing task's DMP (one transformation system per joint)."""
+
+BALANCE_4LINK_ID = tracking.ConstrainedIDConfig(25, "newton")
+"""The 4-link chain's torque-constrained inverse dynamics (module docstring: why Newton)."""
 
 GRASP = dmp.Preset(formulation="amplitude", n_basis=25, alpha_z=25.0, beta_z=6.25, alpha_x=4.6, tau=3.0)
 """The grasping spec's [P] defaults: the amplitude-form DMP of a reach-to-grasp movement."""
@@ -87,7 +101,8 @@ def balance_4link_setup(
       task: a ``balance-4link`` task (``registry.make("balance-4link", ...)``).
       goal: the point attractor g, () or (4,) joint angles; default upright, 0.
       **kwargs: further arguments of :func:`mpjax.planning.dmp_baseline.make_setup`
-        (``controller``, ``horizon``, DMP overrides, ...).
+        (``controller``, ``horizon``, DMP overrides, ...); ``id_config`` defaults to
+        :data:`BALANCE_4LINK_ID` (projected Newton, module docstring).
 
     Returns:
       (config, params) of :func:`~mpjax.planning.dmp_baseline.make_setup`.
@@ -98,11 +113,13 @@ def balance_4link_setup(
     if not (isinstance(task, Balance) and task.config.n_links == 4):
         raise ValueError(f"task={task.spec.name!r} must be a 4-link balancing task (balance-4link)")
     goal = 0.0 if goal is None else goal
+    kwargs.setdefault("id_config", BALANCE_4LINK_ID)
     return dmp_baseline.make_setup(task, BALANCE_4LINK, goal=goal, model=task.params.chain, **kwargs)
 
 
 __all__ = [
     "BALANCE_4LINK",
+    "BALANCE_4LINK_ID",
     "EXPLORATION_RATE_BALANCE_4LINK",
     "EXPLORATION_RATE_VIA_POINT",
     "GRASP",

@@ -442,16 +442,19 @@ def _learning_curves(task, task_dmp, trials: int, budget: int, seed: int, quick:
     curves = {}
     pmp_l = _pmp_learner(task)
     dmp_l, pi2_l = _dmp_learners(task_dmp)
+    # the DMP learners first: they need no GPU (20 trials × 3000 episodes ≈ 10 min each on one CPU
+    # core), so a study can learn them on a CPU and resume on a GPU for the PMP learners
     for learner, popsize in (
-        (pmp_l, cmaes.default_popsize(pmp_l.n)),
         (dmp_l, cmaes.default_popsize(dmp_l.n)),
         (pi2_l, 10),
+        (pmp_l, cmaes.default_popsize(pmp_l.n)),
     ):
         gens = max(2, budget // popsize)
         curves[learner.name] = learn(learner, trials, gens, seed, f"{NAME}-{trials}", chunk=5 if gens >= 50 else 1)
     capacity = 5000 if quick else 100_000
     gens_model = max(2, budget // cmaes.default_popsize(pmp_l.n))
     model_trials = trials if quick else min(trials, MODEL_TRIALS)
+    curves = {k: curves[k] for k in ("PMP-CMA", "DMP-CMA", "DMP-PI2")}  # the report's order
     curves["PMP-CMA (LWR model)"] = learn_with_model(task, model_trials, gens_model, seed, capacity, f"{NAME}-{trials}")
     return curves
 

@@ -67,8 +67,8 @@ def test_setup_sizes_presets_and_bounds():
 
     btask, bconfig, bparams = balance()
     assert bconfig.n_params == 48 and bconfig.controller == "constrained_id"
+    assert bconfig.id_config == tracking.ConstrainedIDConfig(25, "newton")  # dmp_presets: why Newton
     assert (bconfig.dmp.alpha_z, bconfig.dmp.beta_z) == (5.0, 5.0)
-    assert bconfig.id_config == tracking.ConstrainedIDConfig(n_iterations=25, method="gradient")
     np.testing.assert_allclose(bparams.dmp.goal, np.zeros(4))
     np.testing.assert_allclose(bparams.dmp.tau, 1.0)
     assert bparams.model is btask.params.chain
