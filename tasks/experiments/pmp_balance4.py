@@ -109,10 +109,7 @@ CLAIMS = table(
         PAPER["final_dmp"],
         Within(rel=0.5),
         ours=("fig8_9", "DMP-CMA", "final_mean"),
-        miss_reason=lambda r: (
-            f"every DMP policy falls (fall rate {min(r['reevaluated']['DMP-CMA']['fall_rate']):.0%} over 100 noisy "
-            "rollouts): cause not yet found (issue 24 item 1)"
-        ),
+        miss_reason=lambda r: _dmp_final_reason(r),
     ),
     ClaimSpec(
         "fig8.9-pmp-best",
@@ -184,6 +181,20 @@ def plan_dtype() -> str:
     if name == "auto":
         return "float32" if jax.default_backend() == "cpu" else "float64"
     return name
+
+
+def _dmp_final_reason(r: dict) -> str:
+    re = r["reevaluated"]["DMP-CMA"]
+    reason = (
+        f"re-evaluated on {REEVAL_ROLLOUTS} noisy rollouts the final DMPs cost {re['mean']:.0f} (best "
+        f"{re['best']:.0f}), falling in {np.mean(re['fall_rate']):.0%} of the rollouts"
+    )
+    if r.get("dmp_tracking", "gradient") == "gradient":  # runs before e14e899 recorded no method
+        reason += (
+            "; tracked by 25 projected-gradient steps of constrained inverse dynamics, which stay near clipped"
+            " inverse dynamics on this chain (tasks/dmp_presets.py: with projected Newton DMP-CMA learns)"
+        )
+    return reason
 
 
 def _pmp_final_reason(re: dict) -> str:
@@ -415,6 +426,7 @@ def _run(args: ExperimentArgs, dtype: str) -> Report:
     curves = _learning_curves(task, task_dmp, trials, budget, args.seed, quick)
     finals = {k: c["best"][-1] for k, c in curves.items()}  # (trials,) final best-so-far costs
     data = {"fig8_9": _fig89_data(curves, finals), "plan_dtype": dtype}
+    data["dmp_tracking"] = dmp_presets.balance_4link_setup(task_dmp)[0].id_config.method
     data["reevaluated"] = _reevaluate(task, task_dmp, curves, jax.random.PRNGKey(args.seed + 1))
     valid_pmp, valid_dmp = _generalisation(task, task_dmp, curves, finals, jax.random.PRNGKey(args.seed))
     data["fig8_10"] = {"targets": list(ARM_TARGETS), "pmp_valid": valid_pmp.tolist(), "dmp_valid": valid_dmp.tolist()}
