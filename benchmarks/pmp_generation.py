@@ -49,6 +49,10 @@ Problems:
   takes seconds, so it runs with the minimum 5 repeats and only the single-trial row; on a GPU
   also batched T = 20 (the thesis' 4-link trials), and the peer is timed per sample (λ × the
   median single-sample call; a whole Python-orchestrated generation there takes minutes).
+* ``balance-4link float64`` (GPU only, ours only): the same in float64 (task, plans, search),
+  where AICO's ``sweep="auto"`` runs the parallel-in-time sweeps (float32 runs the sequential
+  square-root form); how ``pmp-balance4`` learns on a GPU. Its full study at c597b7a on an H100:
+  214 such generations of 20 trials in 357 s, compilation included.
 
 ``--quick``: via-point only, λ = 4, n = 4 rollouts, batched T = 3. ``--sizes`` replaces the
 batched rows' trial counts T.
@@ -99,15 +103,16 @@ def via_point(rollouts: int = 20, popsize: int | None = None, mesh=None) -> Setu
     return Setup("via-point", ev, problem, np.full(cfg.n_search, 0.5, np.float32), rollouts, popsize)
 
 
-def balance_4link(plan_batching: str = "auto", mesh=None) -> Setup:
-    """``mesh``: passed to :func:`mpjax.planning.pmp.make_evaluate` (the ``scaling`` benchmark)."""
+def balance_4link(plan_batching: str = "auto", mesh=None, dtype: str = "float32") -> Setup:
+    """``mesh``: passed to :func:`mpjax.planning.pmp.make_evaluate` (the ``scaling`` benchmark);
+    ``dtype``: the task's, the plans' and the search's (float64 needs ``jax.enable_x64``)."""
     from tasks import registry
 
-    task = registry.make("balance-4link")
+    task = registry.make("balance-4link", dtype=dtype)
     chain = task.params.chain
     n = chain.n_links
     cfg = pmp.Config(n_state=2 * n, n_control=n, n_steps=task.config.horizon, dt=task.config.dt)
-    bounds = pmp.balance_bounds(cfg, chain.joint_low, chain.joint_high)
+    bounds = pmp.balance_bounds(cfg, chain.joint_low, chain.joint_high, dtype=chain.joint_low.dtype)
     tau = np.asarray(chain.torque_limit, np.float64)
     limits = aico.make_limits(
         2 * n,
@@ -132,9 +137,12 @@ def balance_4link(plan_batching: str = "auto", mesh=None) -> Setup:
         mesh=mesh,
     )
     problem = pmp.Problem(x0=task.reset(jax.random.PRNGKey(0)).x, final_state=jnp.zeros(2 * n), limits=limits)
-    theta0 = pmp.make_theta(cfg, 0.5, [[0.0, 0.2, -0.3, 0.0]], [[2.0] * n + [0.0] * n] * 2, [[-5.0] * n] * 2)
-    mean = np.asarray(pmp.to_normalized(cfg, bounds, theta0), np.float32)
-    return Setup("balance-4link", ev, problem, mean, 1, 14, plan_batching)
+    theta0 = pmp.make_theta(
+        cfg, 0.5, [[0.0, 0.2, -0.3, 0.0]], [[2.0] * n + [0.0] * n] * 2, [[-5.0] * n] * 2, chain.joint_low.dtype
+    )
+    mean = np.asarray(pmp.to_normalized(cfg, bounds, theta0), dtype)
+    name = "balance-4link" if dtype == "float32" else f"balance-4link {dtype}"
+    return Setup(name, ev, problem, mean, 1, 14, plan_batching)
 
 
 def _search(setup: Setup):
@@ -334,6 +342,9 @@ def run(quick: bool, sizes: tuple[int, ...] | None = None) -> list[dict]:
                 other = None  # on a GPU a sequential map over λ plans is latency-bound: not timed
             if other:
                 rows += _rows(balance_4link(other), (), MIN_REPEATS, with_peer=False)
+            if not on_cpu:  # float64: AICO's parallel-in-time sweeps (pmp-balance4 learns so on a GPU)
+                with jax.enable_x64(True):
+                    rows += _rows(balance_4link(dtype="float64"), balance_trials, MIN_REPEATS, with_peer=False)
     for r in rows:
         r.setdefault("benchmark_wall_s", time.perf_counter() - t0)
     return rows
