@@ -178,3 +178,7 @@ def test_full_studies_section_sums_each_learners_processes(tmp_path):
     assert lines[-1] == "| study | fig/PMP | `abc` | H100: 150 s in 2 process(es); cpu: 1 s in 1 process(es) | 152 |"
     assert not any("| q |" in line for line in lines)
     assert bench.studies_markdown(tmp_path / "nothing") == []
+    from mpjax.host import report
+
+    full = full | {"claims": [], "device": {"kind": "cpu"}}
+    assert report.status(full)["device"] == "cpu (learned on H100)"  # the reproductions index

@@ -400,13 +400,13 @@ def write_markdown(
     return path
 
 
-def _wall_segments(tree: Any, where: str = "") -> Iterator[tuple[str, list[dict]]]:
+def wall_segments(tree: Any, where: str = "") -> Iterator[tuple[str, list[dict]]]:
     """(path, segments) of every dict in a results tree that carries ``wall_segments``."""
     if isinstance(tree, dict):
         if isinstance(tree.get("wall_segments"), list) and tree["wall_segments"]:
             yield where, tree["wall_segments"]
         for k, v in tree.items():
-            yield from _wall_segments(v, f"{where}/{k}" if where else str(k))
+            yield from wall_segments(v, f"{where}/{k}" if where else str(k))
 
 
 def studies_markdown(folder: str | os.PathLike = "results/reproduce") -> list[str]:
@@ -418,7 +418,7 @@ def studies_markdown(folder: str | os.PathLike = "results/reproduce") -> list[st
         r = _load(path)
         if not r or r.get("quick"):
             continue
-        for where, segments in _wall_segments(r.get("data", {})):
+        for where, segments in wall_segments(r.get("data", {})):
             devices: dict[str, list[float]] = {}
             for seg in segments:
                 devices.setdefault(seg["device"], []).append(float(seg["wall_s"]))

@@ -19,7 +19,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from mpjax.host.bench import commit, device, versions
+from mpjax.host.bench import commit, device, versions, wall_segments
 from mpjax.host.claims import Claim, cell, mark, markdown_table
 from mpjax.host.jsonio import dumps
 
@@ -79,6 +79,14 @@ def write(report: Report, out_dir: str | os.PathLike, wall_time_s: float, rev: s
     return folder, markdown
 
 
+def _device(res: dict) -> str:
+    """The device of the process that wrote the results, and where its learners ran if elsewhere
+    (``wall_segments`` in its data: a study learned on a GPU, finished on a CPU)."""
+    kind = res.get("device", {}).get("kind", "?")
+    learned = sorted({s["device"] for _, segs in wall_segments(res.get("data", {})) for s in segs} - {kind})
+    return f"{kind} (learned on {', '.join(learned)})" if learned else kind
+
+
 def status(res: dict) -> dict[str, Any]:
     """One reproduction's standing from its ``results.json``: mode, commit, device, wall time, score."""
     claims = res["claims"]
@@ -86,7 +94,7 @@ def status(res: dict) -> dict[str, Any]:
         "experiment": res["experiment"],
         "mode": "quick" if res["quick"] else "full",
         "commit": str(res.get("commit") or "?")[:8],
-        "device": res.get("device", {}).get("kind", "?"),
+        "device": _device(res),
         "wall_s": float(res.get("wall_time_s", float("nan"))),
         "passed": sum(bool(c["pass"]) for c in claims),
         "claims": len(claims),
