@@ -147,6 +147,7 @@ CLAIMS = table(
             "PMP": _over_rollouts(r["fig8_3"]["pmp_cost"], r["fig8_3"]["n_eval"]),
             "DMP": _over_rollouts(r["fig8_3"]["imitation_dmp_cost"], r["fig8_3"]["n_eval"]),
         },
+        miss_reason=lambda r: _order_reason(r),
     ),
     ClaimSpec(
         "fig8.3-variance",
@@ -418,6 +419,21 @@ def _phase2_reason(r) -> str:
         f"best {by[1e-2]:.0f} (ours), {by[1.0]:.0f} (literal); a weaker in-phase pull than the text's 1/Δt "
         f"ratio would: R·Δt^1.5 {by[1e-3]:.0f}, R·Δt² {by[1e-4]:.0f}, via-point only {by[0.0]:.0f}"
     )
+
+
+def _order_reason(r) -> str:
+    """The fig8.3-order miss: it follows from the PMP's cost under our reading of Eq. 8.3."""
+    f3 = r["fig8_3"]
+    text = (
+        f"follows from fig8.3-pmp-mean: the DMP imitates our PMP's mean trajectory and scores "
+        f"{f3['imitation_dmp_cost'][0]:.0f} against its {f3['pmp_cost'][0]:.0f}; the thesis' PMP (1173) is "
+        f"{1173 / f3['lqg_optimum_cost'][0] - 1:+.0%} from the LQG optimum {f3['lqg_optimum_cost'][0]:.0f}"
+    )
+    sweep = r.get("phase2_sweep")
+    if sweep:
+        by = {row["in_phase"]: row["min_cost"] for row in sweep["readings"]}
+        text += f", which a weaker in-phase pull (R·Δt^1.5) reaches: {by[1e-3]:.0f} on the sweep's rollouts"
+    return text
 
 
 def _lqg_optimum(task, key, n):
