@@ -51,9 +51,9 @@ Claims (thesis §8.8; spec part 3 §4 items 7–9):
   Trials: ``MODEL_TRIALS`` = 5 in the full run (the thesis: 20). A budget: each of its
   generations plans λ = 14 problems per trial whose every AICO iteration linearises the model
   at 500 points against 10⁵ samples (2·10¹⁰ flops a plan and iteration, 0.34 s on one 2-core-host
-  core), ≈ 7 s a generation for 20 trials on one H100 by that count — 214 generations, more
-  than a session's 30 min of device time, and its checkpoints (the buffers, 170 MB for 20 trials)
-  are too large to carry to the next session. ``--quick`` runs all its trials.
+  core). Measured on an H100 (c597b7a): 5.1 s a generation for 5 trials, 1091 s for the 214 —
+  20 trials would take ≈ 70 min, more than a session's 30 min of device time, and their full
+  buffers (170 MB) are too large to carry to the next session. ``--quick`` runs all its trials.
 """
 
 from __future__ import annotations
