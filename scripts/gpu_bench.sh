@@ -6,13 +6,14 @@
 # (comma-separated batch sizes, to split a long benchmark into parts that each fit a call) it
 # writes $OUT/NAME-sizes-S1-S2/NAME-DEVICE.json. reproduce=NAME:SECONDS runs a full reproduction
 # into runs/reproduce/ (kept between calls on a warm machine) and copies its report to $OUT/reproduce/NAME/.
+# Arguments after `--` run pytest on the host CPU.
 # Full 4-link PMP study (issues 22, 24): reproduce=pmp-balance4:575, then the same call again while
 # the machine is warm (it resumes from runs/reproduce; the PMP learners plan in float64 there).
 # On an H100 at c597b7a: PMP-CMA 357 s, DMP-CMA 25 s, PI2 27 s, LWR-model PMP (5 trials) 1091 s in
 # three calls, and the re-evaluation did not finish in the third (finished on the CPU from the
 # returned checkpoints). The DMP learners run first and need no GPU: learn them on a CPU with the
 # same MPJAX_COMMIT (`mpjax reproduce pmp-balance4 --out runs/reproduce`, stopped once PMP-CMA
-# starts), carry runs/reproduce, and the GPU calls resume with the PMP learners. Arguments after `--` run pytest on the host CPU.
+# starts), carry runs/reproduce, and the GPU calls resume with the PMP learners.
 # VIP update rows and whole 2-link trial rows (issue 17; ~5 min, most of it the NumPy peer on the
 # host CPU): vip:570
 # One SMDP-FQI iteration over the swing-up motion templates (Gaussian and tree kernels; most of it

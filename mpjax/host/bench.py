@@ -409,6 +409,14 @@ def wall_segments(tree: Any, where: str = "") -> Iterator[tuple[str, list[dict]]
             yield from wall_segments(v, f"{where}/{k}" if where else str(k))
 
 
+def wall_by_device(segments: list[dict]) -> dict[str, list[float]]:
+    """Per device (first appearance first) the seconds of its wall segments."""
+    devices: dict[str, list[float]] = {}
+    for seg in segments:
+        devices.setdefault(seg["device"], []).append(float(seg["wall_s"]))
+    return devices
+
+
 def studies_markdown(folder: str | os.PathLike = "results/reproduce") -> list[str]:
     """The FULL STUDIES section of BENCHMARKS.md: the wall time of every full reproduction whose
     learners record where they ran (``wall_segments``: one per process, e.g. the calls of a study
@@ -419,9 +427,7 @@ def studies_markdown(folder: str | os.PathLike = "results/reproduce") -> list[st
         if not r or r.get("quick"):
             continue
         for where, segments in wall_segments(r.get("data", {})):
-            devices: dict[str, list[float]] = {}
-            for seg in segments:
-                devices.setdefault(seg["device"], []).append(float(seg["wall_s"]))
+            devices = wall_by_device(segments)
             on = "; ".join(f"{d}: {sum(v):.0f} s in {len(v)} process(es)" for d, v in devices.items())
             total = sum(sum(v) for v in devices.values())
             rows.append(f"| {r.get('experiment')} | {where} | `{str(r.get('commit'))[:12]}` | {on} | {total:.0f} |")

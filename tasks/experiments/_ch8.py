@@ -30,7 +30,7 @@ import numpy as np
 
 from mpjax._struct import field_names
 from mpjax.host import runloop
-from mpjax.host.bench import code_id, commit
+from mpjax.host.bench import code_id, commit, device
 from mpjax.search import base
 from tasks.experiments import RunsPath
 
@@ -137,8 +137,7 @@ def _add_wall_segment(run_dir: Path, seconds: float) -> list[dict]:
     """Append this process's (device, seconds) to ``run_dir/wall.json``; the segments so far."""
     path = Path(run_dir) / "wall.json"
     segments = json.loads(path.read_text())["segments"] if path.exists() else []
-    device = jax.devices()[0]
-    segments.append({"device": getattr(device, "device_kind", device.platform), "wall_s": round(seconds, 3)})
+    segments.append({"device": device()["kind"], "wall_s": round(seconds, 3)})  # as results.json names it
     path.write_text(json.dumps({"segments": segments}, indent=1))
     return segments
 

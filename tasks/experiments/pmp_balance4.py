@@ -66,7 +66,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mpjax import rollout as ro
-from mpjax.host.bench import commit
+from mpjax.host.bench import commit, wall_by_device
 from mpjax.host.claims import AtLeast, ClaimSpec, Holds, Ordering, Within, evaluate, table
 from mpjax.host.report import Report
 from mpjax.planning import aico, pmp
@@ -559,9 +559,7 @@ def _generalisation(task, task_dmp, curves: dict, finals: dict, key) -> tuple[np
 
 def _devices(segments: list[dict]) -> str:
     """'NVIDIA H100 80GB HBM3: 3 runs, 1091 s; cpu: 1 run, 0.1 s' from :mod:`._ch8`'s wall segments."""
-    parts: dict[str, list[float]] = {}
-    for seg in segments:
-        parts.setdefault(seg["device"], []).append(seg["wall_s"])
+    parts = wall_by_device(segments)
     return "; ".join(f"{d}: {len(v)} run{'s' * (len(v) > 1)}, {sum(v):.0f} s" for d, v in parts.items())
 
 

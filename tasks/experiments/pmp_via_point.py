@@ -401,6 +401,12 @@ def _phase2_sweep(task, key, n_rollouts: int = 200) -> dict:
     }
 
 
+def _sweep_minima(r) -> dict | None:
+    """The phase-2 sweep's best cost per in-phase factor (full runs only; None without a sweep)."""
+    sweep = r.get("phase2_sweep")
+    return {row["in_phase"]: row["min_cost"] for row in sweep["readings"]} if sweep else None
+
+
 def _phase2_reason(r) -> str:
     """The fig8.3-pmp-mean miss, with the sweep's numbers where the full run made them."""
     f3 = r["fig8_3"]
@@ -409,10 +415,9 @@ def _phase2_reason(r) -> str:
         f"the task's exact LQG optimum is {f3['lqg_optimum_cost'][0]:.0f}: the thesis' 1173 is "
         f"{1173 / f3['lqg_optimum_cost'][0] - 1:+.0%} from the optimum"
     )
-    sweep = r.get("phase2_sweep")
+    sweep, by = r.get("phase2_sweep"), _sweep_minima(r)
     if not sweep:
         return text + ", its phase 2 is not given"
-    by = {row["in_phase"]: row["min_cost"] for row in sweep["readings"]}
     return (
         text + f"; no phase 2 in Table 8.4's bounds reaches it ({sweep['grid_points']} on a grid, the same "
         f"{sweep['n_rollouts']} rollouts each, LQG optimum on them {sweep['lqg_optimum_same_rollouts']:.0f}): "
@@ -429,9 +434,8 @@ def _order_reason(r) -> str:
         f"{f3['imitation_dmp_cost'][0]:.0f} against its {f3['pmp_cost'][0]:.0f}; the thesis' PMP (1173) is "
         f"{1173 / f3['lqg_optimum_cost'][0] - 1:+.0%} from the LQG optimum {f3['lqg_optimum_cost'][0]:.0f}"
     )
-    sweep = r.get("phase2_sweep")
-    if sweep:
-        by = {row["in_phase"]: row["min_cost"] for row in sweep["readings"]}
+    by = _sweep_minima(r)
+    if by:
         text += f", which a weaker in-phase pull (R·Δt^1.5) reaches: {by[1e-3]:.0f} on the sweep's rollouts"
     return text
 
