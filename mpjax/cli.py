@@ -6,7 +6,7 @@
     mpjax train [--config FILE.json|.toml] [--task T] [--representation R] [--method M] [--trials N]
                 [--generations G] [--seed S] [--set KEY=VALUE ...] [--run-dir DIR] [--resume | --eval-only]
     mpjax train --list                                   representation × task combinations, methods
-    mpjax reproduce NAME [--quick] [--trials N] [--seed S] [--out DIR]
+    mpjax reproduce NAME [--quick] [--trials N] [--seed S] [--out DIR] [--partial] [--backend analytic|mjx]
     mpjax reproduce --list
     mpjax bench NAME [--quick] [--json FILE] [--write-md]
     mpjax bench --list | --write-md
@@ -29,6 +29,7 @@ is one line, status 2, the last good checkpoint intact.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -377,6 +378,14 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     if args.trials is not None:
         _check_int("--trials", args.trials, 1)
     _check_int("--seed", args.seed, 0, MAX_SEED)
+    if args.backend not in exp.backends:
+        raise CliError(
+            f"--backend: experiment {args.name!r} runs on {', '.join(exp.backends)}, not {args.backend!r}; "
+            "on mjx: " + ", ".join(n for n, e in experiments.items() if "mjx" in e.backends)
+        )
+    if args.partial and not exp.partial:
+        able = ", ".join(n for n, e in experiments.items() if e.partial)
+        raise CliError(f"--partial: experiment {args.name!r} cannot report partially; those that can: {able}")
     out = _output_folder("--out", args.out)
     from mpjax.host.bench import commit
 
@@ -384,9 +393,15 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     from mpjax.host.runloop import RunLock
 
-    # one process per --out (a second one gets RunDirLocked: exit 2); the run checkpoints go under it too
-    with RunLock(out), runs_under(out):
-        result = exp.run(ExperimentArgs(quick=args.quick, trials=args.trials, seed=args.seed))
+    # one process per --out (a second one gets RunDirLocked: exit 2); the run checkpoints go under it too.
+    # --partial learns nothing and reads snapshots of the checkpoints: it may run beside the learners
+    lock = contextlib.nullcontext() if args.partial else RunLock(out)
+    with lock, runs_under(out):
+        result = exp.run(
+            ExperimentArgs(
+                quick=args.quick, trials=args.trials, seed=args.seed, partial=args.partial, backend=args.backend
+            )
+        )
     folder, markdown = rep.write(result, out, time.perf_counter() - t0, rev=rev)
     print(markdown)
     print(f"written to {folder}/")
@@ -406,15 +421,15 @@ def _list_reproductions(experiments: Any, out: str | None) -> None:
     standing = {res["_folder"].replace("/", "-"): rep.status(res) for res in rep.read_all(out)} if out else {}
     print(f"last runs read from: {out or 'none found'}")
     w = max(map(len, experiments), default=10)
-    print(f"{'experiment':{w}s} {'mode':7s} {'commit':8s} {'device':22s} {'wall':>7s} {'claims':>6s}  description")
+    print(f"{'experiment':{w}s} {'mode':13s} {'commit':8s} {'device':22s} {'wall':>7s} {'claims':>6s}  description")
     for name, exp in experiments.items():
         st = standing.get(name)
         if st:
             wall = f"{st['wall_s']:.0f} s"
             score = f"{st['passed']:>3d}/{st['claims']:<2d}"
-            head = f"{st['mode']:7s} {st['commit']:8s} {st['device'][:22]:22s} {wall:>7s} {score}"
+            head = f"{st['mode']:13s} {st['commit']:8s} {st['device'][:22]:22s} {wall:>7s} {score}"
         else:
-            head = f"{'not run':7s} {'':8s} {'':22s} {'':>7s} {'':>6s}"
+            head = f"{'not run':13s} {'':8s} {'':22s} {'':>7s} {'':>6s}"
         print(f"{name:{w}s} {head}  {exp.description} [{exp.source}]")
 
 
@@ -840,6 +855,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--trials", type=int, default=None)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=None, help="output folder (default runs/reproduce)")
+    p.add_argument(
+        "--partial",
+        action="store_true",
+        help="learn nothing: report the learners finished so far from the checkpoints under --out (marked partial)",
+    )
+    p.add_argument(
+        "--backend",
+        default="analytic",
+        choices=("analytic", "mjx"),
+        help="the tasks' physics: analytic (default) or mjx (their MuJoCo MJX twins, where the experiment has them)",
+    )
     p.set_defaults(func=cmd_reproduce)
 
     p = sub.add_parser("bench", help="run a registered benchmark")

@@ -111,6 +111,13 @@ def test_reproduce_writes_the_report_of_a_registered_experiment(capsys, tmp_path
     line = next(t for t in out.splitlines() if t.startswith("tiny "))
     assert code == 0 and "quick" in line and "cpu" in line and "1/1" in line
     assert any(t.split()[:3] == ["pmp-via-point", "not", "run"] for t in out.splitlines())
+    # --partial only where the experiment can report partially (it names those that can)
+    code, _, err = run_cli(capsys, "reproduce", "tiny", "--partial", "--out", str(tmp_path))
+    assert code == 2 and "--partial: experiment 'tiny' cannot report partially" in err and "lawer-pendulum" in err
+    partial = Experiment("tiny", "a test experiment", run, "nowhere", partial=True)
+    monkeypatch.setitem(EXPERIMENTS._entries, "tiny", partial)
+    code, out, _ = run_cli(capsys, "reproduce", "tiny", "--partial", "--out", str(tmp_path))
+    assert code == 0 and seen[-1].partial and not seen[0].partial
 
 
 def test_bench_contract_and_markdown(capsys, tmp_path):

@@ -3,7 +3,7 @@
 Every reproduction writes ``DIR/NAME/report.md``, ``DIR/NAME/results.json`` and its PNG
 figures. ``results.json`` is
 
-    {"experiment", "quick", "device", "versions", "wall_time_s",
+    {"experiment", "quick", "device", "versions", "wall_time_s"[, "partial"],
      "claims": [{"id", "description", "paper", "ours", "band", "pass"[, "seed_sensitive", "reason"]}], ...}
 
 with one claim per number or ordering the seed reports; ``pass`` is computed from ``ours``
@@ -36,6 +36,8 @@ class Report:
     summary_md: str = ""
     figures: dict[str, Any] = dataclasses.field(default_factory=dict)  # name -> matplotlib Figure
     data: dict[str, Any] = dataclasses.field(default_factory=dict)
+    # what a partial report (``mpjax reproduce NAME --partial``) still lacks, one line; "" when complete
+    partial: str = ""
 
 
 def write(report: Report, out_dir: str | os.PathLike, wall_time_s: float, rev: str | None = None) -> tuple[Path, str]:
@@ -59,11 +61,16 @@ def write(report: Report, out_dir: str | os.PathLike, wall_time_s: float, rev: s
         "claims": claims,
         "data": report.data,
     }
+    if report.partial:
+        results["partial"] = report.partial
     (folder / "results.json").write_text(dumps(results, indent=2) + "\n")
     n_pass = sum(c["pass"] for c in claims)
     lines = [
-        f"# Reproduction `{report.experiment}`" + (" (quick)" if report.quick else ""),
+        f"# Reproduction `{report.experiment}`"
+        + (" (quick)" if report.quick else "")
+        + (" (partial)" if report.partial else ""),
         "",
+        *([f"**Partial** — not yet learned: {report.partial}", ""] if report.partial else []),
         f"{n_pass}/{len(claims)} claims pass. Device: {dev['kind']}; "
         f"jax {vers['jax']}; commit `{rev}`; {wall_time_s:.1f} s.",
         "",
@@ -92,7 +99,7 @@ def status(res: dict) -> dict[str, Any]:
     claims = res["claims"]
     return {
         "experiment": res["experiment"],
-        "mode": "quick" if res["quick"] else "full",
+        "mode": ("quick" if res["quick"] else "full") + (", partial" if res.get("partial") else ""),
         "commit": str(res.get("commit") or "?")[:8],
         "device": _device(res),
         "wall_s": float(res.get("wall_time_s", float("nan"))),

@@ -31,6 +31,8 @@ class ExperimentArgs:
     quick: bool = False
     trials: int | None = None
     seed: int = 0
+    partial: bool = False  # report from the learners' checkpoints, learn nothing (Experiment.partial)
+    backend: str = "analytic"  # the tasks' physics: "analytic" or "mjx" (their MuJoCo MJX twins)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -39,6 +41,12 @@ class Experiment:
     description: str
     run: Callable[[ExperimentArgs], Report]
     source: str  # where in the seeds the claims come from
+    # ``mpjax reproduce NAME --partial`` is supported: a report of the learners finished so far
+    # (read from their checkpoints, nothing learned), marked partial (Report.partial)
+    partial: bool = False
+    # the physics backends its tasks can run on (``mpjax reproduce NAME --backend mjx``: the
+    # ``*-mjx`` twins of the analytic tasks, tasks/mjx_tasks.py)
+    backends: tuple[str, ...] = ("analytic",)
 
 
 EXPERIMENTS: Registry[Experiment] = Registry("experiment")

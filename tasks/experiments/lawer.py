@@ -74,6 +74,10 @@ c₂ × 10 trials on the pendulum, CE-LWR the slowest; 5 τ × 10 trials; acrobo
 methods × 5 trials) is days of CPU time: run its parts (``mpjax reproduce lawer-<part>``), on
 more cores. Every method's trials checkpoint through :mod:`mpjax.host.runloop` (one iteration =
 one trial, or one vmapped group), so an interrupted run resumes at the next unfinished trial.
+``scripts/lawer_learners.py`` learns chosen pendulum learners (``CE-LWR@0.005 ...``) in one
+process each, one per core, into folders that the reproduction then reads as done; ``mpjax
+reproduce lawer[-PART] --partial`` reports the finished learners and trials meanwhile (read
+from snapshots of the checkpoints, nothing learned), marked partial with what is still missing.
 ``--quick``: 3 cycles of 2 + 2 episodes, L = 20, 2 trials (vmapped in one call for the JAX
 methods), CE-Tree 1 trial, no CE-LWR / CE-Net (full run only), τ ∈ {1, 4, 16} (τ = 4 shares the
 pendulum part's run); compilation dominates (≈ 10 distinct programs). The tests use ``SMOKE``
@@ -83,8 +87,11 @@ pendulum part's run); compilation dominates (≈ 10 distinct programs). The test
 from __future__ import annotations
 
 import dataclasses
+import shutil
+import tempfile
 import time
 from collections.abc import Callable, Iterable
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -157,10 +164,17 @@ class Mode:
     vmap: bool
     ce_tasks: tuple[str, ...]  # settings on which CE-LWR / CE-Net run
     c2s: tuple[float, ...] = C2S  # pendulum torque penalties
+    backend: str = "analytic"  # "mjx": the tasks' MuJoCo MJX twins (``*-mjx``)
+    methods: tuple[str, ...] = METHODS  # the pendulum part's methods (CE-LWR / CE-Net also need ce_tasks)
 
     @property
     def quick(self) -> bool:
         return self.name != "full"
+
+    @property
+    def runs(self) -> str:
+        """The mode's run folder: its name, ``-mjx`` added on the MJX twins."""
+        return self.name if self.backend == "analytic" else f"{self.name}-{self.backend}"
 
 
 FULL = Mode("full", None, None, None, None, None, False, ("pendulum",))
@@ -168,12 +182,26 @@ QUICK = Mode("quick", 3, (2, 2), 20, 2, 1, True, ())  # CE-LWR / CE-Net only in 
 SMOKE = Mode("smoke", 2, (1, 1), 3, 1, 1, True, (), (0.005,))  # the test: LAWER and CE-Tree, one c2
 
 
-def task_pair(setting: Setting, **overrides):
+MJX_PARTS = ("pendulum", "tau", "acrobot", "runtime")  # the parts whose tasks have an MJX twin
+
+
+def task_name(setting: Setting, backend: str = "analytic") -> str:
+    """The registry name of ``setting``'s task on ``backend`` (``"mjx"``: its ``*-mjx`` twin)."""
+    if backend == "analytic":
+        return setting.task
+    name = f"{setting.task}-{backend}"
+    if backend != "mjx" or name not in registry.names():
+        raise ValueError(f"backend={backend!r}: task {setting.task!r} has no such twin; allowed: analytic, mjx")
+    return name
+
+
+def task_pair(setting: Setting, backend: str = "analytic", **overrides):
     """``(fixed, rand)``: the setting's task from its fixed start and from random starts
-    (thesis §4.5: data are collected from both)."""
+    (thesis §4.5: data are collected from both), on ``backend``."""
     start = "default" if setting.task.startswith("puddle") else "bottom"
-    fixed = registry.make(setting.task, start=start, **overrides)
-    rand = registry.make(setting.task, start="random", **overrides)
+    name = task_name(setting, backend)
+    fixed = registry.make(name, start=start, **overrides)
+    rand = registry.make(name, start="random", **overrides)
     return fixed, rand
 
 
@@ -216,11 +244,28 @@ def learn(setting: Setting, method: str, mode: Mode, seed: int, tag: str, trials
 
     Returns:
       dict with ``return`` (n, C), ``actions`` (n, C, T, da), ``observations`` (n, C, T, ds),
-      ``wall_s`` (n,) per trial.
+      ``wall_s`` (n,) per trial, ``trials`` (n), ``episodes`` (C,) and ``dt``.
     """
+    out = _learner(setting, method, mode, seed, tag, trials, partial=False, **kw)
+    assert out is not None  # only a partial read finds nothing
+    return out
+
+
+def read_learned(
+    setting: Setting, method: str, mode: Mode, seed: int, tag: str, trials: int | None = None, **kw
+) -> dict | None:
+    """What :func:`learn` returns, read from a snapshot of the run's latest checkpoint, learning
+    nothing (a copy, so a learner may be writing it meanwhile): its finished trials (``return``
+    etc. have n ≤ ``trials`` rows), or None when it has finished none."""
+    return _learner(setting, method, mode, seed, tag, trials, partial=True, **kw)
+
+
+def _learner(
+    setting: Setting, method: str, mode: Mode, seed: int, tag: str, trials: int | None, partial: bool, **kw
+) -> dict | None:
     task_overrides = kw.pop("task_overrides", {})
     tau = kw.pop("tau", TAU)
-    fixed, rand = task_pair(setting, **task_overrides)
+    fixed, rand = task_pair(setting, mode.backend, **task_overrides)
     cfg = online_config(setting, mode)
     m, params = build(setting, method, mode, fixed, tau=tau, per_cycle=cfg.per_cycle)
     if trials is None:
@@ -264,6 +309,8 @@ def learn(setting: Setting, method: str, mode: Mode, seed: int, tag: str, trials
         "episodes": [cfg.n_fixed, cfg.n_random],
         "L": mode.n_iterations or setting.n_iterations,
     }
+    if mode.backend != "analytic":  # (analytic runs keep the config their checkpoints were written with)
+        run_config["backend"] = mode.backend
     options = runloop.RunOptions(
         run_dir=RUNS / tag / method / run_id(),
         iterations=trials // group,
@@ -273,11 +320,38 @@ def learn(setting: Setting, method: str, mode: Mode, seed: int, tag: str, trials
         cost_key=None,
         steps_key=None,
     )
-    result = runloop.run(jax.random.PRNGKey(seed), step, state0, options, config=run_config)
-    out = {k: np.asarray(v) for k, v in result.state.items() if k != "done"}
+    if partial:
+        state = _read_snapshot(options, step, state0, seed, run_config)
+        if state is None:
+            return None
+    else:
+        state = runloop.run(jax.random.PRNGKey(seed), step, state0, options, config=run_config).state
+    done = int(state["done"])
+    out = {k: np.asarray(v)[:done] for k, v in state.items() if k != "done"}
+    out["trials"] = trials
     out["episodes"] = np.arange(1, c + 1) * (cfg.n_fixed + cfg.n_random)
-    out["dt"] = fixed.config.dt
+    out["dt"] = fixed.spec.dt
     return out
+
+
+def _read_snapshot(options: runloop.RunOptions, step, state0: dict, seed: int, run_config: dict) -> dict | None:
+    """The latest checkpoint's state of ``options.run_dir`` read from a copy (None: no finished trial).
+
+    A copy, because a learner may hold the folder (its lock) and be writing a step: orbax renames
+    a finished step into place and the manifest check sets a half-copied one aside, so the copy
+    yields the last complete step."""
+    run_dir = Path(options.run_dir)
+    if not (run_dir / "checkpoints").is_dir():
+        return None
+    with tempfile.TemporaryDirectory() as tmp:
+        snapshot = Path(tmp) / "run"
+        shutil.copytree(run_dir, snapshot, ignore=shutil.ignore_patterns(runloop.LOCK_NAME))
+        read = dataclasses.replace(options, run_dir=snapshot, resume=False, eval_only=True)
+        try:
+            state = runloop.run(jax.random.PRNGKey(seed), step, state0, read, config=run_config).state
+        except FileNotFoundError:
+            return None
+    return state if int(state["done"]) > 0 else None
 
 
 # ---------------------------------------------------------------------------------------------
@@ -464,39 +538,77 @@ CLAIMS = {
 # parts: each runs its learners and returns (results for its claims, figures, data)
 
 
-def _pendulum(mode: Mode, seed: int, trials: int | None) -> tuple[dict, dict, dict]:
-    setting = SETTINGS["pendulum"]
+def pendulum_tag(mode: Mode, c2: float) -> str:
+    """The run folder (under the reproduction's runs) of the pendulum part's learners at ``c2``."""
+    return f"{mode.runs}/pendulum-c2-{c2}"
+
+
+class _Learned:
+    """The learners of one part: each :func:`learn` call, and in a partial read which are missing."""
+
+    def __init__(self, mode: Mode, seed: int, trials: int | None, partial: bool) -> None:
+        self.mode, self.seed, self.trials, self.partial = mode, seed, trials, partial
+        self.pending: list[str] = []  # "METHOD@LABEL (k/n trials)" of the unfinished ones
+
+    def __call__(self, setting: Setting, method: str, tag: str, label: str, **kw) -> dict | None:
+        return self.run(setting, method, self.mode, tag, self.trials, label, **kw)
+
+    def run(self, setting: Setting, method: str, mode: Mode, tag: str, trials, label: str, **kw) -> dict | None:
+        fn = read_learned if self.partial else learn
+        c = fn(setting, method, mode, self.seed, tag, trials, **kw)
+        if c is None:
+            self.pending.append(f"{method}@{label} (not started)")
+        elif len(c["return"]) < c["trials"]:
+            self.pending.append(f"{method}@{label} ({len(c['return'])}/{c['trials']} trials)")
+        return c
+
+
+def _pendulum(learned: _Learned) -> tuple[dict, dict, dict] | None:
+    mode, setting = learned.mode, SETTINGS["pendulum"]
     curves = {}
     for c2 in mode.c2s:
         for method in METHODS:
-            if method in ("CE-LWR", "CE-Net") and "pendulum" not in mode.ce_tasks:
+            if method not in mode.methods or (method in ("CE-LWR", "CE-Net") and "pendulum" not in mode.ce_tasks):
                 continue
-            tag = f"{mode.name}/pendulum-c2-{c2}"
-            curves[(c2, method)] = learn(setting, method, mode, seed, tag, trials, task_overrides={"c2": c2})
+            c = learned(setting, method, pendulum_tag(mode, c2), f"c2={c2}", task_overrides={"c2": c2})
+            if c is not None:  # None: a partial read of a learner not started
+                curves[(c2, method)] = c
+    if not curves:
+        return None
     results = {}
     for c2 in mode.c2s:
         ran = {m: curves[(c2, m)] for m in METHODS if (c2, m) in curves}
+        if not ran:
+            continue
         results[c2] = {
             "final": {m: _final(c) for m, c in ran.items()},
             "swings": {m: float(np.median([swing_count(o[-1]) for o in c["observations"]])) for m, c in ran.items()},
             "smooth": {m: smoothness(c["actions"][:, -1]) for m, c in ran.items()},
+            "trials": {m: len(c["return"]) for m, c in ran.items()},
         }
     figures = {"fig4_1": _fig_4_1(curves, METHODS)}
     data = {f"{m}@c2={c2}": _summary(c) for (c2, m), c in curves.items()}
     return results, figures, data
 
 
-def _tau(mode: Mode, seed: int, trials: int | None) -> tuple[dict, dict, dict]:
-    setting = SETTINGS["pendulum"]
+def _all_learned(curves: dict) -> bool:
+    """Every learner of a part read something (a partial read judges a part only when all did)."""
+    return all(c is not None for c in curves.values())
+
+
+def _tau(learned: _Learned) -> tuple[dict, dict, dict] | None:
+    mode, setting = learned.mode, SETTINGS["pendulum"]
     taus = TAUS if not mode.quick else (1.0, 4.0, 16.0)
     c2 = C2S[0]
 
     def tag(tau):  # τ = TAU is the pendulum part's LAWER run at c₂ = 0.005: share its checkpoint
-        return f"{mode.name}/pendulum-c2-{c2}" if tau == TAU and c2 in mode.c2s else f"{mode.name}/tau-{tau}"
+        return pendulum_tag(mode, c2) if tau == TAU and c2 in mode.c2s else f"{mode.runs}/tau-{tau}"
 
     curves = {
-        tau: learn(setting, "LAWER", mode, seed, tag(tau), trials, tau=tau, task_overrides={"c2": c2}) for tau in taus
+        tau: learned(setting, "LAWER", tag(tau), f"tau={tau}", tau=tau, task_overrides={"c2": c2}) for tau in taus
     }
+    if not _all_learned(curves):
+        return None
     fin = {tau: _final(c) for tau, c in curves.items()}
     best = max(fin.values())
     short = {tau: (best - v) / max(abs(best), 1e-9) for tau, v in fin.items()}
@@ -510,9 +622,11 @@ def _tau(mode: Mode, seed: int, trials: int | None) -> tuple[dict, dict, dict]:
     return results, figures, {f"tau={t}": _summary(c) for t, c in curves.items()}
 
 
-def _acrobot(mode: Mode, seed: int, trials: int | None) -> tuple[dict, dict, dict]:
+def _acrobot(learned: _Learned) -> tuple[dict, dict, dict] | None:
     setting = SETTINGS["acrobot"]
-    curves = {m: learn(setting, m, mode, seed, f"{mode.name}/acrobot", trials) for m in ("LAWER", "CE-Tree")}
+    curves = {m: learned(setting, m, f"{learned.mode.runs}/acrobot", "acrobot") for m in ("LAWER", "CE-Tree")}
+    if not _all_learned(curves):
+        return None
     lw, tr = curves["LAWER"], curves["CE-Tree"]
     results = {
         "early": {"CE-Tree": _early(tr), "LAWER": _early(lw)},
@@ -522,11 +636,13 @@ def _acrobot(mode: Mode, seed: int, trials: int | None) -> tuple[dict, dict, dic
     return results, figures, {m: _summary(c) for m, c in curves.items()}
 
 
-def _puddle(mode: Mode, seed: int, trials: int | None) -> tuple[dict, dict, dict]:
+def _puddle(learned: _Learned) -> tuple[dict, dict, dict] | None:
     curves = {}
     for k in ("puddle-2d", "puddle-3d"):
         for m in ("LAWER", "CE-Tree"):
-            curves[(k, m)] = learn(SETTINGS[k], m, mode, seed, f"{mode.name}/{k}", trials)
+            curves[(k, m)] = learned(SETTINGS[k], m, f"{learned.mode.runs}/{k}", k)
+    if not _all_learned(curves):
+        return None
     results = {}
     for k in ("puddle-2d", "puddle-3d"):
         lw, tr = curves[(k, "LAWER")], curves[(k, "CE-Tree")]
@@ -542,13 +658,16 @@ def _puddle(mode: Mode, seed: int, trials: int | None) -> tuple[dict, dict, dict
     return results, figures, {f"{m}@{k}": _summary(c) for (k, m), c in curves.items()}
 
 
-def _runtime(mode: Mode, seed: int, trials: int | None) -> tuple[dict, dict, dict]:
+def _runtime(learned: _Learned) -> tuple[dict, dict, dict] | None:
     setting = SETTINGS["pendulum"]
+    mode = dataclasses.replace(learned.mode, vmap=False)
     walls, again = {}, {}
     for m in ("LAWER", "CE-Tree"):
         # LAWER runs one more trial in the same process: its wall time without compilation
-        n = (trials or 1) + (m == "LAWER")
-        c = learn(setting, m, dataclasses.replace(mode, vmap=False), seed, f"{mode.name}/runtime", n)
+        n = (learned.trials or 1) + (m == "LAWER")
+        c = learned.run(setting, m, mode, f"{mode.runs}/runtime", n, "runtime")
+        if c is None or len(c["wall_s"]) < n:  # the wall times of a whole run, or none
+            return None
         walls[m] = float(c["wall_s"][0])  # the first run, compilation included
         again[m] = float(np.mean(c["wall_s"][1:])) if n > 1 else walls[m]
     results = {"runtime_s": walls, "ratio": walls["CE-Tree"] / walls["LAWER"], "compiled_s": again}
@@ -661,28 +780,56 @@ def run_parts(
     for p in parts:
         if p not in PARTS:
             raise ValueError(f"sub-experiment {p!r} is not known; allowed: {', '.join(PARTS)}")
-    mode = mode or (QUICK if args.quick else FULL)
-    claims, figures, data = [], {}, {"mode": mode.name, "parts": list(parts)}
+    mode = dataclasses.replace(mode or (QUICK if args.quick else FULL), backend=args.backend)
+    if mode.backend != "analytic":
+        no_twin = [p for p in parts if p not in MJX_PARTS]
+        if no_twin:
+            raise ValueError(
+                f"backend={mode.backend!r}: part(s) {', '.join(no_twin)} have no MJX twin; "
+                f"parts with one: {', '.join(MJX_PARTS)}"
+            )
+        experiment = f"{experiment}-{mode.backend}"
+    claims, figures, data = [], {}, {"mode": mode.name, "parts": list(parts), "backend": mode.backend}
     t0 = time.perf_counter()
+    learned = _Learned(mode, args.seed, args.trials, args.partial)
+    judged = []
     for p in parts:
-        results, f, d = RUNNERS[p](mode, args.seed, args.trials)
+        out = RUNNERS[p](learned)
+        if out is None:  # a partial read: the part's learners have not all started
+            continue
+        results, f, d = out
         claims += evaluate(CLAIMS[p], results)
         figures |= f
         data[p] = d
+        judged.append(p)
     data["wall_s"] = time.perf_counter() - t0
+    data["pending"] = learned.pending
     n_pass = sum(c.passed for c in claims)
     summary = (
-        f"Mode `{mode.name}`; parts {', '.join(parts)}; {n_pass}/{len(claims)} claims pass. "
+        f"Mode `{mode.name}`; backend `{mode.backend}`; parts {', '.join(judged) or 'none yet'}; "
+        f"{n_pass}/{len(claims)} claims pass. "
         "Timings are from a shared 2-core CPU (indicative). The thesis' learning-curve values were "
         "lost in extraction, so every claim is an ordering or a property, not a number."
     )
+    if args.partial:
+        summary += (
+            " **Partial report** (``--partial``): read from the learners' checkpoints, nothing learned; a "
+            "claim whose learners have not started is left out, and an unfinished learner's claims use "
+            "its finished trials (``trials`` in the results)."
+        )
     return Report(
-        experiment=experiment, quick=mode.quick, claims=claims, summary_md=summary, figures=figures, data=data
+        experiment=experiment,
+        quick=mode.quick,
+        claims=claims,
+        summary_md=summary,
+        figures=figures,
+        data=data,
+        partial="; ".join(learned.pending),
     )
 
 
 def run(args: ExperimentArgs) -> Report:
-    return run_parts(args)
+    return run_parts(args, PARTS if args.backend == "analytic" else MJX_PARTS)
 
 
 def _part_runner(part: str):
@@ -698,6 +845,8 @@ register(
         description="LAWER vs CE-Tree / CE-LWR / CE-Net (pendulum, τ sweep, acrobot, puddle worlds, run times)",
         run=run,
         source="thesis Ch. 4 §4.5–4.6 (Figs. 4.1–4.3, run-time paragraph)",
+        partial=True,
+        backends=("analytic", "mjx"),  # on mjx without the puddle worlds (no MJX twin)
     )
 )
 for _part in PARTS:
@@ -707,5 +856,7 @@ for _part in PARTS:
             description=f"LAWER reproduction, sub-experiment {_part!r} only",
             run=_part_runner(_part),
             source="thesis Ch. 4 §4.5–4.6",
+            partial=True,
+            backends=("analytic", "mjx") if _part in MJX_PARTS else ("analytic",),
         )
     )

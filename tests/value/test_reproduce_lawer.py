@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import shutil
+import subprocess
+import sys
 
 import pytest
 
 from mpjax.host import report
-from tasks.experiments import ExperimentArgs, load_all
+from tasks.experiments import ExperimentArgs, load_all, runs_under
 from tasks.experiments import lawer as exp
 
 
@@ -16,9 +20,18 @@ def test_registered():
     assert "lawer" in names and all(f"lawer-{p}" in names for p in exp.PARTS)
 
 
-def test_smoke_pendulum_writes_results_with_claims(tmp_path, monkeypatch):
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    """The SMOKE pendulum run on the analytic task (LAWER and CE-Tree): (report, its runs folder)."""
+    runs = tmp_path_factory.mktemp("lawer-smoke")
+    with runs_under(runs):
+        return exp.run_parts(ExperimentArgs(quick=True, seed=0), ("pendulum",), mode=exp.SMOKE), runs
+
+
+def test_smoke_pendulum_writes_results_with_claims(smoke, tmp_path, monkeypatch):
+    rep, runs = smoke
+    shutil.copytree(runs / exp.NAME, tmp_path / "runs")  # this test sets a learner's run aside below
     monkeypatch.setattr(exp, "RUNS", tmp_path / "runs")
-    rep = exp.run_parts(ExperimentArgs(quick=True, seed=0), ("pendulum",), mode=exp.SMOKE)
     folder, _ = report.write(rep, tmp_path / "out", wall_time_s=1.0)
     res = json.loads((folder / "results.json").read_text())
     ids = {c["id"] for c in res["claims"]}
@@ -31,6 +44,94 @@ def test_smoke_pendulum_writes_results_with_claims(tmp_path, monkeypatch):
         exp.SETTINGS["pendulum"], "LAWER", exp.SMOKE, 0, "smoke/pendulum-c2-0.005", task_overrides={"c2": 0.005}
     )
     assert again["return"][:, -1].tolist() == pytest.approx(curve["return_final"])
+
+    # --partial reads the same checkpoints, learns nothing: the same claims, nothing pending
+    whole = exp.run_parts(ExperimentArgs(quick=True, seed=0, partial=True), ("pendulum",), mode=exp.SMOKE)
+    assert whole.partial == "" and [c.to_json() for c in whole.claims] == [c.to_json() for c in rep.claims]
+    # a learner not started: its claims are left out, the report names it and is marked partial
+    for run in (tmp_path / "runs" / "smoke" / "pendulum-c2-0.005" / "CE-Tree").iterdir():
+        run.rename(tmp_path / "set-aside")
+    part = exp.run_parts(ExperimentArgs(quick=True, seed=0, partial=True), ("pendulum",), mode=exp.SMOKE)
+    assert part.partial == "CE-Tree@c2=0.005 (not started)"
+    ids = {c.id for c in part.claims}
+    assert "fig4.1-c2=0.005-LAWER-swings" in ids and "fig4.1-c2=0.005-lawer~tree" not in ids
+    folder, markdown = report.write(part, tmp_path / "partial", wall_time_s=1.0)
+    res = json.loads((folder / "results.json").read_text())
+    assert res["partial"] == part.partial and report.status(res)["mode"] == "quick, partial"
+    assert "(partial)" in markdown.splitlines()[0]
+
+
+_HOLD_LOCK = """
+import fcntl, os, sys, time
+fd = os.open(sys.argv[1], os.O_RDWR | os.O_CREAT)
+fcntl.flock(fd, fcntl.LOCK_EX)
+print("locked", flush=True)
+time.sleep(120)
+"""
+
+
+def test_smoke_pendulum_on_the_mjx_twin(smoke, tmp_path):
+    """``--backend mjx``: the same learner on ``pendulum-swingup-mjx`` (MJX physics, the analytic
+    task's equations and scheme) learns what it learns on the analytic task — the first cycle's
+    greedy return agrees to float32 rounding (later cycles drift apart by rounding: chaotic
+    learning) — and reports under its own name and run folders."""
+    mode = dataclasses.replace(exp.SMOKE, methods=("LAWER",))
+    with runs_under(tmp_path):
+        rep = exp.run_parts(ExperimentArgs(quick=True, seed=0, backend="mjx"), ("pendulum",), mode=mode)
+    assert rep.experiment == "lawer-mjx" and rep.data["backend"] == "mjx"
+    assert (tmp_path / "lawer" / "smoke-mjx" / "pendulum-c2-0.005" / "LAWER").is_dir()
+    ids = {c.id for c in rep.claims}
+    assert "fig4.1-c2=0.005-LAWER-swings" in ids and "fig4.1-c2=0.005-lawer~tree" not in ids
+    ours = rep.data["pendulum"]["LAWER@c2=0.005"]["return_mean"]
+    analytic = smoke[0].data["pendulum"]["LAWER@c2=0.005"]["return_mean"]
+    assert ours[0] == pytest.approx(analytic[0], rel=1e-4)
+    with pytest.raises(ValueError, match="puddle.*no MJX twin; parts with one: pendulum"):
+        exp.run_parts(ExperimentArgs(quick=True, backend="mjx"), ("puddle",), mode=mode)
+
+
+def test_partial_read_returns_the_finished_trials(tmp_path, monkeypatch):
+    """An interrupted learner: read_learned gives its finished trials (a snapshot, while the run's
+    folder is locked by a live learner), learn resumes it; the learning itself is faked."""
+    import numpy as np
+
+    from mpjax.host import runloop
+
+    monkeypatch.setattr(exp, "RUNS", tmp_path / "runs")
+    calls = []
+
+    def fake_trials(keys, fixed, rand, method, params, cfg, vmap):
+        calls.append(len(calls))
+        if len(calls) == 3:
+            raise KeyboardInterrupt  # killed during the third trial
+        g, c, t = len(keys), cfg.n_cycles, cfg.horizon
+        return {
+            "return": np.full((g, c), -float(len(calls))),
+            "actions": np.zeros((g, c, t, 1)),
+            "observations": np.zeros((g, c, t, 2)),
+            "wall_s": np.ones(g),
+        }
+
+    monkeypatch.setattr(exp.online, "run_trials", fake_trials)
+    mode = dataclasses.replace(exp.SMOKE, vmap=False, trials=3)
+    args = (exp.SETTINGS["pendulum"], "LAWER", mode, 0, "t")
+    assert exp.read_learned(*args) is None  # nothing yet
+    with pytest.raises(KeyboardInterrupt):
+        exp.learn(*args)
+    run_dir = next((tmp_path / "runs" / "t" / "LAWER").iterdir())
+    with subprocess.Popen(  # a live learner in another process holds the folder's lock
+        [sys.executable, "-c", _HOLD_LOCK, str(run_dir / runloop.LOCK_NAME)], stdout=subprocess.PIPE, text=True
+    ) as holder:
+        try:
+            assert holder.stdout.readline().strip() == "locked"
+            with pytest.raises(runloop.RunDirLocked):
+                exp.learn(*args)
+            got = exp.read_learned(*args)
+        finally:
+            holder.kill()
+    assert got["trials"] == 3 and got["return"][:, -1].tolist() == [-1.0, -2.0]
+    calls.clear()
+    calls.append(0)  # the resumed run learns only the third trial (the fake gives it −2)
+    assert exp.learn(*args)["return"][:, -1].tolist() == [-1.0, -2.0, -2.0]
 
 
 def test_swing_count_and_smoothness():
