@@ -469,6 +469,17 @@ class MirrorTask(MjxTask):
         x = self.base.constrain(jnp.concatenate([data.qpos, data.qvel], axis=-1))
         return data.replace(qvel=x[self.model.nq :])
 
+    def dynamics(self, x: jax.Array, u: jax.Array) -> jax.Array:
+        """x' (S,): one control step of the MJX physics from the analytic state x (S,) = [q, q̇]
+        under the applied control u (A,) — ``frame_skip`` ``mjx.step`` calls, then the base
+        task's ``constrain`` — as a plain function of (x, u): what a planner (AICO) linearises
+        by autodiff. The analytic counterpart is ``base.constrain(base.advance(base.derivative,
+        x, u))``."""
+        nq = self.model.nq
+        data = make_data(self.model).replace(qpos=x[:nq].astype(self.dtype), qvel=x[nq:].astype(self.dtype))
+        data = self.physics(data, u.astype(self.dtype))
+        return jnp.concatenate([data.qpos, data.qvel], axis=-1)
+
     def outcome(self, state: MjxState, u: jax.Array, next_state: MjxState) -> tuple[jax.Array, jax.Array]:
         return self.base.outcome(self._view(state), u, next_state.x)
 

@@ -8,7 +8,9 @@ The maximum absolute errors, one JSON line:
 * ``mujoco-c rollout``: the balancers' MJX twins (2 and 4 links) vs ``mujoco.rollout``
   (MuJoCo C) over the same 1 s, from the same initial state;
 * ``push mjx vs analytic`` / ``push mjx vs mujoco-c``: the 25 N·s shoulder push of the
-  4-link model in MJX, the analytic chain and MuJoCo C (``mj_jac`` + ``mj_fullM``).
+  4-link model in MJX, the analytic chain and MuJoCo C (``mj_jac`` + ``mj_fullM``);
+* ``dynamics next`` / ``dx`` / ``du``: the 4-link twin's ``MirrorTask.dynamics`` (a planner's
+  model on MJX) vs the analytic planning model, the next state and its two Jacobians.
 
 Each task costs one compilation of :func:`run_steps` per backend (an MJX program takes many
 seconds to compile): the MuJoCo C comparison reuses the twins' trajectories, and the 25 N·s
@@ -123,6 +125,28 @@ def push_errors(controls: np.ndarray) -> dict[str, float]:
     }
 
 
+def dynamics_errors() -> dict[str, float]:
+    """``MirrorTask.dynamics`` (the planner's model on MJX) vs the analytic planning model
+    ``constrain(advance(derivative, x, u))`` of the 4-link balancer: the next state and its
+    Jacobians ∂x'/∂x, ∂x'/∂u (autodiff through ``mjx.step``) at the post-push state, random u."""
+    overrides, _ = overrides_of("balance-4link")
+    analytic = registry.make("balance-4link", **overrides)
+    mirror = registry.make("balance-4link-mjx", **overrides)
+    x = analytic.reset(jax.random.PRNGKey(0)).x
+    u = 20.0 * jax.random.normal(jax.random.PRNGKey(3), (4,), x.dtype)
+
+    def model(x, u):
+        return analytic.constrain(analytic.advance(analytic.derivative, x, u))
+
+    def with_jacobians(f):
+        return jax.jit(lambda x, u: (f(x, u), *jax.jacfwd(f, argnums=(0, 1))(x, u)))
+
+    ours = with_jacobians(mirror.dynamics)(x, u)
+    ref = with_jacobians(model)(x, u)
+    names = ("next", "dx", "du")
+    return {f"dynamics {n}": float(np.abs(np.asarray(a) - np.asarray(b)).max()) for n, a, b in zip(names, ours, ref)}
+
+
 def errors() -> dict[str, float]:
     """All the maximum absolute errors of the module docstring (needs x64 enabled)."""
     if not jax.config.jax_enable_x64:
@@ -130,6 +154,7 @@ def errors() -> dict[str, float]:
     out, runs = mirrored_errors()
     out["mujoco-c rollout"] = max(mujoco_c_error(name, *runs[name]) for name in BALANCERS)
     out.update(push_errors(runs["balance-4link"][1]))
+    out.update(dynamics_errors())
     return out
 
 

@@ -46,6 +46,8 @@ def test_float64_cross_validation_in_its_own_process():
         assert errors[f"{name} 1s"] < 1e-6, errors  # same equations, same RK4 steps
     assert errors["mujoco-c rollout"] < 1e-8, errors
     assert errors["push mjx vs analytic"] < 1e-10 and errors["push mjx vs mujoco-c"] < 1e-10, errors
+    # the planner's model on MJX (MirrorTask.dynamics) and its autodiff Jacobians
+    assert max(errors[f"dynamics {n}"] for n in ("next", "dx", "du")) < 1e-10, errors
 
 
 def test_contacts_touching_geoms_and_forces():
