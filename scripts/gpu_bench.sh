@@ -14,6 +14,12 @@
 # returned checkpoints). The DMP learners run first and need no GPU: learn them on a CPU with the
 # same MPJAX_COMMIT (`mpjax reproduce pmp-balance4 --out runs/reproduce`, stopped once PMP-CMA
 # starts), carry runs/reproduce, and the GPU calls resume with the PMP learners.
+# LAWER's full study (issue 24): lawer-learners=CE-LWR@0.005+CE-LWR@0.025+CE-Net@0.005+CE-Net@0.025:560
+# learns those pendulum learners in parallel processes (scripts/lawer_learners.py; the JAX ones on
+# the GPU, CE-Tree ones on host cores: CE-Tree@acrobot+CE-Tree@puddle-3d+...), resuming the
+# checkpoints carried in runs/reproduce (results/reproduce/lawer/pendulum/runs.tgz unpacked there)
+# with MPJAX_COMMIT=14235ccad660 (the learners' code since); then on a CPU
+# `mpjax reproduce lawer-pendulum --partial --out runs/reproduce` (or without --partial once all are done).
 # VIP update rows and whole 2-link trial rows (issue 17; ~5 min, most of it the NumPy peer on the
 # host CPU): vip:570
 # One SMDP-FQI iteration over the swing-up motion templates (Gaussian and tree kernels; most of it
@@ -75,6 +81,13 @@ if [ "${1:-}" = "all" ]; then
   sweep=1; : "${MPJAX_DEADLINE_S:=570}"
 fi
 t_start=$(date +%s)
+# the per-trial checkpoints under runs/reproduce, to $OUT/runs-reproduce.tgz (resumable on a fresh
+# machine: unpack the tgz here and carry runs/reproduce); files over 20 MB (a learned model's
+# buffers) stay behind
+pack_runs() {
+  find runs/reproduce -type f -size +20M -printf '== not in runs-reproduce.tgz: %p (%s bytes)\n'
+  find runs/reproduce -type f -size -20M ! -name .mpjax-lock -print0 | tar czf "$OUT/runs-reproduce.tgz" --null -T -
+}
 # seconds this benchmark may take: its own limit, capped by the part's deadline
 budget() { local lim=$1; if [ -n "${MPJAX_DEADLINE_S:-}" ]; then
   local left=$(( MPJAX_DEADLINE_S - ($(date +%s) - t_start) )); [ "$left" -lt "$lim" ] && lim=$left; fi; echo "$lim"; }
@@ -97,12 +110,26 @@ while [ $# -gt 0 ]; do
     timeout "$limit" python3 -m mpjax.cli reproduce "$rname" --out runs/reproduce 2>&1 | tail -40 | cut -c1-300
     echo "== reproduce $rname took $(( $(date +%s) - start ))s"
     if [ -n "${OUT:-}" ] && [ -d runs/reproduce ]; then
-      # the report, and the per-trial checkpoints (resumable on a fresh machine: unpack the tgz
-      # here and carry runs/reproduce); files over 20 MB (a learned model's buffers) stay behind
       [ -d "runs/reproduce/$rname" ] && mkdir -p "$OUT/reproduce" && cp -r "runs/reproduce/$rname" "$OUT/reproduce/"
-      find runs/reproduce -type f -size +20M -printf '== not in runs-reproduce.tgz: %p (%s bytes)\n'
-      find runs/reproduce -type f -size -20M -print0 | tar czf "$OUT/runs-reproduce.tgz" --null -T -
+      pack_runs
     fi
+    continue
+  fi
+  if [ "${spec%%=*}" = "lawer-learners" ]; then  # lawer-learners=L1+L2+...:SECONDS, one process each
+    what=${spec#lawer-learners=}; list=${what%%:*}; limit=$(budget "${what##*:}")
+    echo "== lawer learners ${list//+/ } (limit ${limit}s, one process each)"; start=$(date +%s); pids=()
+    mkdir -p runs/reproduce
+    for learner in ${list//+/ }; do
+      # the JAX learners share the GPU (no preallocation), CE-Tree's scikit-learn runs on a host core
+      XLA_PYTHON_CLIENT_PREALLOCATE=false timeout "$limit" python3 scripts/lawer_learners.py \
+        --out runs/reproduce "$learner" > "runs/reproduce/lawer-$learner.log" 2>&1 &
+      pids+=($!)
+    done
+    wait "${pids[@]}"
+    tail -n 2 runs/reproduce/lawer-*.log | cut -c1-300
+    for f in $(find runs/reproduce/lawer -name metrics.jsonl); do echo "$f $(wc -l < "$f") trials"; done
+    echo "== lawer learners took $(( $(date +%s) - start ))s"
+    [ -n "${OUT:-}" ] && pack_runs
     continue
   fi
   head=${spec%%:*}; limit=$(budget "${spec##*:}"); name=${head%%@*}; dest="${OUT:-results/bench}/"; extra=()

@@ -78,6 +78,14 @@ one trial, or one vmapped group), so an interrupted run resumes at the next unfi
 process each, one per core, into folders that the reproduction then reads as done; ``mpjax
 reproduce lawer[-PART] --partial`` reports the finished learners and trials meanwhile (read
 from snapshots of the checkpoints, nothing learned), marked partial with what is still missing.
+``--backend mjx`` (``mpjax reproduce lawer[-PART] --backend mjx``): the same learners on the
+tasks' MuJoCo MJX twins (``pendulum-swingup-mjx``, ``acrobot-swingup-mjx``: the analytic
+equations and RK4 scheme on MJX, tasks/mjx_tasks.py), every part but the puddle worlds (no
+twin); report ``lawer[/PART]-mjx``, runs under ``MODE-mjx/``. The smoke test's LAWER run agrees
+with the analytic one's first-cycle greedy return to 1e-4 (float32 rounding; later cycles drift
+apart, as learning amplifies rounding); on the 2-core CPU the MJX smoke run takes ≈ 6× the
+analytic one's wall time (LAWER 163 s vs 25 s, mostly compilation).
+
 ``--quick``: 3 cycles of 2 + 2 episodes, L = 20, 2 trials (vmapped in one call for the JAX
 methods), CE-Tree 1 trial, no CE-LWR / CE-Net (full run only), τ ∈ {1, 4, 16} (τ = 4 shares the
 pendulum part's run); compilation dominates (≈ 10 distinct programs). The tests use ``SMOKE``
@@ -543,6 +551,11 @@ def pendulum_tag(mode: Mode, c2: float) -> str:
     return f"{mode.runs}/pendulum-c2-{c2}"
 
 
+def setting_tag(mode: Mode, key: str) -> str:
+    """The run folder of the acrobot's and the puddle worlds' learners (``key`` of :data:`SETTINGS`)."""
+    return f"{mode.runs}/{key}"
+
+
 class _Learned:
     """The learners of one part: each :func:`learn` call, and in a partial read which are missing."""
 
@@ -624,7 +637,7 @@ def _tau(learned: _Learned) -> tuple[dict, dict, dict] | None:
 
 def _acrobot(learned: _Learned) -> tuple[dict, dict, dict] | None:
     setting = SETTINGS["acrobot"]
-    curves = {m: learned(setting, m, f"{learned.mode.runs}/acrobot", "acrobot") for m in ("LAWER", "CE-Tree")}
+    curves = {m: learned(setting, m, setting_tag(learned.mode, "acrobot"), "acrobot") for m in ("LAWER", "CE-Tree")}
     if not _all_learned(curves):
         return None
     lw, tr = curves["LAWER"], curves["CE-Tree"]
@@ -640,7 +653,7 @@ def _puddle(learned: _Learned) -> tuple[dict, dict, dict] | None:
     curves = {}
     for k in ("puddle-2d", "puddle-3d"):
         for m in ("LAWER", "CE-Tree"):
-            curves[(k, m)] = learned(SETTINGS[k], m, f"{learned.mode.runs}/{k}", k)
+            curves[(k, m)] = learned(SETTINGS[k], m, setting_tag(learned.mode, k), k)
     if not _all_learned(curves):
         return None
     results = {}
@@ -727,7 +740,7 @@ def _fig_4_1(curves: dict, methods) -> object:
             continue
         for m in methods:
             if (c2, m) in curves:
-                _curve(axes[0, j], curves[(c2, m)], m)
+                _curve(axes[0, j], curves[(c2, m)], f"{m} ({len(curves[(c2, m)]['return'])} trials)")
                 c = curves[(c2, m)]
                 t = np.arange(c["actions"].shape[2]) * c["dt"]
                 axes[1, j].plot(t, c["actions"][0, -1, :, 0], label=m)
