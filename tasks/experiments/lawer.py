@@ -409,6 +409,28 @@ def _ran(c2: float, *methods: str) -> Callable[[dict], bool]:
     return lambda r: c2 in r and all(m in r[c2]["final"] for m in methods)
 
 
+def _mean_ci(values) -> str:
+    """'mean ± half-width of the 95 % interval (n trials)' of per-trial values."""
+    v = np.asarray(values, np.float64)
+    half = 1.96 * v.std(ddof=1) / np.sqrt(v.size) if v.size > 1 else float("nan")
+    return f"{v.mean():.0f} ± {half:.0f} ({v.size} trial{'s' * (v.size > 1)})"
+
+
+def _comparable_reason(c2: float) -> Callable[[dict], str]:
+    """Why LAWER ≈ CE-Tree misses: both methods' final returns with their 95 % intervals."""
+
+    def reason(r: dict) -> str:
+        f = r[c2]["finals"]
+        return f"final returns LAWER {_mean_ci(f['LAWER'])}, CE-Tree {_mean_ci(f['CE-Tree'])} (95 % intervals)"
+
+    return reason
+
+
+def _swings_reason(c2: float, method: str) -> Callable[[dict], str]:
+    """Why a swing-count claim misses: the per-trial counts (−1: never reached the top)."""
+    return lambda r: f"per-trial swing counts {sorted(r[c2]['swing_counts'][method])}"
+
+
 def _pendulum_claims(c2: float) -> tuple[ClaimSpec, ...]:
     want = 1 if c2 == C2S[0] else 2  # swings up with one swing at the low torque penalty, two at the high
     return (
@@ -419,6 +441,7 @@ def _pendulum_claims(c2: float) -> tuple[ClaimSpec, ...]:
             AtMost(0.10, fmt=".2f"),
             ours=lambda r: _relative_difference(r[c2]["final"]["LAWER"], r[c2]["final"]["CE-Tree"]),
             when=_ran(c2, "LAWER", "CE-Tree"),
+            miss_reason=_comparable_reason(c2),
         ),
         ClaimSpec(
             f"fig4.1-c2={c2}-lawer>=ce-lwr,net",
@@ -436,6 +459,7 @@ def _pendulum_claims(c2: float) -> tuple[ClaimSpec, ...]:
                 Within(),
                 ours=(c2, "swings", m),
                 when=_ran(c2, m),
+                miss_reason=_swings_reason(c2, m),
             )
             for m in METHODS
         ),
@@ -598,6 +622,8 @@ def _pendulum(learned: _Learned) -> tuple[dict, dict, dict] | None:
             "swings": {m: float(np.median([swing_count(o[-1]) for o in c["observations"]])) for m, c in ran.items()},
             "smooth": {m: smoothness(c["actions"][:, -1]) for m, c in ran.items()},
             "trials": {m: len(c["return"]) for m, c in ran.items()},
+            "finals": {m: c["return"][:, -1].tolist() for m, c in ran.items()},
+            "swing_counts": {m: [swing_count(o[-1]) for o in c["observations"]] for m, c in ran.items()},
         }
     figures = {"fig4_1": _fig_4_1(curves, METHODS)}
     data = {f"{m}@c2={c2}": _summary(c) for (c2, m), c in curves.items()}
