@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import time
 
+from mpjax.cli import single_threaded_eigen
 from mpjax.host import runloop
 from tasks.experiments import lawer, runs_under
 
@@ -54,6 +55,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
     learners = [(t, *parse_learner(t)) for t in args.learners]
+    # as `mpjax reproduce` does (mpjax.cli.single_threaded_eigen: XLA's multi-threaded Eigen pool
+    # deadlocked long CPU reproductions); set before the first computation starts the backend.
+    # The trials learned this session (2026-12-25) ran without it: each trial is independent, so
+    # a folder may hold trials of both (float rounding of the matrix products only).
+    single_threaded_eigen()
     with runs_under(args.out):
         for text, method, key, overrides in learners:
             t0 = time.perf_counter()
