@@ -471,14 +471,56 @@ class MirrorTask(MjxTask):
 
     def dynamics(self, x: jax.Array, u: jax.Array) -> jax.Array:
         """x' (S,): one control step of the MJX physics from the analytic state x (S,) = [q, q̇]
-        under the applied control u (A,) — ``frame_skip`` ``mjx.step`` calls, then the base
-        task's ``constrain`` — as a plain function of (x, u): what a planner (AICO) linearises
-        by autodiff. The analytic counterpart is ``base.constrain(base.advance(base.derivative,
-        x, u))``."""
+        under the control u (A,) — ``frame_skip`` ``mjx.step`` calls, then the base task's
+        ``constrain`` — as a plain function of (x, u): what a planner (AICO) linearises by
+        autodiff. The analytic counterpart is ``base.constrain(base.advance(base.derivative, x,
+        u))``: like it, u is not saturated — the actuators' ``ctrlrange`` is switched off here
+        (MuJoCo clamps a limited actuator's control, whose derivative is then 0: a planner's
+        torque-limit penalty, not the model, keeps u in range; the task's ``step`` saturates
+        through the base task's ``applied_control``)."""
         nq = self.model.nq
-        data = make_data(self.model).replace(qpos=x[:nq].astype(self.dtype), qvel=x[nq:].astype(self.dtype))
-        data = self.physics(data, u.astype(self.dtype))
-        return jnp.concatenate([data.qpos, data.qvel], axis=-1)
+        free = self.model.replace(actuator_ctrllimited=np.zeros_like(self.model.actuator_ctrllimited))
+        data = make_data(free).replace(
+            qpos=x[:nq].astype(self.dtype), qvel=x[nq:].astype(self.dtype), ctrl=u.astype(self.dtype)
+        )
+        data = jax.lax.fori_loop(0, self.config.frame_skip, lambda _, d: step(free, d), data)
+        x_next = self.base.constrain(jnp.concatenate([data.qpos, data.qvel], axis=-1))
+        return x_next.astype(self.dtype)
+
+    def linearize(self, xs: jax.Array, us: jax.Array, batching: str = "auto") -> tuple[jax.Array, jax.Array, jax.Array]:
+        """``(A (T, S, S), B (T, S, A), a (T, S))`` of :meth:`dynamics` along xs (T, S), us (T, A):
+        x' ≈ A x + B u + a — the ``linearization`` argument of :func:`mpjax.planning.aico.solve`.
+
+        ``batching``: ``"vmap"`` (``vmap`` of ``jacfwd`` over the T points), ``"map"`` (one
+        forward-mode column at a time, ``lax.map`` over points and columns) or ``"auto"`` (map on
+        a CPU, vmap elsewhere). Why map on a CPU: MJX solves with its mass matrix by LAPACK, and
+        jaxlib's (0.10.2) batched triangular solve fans out into XLA's intra-op thread pool from
+        inside it; under ``vmap(jacfwd)`` every pool thread waits in ``lapack_strsm_ffi`` and the
+        program never finishes (the 4-link twin, T = 500, a 2-core CPU; gdb). One column at a time
+        solves unbatched: 4.2 s for T = 500 there, after a 55 s compilation."""
+        if batching not in ("auto", "vmap", "map"):
+            raise ValueError(f"batching={batching!r} is not known; allowed: auto, vmap, map")
+        if batching == "auto":
+            batching = "map" if jax.default_backend() == "cpu" else "vmap"
+        n = xs.shape[-1]
+
+        def affine(x, u, A, B):
+            return A, B, self.dynamics(x, u) - A @ x - B @ u
+
+        if batching == "vmap":
+            A, B = jax.vmap(jax.jacfwd(self.dynamics, argnums=(0, 1)))(xs, us)
+            return jax.vmap(affine)(xs, us, A, B)
+
+        def one(xu):
+            x, u = xu
+
+            def column(v):
+                return jax.jvp(self.dynamics, (x, u), (v[:n], v[n:]))[1]
+
+            cols = jax.lax.map(column, jnp.eye(n + u.shape[-1], dtype=x.dtype))  # (S + A, S): ∂x'/∂(x, u) by rows
+            return affine(x, u, cols[:n].T, cols[n:].T)
+
+        return jax.lax.map(one, (xs, us))
 
     def outcome(self, state: MjxState, u: jax.Array, next_state: MjxState) -> tuple[jax.Array, jax.Array]:
         return self.base.outcome(self._view(state), u, next_state.x)

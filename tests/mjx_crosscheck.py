@@ -10,7 +10,8 @@ The maximum absolute errors, one JSON line:
 * ``push mjx vs analytic`` / ``push mjx vs mujoco-c``: the 25 N·s shoulder push of the
   4-link model in MJX, the analytic chain and MuJoCo C (``mj_jac`` + ``mj_fullM``);
 * ``dynamics next`` / ``dx`` / ``du``: the 4-link twin's ``MirrorTask.dynamics`` (a planner's
-  model on MJX) vs the analytic planning model, the next state and its two Jacobians.
+  model on MJX) linearised by ``MirrorTask.linearize`` vs the analytic planning model and its
+  autodiff Jacobians: the next state and the two Jacobians.
 
 Each task costs one compilation of :func:`run_steps` per backend (an MJX program takes many
 seconds to compile): the MuJoCo C comparison reuses the twins' trajectories, and the 25 N·s
@@ -128,21 +129,24 @@ def push_errors(controls: np.ndarray) -> dict[str, float]:
 def dynamics_errors() -> dict[str, float]:
     """``MirrorTask.dynamics`` (the planner's model on MJX) vs the analytic planning model
     ``constrain(advance(derivative, x, u))`` of the 4-link balancer: the next state and its
-    Jacobians ∂x'/∂x, ∂x'/∂u (autodiff through ``mjx.step``) at the post-push state, random u."""
+    Jacobians ∂x'/∂x, ∂x'/∂u (``MirrorTask.linearize``: forward mode through ``mjx.step``) at
+    the post-push state, torques beyond the actuator limits."""
     overrides, _ = overrides_of("balance-4link")
     analytic = registry.make("balance-4link", **overrides)
     mirror = registry.make("balance-4link-mjx", **overrides)
     x = analytic.reset(jax.random.PRNGKey(0)).x
-    u = 20.0 * jax.random.normal(jax.random.PRNGKey(3), (4,), x.dtype)
+    # torques past the actuators' ctrlrange (±500, ±250, ...) on two joints: the planner's model is
+    # not saturated (MuJoCo would clamp them, and their derivative would be 0)
+    u = jnp.asarray([600.0, -300.0, 40.0, -10.0], x.dtype)
 
     def model(x, u):
         return analytic.constrain(analytic.advance(analytic.derivative, x, u))
 
-    def with_jacobians(f):
-        return jax.jit(lambda x, u: (f(x, u), *jax.jacfwd(f, argnums=(0, 1))(x, u)))
-
-    ours = with_jacobians(mirror.dynamics)(x, u)
-    ref = with_jacobians(model)(x, u)
+    # the twin's through MirrorTask.linearize, column by column (its CPU path; vmap(jacfwd) through
+    # mjx.step deadlocks XLA's CPU thread pool): x' = A x + B u + a at the linearisation point
+    A, B, a = jax.jit(lambda x, u: mirror.linearize(x[None], u[None], batching="map"))(x, u)
+    ours = (A[0] @ x + B[0] @ u + a[0], A[0], B[0])
+    ref = jax.jit(lambda x, u: (model(x, u), *jax.jacfwd(model, argnums=(0, 1))(x, u)))(x, u)
     names = ("next", "dx", "du")
     return {f"dynamics {n}": float(np.abs(np.asarray(a) - np.asarray(b)).max()) for n, a, b in zip(names, ours, ref)}
 

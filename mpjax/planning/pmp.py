@@ -453,8 +453,9 @@ def make_evaluate(
         rounding (rtol 10⁻⁴ measured on 4 forced host devices; a plan whose AICO stopping test
         sits at the tolerance may take one iteration more or less).
       record: the rollouts' record (``"full"`` to learn a model from them); trajectories (λ, n, …).
-      linearization: with a problem that carries a model, ``linearization(model, xs, us)``, the
-        batched linearisation :func:`aico.solve` uses instead of autodiff of ``dynamics``.
+      linearization: ``linearization(model, xs, us)``, the batched linearisation
+        :func:`aico.solve` uses instead of autodiff of ``dynamics`` (``model`` the problem's,
+        None for a problem without one: e.g. an MJX twin's :meth:`mpjax.sim.MirrorTask.linearize`).
       plan_batching: how the λ plans run (:func:`aico.map_problems`): ``"vmap"`` in lock-step,
         ``"map"`` one after another, ``"auto"`` (default) map on the CPU, vmap elsewhere.
     """
@@ -462,12 +463,10 @@ def make_evaluate(
         raise ValueError(f"plan_batching={plan_batching!r} is not known; allowed: {', '.join(aico.BATCHINGS)}")
     if isinstance(n_rollouts, bool) or not isinstance(n_rollouts, int | np.integer) or n_rollouts < 1:
         raise ValueError(f"n_rollouts={n_rollouts!r} must be an integer ≥ 1")
-    if abs(float(task.config.dt) - config.dt) > 1e-12:
-        raise ValueError(f"the task's dt={task.config.dt} differs from the planner's dt={config.dt}")
-    if task.config.horizon != config.n_steps:
-        raise ValueError(
-            f"the task's horizon={task.config.horizon} differs from the planner's n_steps={config.n_steps}"
-        )
+    if abs(float(task.spec.dt) - config.dt) > 1e-12:
+        raise ValueError(f"the task's dt={task.spec.dt} differs from the planner's dt={config.dt}")
+    if task.spec.horizon != config.n_steps:
+        raise ValueError(f"the task's horizon={task.spec.horizon} differs from the planner's n_steps={config.n_steps}")
     box = _box(config, bounds)  # raveled once for every generation and sample
     mesh = sharding.resolve_mesh(mesh)  # "auto" resolved once: every call traces the same placement
 
@@ -477,11 +476,10 @@ def make_evaluate(
         lam = samples.shape[0]
         to_vector_of = box.from_unit if normalized else (lambda v: v)
         thetas = jax.vmap(lambda s: from_vector(config, to_vector_of(s)))(samples)
-        model_dyn, model_lin = dynamics, None
+        model_dyn = dynamics
         if problem.model is not None:
             model_dyn = lambda x, u: dynamics(problem.model, x, u)  # noqa: E731
-            if linearization is not None:
-                model_lin = lambda xs, us: linearization(problem.model, xs, us)  # noqa: E731
+        model_lin = None if linearization is None else lambda xs, us: linearization(problem.model, xs, us)
 
         def one(theta: Theta) -> aico.Plan:
             return plan(

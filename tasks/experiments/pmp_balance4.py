@@ -54,6 +54,18 @@ Claims (thesis §8.8; spec part 3 §4 items 7–9):
   core). Measured on an H100 (c597b7a): 5.1 s a generation for 5 trials, 1091 s for the 214 —
   20 trials would take ≈ 70 min, more than a session's 30 min of device time, and their full
   buffers (170 MB) are too large to carry to the next session. ``--quick`` runs all its trials.
+
+``--backend mjx``: every learner on the MJX twin ``balance-4link-mjx`` (tasks/mjx_tasks.py: the
+analytic equations and RK4 scheme, the push as MJX's own velocity jump); report and runs
+``pmp-balance4-mjx``. The PMP's planner linearises the twin's MJX physics
+(:meth:`mpjax.sim.MirrorTask.dynamics`, unsaturated like the analytic planning model, by forward
+mode through ``mjx.step``: :meth:`~mpjax.sim.MirrorTask.linearize`); the DMP's inverse dynamics
+keep the analytic chain model (the "true model" of §8.7.2 is the same equations). Checked on the
+2-core CPU: three AICO iterations from θ₀ cost 1178.67 on MJX vs 1178.69 on the analytic model
+(float32), the DMP learners of ``--quick --trials 1`` run through. On a CPU the MJX linearisation
+runs column by column (``vmap(jacfwd)`` deadlocks XLA's CPU thread pool there), 4.2 s for the
+500 steps of one AICO iteration — a PMP generation takes minutes: the MJX study is a GPU job
+(``vmap``).
 """
 
 from __future__ import annotations
@@ -66,6 +78,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mpjax import rollout as ro
+from mpjax import sim
 from mpjax.host.bench import commit, wall_by_device
 from mpjax.host.claims import AtLeast, ClaimSpec, Holds, Ordering, Within, evaluate, table
 from mpjax.host.report import Report
@@ -89,6 +102,7 @@ MODEL_TRIALS = 5  # Fig. 8.11's trials in the full run (module docstring: a budg
 REEVAL_ROLLOUTS = 100  # Figs. 8.7/8.8: the best policies' costs over 100 noisy rollouts
 FINE_DT = 1e-3  # the grid on which ``cost_1ms`` sums the control term (module docstring)
 PLAN_DTYPES = ("auto", "float32", "float64")
+BACKENDS = ("analytic", "mjx")  # `mpjax reproduce pmp-balance4 --backend mjx`: the MJX twin
 FALL_COST = 2e3 * 0.5**2  # a fall 0.5 s before the end already costs 500; a fall near t = 0 ≈ 5·10⁴
 
 # The claims, read from the results of :func:`run`: ``fig8_9`` as reported (per learner
@@ -229,13 +243,33 @@ def _model_reason(model: dict) -> str:
     return reason
 
 
+def make_task(backend: str = "analytic", **overrides):
+    """The 4-link balancer on ``backend``: ``balance-4link`` or its MJX twin ``balance-4link-mjx``."""
+    if backend not in BACKENDS:
+        raise ValueError(f"backend={backend!r} is not known; allowed: {', '.join(BACKENDS)}")
+    return registry.make("balance-4link" if backend == "analytic" else f"balance-4link-{backend}", **overrides)
+
+
+def analytic(task):
+    """The analytic balancer behind ``task`` (itself, or an MJX twin's base): the chain's
+    parameters, the torque and joint limits, the DMP's inverse-dynamics model."""
+    return task.base if isinstance(task, sim.MirrorTask) else task
+
+
 def setup(task):
     """(pmp config, bounds, planner dynamics, problem, aico params) for the 4-link balancer, in
-    the task's dtype."""
-    chain = task.params.chain
-    cfg = pmp.Config(n_state=8, n_control=4, n_steps=task.config.horizon, dt=task.config.dt)
+    the task's dtype. The planner's dynamics: the analytic integrator, or on an MJX twin one
+    control step of its MJX physics (:meth:`mpjax.sim.MirrorTask.dynamics`), which AICO
+    linearises by autodiff through ``mjx.step``."""
+    model = analytic(task)
+    chain = model.params.chain
+    cfg = pmp.Config(n_state=8, n_control=4, n_steps=model.config.horizon, dt=model.config.dt)
     bounds = pmp.balance_bounds(cfg, chain.joint_low, chain.joint_high, dtype=chain.joint_low.dtype)
-    dynamics = lambda x, u: task.advance(task.derivative, x, u)  # noqa: E731
+
+    def analytic_dynamics(x, u):
+        return model.advance(model.derivative, x, u)
+
+    dynamics = task.dynamics if isinstance(task, sim.MirrorTask) else analytic_dynamics
     inf = jnp.full((4,), jnp.inf)
     limits = aico.make_limits(
         8,
@@ -252,13 +286,23 @@ def setup(task):
     return cfg, bounds, dynamics, problem, aico.default_params(8, damping=0.5, tolerance=1e-3)
 
 
+def planner_linearization(task):
+    """AICO's linearisation of the planner's model for :func:`mpjax.planning.pmp.make_evaluate`:
+    None (autodiff of the analytic integrator) or an MJX twin's :meth:`mpjax.sim.MirrorTask.linearize`
+    (its ``"auto"`` batching: column by column on a CPU, where ``vmap(jacfwd)`` through ``mjx.step``
+    deadlocks XLA's thread pool)."""
+    if not isinstance(task, sim.MirrorTask):
+        return None
+    return lambda _model, xs, us: task.linearize(xs, us)
+
+
 def initial_theta(cfg, dtype=jnp.float32) -> pmp.Theta:
     return pmp.make_theta(cfg, 0.5, [[0.0, 0.2, -0.3, 0.0]], [[2.0] * 4 + [0.0] * 4] * 2, [[-5.0] * 4] * 2, dtype)
 
 
 def _pmp_learner(task) -> Learner:
     cfg, bounds, dynamics, problem, ap = setup(task)
-    ev = pmp.make_evaluate(task, cfg, bounds, AICO_CONFIG, ap, dynamics, 1)
+    ev = pmp.make_evaluate(task, cfg, bounds, AICO_CONFIG, ap, dynamics, 1, linearization=planner_linearization(task))
     return Learner(
         name="PMP-CMA",
         method="cmaes",
@@ -271,7 +315,7 @@ def _pmp_learner(task) -> Learner:
 
 
 def _dmp_learners(task) -> tuple[Learner, Learner]:
-    cfg, params = dmp_presets.balance_4link_setup(task)
+    cfg, params = dmp_presets.balance_4link_setup(analytic(task))
     cma = Learner(
         name="DMP-CMA",
         method="cmaes",
@@ -335,7 +379,7 @@ def _transitions(task, traj, keys):
     and a model learned on those commands never sees a torque vary (the full run at c597b7a: every
     torque in the buffers 0, the LWR-model PMP falling within 4 steps for all 3000 episodes).
     """
-    dt = task.config.dt
+    dt = task.spec.dt
     x = traj.states.x  # (λ, n, T, 8), the state before each step
     x_next = jnp.concatenate([x[..., 1:, :], traj.final_state.x[..., None, :]], axis=-2)
     n_steps = x.shape[-2]
@@ -369,7 +413,7 @@ def learn_with_model(task, trials: int, generations: int, seed: int, capacity: i
     lcfg = lwr.Config(n_inputs=12, query_chunk=512, data_chunk=1024)
     h = np.array([LWR_BANDWIDTH[0]] * 4 + [LWR_BANDWIDTH[1]] * 4 + [LWR_BANDWIDTH[2]] * 4)
     lparams = lwr.make_params(lcfg, 1.0 / h**2, ridge=1e-6)
-    dynamics, linearization = lwr_model(task.config.dt, lcfg, lparams)
+    dynamics, linearization = lwr_model(task.spec.dt, lcfg, lparams)
     ev = pmp.make_evaluate(task, cfg, bounds, AICO_CONFIG, ap, dynamics, 1, record="full", linearization=linearization)
     method = base.METHODS.get("cmaes")
     ccfg = cmaes.Config(n=cfg.n_search)
@@ -421,12 +465,14 @@ def _run(args: ExperimentArgs, dtype: str) -> Report:
     trials = args.trials or (2 if quick else 20)
     budget = 30 if quick else 3000
     # the PMP learners' task in their precision, the DMP learners' in float32 (module docstring)
-    task = registry.make("balance-4link", dtype=dtype)
-    task_dmp = registry.make("balance-4link", dtype="float32")
-    curves = _learning_curves(task, task_dmp, trials, budget, args.seed, quick)
+    task = make_task(args.backend, dtype=dtype)
+    task_dmp = make_task(args.backend, dtype="float32")
+    name = NAME if args.backend == "analytic" else f"{NAME}-{args.backend}"  # the report's and the runs' name
+    curves = _learning_curves(task, task_dmp, trials, budget, args.seed, quick, f"{name}-{trials}")
     finals = {k: c["best"][-1] for k, c in curves.items()}  # (trials,) final best-so-far costs
     data = {"fig8_9": _fig89_data(curves, finals), "plan_dtype": dtype}
-    data["dmp_tracking"] = dmp_presets.balance_4link_setup(task_dmp)[0].id_config.method
+    data["dmp_tracking"] = dmp_presets.balance_4link_setup(analytic(task_dmp))[0].id_config.method
+    data["backend"] = args.backend
     data["reevaluated"] = _reevaluate(task, task_dmp, curves, jax.random.PRNGKey(args.seed + 1))
     valid_pmp, valid_dmp = _generalisation(task, task_dmp, curves, finals, jax.random.PRNGKey(args.seed))
     data["fig8_10"] = {"targets": list(ARM_TARGETS), "pmp_valid": valid_pmp.tolist(), "dmp_valid": valid_dmp.tolist()}
@@ -439,7 +485,7 @@ def _run(args: ExperimentArgs, dtype: str) -> Report:
         ),
     }
     return Report(
-        experiment=NAME,
+        experiment=name,
         quick=quick,
         claims=evaluate(CLAIMS, results),
         summary_md=_summary(data, trials, budget, quick),
@@ -448,9 +494,9 @@ def _run(args: ExperimentArgs, dtype: str) -> Report:
     )
 
 
-def _learning_curves(task, task_dmp, trials: int, budget: int, seed: int, quick: bool) -> dict[str, dict]:
+def _learning_curves(task, task_dmp, trials: int, budget: int, seed: int, quick: bool, tag: str) -> dict[str, dict]:
     """Fig. 8.9 and 8.11: the three learners and PMP-CMA on a learned model, ``budget`` episodes
-    per trial; the PMP learners on ``task``, the DMP learners on ``task_dmp``."""
+    per trial; the PMP learners on ``task``, the DMP learners on ``task_dmp``; runs under ``tag``."""
     curves = {}
     pmp_l = _pmp_learner(task)
     dmp_l, pi2_l = _dmp_learners(task_dmp)
@@ -462,12 +508,12 @@ def _learning_curves(task, task_dmp, trials: int, budget: int, seed: int, quick:
         (pmp_l, cmaes.default_popsize(pmp_l.n)),
     ):
         gens = max(2, budget // popsize)
-        curves[learner.name] = learn(learner, trials, gens, seed, f"{NAME}-{trials}", chunk=5 if gens >= 50 else 1)
+        curves[learner.name] = learn(learner, trials, gens, seed, tag, chunk=5 if gens >= 50 else 1)
     capacity = 5000 if quick else 100_000
     gens_model = max(2, budget // cmaes.default_popsize(pmp_l.n))
     model_trials = trials if quick else min(trials, MODEL_TRIALS)
     curves = {k: curves[k] for k in ("PMP-CMA", "DMP-CMA", "DMP-PI2")}  # the report's order
-    curves["PMP-CMA (LWR model)"] = learn_with_model(task, model_trials, gens_model, seed, capacity, f"{NAME}-{trials}")
+    curves["PMP-CMA (LWR model)"] = learn_with_model(task, model_trials, gens_model, seed, capacity, tag)
     return curves
 
 
@@ -502,7 +548,7 @@ def _cost_terms(task, traj) -> dict:
         "control": control.tolist(),
         "terminal": terminal.tolist(),
         "fall_rate": fall_rate.tolist(),
-        "cost_1ms": (terminal + control * float(task.config.dt) / FINE_DT).tolist(),
+        "cost_1ms": (terminal + control * float(task.spec.dt) / FINE_DT).tolist(),
     }
 
 
@@ -510,11 +556,14 @@ def _reevaluate(task, task_dmp, curves: dict, key) -> dict:
     """Each trial's best point of PMP-CMA (on ``task``) and DMP-CMA (on ``task_dmp``) on
     ``REEVAL_ROLLOUTS`` noisy rollouts."""
     cfg, bounds, dynamics, problem, ap = setup(task)
-    ev = pmp.make_evaluate(task, cfg, bounds, AICO_CONFIG, ap, dynamics, REEVAL_ROLLOUTS, record="full")
+    lin = planner_linearization(task)
+    ev = pmp.make_evaluate(
+        task, cfg, bounds, AICO_CONFIG, ap, dynamics, REEVAL_ROLLOUTS, record="full", linearization=lin
+    )
     k_pmp, k_dmp = jax.random.split(key)
     _, _, traj = ev(k_pmp, jnp.asarray(curves["PMP-CMA"]["best_x"], problem.x0.dtype), problem)
     out = {"PMP-CMA": _cost_terms(task, traj)}
-    dcfg, dparams = dmp_presets.balance_4link_setup(task_dmp)
+    dcfg, dparams = dmp_presets.balance_4link_setup(analytic(task_dmp))
     dmp_x = np.asarray(curves["DMP-CMA"]["best_x"])
     trajs = [
         db.rollouts(k_dmp, task_dmp, dcfg, dparams, db.from_normalized(dcfg, jnp.asarray(x)), REEVAL_ROLLOUTS)
@@ -531,12 +580,13 @@ def _generalisation(task, task_dmp, curves: dict, finals: dict, key) -> tuple[np
     """Fig. 8.10: (10,) whether the best PMP and the best DMP keep balance for each arm target
     (noise-free execution of ``task`` / ``task_dmp``; only the final arm angle, resp. the DMP's
     attractor, changes)."""
-    free = registry.make("balance-4link", control_noise_std=0.0, dtype=task.config.dtype)
-    free_dmp = registry.make("balance-4link", control_noise_std=0.0, dtype=task_dmp.config.dtype)
+    backend = "mjx" if isinstance(task, sim.MirrorTask) else "analytic"
+    free = make_task(backend, control_noise_std=0.0, dtype=task.config.dtype)
+    free_dmp = make_task(backend, control_noise_std=0.0, dtype=task_dmp.config.dtype)
     cfg, bounds, dynamics, problem, ap = setup(task)
     i_best = int(np.argmin(finals["PMP-CMA"]))
     theta = pmp.from_normalized(cfg, bounds, jnp.asarray(curves["PMP-CMA"]["best_x"][i_best]))
-    dcfg, _ = dmp_presets.balance_4link_setup(task_dmp)
+    dcfg, _ = dmp_presets.balance_4link_setup(analytic(task_dmp))
     j_best = int(np.argmin(finals["DMP-CMA"]))
     theta_dmp = db.from_normalized(dcfg, jnp.asarray(curves["DMP-CMA"]["best_x"][j_best]))
     targets = jnp.asarray(ARM_TARGETS)
@@ -544,14 +594,18 @@ def _generalisation(task, task_dmp, curves: dict, finals: dict, key) -> tuple[np
     @jax.jit
     def pmp_valid(target):
         goal = jnp.zeros(8).at[ARM].set(target)
-        plan = pmp.plan(cfg, AICO_CONFIG, ap, theta, dynamics, problem.x0, goal, problem.limits)
+        lin = planner_linearization(task)
+        lin_xs = None if lin is None else (lambda xs, us: lin(None, xs, us))
+        plan = pmp.plan(cfg, AICO_CONFIG, ap, theta, dynamics, problem.x0, goal, problem.limits, lin_xs)
         tr = ro.rollout(key, free, aico.controller_policy, plan.controller)
         return ~tr.terminated
 
     valid_pmp = np.array([bool(pmp_valid(t)) for t in targets])
     valid_dmp = []
     for t in ARM_TARGETS:
-        gcfg, gparams = dmp_presets.balance_4link_setup(free_dmp, goal=jnp.zeros(4, jnp.float32).at[ARM].set(t))
+        gcfg, gparams = dmp_presets.balance_4link_setup(
+            analytic(free_dmp), goal=jnp.zeros(4, jnp.float32).at[ARM].set(t)
+        )
         tr = db.rollouts(key, free_dmp, gcfg, gparams, theta_dmp, 1, record="summary")
         valid_dmp.append(not bool(np.asarray(tr.terminated)[0]))
     return valid_pmp, np.array(valid_dmp)
@@ -606,5 +660,6 @@ register(
         description="PMP (AICO + CMA) vs DMP on 4-link push recovery: Figs. 8.9–8.11",
         run=run,
         source="thesis Ch. 8 §8.8 (Figs. 8.7–8.11)",
+        backends=BACKENDS,
     )
 )
