@@ -80,6 +80,7 @@ LONG_GROUPS = (
     "mjx-grasp",
     "hoap2",
     "asg",
+    "tests/value/test_reproduce_lawer.py",  # its MJX smoke run compiles the twin's programs (≈ 1–2 min)
 )
 
 
