@@ -148,7 +148,8 @@ def dynamics_errors() -> dict[str, float]:
     ours = (A[0] @ x + B[0] @ u + a[0], A[0], B[0])
     ref = jax.jit(lambda x, u: (model(x, u), *jax.jacfwd(model, argnums=(0, 1))(x, u)))(x, u)
     names = ("next", "dx", "du")
-    return {f"dynamics {n}": float(np.abs(np.asarray(a) - np.asarray(b)).max()) for n, a, b in zip(names, ours, ref)}
+    errors = (float(np.abs(np.asarray(a) - np.asarray(b)).max()) for a, b in zip(ours, ref, strict=True))
+    return {f"dynamics {n}": e for n, e in zip(names, errors, strict=True)}
 
 
 def errors() -> dict[str, float]:

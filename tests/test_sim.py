@@ -135,6 +135,8 @@ def test_bad_input(tmp_path):
     state = jax.eval_shape(task.reset, jax.random.PRNGKey(0))  # traced only: the check is at trace time
     with pytest.raises(ValueError, match=r"shape \(4,\) \(the model's nu\); got \(3,\)"):
         jax.eval_shape(task.step, jax.random.PRNGKey(0), state, jnp.zeros(3))
+    with pytest.raises(ValueError, match="batching='scan' is not known; allowed: auto, vmap, map"):
+        task.linearize(jnp.zeros((2, 8)), jnp.zeros((2, 4)), batching="scan")
     with pytest.raises(ValueError, match="frame_skip=0"):
         sim.make_mjx_task(BOX_ON_PLANE, frame_skip=0)
     with pytest.raises(ValueError, match="observe="):

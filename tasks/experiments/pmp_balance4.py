@@ -281,7 +281,8 @@ def setup(task):
         x_high=jnp.concatenate([chain.joint_high - LIMIT_MARGIN, inf]),
         x_weight=1e4,
     )
-    x0 = task.reset(jax.random.PRNGKey(0)).x  # deterministic: upright with the push's velocity jump
+    # deterministic: upright with the push's velocity jump (jitted: an MJX twin's reset takes ~40 s eagerly)
+    x0 = jax.jit(task.reset)(jax.random.PRNGKey(0)).x
     problem = pmp.Problem(x0=x0, final_state=jnp.zeros(8), limits=limits)
     return cfg, bounds, dynamics, problem, aico.default_params(8, damping=0.5, tolerance=1e-3)
 
