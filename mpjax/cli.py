@@ -946,8 +946,11 @@ def single_threaded_eigen() -> bool:
     twice, while the same part ran through in a fresh process; with a single-threaded Eigen pool
     (PyAutoFit's fix for a like hang, their issues #1528/#1530) the combined run completed. The
     cause is not known: ``mpjax bench vip`` still stopped at its first whole-trial call with the
-    flag set. Only the CPU backend reads the flag; ``XLA_FLAGS=--xla_cpu_multi_thread_eigen=true``
-    opts out."""
+    flag set. One cause the flag does not cure was found (2026-12-25, gdb on a 2-core CPU,
+    jaxlib 0.10.2): a batched LAPACK triangular solve (``vmap(jacfwd)`` through ``mjx.step``)
+    fans out into the intra-op pool from inside it, and every pool thread then waits in
+    ``lapack_strsm_ffi`` (:meth:`mpjax.sim.MirrorTask.linearize` avoids it on a CPU). Only the
+    CPU backend reads the flag; ``XLA_FLAGS=--xla_cpu_multi_thread_eigen=true`` opts out."""
     flags = os.environ.get("XLA_FLAGS", "")
     if "xla_cpu_multi_thread_eigen" in flags:
         return False
