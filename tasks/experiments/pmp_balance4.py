@@ -495,27 +495,41 @@ def _run(args: ExperimentArgs, dtype: str) -> Report:
     )
 
 
+LEARNERS = ("DMP-CMA", "DMP-PI2", "PMP-CMA", "PMP-CMA (LWR model)")  # the order a run learns them in
+
+
+def learn_learner(name: str, task, task_dmp, trials: int, budget: int, seed: int, quick: bool, tag: str) -> dict:
+    """Learn (or resume, or read back when done) one of :data:`LEARNERS`' curves, ``budget``
+    episodes per trial: the PMP learners on ``task``, the DMP learners on ``task_dmp``; runs under
+    ``tag``. A run learns them in turn; ``scripts/pmp_balance4_learners.py`` learns chosen ones in
+    parallel processes into the same run folders.
+
+    Raises:
+      ValueError: ``name`` is not one of :data:`LEARNERS`.
+      mpjax.host.runloop.RunDirLocked: another process learns this learner.
+    """
+    if name not in LEARNERS:
+        raise ValueError(f"learner={name!r} is not known; allowed: {', '.join(LEARNERS)}")
+    if name == "PMP-CMA (LWR model)":
+        capacity = 5000 if quick else 100_000
+        gens = max(2, budget // cmaes.default_popsize(setup(task)[0].n_search))
+        model_trials = trials if quick else min(trials, MODEL_TRIALS)
+        return learn_with_model(task, model_trials, gens, seed, capacity, tag)
+    if name == "PMP-CMA":
+        learner, popsize = _pmp_learner(task), None
+    else:
+        learner = dict(zip(("DMP-CMA", "DMP-PI2"), _dmp_learners(task_dmp), strict=True))[name]
+        popsize = 10 if name == "DMP-PI2" else None
+    gens = max(2, budget // (popsize or cmaes.default_popsize(learner.n)))
+    return learn(learner, trials, gens, seed, tag, chunk=5 if gens >= 50 else 1)
+
+
 def _learning_curves(task, task_dmp, trials: int, budget: int, seed: int, quick: bool, tag: str) -> dict[str, dict]:
-    """Fig. 8.9 and 8.11: the three learners and PMP-CMA on a learned model, ``budget`` episodes
-    per trial; the PMP learners on ``task``, the DMP learners on ``task_dmp``; runs under ``tag``."""
-    curves = {}
-    pmp_l = _pmp_learner(task)
-    dmp_l, pi2_l = _dmp_learners(task_dmp)
+    """Fig. 8.9 and 8.11: the three learners and PMP-CMA on a learned model (:func:`learn_learner`)."""
     # the DMP learners first: they need no GPU (20 trials × 3000 episodes ≈ 10 min each on one CPU
     # core), so a study can learn them on a CPU and resume on a GPU for the PMP learners
-    for learner, popsize in (
-        (dmp_l, cmaes.default_popsize(dmp_l.n)),
-        (pi2_l, 10),
-        (pmp_l, cmaes.default_popsize(pmp_l.n)),
-    ):
-        gens = max(2, budget // popsize)
-        curves[learner.name] = learn(learner, trials, gens, seed, tag, chunk=5 if gens >= 50 else 1)
-    capacity = 5000 if quick else 100_000
-    gens_model = max(2, budget // cmaes.default_popsize(pmp_l.n))
-    model_trials = trials if quick else min(trials, MODEL_TRIALS)
-    curves = {k: curves[k] for k in ("PMP-CMA", "DMP-CMA", "DMP-PI2")}  # the report's order
-    curves["PMP-CMA (LWR model)"] = learn_with_model(task, model_trials, gens_model, seed, capacity, tag)
-    return curves
+    curves = {k: learn_learner(k, task, task_dmp, trials, budget, seed, quick, tag) for k in LEARNERS}
+    return {k: curves[k] for k in ("PMP-CMA", "DMP-CMA", "DMP-PI2", "PMP-CMA (LWR model)")}  # the report's order
 
 
 def _fig89_data(curves: dict, finals: dict) -> dict:

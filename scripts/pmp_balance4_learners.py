@@ -1,0 +1,61 @@
+"""Learn selected learners of the full ``pmp-balance4`` reproduction in this process, so that
+several can learn at once (one process each, sharing a GPU) instead of one after another.
+
+``mpjax reproduce pmp-balance4 --out DIR`` learns DMP-CMA, DMP-PI², PMP-CMA and PMP-CMA on the
+LWR model in turn; on one H100 the last two alone take ≈ 25 min (357 s and 1091 s at c597b7a),
+most of a session's device time. This script learns the chosen ones, checkpointed and resumable
+exactly as the reproduction does (the same run folders, seeds, configs and precision,
+``MPJAX_PMP_BALANCE4_DTYPE``): with the same ``--out`` the reproduction then finds them done and
+only re-evaluates, judges and reports. A learner another process holds is skipped.
+
+Usage (``LWR`` names ``PMP-CMA (LWR model)``)::
+
+    MPJAX_COMMIT=<sha> python scripts/pmp_balance4_learners.py --out runs/reproduce PMP-CMA LWR
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import time
+
+import jax
+
+from mpjax.cli import single_threaded_eigen
+from mpjax.host import runloop
+from tasks.experiments import pmp_balance4 as pb4
+from tasks.experiments import runs_under
+
+ALIASES = {"LWR": "PMP-CMA (LWR model)"}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("learners", nargs="+", help=f"of {', '.join(pb4.LEARNERS)} (LWR for the last)")
+    p.add_argument("--out", required=True, help="the reproduction's --out folder")
+    p.add_argument("--trials", type=int, default=20, help="as the reproduction's --trials (default 20)")
+    p.add_argument("--seed", type=int, default=0)
+    args = p.parse_args(argv)
+    names = [ALIASES.get(n, n) for n in args.learners]
+    for n in names:
+        if n not in pb4.LEARNERS:
+            p.error(f"learner={n!r} is not known; allowed: {', '.join(pb4.LEARNERS)} or LWR")
+    single_threaded_eigen()  # as `mpjax reproduce` does (the XLA CPU pool deadlock)
+    dtype = pb4.plan_dtype()
+    with jax.enable_x64(True) if dtype == "float64" else contextlib.nullcontext(), runs_under(args.out):
+        task = pb4.make_task(dtype=dtype)
+        task_dmp = pb4.make_task(dtype="float32")
+        for name in names:
+            t0 = time.perf_counter()
+            try:
+                tag = f"{pb4.NAME}-{args.trials}"  # the reproduction's run folder
+                pb4.learn_learner(name, task, task_dmp, args.trials, 3000, args.seed, False, tag)
+            except runloop.RunDirLocked as e:
+                print(f"{name}: skipped, {e}", flush=True)
+                continue
+            print(f"{name}: {time.perf_counter() - t0:.0f} s ({dtype})", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
