@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import shutil
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -99,11 +101,26 @@ def run_trials(
     logs and checkpoints every chunk and resumes an interrupted run. Returns the final carries and
     per generation the metrics ``best_f``, ``mean_f`` (G, trials) and ``evaluations`` (G,) (the
     first trial's; all trials evaluate alike), plus the wall time; the curves are the metrics
-    the run loop returns.
+    the run loop returns; ``generations_done`` tells how many generations they cover.
 
     Raises:
       RuntimeError: a resumed run whose metrics log lacks chunks its checkpoint covers.
     """
+    out = _trials(step, carry0, trials, generations, seed, run_dir, run_config, chunk, partial=False)
+    assert out is not None  # only a partial read finds nothing
+    return out
+
+
+def read_trials(
+    step: Callable, carry0: Any, trials: int, generations: int, seed: int, run_dir: Path, run_config: dict, chunk: int
+) -> tuple[Any, dict] | None:
+    """What :func:`run_trials` returns, learning nothing: the generations finished so far, read from
+    a copy of the run's latest checkpoint (a learner may hold the folder and be writing it);
+    None when the run has no checkpoint yet."""
+    return _trials(step, carry0, trials, generations, seed, run_dir, run_config, chunk, partial=True)
+
+
+def _trials(step, carry0, trials, generations, seed, run_dir, run_config, chunk, partial: bool):
     chunk = max(1, min(chunk, generations))
     n_chunks = -(-generations // chunk)
 
@@ -114,29 +131,63 @@ def run_trials(
     options = runloop.RunOptions(
         run_dir=run_dir, iterations=n_chunks, checkpoint_every=5, resume=True, progress=False, cost_key=None
     )
-    t0 = time.perf_counter()
-    result = runloop.run(
-        jax.random.PRNGKey(seed + 1), jax.jit(chunk_step), carry0, options, config=run_config | {"chunk": chunk}
-    )
-    segments = _add_wall_segment(run_dir, time.perf_counter() - t0)
-    if len(result.history) != n_chunks:  # a resumed run whose log lost lines its checkpoint covers
+    config = run_config | {"chunk": chunk}
+    if partial:
+        read = _read_snapshot(options, chunk_step, carry0, seed, config)
+        if read is None:
+            return None
+        state, history = read
+        segments = _wall_segments(run_dir)
+        n_chunks = len(history)
+    else:
+        t0 = time.perf_counter()
+        result = runloop.run(jax.random.PRNGKey(seed + 1), jax.jit(chunk_step), carry0, options, config=config)
+        segments = _add_wall_segment(run_dir, time.perf_counter() - t0)
+        state, history = result.state, result.history
+    if len(history) != n_chunks:  # a resumed run whose log lost lines its checkpoint covers
         raise RuntimeError(
-            f"{run_dir}: the run loop returned metrics of {len(result.history)} chunks for {n_chunks}; "
+            f"{run_dir}: the run loop returned metrics of {len(history)} chunks for {n_chunks}; "
             "its metrics.jsonl is incomplete: delete the run directory to start afresh"
         )
 
     def series(name):
-        chunks = [np.asarray(r[name], float).reshape(chunk, trials) for r in result.history]
+        chunks = [np.asarray(r[name], float).reshape(chunk, trials) for r in history]
         return np.concatenate(chunks)[:generations]
 
     curve = {"best": series("best_f"), "mean": series("mean_f"), "evaluations": series("evaluations")[:, 0]}
-    return result.state, curve | {"wall_s": sum(s["wall_s"] for s in segments), "wall_segments": segments}
+    curve |= {"generations": generations, "generations_done": int(curve["best"].shape[0])}
+    return state, curve | {"wall_s": sum(s["wall_s"] for s in segments), "wall_segments": segments}
+
+
+def _read_snapshot(options: runloop.RunOptions, step: Callable, carry0: Any, seed: int, config: dict):
+    """(state, metrics history) of the latest checkpoint of ``options.run_dir``, read from a copy
+    (orbax renames a finished step into place, the manifest check sets a half-copied one aside);
+    None without a checkpoint."""
+    run_dir = Path(options.run_dir)
+    if not (run_dir / "checkpoints").is_dir():
+        return None
+    with tempfile.TemporaryDirectory() as tmp:
+        snapshot = Path(tmp) / "run"
+        shutil.copytree(run_dir, snapshot, ignore=shutil.ignore_patterns(runloop.LOCK_NAME))
+        read = dataclasses.replace(options, run_dir=snapshot, resume=False, eval_only=True)
+        try:
+            result = runloop.run(jax.random.PRNGKey(seed + 1), step, carry0, read, config=config)
+        except FileNotFoundError:
+            return None
+        lines = (snapshot / "metrics.jsonl").read_text().splitlines()
+    history = [json.loads(line) for line in lines[: result.iteration]]
+    return result.state, history
+
+
+def _wall_segments(run_dir: Path) -> list[dict]:
+    path = Path(run_dir) / "wall.json"
+    return json.loads(path.read_text())["segments"] if path.exists() else []
 
 
 def _add_wall_segment(run_dir: Path, seconds: float) -> list[dict]:
     """Append this process's (device, seconds) to ``run_dir/wall.json``; the segments so far."""
     path = Path(run_dir) / "wall.json"
-    segments = json.loads(path.read_text())["segments"] if path.exists() else []
+    segments = _wall_segments(run_dir)
     segments.append({"device": device()["kind"], "wall_s": round(seconds, 3)})  # as results.json names it
     path.write_text(json.dumps({"segments": segments}, indent=1))
     return segments
@@ -148,8 +199,21 @@ def learn(learner: Learner, trials: int, generations: int, seed: int, tag: str, 
     Returns:
       dict with ``episodes`` (G,) episodes per trial after each generation, ``best`` (G, trials)
       best-so-far cost, ``mean`` (G, trials) the generation's mean cost, ``best_x`` (trials, n),
-      ``center`` (trials, n) the final search mean, ``wall_s``.
+      ``center`` (trials, n) the final search mean, ``wall_s``, ``generations`` and
+      ``generations_done``.
     """
+    out = _learn(learner, trials, generations, seed, tag, chunk, partial=False)
+    assert out is not None  # only a partial read finds nothing
+    return out
+
+
+def read_learned(learner: Learner, trials: int, generations: int, seed: int, tag: str, chunk: int = 10) -> dict | None:
+    """What :func:`learn` returns, learning nothing: the generations finished so far
+    (:func:`read_trials`); None when the learner has not started."""
+    return _learn(learner, trials, generations, seed, tag, chunk, partial=True)
+
+
+def _learn(learner: Learner, trials: int, generations: int, seed: int, tag: str, chunk: int, partial: bool):
     method, config, params = learner.setup()
     keys = jax.random.split(jax.random.PRNGKey(seed), trials)
     carry0 = jax.vmap(lambda k: base.start(k, method, jnp.asarray(learner.mean), config, params))(keys)
@@ -161,7 +225,10 @@ def learn(learner: Learner, trials: int, generations: int, seed: int, tag: str, 
         "commit": commit(),
     }
     run_dir = RUNS / tag / learner.name / run_id()
-    carry, curve = run_trials(generation_fn(learner), carry0, trials, generations, seed, run_dir, run_config, chunk)
+    read = _trials(generation_fn(learner), carry0, trials, generations, seed, run_dir, run_config, chunk, partial)
+    if read is None:
+        return None
+    carry, curve = read
     return {
         "episodes": curve["evaluations"] * learner.rollouts_per_sample,
         "best": curve["best"],
@@ -170,6 +237,8 @@ def learn(learner: Learner, trials: int, generations: int, seed: int, tag: str, 
         "center": np.asarray(method.center(carry.state)),
         "wall_s": curve["wall_s"],
         "wall_segments": curve["wall_segments"],
+        "generations": generations,
+        "generations_done": curve["generations_done"],
     }
 
 

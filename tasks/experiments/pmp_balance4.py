@@ -41,7 +41,16 @@ Claims (thesis §8.8; spec part 3 §4 items 7–9):
   thesis does not give its time step; its best PMP cost, 307, is about what a balancing policy
   of ours costs with the sum on a 1 ms grid (one found in a 2-trial quick run, re-evaluated:
   no falls in 100 rollouts, 36.3 = 29.6 control + 6.7 terminal at 10 ms, 303 at 1 ms). The full
-  study decides whether the thesis' cost scale is its time step.
+  study decides whether the thesis' cost scale is its time step. "PI² never finds a policy that
+  keeps balance" is judged the same way, on each trial's learned weights (the mean w of the
+  generation with the best episode, without exploration noise) over the 100 noisy rollouts: PI²'s
+  best-so-far cost is its best single exploration episode w + ε, a sample and not a policy it
+  returns (the 20-trial run at 7194338 has one such episode at 73 while every trial's weights fall
+  in ≥ 99 % of the rollouts).
+* ``--partial`` (``mpjax reproduce pmp-balance4 --partial``): learns nothing; reads each learner's
+  finished generations from a copy of its checkpoint and judges only the claims whose learners
+  have all finished (the LWR-model PMP at 50 of 214 generations on the 2026-12-25 GPU run leaves
+  out Fig. 8.11's claim); the PMP and DMP learners must have started.
 * Model learning: LWR on inputs [x, u] (12-D) predicting ẋ ≈ (x_{t+1} − x_t)/dt from the
   executed rollouts (steps before a fall; u the torque that reached the plant, control noise
   included: :func:`_transitions`), FIFO of 10⁵ samples
@@ -88,7 +97,7 @@ from mpjax.regression import lwr
 from mpjax.search import base, cmaes
 from tasks import dmp_presets, registry
 from tasks.experiments import Experiment, ExperimentArgs, register
-from tasks.experiments._ch8 import RUNS, Learner, curve_figure, learn, run_id, run_trials
+from tasks.experiments._ch8 import RUNS, Learner, curve_figure, learn, read_learned, read_trials, run_id, run_trials
 from tasks.experiments._ch8 import speedup as learning_speedup
 
 NAME = "pmp-balance4"
@@ -163,8 +172,15 @@ CLAIMS = table(
         "DMP-PI2 never finds a policy that keeps balance",
         "always falls",
         Holds(AtLeast(FALL_COST, strict=True)),
-        ours=("fig8_9", "DMP-PI2", "best"),
-        shown=lambda r: f"best final PI2 cost {r['fig8_9']['DMP-PI2']['best']:.0f} (a fall costs ≥ {FALL_COST:.0f})",
+        # the learned weights re-evaluated, as the best-policy claims are: PI²'s best-so-far cost is
+        # its best single noisy episode w + ε, an exploration sample, not a policy it returns
+        ours=("reevaluated", "DMP-PI2", "best"),
+        shown=lambda r: (
+            f"best PI2 policy {r['reevaluated']['DMP-PI2']['best']:.0f} over {REEVAL_ROLLOUTS} noisy rollouts, falls "
+            f"{np.mean(r['reevaluated']['DMP-PI2']['fall_rate']):.0%} (a fall costs ≥ {FALL_COST:.0f}); best single "
+            f"exploration episode {r['fig8_9']['DMP-PI2']['best']:.0f}"
+        ),
+        miss_reason=lambda r: _pi2_reason(r["reevaluated"]["DMP-PI2"]),
     ),
     ClaimSpec(
         "fig8.11-model",
@@ -225,6 +241,15 @@ def _pmp_best_reason(re: dict) -> str:
     return (
         f"the control term is {re['control'][i]:.1f} of {re['cost'][i]:.1f} at dt = 10 ms; the thesis does not give "
         f"its time step — summed on a 1 ms grid the same torques cost {re['cost_1ms'][i]:.0f} (paper 307)"
+    )
+
+
+def _pi2_reason(re: dict) -> str:
+    falls = np.asarray(re["fall_rate"])
+    return (
+        f"the learned weights re-evaluated on {REEVAL_ROLLOUTS} noisy rollouts fall in {falls.mean():.0%} of them "
+        f"(trials' range {falls.min():.0%}–{falls.max():.0%}; best mean cost {re['best']:.0f}): PI² finds weights "
+        "that keep balance under the control noise, where the thesis' never do"
     )
 
 
@@ -403,12 +428,15 @@ def _buffer_stats(buffers) -> dict:
     return {"buffer_fill": float(count.mean()), "buffer_torque_std": float(np.mean(spread))}
 
 
-def learn_with_model(task, trials: int, generations: int, seed: int, capacity: int, tag: str) -> dict:
+def learn_with_model(
+    task, trials: int, generations: int, seed: int, capacity: int, tag: str, partial: bool = False
+) -> dict | None:
     """PMP-CMA planning on an LWR model learned online; resumable like :func:`_ch8.learn`.
 
     One generation is :func:`mpjax.search.base.generation` with the rollouts as its auxiliary
     output: all λ samples plan on the trial's current model, and the executed transitions are
-    then appended to its FIFO buffer.
+    then appended to its FIFO buffer. ``partial``: learn nothing, read the generations finished so
+    far (:func:`_ch8.read_trials`; None: not started).
     """
     cfg, bounds, _, problem, ap = setup(task)
     lcfg = lwr.Config(n_inputs=12, query_chunk=512, data_chunk=1024)
@@ -443,12 +471,18 @@ def learn_with_model(task, trials: int, generations: int, seed: int, capacity: i
     run_dir = RUNS / tag / "PMP-CMA-LWR" / run_id()
     config = {"trials": trials, "generations": generations, "seed": seed, "capacity": capacity, "commit": commit()}
     carry = (search0, buffers)
-    (_, buffers), curve = run_trials(jax.vmap(one), carry, trials, generations, seed, run_dir, config, chunk=1)
+    read = read_trials if partial else run_trials
+    out = read(jax.vmap(one), carry, trials, generations, seed, run_dir, config, chunk=1)
+    if out is None:
+        return None
+    (_, buffers), curve = out
     return _buffer_stats(buffers) | {
         "episodes": curve["evaluations"],
         "best": curve["best"],
         "wall_s": curve["wall_s"],
         "wall_segments": curve["wall_segments"],
+        "generations": generations,
+        "generations_done": curve["generations_done"],
     }
 
 
@@ -469,7 +503,16 @@ def _run(args: ExperimentArgs, dtype: str) -> Report:
     task = make_task(args.backend, dtype=dtype)
     task_dmp = make_task(args.backend, dtype="float32")
     name = NAME if args.backend == "analytic" else f"{NAME}-{args.backend}"  # the report's and the runs' name
-    curves = _learning_curves(task, task_dmp, trials, budget, args.seed, quick, f"{name}-{trials}")
+    read = _learning_curves(task, task_dmp, trials, budget, args.seed, quick, f"{name}-{trials}", args.partial)
+    pending = _unfinished(read)
+    # a partial report needs the PMP and DMP learners' points (re-evaluation, Fig. 8.10) and judges
+    # only the claims whose learners have finished; the LWR model's curve is drawn as far as it got
+    needed = [k for k in ("PMP-CMA", "DMP-CMA", "DMP-PI2") if read[k] is None]
+    if needed:
+        raise ValueError(
+            f"--partial: {', '.join(needed)} of {name} not started under the runs folder; learn them first"
+        )
+    curves: dict[str, dict] = {k: c for k, c in read.items() if c is not None}
     finals = {k: c["best"][-1] for k, c in curves.items()}  # (trials,) final best-so-far costs
     data = {"fig8_9": _fig89_data(curves, finals), "plan_dtype": dtype}
     data["dmp_tracking"] = dmp_presets.balance_4link_setup(analytic(task_dmp))[0].id_config.method
@@ -478,31 +521,37 @@ def _run(args: ExperimentArgs, dtype: str) -> Report:
     valid_pmp, valid_dmp = _generalisation(task, task_dmp, curves, finals, jax.random.PRNGKey(args.seed))
     data["fig8_10"] = {"targets": list(ARM_TARGETS), "pmp_valid": valid_pmp.tolist(), "dmp_valid": valid_dmp.tolist()}
     results = data | {"valid": {"PMP": int(valid_pmp.sum()), "DMP": int(valid_dmp.sum())}}
-    figures = {
-        "fig8_9": curve_figure({k: v for k, v in curves.items() if "LWR" not in k}, f"4-link, {trials} trials"),
-        "fig8_11": curve_figure(
-            {k: curves[k] for k in ("PMP-CMA", "PMP-CMA (LWR model)")},
-            f"4-link, model learning ({trials} trials; LWR model {data['fig8_9']['PMP-CMA (LWR model)']['trials']})",
-        ),
-    }
+    figures = {"fig8_9": curve_figure({k: v for k, v in curves.items() if "LWR" not in k}, f"4-link, {trials} trials")}
+    if "PMP-CMA (LWR model)" in curves:
+        model = curves["PMP-CMA (LWR model)"]
+        title = f"4-link, model learning ({trials} trials; LWR model {data['fig8_9']['PMP-CMA (LWR model)']['trials']}"
+        if "PMP-CMA (LWR model)" in pending:
+            title += f", {model['generations_done']} of {model['generations']} generations"
+        figures["fig8_11"] = curve_figure({k: curves[k] for k in ("PMP-CMA", "PMP-CMA (LWR model)")}, title + ")")
+    claims = [c for c in CLAIMS if not set(CLAIM_LEARNERS[c.id]) & set(pending)]
+    data["pending"] = pending
     return Report(
         experiment=name,
         quick=quick,
-        claims=evaluate(CLAIMS, results),
+        claims=evaluate(claims, results),
         summary_md=_summary(data, trials, budget, quick),
         figures=figures,
         data=data,
+        partial="; ".join(f"{k} ({v})" for k, v in pending.items()),
     )
 
 
 LEARNERS = ("DMP-CMA", "DMP-PI2", "PMP-CMA", "PMP-CMA (LWR model)")  # the order a run learns them in
 
 
-def learn_learner(name: str, task, task_dmp, trials: int, budget: int, seed: int, quick: bool, tag: str) -> dict:
+def learn_learner(
+    name: str, task, task_dmp, trials: int, budget: int, seed: int, quick: bool, tag: str, partial: bool = False
+) -> dict | None:
     """Learn (or resume, or read back when done) one of :data:`LEARNERS`' curves, ``budget``
     episodes per trial: the PMP learners on ``task``, the DMP learners on ``task_dmp``; runs under
     ``tag``. A run learns them in turn; ``scripts/pmp_balance4_learners.py`` learns chosen ones in
-    parallel processes into the same run folders.
+    parallel processes into the same run folders. ``partial``: learn nothing, read what the
+    learner has finished (``generations_done`` of ``generations``); None when it has not started.
 
     Raises:
       ValueError: ``name`` is not one of :data:`LEARNERS`.
@@ -514,22 +563,50 @@ def learn_learner(name: str, task, task_dmp, trials: int, budget: int, seed: int
         capacity = 5000 if quick else 100_000
         gens = max(2, budget // cmaes.default_popsize(setup(task)[0].n_search))
         model_trials = trials if quick else min(trials, MODEL_TRIALS)
-        return learn_with_model(task, model_trials, gens, seed, capacity, tag)
+        return learn_with_model(task, model_trials, gens, seed, capacity, tag, partial=partial)
     if name == "PMP-CMA":
         learner, popsize = _pmp_learner(task), None
     else:
         learner = dict(zip(("DMP-CMA", "DMP-PI2"), _dmp_learners(task_dmp), strict=True))[name]
         popsize = 10 if name == "DMP-PI2" else None
     gens = max(2, budget // (popsize or cmaes.default_popsize(learner.n)))
-    return learn(learner, trials, gens, seed, tag, chunk=5 if gens >= 50 else 1)
+    return (read_learned if partial else learn)(learner, trials, gens, seed, tag, chunk=5 if gens >= 50 else 1)
 
 
-def _learning_curves(task, task_dmp, trials: int, budget: int, seed: int, quick: bool, tag: str) -> dict[str, dict]:
-    """Fig. 8.9 and 8.11: the three learners and PMP-CMA on a learned model (:func:`learn_learner`)."""
+def _learning_curves(
+    task, task_dmp, trials: int, budget: int, seed: int, quick: bool, tag: str, partial: bool = False
+) -> dict[str, dict | None]:
+    """Fig. 8.9 and 8.11: the three learners and PMP-CMA on a learned model (:func:`learn_learner`;
+    ``partial``: what each has finished, None for one not started)."""
     # the DMP learners first: they need no GPU (20 trials × 3000 episodes ≈ 10 min each on one CPU
     # core), so a study can learn them on a CPU and resume on a GPU for the PMP learners
-    curves = {k: learn_learner(k, task, task_dmp, trials, budget, seed, quick, tag) for k in LEARNERS}
+    curves = {k: learn_learner(k, task, task_dmp, trials, budget, seed, quick, tag, partial) for k in LEARNERS}
     return {k: curves[k] for k in ("PMP-CMA", "DMP-CMA", "DMP-PI2", "PMP-CMA (LWR model)")}  # the report's order
+
+
+# the learners each claim reads (a partial report leaves out a claim whose learners have not finished)
+CLAIM_LEARNERS = {
+    "fig8.9-pmp-final": ("PMP-CMA",),
+    "fig8.9-dmp-final": ("DMP-CMA",),
+    "fig8.9-pmp-best": ("PMP-CMA",),
+    "fig8.9-dmp-best": ("DMP-CMA",),
+    "fig8.9-order": ("PMP-CMA", "DMP-CMA"),
+    "fig8.9-speed": ("PMP-CMA", "DMP-CMA"),
+    "fig8.9-pi2-falls": ("DMP-PI2",),
+    "fig8.11-model": ("PMP-CMA (LWR model)", "PMP-CMA"),
+    "fig8.10-generalisation": ("PMP-CMA", "DMP-CMA"),
+}
+
+
+def _unfinished(curves: dict[str, dict | None]) -> dict[str, str]:
+    """Per learner that has not finished, how far it got (a partial report's ``pending``)."""
+    out = {}
+    for k, c in curves.items():
+        if c is None:
+            out[k] = "not started"
+        elif c["generations_done"] < c["generations"]:
+            out[k] = f"{c['generations_done']} of {c['generations']} generations"
+    return out
 
 
 def _fig89_data(curves: dict, finals: dict) -> dict:
@@ -568,7 +645,7 @@ def _cost_terms(task, traj) -> dict:
 
 
 def _reevaluate(task, task_dmp, curves: dict, key) -> dict:
-    """Each trial's best point of PMP-CMA (on ``task``) and DMP-CMA (on ``task_dmp``) on
+    """Each trial's best point of PMP-CMA (on ``task``), DMP-CMA and DMP-PI² (on ``task_dmp``) on
     ``REEVAL_ROLLOUTS`` noisy rollouts."""
     cfg, bounds, dynamics, problem, ap = setup(task)
     lin = planner_linearization(task)
@@ -585,6 +662,21 @@ def _reevaluate(task, task_dmp, curves: dict, key) -> dict:
         for x in dmp_x
     ]
     out["DMP-CMA"] = _cost_terms(task, jax.tree.map(lambda *a: np.stack(a), *trajs))
+    # PI²'s points are the weights w of the generation whose noisy episode (w + ε) was best,
+    # executed here without the exploration noise, with its fixed gains
+    k_pi2 = jax.random.fold_in(k_dmp, 1)
+    trajs = [
+        db.rollouts(
+            k_pi2,
+            task_dmp,
+            dcfg,
+            dparams,
+            db.join(dcfg, jnp.reshape(w, (dcfg.n_dims, -1)), *db.PI2_GAINS),
+            REEVAL_ROLLOUTS,
+        )
+        for w in np.asarray(curves["DMP-PI2"]["best_x"])
+    ]
+    out["DMP-PI2"] = _cost_terms(task, jax.tree.map(lambda *a: np.stack(a), *trajs))
     for r in out.values():
         r["best"] = float(np.min(r["cost"]))
         r["mean"] = float(np.mean(r["cost"]))
@@ -676,5 +768,6 @@ register(
         run=run,
         source="thesis Ch. 8 §8.8 (Figs. 8.7–8.11)",
         backends=BACKENDS,
+        partial=True,
     )
 )
