@@ -14,6 +14,20 @@
 # returned checkpoints). The DMP learners run first and need no GPU: learn them on a CPU with the
 # same MPJAX_COMMIT (`mpjax reproduce pmp-balance4 --out runs/reproduce`, stopped once PMP-CMA
 # starts), carry runs/reproduce, and the GPU calls resume with the PMP learners.
+# Learners in parallel processes: KIND-learners=L1+L2:SECONDS (KIND lawer or pmp-balance4; one process
+# each); with MPJAX_DETACH=1 they run in their own sessions past the call's end and later calls
+# (each within 30 s of the last: the machine's idle release) wait for them: wait:SECONDS packs their
+# runs into $OUT/runs-reproduce.tgz[.NN]. Measured on an H200 (2026-12-25, 98091e0, one process per
+# learner, all at once): PMP-CMA 1217 s beside the LWR-model PMP (24 s a generation, 50 of 214 in
+# 1400 s) and eight lawer learners (CE-Net 10 trials at each c2 in 621 s and 995 s, CE-LWR 4 trials
+# at each c2 in ~1400 s, LAWER's acrobot / puddle-2d / puddle-3d 5 trials in 237 / 133 / 174 s,
+# CE-Tree puddle-2d 1 trial on a host core). Alone on an H100 (c597b7a) PMP-CMA took 357 s and the
+# LWR model 5.1 s a generation: the GPU-bound PMP learners lose throughput when they share the GPU
+# (the work done in 1217 s took ~610 s alone): run the LWR model alone,
+#   MPJAX_DETACH=1 MPJAX_COMMIT=7194338cfd1f bash scripts/gpu_bench.sh pmp-balance4-learners=LWR:1700 \
+#     && bash scripts/gpu_bench.sh wait:540      (then wait:570 calls until it is done; ~1100 s)
+# carrying runs/reproduce from results/reproduce/pmp-balance4/runs.tgz (the LWR model restarts: its
+# 22 MB checkpoint of 2026-12-25 was not committed).
 # LAWER's full study (issue 24): lawer-learners=CE-LWR@0.005+CE-LWR@0.025+CE-Net@0.005+CE-Net@0.025:560
 # learns those pendulum learners in parallel processes (scripts/lawer_learners.py; the JAX ones on
 # the GPU, CE-Tree ones on host cores: CE-Tree@acrobot+CE-Tree@puddle-3d+...), resuming the

@@ -12,7 +12,9 @@ Reward (thesis Ch. 4): r = −c₁·|s − s_G|² − c₂·τ² with s_G the up
 (the links are light and fast); Sutton & Barto's velocity limits after every step; start
 ``"bottom"`` (all zero) or ``"random"`` (both angles ~ U[−π, π), zero velocity). The state
 ordering (θ₁, θ₂, θ̇₁, θ̇₂) is the one the bandwidth D = diag(20, 23.6, 10, 10.5) most
-plausibly refers to.
+plausibly refers to. ``angle_origin="goal"`` observes θ₁ − π instead (the goal at 0, the wrap at
+the bottom; the default ``"bottom"`` puts the goal on the wrap): a reading tested by
+``scripts/lawer_acrobot_variants.py``, not the study's default.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from mpjax._checks import check_choice
 from mpjax._struct import config_dataclass, pytree_dataclass, static_field
 from mpjax.dynamics import acrobot as dyn
 from mpjax.task import AnalyticTask, TaskEntry
@@ -32,6 +35,16 @@ class AcrobotConfig(SwingupConfig):
     dt: float = 0.1
     substeps: int = 4
     clip_velocity: bool = True
+    # the observed θ₁'s origin: "bottom" (hanging down, Sutton & Barto) or "goal" (θ₁ − π: the
+    # upright goal at 0 and the wrap at the bottom, as the pendulum's θ from the top)
+    angle_origin: str = "bottom"
+
+    def validate(self) -> None:
+        super().validate()
+        check_choice("angle_origin", self.angle_origin, ANGLE_ORIGINS)
+
+
+ANGLE_ORIGINS = ("bottom", "goal")
 
 
 def default_params(config: AcrobotConfig) -> SwingupParams:
@@ -70,7 +83,8 @@ class AcrobotSwingup(AnalyticTask):
         return reward, jnp.zeros((), bool)
 
     def observe_x(self, x):
-        return jnp.concatenate([wrap_angle(x[:2]), x[2:]])
+        shift = jnp.array([jnp.pi if self.config.angle_origin == "goal" else 0.0, 0.0], x.dtype)
+        return jnp.concatenate([wrap_angle(x[:2] - shift), x[2:]])
 
 
 ENTRY = TaskEntry(

@@ -153,6 +153,16 @@ def test_task_constants_of_the_seeds():
     np.testing.assert_allclose(registry.make("cannon").action_high, [np.pi / 2, 10.0])
 
 
+def test_acrobot_angle_origin_moves_the_wrap_off_the_goal():
+    x = jnp.array([jnp.pi - 0.1, 0.2, 1.0, -1.0])  # near upright
+    bottom = registry.make("acrobot-swingup").observe_x(x)
+    goal = registry.make("acrobot-swingup", angle_origin="goal").observe_x(x)
+    np.testing.assert_allclose(bottom, [np.pi - 0.1, 0.2, 1.0, -1.0], atol=1e-6)
+    np.testing.assert_allclose(goal, [-0.1, 0.2, 1.0, -1.0], atol=1e-6)
+    with pytest.raises(ValueError, match="angle_origin"):
+        registry.make("acrobot-swingup", angle_origin="top")
+
+
 def test_puddle_boundary_stops_and_penalises():
     task = registry.make("puddle-2d")
     state = TaskState(x=jnp.array([0.99, 0.5, 1.0, 0.3]), context=jnp.zeros(0), t=jnp.zeros((), jnp.int32))

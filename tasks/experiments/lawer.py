@@ -311,7 +311,7 @@ def _learner(
         "trials": trials,
         "seed": seed,
         "tau": tau,
-        "overrides": {k: float(v) for k, v in task_overrides.items()},
+        "overrides": {k: v if isinstance(v, str) else float(v) for k, v in task_overrides.items()},
         "commit": commit(),
         "cycles": c,
         "episodes": [cfg.n_fixed, cfg.n_random],
@@ -364,6 +364,16 @@ def _read_snapshot(options: runloop.RunOptions, step, state0: dict, seed: int, r
 
 # ---------------------------------------------------------------------------------------------
 # measures
+
+
+UP_RADIUS = 0.5  # rad: the acrobot counts as up within this distance of upright (angles only)
+
+
+def steps_up(obs: np.ndarray, radius: float = UP_RADIUS) -> int:
+    """Steps of an acrobot episode (obs (T, 4) = [wrap θ₁, wrap θ₂, θ̇₁, θ̇₂], θ₁ from the bottom)
+    within ``radius`` of upright: (|θ₁| − π)² + θ₂² < radius²."""
+    d2 = (np.abs(obs[:, 0]) - np.pi) ** 2 + obs[:, 1] ** 2
+    return int(np.sum(d2 < radius**2))
 
 
 def swing_count(obs: np.ndarray, top: float = 0.3, hysteresis: float = 0.5) -> int:
@@ -426,6 +436,31 @@ def _comparable_reason(c2: float) -> Callable[[dict], str]:
     return reason
 
 
+def _ordering_reason(c2: float) -> Callable[[dict], str]:
+    """Why LAWER ≥ CE-LWR, CE-Net misses: every method's final returns with their 95 % intervals."""
+
+    def reason(r: dict) -> str:
+        f = r[c2]["finals"]
+        shown = [f"{m} {_mean_ci(f[m])}" for m in ("LAWER", "CE-LWR", "CE-Net") if m in f]
+        return f"final returns {', '.join(shown)} (95 % intervals)"
+
+    return reason
+
+
+def _acrobot_end_reason(r: dict) -> str:
+    """Why LAWER does not end above CE-Tree on the acrobot: the final returns and how long each
+    method's last greedy episode stays near the top."""
+    up = r["steps_up"]
+    return (
+        f"final returns LAWER {_mean_ci(r['finals']['LAWER'])}, CE-Tree {_mean_ci(r['finals']['CE-Tree'])} "
+        f"(95 % intervals); LAWER's greedy policy swings the first link up in every trial (max |θ₁| "
+        f"{min(r['top']['LAWER']):.2f}–{max(r['top']['LAWER']):.2f} rad) but with the second folded: steps "
+        f"within {UP_RADIUS} rad of upright (both angles) in the last episode LAWER {up['LAWER']}, CE-Tree "
+        f"{up['CE-Tree']} (of {SETTINGS['acrobot'].horizon}); the goal on θ₁'s wrap is not the cause "
+        "(scripts/lawer_acrobot_variants.py, results/compare/lawer-acrobot-variants.json)"
+    )
+
+
 def _swings_reason(c2: float, method: str) -> Callable[[dict], str]:
     """Why a swing-count claim misses: the per-trial counts (−1: never reached the top)."""
     return lambda r: f"per-trial swing counts {sorted(r[c2]['swing_counts'][method])}"
@@ -450,6 +485,7 @@ def _pendulum_claims(c2: float) -> tuple[ClaimSpec, ...]:
             Ordering(("LAWER", REST), ">=", fmt=".1f"),
             ours=lambda r: {m: v for m, v in r[c2]["final"].items() if m in ("LAWER", "CE-LWR", "CE-Net")},
             when=lambda r: _ran(c2, "LAWER")(r) and not {"CE-LWR", "CE-Net"}.isdisjoint(r[c2]["final"]),
+            miss_reason=_ordering_reason(c2),
         ),
         *(
             ClaimSpec(
@@ -511,6 +547,7 @@ CLAIMS = {
             "LAWER > CE-Tree at the end",
             Ordering(("LAWER", "CE-Tree"), fmt=".1f"),
             ours="final",
+            miss_reason=_acrobot_end_reason,
         ),
     ),
     # results: {world: {"early" | "final" | "smooth": {method: value}}}
@@ -670,6 +707,10 @@ def _acrobot(learned: _Learned) -> tuple[dict, dict, dict] | None:
     results = {
         "early": {"CE-Tree": _early(tr), "LAWER": _early(lw)},
         "final": {"LAWER": _final(lw), "CE-Tree": _final(tr)},
+        "finals": {m: c["return"][:, -1].tolist() for m, c in curves.items()},
+        # the last greedy episode per trial: the highest |θ₁| reached and the steps spent near upright
+        "top": {m: np.abs(c["observations"][:, -1, :, 0]).max(axis=-1).tolist() for m, c in curves.items()},
+        "steps_up": {m: [steps_up(o[-1]) for o in c["observations"]] for m, c in curves.items()},
     }
     figures = {"fig4_2b": _fig_curves(curves, "acrobot swing-up")}
     return results, figures, {m: _summary(c) for m, c in curves.items()}
