@@ -11,6 +11,10 @@ In the study LAWER's greedy policy reaches the top in every trial but does not s
   the task's ``angle_origin="goal"``.
 * ``metric-interleaved``: D = diag(20, 23.6, 10, 10.5) read as (θ₁, θ̇₁, θ₂, θ̇₂) instead of
   (θ₁, θ₂, θ̇₁, θ̇₂) (the thesis does not give the state order).
+* ``neighbours-1024``: LAWER's kernels truncated to K = 1024 nearest samples instead of 256 (ours,
+  not the thesis': its kernels are exact; the acrobot's data set grows to 40 000 samples).
+
+The JSON keeps the variants of earlier invocations (one variant per call can be added).
 
 Prints and writes per variant the greedy returns per cycle, the final return, the highest |θ₁|
 and the steps within 0.5 rad of upright in the last episode. One trial is ≈ 400 s on one core of
@@ -35,9 +39,10 @@ from mpjax.host.bench import commit
 from tasks.experiments import lawer, runs_under
 
 BASE = lawer.SETTINGS["acrobot"]
-VARIANTS = {
-    "goal-origin": (BASE, {"angle_origin": "goal"}),
-    "metric-interleaved": (dataclasses.replace(BASE, state_metric=(20.0, 10.0, 23.6, 10.5)), {}),
+VARIANTS = {  # (setting, task overrides, lawer.learn keywords)
+    "goal-origin": (BASE, {"angle_origin": "goal"}, {}),
+    "metric-interleaved": (dataclasses.replace(BASE, state_metric=(20.0, 10.0, 23.6, 10.5)), {}, {}),
+    "neighbours-1024": (BASE, {}, {"neighbours": 1024}),
 }
 
 
@@ -66,14 +71,19 @@ def main(argv: list[str] | None = None) -> int:
         if v not in VARIANTS:
             p.error(f"variant={v!r} is not known; allowed: {', '.join(VARIANTS)}")
     single_threaded_eigen()  # as `mpjax reproduce` does (the XLA CPU pool deadlock)
-    results = {"commit": commit(), "trials": args.trials, "seed": args.seed, "variants": {}}
+    out_path = Path(args.out)
+    results = json.loads(out_path.read_text()) if out_path.exists() else {"variants": {}}
+    results |= {"trials": args.trials, "seed": args.seed}
     with runs_under(args.runs):
         for v in args.variants:
-            setting, overrides = VARIANTS[v]
+            setting, overrides, kw = VARIANTS[v]
             t0 = time.perf_counter()
             tag = f"acrobot-{v}"
-            out = lawer.learn(setting, "LAWER", lawer.FULL, args.seed, tag, args.trials, task_overrides=overrides)
-            row = summary(out, overrides.get("angle_origin", "bottom")) | {"wall_s": round(time.perf_counter() - t0, 1)}
+            out = lawer.learn(setting, "LAWER", lawer.FULL, args.seed, tag, args.trials, task_overrides=overrides, **kw)
+            row = summary(out, overrides.get("angle_origin", "bottom")) | {
+                "wall_s": round(time.perf_counter() - t0, 1),
+                "commit": commit(),
+            }
             results["variants"][v] = row
             print(v, json.dumps(row), flush=True)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)

@@ -51,6 +51,14 @@ CE-Net 2 × 10, Rprop, 600 epochs; exploration noise N(0, 1) for the CE methods.
   first third of the cycles is higher than LAWER's; "CE-Tree fails in 3-D": its final 3-D return
   is worse than LAWER's by more than 10 % of |LAWER's|.
 
+Acrobot (the full run, 5 trials, 2026-12-25): LAWER's greedy policy swings the first link up
+(|θ₁| up to 3.1 rad) but never comes within 0.5 rad of upright with both links and ends at
+−805 ± 28, near the −987 of no torque; CE-Tree (1 trial so far) stays up 18 of 100 steps, −295.
+Two readings the thesis leaves open do not change it (``scripts/lawer_acrobot_variants.py``, one
+trial each): θ₁ observed from the goal, off the angle wrap, −1023; D read as (θ₁, θ̇₁, θ₂, θ̇₂),
+−701. Not yet tried: the kernels' K = 256 truncation on the acrobot's 40 000 samples, the
+acrobot's unstated l_c and I.
+
 Finding (measured in this session, pendulum c₂ = 0.005, 6 cycles of 5 + 5 episodes, τ = 4,
 one trial each, greedy return per cycle): with an absolute ridge λI and the thesis' upper bound
 alone, L = 150 learned a swing-up within 1–4 cycles and then collapsed (−480, −433, −1280,
@@ -221,12 +229,15 @@ def online_config(setting: Setting, mode: Mode) -> online.Config:
     )
 
 
-def build(setting: Setting, method: str, mode: Mode, task, tau: float = TAU, per_cycle: int = 1500):
-    """(method, params) for ``method`` on ``setting`` (thesis §4.5 constants, module choices)."""
+def build(
+    setting: Setting, method: str, mode: Mode, task, tau: float = TAU, per_cycle: int = 1500, neighbours: int = NEIGHBOURS
+):
+    """(method, params) for ``method`` on ``setting`` (thesis §4.5 constants, module choices;
+    ``neighbours``: LAWER's K)."""
     n_it = mode.n_iterations or setting.n_iterations
     ds, da = task.obs_dim, task.action_dim
     if method == "LAWER":
-        k = min(NEIGHBOURS, per_cycle)  # the first (smallest) data set must hold K samples
+        k = min(neighbours, per_cycle)  # the first (smallest) data set must hold K samples
         config = lawer.Config(n_iterations=n_it, kernel="neighbours", n_neighbours=k)
         params = lawer.default_params(
             config, setting.state_metric, setting.action_metric, task.action_low, task.action_high, tau=tau, ridge=RIDGE
@@ -273,9 +284,10 @@ def _learner(
 ) -> dict | None:
     task_overrides = kw.pop("task_overrides", {})
     tau = kw.pop("tau", TAU)
+    neighbours = kw.pop("neighbours", NEIGHBOURS)
     fixed, rand = task_pair(setting, mode.backend, **task_overrides)
     cfg = online_config(setting, mode)
-    m, params = build(setting, method, mode, fixed, tau=tau, per_cycle=cfg.per_cycle)
+    m, params = build(setting, method, mode, fixed, tau=tau, per_cycle=cfg.per_cycle, neighbours=neighbours)
     if trials is None:
         trials = (mode.tree_trials if method == "CE-Tree" else mode.trials) or setting.trials
     vmap = mode.vmap and not m.host
@@ -319,6 +331,8 @@ def _learner(
     }
     if mode.backend != "analytic":  # (analytic runs keep the config their checkpoints were written with)
         run_config["backend"] = mode.backend
+    if neighbours != NEIGHBOURS:  # (likewise: only a run with another K records it)
+        run_config["neighbours"] = neighbours
     options = runloop.RunOptions(
         run_dir=RUNS / tag / method / run_id(),
         iterations=trials // group,
@@ -456,8 +470,9 @@ def _acrobot_end_reason(r: dict) -> str:
         f"(95 % intervals); LAWER's greedy policy swings the first link up in every trial (max |θ₁| "
         f"{min(r['top']['LAWER']):.2f}–{max(r['top']['LAWER']):.2f} rad) but with the second folded: steps "
         f"within {UP_RADIUS} rad of upright (both angles) in the last episode LAWER {up['LAWER']}, CE-Tree "
-        f"{up['CE-Tree']} (of {SETTINGS['acrobot'].horizon}); the goal on θ₁'s wrap is not the cause "
-        "(scripts/lawer_acrobot_variants.py, results/compare/lawer-acrobot-variants.json)"
+        f"{up['CE-Tree']} (of {SETTINGS['acrobot'].horizon}); neither the goal on θ₁'s wrap nor D's state order "
+        "is the cause: θ₁ observed from the goal −1023 at the end, D read as (θ₁, θ̇₁, θ₂, θ̇₂) −701 (one trial "
+        "each, seed 0; scripts/lawer_acrobot_variants.py, results/compare/lawer-acrobot-variants.json)"
     )
 
 
