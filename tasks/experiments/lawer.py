@@ -230,7 +230,13 @@ def online_config(setting: Setting, mode: Mode) -> online.Config:
 
 
 def build(
-    setting: Setting, method: str, mode: Mode, task, tau: float = TAU, per_cycle: int = 1500, neighbours: int = NEIGHBOURS
+    setting: Setting,
+    method: str,
+    mode: Mode,
+    task,
+    tau: float = TAU,
+    per_cycle: int = 1500,
+    neighbours: int = NEIGHBOURS,
 ):
     """(method, params) for ``method`` on ``setting`` (thesis §4.5 constants, module choices;
     ``neighbours``: LAWER's K)."""
