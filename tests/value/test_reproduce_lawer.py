@@ -144,6 +144,9 @@ def test_swing_count_and_smoothness():
     assert exp.swing_count(np.stack([theta, omega], 1)) == 1
     assert exp.swing_count(np.stack([np.full(100, 3.0), omega], 1)) == -1
     assert exp.smoothness(np.zeros((5, 10, 1))) == 0.0
+    # the acrobot near upright on either side of θ₁'s wrap counts, a folded second link does not
+    up = np.array([[np.pi - 0.1, 0.1, 0, 0], [-np.pi + 0.2, -0.2, 0, 0], [np.pi - 0.1, 1.0, 0, 0], [0, 0, 0, 0]])
+    assert exp.steps_up(up) == 2
 
 
 @pytest.mark.parametrize(
