@@ -39,7 +39,9 @@ import logging
 import math
 import os
 import re
+import shutil
 import sys
+import tempfile
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -526,6 +528,39 @@ def run(
     run_dir.mkdir(parents=True, exist_ok=True)
     with RunLock(run_dir):  # a second process on this folder stops here (RunDirLocked)
         return _run_locked(key, step_fn, init_state, options, run_dir, config, eval_fn)
+
+
+def read_snapshot(
+    key: Key, step_fn: StepFn, init_state: PyTree, options: RunOptions, *, config: dict | None = None
+) -> tuple[RunResult, list[dict]] | None:
+    """The latest checkpoint of ``options.run_dir`` and the metrics records it covers, read from a
+    copy of the folder, running nothing (``mpjax reproduce NAME --partial``).
+
+    A copy, because a learner may hold the folder (its lock) and be writing a step: orbax renames
+    a finished step into place and the manifest check sets a half-copied one aside, so the copy
+    yields the last complete step.
+
+    Returns:
+      (the :class:`RunResult` of an ``eval_only`` read — its ``state`` and ``iteration`` —, the
+      first ``iteration`` records of ``metrics.jsonl``), or None when the folder has no checkpoint.
+
+    Raises:
+      ValueError: the checkpoint's config differs from ``config``.
+    """
+    run_dir = Path(options.run_dir)
+    if not (run_dir / "checkpoints").is_dir():
+        return None
+    with tempfile.TemporaryDirectory() as tmp:
+        snapshot = Path(tmp) / "run"
+        shutil.copytree(run_dir, snapshot, ignore=shutil.ignore_patterns(LOCK_NAME))
+        read = dataclasses.replace(options, run_dir=snapshot, resume=False, eval_only=True)
+        try:
+            result = run(key, step_fn, init_state, read, config=config)
+        except FileNotFoundError:  # no complete step
+            return None
+        log = snapshot / "metrics.jsonl"
+        lines = log.read_text().splitlines() if log.exists() else []
+    return result, [json.loads(line) for line in lines[: result.iteration]]
 
 
 def _run_locked(key, step_fn, init_state, options: RunOptions, run_dir: Path, config: dict, eval_fn) -> RunResult:

@@ -19,8 +19,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import shutil
-import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -133,10 +131,10 @@ def _trials(step, carry0, trials, generations, seed, run_dir, run_config, chunk,
     )
     config = run_config | {"chunk": chunk}
     if partial:
-        read = _read_snapshot(options, chunk_step, carry0, seed, config)
+        read = runloop.read_snapshot(jax.random.PRNGKey(seed + 1), chunk_step, carry0, options, config=config)
         if read is None:
             return None
-        state, history = read
+        state, history = read[0].state, read[1]
         segments = _wall_segments(run_dir)
         n_chunks = len(history)
     else:
@@ -157,26 +155,6 @@ def _trials(step, carry0, trials, generations, seed, run_dir, run_config, chunk,
     curve = {"best": series("best_f"), "mean": series("mean_f"), "evaluations": series("evaluations")[:, 0]}
     curve |= {"generations": generations, "generations_done": int(curve["best"].shape[0])}
     return state, curve | {"wall_s": sum(s["wall_s"] for s in segments), "wall_segments": segments}
-
-
-def _read_snapshot(options: runloop.RunOptions, step: Callable, carry0: Any, seed: int, config: dict):
-    """(state, metrics history) of the latest checkpoint of ``options.run_dir``, read from a copy
-    (orbax renames a finished step into place, the manifest check sets a half-copied one aside);
-    None without a checkpoint."""
-    run_dir = Path(options.run_dir)
-    if not (run_dir / "checkpoints").is_dir():
-        return None
-    with tempfile.TemporaryDirectory() as tmp:
-        snapshot = Path(tmp) / "run"
-        shutil.copytree(run_dir, snapshot, ignore=shutil.ignore_patterns(runloop.LOCK_NAME))
-        read = dataclasses.replace(options, run_dir=snapshot, resume=False, eval_only=True)
-        try:
-            result = runloop.run(jax.random.PRNGKey(seed + 1), step, carry0, read, config=config)
-        except FileNotFoundError:
-            return None
-        lines = (snapshot / "metrics.jsonl").read_text().splitlines()
-    history = [json.loads(line) for line in lines[: result.iteration]]
-    return result.state, history
 
 
 def _wall_segments(run_dir: Path) -> list[dict]:

@@ -103,11 +103,8 @@ pendulum part's run); compilation dominates (≈ 10 distinct programs). The test
 from __future__ import annotations
 
 import dataclasses
-import shutil
-import tempfile
 import time
 from collections.abc import Callable, Iterable
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -363,22 +360,12 @@ def _learner(
 
 
 def _read_snapshot(options: runloop.RunOptions, step, state0: dict, seed: int, run_config: dict) -> dict | None:
-    """The latest checkpoint's state of ``options.run_dir`` read from a copy (None: no finished trial).
-
-    A copy, because a learner may hold the folder (its lock) and be writing a step: orbax renames
-    a finished step into place and the manifest check sets a half-copied one aside, so the copy
-    yields the last complete step."""
-    run_dir = Path(options.run_dir)
-    if not (run_dir / "checkpoints").is_dir():
+    """The latest checkpoint's state of ``options.run_dir`` read from a copy
+    (:func:`mpjax.host.runloop.read_snapshot`); None: no finished trial."""
+    read = runloop.read_snapshot(jax.random.PRNGKey(seed), step, state0, options, config=run_config)
+    if read is None:
         return None
-    with tempfile.TemporaryDirectory() as tmp:
-        snapshot = Path(tmp) / "run"
-        shutil.copytree(run_dir, snapshot, ignore=shutil.ignore_patterns(runloop.LOCK_NAME))
-        read = dataclasses.replace(options, run_dir=snapshot, resume=False, eval_only=True)
-        try:
-            state = runloop.run(jax.random.PRNGKey(seed), step, state0, read, config=run_config).state
-        except FileNotFoundError:
-            return None
+    state = read[0].state
     return state if int(state["done"]) > 0 else None
 
 
