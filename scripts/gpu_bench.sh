@@ -31,7 +31,7 @@
 # LAWER's full study (issue 24): lawer-learners=CE-LWR@0.005+CE-LWR@0.025+CE-Net@0.005+CE-Net@0.025:560
 # learns those pendulum learners in parallel processes (scripts/lawer_learners.py; the JAX ones on
 # the GPU, CE-Tree ones on host cores: CE-Tree@acrobot+CE-Tree@puddle-3d+...), resuming the
-# checkpoints carried in runs/reproduce (results/reproduce/lawer/pendulum/runs.tgz unpacked there)
+# checkpoints carried in runs/reproduce (results/reproduce/lawer/runs.tgz unpacked there)
 # with MPJAX_COMMIT=14235ccad660 (the learners' code since); then on a CPU
 # `mpjax reproduce lawer-pendulum --partial --out runs/reproduce` (or without --partial once all are done).
 # VIP update rows and whole 2-link trial rows (issue 17; ~5 min, most of it the NumPy peer on the

@@ -13,6 +13,8 @@ In the study LAWER's greedy policy reaches the top in every trial but does not s
   (θ₁, θ₂, θ̇₁, θ̇₂) (the thesis does not give the state order).
 * ``neighbours-1024``: LAWER's kernels truncated to K = 1024 nearest samples instead of 256 (ours,
   not the thesis': its kernels are exact; the acrobot's data set grows to 40 000 samples).
+* ``inertia-1``: Sutton & Barto's link inertia I = 1 kg·m² kept at l = 0.5 m (ours: uniform rods,
+  I = m l²/12 = 1/48; the thesis gives neither): a far slower acrobot.
 
 The JSON keeps the variants of earlier invocations (one variant per call can be added).
 
@@ -43,6 +45,7 @@ VARIANTS = {  # (setting, task overrides, lawer.learn keywords)
     "goal-origin": (BASE, {"angle_origin": "goal"}, {}),
     "metric-interleaved": (dataclasses.replace(BASE, state_metric=(20.0, 10.0, 23.6, 10.5)), {}, {}),
     "neighbours-1024": (BASE, {}, {"neighbours": 1024}),
+    "inertia-1": (BASE, {"model.i1": 1.0, "model.i2": 1.0}, {}),
 }
 
 
