@@ -74,9 +74,7 @@ def main(argv: list[str] | None = None) -> int:
         if v not in VARIANTS:
             p.error(f"variant={v!r} is not known; allowed: {', '.join(VARIANTS)}")
     single_threaded_eigen()  # as `mpjax reproduce` does (the XLA CPU pool deadlock)
-    out_path = Path(args.out)
-    results = json.loads(out_path.read_text()) if out_path.exists() else {"variants": {}}
-    results |= {"trials": args.trials, "seed": args.seed}
+    rows = {}
     with runs_under(args.runs):
         for v in args.variants:
             setting, overrides, kw = VARIANTS[v]
@@ -87,10 +85,15 @@ def main(argv: list[str] | None = None) -> int:
                 "wall_s": round(time.perf_counter() - t0, 1),
                 "commit": commit(),
             }
-            results["variants"][v] = row
+            rows[v] = row
             print(v, json.dumps(row), flush=True)
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(results, indent=1))
+    # merged into the rows of earlier invocations (read now: another invocation may have written)
+    out_path = Path(args.out)
+    results = json.loads(out_path.read_text()) if out_path.exists() else {"variants": {}}
+    results["variants"] |= rows
+    results |= {"trials": args.trials, "seed": args.seed}
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    out_path.write_text(json.dumps(results, indent=1))
     print(f"written to {args.out}")
     return 0
 
