@@ -54,10 +54,11 @@ CE-Net 2 × 10, Rprop, 600 epochs; exploration noise N(0, 1) for the CE methods.
 Acrobot (the full run, 5 trials, 2026-12-25): LAWER's greedy policy swings the first link up
 (|θ₁| up to 3.1 rad) but never comes within 0.5 rad of upright with both links and ends at
 −805 ± 28, near the −987 of no torque; CE-Tree (1 trial so far) stays up 18 of 100 steps, −295.
-Two readings the thesis leaves open do not change it (``scripts/lawer_acrobot_variants.py``, one
-trial each): θ₁ observed from the goal, off the angle wrap, −1023; D read as (θ₁, θ̇₁, θ₂, θ̇₂),
-−701. Not yet tried: the kernels' K = 256 truncation on the acrobot's 40 000 samples, the
-acrobot's unstated l_c and I.
+Four readings the thesis leaves open do not change it (``scripts/lawer_acrobot_variants.py``, one
+trial each, final return): θ₁ observed from the goal, off the angle wrap, −1023; D read as
+(θ₁, θ̇₁, θ₂, θ̇₂), −701; K = 1024 neighbours instead of 256, −808; Sutton & Barto's I = 1 kg·m²
+at l = 0.5 m, −659 (it no longer swings up: |θ₁| ≤ 2.0 rad). None stays within 0.5 rad of
+upright for more than one step. Not yet tried: dense (exact) kernels, other c₁/c₂, τ.
 
 Finding (measured in this session, pendulum c₂ = 0.005, 6 cycles of 5 + 5 episodes, τ = 4,
 one trial each, greedy return per cycle): with an absolute ridge λI and the thesis' upper bound
@@ -463,9 +464,10 @@ def _acrobot_end_reason(r: dict) -> str:
         f"(95 % intervals); LAWER's greedy policy swings the first link up in every trial (max |θ₁| "
         f"{min(r['top']['LAWER']):.2f}–{max(r['top']['LAWER']):.2f} rad) but with the second folded: steps "
         f"within {UP_RADIUS} rad of upright (both angles) in the last episode LAWER {up['LAWER']}, CE-Tree "
-        f"{up['CE-Tree']} (of {SETTINGS['acrobot'].horizon}); neither the goal on θ₁'s wrap nor D's state order "
-        "is the cause: θ₁ observed from the goal −1023 at the end, D read as (θ₁, θ̇₁, θ₂, θ̇₂) −701 (one trial "
-        "each, seed 0; scripts/lawer_acrobot_variants.py, results/compare/lawer-acrobot-variants.json)"
+        f"{up['CE-Tree']} (of {SETTINGS['acrobot'].horizon}); four readings the thesis leaves open do not make "
+        "LAWER stay up (final return, steps up): θ₁ observed from the goal −1023, 0; D read as (θ₁, θ̇₁, θ₂, θ̇₂) "
+        "−701, 1; K = 1024 neighbours −808, 0; Sutton & Barto's I = 1 −659, 0 (one trial each, seed 0; "
+        "scripts/lawer_acrobot_variants.py, results/compare/lawer-acrobot-variants.json)"
     )
 
 
