@@ -471,6 +471,18 @@ def _acrobot_end_reason(r: dict) -> str:
     )
 
 
+def _puddle_reason(r: dict) -> str:
+    """Why LAWER does not beat CE-Tree in the 3-D puddle world: both greedy-return curves."""
+    lw, tr = np.asarray(r["cycles"]["LAWER"]), np.asarray(r["cycles"]["CE-Tree"])
+    best = int(np.argmax(lw))
+    return (
+        f"final returns LAWER {_mean_ci(r['finals']['LAWER'])}, CE-Tree {_mean_ci(r['finals']['CE-Tree'])} "
+        f"(95 % intervals); LAWER's trial-mean greedy return per cycle {', '.join(f'{v:.0f}' for v in lw)} — best "
+        f"{lw[best]:.0f} after cycle {best + 1}, then worse: it does not hold what it learned; CE-Tree "
+        f"{', '.join(f'{v:.0f}' for v in tr)}; cause not found"
+    )
+
+
 def _swings_reason(c2: float, method: str) -> Callable[[dict], str]:
     """Why a swing-count claim misses: the per-trial counts (−1: never reached the top)."""
     return lambda r: f"per-trial swing counts {sorted(r[c2]['swing_counts'][method])}"
@@ -579,6 +591,7 @@ CLAIMS = {
             "LAWER ≫ CE-Tree",
             Holds(lambda v: v["LAWER"] - v["CE-Tree"] > 0.1 * abs(v["LAWER"]), fmt=".1f"),
             ours=("puddle-3d", "final"),
+            miss_reason=lambda r: _puddle_reason(r["puddle-3d"]),
         ),
         ClaimSpec(
             "fig4.3cd-3d-smooth",
@@ -740,6 +753,8 @@ def _puddle(learned: _Learned) -> tuple[dict, dict, dict] | None:
             "early": {"CE-Tree": _early(tr), "LAWER": _early(lw)},
             "final": {"LAWER": _final(lw), "CE-Tree": _final(tr)},
             "smooth": {"LAWER": smoothness(lw["actions"][:, -1]), "CE-Tree": smoothness(tr["actions"][:, -1])},
+            "cycles": {m: c["return"].mean(axis=0).tolist() for m, c in (("LAWER", lw), ("CE-Tree", tr))},
+            "finals": {m: c["return"][:, -1].tolist() for m, c in (("LAWER", lw), ("CE-Tree", tr))},
         }
     figures = {
         "fig4_3ab": _fig_puddle(curves),
