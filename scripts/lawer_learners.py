@@ -20,11 +20,9 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import time
 
 from mpjax.cli import single_threaded_eigen
-from mpjax.host import runloop
-from tasks.experiments import lawer, runs_under
+from tasks.experiments import lawer, learn_unless_held, runs_under
 
 SETTINGS = ("acrobot", "puddle-2d", "puddle-3d")  # besides the pendulum's c₂ values
 
@@ -62,17 +60,14 @@ def main(argv: list[str] | None = None) -> int:
     single_threaded_eigen()
     with runs_under(args.out):
         for text, method, key, overrides in learners:
-            t0 = time.perf_counter()
             if key == "pendulum":
                 tag = lawer.pendulum_tag(lawer.FULL, overrides["c2"])
             else:
                 tag = lawer.setting_tag(lawer.FULL, key)
-            try:
-                lawer.learn(lawer.SETTINGS[key], method, lawer.FULL, args.seed, tag, None, task_overrides=overrides)
-            except runloop.RunDirLocked as e:  # another process learns it: go on with the next one
-                print(f"{text}: skipped, {e}", flush=True)
-                continue
-            print(f"{text}: {time.perf_counter() - t0:.0f} s", flush=True)
+            setting = lawer.SETTINGS[key]
+            learn_unless_held(
+                text, lambda: lawer.learn(setting, method, lawer.FULL, args.seed, tag, None, task_overrides=overrides)
+            )
     return 0
 
 

@@ -16,15 +16,10 @@ Usage (``LWR`` names ``PMP-CMA (LWR model)``)::
 from __future__ import annotations
 
 import argparse
-import contextlib
-import time
-
-import jax
 
 from mpjax.cli import single_threaded_eigen
-from mpjax.host import runloop
+from tasks.experiments import learn_unless_held, runs_under
 from tasks.experiments import pmp_balance4 as pb4
-from tasks.experiments import runs_under
 
 ALIASES = {"LWR": "PMP-CMA (LWR model)"}
 
@@ -42,18 +37,17 @@ def main(argv: list[str] | None = None) -> int:
             p.error(f"learner={n!r} is not known; allowed: {', '.join(pb4.LEARNERS)} or LWR")
     single_threaded_eigen()  # as `mpjax reproduce` does (the XLA CPU pool deadlock)
     dtype = pb4.plan_dtype()
-    with jax.enable_x64(True) if dtype == "float64" else contextlib.nullcontext(), runs_under(args.out):
+    tag = f"{pb4.run_name('analytic')}-{args.trials}"  # the reproduction's run folder
+    with pb4.precision(dtype), runs_under(args.out):
         task = pb4.make_task(dtype=dtype)
         task_dmp = pb4.make_task(dtype="float32")
+        episodes = pb4.episodes_per_trial(quick=False)
         for name in names:
-            t0 = time.perf_counter()
-            try:
-                tag = f"{pb4.NAME}-{args.trials}"  # the reproduction's run folder
-                pb4.learn_learner(name, task, task_dmp, args.trials, 3000, args.seed, False, tag)
-            except runloop.RunDirLocked as e:
-                print(f"{name}: skipped, {e}", flush=True)
-                continue
-            print(f"{name}: {time.perf_counter() - t0:.0f} s ({dtype})", flush=True)
+            learn_unless_held(
+                name,
+                lambda: pb4.learn_learner(name, task, task_dmp, args.trials, episodes, args.seed, False, tag),
+                f" ({dtype})",
+            )
     return 0
 
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import os
+import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -112,3 +113,18 @@ def load_all() -> Registry[Experiment]:
     )
 
     return EXPERIMENTS
+
+
+def learn_unless_held(label: str, learn: Callable[[], object], note: str = "") -> None:
+    """Run one learner of a learner script (``scripts/*_learners.py``: one process per learner,
+    several sharing one ``--out``) and print its wall time; one that another process holds
+    (:class:`mpjax.host.runloop.RunDirLocked`) is skipped with a line, so the script goes on."""
+    from mpjax.host import runloop  # heavy; only the learner scripts need it
+
+    t0 = time.perf_counter()
+    try:
+        learn()
+    except runloop.RunDirLocked as e:
+        print(f"{label}: skipped, {e}", flush=True)
+        return
+    print(f"{label}: {time.perf_counter() - t0:.0f} s{note}", flush=True)

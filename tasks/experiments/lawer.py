@@ -434,25 +434,21 @@ def _mean_ci(values) -> str:
     return f"{v.mean():.0f} ± {half:.0f} ({v.size} trial{'s' * (v.size > 1)})"
 
 
+def _finals(finals: dict, methods: Iterable[str] = ("LAWER", "CE-Tree")) -> str:
+    """'final returns M1 mean ± half-width (n trials), … (95 % intervals)' of those of ``methods``
+    in ``finals`` ({method: per-trial final returns})."""
+    shown = [f"{m} {_mean_ci(finals[m])}" for m in methods if m in finals]
+    return f"final returns {', '.join(shown)} (95 % intervals)"
+
+
 def _comparable_reason(c2: float) -> Callable[[dict], str]:
     """Why LAWER ≈ CE-Tree misses: both methods' final returns with their 95 % intervals."""
-
-    def reason(r: dict) -> str:
-        f = r[c2]["finals"]
-        return f"final returns LAWER {_mean_ci(f['LAWER'])}, CE-Tree {_mean_ci(f['CE-Tree'])} (95 % intervals)"
-
-    return reason
+    return lambda r: _finals(r[c2]["finals"])
 
 
 def _ordering_reason(c2: float) -> Callable[[dict], str]:
     """Why LAWER ≥ CE-LWR, CE-Net misses: every method's final returns with their 95 % intervals."""
-
-    def reason(r: dict) -> str:
-        f = r[c2]["finals"]
-        shown = [f"{m} {_mean_ci(f[m])}" for m in ("LAWER", "CE-LWR", "CE-Net") if m in f]
-        return f"final returns {', '.join(shown)} (95 % intervals)"
-
-    return reason
+    return lambda r: _finals(r[c2]["finals"], ("LAWER", "CE-LWR", "CE-Net"))
 
 
 def _acrobot_end_reason(r: dict) -> str:
@@ -460,8 +456,7 @@ def _acrobot_end_reason(r: dict) -> str:
     method's last greedy episode stays near the top."""
     up = r["steps_up"]
     return (
-        f"final returns LAWER {_mean_ci(r['finals']['LAWER'])}, CE-Tree {_mean_ci(r['finals']['CE-Tree'])} "
-        f"(95 % intervals); LAWER's greedy policy swings the first link up in every trial (max |θ₁| "
+        f"{_finals(r['finals'])}; LAWER's greedy policy swings the first link up in every trial (max |θ₁| "
         f"{min(r['top']['LAWER']):.2f}–{max(r['top']['LAWER']):.2f} rad) but with the second folded: steps "
         f"within {UP_RADIUS} rad of upright (both angles) in the last episode LAWER {up['LAWER']}, CE-Tree "
         f"{up['CE-Tree']} (of {SETTINGS['acrobot'].horizon}); four readings the thesis leaves open do not make "
@@ -476,10 +471,9 @@ def _puddle_reason(r: dict) -> str:
     lw, tr = np.asarray(r["cycles"]["LAWER"]), np.asarray(r["cycles"]["CE-Tree"])
     best = int(np.argmax(lw))
     return (
-        f"final returns LAWER {_mean_ci(r['finals']['LAWER'])}, CE-Tree {_mean_ci(r['finals']['CE-Tree'])} "
-        f"(95 % intervals); LAWER's trial-mean greedy return per cycle {', '.join(f'{v:.0f}' for v in lw)} — best "
-        f"{lw[best]:.0f} after cycle {best + 1}, then worse: it does not hold what it learned; CE-Tree "
-        f"{', '.join(f'{v:.0f}' for v in tr)}; cause not found"
+        f"{_finals(r['finals'])}; LAWER's trial-mean greedy return per cycle "
+        f"{', '.join(f'{v:.0f}' for v in lw)} — best {lw[best]:.0f} after cycle {best + 1}, then worse: it does "
+        f"not hold what it learned; CE-Tree {', '.join(f'{v:.0f}' for v in tr)}; cause not found"
     )
 
 

@@ -489,21 +489,36 @@ def learn_with_model(
 # ---------------------------------------------------------------------------------------
 
 
+def precision(dtype: str):
+    """The context the PMP learners run in: x64 enabled for ``dtype`` float64 (:func:`plan_dtype`)."""
+    return jax.enable_x64(True) if dtype == "float64" else contextlib.nullcontext()
+
+
+def episodes_per_trial(quick: bool) -> int:
+    """Episodes per trial (module docstring)."""
+    return 30 if quick else 3000
+
+
+def run_name(backend: str) -> str:
+    """The report's and the runs' name on ``backend``; the runs are under ``{run_name}-{trials}``."""
+    return NAME if backend == "analytic" else f"{NAME}-{backend}"
+
+
 def run(args: ExperimentArgs) -> Report:
     dtype = plan_dtype()
-    with jax.enable_x64(True) if dtype == "float64" else contextlib.nullcontext():
+    with precision(dtype):
         return _run(args, dtype)
 
 
 def _run(args: ExperimentArgs, dtype: str) -> Report:
     quick = args.quick
     trials = args.trials or (2 if quick else 20)
-    budget = 30 if quick else 3000
+    episodes = episodes_per_trial(quick)
     # the PMP learners' task in their precision, the DMP learners' in float32 (module docstring)
     task = make_task(args.backend, dtype=dtype)
     task_dmp = make_task(args.backend, dtype="float32")
-    name = NAME if args.backend == "analytic" else f"{NAME}-{args.backend}"  # the report's and the runs' name
-    read = _learning_curves(task, task_dmp, trials, budget, args.seed, quick, f"{name}-{trials}", args.partial)
+    name = run_name(args.backend)
+    read = _learning_curves(task, task_dmp, trials, episodes, args.seed, quick, f"{name}-{trials}", args.partial)
     pending = _unfinished(read)
     # a partial report needs the PMP and DMP learners' points (re-evaluation, Fig. 8.10) and judges
     # only the claims whose learners have finished; the LWR model's curve is drawn as far as it got
@@ -534,7 +549,7 @@ def _run(args: ExperimentArgs, dtype: str) -> Report:
         experiment=name,
         quick=quick,
         claims=evaluate(claims, results),
-        summary_md=_summary(data, trials, budget, quick),
+        summary_md=_summary(data, trials, episodes, quick),
         figures=figures,
         data=data,
         partial="; ".join(f"{k} ({v})" for k, v in pending.items()),
