@@ -536,3 +536,19 @@ class MirrorTask(MjxTask):
             terminated=end.terminated,
         )
         return self.base.terminal_reward(view)
+
+
+def analytic_task(task: Any) -> Any:
+    """The analytic task behind ``task``: itself, or a :class:`MirrorTask`'s ``base`` (its
+    parameters, limits, reward and the models that planners and inverse dynamics use)."""
+    return task.base if isinstance(task, MirrorTask) else task
+
+
+def with_task_params(task: Any, params: Any) -> Any:
+    """``task`` with its analytic parameters replaced by ``params`` (a :class:`MirrorTask`:
+    its ``base``'s). Only for the parameters the analytic semantics read — pushes, reward
+    weights, control noise, limits: a mirror's MJX model was built from the physical ones
+    (masses, lengths) and does not follow a change of them."""
+    if isinstance(task, MirrorTask):
+        return task.replace(base=task.base.replace(params=params))
+    return task.replace(params=params)

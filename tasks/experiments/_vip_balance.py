@@ -38,6 +38,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mpjax import sim
 from mpjax.host import runloop
 from mpjax.primitives import motion_templates as mt
 from mpjax.primitives import smdp
@@ -49,6 +50,7 @@ from tasks.experiments._contextual import ContextualProblem, box_map
 DT = 0.01
 TORQUE_WEIGHT = 0.01 * DT  # Ch. 10's 0.01 Σ aᵀa read as an integral (module docstring)
 HORIZON = 500  # 5 s
+BACKENDS = ("analytic", "mjx")  # the balancers' physics (``mpjax reproduce vip-balance2 --backend mjx``)
 GAIN_MAX = (3000.0, 600.0)  # K_P (N·m/rad), K_D (N·m·s/rad) box tops, every joint (module docstring)
 
 
@@ -87,22 +89,38 @@ def template_policy(task, n_links: int):
     return policy, to_policy_params, int(low.size)
 
 
-def balance_problem(push_low: float, push_high: float, horizon: int = HORIZON) -> ContextualProblem:
-    """The 2-link problem with pushes F ~ U[push_low, push_high] N·s as the situation.
+def balance_task_name(n_links: int, backend: str = "analytic") -> str:
+    """The registry name of the ``n_links`` balancer on ``backend`` (``"mjx"``: its MJX twin).
 
     Raises:
-      ValueError: push_low > push_high or a negative push.
+      ValueError: an unknown backend.
+    """
+    if backend not in BACKENDS:
+        raise ValueError(f"backend={backend!r} is not known; allowed: {', '.join(BACKENDS)}")
+    return f"balance-{n_links}link" if backend == "analytic" else f"balance-{n_links}link-{backend}"
+
+
+def balance_problem(
+    push_low: float, push_high: float, horizon: int = HORIZON, backend: str = "analytic"
+) -> ContextualProblem:
+    """The 2-link problem with pushes F ~ U[push_low, push_high] N·s as the situation, on
+    ``backend`` (``"mjx"``: ``balance-2link-mjx``, the push applied by MJX).
+
+    Raises:
+      ValueError: push_low > push_high, a negative push or an unknown backend.
     """
     if not 0 <= push_low <= push_high:
         raise ValueError(f"push_low={push_low}, push_high={push_high}: need 0 <= push_low <= push_high")
-    task = registry.make("balance-2link", horizon=horizon)
-    dtype = task.params.push_low.dtype
-    task = task.replace(
-        params=task.params.replace(
+    task = registry.make(balance_task_name(2, backend), horizon=horizon)
+    params = sim.analytic_task(task).params
+    dtype = params.push_low.dtype
+    task = sim.with_task_params(
+        task,
+        params.replace(
             push_low=jnp.full((1,), push_low, dtype),
             push_high=jnp.full((1,), push_high, dtype),
             torque_weight=jnp.asarray(TORQUE_WEIGHT, dtype),
-        )
+        ),
     )
     policy, to_policy_params, param_dim = template_policy(task, 2)
     return ContextualProblem(
@@ -132,10 +150,10 @@ CMA_SIGMA0 = 0.25  # in the [0, 1] box (chosen; the thesis gives none, spec §6 
 
 def with_push(problem: ContextualProblem, low: jax.Array, high: jax.Array) -> ContextualProblem:
     """``problem`` with pushes F ~ U[low, high] (traced scalars allowed: the program is shared)."""
-    params = problem.task.params
+    params = sim.analytic_task(problem.task).params
     dtype = params.push_low.dtype
     low, high = jnp.atleast_1d(jnp.asarray(low, dtype)), jnp.atleast_1d(jnp.asarray(high, dtype))
-    task = problem.task.replace(params=params.replace(push_low=low, push_high=high))
+    task = sim.with_task_params(problem.task, params.replace(push_low=low, push_high=high))
     return dataclasses.replace(problem, task=task, situation_low=low, situation_high=high)
 
 
@@ -331,10 +349,10 @@ def _const(mode, value, trials=None):
     return np.full(trials or mode.trials, value, np.float32)
 
 
-def run_balance2(mode: BalanceMode, seed: int, run_root: Path) -> tuple[dict, dict, dict]:
+def run_balance2(mode: BalanceMode, seed: int, run_root: Path, backend: str = "analytic") -> tuple[dict, dict, dict]:
     """Fig. 10.4: (a) one force, VIP-full vs VIP-diag vs CMA-ES (best so far); (b) a noisy force
     known to VIP, VIP-diag vs CMA-ES (its mean)."""
-    problem = balance_problem(0.0, THESIS_FORCE)
+    problem = balance_problem(0.0, THESIS_FORCE, backend=backend)
     force = FORCE_SCALE * THESIS_FORCE
     noisy = (FORCE_SCALE * (THESIS_FORCE - 2.5), force)
     one = (_const(mode, force), _const(mode, force))
@@ -382,10 +400,12 @@ def run_balance2(mode: BalanceMode, seed: int, run_root: Path) -> tuple[dict, di
     return results, {"vip_balance2": figure}, data
 
 
-def run_balance2_multi(mode: BalanceMode, seed: int, run_root: Path) -> tuple[dict, dict, dict]:
+def run_balance2_multi(
+    mode: BalanceMode, seed: int, run_root: Path, backend: str = "analytic"
+) -> tuple[dict, dict, dict]:
     """Fig. 10.5a: F ~ U[0, 25 s] (s = FORCE_SCALE), I- vs M-projection (VIP-diag), and VIP-single
     (one trial per force of 2.5 s … 25 s, ±1.25 s noise), all evaluated at the 10 forces."""
-    problem = balance_problem(0.0, THESIS_FORCE)
+    problem = balance_problem(0.0, THESIS_FORCE, backend=backend)
     top = FORCE_SCALE * THESIS_FORCE
     test = np.linspace(0.1 * top, top, 10, dtype=np.float32)
     grid = np.broadcast_to(test, (mode.trials, 10))
@@ -489,9 +509,10 @@ class DirectionalPushProblem(ContextualProblem):
         return self.magnitude * d + noise
 
     def pushed(self, force: jax.Array) -> ContextualProblem:
-        params = self.task.params
+        params = sim.analytic_task(self.task).params
         force = force.astype(params.push_low.dtype)
-        return dataclasses.replace(self, task=self.task.replace(params=params.replace(push_low=force, push_high=force)))
+        task = sim.with_task_params(self.task, params.replace(push_low=force, push_high=force))
+        return dataclasses.replace(self, task=task)
 
     def situation(self, key) -> jax.Array:
         return self.scale_situation(self.push(key))
@@ -500,21 +521,22 @@ class DirectionalPushProblem(ContextualProblem):
         return ContextualProblem.costs(self.pushed(self.push(key)), key, w)
 
 
-def balance4_problem(horizon: int = HORIZON) -> DirectionalPushProblem:
-    """``balance-4link`` with Ch. 10's reward (torque term as for the 2-link), no control noise,
-    a push at every link's centre of mass along +x (chosen, as the 2-link's), and the 39
-    velocity-template parameters."""
-    task = registry.make("balance-4link", horizon=horizon, reward="ch10", push_links=(0, 1, 2, 3))
-    p = task.params
+def balance4_problem(horizon: int = HORIZON, backend: str = "analytic") -> DirectionalPushProblem:
+    """``balance-4link`` (on ``backend``: ``"mjx"`` its MJX twin) with Ch. 10's reward (torque
+    term as for the 2-link), no control noise, a push at every link's centre of mass along +x
+    (chosen, as the 2-link's), and the 39 velocity-template parameters."""
+    task = registry.make(balance_task_name(4, backend), horizon=horizon, reward="ch10", push_links=(0, 1, 2, 3))
+    p = sim.analytic_task(task).params
     dtype = p.push_low.dtype
-    task = task.replace(
-        params=p.replace(
+    task = sim.with_task_params(
+        task,
+        p.replace(
             push_distance=jnp.asarray(p.chain.com, dtype),
             push_direction=jnp.tile(jnp.asarray([[1.0, 0.0]], dtype), (4, 1)),
             control_noise_std=jnp.zeros((), dtype),
             torque_weight=jnp.asarray(TORQUE_WEIGHT, dtype),
             fall_weight=jnp.asarray(2000.0, dtype),
-        )
+        ),
     )
     policy, to_policy_params, param_dim = template_policy(task, 4)
     return DirectionalPushProblem(
@@ -556,10 +578,10 @@ def vip4_chunk_fn(problem: DirectionalPushProblem, config: vip.Config, params: v
     return jax.jit(jax.vmap(one))
 
 
-def run_balance4(mode: BalanceMode, seed: int, run_root: Path) -> tuple[dict, dict, dict]:
+def run_balance4(mode: BalanceMode, seed: int, run_root: Path, backend: str = "analytic") -> tuple[dict, dict, dict]:
     """Figs. 10.5b/10.6: VIP-diag (n_act = 10, P_z = 10⁵) on the 16 push directions; the final
     policy mean's balanced fraction, rewards and joint postures at the snapshot times."""
-    problem = balance4_problem()
+    problem = balance4_problem(backend=backend)
     config = vip.Config(situation_dim=4, param_dim=problem.param_dim, capacity=mode.capacity, projection="I")
     params = vip.default_params(config, n_act=10.0, zero_penalty=1e5)  # thesis §10.5.2
     chunk4 = vip4_chunk_fn(problem, config, params, mode.estimates)
@@ -628,7 +650,7 @@ def snapshot_figure(problem: DirectionalPushProblem, postures: np.ndarray, balan
 
     from mpjax.dynamics import nlink
 
-    chain = problem.task.params.chain
+    chain = sim.analytic_task(problem.task).params.chain
     shown = list(range(4))
     fig, axes = plt.subplots(len(shown), len(SNAPSHOT_TIMES), figsize=(2 * len(SNAPSHOT_TIMES), 2.2 * len(shown)))
     for r, k in enumerate(shown):

@@ -11,6 +11,8 @@ Parts (each also registered on its own):
   same templates with a height and offset per joint, MT-Tree against flat LAWER.
 * ``mt-balance2`` — §7.8.3, Figs. 7.5b/7.6: 2-link push recovery (``balance-2link`` with the Ch. 7
   reward), m0 (hold upright) or m1 → m0 (set-point, then hold), pushes F ∈ {10, 15, 20, 25} N·s.
+  ``--backend mjx`` runs it on ``balance-2link-mjx`` (MJX integrates the same equations and applies
+  the push itself; the learner, the rewards and the claims are the analytic run's).
 
 Settings (thesis §7.8): β = 0.2, λ = 0.025, η = 1, η_exp = 20 (1-link) / 25 (2-link), N_opt = 1000,
 M_opt = 100, Gaussian D = diag(30, 3) (m2/m4: diag(30, 3, 1), the u_t extension), trees n_min = 7
@@ -88,6 +90,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mpjax import sim
 from mpjax.host import runloop
 from mpjax.host.bench import commit
 from mpjax.host.claims import AtMost, ClaimSpec, Holds, Ordering, Within, evaluate, table
@@ -102,6 +105,8 @@ from tasks.experiments._ch8 import run_id
 
 NAME = "mt-rl"
 PARTS = ("mt-swingup", "mt-sweep", "mt-swingup2", "mt-balance2")
+BACKENDS = ("analytic", "mjx")  # ``--backend mjx``: the parts of MJX_PARTS on their tasks' MJX twins
+MJX_PARTS = ("mt-balance2",)  # the double pendulum and the swing-up setting have none in this study
 RUNS = RunsPath(NAME)  # under runs_root(): runs/reproduce, or the --out of `mpjax reproduce`
 C2S = (0.005, 0.025, 0.075)
 PAPER = {"swingup-0.075": (-38.5, -48.6), "swingup2": (-15.6, -28.7)}  # (MT, flat), thesis §7.9
@@ -756,19 +761,34 @@ BALANCE_MODES = {"full": BalanceMode(15, 20, 5), "quick": BalanceMode(4, 6, 1), 
 
 
 def with_force(task, force: float):
-    p = task.params
+    """``task`` (analytic or its MJX twin) with every episode pushed by ``force`` N·s."""
+    p = sim.analytic_task(task).params
     f = jnp.full(p.push_low.shape, force, p.push_low.dtype)
-    return task.replace(params=p.replace(push_low=f, push_high=f))
+    return sim.with_task_params(task, p.replace(push_low=f, push_high=f))
 
 
-def learn_balance(mode: Mode, seed: int, tag: str, trials: int | None = None, kernel: str = "tree") -> dict:
+def balance_task(backend: str = "analytic"):
+    """``balance-2link`` with the Ch. 7 reward on ``backend`` (``"mjx"``: ``balance-2link-mjx``).
+
+    Raises:
+      ValueError: an unknown backend.
+    """
+    if backend not in BACKENDS:
+        raise ValueError(f"backend={backend!r} is not known; allowed: {', '.join(BACKENDS)}")
+    return registry.make("balance-2link" if backend == "analytic" else f"balance-2link-{backend}", reward="ch7")
+
+
+def learn_balance(
+    mode: Mode, seed: int, tag: str, trials: int | None = None, kernel: str = "tree", backend: str = "analytic"
+) -> dict:
     """MT learning of push recovery for the pushes :data:`FORCES` (one buffer set for all), trials
-    checkpointed one by one. Returns ``return`` / ``first`` (first template) / ``fell`` (n, C, F) of
-    the greedy episodes per push, ``final_actions`` (n, F, T, 2), ``final_templates`` (n, F, T)."""
+    checkpointed one by one, on ``backend``'s physics. Returns ``return`` / ``first`` (first
+    template) / ``fell`` (n, C, F) of the greedy episodes per push, ``final_actions`` (n, F, T, 2),
+    ``final_templates`` (n, F, T)."""
     setting = balance_setting()
     bm = BALANCE_MODES[mode.name]
     trials = trials or bm.trials
-    base_task = registry.make("balance-2link", reward="ch7")
+    base_task = balance_task(backend)
     pushed = [with_force(base_task, f) for f in FORCES]
     lib = setting.library
     cfg = learner_config(setting, mode, kernel)
@@ -833,8 +853,9 @@ def learn_balance(mode: Mode, seed: int, tag: str, trials: int | None = None, ke
     return out
 
 
-def _balance(mode: Mode, seed: int, trials: int | None) -> tuple[dict, dict, dict]:
-    curve = learn_balance(mode, seed, "balance2", trials)
+def _balance(mode: Mode, seed: int, trials: int | None, backend: str = "analytic") -> tuple[dict, dict, dict]:
+    tag = "balance2" if backend == "analytic" else f"balance2-{backend}"  # checkpoints never mix
+    curve = learn_balance(mode, seed, tag, trials, backend=backend)
     first = curve["first"][:, -1]  # (n, F): template of the first decision after the last cycle
     hip = {f"{f:g}": float(np.mean(first[:, j] == 1)) for j, f in enumerate(FORCES)}
     balanced = {f"{f:g}": float(np.mean(~curve["fell"][:, -1, j])) for j, f in enumerate(FORCES)}
@@ -1049,15 +1070,27 @@ def run_parts(
     for p in parts:
         if p not in RUNNERS:
             raise ValueError(f"sub-experiment {p!r} is not known; allowed: {', '.join(RUNNERS)}")
+    if args.backend != "analytic":
+        no_twin = [p for p in parts if p not in MJX_PARTS]
+        if no_twin:
+            raise ValueError(
+                f"backend={args.backend!r}: part(s) {', '.join(no_twin)} have no MJX twin; "
+                f"allowed there: {', '.join(MJX_PARTS)}"
+            )
+        experiment = f"{experiment}-{args.backend}"
     mode = mode or (QUICK if args.quick else FULL)
-    claims, figures, data = [], {}, {"mode": mode.name, "parts": list(parts)}
+    claims, figures, data = [], {}, {"mode": mode.name, "parts": list(parts), "backend": args.backend}
     for p in parts:
         t0 = time.perf_counter()
-        results, f, d = RUNNERS[p](mode, args.seed, args.trials)
+        if args.backend == "analytic":
+            results, f, d = RUNNERS[p](mode, args.seed, args.trials)
+        else:
+            results, f, d = RUNNERS[p](mode, args.seed, args.trials, backend=args.backend)
         claims += evaluate(CLAIMS[p], results)
         figures |= f
         data[p] = {**d, "part_wall_s": time.perf_counter() - t0}
-    summary = f"Mode `{mode.name}`, parts {', '.join(parts)}: " + "; ".join(_budget(p, mode) for p in parts)
+    summary = f"Mode `{mode.name}`, backend `{args.backend}`, parts {', '.join(parts)}: "
+    summary += "; ".join(_budget(p, mode) for p in parts)
     summary += (
         ". Timings are indicative (the device is in the header). The claims are sensitive to the segment limit and "
         "the shortest template duration, the terminal rule at artificial episode ends, the reward's scale and the "
@@ -1094,7 +1127,7 @@ def _budget(part: str, mode: Mode) -> str:
 
 
 def run(args: ExperimentArgs) -> Report:
-    return run_parts(args, tuple(RUNNERS))
+    return run_parts(args, tuple(RUNNERS) if args.backend == "analytic" else MJX_PARTS)
 
 
 def _part_runner(part: str):
@@ -1110,6 +1143,7 @@ register(
         description="motion-template RL: SMDP-FQI with optimized LAWER vs flat LAWER (thesis Ch. 7)",
         run=run,
         source="thesis Ch. 7 §7.8–7.9 (Figs. 7.1–7.6)",
+        backends=BACKENDS,  # on mjx: MJX_PARTS only
     )
 )
 for _part in RUNNERS:
@@ -1119,5 +1153,6 @@ for _part in RUNNERS:
             description=f"motion-template RL, part {_part!r} only (thesis Ch. 7)",
             run=_part_runner(_part),
             source="thesis Ch. 7 §7.8",
+            backends=BACKENDS if _part in MJX_PARTS else ("analytic",),
         )
     )

@@ -275,18 +275,12 @@ def make_task(backend: str = "analytic", **overrides):
     return registry.make("balance-4link" if backend == "analytic" else f"balance-4link-{backend}", **overrides)
 
 
-def analytic(task):
-    """The analytic balancer behind ``task`` (itself, or an MJX twin's base): the chain's
-    parameters, the torque and joint limits, the DMP's inverse-dynamics model."""
-    return task.base if isinstance(task, sim.MirrorTask) else task
-
-
 def setup(task):
     """(pmp config, bounds, planner dynamics, problem, aico params) for the 4-link balancer, in
     the task's dtype. The planner's dynamics: the analytic integrator, or on an MJX twin one
     control step of its MJX physics (:meth:`mpjax.sim.MirrorTask.dynamics`), which AICO
     linearises by autodiff through ``mjx.step``."""
-    model = analytic(task)
+    model = sim.analytic_task(task)
     chain = model.params.chain
     cfg = pmp.Config(n_state=8, n_control=4, n_steps=model.config.horizon, dt=model.config.dt)
     bounds = pmp.balance_bounds(cfg, chain.joint_low, chain.joint_high, dtype=chain.joint_low.dtype)
@@ -341,7 +335,7 @@ def _pmp_learner(task) -> Learner:
 
 
 def _dmp_learners(task) -> tuple[Learner, Learner]:
-    cfg, params = dmp_presets.balance_4link_setup(analytic(task))
+    cfg, params = dmp_presets.balance_4link_setup(sim.analytic_task(task))
     cma = Learner(
         name="DMP-CMA",
         method="cmaes",
@@ -530,7 +524,7 @@ def _run(args: ExperimentArgs, dtype: str) -> Report:
     curves: dict[str, dict] = {k: c for k, c in read.items() if c is not None}
     finals = {k: c["best"][-1] for k, c in curves.items()}  # (trials,) final best-so-far costs
     data = {"fig8_9": _fig89_data(curves, finals), "plan_dtype": dtype}
-    data["dmp_tracking"] = dmp_presets.balance_4link_setup(analytic(task_dmp))[0].id_config.method
+    data["dmp_tracking"] = dmp_presets.balance_4link_setup(sim.analytic_task(task_dmp))[0].id_config.method
     data["backend"] = args.backend
     data["reevaluated"] = _reevaluate(task, task_dmp, curves, jax.random.PRNGKey(args.seed + 1))
     valid_pmp, valid_dmp = _generalisation(task, task_dmp, curves, finals, jax.random.PRNGKey(args.seed))
@@ -670,7 +664,7 @@ def _reevaluate(task, task_dmp, curves: dict, key) -> dict:
     k_pmp, k_dmp = jax.random.split(key)
     _, _, traj = ev(k_pmp, jnp.asarray(curves["PMP-CMA"]["best_x"], problem.x0.dtype), problem)
     out = {"PMP-CMA": _cost_terms(task, traj)}
-    dcfg, dparams = dmp_presets.balance_4link_setup(analytic(task_dmp))
+    dcfg, dparams = dmp_presets.balance_4link_setup(sim.analytic_task(task_dmp))
     dmp_x = np.asarray(curves["DMP-CMA"]["best_x"])
     trajs = [
         db.rollouts(k_dmp, task_dmp, dcfg, dparams, db.from_normalized(dcfg, jnp.asarray(x)), REEVAL_ROLLOUTS)
@@ -708,7 +702,7 @@ def _generalisation(task, task_dmp, curves: dict, finals: dict, key) -> tuple[np
     cfg, bounds, dynamics, problem, ap = setup(task)
     i_best = int(np.argmin(finals["PMP-CMA"]))
     theta = pmp.from_normalized(cfg, bounds, jnp.asarray(curves["PMP-CMA"]["best_x"][i_best]))
-    dcfg, _ = dmp_presets.balance_4link_setup(analytic(task_dmp))
+    dcfg, _ = dmp_presets.balance_4link_setup(sim.analytic_task(task_dmp))
     j_best = int(np.argmin(finals["DMP-CMA"]))
     theta_dmp = db.from_normalized(dcfg, jnp.asarray(curves["DMP-CMA"]["best_x"][j_best]))
     targets = jnp.asarray(ARM_TARGETS)
@@ -726,7 +720,7 @@ def _generalisation(task, task_dmp, curves: dict, finals: dict, key) -> tuple[np
     valid_dmp = []
     for t in ARM_TARGETS:
         gcfg, gparams = dmp_presets.balance_4link_setup(
-            analytic(free_dmp), goal=jnp.zeros(4, jnp.float32).at[ARM].set(t)
+            sim.analytic_task(free_dmp), goal=jnp.zeros(4, jnp.float32).at[ARM].set(t)
         )
         tr = db.rollouts(key, free_dmp, gcfg, gparams, theta_dmp, 1, record="summary")
         valid_dmp.append(not bool(np.asarray(tr.terminated)[0]))

@@ -21,6 +21,11 @@ Sub-experiments (each also registered on its own, ``mpjax reproduce vip-<part>``
 * ``balance2-multi`` — Fig. 10.5a: pushes F ~ U[0, 25] N·s, I- vs M-projection (VIP-diag) and
   VIP-single runs at single forces, evaluated at 10 forces.
 
+The three balancing parts take ``--backend mjx`` (``mpjax reproduce vip-balance2 --backend mjx``):
+the same problems on the MJX twins ``balance-2link-mjx`` / ``balance-4link-mjx`` (MJX integrates
+the same equations and applies the push; rewards, templates and claims are the analytic run's),
+their checkpoints under ``vip-mjx``.
+
 * ``balance4`` — Figs. 10.5b/10.6: the 4-link with a 4-D push (one component per link, |F| = 25
   N·s in 16 directions ± 2.5 N·s), VIP-diag over 39 template parameters; the balanced fraction
   of the final policy mean and stick-figure snapshots at t = 0.1 … 2.1 s.
@@ -59,6 +64,7 @@ from tasks.experiments._contextual import ContextualProblem
 
 NAME = "vip"
 PARTS = ("toy", "cannon", "balance2", "balance2-multi", "balance4")
+MJX_PARTS = ("balance2", "balance2-multi", "balance4")  # those with an MJX twin (``--backend mjx``)
 EVAL_EVERY = baselines.EVAL_EVERY  # episodes between evaluations (thesis: every 50 episodes)
 PAPER_MISS = {"I": 0.08, "M": 0.26}  # m, Fig. 10.3 finals
 
@@ -495,18 +501,23 @@ CLAIMS["balance4"] = table(
 
 
 def _balance_runner(run_fn, part: str):
-    def run_part(mode: Mode, seed: int, trials: int | None):
+    def run_part(mode: Mode, seed: int, trials: int | None, backend: str = "analytic"):
         bmode = balance.BALANCE_MODES[mode.name]
         if trials:
             bmode = dataclasses.replace(bmode, trials=trials)
-        return run_fn(bmode, seed, RUNS / NAME / part / bmode.name / code_id())
+        return run_fn(bmode, seed, RUNS / run_name(backend) / part / bmode.name / code_id(), backend)
 
     return run_part
 
 
+def run_name(backend: str) -> str:
+    """The runs' folder name on ``backend`` (``vip``, or ``vip-mjx``: checkpoints never mix)."""
+    return NAME if backend == "analytic" else f"{NAME}-{backend}"
+
+
 RUNNERS = {
-    "toy": lambda mode, seed, trials: run_toy(mode, seed),
-    "cannon": run_cannon,
+    "toy": lambda mode, seed, trials, backend="analytic": run_toy(mode, seed),
+    "cannon": lambda mode, seed, trials, backend="analytic": run_cannon(mode, seed, trials),
     "balance2": _balance_runner(balance.run_balance2, "balance2"),
     "balance2-multi": _balance_runner(balance.run_balance2_multi, "balance2-multi"),
     "balance4": _balance_runner(balance.run_balance4, "balance4"),
@@ -525,11 +536,19 @@ def run_parts(
     for p in parts:
         if p not in PARTS:
             raise ValueError(f"sub-experiment {p!r} is not known; allowed: {', '.join(PARTS)}")
+    if args.backend != "analytic":
+        no_twin = [p for p in parts if p not in MJX_PARTS]
+        if no_twin:
+            raise ValueError(
+                f"backend={args.backend!r}: part(s) {', '.join(no_twin)} have no physics to run on MJX; "
+                f"allowed there: {', '.join(MJX_PARTS)}"
+            )
+        experiment = experiment if experiment.endswith(f"-{args.backend}") else f"{experiment}-{args.backend}"
     mode = mode or (QUICK if args.quick else FULL)
-    claims, figures, data = [], {}, {"mode": mode.name, "parts": list(parts)}
+    claims, figures, data = [], {}, {"mode": mode.name, "parts": list(parts), "backend": args.backend}
     for p in parts:
         t0 = time.perf_counter()
-        results, f, d = RUNNERS[p](mode, args.seed, args.trials)
+        results, f, d = RUNNERS[p](mode, args.seed, args.trials, args.backend)
         claims += evaluate(CLAIMS[p], results)
         figures |= f
         data[p] = {**d, "part_wall_s": time.perf_counter() - t0}
@@ -545,7 +564,7 @@ def run_parts(
             f"{b.single_trials} trial(s); 4-link {b.chunks4 * b.estimates * balance.SAMPLES} episodes"
         )
     summary = (
-        f"Mode `{mode.name}` ({'; '.join(budgets)}); parts {', '.join(parts)}. "
+        f"Mode `{mode.name}` ({'; '.join(budgets)}); backend `{args.backend}`; parts {', '.join(parts)}. "
         "Timings are indicative (the device is in the header; the CPU is a shared 2-core machine)."
     )
     return Report(
@@ -554,7 +573,7 @@ def run_parts(
 
 
 def run(args: ExperimentArgs) -> Report:
-    return run_parts(args)
+    return run_parts(args, PARTS if args.backend == "analytic" else MJX_PARTS)
 
 
 def _part_runner(part: str):
@@ -570,6 +589,7 @@ register(
         description="VIP (I- vs M-projection): toy projections and the cannon (thesis Ch. 10)",
         run=run,
         source="thesis Ch. 10 §10.5 (Figs. 10.1–10.3)",
+        backends=balance.BACKENDS,  # on mjx the balancing parts only (the toy and the cannon have no physics)
     )
 )
 for _part in PARTS:
@@ -579,5 +599,6 @@ for _part in PARTS:
             description=f"VIP reproduction, sub-experiment {_part!r} only",
             run=_part_runner(_part),
             source="thesis Ch. 10 §10.5",
+            backends=balance.BACKENDS if _part in MJX_PARTS else ("analytic",),
         )
     )

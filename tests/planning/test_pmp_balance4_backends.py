@@ -15,8 +15,8 @@ from tasks.experiments import pmp_balance4 as pb
 def test_backends_pick_the_twin_and_its_linearisation():
     analytic, twin = pb.make_task("analytic"), pb.make_task("mjx", control_noise_std=0.0)
     assert not isinstance(analytic, sim.MirrorTask) and isinstance(twin, sim.MirrorTask)
-    assert pb.analytic(analytic) is analytic and pb.analytic(twin) is twin.base
-    assert float(pb.analytic(twin).params.control_noise_std) == 0.0  # overrides reach the twin's base
+    assert sim.analytic_task(analytic) is analytic and sim.analytic_task(twin) is twin.base
+    assert float(sim.analytic_task(twin).params.control_noise_std) == 0.0  # overrides reach the twin's base
     assert pb.planner_linearization(analytic) is None and callable(pb.planner_linearization(twin))
     cfg, _, dynamics, problem, _ = pb.setup(twin)
     assert dynamics == twin.dynamics and cfg.n_steps == twin.spec.horizon and problem.x0.shape == (8,)

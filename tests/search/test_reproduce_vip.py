@@ -87,3 +87,26 @@ def test_balance_learner_runs_and_resumes(balance_problem, tmp_path):
     assert np.all(reward < 0) and np.all((balanced >= 0) & (balanced <= 1)) and np.all(np.isfinite(out["samples"]))
     again = balance._learn_vip(balance_problem, mode, pushes, forces, "I", False, 0, tmp_path / "vip")
     np.testing.assert_array_equal(again["eval"], out["eval"])  # every chunk checkpointed: nothing recomputed
+
+
+def test_balance_problem_on_the_mjx_twin_costs_what_the_analytic_one_does(balance_problem):
+    """``--backend mjx``: the same problem on ``balance-2link-mjx`` (MJX integrates the same
+    equations, MJX applies the push): the costs of a few random templates agree."""
+    import jax
+
+    from mpjax import sim
+
+    twin = balance.balance_problem(0.0, 25.0, horizon=200, backend="mjx")
+    assert isinstance(twin.task, sim.MirrorTask) and twin.param_dim == balance_problem.param_dim
+    w = jax.random.uniform(jax.random.PRNGKey(0), (3, 21))
+    key = jax.random.PRNGKey(1)  # the same pushes on both
+    np.testing.assert_allclose(
+        np.asarray(jax.jit(twin.costs)(key, w)), np.asarray(jax.jit(balance_problem.costs)(key, w)), rtol=1e-4
+    )
+    with pytest.raises(ValueError, match="backend='warp' is not known; allowed: analytic, mjx"):
+        balance.balance_task_name(2, "warp")
+    with pytest.raises(ValueError, match="part\\(s\\) toy, cannon have no physics"):
+        exp.run_parts(ExperimentArgs(quick=True, backend="mjx"), ("toy", "cannon", "balance2"))
+    experiments = load_all()
+    assert experiments.get("vip-balance2").backends == ("analytic", "mjx")
+    assert experiments.get("vip-cannon").backends == ("analytic",)

@@ -48,3 +48,35 @@ def test_measures():
 def test_bad_part_raises():
     with pytest.raises(ValueError, match="sub-experiment"):
         exp.run_parts(ExperimentArgs(quick=True), ("mt-cartpole",))
+
+
+def test_balance_on_the_mjx_twin_collects_what_the_analytic_task_does():
+    """``mpjax reproduce mt-balance2 --backend mjx``: the learner's collection on
+    ``balance-2link-mjx`` (MJX integrates the same equations and applies the push) returns the
+    analytic task's episodes, exploration noise included."""
+    import jax
+
+    from mpjax import sim
+    from mpjax.primitives import smdp
+    from mpjax.value import mt_fqi
+
+    setting = exp.balance_setting()
+    cfg, params = exp.learner_config(setting, exp.SMOKE, "gauss"), setting.params()
+    returns = {}
+    for backend in exp.BACKENDS:
+        task = exp.with_force(exp.balance_task(backend), 20.0)
+        assert isinstance(task, sim.MirrorTask) == (backend == "mjx")
+        model = mt_fqi.init_learner(cfg, params, setting.library, task).model
+        episodes = mt_fqi.collect(
+            jax.random.PRNGKey(3), task, setting.library, cfg, params, model, 2,
+            executor_config=smdp.ExecutorConfig(max_segments=2),
+        )  # fmt: skip
+        returns[backend] = np.asarray(episodes.trajectory.episode_return)
+    np.testing.assert_allclose(returns["mjx"], returns["analytic"], rtol=1e-4)
+    with pytest.raises(ValueError, match="backend='warp' is not known; allowed: analytic, mjx"):
+        exp.balance_task("warp")
+    with pytest.raises(ValueError, match="part\\(s\\) mt-swingup have no MJX twin"):
+        exp.run_parts(ExperimentArgs(quick=True, backend="mjx"), ("mt-swingup", "mt-balance2"))
+    experiments = load_all()
+    assert experiments.get("mt-balance2").backends == ("analytic", "mjx")
+    assert experiments.get("mt-swingup").backends == ("analytic",)
