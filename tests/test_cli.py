@@ -189,3 +189,36 @@ def test_full_studies_section_sums_each_learners_processes(tmp_path):
 
     full = full | {"claims": [], "device": {"kind": "cpu"}}
     assert report.status(full)["device"] == "cpu (learned on H100)"  # the reproductions index
+
+
+def test_backends_section_compares_walls_and_verdicts(tmp_path):
+    """scripts/reproduce_backends.py's comparison and BENCHMARKS.md's BOTH BACKENDS rows: walls,
+    their ratio, the claims passed on each and the verdicts that differ."""
+    import importlib.util
+
+    from mpjax.host import bench
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "reproduce_backends.py"
+    spec = importlib.util.spec_from_file_location("reproduce_backends", path)
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    dev = {"kind": "cpu", "host_cpus": 2}
+
+    def row(backend, wall, verdicts):
+        return {"experiment": "vip-balance2", "backend": backend, "quick": True, "process_wall_s": wall,
+                "passed": sum(verdicts.values()), "claims": len(verdicts), "verdicts": verdicts,
+                "device": dev, "commit": "abcdef123456789"}  # fmt: skip
+
+    rows = [row("analytic", 100.0, {"a": True, "b": False}), row("mjx", 250.0, {"a": True, "b": True})]
+    rows.append({"experiment": "mt-balance2", "backend": "mjx", "quick": True, "error": "boom", "rc": 1})
+    (c, failed) = script.compare(rows)
+    assert c["mjx_over_analytic"] == 2.5 and c["verdicts_differ"] == ["b"] and c["mjx_passed"] == "2/2"
+    assert failed["error"] == {"mjx": "boom"}
+    result = {"rows": rows, "comparison": [c, failed], "notes": ["episodes agree"]}
+    (tmp_path / "backends-cpu.json").write_text(json.dumps(result))
+    lines = bench.backends_markdown(tmp_path)
+    assert lines[1] == "# Reproductions on both backends"
+    assert "| vip-balance2 | quick | cpu (2 host threads), `abcdef123456` | 100 | 250 | 2.5 | 1/2 / 2/2 | b |" in lines
+    assert any(line.startswith("| mt-balance2 | quick |") and "failed" in line for line in lines)
+    assert lines[-1] == "- `backends-cpu.json`: episodes agree"
+    assert bench.backends_markdown(tmp_path / "nothing") == []

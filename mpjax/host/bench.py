@@ -395,6 +395,7 @@ def write_markdown(
         out += ["", markdown_table(r)]
     out += reliability_markdown(Path(results_dir).parent / "reliability")
     out += studies_markdown(Path(results_dir).parent / "reproduce")
+    out += backends_markdown(Path(results_dir).parent / "reproduce")
     path = Path(md_path)
     path.write_text("\n".join(out) + "\n")
     return path
@@ -444,6 +445,49 @@ def studies_markdown(folder: str | os.PathLike = "results/reproduce") -> list[st
         "| experiment | learner | commit | device: seconds | total s |",
         "|---|---|---|---|---|",
         *rows,
+    ]
+
+
+def backends_markdown(folder: str | os.PathLike = "results/reproduce") -> list[str]:
+    """The REPRODUCTIONS ON BOTH BACKENDS section of BENCHMARKS.md, from the
+    ``backends-*.json`` files of ``scripts/reproduce_backends.py`` under ``folder``: per
+    reproduction its wall time on the analytic models and on their MJX twins, the claims passed
+    on each and the claims whose verdicts differ."""
+    rows, notes = [], []
+    for path in sorted(Path(folder).glob("backends-*.json")):
+        r = _load(path)
+        if not r:
+            continue
+        notes += [f"- `{path.name}`: {n}" for n in r.get("notes", [])]
+        first = next((row for row in r.get("rows", []) if row.get("device")), {})
+        dev = first.get("device") or {}
+        where = f"{dev.get('kind', '?')} ({dev.get('host_cpus', '?')} host threads), `{str(first.get('commit'))[:12]}`"
+        for c in r.get("comparison", []):
+            mode = "quick" if c.get("quick") else "full"
+            if "mjx_s" not in c:
+                rows.append(f"| {c['experiment']} | {mode} | {where} | failed: see `{path.name}` | | | | |")
+                continue
+            differ = ", ".join(c["verdicts_differ"]) or "none"
+            rows.append(
+                f"| {c['experiment']} | {mode} | {where} | {c['analytic_s']:.0f} | {c['mjx_s']:.0f} | "
+                f"{c['mjx_over_analytic']:.1f} | {c['analytic_passed']} / {c['mjx_passed']} | {differ} |"
+            )
+    if not rows:
+        return []
+    return [
+        "",
+        "# Reproductions on both backends",
+        "",
+        "Whole reproductions run by `scripts/reproduce_backends.py` (`results/reproduce/backends-*.json`): one",
+        "fresh `mpjax reproduce NAME --backend B` process per backend, nothing resumed, compilation included —",
+        "single runs of whole studies (the time a user waits), not medians of timed calls; the steady-state",
+        "step rates are `mjx-rollout` above. `mjx / analytic` > 1: MJX is slower.",
+        "",
+        "| experiment | mode | device, commit | analytic s | MJX s | MJX / analytic | claims passed (analytic / MJX) "
+        "| verdicts that differ |",
+        "|---|---|---|---|---|---|---|---|",
+        *rows,
+        *(["", *notes] if notes else []),
     ]
 
 

@@ -603,6 +603,12 @@ CLAIMS = {
             PAPER_RUNTIME["pendulum"][1] / PAPER_RUNTIME["pendulum"][0],
             AtLeast(10.0, note="an order of magnitude"),
             ours="ratio",
+            miss_reason=lambda r: (
+                f"compilation: LAWER's first run {r['runtime_s']['LAWER']:.1f} s includes "
+                f"{r['runtime_s']['LAWER'] - r['compiled_s']['LAWER']:.0f} s of compiling; CE-Tree "
+                f"{r['runtime_s']['CE-Tree']:.0f} s over LAWER's next run in the same process "
+                f"({r['compiled_s']['LAWER']:.1f} s) is {r['runtime_s']['CE-Tree'] / r['compiled_s']['LAWER']:.1f}"
+            ),
         ),
         ClaimSpec(
             "runtime-pendulum-lawer-100x",
