@@ -34,6 +34,11 @@
 # checkpoints carried in runs/reproduce (results/reproduce/lawer/runs.tgz unpacked there)
 # with MPJAX_COMMIT=14235ccad660 (the learners' code since); then on a CPU
 # `mpjax reproduce lawer-pendulum --partial --out runs/reproduce` (or without --partial once all are done).
+# Quick reproductions on the analytic models and on their MJX twins (issue 24 item 6; fresh processes,
+# compilation included; scripts/reproduce_backends.py; carry the mujoco, mujoco_core and mujoco_mjx
+# wheels, and scikit-learn, joblib, threadpoolctl for mt-balance2's trees):
+#   backends=vip-balance2+mt-balance2+lawer-pendulum:560   (CPU, 2 cores, ec76909: 213 + 444 + 72 + 150 s + lawer's)
+# then copy $OUT/backends-DEVICE.json to results/reproduce/ and `mpjax bench --write-md`.
 # VIP update rows and whole 2-link trial rows (issue 17; ~5 min, most of it the NumPy peer on the
 # host CPU): vip:570
 # One SMDP-FQI iteration over the swing-up motion templates (Gaussian and tree kernels; most of it
@@ -186,6 +191,16 @@ while [ $# -gt 0 ]; do
     learner_progress
     echo "== $kind learners took $(( $(date +%s) - start ))s"
     pack_runs
+    continue
+  fi
+  if [ "${spec%%=*}" = "backends" ]; then  # backends=NAME+NAME:SECONDS: quick reproductions on both backends
+    what=${spec#backends=}; list=${what%%:*}; limit=$(budget "${what##*:}")
+    slug=$(python3 -c "from mpjax.host.bench import device_slug; print(device_slug())")
+    echo "== reproductions on analytic and mjx: ${list//+/ } (limit ${limit}s)"; start=$(date +%s)
+    rm -rf /tmp/backends-runs
+    timeout "$limit" python3 scripts/reproduce_backends.py --quick --out /tmp/backends-runs \
+      --json "${OUT:-results/reproduce}/backends-$slug.json" ${list//+/ } 2>&1 | tail -20 | cut -c1-300
+    echo "== backends took $(( $(date +%s) - start ))s"
     continue
   fi
   if [ "${spec%%:*}" = "wait" ]; then  # wait:SECONDS, for the detached learners; then pack their runs

@@ -95,6 +95,12 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("names", nargs="*", default=list(DEFAULT), help=f"reproductions (default {' '.join(DEFAULT)})")
     p.add_argument("--quick", action="store_true", help="their --quick modes")
+    p.add_argument(
+        "--backend",
+        action="append",
+        choices=BACKENDS,
+        help="run only this backend (repeatable; default both): the other's rows already in --json are kept",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="a folder for the runs and reports (fresh: nothing resumes)")
     p.add_argument("--json", required=True, help="the comparison's JSON file (merged: rows of other names kept)")
@@ -110,15 +116,20 @@ def main(argv: list[str] | None = None) -> int:
         if "mjx" not in experiments.get(n).backends:
             able = ", ".join(k for k, e in experiments.items() if "mjx" in e.backends)
             p.error(f"experiment={n!r} has no mjx backend; those that have: {able}")
-    out = Path(args.out)
-    if out.exists() and any(out.iterdir()):
-        p.error(f"--out={args.out!r} is not empty: the runs must start fresh (nothing resumed)")
+    out, backends = Path(args.out), tuple(args.backend or BACKENDS)
+    used = [f"{b}/{n}" for b in backends for n in args.names if (out / b / n).exists()]
+    if used:
+        p.error(f"--out={args.out!r} holds {', '.join(used)}: the runs must start fresh (nothing resumed)")
     target = Path(args.json)
     old = json.loads(target.read_text()) if target.exists() else {"rows": []}
-    rows = [r for r in old["rows"] if r["experiment"] not in args.names or r.get("quick") != args.quick]
+    rows = [
+        r
+        for r in old["rows"]
+        if r["experiment"] not in args.names or r.get("quick") != args.quick or r["backend"] not in backends
+    ]
     os.environ.setdefault("PYTHONUNBUFFERED", "1")
     for name in args.names:
-        for backend in BACKENDS:
+        for backend in backends:
             row = run_one(name, backend, out, args.quick, args.seed, args.timeout) | {"quick": args.quick}
             rows.append(row)
             done = f"{row['passed']}/{row['claims']} claims" if "passed" in row else f"failed (rc {row['rc']})"
