@@ -17,7 +17,7 @@ import contextlib
 import dataclasses
 import os
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -90,6 +90,32 @@ class RunsPath:
 
     def __repr__(self) -> str:
         return f"RunsPath({os.fspath(self)!r})"
+
+
+def check_parts(
+    parts: Iterable[str], known: Iterable[str], backend: str = "analytic", twins: Iterable[str] = ()
+) -> tuple[str, ...]:
+    """``parts`` as a tuple, each checked to be one of ``known`` and, on a ``backend`` other than
+    ``"analytic"``, one of ``twins`` (the parts whose tasks have an MJX twin).
+
+    Raises:
+      ValueError: an unknown part, or a part without a twin on ``backend``.
+    """
+    parts, known, twins = tuple(parts), tuple(known), tuple(twins)
+    for p in parts:
+        if p not in known:
+            raise ValueError(f"sub-experiment {p!r} is not known; allowed: {', '.join(known)}")
+    no_twin = [p for p in parts if p not in twins] if backend != "analytic" else []
+    if no_twin:
+        raise ValueError(
+            f"backend={backend!r}: part(s) {', '.join(no_twin)} have no MJX twin; parts with one: {', '.join(twins)}"
+        )
+    return parts
+
+
+def on_backend(experiment: str, backend: str) -> str:
+    """The report's name of ``experiment`` run on ``backend`` (``NAME``, or ``NAME-mjx``)."""
+    return experiment if backend == "analytic" else f"{experiment}-{backend}"
 
 
 def register(exp: Experiment) -> Experiment:

@@ -117,7 +117,7 @@ from mpjax.host.claims import REST, AtLeast, AtMost, ClaimSpec, Holds, Ordering,
 from mpjax.host.report import Report
 from mpjax.value import ce_fqi, lawer, online
 from tasks import registry
-from tasks.experiments import Experiment, ExperimentArgs, RunsPath, register
+from tasks.experiments import Experiment, ExperimentArgs, RunsPath, check_parts, on_backend, register
 from tasks.experiments._ch8 import run_id
 
 NAME = "lawer"
@@ -879,21 +879,11 @@ def run_parts(
     """Run the selected sub-experiments (``parts`` ⊆ :data:`PARTS`) and collect their claims.
 
     Raises:
-      ValueError: an unknown part.
+      ValueError: an unknown part, or one without an MJX twin on ``--backend mjx``.
     """
-    parts = tuple(parts)
-    for p in parts:
-        if p not in PARTS:
-            raise ValueError(f"sub-experiment {p!r} is not known; allowed: {', '.join(PARTS)}")
+    parts = check_parts(parts, PARTS, args.backend, MJX_PARTS)
     mode = dataclasses.replace(mode or (QUICK if args.quick else FULL), backend=args.backend)
-    if mode.backend != "analytic":
-        no_twin = [p for p in parts if p not in MJX_PARTS]
-        if no_twin:
-            raise ValueError(
-                f"backend={mode.backend!r}: part(s) {', '.join(no_twin)} have no MJX twin; "
-                f"parts with one: {', '.join(MJX_PARTS)}"
-            )
-        experiment = f"{experiment}-{mode.backend}"
+    experiment = on_backend(experiment, mode.backend)
     claims, figures, data = [], {}, {"mode": mode.name, "parts": list(parts), "backend": mode.backend}
     t0 = time.perf_counter()
     learned = _Learned(mode, args.seed, args.trials, args.partial)

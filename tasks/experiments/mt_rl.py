@@ -99,7 +99,7 @@ from mpjax.primitives import motion_templates as mt
 from mpjax.primitives import smdp
 from mpjax.value import mt_fqi
 from tasks import base, registry
-from tasks.experiments import Experiment, ExperimentArgs, RunsPath, register
+from tasks.experiments import Experiment, ExperimentArgs, RunsPath, check_parts, on_backend, register
 from tasks.experiments import lawer as ch4
 from tasks.experiments._ch8 import run_id
 
@@ -1066,18 +1066,8 @@ def run_parts(
     Raises:
       ValueError: an unknown part.
     """
-    parts = tuple(parts)
-    for p in parts:
-        if p not in RUNNERS:
-            raise ValueError(f"sub-experiment {p!r} is not known; allowed: {', '.join(RUNNERS)}")
-    if args.backend != "analytic":
-        no_twin = [p for p in parts if p not in MJX_PARTS]
-        if no_twin:
-            raise ValueError(
-                f"backend={args.backend!r}: part(s) {', '.join(no_twin)} have no MJX twin; "
-                f"allowed there: {', '.join(MJX_PARTS)}"
-            )
-        experiment = f"{experiment}-{args.backend}"
+    parts = check_parts(parts, RUNNERS, args.backend, MJX_PARTS)
+    experiment = on_backend(experiment, args.backend)
     mode = mode or (QUICK if args.quick else FULL)
     claims, figures, data = [], {}, {"mode": mode.name, "parts": list(parts), "backend": args.backend}
     for p in parts:

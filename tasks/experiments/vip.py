@@ -56,7 +56,7 @@ from mpjax.host.bench import code_id
 from mpjax.host.claims import AtLeast, AtMost, ClaimSpec, Holds, Ordering, Within, evaluate, table
 from mpjax.host.report import Report
 from mpjax.search import contextual, vip
-from tasks.experiments import Experiment, ExperimentArgs, register
+from tasks.experiments import Experiment, ExperimentArgs, check_parts, on_backend, register
 from tasks.experiments import _vip_balance as balance
 from tasks.experiments import _vip_baselines as baselines
 from tasks.experiments._ch8 import RUNS
@@ -532,18 +532,8 @@ def run_parts(
     Raises:
       ValueError: an unknown part.
     """
-    parts = tuple(parts)
-    for p in parts:
-        if p not in PARTS:
-            raise ValueError(f"sub-experiment {p!r} is not known; allowed: {', '.join(PARTS)}")
-    if args.backend != "analytic":
-        no_twin = [p for p in parts if p not in MJX_PARTS]
-        if no_twin:
-            raise ValueError(
-                f"backend={args.backend!r}: part(s) {', '.join(no_twin)} have no physics to run on MJX; "
-                f"allowed there: {', '.join(MJX_PARTS)}"
-            )
-        experiment = experiment if experiment.endswith(f"-{args.backend}") else f"{experiment}-{args.backend}"
+    parts = check_parts(parts, PARTS, args.backend, MJX_PARTS)
+    experiment = on_backend(experiment, args.backend)
     mode = mode or (QUICK if args.quick else FULL)
     claims, figures, data = [], {}, {"mode": mode.name, "parts": list(parts), "backend": args.backend}
     for p in parts:

@@ -105,7 +105,7 @@ def test_balance_problem_on_the_mjx_twin_costs_what_the_analytic_one_does(balanc
     )
     with pytest.raises(ValueError, match="backend='warp' is not known; allowed: analytic, mjx"):
         balance.balance_task_name(2, "warp")
-    with pytest.raises(ValueError, match="part\\(s\\) toy, cannon have no physics"):
+    with pytest.raises(ValueError, match="part\\(s\\) toy, cannon have no MJX twin"):
         exp.run_parts(ExperimentArgs(quick=True, backend="mjx"), ("toy", "cannon", "balance2"))
     experiments = load_all()
     assert experiments.get("vip-balance2").backends == ("analytic", "mjx")
