@@ -63,6 +63,13 @@ Claims (thesis §8.8; spec part 3 §4 items 7–9):
   core). Measured on an H100 (c597b7a): 5.1 s a generation for 5 trials, 1091 s for the 214 —
   20 trials would take ≈ 70 min, more than a session's 30 min of device time, and their full
   buffers (170 MB) are too large to carry to the next session. ``--quick`` runs all its trials.
+  The model check (:func:`_model_check`, in the report once the LWR model has finished) plans
+  PMP-CMA's best θ on each final learned model: in the full run (7194338, 214 generations on an
+  H100 and an H200) that θ costs 25 on the true model and 38000–50000 on every learned model,
+  falling in all rollouts, with a kernel mass Σ w of 2·10⁻⁵–0.15 behind the models' predictions
+  along its balancing trajectory — the buffers hold the falls the model's plans produce, not the
+  balancing region, so Fig. 8.11's model never learns what it would need (the search is not
+  the cause).
 
 ``--backend mjx``: every learner on the MJX twin ``balance-4link-mjx`` (tasks/mjx_tasks.py: the
 analytic equations and RK4 scheme, the push as MJX's own velocity jump); report and runs
@@ -189,7 +196,7 @@ CLAIMS = table(
         Ordering(("PMP-CMA (LWR model)", "PMP-CMA"), "<=", factor=1.25),
         ours=lambda r: {k: r["fig8_9"][k]["final_mean"] for k in ("PMP-CMA (LWR model)", "PMP-CMA")},
         shown="{fig8_9[PMP-CMA (LWR model)][final_mean]:.0f} vs {fig8_9[PMP-CMA][final_mean]:.0f}",
-        miss_reason=lambda r: _model_reason(r["fig8_9"]["PMP-CMA (LWR model)"]),
+        miss_reason=lambda r: _model_reason(r),  # defined below
     ),
     ClaimSpec(
         "fig8.10-generalisation",
@@ -253,8 +260,20 @@ def _pi2_reason(re: dict) -> str:
     )
 
 
-def _model_reason(model: dict) -> str:
+def _model_reason(r: dict) -> str:
+    model = r["fig8_9"]["PMP-CMA (LWR model)"]
     fill, spread = model.get("buffer_fill", float("nan")), model.get("buffer_torque_std", float("nan"))
+    check = r.get("model_check")
+    if check:  # the learned model, not the search: a θ known to balance, planned on it
+        lerr, mass = np.mean(check["relative_error"]), np.mean(check["kernel_mass"])
+        return (
+            f"the learned models, not the search: PMP-CMA's best θ costs {check['true_model_cost']:.0f} planned on the "
+            f"true model and {np.mean(check['learned_model_cost']):.0f} (falls "
+            f"{100 * np.mean(check['learned_model_fall_rate']):.0f} %) planned on the {len(check['kernel_mass'])} "
+            f"trials' final LWR models ({check['rollouts']} noisy rollouts each); along its execution the models "
+            f"predict ẋ with a median relative error of {lerr:.2f} from a kernel mass of {mass:.2g} (Σ w; < 1: no "
+            f"sample within a bandwidth); buffers {fill:.0f} transitions, torque inputs spread {spread:.3g} N·m"
+        )
     reason = (
         f"the model's buffers hold {fill:.0f} transitions after {model['episodes']:.0f} episodes "
         f"({fill / model['episodes']:.1f} steps an episode: the plans on the model fall at once), "
@@ -389,6 +408,63 @@ def lwr_model(dt: float, config: lwr.Config, params: lwr.Params):
     return dynamics, linearization
 
 
+def lwr_setup(task):
+    """(config, params, dynamics, linearization) of the learned model of Fig. 8.11: LWR on [x, u]
+    (12-D) with :data:`LWR_BANDWIDTH` (metric D = 1/h²), ridge 10⁻⁶ (:func:`lwr_model`)."""
+    lcfg = lwr.Config(n_inputs=12, query_chunk=512, data_chunk=1024)
+    h = np.array([LWR_BANDWIDTH[0]] * 4 + [LWR_BANDWIDTH[1]] * 4 + [LWR_BANDWIDTH[2]] * 4)
+    lparams = lwr.make_params(lcfg, 1.0 / h**2, ridge=1e-6)
+    return (lcfg, lparams, *lwr_model(task.spec.dt, lcfg, lparams))
+
+
+MODEL_CHECK_ROLLOUTS = 10  # noisy rollouts per plan in the model check (:func:`_model_check`)
+
+
+def _model_check(task, curves: dict, key) -> dict:
+    """Why the LWR-model PMP misses Fig. 8.11, split in two: PMP-CMA's best θ (its best trial,
+    learned on the true model) planned on each LWR trial's final model and executed on the plant
+    — the cost the learned model gives a θ known to balance — and the learned models' error
+    along that θ's true-model execution: the relative error ‖ŷ − ẋ‖ / ‖ẋ‖ of the predicted state
+    derivative and the kernel mass Σ w behind each prediction (< 1: no sample within about a
+    bandwidth). Medians over the executed steps; means over the LWR trials."""
+    cfg, bounds, dynamics, problem, ap = setup(task)
+    lcfg, lparams, lwr_dynamics, lwr_linearization = lwr_setup(task)
+    model = curves["PMP-CMA (LWR model)"]
+    best = int(np.argmin(curves["PMP-CMA"]["best"][-1]))
+    z = jnp.asarray(curves["PMP-CMA"]["best_x"][best], problem.x0.dtype)[None]
+    k_true, k_model = jax.random.split(key)
+    n = MODEL_CHECK_ROLLOUTS
+    ev = pmp.make_evaluate(task, cfg, bounds, AICO_CONFIG, ap, dynamics, n, record="full")
+    _, _, traj = ev(k_true, z, problem)
+    inputs, targets, mask = _transitions(task, traj, pmp.rollout_keys(k_true, 1, n))
+    keep = np.asarray(mask)  # the executed steps
+    inputs, targets = inputs[keep], np.asarray(targets, np.float64)[keep]
+    ev_model = pmp.make_evaluate(
+        task, cfg, bounds, AICO_CONFIG, ap, lwr_dynamics, n, record="full", linearization=lwr_linearization
+    )
+    costs, errors, mass = [], [], []
+    for i in range(int(np.asarray(model["buffers"].count).shape[0])):
+        buffer = jax.tree.map(lambda a, i=i: a[i], model["buffers"])
+        _, _, t = ev_model(k_model, z, problem.replace(model=buffer))
+        costs.append(_cost_terms(task, t))
+        fit = lwr.fit_buffer(lcfg, lparams, buffer, inputs.astype(buffer.x.dtype))
+        err = np.linalg.norm(np.asarray(fit.value, np.float64) - targets, axis=-1) / np.linalg.norm(targets, axis=-1)
+        errors.append(float(np.median(err)))
+        mass.append(float(np.median(np.asarray(fit.weight_sum))))
+    true = _cost_terms(task, traj)
+    return {
+        "theta_trial": best,
+        "rollouts": n,
+        "true_model_cost": true["cost"][0],
+        "true_model_fall_rate": true["fall_rate"][0],
+        "learned_model_cost": [c["cost"][0] for c in costs],
+        "learned_model_fall_rate": [c["fall_rate"][0] for c in costs],
+        "relative_error": errors,
+        "kernel_mass": mass,
+        "steps": int(targets.shape[0]),
+    }
+
+
 def _transitions(task, traj, keys):
     """(inputs (N, 12), targets (N, 8), mask (N,)) of a batch of full records (λ, n, T, ...).
 
@@ -433,10 +509,7 @@ def learn_with_model(
     far (:func:`_ch8.read_trials`; None: not started).
     """
     cfg, bounds, _, problem, ap = setup(task)
-    lcfg = lwr.Config(n_inputs=12, query_chunk=512, data_chunk=1024)
-    h = np.array([LWR_BANDWIDTH[0]] * 4 + [LWR_BANDWIDTH[1]] * 4 + [LWR_BANDWIDTH[2]] * 4)
-    lparams = lwr.make_params(lcfg, 1.0 / h**2, ridge=1e-6)
-    dynamics, linearization = lwr_model(task.spec.dt, lcfg, lparams)
+    _, _, dynamics, linearization = lwr_setup(task)
     ev = pmp.make_evaluate(task, cfg, bounds, AICO_CONFIG, ap, dynamics, 1, record="full", linearization=linearization)
     method = base.METHODS.get("cmaes")
     ccfg = cmaes.Config(n=cfg.n_search)
@@ -471,6 +544,8 @@ def learn_with_model(
         return None
     (_, buffers), curve = out
     return _buffer_stats(buffers) | {
+        "buffers": buffers,  # the trials' final models (the model check; not written to the report)
+        "capacity": capacity,
         "episodes": curve["evaluations"],
         "best": curve["best"],
         "wall_s": curve["wall_s"],
@@ -527,6 +602,8 @@ def _run(args: ExperimentArgs, dtype: str) -> Report:
     data["dmp_tracking"] = dmp_presets.balance_4link_setup(sim.analytic_task(task_dmp))[0].id_config.method
     data["backend"] = args.backend
     data["reevaluated"] = _reevaluate(task, task_dmp, curves, jax.random.PRNGKey(args.seed + 1))
+    if "PMP-CMA (LWR model)" in curves and "PMP-CMA (LWR model)" not in pending:
+        data["model_check"] = _model_check(task, curves, jax.random.PRNGKey(args.seed + 2))
     valid_pmp, valid_dmp = _generalisation(task, task_dmp, curves, finals, jax.random.PRNGKey(args.seed))
     data["fig8_10"] = {"targets": list(ARM_TARGETS), "pmp_valid": valid_pmp.tolist(), "dmp_valid": valid_dmp.tolist()}
     results = data | {"valid": {"PMP": int(valid_pmp.sum()), "DMP": int(valid_dmp.sum())}}

@@ -23,3 +23,16 @@ def test_backends_pick_the_twin_and_its_linearisation():
     assert load_all().get("pmp-balance4").backends == ("analytic", "mjx")
     with pytest.raises(ValueError, match="backend='warp' is not known; allowed: analytic, mjx"):
         pb.make_task("warp")
+
+
+def test_model_reason_names_the_model_check_when_there_is_one():
+    """Fig. 8.11's miss reason: with the model check (a θ known to balance, planned on the learned
+    models) it blames the models with its numbers; without it, the buffers' statistics."""
+    model = {"buffer_fill": 1e5, "buffer_torque_std": 59.2, "episodes": 2996.0}
+    check = {"true_model_cost": 24.5, "learned_model_cost": [40000.0, 50000.0], "learned_model_fall_rate": [1.0, 1.0],
+             "relative_error": [0.4, 0.5], "kernel_mass": [0.01, 0.03], "rollouts": 10}  # fmt: skip
+    with_check = pb._model_reason({"fig8_9": {"PMP-CMA (LWR model)": model}, "model_check": check})
+    assert with_check.startswith("the learned models, not the search: PMP-CMA's best θ costs 24 planned on the true")
+    assert "45000 (falls 100 %)" in with_check and "relative error of 0.45 from a kernel mass of 0.02" in with_check
+    without = pb._model_reason({"fig8_9": {"PMP-CMA (LWR model)": model}})
+    assert without.startswith("the model's buffers hold 100000 transitions after 2996 episodes")
