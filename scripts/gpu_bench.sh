@@ -37,7 +37,9 @@
 # Quick reproductions on the analytic models and on their MJX twins (issue 24 item 6; fresh processes,
 # compilation included; scripts/reproduce_backends.py; carry the mujoco, mujoco_core and mujoco_mjx
 # wheels, and scikit-learn, joblib, threadpoolctl for mt-balance2's trees):
-#   backends=vip-balance2+mt-balance2+lawer-pendulum:560   (CPU, 2 cores, ec76909: 213 + 444 + 72 + 150 s + lawer's)
+#   backends=vip-balance2+mt-balance2+lawer-pendulum:560, backends=pmp-balance4:590 (pmp-balance4's MJX AICO is a
+#   GPU job). On the 2-core CPU (8026fec, analytic / MJX s): vip-balance2 213 / 444, mt-balance2 72 / 156,
+#   lawer-pendulum 100 / 351, pmp-balance4 237 / > 3600 (stopped).
 # then copy $OUT/backends-DEVICE.json to results/reproduce/ and `mpjax bench --write-md`.
 # VIP update rows and whole 2-link trial rows (issue 17; ~5 min, most of it the NumPy peer on the
 # host CPU): vip:570

@@ -87,6 +87,13 @@ def compare(rows: list[dict]) -> list[dict]:
             }
         else:
             entry["error"] = {b: r.get("error") for b, r in by.items() if "error" in r}
+            # what each side did: its wall and claims, or how it ended (rc None: stopped at --timeout)
+            entry["sides"] = {
+                b: f"{r['process_wall_s']:.0f} s, {r['passed']}/{r['claims']}"
+                if "verdicts" in r
+                else f"{'stopped after' if r.get('rc') is None else 'failed after'} {r['process_wall_s']:.0f} s"
+                for b, r in by.items()
+            }
         out.append(entry)
     return out
 

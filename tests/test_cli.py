@@ -210,7 +210,8 @@ def test_backends_section_compares_walls_and_verdicts(tmp_path):
                 "device": dev, "commit": "abcdef123456789"}  # fmt: skip
 
     rows = [row("analytic", 100.0, {"a": True, "b": False}), row("mjx", 250.0, {"a": True, "b": True})]
-    rows.append({"experiment": "mt-balance2", "backend": "mjx", "quick": True, "error": "boom", "rc": 1})
+    rows.append({"experiment": "mt-balance2", "backend": "mjx", "quick": True, "error": "boom", "rc": None,
+                 "process_wall_s": 3600.0})  # fmt: skip
     (c, failed) = script.compare(rows)
     assert c["mjx_over_analytic"] == 2.5 and c["verdicts_differ"] == ["b"] and c["mjx_passed"] == "2/2"
     assert failed["error"] == {"mjx": "boom"}
@@ -219,6 +220,7 @@ def test_backends_section_compares_walls_and_verdicts(tmp_path):
     lines = bench.backends_markdown(tmp_path)
     assert lines[1] == "# Reproductions on both backends"
     assert "| vip-balance2 | quick | cpu (2 host threads), `abcdef123456` | 100 | 250 | 2.5 | 1/2 / 2/2 | b |" in lines
-    assert any(line.startswith("| mt-balance2 | quick |") and "failed" in line for line in lines)
+    stopped = [line for line in lines if line.startswith("| mt-balance2 | quick |")]
+    assert len(stopped) == 1 and "| not run | stopped after 3600 s |" in stopped[0]
     assert lines[-1] == "- `backends-cpu.json`: episodes agree"
     assert bench.backends_markdown(tmp_path / "nothing") == []

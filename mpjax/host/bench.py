@@ -465,7 +465,9 @@ def backends_markdown(folder: str | os.PathLike = "results/reproduce") -> list[s
         for c in r.get("comparison", []):
             mode = "quick" if c.get("quick") else "full"
             if "mjx_s" not in c:
-                rows.append(f"| {c['experiment']} | {mode} | {where} | failed: see `{path.name}` | | | | |")
+                sides = c.get("sides", {})
+                a, m = (sides.get(b, "not run") for b in ("analytic", "mjx"))
+                rows.append(f"| {c['experiment']} | {mode} | {where} | {a} | {m} | | | |")
                 continue
             differ = ", ".join(c["verdicts_differ"]) or "none"
             rows.append(
