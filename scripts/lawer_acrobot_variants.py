@@ -15,6 +15,9 @@ In the study LAWER's greedy policy reaches the top in every trial but does not s
   not the thesis': its kernels are exact; the acrobot's data set grows to 40 000 samples).
 * ``inertia-1``: Sutton & Barto's link inertia I = 1 kg·m² kept at l = 0.5 m (ours: uniform rods,
   I = m l²/12 = 1/48; the thesis gives neither): a far slower acrobot.
+* ``tau-16``: LAWER's greediness τ = 16 instead of 4 (u = exp(τĀ)): the weighted regression
+  averages fewer actions, so the policy's torques are closer to the bang-bang ones a balance at
+  the top may need (LAWER's torques are the smoothest of the four methods).
 
 The JSON keeps the variants of earlier invocations (one variant per call can be added).
 
@@ -46,6 +49,7 @@ VARIANTS = {  # (setting, task overrides, lawer.learn keywords)
     "metric-interleaved": (dataclasses.replace(BASE, state_metric=(20.0, 10.0, 23.6, 10.5)), {}, {}),
     "neighbours-1024": (BASE, {}, {"neighbours": 1024}),
     "inertia-1": (BASE, {"model.i1": 1.0, "model.i2": 1.0}, {}),
+    "tau-16": (BASE, {}, {"tau": 16.0}),
 }
 
 
