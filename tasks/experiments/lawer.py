@@ -58,7 +58,8 @@ Four readings the thesis leaves open do not change it (``scripts/lawer_acrobot_v
 trial each, final return): θ₁ observed from the goal, off the angle wrap, −1023; D read as
 (θ₁, θ̇₁, θ₂, θ̇₂), −701; K = 1024 neighbours instead of 256, −808; Sutton & Barto's I = 1 kg·m²
 at l = 0.5 m, −659 (it no longer swings up: |θ₁| ≤ 2.0 rad). None stays within 0.5 rad of
-upright for more than one step. Not yet tried: dense (exact) kernels, other c₁/c₂, τ.
+upright for more than one step; nor does LAWER's greediness τ = 16 instead of 4 (−678, two
+steps up). Not yet tried: dense (exact) kernels, other c₁/c₂.
 
 Finding (measured in this session, pendulum c₂ = 0.005, 6 cycles of 5 + 5 episodes, τ = 4,
 one trial each, greedy return per cycle): with an absolute ridge λI and the thesis' upper bound
@@ -104,8 +105,10 @@ pendulum part's run); compilation dominates (≈ 10 distinct programs). The test
 from __future__ import annotations
 
 import dataclasses
+import json
 import time
 from collections.abc import Callable, Iterable
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -459,10 +462,24 @@ def _acrobot_end_reason(r: dict) -> str:
         f"{_finals(r['finals'])}; LAWER's greedy policy swings the first link up in every trial (max |θ₁| "
         f"{min(r['top']['LAWER']):.2f}–{max(r['top']['LAWER']):.2f} rad) but with the second folded: steps "
         f"within {UP_RADIUS} rad of upright (both angles) in the last episode LAWER {up['LAWER']}, CE-Tree "
-        f"{up['CE-Tree']} (of {SETTINGS['acrobot'].horizon}); four readings the thesis leaves open do not make "
-        "LAWER stay up (final return, steps up): θ₁ observed from the goal −1023, 0; D read as (θ₁, θ̇₁, θ₂, θ̇₂) "
-        "−701, 1; K = 1024 neighbours −808, 0; Sutton & Barto's I = 1 −659, 0 (one trial each, seed 0; "
-        "scripts/lawer_acrobot_variants.py, results/compare/lawer-acrobot-variants.json)"
+        f"{up['CE-Tree']} (of {SETTINGS['acrobot'].horizon})" + _acrobot_variants()
+    )
+
+
+ACROBOT_VARIANTS = Path(__file__).resolve().parents[2] / "results" / "compare" / "lawer-acrobot-variants.json"
+
+
+def _acrobot_variants(path: Path = ACROBOT_VARIANTS) -> str:
+    """The readings of ``scripts/lawer_acrobot_variants.py`` tried so far, as a clause of the
+    acrobot's miss reason (final return, steps up of each), or "" when none was run."""
+    try:
+        variants = json.loads(path.read_text())["variants"]
+    except (OSError, ValueError, KeyError):
+        return ""
+    tried = "; ".join(f"{v} {np.mean(r['final']):.0f}, {int(np.max(r['steps_up']))}" for v, r in variants.items())
+    return (
+        f"; {len(variants)} readings the thesis leaves open do not make LAWER stay up (final return, steps up): "
+        f"{tried} (one trial each; scripts/lawer_acrobot_variants.py)"
     )
 
 

@@ -167,3 +167,15 @@ def _task():
     from tasks import registry
 
     return registry.make("pendulum-swingup")
+
+
+def test_acrobot_reason_reads_the_variants_tried(tmp_path):
+    """The acrobot miss reason quotes every reading of scripts/lawer_acrobot_variants.py from its
+    JSON (final return, most steps up), and says nothing of them when none was run."""
+    path = tmp_path / "variants.json"
+    rows = {"goal-origin": {"final": [-1023.1], "steps_up": [0]}, "tau-16": {"final": [-677.8], "steps_up": [2]}}
+    path.write_text(json.dumps({"variants": rows}))
+    clause = exp._acrobot_variants(path)
+    assert clause.startswith("; 2 readings the thesis leaves open do not make LAWER stay up")
+    assert "goal-origin -1023, 0; tau-16 -678, 2 (one trial each" in clause
+    assert exp._acrobot_variants(tmp_path / "none.json") == ""
