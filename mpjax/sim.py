@@ -549,6 +549,7 @@ def with_task_params(task: Any, params: Any) -> Any:
     its ``base``'s). Only for the parameters the analytic semantics read — pushes, reward
     weights, control noise, limits: a mirror's MJX model was built from the physical ones
     (masses, lengths) and does not follow a change of them."""
+    out: Any = task  # (pytree dataclasses' replace is added at runtime)
     if isinstance(task, MirrorTask):
-        return task.replace(base=task.base.replace(params=params))
-    return task.replace(params=params)
+        return out.replace(base=task.base.replace(params=params))
+    return out.replace(params=params)

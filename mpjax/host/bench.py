@@ -459,7 +459,7 @@ def backends_markdown(folder: str | os.PathLike = "results/reproduce") -> list[s
         if not r:
             continue
         notes += [f"- `{path.name}`: {n}" for n in r.get("notes", [])]
-        first = next((row for row in r.get("rows", []) if row.get("device")), {})
+        first: dict[str, Any] = next((row for row in r.get("rows", []) if row.get("device")), {})
         dev = first.get("device") or {}
         where = f"{dev.get('kind', '?')} ({dev.get('host_cpus', '?')} host threads), `{str(first.get('commit'))[:12]}`"
         for c in r.get("comparison", []):
