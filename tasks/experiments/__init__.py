@@ -113,6 +113,28 @@ def check_parts(
     return parts
 
 
+BACKENDS = ("analytic", "mjx")  # the physics a reproduction runs on (``mpjax reproduce NAME --backend``)
+
+
+def twin_name(task: str, backend: str = "analytic") -> str:
+    """The registry name of ``task`` on ``backend``: ``task`` itself on ``"analytic"``, its MJX
+    twin ``task-mjx`` (:mod:`tasks.mjx_tasks`) on ``"mjx"``.
+
+    Raises:
+      ValueError: an unknown backend, or a task without a twin on it.
+    """
+    if backend not in BACKENDS:
+        raise ValueError(f"backend={backend!r} is not known; allowed: {', '.join(BACKENDS)}")
+    if backend == "analytic":
+        return task
+    from tasks import registry  # (lazily: importing this package registers no tasks)
+
+    name = f"{task}-{backend}"
+    if name not in registry.names():
+        raise ValueError(f"backend={backend!r}: task {task!r} has no such twin; allowed: analytic")
+    return name
+
+
 def on_backend(experiment: str, backend: str) -> str:
     """The report's name of ``experiment`` run on ``backend`` (``NAME``, or ``NAME-mjx``)."""
     return experiment if backend == "analytic" else f"{experiment}-{backend}"

@@ -45,12 +45,12 @@ from mpjax.primitives import smdp
 from mpjax.rollout import rollout_batch
 from mpjax.search import base, cmaes, vip
 from tasks import registry
+from tasks.experiments import twin_name
 from tasks.experiments._contextual import ContextualProblem, box_map
 
 DT = 0.01
 TORQUE_WEIGHT = 0.01 * DT  # Ch. 10's 0.01 Σ aᵀa read as an integral (module docstring)
 HORIZON = 500  # 5 s
-BACKENDS = ("analytic", "mjx")  # the balancers' physics (``mpjax reproduce vip-balance2 --backend mjx``)
 GAIN_MAX = (3000.0, 600.0)  # K_P (N·m/rad), K_D (N·m·s/rad) box tops, every joint (module docstring)
 
 
@@ -95,9 +95,7 @@ def balance_task_name(n_links: int, backend: str = "analytic") -> str:
     Raises:
       ValueError: an unknown backend.
     """
-    if backend not in BACKENDS:
-        raise ValueError(f"backend={backend!r} is not known; allowed: {', '.join(BACKENDS)}")
-    return f"balance-{n_links}link" if backend == "analytic" else f"balance-{n_links}link-{backend}"
+    return twin_name(f"balance-{n_links}link", backend)
 
 
 def balance_problem(

@@ -120,7 +120,7 @@ from mpjax.host.claims import REST, AtLeast, AtMost, ClaimSpec, Holds, Ordering,
 from mpjax.host.report import Report
 from mpjax.value import ce_fqi, lawer, online
 from tasks import registry
-from tasks.experiments import Experiment, ExperimentArgs, RunsPath, check_parts, on_backend, register
+from tasks.experiments import Experiment, ExperimentArgs, RunsPath, check_parts, on_backend, register, twin_name
 from tasks.experiments._ch8 import run_id
 
 NAME = "lawer"
@@ -204,12 +204,7 @@ MJX_PARTS = ("pendulum", "tau", "acrobot", "runtime")  # the parts whose tasks h
 
 def task_name(setting: Setting, backend: str = "analytic") -> str:
     """The registry name of ``setting``'s task on ``backend`` (``"mjx"``: its ``*-mjx`` twin)."""
-    if backend == "analytic":
-        return setting.task
-    name = f"{setting.task}-{backend}"
-    if backend != "mjx" or name not in registry.names():
-        raise ValueError(f"backend={backend!r}: task {setting.task!r} has no such twin; allowed: analytic, mjx")
-    return name
+    return twin_name(setting.task, backend)
 
 
 def task_pair(setting: Setting, backend: str = "analytic", **overrides):

@@ -99,13 +99,21 @@ from mpjax.primitives import motion_templates as mt
 from mpjax.primitives import smdp
 from mpjax.value import mt_fqi
 from tasks import base, registry
-from tasks.experiments import Experiment, ExperimentArgs, RunsPath, check_parts, on_backend, register
+from tasks.experiments import (
+    BACKENDS,
+    Experiment,
+    ExperimentArgs,
+    RunsPath,
+    check_parts,
+    on_backend,
+    register,
+    twin_name,
+)
 from tasks.experiments import lawer as ch4
 from tasks.experiments._ch8 import run_id
 
 NAME = "mt-rl"
 PARTS = ("mt-swingup", "mt-sweep", "mt-swingup2", "mt-balance2")
-BACKENDS = ("analytic", "mjx")  # ``--backend mjx``: the parts of MJX_PARTS on their tasks' MJX twins
 MJX_PARTS = ("mt-balance2",)  # the double pendulum and the swing-up setting have none in this study
 RUNS = RunsPath(NAME)  # under runs_root(): runs/reproduce, or the --out of `mpjax reproduce`
 C2S = (0.005, 0.025, 0.075)
@@ -773,9 +781,7 @@ def balance_task(backend: str = "analytic"):
     Raises:
       ValueError: an unknown backend.
     """
-    if backend not in BACKENDS:
-        raise ValueError(f"backend={backend!r} is not known; allowed: {', '.join(BACKENDS)}")
-    return registry.make("balance-2link" if backend == "analytic" else f"balance-2link-{backend}", reward="ch7")
+    return registry.make(twin_name("balance-2link", backend), reward="ch7")
 
 
 def learn_balance(

@@ -103,7 +103,7 @@ from mpjax.planning import dmp_baseline as db
 from mpjax.regression import lwr
 from mpjax.search import base, cmaes
 from tasks import dmp_presets, registry
-from tasks.experiments import Experiment, ExperimentArgs, register
+from tasks.experiments import BACKENDS, Experiment, ExperimentArgs, on_backend, register, twin_name
 from tasks.experiments._ch8 import RUNS, Learner, curve_figure, learn, read_learned, read_trials, run_id, run_trials
 from tasks.experiments._ch8 import speedup as learning_speedup
 
@@ -118,7 +118,6 @@ MODEL_TRIALS = 5  # Fig. 8.11's trials in the full run (module docstring: a budg
 REEVAL_ROLLOUTS = 100  # Figs. 8.7/8.8: the best policies' costs over 100 noisy rollouts
 FINE_DT = 1e-3  # the grid on which ``cost_1ms`` sums the control term (module docstring)
 PLAN_DTYPES = ("auto", "float32", "float64")
-BACKENDS = ("analytic", "mjx")  # `mpjax reproduce pmp-balance4 --backend mjx`: the MJX twin
 FALL_COST = 2e3 * 0.5**2  # a fall 0.5 s before the end already costs 500; a fall near t = 0 ≈ 5·10⁴
 
 # The claims, read from the results of :func:`run`: ``fig8_9`` as reported (per learner
@@ -289,9 +288,7 @@ def _model_reason(r: dict) -> str:
 
 def make_task(backend: str = "analytic", **overrides):
     """The 4-link balancer on ``backend``: ``balance-4link`` or its MJX twin ``balance-4link-mjx``."""
-    if backend not in BACKENDS:
-        raise ValueError(f"backend={backend!r} is not known; allowed: {', '.join(BACKENDS)}")
-    return registry.make("balance-4link" if backend == "analytic" else f"balance-4link-{backend}", **overrides)
+    return registry.make(twin_name("balance-4link", backend), **overrides)
 
 
 def setup(task):
@@ -570,7 +567,7 @@ def episodes_per_trial(quick: bool) -> int:
 
 def run_name(backend: str) -> str:
     """The report's and the runs' name on ``backend``; the runs are under ``{run_name}-{trials}``."""
-    return NAME if backend == "analytic" else f"{NAME}-{backend}"
+    return on_backend(NAME, backend)
 
 
 def run(args: ExperimentArgs) -> Report:

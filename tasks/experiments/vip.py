@@ -56,7 +56,7 @@ from mpjax.host.bench import code_id
 from mpjax.host.claims import AtLeast, AtMost, ClaimSpec, Holds, Ordering, Within, evaluate, table
 from mpjax.host.report import Report
 from mpjax.search import contextual, vip
-from tasks.experiments import Experiment, ExperimentArgs, check_parts, on_backend, register
+from tasks.experiments import BACKENDS, Experiment, ExperimentArgs, check_parts, on_backend, register
 from tasks.experiments import _vip_balance as balance
 from tasks.experiments import _vip_baselines as baselines
 from tasks.experiments._ch8 import RUNS
@@ -512,7 +512,7 @@ def _balance_runner(run_fn, part: str):
 
 def run_name(backend: str) -> str:
     """The runs' folder name on ``backend`` (``vip``, or ``vip-mjx``: checkpoints never mix)."""
-    return NAME if backend == "analytic" else f"{NAME}-{backend}"
+    return on_backend(NAME, backend)
 
 
 RUNNERS = {
@@ -579,7 +579,7 @@ register(
         description="VIP (I- vs M-projection): toy projections and the cannon (thesis Ch. 10)",
         run=run,
         source="thesis Ch. 10 §10.5 (Figs. 10.1–10.3)",
-        backends=balance.BACKENDS,  # on mjx the balancing parts only (the toy and the cannon have no physics)
+        backends=BACKENDS,  # on mjx the balancing parts only (the toy and the cannon have no physics)
     )
 )
 for _part in PARTS:
@@ -589,6 +589,6 @@ for _part in PARTS:
             description=f"VIP reproduction, sub-experiment {_part!r} only",
             run=_part_runner(_part),
             source="thesis Ch. 10 §10.5",
-            backends=balance.BACKENDS if _part in MJX_PARTS else ("analytic",),
+            backends=BACKENDS if _part in MJX_PARTS else ("analytic",),
         )
     )

@@ -8,7 +8,7 @@ from __future__ import annotations
 import pytest
 
 from mpjax import sim
-from tasks.experiments import load_all
+from tasks.experiments import load_all, twin_name
 from tasks.experiments import pmp_balance4 as pb
 
 
@@ -23,6 +23,14 @@ def test_backends_pick_the_twin_and_its_linearisation():
     assert load_all().get("pmp-balance4").backends == ("analytic", "mjx")
     with pytest.raises(ValueError, match="backend='warp' is not known; allowed: analytic, mjx"):
         pb.make_task("warp")
+
+
+def test_twin_name_is_the_one_backend_check():
+    """Every reproduction names its task on a backend through twin_name (pmp-balance4, vip's and
+    mt-rl's balancers, lawer's settings): the twin when there is one, a clear error otherwise."""
+    assert twin_name("balance-4link") == "balance-4link" and twin_name("balance-2link", "mjx") == "balance-2link-mjx"
+    with pytest.raises(ValueError, match="task 'puddle-2d' has no such twin; allowed: analytic"):
+        twin_name("puddle-2d", "mjx")
 
 
 def test_model_reason_names_the_model_check_when_there_is_one():
