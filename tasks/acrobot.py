@@ -14,7 +14,7 @@ Reward (thesis Ch. 4): r = −c₁·|s − s_G|² − c₂·τ² with s_G the up
 ordering (θ₁, θ₂, θ̇₁, θ̇₂) is the one the bandwidth D = diag(20, 23.6, 10, 10.5) most
 plausibly refers to. ``angle_origin="goal"`` observes θ₁ − π instead (the goal at 0, the wrap at
 the bottom; the default ``"bottom"`` puts the goal on the wrap): a reading tested by
-``scripts/lawer_acrobot_variants.py``, not the study's default.
+``scripts/lawer_variants.py``, not the study's default.
 """
 
 from __future__ import annotations

@@ -54,7 +54,7 @@ CE-Net 2 × 10, Rprop, 600 epochs; exploration noise N(0, 1) for the CE methods.
 Acrobot (the full run, 5 trials, 2026-12-25): LAWER's greedy policy swings the first link up
 (|θ₁| up to 3.1 rad) but never comes within 0.5 rad of upright with both links and ends at
 −805 ± 28, near the −987 of no torque; CE-Tree (1 trial so far) stays up 18 of 100 steps, −295.
-Four readings the thesis leaves open do not change it (``scripts/lawer_acrobot_variants.py``, one
+Four readings the thesis leaves open do not change it (``scripts/lawer_variants.py``, one
 trial each, final return): θ₁ observed from the goal, off the angle wrap, −1023; D read as
 (θ₁, θ̇₁, θ₂, θ̇₂), −701; K = 1024 neighbours instead of 256, −808; Sutton & Barto's I = 1 kg·m²
 at l = 0.5 m, −659 (it no longer swings up: |θ₁| ≤ 2.0 rad). None stays within 0.5 rad of
@@ -233,14 +233,17 @@ def build(
     tau: float = TAU,
     per_cycle: int = 1500,
     neighbours: int = NEIGHBOURS,
+    kernel: str = "neighbours",
+    lower_bound: bool = False,
 ):
     """(method, params) for ``method`` on ``setting`` (thesis §4.5 constants, module choices;
-    ``neighbours``: LAWER's K)."""
+    LAWER's ``neighbours`` K, its ``kernel`` storage — ``"dense"``: the thesis' exact kernels —
+    and its ``lower_bound``, :class:`mpjax.value.lawer.Config`)."""
     n_it = mode.n_iterations or setting.n_iterations
     ds, da = task.obs_dim, task.action_dim
     if method == "LAWER":
         k = min(neighbours, per_cycle)  # the first (smallest) data set must hold K samples
-        config = lawer.Config(n_iterations=n_it, kernel="neighbours", n_neighbours=k)
+        config = lawer.Config(n_iterations=n_it, kernel=kernel, n_neighbours=k, lower_bound=lower_bound)
         params = lawer.default_params(
             config, setting.state_metric, setting.action_metric, task.action_low, task.action_high, tau=tau, ridge=RIDGE
         )
@@ -287,9 +290,16 @@ def _learner(
     task_overrides = kw.pop("task_overrides", {})
     tau = kw.pop("tau", TAU)
     neighbours = kw.pop("neighbours", NEIGHBOURS)
+    lawer_options = {"kernel": kw.pop("kernel", "neighbours"), "lower_bound": kw.pop("lower_bound", False)}
+    if kw:
+        raise ValueError(
+            f"learn: unknown keyword(s) {', '.join(kw)}; allowed: task_overrides, tau, neighbours, kernel, lower_bound"
+        )
     fixed, rand = task_pair(setting, mode.backend, **task_overrides)
     cfg = online_config(setting, mode)
-    m, params = build(setting, method, mode, fixed, tau=tau, per_cycle=cfg.per_cycle, neighbours=neighbours)
+    m, params = build(
+        setting, method, mode, fixed, tau=tau, per_cycle=cfg.per_cycle, neighbours=neighbours, **lawer_options
+    )
     if trials is None:
         trials = (mode.tree_trials if method == "CE-Tree" else mode.trials) or setting.trials
     vmap = mode.vmap and not m.host
@@ -335,6 +345,8 @@ def _learner(
         run_config["backend"] = mode.backend
     if neighbours != NEIGHBOURS:  # (likewise: only a run with another K records it)
         run_config["neighbours"] = neighbours
+    if lawer_options != {"kernel": "neighbours", "lower_bound": False}:  # (likewise)
+        run_config |= lawer_options
     options = runloop.RunOptions(
         run_dir=RUNS / tag / method / run_id(),
         iterations=trials // group,
@@ -465,7 +477,7 @@ ACROBOT_VARIANTS = Path(__file__).resolve().parents[2] / "results" / "compare" /
 
 
 def _acrobot_variants(path: Path = ACROBOT_VARIANTS) -> str:
-    """The readings of ``scripts/lawer_acrobot_variants.py`` tried so far, as a clause of the
+    """The readings of ``scripts/lawer_variants.py`` tried so far, as a clause of the
     acrobot's miss reason (final return, steps up of each), or "" when none was run."""
     try:
         variants = json.loads(path.read_text())["variants"]
@@ -474,7 +486,7 @@ def _acrobot_variants(path: Path = ACROBOT_VARIANTS) -> str:
     tried = "; ".join(f"{v} {np.mean(r['final']):.0f}, {int(np.max(r['steps_up']))}" for v, r in variants.items())
     return (
         f"; {len(variants)} readings the thesis leaves open do not make LAWER stay up (final return, steps up): "
-        f"{tried} (one trial each; scripts/lawer_acrobot_variants.py)"
+        f"{tried} (one trial each; scripts/lawer_variants.py)"
     )
 
 

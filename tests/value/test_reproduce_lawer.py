@@ -156,6 +156,8 @@ def test_swing_count_and_smoothness():
         (lambda: exp.build(exp.SETTINGS["pendulum"], "CE-SVM", exp.SMOKE, _task()), "method"),
         (lambda: exp.build(exp.SETTINGS["pendulum"], "LAWER", exp.SMOKE, _task(), tau=0.0), "tau"),
         (lambda: exp.build(exp.SETTINGS["pendulum"], "LAWER", exp.SMOKE, _task(), tau=-1.0), "tau"),
+        (lambda: exp.build(exp.SETTINGS["pendulum"], "LAWER", exp.SMOKE, _task(), kernel="exact"), "kernel"),
+        (lambda: exp.learn(exp.SETTINGS["pendulum"], "LAWER", exp.SMOKE, 0, "t", kernal="dense"), "unknown keyword"),
     ],
 )
 def test_bad_input_raises(call, match):
@@ -170,7 +172,7 @@ def _task():
 
 
 def test_acrobot_reason_reads_the_variants_tried(tmp_path):
-    """The acrobot miss reason quotes every reading of scripts/lawer_acrobot_variants.py from its
+    """The acrobot miss reason quotes every reading of scripts/lawer_variants.py from its
     JSON (final return, most steps up), and says nothing of them when none was run."""
     path = tmp_path / "variants.json"
     rows = {"goal-origin": {"final": [-1023.1], "steps_up": [0]}, "tau-16": {"final": [-677.8], "steps_up": [2]}}
