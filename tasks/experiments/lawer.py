@@ -53,7 +53,7 @@ CE-Net 2 × 10, Rprop, 600 epochs; exploration noise N(0, 1) for the CE methods.
 
 Acrobot (the full run, 5 trials, 2026-12-25): LAWER's greedy policy swings the first link up
 (|θ₁| up to 3.1 rad) but never comes within 0.5 rad of upright with both links and ends at
-−805 ± 28, near the −987 of no torque; CE-Tree (1 trial so far) stays up 18 of 100 steps, −295.
+−805 ± 28, near the −987 of no torque; CE-Tree (5 trials) stays up 16–20 of 100 steps, −272 ± 16.
 Four readings the thesis leaves open do not change it (``scripts/lawer_variants.py``, one
 trial each, final return): θ₁ observed from the goal, off the angle wrap, −1023; D read as
 (θ₁, θ̇₁, θ₂, θ̇₂), −701; K = 1024 neighbours instead of 256, −808; Sutton & Barto's I = 1 kg·m²
@@ -79,7 +79,11 @@ With the lower bound as well: c₂ = 0.005 seed 0 … −378, seed 1 … −404;
 Budgets (measured in this session on a shared 2-core CPU: indicative). One full pendulum trial
 (6 cycles, L = 150): LAWER 42 s incl. compilation (273 s while 4 jobs shared the 2 cores), CE-
 Tree 320 s (964 s shared) — its CE max costs 3 × 10 ensemble predictions per sample and FQI
-iteration, and its cost grows with the square of the cycles. A full ``lawer`` run (4 methods × 2
+iteration, and its cost grows with the square of the cycles. These walls follow the host's load,
+not the code: the ``runtime`` part's LAWER run took 43.7 s (19.9 s compiled) at 7c19a6b and
+74.6 s (32.1 s) at 67827b1, with a CE-Tree learner on the other core; the same learner at both
+commits, each on one core with the other busy (2026-12-25, 3 runs each, median): first run 95.5 s
+at 7c19a6b, 88.0 s at 0cde456, compiled 37.6 s and 35.1 s, equal returns. A full ``lawer`` run (4 methods × 2
 c₂ × 10 trials on the pendulum, CE-LWR the slowest; 5 τ × 10 trials; acrobot and puddle worlds 2
 methods × 5 trials) is days of CPU time: run its parts (``mpjax reproduce lawer-<part>``), on
 more cores. Every method's trials checkpoint through :mod:`mpjax.host.runloop` (one iteration =
