@@ -34,8 +34,9 @@ does not hold what it learned. Suspects:
 
 The JSON keeps the variants of earlier invocations (one variant per call can be added).
 
-Prints and writes per variant the greedy returns per cycle and the final return; on the acrobot
-also the highest |θ₁| and the steps within 0.5 rad of upright in the last episode. One acrobot
+Prints and writes per variant the greedy returns per cycle and the final return; of the last
+episode also, on the acrobot, the highest |θ₁| and the steps within 0.5 rad of upright, in the
+puddle world the steps against a wall. One acrobot
 trial is ≈ 400 s on one core of the 2-core CPU.
 
 Usage: ``MPJAX_COMMIT=<sha> python scripts/lawer_variants.py [--setting acrobot|puddle-3d]
@@ -75,15 +76,15 @@ VARIANTS = {  # setting key -> variant -> (setting, task overrides, lawer.learn 
 
 
 def summary(out: dict, setting: str, origin: str) -> dict:
-    """The greedy returns per cycle and the final ones; on the acrobot also the highest |θ₁| and
-    the steps near upright of the last greedy episode."""
+    """The greedy returns per cycle and the final ones; of the last greedy episode also, on the
+    acrobot, the highest |θ₁| and the steps near upright, in a puddle world the steps against a wall."""
     row = {
         "returns": np.asarray(out["return"]).round(1).tolist(),
         "final": np.asarray(out["return"])[:, -1].round(1).tolist(),
     }
-    if setting != "acrobot":
-        return row
-    obs = np.asarray(out["observations"])[:, -1]  # (trials, T, 4): the last greedy episode
+    obs = np.asarray(out["observations"])[:, -1]  # (trials, T, ds): the last greedy episode
+    if setting != "acrobot":  # a puddle world: the steps against the arena's wall
+        return row | {"at_wall": [lawer.steps_at_wall(o) for o in obs]}
     if origin == "goal":  # back to θ₁ from the bottom for lawer.steps_up
         obs = obs.copy()
         obs[..., 0] = np.angle(np.exp(1j * (obs[..., 0] + np.pi)))

@@ -126,6 +126,7 @@ from mpjax.value import ce_fqi, lawer, online
 from tasks import registry
 from tasks.experiments import Experiment, ExperimentArgs, RunsPath, check_parts, on_backend, register, twin_name
 from tasks.experiments._ch8 import run_id
+from tasks.puddle import BOUNDARY_PENALTY
 
 NAME = "lawer"
 PARTS = ("pendulum", "tau", "acrobot", "puddle", "runtime")
@@ -398,6 +399,15 @@ def steps_up(obs: np.ndarray, radius: float = UP_RADIUS) -> int:
     return int(np.sum(d2 < radius**2))
 
 
+def steps_at_wall(obs: np.ndarray) -> int:
+    """Steps of a puddle-world episode (obs (T, 2k) = [p (k), v (k)]) with the mass against the
+    arena's wall (a position coordinate at 0 or 1: pushed out, kept in, its velocity zeroed and
+    the boundary penalty paid)."""
+    k = obs.shape[-1] // 2
+    pos = obs[:, :k]
+    return int(np.sum(np.any((pos <= 0.0) | (pos >= 1.0), axis=-1)))
+
+
 def swing_count(obs: np.ndarray, top: float = 0.3, hysteresis: float = 0.5) -> int:
     """Reversals of θ̇ before |θ| first falls below ``top`` (obs (T, 2) = [wrap θ, θ̇]); −1 if never."""
     theta, omega = obs[:, 0], obs[:, 1]
@@ -477,31 +487,62 @@ def _acrobot_end_reason(r: dict) -> str:
     )
 
 
-ACROBOT_VARIANTS = Path(__file__).resolve().parents[2] / "results" / "compare" / "lawer-acrobot-variants.json"
+VARIANTS_DIR = Path(__file__).resolve().parents[2] / "results" / "compare"
+ACROBOT_VARIANTS = VARIANTS_DIR / "lawer-acrobot-variants.json"  # scripts/lawer_variants.py --setting acrobot
+PUDDLE_3D_VARIANTS = VARIANTS_DIR / "lawer-puddle-3d-variants.json"  # ... --setting puddle-3d
 
 
-def _acrobot_variants(path: Path = ACROBOT_VARIANTS) -> str:
-    """The readings of ``scripts/lawer_variants.py`` tried so far, as a clause of the
-    acrobot's miss reason (final return, steps up of each), or "" when none was run."""
+def _variants_tried(path: Path, finding: str, row: Callable[[dict], str]) -> str:
+    """The readings of ``scripts/lawer_variants.py`` tried so far (its JSON at ``path``), as a
+    clause of a miss reason: ``finding`` (what they show, and what ``row`` formats of each
+    variant), then the rows; "" when none was run."""
     try:
         variants = json.loads(path.read_text())["variants"]
     except (OSError, ValueError, KeyError):
         return ""
-    tried = "; ".join(f"{v} {np.mean(r['final']):.0f}, {int(np.max(r['steps_up']))}" for v, r in variants.items())
+    tried = "; ".join(f"{v} {row(r)}" for v, r in variants.items())
     return (
-        f"; {len(variants)} readings the thesis leaves open do not make LAWER stay up (final return, steps up): "
-        f"{tried} (one trial each; scripts/lawer_variants.py)"
+        f"; {len(variants)} readings the thesis leaves open {finding}: {tried} (one trial each; "
+        "scripts/lawer_variants.py)"
+    )
+
+
+def _acrobot_variants(path: Path = ACROBOT_VARIANTS) -> str:
+    """The acrobot's readings tried (final return, steps up of each), or ""."""
+    return _variants_tried(
+        path,
+        "do not make LAWER stay up (final return, steps up)",
+        lambda v: f"{np.mean(v['final']):.0f}, {int(np.max(v['steps_up']))}",
     )
 
 
 def _puddle_reason(r: dict) -> str:
-    """Why LAWER does not beat CE-Tree in the 3-D puddle world: both greedy-return curves."""
+    """Why LAWER does not beat CE-Tree in the 3-D puddle world: both greedy-return curves, and
+    how long LAWER's greedy episodes push against the arena's walls (when ``at_wall`` is known)."""
     lw, tr = np.asarray(r["cycles"]["LAWER"]), np.asarray(r["cycles"]["CE-Tree"])
     best = int(np.argmax(lw))
-    return (
+    text = (
         f"{_finals(r['finals'])}; LAWER's trial-mean greedy return per cycle "
         f"{', '.join(f'{v:.0f}' for v in lw)} — best {lw[best]:.0f} after cycle {best + 1}, then worse: it does "
-        f"not hold what it learned; CE-Tree {', '.join(f'{v:.0f}' for v in tr)}; cause not found"
+        f"not hold what it learned; CE-Tree {', '.join(f'{v:.0f}' for v in tr)}"
+    )
+    if "at_wall" not in r:
+        return text + "; cause not found"
+    walls = {m: np.asarray(w) for m, w in r["at_wall"].items()}  # (n, C) steps of SETTINGS' horizon
+    horizon = SETTINGS["puddle-3d"].horizon
+
+    def span(w: np.ndarray) -> str:
+        return f"{w.min()}–{w.max()}" if w.min() != w.max() else f"{w.min()}"
+
+    return text + (
+        f"; where it goes wrong: LAWER's greedy episodes push against the arena's wall (the boundary penalty, "
+        f"{BOUNDARY_PENALTY:.0f} a step) in {span(walls['LAWER'][:, -1])} of {horizon} steps in the last cycle, "
+        f"{span(walls['LAWER'][:, best])} after cycle {best + 1}; CE-Tree's {span(walls['CE-Tree'][:, -1])}"
+        + _variants_tried(
+            PUDDLE_3D_VARIANTS,
+            "(best cycle, final return, steps against a wall in the last cycle)",
+            lambda v: f"{np.max(np.mean(v['returns'], axis=0)):.0f}, {np.mean(v['final']):.0f}, {max(v['at_wall'])}",
+        )
     )
 
 
@@ -783,6 +824,11 @@ def _puddle(learned: _Learned) -> tuple[dict, dict, dict] | None:
             "smooth": {"LAWER": smoothness(lw["actions"][:, -1]), "CE-Tree": smoothness(tr["actions"][:, -1])},
             "cycles": {m: c["return"].mean(axis=0).tolist() for m, c in (("LAWER", lw), ("CE-Tree", tr))},
             "finals": {m: c["return"][:, -1].tolist() for m, c in (("LAWER", lw), ("CE-Tree", tr))},
+            # steps against a wall in each trial's greedy episode of each cycle (n, C)
+            "at_wall": {
+                m: [[steps_at_wall(o) for o in trial] for trial in np.asarray(c["observations"])]
+                for m, c in (("LAWER", lw), ("CE-Tree", tr))
+            },
         }
     figures = {
         "fig4_3ab": _fig_puddle(curves),

@@ -147,6 +147,9 @@ def test_swing_count_and_smoothness():
     # the acrobot near upright on either side of θ₁'s wrap counts, a folded second link does not
     up = np.array([[np.pi - 0.1, 0.1, 0, 0], [-np.pi + 0.2, -0.2, 0, 0], [np.pi - 0.1, 1.0, 0, 0], [0, 0, 0, 0]])
     assert exp.steps_up(up) == 2
+    # a 2-D puddle world episode: against the wall at x = 1 and at y = 0, free in between
+    puddle = np.array([[1.0, 0.5, 0, 0], [0.5, 0.0, 0, 0], [0.5, 0.5, 0.1, 0], [0.999, 0.001, 0, 0]])
+    assert exp.steps_at_wall(puddle) == 2
 
 
 @pytest.mark.parametrize(
@@ -181,3 +184,25 @@ def test_acrobot_reason_reads_the_variants_tried(tmp_path):
     assert clause.startswith("; 2 readings the thesis leaves open do not make LAWER stay up")
     assert "goal-origin -1023, 0; tau-16 -678, 2 (one trial each" in clause
     assert exp._acrobot_variants(tmp_path / "none.json") == ""
+
+
+def test_puddle_reason_names_the_walls_and_the_variants(tmp_path, monkeypatch):
+    """The 3-D puddle miss reason: both curves, LAWER's steps against the wall at its best and its
+    last cycle, and each reading of scripts/lawer_variants.py --setting puddle-3d."""
+    path = tmp_path / "variants.json"
+    rows = {"lower-bound": {"returns": [[-244.0, -29.5, -253.2]], "final": [-253.2], "at_wall": [49]}}
+    path.write_text(json.dumps({"variants": rows}))
+    monkeypatch.setattr(exp, "PUDDLE_3D_VARIANTS", path)
+    r = {
+        "cycles": {"LAWER": [-200.0, -60.0, -248.0], "CE-Tree": [-85.0, -20.0, -12.0]},
+        "finals": {"LAWER": [-250.0, -246.0], "CE-Tree": [-12.0]},
+        "at_wall": {"LAWER": [[10, 1, 41], [30, 3, 44]], "CE-Tree": [[2, 0, 0]]},
+    }
+    reason = exp._puddle_reason(r)
+    assert "best -60 after cycle 2, then worse" in reason
+    assert "push against the arena's wall (the boundary penalty, 5 a step) in 41–44 of 50 steps in the last" in reason
+    assert "1–3 after cycle 2; CE-Tree's 0" in reason
+    assert "1 readings the thesis leaves open (best cycle, final return, steps against a wall in the last cycle): " \
+        "lower-bound -30, -253, 49 (one trial each" in reason  # fmt: skip
+    del r["at_wall"]
+    assert exp._puddle_reason(r).endswith("; cause not found")
