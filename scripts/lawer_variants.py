@@ -30,7 +30,9 @@ does not hold what it learned. Suspects:
   pendulum's collapse (module docstring of tasks/experiments/lawer.py) was a downward divergence
   of V that this bound stops.
 * ``neighbours-1024``: K = 1024 instead of 256 (the middle way to ``dense``).
-* ``tau-16``: τ = 16 instead of 4, as on the acrobot.
+* ``tau-16``, ``tau-1``: τ = 16 or 1 instead of 4 (as on the acrobot; the pendulum's τ sweep finds
+  τ = 1, 2 within 25 % of the best): a lower τ spreads the advantage weights of the policy's
+  local regression over more samples.
 
 The JSON keeps the variants of earlier invocations (one variant per call can be added).
 
@@ -71,6 +73,7 @@ VARIANTS = {  # setting key -> variant -> (setting, task overrides, lawer.learn 
         "lower-bound": (PUDDLE_3D, {}, {"lower_bound": True}),
         "neighbours-1024": (PUDDLE_3D, {}, {"neighbours": 1024}),
         "tau-16": (PUDDLE_3D, {}, {"tau": 16.0}),
+        "tau-1": (PUDDLE_3D, {}, {"tau": 1.0}),
     },
 }
 
