@@ -30,7 +30,7 @@ does not hold what it learned. Suspects:
   pendulum's collapse (module docstring of tasks/experiments/lawer.py) was a downward divergence
   of V that this bound stops.
 * ``neighbours-1024``: K = 1024 instead of 256 (the middle way to ``dense``).
-* ``tau-16``, ``tau-1``: τ = 16 or 1 instead of 4 (as on the acrobot; the pendulum's τ sweep finds
+* ``tau-16``, ``tau-2``, ``tau-1``: τ = 16, 2 or 1 instead of 4 (as on the acrobot; the pendulum's τ sweep finds
   τ = 1, 2 within 25 % of the best): a lower τ spreads the advantage weights of the policy's
   local regression over more samples.
 
@@ -74,6 +74,7 @@ VARIANTS = {  # setting key -> variant -> (setting, task overrides, lawer.learn 
         "neighbours-1024": (PUDDLE_3D, {}, {"neighbours": 1024}),
         "tau-16": (PUDDLE_3D, {}, {"tau": 16.0}),
         "tau-1": (PUDDLE_3D, {}, {"tau": 1.0}),
+        "tau-2": (PUDDLE_3D, {}, {"tau": 2.0}),
     },
 }
 
@@ -82,6 +83,7 @@ def summary(out: dict, setting: str, origin: str) -> dict:
     """The greedy returns per cycle and the final ones; of the last greedy episode also, on the
     acrobot, the highest |θ₁| and the steps near upright, in a puddle world the steps against a wall."""
     row = {
+        "trials": len(out["return"]),
         "returns": np.asarray(out["return"]).round(1).tolist(),
         "final": np.asarray(out["return"])[:, -1].round(1).tolist(),
     }
@@ -128,7 +130,8 @@ def main(argv: list[str] | None = None) -> int:
     # merged into the rows of earlier invocations (read now: another invocation may have written)
     results = json.loads(out_path.read_text()) if out_path.exists() else {"variants": {}}
     results["variants"] |= rows
-    results |= {"trials": args.trials, "seed": args.seed}
+    results |= {"seed": args.seed}
+    results.pop("trials", None)  # (each row has its own now)
     out_path.parent.mkdir(parents=True, exist_ok=True)
     out_path.write_text(json.dumps(results, indent=1))
     print(f"written to {out_path}")

@@ -500,11 +500,14 @@ def _variants_tried(path: Path, finding: str, row: Callable[[dict], str]) -> str
         variants = json.loads(path.read_text())["variants"]
     except (OSError, ValueError, KeyError):
         return ""
-    tried = "; ".join(f"{v} {row(r)}" for v, r in variants.items())
-    return (
-        f"; {len(variants)} readings the thesis leaves open {finding}: {tried} (one trial each; "
-        "scripts/lawer_variants.py)"
-    )
+
+    def trials(r: dict) -> str:
+        n = len(r["final"])
+        return f" ({n} trials)" if n > 1 else ""
+
+    tried = "; ".join(f"{v} {row(r)}{trials(r)}" for v, r in variants.items())
+    each = "one trial each" if all(len(r["final"]) == 1 for r in variants.values()) else "one trial unless noted"
+    return f"; {len(variants)} readings the thesis leaves open {finding}: {tried} ({each}; scripts/lawer_variants.py)"
 
 
 def _acrobot_variants(path: Path = ACROBOT_VARIANTS) -> str:
