@@ -492,13 +492,20 @@ ACROBOT_VARIANTS = VARIANTS_DIR / "lawer-acrobot-variants.json"  # scripts/lawer
 PUDDLE_3D_VARIANTS = VARIANTS_DIR / "lawer-puddle-3d-variants.json"  # ... --setting puddle-3d
 
 
+def _read_variants(path: Path) -> dict:
+    """The rows of a ``scripts/lawer_variants.py`` JSON, {} when there is none."""
+    try:
+        return json.loads(path.read_text())["variants"]
+    except (OSError, ValueError, KeyError):
+        return {}
+
+
 def _variants_tried(path: Path, finding: str, row: Callable[[dict], str]) -> str:
     """The readings of ``scripts/lawer_variants.py`` tried so far (its JSON at ``path``), as a
     clause of a miss reason: ``finding`` (what they show, and what ``row`` formats of each
     variant), then the rows; "" when none was run."""
-    try:
-        variants = json.loads(path.read_text())["variants"]
-    except (OSError, ValueError, KeyError):
+    variants = _read_variants(path)
+    if not variants:
         return ""
 
     def trials(r: dict) -> str:
@@ -546,6 +553,20 @@ def _puddle_reason(r: dict) -> str:
             "(best cycle, final return, steps against a wall in the last cycle)",
             lambda v: f"{np.max(np.mean(v['returns'], axis=0)):.0f}, {np.mean(v['final']):.0f}, {max(v['at_wall'])}",
         )
+        + _puddle_held(_read_variants(PUDDLE_3D_VARIANTS), float(np.mean(r["finals"]["CE-Tree"])))
+    )
+
+
+def _puddle_held(variants: dict, tree_final: float) -> str:
+    """Which readings keep LAWER off the walls in the 3-D puddle world (at most one step against
+    a wall in every trial's last greedy episode), and whether they end above CE-Tree's final."""
+    held = {v: float(np.mean(r["final"])) for v, r in variants.items() if max(r["at_wall"]) <= 1}
+    if not held:
+        return ""
+    side = "above" if min(held.values()) > tree_final else ("below" if max(held.values()) < tree_final else "about")
+    return (
+        f"; LAWER holds its policy off the walls only under {', '.join(held)} (final "
+        f"{', '.join(f'{f:.0f}' for f in held.values())}), ending {side} CE-Tree's {tree_final:.0f}"
     )
 
 

@@ -190,7 +190,14 @@ def test_puddle_reason_names_the_walls_and_the_variants(tmp_path, monkeypatch):
     """The 3-D puddle miss reason: both curves, LAWER's steps against the wall at its best and its
     last cycle, and each reading of scripts/lawer_variants.py --setting puddle-3d."""
     path = tmp_path / "variants.json"
-    rows = {"lower-bound": {"returns": [[-244.0, -29.5, -253.2]], "final": [-253.2], "at_wall": [49]}}
+    rows = {
+        "lower-bound": {"returns": [[-244.0, -29.5, -253.2]], "final": [-253.2], "at_wall": [49]},
+        "tau-1": {
+            "returns": [[-220.0, -23.0, -20.0], [-204.0, -22.0, -22.0]],
+            "final": [-20.0, -22.0],
+            "at_wall": [0, 1],
+        },
+    }
     path.write_text(json.dumps({"variants": rows}))
     monkeypatch.setattr(exp, "PUDDLE_3D_VARIANTS", path)
     r = {
@@ -202,7 +209,10 @@ def test_puddle_reason_names_the_walls_and_the_variants(tmp_path, monkeypatch):
     assert "best -60 after cycle 2, then worse" in reason
     assert "push against the arena's wall (the boundary penalty, 5 a step) in 41–44 of 50 steps in the last" in reason
     assert "1–3 after cycle 2; CE-Tree's 0" in reason
-    assert "1 readings the thesis leaves open (best cycle, final return, steps against a wall in the last cycle): " \
-        "lower-bound -30, -253, 49 (one trial each" in reason  # fmt: skip
-    del r["at_wall"]
+    assert "2 readings the thesis leaves open (best cycle, final return, steps against a wall in the last cycle): " \
+        "lower-bound -30, -253, 49; tau-1 -21, -21, 1 (2 trials) (one trial unless noted" in reason  # fmt: skip
+    assert reason.endswith(
+        "; LAWER holds its policy off the walls only under tau-1 (final -21), ending below CE-Tree's -12"
+    )
+    del r["at_wall"]  # (a report from before the wall counts)
     assert exp._puddle_reason(r).endswith("; cause not found")
