@@ -61,6 +61,18 @@ at l = 0.5 m, −659 (it no longer swings up: |θ₁| ≤ 2.0 rad). None stays w
 upright for more than one step; nor does LAWER's greediness τ = 16 instead of 4 (−678, two
 steps up). Not yet tried: dense (exact) kernels, other c₁/c₂.
 
+3-D puddle world (the full run, 5 trials each, 2026-12-25): CE-Tree ends at −14 ± 2, LAWER at
+−248 ± 39 after a best −61 at cycle 3: its late greedy episodes push against the arena's walls
+(31–44 of 50 steps in the last cycle, each paying the boundary penalty 5; 1–29 at cycle 3;
+CE-Tree 0–1; ``steps_at_wall``). The cause is LAWER's greediness τ = 4 (ours, from Ch. 7):
+``scripts/lawer_variants.py --setting puddle-3d`` (results/compare/lawer-puddle-3d-variants.json)
+keeps LAWER off the walls with τ = 2 (5 trials: final −21.7, at most 1 wall step; −23 … −15 from
+cycle 3 on) and τ = 1 (3 trials: −21.1, none), not with τ = 16 (−330, 44 steps), V's lower bound
+(−253, 37), exact kernels (−142, 22) or K = 1024 (−60, 4, after −280 … −314 in cycles 3–7; one
+trial each). At τ ≤ 2 LAWER still ends below CE-Tree (−22 vs −14), so Fig. 4.3(b)'s "CE-Tree
+fails in 3-D" misses on our reconstructed world either way. The study keeps τ = 4 (chosen before
+these runs; the pendulum's τ sweep has τ = 2 best, τ = 4 within 30 %).
+
 Finding (measured in this session, pendulum c₂ = 0.005, 6 cycles of 5 + 5 episodes, τ = 4,
 one trial each, greedy return per cycle): with an absolute ridge λI and the thesis' upper bound
 alone, L = 150 learned a swing-up within 1–4 cycles and then collapsed (−480, −433, −1280,
@@ -437,6 +449,28 @@ def _early(curve: dict) -> float:
     return float(np.mean(curve["return"][:, :n]))
 
 
+def _early_reason(part: Callable[[dict], dict]) -> Callable[[dict], str]:
+    """Why a "CE-Tree ahead early" claim misses: both methods' greedy returns per cycle (trial
+    means, from ``part(results)``'s ``cycles``) and the cycles that "early" averages."""
+
+    def reason(r: dict) -> str:
+        p = part(r)
+        if "cycles" not in p:
+            return ""
+        curves = {m: np.asarray(p["cycles"][m]) for m in ("CE-Tree", "LAWER")}
+        n = max(1, len(curves["LAWER"]) // 3)
+        trials = {m: len(p["finals"][m]) for m in curves}
+        return (
+            "; ".join(
+                f"{m}'s greedy return per cycle {', '.join(f'{v:.0f}' for v in c)} ({trials[m]} trial(s))"
+                for m, c in curves.items()
+            )
+            + f"; early = the mean over the first {n} of {len(curves['LAWER'])} cycles"
+        )
+
+    return reason
+
+
 # ---------------------------------------------------------------------------------------------
 # claims: one table per part, read from the part's results (see each part's function)
 
@@ -649,6 +683,7 @@ CLAIMS = {
             "CE-Tree > LAWER early",
             Ordering(("CE-Tree", "LAWER"), fmt=".1f"),
             ours="early",
+            miss_reason=_early_reason(lambda r: r),
         ),
         ClaimSpec(
             "fig4.2b-acrobot-lawer-end",
@@ -668,6 +703,7 @@ CLAIMS = {
                 "CE-Tree > LAWER early",
                 Ordering(("CE-Tree", "LAWER"), fmt=".1f"),
                 ours=(k, "early"),
+                miss_reason=_early_reason(lambda r, k=k: r[k]),
             )
             for k in ("puddle-2d", "puddle-3d")
         ),
@@ -824,6 +860,7 @@ def _acrobot(learned: _Learned) -> tuple[dict, dict, dict] | None:
         "early": {"CE-Tree": _early(tr), "LAWER": _early(lw)},
         "final": {"LAWER": _final(lw), "CE-Tree": _final(tr)},
         "finals": {m: c["return"][:, -1].tolist() for m, c in curves.items()},
+        "cycles": {m: c["return"].mean(axis=0).tolist() for m, c in curves.items()},
         # the last greedy episode per trial: the highest |θ₁| reached and the steps spent near upright
         "top": {m: np.abs(c["observations"][:, -1, :, 0]).max(axis=-1).tolist() for m, c in curves.items()},
         "steps_up": {m: [steps_up(o[-1]) for o in c["observations"]] for m, c in curves.items()},

@@ -216,3 +216,15 @@ def test_puddle_reason_names_the_walls_and_the_variants(tmp_path, monkeypatch):
     )
     del r["at_wall"]  # (a report from before the wall counts)
     assert exp._puddle_reason(r).endswith("; cause not found")
+
+
+def test_early_reason_names_both_curves():
+    r = {"cycles": {"CE-Tree": [-190.0, -60.0, -20.0], "LAWER": [-110.0, -80.0, -30.0]},
+         "finals": {"CE-Tree": [-20.0], "LAWER": [-31.0, -29.0]}}  # fmt: skip
+    reason = exp._early_reason(lambda res: res["puddle-3d"])({"puddle-3d": r})
+    assert reason == (
+        "CE-Tree's greedy return per cycle -190, -60, -20 (1 trial(s)); LAWER's greedy return per cycle "
+        "-110, -80, -30 (2 trial(s)); early = the mean over the first 1 of 3 cycles"
+    )
+    del r["cycles"]
+    assert exp._early_reason(lambda res: res)(r) == ""
