@@ -66,7 +66,7 @@ steps up). Not yet tried: dense (exact) kernels, other c₁/c₂.
 (31–44 of 50 steps in the last cycle, each paying the boundary penalty 5; 1–29 at cycle 3;
 CE-Tree 0–1; ``steps_at_wall``). The cause is LAWER's greediness τ = 4 (ours, from Ch. 7):
 ``scripts/lawer_variants.py --setting puddle-3d`` (results/compare/lawer-puddle-3d-variants.json)
-keeps LAWER off the walls with τ = 2 (5 trials: final −21.7, at most 1 wall step; −23 … −15 from
+keeps LAWER off the walls with τ = 2 (5 trials: final −21.7, at most 1 wall step; −39 … −15 from
 cycle 3 on) and τ = 1 (3 trials: −21.1, none), not with τ = 16 (−330, 44 steps), V's lower bound
 (−253, 37), exact kernels (−142, 22) or K = 1024 (−60, 4, after −280 … −314 in cycles 3–7; one
 trial each). At τ ≤ 2 LAWER still ends below CE-Tree (−22 vs −14), so Fig. 4.3(b)'s "CE-Tree
