@@ -34,6 +34,9 @@ does not hold what it learned. Suspects:
   τ = 1, 2 within 25 % of the best): a lower τ spreads the advantage weights of the policy's
   local regression over more samples.
 
+2-D puddle world (``--setting puddle-2d``, ``tau-2``): no claim misses there, but LAWER's
+trial-mean greedy return falls from −63 (cycle 2) to −264 (cycle 5) and back to −75: the same τ?
+
 The JSON keeps the variants of earlier invocations (one variant per call can be added).
 
 Prints and writes per variant the greedy returns per cycle and the final return; of the last
@@ -41,7 +44,7 @@ episode also, on the acrobot, the highest |θ₁| and the steps within 0.5 rad o
 puddle world the steps against a wall. One acrobot
 trial is ≈ 400 s on one core of the 2-core CPU.
 
-Usage: ``MPJAX_COMMIT=<sha> python scripts/lawer_variants.py [--setting acrobot|puddle-3d]
+Usage: ``MPJAX_COMMIT=<sha> python scripts/lawer_variants.py [--setting acrobot|puddle-2d|puddle-3d]
 [--trials 1] [--runs DIR] [--out results/compare/lawer-SETTING-variants.json] [VARIANT ...]``
 """
 
@@ -59,7 +62,7 @@ from mpjax.cli import single_threaded_eigen
 from mpjax.host.bench import commit
 from tasks.experiments import lawer, runs_under
 
-ACROBOT, PUDDLE_3D = lawer.SETTINGS["acrobot"], lawer.SETTINGS["puddle-3d"]
+ACROBOT, PUDDLE_2D, PUDDLE_3D = (lawer.SETTINGS[k] for k in ("acrobot", "puddle-2d", "puddle-3d"))
 VARIANTS = {  # setting key -> variant -> (setting, task overrides, lawer.learn keywords)
     "acrobot": {
         "goal-origin": (ACROBOT, {"angle_origin": "goal"}, {}),
@@ -67,6 +70,9 @@ VARIANTS = {  # setting key -> variant -> (setting, task overrides, lawer.learn 
         "neighbours-1024": (ACROBOT, {}, {"neighbours": 1024}),
         "inertia-1": (ACROBOT, {"model.i1": 1.0, "model.i2": 1.0}, {}),
         "tau-16": (ACROBOT, {}, {"tau": 16.0}),
+    },
+    "puddle-2d": {  # (no miss here, but LAWER's 2-D curve falls from -63 to -264 and back: the same τ?)
+        "tau-2": (PUDDLE_2D, {}, {"tau": 2.0}),
     },
     "puddle-3d": {
         "dense": (PUDDLE_3D, {}, {"kernel": "dense"}),
