@@ -71,7 +71,10 @@ cycle 3 on) and τ = 1 (3 trials: −21.1, none), not with τ = 16 (−330, 44 s
 (−253, 37), exact kernels (−142, 22) or K = 1024 (−60, 4, after −280 … −314 in cycles 3–7; one
 trial each). At τ ≤ 2 LAWER still ends below CE-Tree (−22 vs −14), so Fig. 4.3(b)'s "CE-Tree
 fails in 3-D" misses on our reconstructed world either way. The study keeps τ = 4 (chosen before
-these runs; the pendulum's τ sweep has τ = 2 best, τ = 4 within 30 %).
+these runs; the pendulum's τ sweep has τ = 2 best, τ = 4 within 30 %). In 2-D (no claim misses)
+τ = 2 also steadies LAWER: trial-mean greedy return per cycle −25, −24, −17, −15, −62, −68, −17,
+−24 (5 trials; two single-trial dips to −266 and −208) against τ = 4's −115 … −264 … −75
+(results/compare/lawer-puddle-2d-variants.json).
 
 Finding (measured in this session, pendulum c₂ = 0.005, 6 cycles of 5 + 5 episodes, τ = 4,
 one trial each, greedy return per cycle): with an absolute ridge λI and the thesis' upper bound
