@@ -34,6 +34,11 @@
 # checkpoints carried in runs/reproduce (results/reproduce/lawer/runs.tgz unpacked there)
 # with MPJAX_COMMIT=14235ccad660 (the learners' code since); then on a CPU
 # `mpjax reproduce lawer-pendulum --partial --out runs/reproduce` (or without --partial once all are done).
+# What is left (2026-12-25): CE-LWR's trials 5-10 at both c2 (~190 s a trial each on an H200, two
+# processes): `mkdir -p runs/reproduce && tar xzf results/reproduce/lawer/runs.tgz -C runs/reproduce`, carry
+# [".whl" (scikit-learn, joblib, threadpoolctl only: 9.5 MB), "runs/reproduce"], then
+#   MPJAX_DETACH=1 MPJAX_COMMIT=14235ccad660 bash scripts/gpu_bench.sh lawer-learners=CE-LWR@0.005+CE-LWR@0.025:1500 \
+#     && bash scripts/gpu_bench.sh wait:530      (then wait:570 calls; ~1400 s in all)
 # Quick reproductions on the analytic models and on their MJX twins (issue 24 item 6; fresh processes,
 # compilation included; scripts/reproduce_backends.py; carry the mujoco, mujoco_core and mujoco_mjx
 # wheels, and scikit-learn, joblib, threadpoolctl for mt-balance2's trees):
