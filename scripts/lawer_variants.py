@@ -19,6 +19,7 @@ last episode). Suspects:
 * ``tau-16``: LAWER's greediness τ = 16 instead of 4 (u = exp(τĀ)): the weighted regression
   averages fewer actions, so the policy's torques are closer to the bang-bang ones a balance at
   the top may need (LAWER's torques are the smoothest of the four methods).
+* ``tau-2``, ``tau-1``: the other way, the τ that steadies LAWER in the puddle worlds.
 
 3-D puddle world (``--setting puddle-3d``): LAWER's trial-mean greedy return peaks after the
 third cycle (−61) and ends at −248, worse than its first (``mpjax reproduce lawer-puddle``): it
@@ -70,6 +71,8 @@ VARIANTS = {  # setting key -> variant -> (setting, task overrides, lawer.learn 
         "neighbours-1024": (ACROBOT, {}, {"neighbours": 1024}),
         "inertia-1": (ACROBOT, {"model.i1": 1.0, "model.i2": 1.0}, {}),
         "tau-16": (ACROBOT, {}, {"tau": 16.0}),
+        "tau-2": (ACROBOT, {}, {"tau": 2.0}),
+        "tau-1": (ACROBOT, {}, {"tau": 1.0}),
     },
     "puddle-2d": {  # (no miss here, but LAWER's 2-D curve falls from -63 to -264 and back: the same τ?)
         "tau-2": (PUDDLE_2D, {}, {"tau": 2.0}),
