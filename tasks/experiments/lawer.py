@@ -59,7 +59,8 @@ trial each, final return): θ₁ observed from the goal, off the angle wrap, −
 (θ₁, θ̇₁, θ₂, θ̇₂), −701; K = 1024 neighbours instead of 256, −808; Sutton & Barto's I = 1 kg·m²
 at l = 0.5 m, −659 (it no longer swings up: |θ₁| ≤ 2.0 rad). None stays within 0.5 rad of
 upright for more than one step; nor does LAWER's greediness τ = 16 instead of 4 (−678, two
-steps up). Not yet tried: dense (exact) kernels, other c₁/c₂.
+steps up), or τ = 2 (−725) and τ = 1 (−919), which steady it in the puddle worlds (none up).
+Not yet tried: dense (exact) kernels, other c₁/c₂.
 
 3-D puddle world (the full run, 5 trials each, 2026-12-25): CE-Tree ends at −14 ± 2, LAWER at
 −248 ± 39 after a best −61 at cycle 3: its late greedy episodes push against the arena's walls
