@@ -115,13 +115,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--trials", type=int, default=1)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--runs", default="runs/compare", help="checkpoints (resumable)")
-    p.add_argument("--out", help="default results/compare/lawer-SETTING-variants.json")
+    p.add_argument("--out", help="default lawer.variants_path(SETTING): results/compare/lawer-SETTING-variants.json")
     args = p.parse_args(argv)
     known = VARIANTS[args.setting]
     for v in args.variants:
         if v not in known:
             p.error(f"variant={v!r} is not known on {args.setting}; allowed: {', '.join(known)}")
-    out_path = Path(args.out or f"results/compare/lawer-{args.setting}-variants.json")
+    out_path = Path(args.out) if args.out else lawer.variants_path(args.setting)
     single_threaded_eigen()  # as `mpjax reproduce` does (the XLA CPU pool deadlock)
     rows = {}
     with runs_under(args.runs):
@@ -140,7 +140,6 @@ def main(argv: list[str] | None = None) -> int:
     results = json.loads(out_path.read_text()) if out_path.exists() else {"variants": {}}
     results["variants"] |= rows
     results |= {"seed": args.seed}
-    results.pop("trials", None)  # (each row has its own now)
     out_path.parent.mkdir(parents=True, exist_ok=True)
     out_path.write_text(json.dumps(results, indent=1))
     print(f"written to {out_path}")

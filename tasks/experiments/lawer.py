@@ -525,9 +525,12 @@ def _acrobot_end_reason(r: dict) -> str:
     )
 
 
-VARIANTS_DIR = Path(__file__).resolve().parents[2] / "results" / "compare"
-ACROBOT_VARIANTS = VARIANTS_DIR / "lawer-acrobot-variants.json"  # scripts/lawer_variants.py --setting acrobot
-PUDDLE_3D_VARIANTS = VARIANTS_DIR / "lawer-puddle-3d-variants.json"  # ... --setting puddle-3d
+def variants_path(setting: str) -> Path:
+    """Where ``scripts/lawer_variants.py --setting SETTING`` keeps its rows (the miss reasons read them)."""
+    return Path(__file__).resolve().parents[2] / "results" / "compare" / f"lawer-{setting}-variants.json"
+
+
+ACROBOT_VARIANTS, PUDDLE_3D_VARIANTS = variants_path("acrobot"), variants_path("puddle-3d")
 
 
 def _read_variants(path: Path) -> dict:
@@ -538,11 +541,10 @@ def _read_variants(path: Path) -> dict:
         return {}
 
 
-def _variants_tried(path: Path, finding: str, row: Callable[[dict], str]) -> str:
-    """The readings of ``scripts/lawer_variants.py`` tried so far (its JSON at ``path``), as a
+def _variants_tried(variants: dict, finding: str, row: Callable[[dict], str]) -> str:
+    """The readings of ``scripts/lawer_variants.py`` tried so far (:func:`_read_variants`), as a
     clause of a miss reason: ``finding`` (what they show, and what ``row`` formats of each
     variant), then the rows; "" when none was run."""
-    variants = _read_variants(path)
     if not variants:
         return ""
 
@@ -558,7 +560,7 @@ def _variants_tried(path: Path, finding: str, row: Callable[[dict], str]) -> str
 def _acrobot_variants(path: Path = ACROBOT_VARIANTS) -> str:
     """The acrobot's readings tried (final return, steps up of each), or ""."""
     return _variants_tried(
-        path,
+        _read_variants(path),
         "do not make LAWER stay up (final return, steps up)",
         lambda v: f"{np.mean(v['final']):.0f}, {int(np.max(v['steps_up']))}",
     )
@@ -577,6 +579,7 @@ def _puddle_reason(r: dict) -> str:
     if "at_wall" not in r:
         return text + "; cause not found"
     walls = {m: np.asarray(w) for m, w in r["at_wall"].items()}  # (n, C) steps of SETTINGS' horizon
+    variants = _read_variants(PUDDLE_3D_VARIANTS)
     horizon = SETTINGS["puddle-3d"].horizon
 
     def span(w: np.ndarray) -> str:
@@ -587,11 +590,11 @@ def _puddle_reason(r: dict) -> str:
         f"{BOUNDARY_PENALTY:.0f} a step) in {span(walls['LAWER'][:, -1])} of {horizon} steps in the last cycle, "
         f"{span(walls['LAWER'][:, best])} after cycle {best + 1}; CE-Tree's {span(walls['CE-Tree'][:, -1])}"
         + _variants_tried(
-            PUDDLE_3D_VARIANTS,
+            variants,
             "(best cycle, final return, steps against a wall in the last cycle)",
             lambda v: f"{np.max(np.mean(v['returns'], axis=0)):.0f}, {np.mean(v['final']):.0f}, {max(v['at_wall'])}",
         )
-        + _puddle_held(_read_variants(PUDDLE_3D_VARIANTS), float(np.mean(r["finals"]["CE-Tree"])))
+        + _puddle_held(variants, float(np.mean(r["finals"]["CE-Tree"])))
     )
 
 
