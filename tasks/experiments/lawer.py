@@ -152,6 +152,7 @@ TAUS = (1.0, 2.0, 4.0, 8.0, 16.0)
 TAU = 4.0
 RIDGE = 1e-3
 NEIGHBOURS = 256  # K of LAWER's truncated kernels (lawer.Config(kernel="neighbours"))
+LAWER_OPTIONS = {"kernel": "neighbours", "lower_bound": False}  # the study's; learn(kernel=, lower_bound=)
 C2S = (0.005, 0.025)
 # thesis §4.6, seconds on a 3.2 GHz P4 Xeon: (LAWER, CE-Tree)
 PAPER_RUNTIME = {
@@ -311,7 +312,7 @@ def _learner(
     task_overrides = kw.pop("task_overrides", {})
     tau = kw.pop("tau", TAU)
     neighbours = kw.pop("neighbours", NEIGHBOURS)
-    lawer_options = {"kernel": kw.pop("kernel", "neighbours"), "lower_bound": kw.pop("lower_bound", False)}
+    lawer_options = {k: kw.pop(k, default) for k, default in LAWER_OPTIONS.items()}
     if kw:
         raise ValueError(
             f"learn: unknown keyword(s) {', '.join(kw)}; allowed: task_overrides, tau, neighbours, kernel, lower_bound"
@@ -366,7 +367,7 @@ def _learner(
         run_config["backend"] = mode.backend
     if neighbours != NEIGHBOURS:  # (likewise: only a run with another K records it)
         run_config["neighbours"] = neighbours
-    if lawer_options != {"kernel": "neighbours", "lower_bound": False}:  # (likewise)
+    if lawer_options != LAWER_OPTIONS:  # (likewise)
         run_config |= lawer_options
     options = runloop.RunOptions(
         run_dir=RUNS / tag / method / run_id(),
